@@ -1,0 +1,1 @@
+"""Drive readers, the replay pipeline and its outputs."""

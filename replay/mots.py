@@ -1,0 +1,129 @@
+"""KITTI MOTS text files: ``frame id class_id img_height img_width rle`` per line.
+
+Used for simulated ground truth (``gt.txt``), tracker results (``tracks.txt``) and the
+LettuceMOTS ``instances_txt`` layout. ``rle`` is a pycocotools compressed RLE string of
+the full-frame mask; ``id`` is ``1000 * class_id + object number`` by convention.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TextIO
+
+import numpy as np
+from pycocotools import mask as mask_utils
+
+from replay.errors import InputError
+from tracking.instances import Instances
+
+PLANT_CLASS = 1
+
+
+@dataclass(frozen=True, eq=False)
+class MotsFrame:
+    """The objects of one frame of a KITTI MOTS file: their IDs and instance masks."""
+
+    frame: int
+    ids: np.ndarray  # (N,) int64
+    instances: Instances
+
+
+def encode_rles(instances: Instances) -> list[str]:
+    """Compressed RLE strings of every instance's full-frame mask."""
+    if len(instances) == 0:
+        return []
+    h, w = instances.image_shape
+    out = []
+    for i in range(len(instances)):
+        rle = mask_utils.encode(np.asfortranarray(instances.full_mask(i).astype(np.uint8)))
+        out.append(rle["counts"].decode("ascii"))
+    return out
+
+
+def format_lines(frame: int, ids: np.ndarray, instances: Instances, class_id: int = PLANT_CLASS) -> list[str]:
+    h, w = instances.image_shape
+    return [f"{frame} {int(i)} {class_id} {h} {w} {rle}\n" for i, rle in zip(ids, encode_rles(instances), strict=True)]
+
+
+class MotsWriter:
+    """Writes a KITTI MOTS file atomically: to ``path.tmp``, renamed on a clean exit."""
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        self.path = Path(path)
+        self._tmp = self.path.with_name(self.path.name + ".tmp")
+        self._fh: TextIO | None = None
+
+    def __enter__(self) -> MotsWriter:
+        self._fh = open(self._tmp, "w", encoding="ascii")
+        return self
+
+    def write(self, frame: int, ids: np.ndarray, instances: Instances, class_id: int = PLANT_CLASS) -> None:
+        assert self._fh is not None, "MotsWriter used outside its with-block"
+        self._fh.writelines(format_lines(frame, ids, instances, class_id))
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        assert self._fh is not None
+        self._fh.close()
+        if exc_type is None:
+            os.replace(self._tmp, self.path)
+        else:
+            self._tmp.unlink(missing_ok=True)
+
+
+def _parse(path: Path, fh: Iterable[str]) -> Iterator[tuple[int, int, int, int, int, str]]:
+    for lineno, line in enumerate(fh, 1):
+        line = line.strip()
+        if not line:
+            continue
+        parts = line.split(" ")
+        if len(parts) != 6:
+            raise InputError(f"{path}:{lineno}: expected 6 fields 'frame id class h w rle', got {len(parts)}")
+        try:
+            frame, oid, cls, h, w = (int(p) for p in parts[:5])
+        except ValueError as e:
+            raise InputError(f"{path}:{lineno}: non-integer field: {e}") from e
+        yield frame, oid, cls, h, w, parts[5]
+
+
+def read_mots(path: str | os.PathLike[str], class_ids: Iterable[int] | None = (PLANT_CLASS,)) -> dict[int, MotsFrame]:
+    """All frames of a KITTI MOTS file, keyed by frame number.
+
+    Objects whose class is not in ``class_ids`` (e.g. KITTI's ignore class 10) are
+    dropped; ``class_ids=None`` keeps all.
+    """
+    path = Path(path)
+    keep = None if class_ids is None else set(class_ids)
+    rows: dict[int, list[tuple[int, int, int, int, str]]] = {}
+    try:
+        with open(path, encoding="ascii") as fh:
+            for frame, oid, cls, h, w, rle in _parse(path, fh):
+                if keep is None or cls in keep:
+                    rows.setdefault(frame, []).append((oid, cls, h, w, rle))
+    except OSError as e:
+        raise InputError(f"{path}: cannot read KITTI MOTS file: {e.strerror}") from e
+    except UnicodeDecodeError as e:
+        raise InputError(f"{path}: not a KITTI MOTS text file ({e.reason} at byte {e.start})") from e
+    out: dict[int, MotsFrame] = {}
+    for frame in sorted(rows):
+        objs = rows[frame]
+        h, w = objs[0][2], objs[0][3]
+        rles = [{"size": [h, w], "counts": o[4].encode("ascii")} for o in objs]
+        try:
+            full = mask_utils.decode(rles)  # (H, W, N) Fortran order
+        except Exception as e:  # pycocotools raises bare exceptions on bad strings
+            raise InputError(f"{path}: frame {frame}: undecodable RLE: {e}") from e
+        masks, origins = [], []
+        for k in range(full.shape[2]):
+            m = full[:, :, k]
+            masks.append(m.astype(bool))
+            origins.append((0, 0))
+        inst = Instances.from_crops(masks, origins, (h, w), classes=np.asarray([o[1] for o in objs], np.int32))
+        ids = np.asarray([o[0] for o in objs], np.int64)
+        if len(inst) != len(ids):  # empty masks were dropped by from_crops
+            nonempty = [k for k in range(full.shape[2]) if full[:, :, k].any()]
+            ids = ids[nonempty]
+        out[frame] = MotsFrame(frame, ids, inst)
+    return out

@@ -1,0 +1,1 @@
+"""Segmenters, shape features, motion and the plant tracker."""
