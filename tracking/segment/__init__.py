@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from typing import Protocol
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -15,3 +17,38 @@ class Segmenter(Protocol):
     name: str
 
     def __call__(self, image: np.ndarray) -> Instances: ...
+
+
+def make_segmenter(spec: str = "exg", config: Any = None) -> Segmenter:
+    """The segmenter named by ``spec``: ``"exg"`` (the built-in classical one) or a path to a ``.onnx`` model.
+
+    ``config`` is the matching config dataclass (:class:`~tracking.segment.exg.ExgConfig` or
+    :class:`~tracking.segment.onnx_yolo.OnnxConfig`), a mapping of overrides onto its defaults (as
+    read from a TOML table), or None for the defaults.
+    """
+    from replay.config import override
+    from replay.errors import ConfigError, ModelError
+
+    spec = str(spec)
+    if spec.lower() == "exg":
+        from tracking.segment.exg import ExgConfig, ExgSegmenter
+
+        return ExgSegmenter(_config(ExgConfig, config, "exg", override, ConfigError))
+    if spec.lower().endswith(".onnx"):
+        from tracking.segment.onnx_yolo import OnnxConfig, OnnxSegmenter
+
+        return OnnxSegmenter(Path(spec), _config(OnnxConfig, config, "onnx", override, ConfigError))
+    raise ModelError(f"unknown segmenter {spec!r}: use 'exg' or a path to a .onnx model")
+
+
+def _config(cls: type, config: Any, where: str, override: Any, error: type[Exception]) -> Any:
+    if config is None:
+        return cls()
+    if isinstance(config, cls):
+        return config
+    if isinstance(config, Mapping):
+        try:
+            return override(cls(), config, where)
+        except ValueError as e:  # __post_init__ range checks
+            raise error(f"{where}: {e}") from e
+    raise error(f"{where}: expected a {cls.__name__} or a mapping, got {type(config).__name__}")

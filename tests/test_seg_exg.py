@@ -1,0 +1,134 @@
+"""The default (vegetation index) segmenter: real images, drawn scenes, config."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from replay.errors import ConfigError, ModelError
+from tracking.segment import make_segmenter
+from tracking.segment.exg import ExgConfig, ExgSegmenter
+
+REAL = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "real"
+SOIL = (70, 95, 120)  # BGR brown
+LEAF = (40, 170, 70)  # BGR green
+
+# the 13 seedlings of lettucemots_0003_000000.jpg (x, y, w, h), from data/real/README.md
+LETTUCE_BOXES = [
+    (291, 8, 32, 64), (465, 48, 40, 48), (271, 170, 68, 74), (455, 240, 42, 48), (299, 344, 50, 45),
+    (467, 427, 42, 42), (271, 520, 70, 48), (447, 592, 68, 29), (305, 682, 54, 38), (455, 727, 40, 56),
+    (305, 844, 36, 68), (459, 900, 46, 76), (299, 1002, 62, 55),
+]  # fmt: skip
+
+
+def _real(name: str) -> np.ndarray:
+    path = REAL / name
+    if not path.exists():
+        pytest.skip(f"{path} not available")
+    img = cv2.imread(str(path))
+    assert img is not None
+    return img
+
+
+def _boxes_hit(mask: np.ndarray, boxes: list[tuple[int, int, int, int]]) -> list[int]:
+    return [k for k, (x, y, w, h) in enumerate(boxes) if mask[y : y + h, x : x + w].any()]
+
+
+def test_lettucemots_frame_gives_13_seedlings_one_per_box():
+    inst = make_segmenter("exg")(_real("lettucemots_0003_000000.jpg"))
+    assert abs(len(inst) - 13) <= 1
+    covered = set()
+    for i in range(len(inst)):
+        hits = _boxes_hit(inst.full_mask(i), LETTUCE_BOXES)
+        assert len(hits) <= 1, f"instance {i} at {inst.boxes[i]} covers seedlings {hits}"
+        covered.update(hits)
+    assert len(covered) >= 12
+    assert np.all(inst.classes == 1)
+
+
+def test_brassica_tray_gives_18_plants_not_mats_or_labels():
+    img = _real("plantcv_brassica_tray.jpg")
+    inst = make_segmenter("exg")(img)
+    assert abs(len(inst) - 18) <= 1
+    # every instance has excess green on average: no blue mat, no white label
+    for i in range(len(inst)):
+        b, g, r = img[inst.full_mask(i)].astype(float).mean(axis=0)
+        assert 2 * g - r - b > 0.2 * (r + g + b), f"instance {i} mean BGR {(b, g, r)} is not a plant"
+
+
+def _scene(plants: list[tuple[int, int, int]], shape=(540, 405)) -> np.ndarray:
+    img = np.empty((*shape, 3), np.uint8)
+    img[:] = SOIL
+    rng = np.random.default_rng(0)
+    img[:] = np.clip(img.astype(int) + rng.integers(-6, 7, img.shape), 0, 255).astype(np.uint8)
+    for x, y, r in plants:
+        cv2.circle(img, (x, y), r, LEAF, -1)
+    return img
+
+
+def test_touching_discs_are_split_one_per_plant():
+    plants = [(100, 120, 45), (180, 120, 45), (260, 130, 45), (120, 360, 30)]
+    img = _scene(plants)
+    inst = ExgSegmenter()(img)
+    assert len(inst) == 4
+    centres = np.array([(x, y) for x, y, _ in plants])
+    for i in range(len(inst)):
+        ys, xs = np.nonzero(inst.full_mask(i))
+        c = np.array([xs.mean(), ys.mean()])
+        assert np.min(np.linalg.norm(centres - c, axis=1)) < 12
+    # no pixel is claimed twice
+    total = sum(int(m.sum()) for m in inst.masks)
+    assert total == int((inst.label_image() > 0).sum())
+
+
+def test_two_leaf_seedling_is_not_split_and_specks_and_weeds_drop():
+    img = _scene([])
+    # a seedling: two thin leaves meeting at the stem
+    cv2.ellipse(img, (200, 200), (40, 8), 30, 0, 360, LEAF, -1)
+    cv2.ellipse(img, (200, 200), (40, 8), 150, 0, 360, LEAF, -1)
+    cv2.circle(img, (100, 420), 30, LEAF, -1)
+    cv2.circle(img, (300, 420), 30, LEAF, -1)
+    cv2.circle(img, (300, 100), 6, LEAF, -1)  # weed: ~4 % of a plant
+    img[50:52, 50:52] = LEAF  # speck
+    inst = ExgSegmenter()(img)
+    assert len(inst) == 3
+    assert sorted(int(b[1]) for b in inst.boxes)[0] > 150  # neither the weed nor the speck
+
+
+def test_soil_only_image_is_empty_and_shape_is_kept():
+    img = _scene([])
+    inst = ExgSegmenter()(img)
+    assert len(inst) == 0 and inst.image_shape == img.shape[:2]
+
+
+@pytest.mark.parametrize("index", ["exg", "exgr", "cive"])
+@pytest.mark.parametrize("scale", [0.5, 1.0])
+def test_every_index_and_scale_finds_drawn_plants(index, scale):
+    img = _scene([(100, 100, 35), (300, 300, 40), (120, 450, 25)])
+    inst = ExgSegmenter(ExgConfig(index=index, scale=scale))(img)
+    assert len(inst) == 3
+    truth = np.zeros(img.shape[:2], np.uint8)
+    for x, y, r in [(100, 100, 35), (300, 300, 40), (120, 450, 25)]:
+        cv2.circle(truth, (x, y), r, 1, -1)
+    pred = inst.label_image() > 0
+    iou = (pred & (truth > 0)).sum() / (pred | (truth > 0)).sum()
+    assert iou > 0.9
+
+
+def test_make_segmenter_config_mapping_and_errors():
+    seg = make_segmenter("exg", {"index": "cive", "close_px": 5})
+    assert seg.config == ExgConfig(index="cive", close_px=5)
+    with pytest.raises(ConfigError, match="unknown key"):
+        make_segmenter("exg", {"bogus": 1})
+    with pytest.raises(ConfigError, match="index"):
+        make_segmenter("exg", {"index": "ndvi"})
+    with pytest.raises(ModelError, match="unknown segmenter"):
+        make_segmenter("yolo")
+
+
+def test_rejects_non_bgr_input():
+    with pytest.raises(ValueError, match="BGR uint8"):
+        ExgSegmenter()(np.zeros((10, 10), np.uint8))

@@ -1,0 +1,272 @@
+"""The default segmenter, no weights: vegetation index + Otsu + morphology + split + size filter.
+
+Pipeline (``ExgSegmenter.__call__``):
+
+1. Downscale the image by ``scale`` (the threshold, grouping and splitting run there).
+2. A vegetation index on chromatic coordinates (r, g, b) = (R, G, B) / (R + G + B):
+   ExG = 2g - r - b, ExGR = ExG - (1.4r - g), or CIVE (negated, so plants are high).
+   Dark pixels (R + G + B below ``min_brightness``) are never plants: their chromaticity is noise.
+3. Otsu's threshold on the index histogram, never below ``min_threshold`` (an image without plants
+   must not split its soil in two).
+4. Opening removes specks; closing groups the leaves of one plant into one blob.
+5. Connected components, then touching plants are split: cores are the parts of a component whose
+   distance to the background is at least ``split_alpha`` times the component's largest distance and
+   at least ``split_min_radius_px``; a component with two or more cores is split along the watershed of
+   its distance transform (the necks between plants). Leaves narrower than ``split_min_radius_px`` are
+   never split off, so a seedling with two leaves stays one plant.
+6. Pieces smaller than ``min_area_px`` or than ``min_rel_area`` times the median piece (the crop's
+   size), weeds and specks, are dropped; pieces cut by the image edge get ``edge_rel_area`` instead.
+7. The instance masks are the full-resolution vegetation pixels of each piece (``refine=True``), or the
+   pieces upsampled (``refine=False``).
+
+Pixel sizes in the config are full-resolution pixels; the defaults fit a downward camera at about
+1.4 mm/px (LettuceMOTS), and hold for images of a similar plant scale in pixels.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy import ndimage
+
+from tracking.instances import Instances
+
+# (weight of R, G, B) on chromatic coordinates; plants have the high values.
+_INDEX_WEIGHTS: dict[str, tuple[float, float, float]] = {
+    "exg": (-1.0, 2.0, -1.0),
+    "exgr": (-2.4, 3.0, -1.0),
+    "cive": (-0.441, 0.811, -0.385),
+}
+# index value range mapped onto the 256 bins of the Otsu histogram
+_INDEX_RANGE: dict[str, tuple[float, float]] = {
+    "exg": (-0.5, 1.0),
+    "exgr": (-1.5, 1.5),
+    "cive": (-0.3, 0.5),
+}
+
+
+@dataclass(frozen=True)
+class ExgConfig:
+    """Parameters of the classical segmenter (pixel sizes in full-resolution pixels)."""
+
+    index: str = "exg"  # vegetation index: "exg", "exgr" or "cive"
+    scale: float = 0.5  # work resolution for threshold, grouping and splitting (1.0 = full)
+    threshold: float | None = None  # fixed index threshold; None = Otsu
+    min_threshold: float = 0.03  # Otsu is never below this (ExG units; soil sits near 0)
+    min_brightness: int = 60  # R + G + B below this is shadow/black, never a plant
+    open_px: int = 3  # opening diameter: removes specks and hair-thin structures
+    close_px: int = 9  # closing diameter: bridges gaps between the leaves of one plant
+    split: bool = True  # split touching plants
+    split_alpha: float = 0.6  # core = distance >= alpha * the component's largest distance
+    split_min_radius_px: float = 14.0  # a core must be this far inside (≈ 2 cm at 1.4 mm/px)
+    min_area_px: int = 60  # absolute floor for an instance (specks; ≈ 1.2 cm² at 1.4 mm/px)
+    min_rel_area: float = 0.15  # weeds: pieces under this fraction of the median piece are dropped
+    edge_rel_area: float = 0.05  # the same for pieces cut by the image edge
+    refine: bool = True  # masks from full-resolution pixels (sharper edges, ~1-2 ms)
+
+    def __post_init__(self) -> None:
+        if self.index not in _INDEX_WEIGHTS:
+            raise ValueError(f"index must be one of {sorted(_INDEX_WEIGHTS)}, got {self.index!r}")
+        if not 0.05 <= self.scale <= 1.0:
+            raise ValueError(f"scale must be in [0.05, 1], got {self.scale}")
+        if not 0.0 < self.split_alpha < 1.0:
+            raise ValueError(f"split_alpha must be in (0, 1), got {self.split_alpha}")
+        if self.open_px < 0 or self.close_px < 0 or self.min_area_px < 0:
+            raise ValueError("open_px, close_px and min_area_px must be >= 0")
+
+
+def _disc(diameter: float) -> np.ndarray | None:
+    d = int(round(diameter))
+    if d < 2:
+        return None
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (d, d))
+
+
+class ExgSegmenter:
+    """Vegetation-index segmenter; ``seg(bgr) -> Instances`` with class 1 and score 1."""
+
+    def __init__(self, config: ExgConfig | None = None) -> None:
+        self.config = config or ExgConfig()
+        self.name = f"{self.config.index}-otsu"
+
+    # -- pixel classification ------------------------------------------------------------------------
+
+    def index_image(self, bgr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(index float32, bright bool) of a BGR image."""
+        lin, total = self._linear(bgr, 0.0)
+        idx = cv2.divide(lin, np.maximum(total, 1).astype(np.float32))
+        return idx, total >= self.config.min_brightness
+
+    def _linear(self, bgr: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """(wR - t) R + (wG - t) G + (wB - t) B as float32, and R + G + B as int16.
+
+        index > t  <=>  this linear form > 0, so the full-resolution mask needs no division.
+        """
+        wr, wg, wb = _INDEX_WEIGHTS[self.config.index]
+        b, g, r = cv2.split(bgr)
+        total = cv2.add(cv2.add(b, g, dtype=cv2.CV_16S), r, dtype=cv2.CV_16S)
+        lin = cv2.addWeighted(b, wb - t, g, wg - t, 0.0, dtype=cv2.CV_32F)
+        lin = cv2.addWeighted(lin, 1.0, r, wr - t, 0.0, dtype=cv2.CV_32F)
+        return lin, total
+
+    def _mask(self, bgr: np.ndarray, t: float) -> np.ndarray:
+        """uint8 0/1 mask of plant pixels: index above ``t`` and bright enough."""
+        lin, total = self._linear(bgr, t)
+        above = cv2.compare(lin, 0.0, cv2.CMP_GT)
+        bright = cv2.compare(total, float(self.config.min_brightness), cv2.CMP_GE)
+        return cv2.bitwise_and(above, bright, dst=above) // 255
+
+    def _threshold(self, idx: np.ndarray, bright: np.ndarray) -> float:
+        cfg = self.config
+        if cfg.threshold is not None:
+            return float(cfg.threshold)
+        lo, hi = _INDEX_RANGE[cfg.index]
+        q = np.clip((idx[bright] - lo) * (255.0 / (hi - lo)), 0, 255).astype(np.uint8)
+        if q.size < 2:
+            return float("inf")
+        t, _ = cv2.threshold(q.reshape(1, -1), 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+        return max(float(t) * (hi - lo) / 255.0 + lo, cfg.min_threshold)
+
+    def threshold_for(self, bgr: np.ndarray) -> float:
+        """The index threshold this image gets (Otsu at work resolution, floored)."""
+        small = self._downscale(bgr)
+        idx, bright = self.index_image(small)
+        return self._threshold(idx, bright)
+
+    def _downscale(self, bgr: np.ndarray) -> np.ndarray:
+        s = self.config.scale
+        if s >= 1.0:
+            return bgr
+        h, w = bgr.shape[:2]
+        size = (max(1, int(round(w * s))), max(1, int(round(h * s))))
+        return cv2.resize(bgr, size, interpolation=cv2.INTER_AREA)
+
+    # -- the segmenter -------------------------------------------------------------------------------
+
+    def __call__(self, image: np.ndarray) -> Instances:
+        if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
+            raise ValueError(f"ExgSegmenter needs a BGR uint8 image (H, W, 3), got {image.dtype} {image.shape}")
+        cfg = self.config
+        h, w = image.shape[:2]
+        small = self._downscale(image)
+        sh, sw = small.shape[:2]
+        fx, fy = sw / w, sh / h  # work px per full px
+        f = 0.5 * (fx + fy)
+        idx, bright = self.index_image(small)
+        t = self._threshold(idx, bright)
+        veg = ((idx > t) & bright).view(np.uint8)
+        k = _disc(cfg.open_px * f)
+        if k is not None:
+            veg = cv2.morphologyEx(veg, cv2.MORPH_OPEN, k)
+        blob = veg
+        k = _disc(cfg.close_px * f)
+        if k is not None:
+            blob = cv2.morphologyEx(veg, cv2.MORPH_CLOSE, k)
+        n, labels = cv2.connectedComponents(blob, connectivity=8, ltype=cv2.CV_32S)
+        if n <= 1:
+            return Instances.empty((h, w))
+        if cfg.split:
+            labels, n = self._split(blob, labels, n, cfg.split_min_radius_px * f)
+        labels = np.where(veg > 0, labels, 0)  # pieces keep only vegetation pixels
+        labels, n = self._filter(labels, n, (sh, sw), cfg.min_area_px * fx * fy)
+        if n == 0:
+            return Instances.empty((h, w))
+        return self._instances(image, labels, (fx, fy), t)
+
+    def _instances(self, image: np.ndarray, labels: np.ndarray, fxy: tuple[float, float], t: float) -> Instances:
+        """Full-resolution box-cropped masks of the work-resolution pieces ``labels`` (1..n).
+
+        Everything at full resolution happens inside each piece's box (a few % of the image).
+        """
+        h, w = image.shape[:2]
+        sh, sw = labels.shape
+        fx, fy = fxy
+        same = (sh, sw) == (h, w)
+        grow = np.ones((3, 3), np.uint8)
+        masks, origins = [], []
+        for i, sl in enumerate(ndimage.find_objects(labels), 1):
+            if sl is None:
+                continue
+            ys, xs = sl
+            if same:
+                masks.append(labels[sl] == i)
+                origins.append((xs.start, ys.start))
+                continue
+            sx0, sx1 = max(xs.start - 1, 0), min(xs.stop + 1, sw)
+            sy0, sy1 = max(ys.start - 1, 0), min(ys.stop + 1, sh)
+            x0, x1 = int(round(sx0 / fx)), min(int(round(sx1 / fx)), w)
+            y0, y1 = int(round(sy0 / fy)), min(int(round(sy1 / fy)), h)
+            crop = labels[sy0:sy1, sx0:sx1]
+            piece = (crop == i).view(np.uint8)
+            if self.config.refine:  # plant pixels just outside the piece at work resolution belong to it
+                piece = cv2.dilate(piece, grow) & (crop == 0) | piece
+            m = cv2.resize(piece, (x1 - x0, y1 - y0), interpolation=cv2.INTER_NEAREST)
+            if self.config.refine:
+                m &= self._mask(image[y0:y1, x0:x1], t)
+            masks.append(m.view(bool))
+            origins.append((x0, y0))
+        return Instances.from_crops(masks, origins, (h, w))
+
+    def _split(self, blob: np.ndarray, labels: np.ndarray, n: int, min_radius: float) -> tuple[np.ndarray, int]:
+        """Split components with several cores along the watershed of the distance transform."""
+        dist = cv2.distanceTransform(blob, cv2.DIST_L2, 5)
+        fg = labels > 0
+        dmax = np.zeros(n, np.float32)
+        np.maximum.at(dmax, labels[fg], dist[fg])
+        lut = np.maximum(self.config.split_alpha * dmax, min_radius)
+        core = (dist >= lut[labels]) & (labels > 0)
+        ncores, cores = cv2.connectedComponents(core.astype(np.uint8), connectivity=8, ltype=cv2.CV_32S)
+        if ncores <= 1:
+            return labels, n
+        # component of each core; components holding two or more cores get split
+        core_comp = np.zeros(ncores, np.int64)
+        inside = cores > 0
+        core_comp[cores[inside]] = labels[inside]
+        core_comp = core_comp[1:]
+        per_comp = np.bincount(core_comp, minlength=n)
+        multi = np.flatnonzero(per_comp >= 2)
+        if multi.size == 0:
+            return labels, n
+        out = labels.copy()
+        next_id = n
+        slices = ndimage.find_objects(labels)
+        for c in multi:
+            sl = slices[c - 1]
+            sub = labels[sl] == c
+            mk = np.where(sub, cores[sl], 0)
+            # markers 1..k inside this component; outside it, an impassable ridge
+            uniq, inv = np.unique(mk, return_inverse=True)
+            mk = inv.reshape(mk.shape).astype(np.int32)  # 0 stays 0 (uniq[0] == 0)
+            kmax = len(uniq) - 1
+            d = dist[sl]
+            relief = np.clip((d.max() - d) * 16.0, 0, 65000).astype(np.uint16)
+            relief[~sub] = 65535
+            ws = np.where(sub, ndimage.watershed_ift(relief, mk), 0)
+            view = out[sl]
+            for j in range(2, kmax + 1):
+                view[ws == j] = next_id
+                next_id += 1
+        return out, next_id
+
+    def _filter(self, labels: np.ndarray, n: int, shape: tuple[int, int], min_area: float) -> tuple[np.ndarray, int]:
+        """Drop specks and weeds (small relative to the median piece); relabel 1..k."""
+        cfg = self.config
+        area = np.bincount(labels.ravel(), minlength=n)[:n].astype(np.float64)
+        area[0] = 0
+        present = np.flatnonzero(area >= max(min_area, 1.0))
+        if present.size == 0:
+            return np.zeros_like(labels), 0
+        ref = float(np.median(area[present]))
+        h, w = shape
+        edge = np.zeros(n, bool)
+        for border in (labels[0], labels[-1], labels[:, 0], labels[:, -1]):
+            edge[np.unique(border)] = True
+        rel = np.where(edge, cfg.edge_rel_area, cfg.min_rel_area)
+        keep = (area >= max(min_area, 1.0)) & (area >= rel * ref)
+        keep[0] = False
+        lut = np.zeros(n, np.int32)
+        kept = np.flatnonzero(keep)
+        lut[kept] = np.arange(1, kept.size + 1, dtype=np.int32)
+        return lut[labels], int(kept.size)
