@@ -1,0 +1,267 @@
+"""The field map: the camera pose integrated over the pass, and every track's place in the field.
+
+Field frame (the simulator's ``scene.json``): ``along`` (m, forward positive), ``across`` (m, towards the
+image right); yaw counter-clockwise seen from above. A field point (a, c) seen from the camera pose
+(A, C, ψ) lies at ``x = cx + u_c / g``, ``y = cy - u_a / g`` with g the ground sampling in metres and
+``u_a = cos ψ (a - A) - sin ψ (c - C)``, ``u_c = sin ψ (a - A) + cos ψ (c - C)``.
+
+Each track keeps a field position (its mask centroid, refined at each complete sighting) and the box of
+its last sighting relative to it, so the predicted image box of any stored track is its field position
+seen from the current pose. Candidates for matching come from a grid hash on field position: a query
+touches only the cells under the view, whatever the number of plants stored.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from tracking.motion import Motion
+
+
+@dataclass(frozen=True)
+class FieldConfig:
+    """- ``gsd_mm``: ground sampling (mm per pixel); ``cx``, ``cy``: principal point (None: image centre).
+    - ``cell_m``: grid hash cell size. ``view_margin_px``: tracks whose predicted box lies within this of
+      the view are candidates.
+    - ``refine_min_weight``: a complete sighting moves the field position by at least this fraction of the
+      way (a running mean at first, then an exponential one that follows slow drift of the pose).
+    """
+
+    gsd_mm: float = 1.4
+    cx: float | None = None
+    cy: float | None = None
+    cell_m: float = 0.25
+    view_margin_px: float = 120.0
+    refine_min_weight: float = 0.25
+
+    def __post_init__(self) -> None:
+        if self.gsd_mm <= 0 or self.cell_m <= 0 or self.view_margin_px < 0:
+            raise ValueError("FieldConfig: gsd_mm and cell_m must be > 0, view_margin_px >= 0")
+        if not 0.0 < self.refine_min_weight <= 1.0:
+            raise ValueError(f"FieldConfig.refine_min_weight must be in (0, 1], got {self.refine_min_weight}")
+
+
+# -- geometry --------------------------------------------------------------------------------------
+
+
+def field_to_image(points: np.ndarray, pose: np.ndarray, gsd_m: float, centre: tuple[float, float]) -> np.ndarray:
+    """Field points (N, 2) (along, across) in metres -> image points (N, 2) (x, y) in pixels."""
+    p = np.asarray(points, np.float64).reshape(-1, 2)
+    da, dc = p[:, 0] - pose[0], p[:, 1] - pose[1]
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    ua = c * da - s * dc
+    uc = s * da + c * dc
+    return np.stack([centre[0] + uc / gsd_m, centre[1] - ua / gsd_m], axis=1)
+
+
+def image_to_field(points: np.ndarray, pose: np.ndarray, gsd_m: float, centre: tuple[float, float]) -> np.ndarray:
+    """Image points (N, 2) (x, y) in pixels -> field points (N, 2) (along, across) in metres."""
+    p = np.asarray(points, np.float64).reshape(-1, 2)
+    uc = (p[:, 0] - centre[0]) * gsd_m
+    ua = (centre[1] - p[:, 1]) * gsd_m
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    return np.stack([pose[0] + c * ua + s * uc, pose[1] - s * ua + c * uc], axis=1)
+
+
+def advance_pose(pose: np.ndarray, motion: Motion, gsd_m: float) -> np.ndarray:
+    """The camera pose after ``motion`` (the ground's image shift at the image centre since the last frame)."""
+    ua, uc = motion.dy_px * gsd_m, -motion.dx_px * gsd_m  # the camera's displacement in its own heading
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    return np.array([pose[0] + c * ua + s * uc, pose[1] - s * ua + c * uc, pose[2] + motion.dyaw_rad])
+
+
+# -- spatial index ---------------------------------------------------------------------------------
+
+
+class GridIndex:
+    """A grid hash of integer keys by 2-D position: insert, move, and query an axis-aligned rectangle."""
+
+    def __init__(self, cell: float) -> None:
+        self.cell = float(cell)
+        self._cells: dict[tuple[int, int], set[int]] = {}
+        self._where: dict[int, tuple[int, int]] = {}
+
+    def __len__(self) -> int:
+        return len(self._where)
+
+    def _cell(self, p: np.ndarray) -> tuple[int, int]:
+        return int(math.floor(p[0] / self.cell)), int(math.floor(p[1] / self.cell))
+
+    def put(self, key: int, p: np.ndarray) -> None:
+        """Insert ``key`` at ``p``, or move it there."""
+        cell = self._cell(p)
+        old = self._where.get(key)
+        if old == cell:
+            return
+        if old is not None:
+            self._cells[old].discard(key)
+        self._cells.setdefault(cell, set()).add(key)
+        self._where[key] = cell
+
+    def query(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """Keys in the cells that touch the rectangle [lo, hi] (a superset of the keys inside it)."""
+        i0, j0 = self._cell(lo)
+        i1, j1 = self._cell(hi)
+        out: list[int] = []
+        for i in range(i0, i1 + 1):
+            for j in range(j0, j1 + 1):
+                keys = self._cells.get((i, j))
+                if keys:
+                    out.extend(keys)
+        return np.asarray(sorted(out), np.int64)
+
+
+# -- the map ---------------------------------------------------------------------------------------
+
+
+class FieldMap:
+    """The camera pose and every track's field position, box and spatial index entry.
+
+    Tracks are addressed by their store ID (1, 2, ...). ``advance(motion)`` (or ``set_pose``) moves the
+    camera; ``observe`` records sightings; ``predicted_boxes`` and ``candidates`` answer the tracker.
+    """
+
+    def __init__(self, config: FieldConfig | None = None, image_shape: tuple[int, int] = (1080, 810)) -> None:
+        self.config = config or FieldConfig()
+        self.gsd_m = self.config.gsd_mm / 1000.0
+        self.set_image_shape(image_shape)
+        self.pose = np.zeros(3)
+        self.index = GridIndex(self.config.cell_m)
+        cap = 64
+        self.n = 0  # highest track id known + 1 rows
+        self.xy = np.full((cap, 2), np.nan)  # refined field position of the centroid
+        self.weight = np.zeros(cap)  # complete sightings folded into xy
+        self.box_off = np.zeros((cap, 4))  # box of the last complete sighting relative to its centroid, px
+        self.last_xy = np.full((cap, 2), np.nan)  # field position of the last sighting's box centre
+        self.last_wh = np.zeros((cap, 2))
+        self.last_complete = np.zeros(cap, bool)
+
+    def set_image_shape(self, image_shape: tuple[int, int]) -> None:
+        h, w = int(image_shape[0]), int(image_shape[1])
+        self.image_shape = (h, w)
+        cfg = self.config
+        self.centre = (w / 2.0 if cfg.cx is None else cfg.cx, h / 2.0 if cfg.cy is None else cfg.cy)
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    # -- pose ------------------------------------------------------------------------------------------
+
+    def advance(self, motion: Motion | None) -> np.ndarray:
+        if motion is not None and motion.known:
+            self.pose = advance_pose(self.pose, motion, self.gsd_m)
+        return self.pose
+
+    def set_pose(self, pose: np.ndarray) -> None:
+        self.pose = np.asarray(pose, np.float64).reshape(3).copy()
+
+    def to_field(self, points_px: np.ndarray) -> np.ndarray:
+        return image_to_field(points_px, self.pose, self.gsd_m, self.centre)
+
+    def to_image(self, points_m: np.ndarray) -> np.ndarray:
+        return field_to_image(points_m, self.pose, self.gsd_m, self.centre)
+
+    def footprint(self) -> np.ndarray:
+        """The view's corners in the field, (4, 2) (along, across), clockwise from the top-left pixel."""
+        h, w = self.image_shape
+        return self.to_field(np.array([[0.0, 0.0], [w, 0.0], [w, h], [0.0, h]]))
+
+    # -- tracks ----------------------------------------------------------------------------------------
+
+    def _grow(self, n: int) -> None:
+        cap = len(self.weight)
+        if n <= cap:
+            return
+        new = max(2 * cap, n)
+        for name, fill in (("xy", np.nan), ("weight", 0), ("box_off", 0), ("last_xy", np.nan), ("last_wh", 0)):
+            a = getattr(self, name)
+            setattr(self, name, np.concatenate([a, np.full((new - cap, *a.shape[1:]), fill, a.dtype)]))
+        self.last_complete = np.concatenate([self.last_complete, np.zeros(new - cap, bool)])
+
+    def observe(self, ids: np.ndarray, boxes: np.ndarray, centroids: np.ndarray, complete: np.ndarray) -> None:
+        """Sightings at the current pose: boxes (K, 4) xyxy and mask centroids (K, 2) in pixels.
+
+        A complete sighting refines the track's field position; any sighting updates its last box.
+        A track's first sighting gives its position even when incomplete.
+        """
+        ids = np.asarray(ids, np.int64)
+        if ids.size == 0:
+            return
+        self._grow(int(ids.max()))
+        r = ids - 1
+        boxes = np.asarray(boxes, np.float64).reshape(-1, 4)
+        complete = np.asarray(complete, bool)
+        ctr = self.to_field(np.asarray(centroids, np.float64).reshape(-1, 2))
+        box_c = np.stack([(boxes[:, 0] + boxes[:, 2]) / 2, (boxes[:, 1] + boxes[:, 3]) / 2], 1)
+        self.last_xy[r] = self.to_field(box_c)
+        self.last_wh[r] = boxes[:, 2:] - boxes[:, :2]
+        self.last_complete[r] = complete
+        fresh = ~np.isfinite(self.xy[r, 0])
+        upd = complete | fresh
+        ru = r[upd]
+        w_new = np.where(complete[upd], np.maximum(1.0 / (self.weight[ru] + 1.0), self.config.refine_min_weight), 1.0)
+        w_new = np.where(fresh[upd], 1.0, w_new)
+        self.xy[ru] = np.where(w_new[:, None] >= 1.0, ctr[upd], self.xy[ru] + w_new[:, None] * (ctr[upd] - self.xy[ru]))
+        self.weight[ru] = np.where(complete[upd], self.weight[ru] + 1.0, self.weight[ru])
+        cen = np.asarray(centroids, np.float64).reshape(-1, 2)
+        off = boxes - np.concatenate([cen, cen], axis=1)
+        self.box_off[r[complete]] = off[complete]
+        fresh_inc = fresh & ~complete
+        self.box_off[r[fresh_inc]] = off[fresh_inc]
+        self.n = max(self.n, int(ids.max()))
+        for k, i in enumerate(ids):
+            self.index.put(int(i), self.xy[r[k]])
+
+    def positions(self, ids: np.ndarray) -> np.ndarray:
+        """Refined field positions (K, 2) of these tracks (NaN where never seen)."""
+        ids = np.asarray(ids, np.int64)
+        out = np.full((len(ids), 2), np.nan)
+        ok = (ids >= 1) & (ids <= self.n)
+        out[ok] = self.xy[ids[ok] - 1]
+        return out
+
+    def predicted_boxes(self, ids: np.ndarray, clip: bool = True) -> np.ndarray:
+        """Image boxes (K, 4) of these tracks seen from the current pose.
+
+        A track last seen complete: its field position plus the box offsets of that sighting. A track last
+        seen incomplete (entering or leaving the view): its last box carried along by the pose. Clipped to
+        the image when ``clip`` (what of the plant the camera can see), so a box fully outside has area 0.
+        """
+        ids = np.asarray(ids, np.int64)
+        if ids.size == 0:
+            return np.zeros((0, 4))
+        r = ids - 1
+        ctr = self.to_image(self.xy[r])
+        boxes = np.concatenate([ctr, ctr], axis=1) + self.box_off[r]
+        inc = ~self.last_complete[r]
+        if inc.any():
+            c = self.to_image(self.last_xy[r[inc]])
+            half = self.last_wh[r[inc]] / 2
+            boxes[inc] = np.concatenate([c - half, c + half], axis=1)
+        if clip:
+            h, w = self.image_shape
+            boxes[:, 0::2] = boxes[:, 0::2].clip(0, w)
+            boxes[:, 1::2] = boxes[:, 1::2].clip(0, h)
+        return boxes
+
+    def candidates(self, margin_px: float | None = None) -> np.ndarray:
+        """IDs of the tracks whose predicted box lies in the view or within ``margin_px`` of it."""
+        m = self.config.view_margin_px if margin_px is None else margin_px
+        h, w = self.image_shape
+        corners = self.to_field(np.array([[-m, -m], [w + m, -m], [w + m, h + m], [-m, h + m]]))
+        reach = 0.5 * self.config.cell_m  # boxes reach beyond their centroid
+        keys = self.index.query(corners.min(0) - reach, corners.max(0) + reach)
+        if keys.size == 0:
+            return keys
+        b = self.predicted_boxes(keys, clip=False)
+        inside = (b[:, 2] > -m) & (b[:, 0] < w + m) & (b[:, 3] > -m) & (b[:, 1] < h + m)
+        return keys[inside]
+
+    def map_view(self) -> dict[str, np.ndarray]:
+        """What a viewer logs for ``field/map``: plant ids and positions, and the camera footprint (metres)."""
+        ids = np.arange(1, self.n + 1, dtype=np.int64)
+        ok = np.isfinite(self.xy[: self.n, 0])
+        return {"ids": ids[ok], "positions": self.xy[: self.n][ok].copy(), "footprint": self.footprint()}

@@ -1,0 +1,370 @@
+"""Ego-motion per frame: the ground's image shift from the previous frame, from images or odometry.
+
+Conventions (the simulator's ``scene.json`` ``projection``): a field point (along a, across c) seen from
+the camera pose (A, C, yaw) lies at ``x = cx + u_c / gsd``, ``y = cy - u_a / gsd`` where (u_a, u_c) is the
+point's offset rotated into the camera's heading (see :func:`tracking.fieldmap.field_to_image`). Driving
+forward (A grows) moves plants DOWN the image: ``dy_px > 0``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import scipy.fft
+
+SOURCES = ("odometry", "image", "none")
+
+
+@dataclass(frozen=True, slots=True)
+class Motion:
+    """The ground's image shift from the previous frame to this one, at the image centre.
+
+    ``dx_px, dy_px``: full-resolution pixels (plants move +dy when the robot drives forward).
+    ``dyaw_rad``: the camera's yaw change (positive counter-clockwise seen from above, as ROS and the
+    simulator's ``scene.json``; it turns the ground clockwise in the image).
+    ``confidence`` in [0, 1]; ``source`` one of :data:`SOURCES`.
+    """
+
+    dx_px: float
+    dy_px: float
+    dyaw_rad: float = 0.0
+    confidence: float = 0.0
+    source: str = "none"
+
+    def __post_init__(self) -> None:
+        if self.source not in SOURCES:
+            raise ValueError(f"Motion.source must be one of {SOURCES}, got {self.source!r}")
+        if not 0.0 <= self.confidence <= 1.0:
+            raise ValueError(f"Motion.confidence must be in [0, 1], got {self.confidence}")
+
+    @classmethod
+    def none(cls) -> Motion:
+        return cls(0.0, 0.0, 0.0, 0.0, "none")
+
+    @property
+    def known(self) -> bool:
+        return self.source != "none"
+
+
+# -- from images -----------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ImageMotionConfig:
+    """Windowed phase correlation of a downscaled grey frame against a keyframe.
+
+    - ``scale``: downscale factor before correlating (0.25: 810x1080 -> 202x270).
+    - ``roi_x``, ``roi_y``: the part of the image used, as fractions (drops the robot's wheels at the sides).
+    - ``peak_sigma_px``: width of the correlation peak after the spectral low-pass, in downscaled px
+      (a Gaussian peak makes the 3-point sub-pixel fit nearly unbiased).
+    - ``min_confidence``: below it, the shift is replaced by the previous velocity times the time step.
+    - ``peak_good``: normalised correlation peak that counts as confidence 1.
+    - ``keyframe_shift_frac``: a new keyframe once the shift since the keyframe exceeds this fraction of the
+      ROI height (0: correlate consecutive frames). Measuring against a keyframe stops per-frame errors
+      from accumulating while the robot is slow or standing still.
+    - ``max_speed_px_s``: shifts faster than this are rejected (full-res px per second).
+    - ``estimate_yaw``: also estimate rotation from the top and bottom halves' horizontal shifts.
+    - ``yaw_sign``: maps the image rotation (from +x towards +y) to the camera's yaw change.
+    - ``fps``: frame rate assumed when frames come without timestamps.
+    """
+
+    scale: float = 0.25
+    roi_x: tuple[float, float] = (0.15, 0.85)
+    roi_y: tuple[float, float] = (0.0, 1.0)
+    peak_sigma_px: float = 1.0
+    min_confidence: float = 0.15
+    peak_good: float = 0.5
+    keyframe_shift_frac: float = 0.12
+    max_speed_px_s: float = 1500.0
+    estimate_yaw: bool = True
+    yaw_sign: float = 1.0
+    fps: float = 15.0
+
+    def __post_init__(self) -> None:
+        if not 0.05 <= self.scale <= 1.0:
+            raise ValueError(f"ImageMotionConfig.scale must be in [0.05, 1], got {self.scale}")
+        for name in ("roi_x", "roi_y"):
+            lo, hi = getattr(self, name)
+            if not 0.0 <= lo < hi <= 1.0:
+                raise ValueError(f"ImageMotionConfig.{name} must be 0 <= lo < hi <= 1, got {(lo, hi)}")
+        if self.fps <= 0 or self.max_speed_px_s <= 0 or self.peak_good <= 0:
+            raise ValueError("ImageMotionConfig: fps, max_speed_px_s and peak_good must be > 0")
+
+
+@dataclass(frozen=True, slots=True)
+class _Shift:
+    dx: float  # downscaled px
+    dy: float
+    peak: float  # normalised correlation peak in [0, 1]
+
+
+class _Correlator:
+    """Phase correlation of fixed-size patches: window, spectrum, Gaussian low-pass, 3-point fit."""
+
+    def __init__(self, shape: tuple[int, int], peak_sigma_px: float) -> None:
+        h, w = shape
+        self.shape = shape
+        self.window = np.outer(np.hanning(h), np.hanning(w)).astype(np.float32)
+        fy = np.fft.fftfreq(h)[:, None]
+        fx = np.fft.rfftfreq(w)[None, :]
+        sigma_f = 1.0 / (2.0 * math.pi * peak_sigma_px)
+        lowpass = np.exp(-(fx**2 + fy**2) / (2.0 * sigma_f**2))
+        # normalised over the two-sided spectrum, so that a perfect shift gives a peak of exactly 1
+        full = np.exp(-(np.fft.fftfreq(w)[None, :] ** 2 + fy**2) / (2.0 * sigma_f**2))
+        self.lowpass = (lowpass / full.mean()).astype(np.float32)
+
+    def spectrum(self, patch: np.ndarray) -> np.ndarray:
+        p = patch - patch.mean()
+        return scipy.fft.rfft2(p * self.window)
+
+    def shift(self, ref: np.ndarray, cur: np.ndarray) -> _Shift:
+        """Shift d such that ``cur(x) ~ ref(x - d)``, from the two spectra."""
+        cross = np.conj(ref) * cur
+        cross /= np.abs(cross) + 1e-12
+        surf = scipy.fft.irfft2(cross * self.lowpass, s=self.shape)
+        h, w = self.shape
+        iy, ix = np.unravel_index(int(np.argmax(surf)), surf.shape)
+        peak = float(surf[iy, ix])
+
+        def fit(m: float, c: float, p: float) -> float:
+            m, c, p = (math.log(max(v, 1e-6)) for v in (m, c, p))
+            den = m - 2.0 * c + p
+            return 0.0 if den >= 0 else max(-0.5, min(0.5, 0.5 * (m - p) / den))
+
+        sy = fit(surf[(iy - 1) % h, ix], peak, surf[(iy + 1) % h, ix])
+        sx = fit(surf[iy, (ix - 1) % w], peak, surf[iy, (ix + 1) % w])
+        dy = iy + sy
+        dx = ix + sx
+        if dy > h / 2:
+            dy -= h
+        if dx > w / 2:
+            dx -= w
+        return _Shift(float(dx), float(dy), max(0.0, min(1.0, peak)))
+
+
+def _fast_len(n: int, even: bool = False) -> int:
+    """The largest m <= n whose FFT is fast (and, with ``even``, m/2 too)."""
+    for m in range(n, 0, -1):
+        if scipy.fft.next_fast_len(m, real=True) == m and (
+            not even or (m % 2 == 0 and scipy.fft.next_fast_len(m // 2, real=True) == m // 2)
+        ):
+            return m
+    return n
+
+
+class ImageMotionEstimator:
+    """Per-frame ground shift from the images alone (no odometry).
+
+    ``update(frame_bgr, t_ns)`` returns the :class:`Motion` since the previous frame. Dropped frames show as
+    a longer time step: the measured shift is the whole shift; the fall-back scales the last velocity by
+    the time step. Without timestamps, frames are assumed ``1 / fps`` apart.
+    """
+
+    def __init__(self, config: ImageMotionConfig | None = None) -> None:
+        self.config = config or ImageMotionConfig()
+        self._corr: _Correlator | None = None
+        self._halves: _Correlator | None = None
+        self._image_shape: tuple[int, int] | None = None
+        self.reset()
+
+    def reset(self) -> None:
+        self._key: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._since_key = (0.0, 0.0, 0.0)  # dx, dy (full px), image rotation (rad) since the keyframe
+        self._t_prev: int | None = None
+        self._velocity = (0.0, 0.0, 0.0)  # px/s, px/s, rad/s
+        self._n = 0
+
+    def _patch(self, frame_bgr: np.ndarray) -> np.ndarray:
+        cfg = self.config
+        h, w = frame_bgr.shape[:2]
+        if self._image_shape != (h, w):
+            self._image_shape = (h, w)
+            self._key = None
+            self._corr = None
+        grey = cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2GRAY) if frame_bgr.ndim == 3 else frame_bgr
+        small = cv2.resize(grey, None, fx=cfg.scale, fy=cfg.scale, interpolation=cv2.INTER_AREA)
+        sh, sw = small.shape
+        y0, y1 = int(round(cfg.roi_y[0] * sh)), int(round(cfg.roi_y[1] * sh))
+        x0, x1 = int(round(cfg.roi_x[0] * sw)), int(round(cfg.roi_x[1] * sw))
+        # FFT-friendly sizes (2, 3, 5 factors), even height so the two halves are equal and fast too
+        ph, pw = _fast_len(y1 - y0, even=True), _fast_len(x1 - x0)
+        y0, x0 = y0 + (y1 - y0 - ph) // 2, x0 + (x1 - x0 - pw) // 2
+        patch = small[y0 : y0 + ph, x0 : x0 + pw].astype(np.float32)
+        if patch.shape[0] < 16 or patch.shape[1] < 16:
+            raise ValueError(f"ImageMotionEstimator: ROI {patch.shape} too small for image {h}x{w}")
+        if self._corr is None:
+            self._corr = _Correlator(patch.shape, cfg.peak_sigma_px)
+            self._halves = _Correlator((patch.shape[0] // 2, patch.shape[1]), cfg.peak_sigma_px)
+        return patch
+
+    def _spectra(self, patch: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        assert self._corr is not None and self._halves is not None
+        half = patch.shape[0] // 2
+        return self._corr.spectrum(patch), self._halves.spectrum(patch[:half]), self._halves.spectrum(patch[half:])
+
+    def _measure(self, spectra: tuple[np.ndarray, np.ndarray, np.ndarray]) -> tuple[float, float, float, float]:
+        """Shift (full px) and image rotation since the keyframe, and the correlation peak."""
+        assert self._key is not None and self._corr is not None and self._halves is not None
+        s = 1.0 / self.config.scale
+        full = self._corr.shift(self._key[0], spectra[0])
+        rot = 0.0
+        peak = full.peak
+        if self.config.estimate_yaw:
+            top = self._halves.shift(self._key[1], spectra[1])
+            bot = self._halves.shift(self._key[2], spectra[2])
+            # a rotation θ (from +x towards +y) about the centre moves the top half by +θh, the bottom by -θh
+            baseline = self._corr.shape[0] / 2.0
+            consistent = abs(top.dy - bot.dy) < 1.0 and abs(top.dx - bot.dx) < 0.1 * baseline
+            if consistent and min(top.peak, bot.peak) > 0.05:
+                rot = (top.dx - bot.dx) / baseline
+            else:
+                rot = self._since_key[2]
+                peak *= 0.5 if not consistent else 1.0
+        return full.dx * s, full.dy * s, rot, peak
+
+    def update(self, frame_bgr: np.ndarray, t_ns: int | None = None) -> Motion:
+        cfg = self.config
+        patch = self._patch(frame_bgr)
+        spectra = self._spectra(patch)
+        if t_ns is None:
+            t_ns = int(round(self._n * 1e9 / cfg.fps))
+        self._n += 1
+        if self._key is None or self._t_prev is None:
+            self._key, self._t_prev, self._since_key = spectra, t_ns, (0.0, 0.0, 0.0)
+            return Motion.none()
+        dt = max(t_ns - self._t_prev, 1) / 1e9
+        self._t_prev = t_ns
+        dx_k, dy_k, rot_k, peak = self._measure(spectra)
+        conf = min(1.0, peak / cfg.peak_good)
+        dx, dy, rot = dx_k - self._since_key[0], dy_k - self._since_key[1], rot_k - self._since_key[2]
+        if math.hypot(dx, dy) > cfg.max_speed_px_s * dt:
+            conf = 0.0
+        if conf < cfg.min_confidence:
+            vx, vy, vr = self._velocity
+            dx, dy, rot = vx * dt, vy * dt, vr * dt
+            self._since_key = (self._since_key[0] + dx, self._since_key[1] + dy, self._since_key[2] + rot)
+        else:
+            self._velocity = (dx / dt, dy / dt, rot / dt)
+            self._since_key = (dx_k, dy_k, rot_k)
+        roi_h = self._corr.shape[0] / cfg.scale if self._corr is not None else 1.0
+        if math.hypot(*self._since_key[:2]) > cfg.keyframe_shift_frac * roi_h or conf < cfg.min_confidence:
+            self._key, self._since_key = spectra, (0.0, 0.0, 0.0)
+        return Motion(float(dx), float(dy), float(cfg.yaw_sign * rot), float(conf), "image")
+
+
+# -- from odometry ---------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class CameraMount:
+    """How the downward camera sits on the base, and what a pixel is on the ground.
+
+    ``offset_along_m``/``offset_across_m``: camera position in the base frame (forward, across).
+    ``lateral_sign``: -1 when odometry y points left (ROS) while the field's across axis points right
+    (image +x); +1 when they agree. ``yaw_sign``: +1 when the odometry yaw is counter-clockwise (ROS).
+    ``max_gap_s``: frames further than this from any odometry sample get confidence 0.
+    """
+
+    gsd_mm: float = 1.4
+    offset_along_m: float = 0.0
+    offset_across_m: float = 0.0
+    lateral_sign: float = -1.0
+    yaw_sign: float = 1.0
+    max_gap_s: float = 0.5
+
+    def __post_init__(self) -> None:
+        if self.gsd_mm <= 0:
+            raise ValueError(f"CameraMount.gsd_mm must be > 0, got {self.gsd_mm}")
+
+
+def mount_from_scene(scene: dict) -> CameraMount:
+    """The camera mount a simulated drive's ``scene.json`` describes."""
+    off = scene.get("camera_offset_m", [0.0, 0.0])
+    if isinstance(off, dict):
+        off = [off.get("along", 0.0), off.get("across", 0.0)]
+    return CameraMount(gsd_mm=float(scene["gsd_mm"]), offset_along_m=float(off[0]), offset_across_m=float(off[1]))
+
+
+def odometry_poses(samples: Sequence, frame_times_ns: Iterable[int], mount: CameraMount) -> np.ndarray:
+    """Camera poses (along_m, across_m, yaw_rad) in the odometry's frame at each frame time, (N, 3).
+
+    ``samples``: :class:`replay.records.OdomSample`-like objects (t_ns, x, y, yaw), any order.
+    Poses are linearly interpolated (yaw unwrapped); outside the samples' span they are held.
+    """
+    ft = np.asarray(list(frame_times_ns), dtype=np.float64)
+    if len(samples) == 0:
+        raise ValueError("odometry_poses: no odometry samples")
+    arr = np.array([(s.t_ns, s.x, s.y, s.yaw) for s in samples], dtype=np.float64)
+    arr = arr[np.argsort(arr[:, 0], kind="stable")]
+    t = arr[:, 0]
+    yaw = np.unwrap(arr[:, 3])
+    bx = np.interp(ft, t, arr[:, 1])
+    by = np.interp(ft, t, arr[:, 2]) * mount.lateral_sign
+    byaw = np.interp(ft, t, yaw) * mount.yaw_sign
+    cos, sin = np.cos(byaw), np.sin(byaw)
+    # heading h = (cos, -sin) and right r = (sin, cos) in (along, across); yaw counter-clockwise from above
+    along = bx + cos * mount.offset_along_m + sin * mount.offset_across_m
+    across = by - sin * mount.offset_along_m + cos * mount.offset_across_m
+    return np.stack([along, across, byaw], axis=1)
+
+
+def _odometry_confidence(samples: Sequence, frame_times_ns: np.ndarray, mount: CameraMount) -> np.ndarray:
+    t = np.sort(np.fromiter((s.t_ns for s in samples), dtype=np.float64))
+    i = np.clip(np.searchsorted(t, frame_times_ns), 1, len(t) - 1) if len(t) > 1 else np.zeros(len(frame_times_ns))
+    i = i.astype(np.int64)
+    gap = np.minimum(np.abs(frame_times_ns - t[i - 1]), np.abs(frame_times_ns - t[i])) / 1e9
+    return (gap <= mount.max_gap_s).astype(np.float64)
+
+
+def motions_from_poses(poses: np.ndarray, gsd_mm: float, confidence: np.ndarray | None = None) -> list[Motion]:
+    """Per-frame :class:`Motion` from camera poses (along, across, yaw) in metres; the first is ``none``."""
+    poses = np.asarray(poses, dtype=np.float64)
+    g = gsd_mm / 1000.0
+    out = [Motion.none()] if len(poses) else []
+    for k in range(1, len(poses)):
+        da, dc = poses[k, :2] - poses[k - 1, :2]
+        yaw = poses[k - 1, 2]
+        # the camera's displacement in its own heading, at the previous pose
+        ua = math.cos(yaw) * da - math.sin(yaw) * dc
+        uc = math.sin(yaw) * da + math.cos(yaw) * dc
+        conf = 1.0 if confidence is None else float(min(confidence[k], confidence[k - 1]))
+        out.append(Motion(-uc / g, ua / g, float(poses[k, 2] - yaw), conf, "odometry"))
+    return out
+
+
+def odometry_motion(
+    samples: Sequence, frame_times: Iterable[int], gsd_mm: float, mount: CameraMount | None = None
+) -> list[Motion]:
+    """One :class:`Motion` per frame time from nav_msgs/Odometry samples, in pixels through ``gsd_mm``."""
+    mount = CameraMount(gsd_mm=gsd_mm) if mount is None else mount
+    ft = np.asarray(list(frame_times), dtype=np.float64)
+    poses = odometry_poses(samples, ft, mount)
+    return motions_from_poses(poses, gsd_mm, _odometry_confidence(samples, ft, mount))
+
+
+class OdometryMotion:
+    """Streaming form of :func:`odometry_motion`: ``at(t_ns)`` gives the motion since the last call."""
+
+    def __init__(self, samples: Sequence, mount: CameraMount) -> None:
+        if len(samples) == 0:
+            raise ValueError("OdometryMotion: no odometry samples")
+        self.samples = list(samples)
+        self.mount = mount
+        self._prev: np.ndarray | None = None
+        self._prev_conf = 0.0
+
+    def pose(self, t_ns: int) -> np.ndarray:
+        return odometry_poses(self.samples, [t_ns], self.mount)[0]
+
+    def at(self, t_ns: int) -> Motion:
+        pose = self.pose(t_ns)
+        conf = float(_odometry_confidence(self.samples, np.array([float(t_ns)]), self.mount)[0])
+        prev, prev_conf = self._prev, self._prev_conf
+        self._prev, self._prev_conf = pose, conf
+        if prev is None:
+            return Motion.none()
+        return motions_from_poses(np.stack([prev, pose]), self.mount.gsd_mm, np.array([prev_conf, conf]))[1]
