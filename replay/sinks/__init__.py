@@ -1,0 +1,35 @@
+"""Outputs of a replay. Each sink is a context manager with ``write(tf: TrackedFrame)``, finalised on a
+clean ``__exit__`` (nothing to call by hand) and discarded on an exception.
+
+- :class:`PlantTableSink`: ``plants.parquet`` / ``plants.csv``
+- :class:`ObservationsSink`: ``observations.parquet``
+- :class:`SprayLogSink`: ``spray_log.parquet`` / ``spray_log.csv``
+- :class:`RerunSink`: ``pass.rrd``
+- :class:`TracksSink`: ``tracks.txt`` (KITTI MOTS)
+- :class:`SummarySink`: ``summary.json``
+
+:class:`OutputDir` makes the whole folder atomic; :class:`Fanout` drives several sinks as one.
+"""
+
+from replay.sinks.fanout import Fanout
+from replay.sinks.observations import ObservationsSink
+from replay.sinks.outdir import OutputDir
+from replay.sinks.plants import PlantTableConfig, PlantTableSink
+from replay.sinks.spray import SprayConfig, SprayEvent, SprayLogSink, SprayPlanner
+from replay.sinks.summary import SummarySink, fingerprint
+from replay.sinks.tracks import TracksSink
+
+__all__ = [
+    "Fanout",
+    "ObservationsSink",
+    "OutputDir",
+    "PlantTableConfig",
+    "PlantTableSink",
+    "SprayConfig",
+    "SprayEvent",
+    "SprayLogSink",
+    "SprayPlanner",
+    "SummarySink",
+    "TracksSink",
+    "fingerprint",
+]

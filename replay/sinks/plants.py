@@ -1,0 +1,134 @@
+"""The per-plant phenotype table: ``plants.parquet`` and ``plants.csv``, one row per persistent plant ID."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import polars as pl
+
+from replay.records import TrackedFrame
+from replay.sinks._files import write_table
+from replay.sinks.observations import ObservationColumns
+
+_SHAPE_COLS = ("area_px", "area_cm2", "perimeter_px", "major_px", "minor_px", "ratio", "angle")
+
+
+@dataclass(frozen=True)
+class PlantTableConfig:
+    """How plants are summarised and flagged."""
+
+    min_sightings: int = 3  # fewer observations than this: quality flag "few_sightings"
+    edge_margin_px: int = 1  # a box this close to the left/right image edge "touches the edge"
+    row_gap_m: float = 0.15  # lateral gap that separates two crop rows (used when the ground sampling is known)
+    row_gap_px: float = 100.0  # the same gap in image pixels, when it is not
+
+
+def assign_rows(lateral: np.ndarray, gap: float) -> np.ndarray:
+    """Row index per plant from its lateral position: sorted positions split wherever they jump by > ``gap``.
+
+    Rows are numbered 0, 1, ... from the smallest lateral position (image left / field right-hand side).
+    Unknown (NaN) positions get row -1.
+    """
+    lateral = np.asarray(lateral, np.float64)
+    rows = np.full(lateral.shape, -1, np.int64)
+    ok = np.flatnonzero(np.isfinite(lateral))
+    if ok.size == 0:
+        return rows
+    order = ok[np.argsort(lateral[ok], kind="stable")]
+    jumps = np.diff(lateral[order]) > gap
+    rows[order] = np.concatenate([[0], np.cumsum(jumps)])
+    return rows
+
+
+def plant_table(
+    obs: pl.DataFrame, cfg: PlantTableConfig = PlantTableConfig(), gsd_mm: float | None = None
+) -> pl.DataFrame:
+    """One row per ``plant_id`` from the observation table (see :mod:`replay.sinks.observations`).
+
+    Shape features are medians over complete sightings (null for a plant never seen complete). The position
+    is the median field position (metres along/across) when motion is known, and always the image position
+    of the first complete sighting (or of the first sighting, for a plant never complete).
+    """
+    fd_cols = sorted((c for c in obs.columns if c.startswith("fd_")), key=lambda c: int(c[3:]))
+    complete = pl.col("complete")
+    first_pos = [
+        pl.when(complete.any()).then(pl.col(c).filter(complete).first()).otherwise(pl.col(c).first()).alias(c)
+        for c in ("frame", "x_px", "y_px")
+    ]
+    field = [
+        pl.when(complete.any()).then(pl.col(c).filter(complete).median()).otherwise(pl.col(c).median()).alias(c)
+        for c in ("along_m", "across_m")
+    ]
+    df = (
+        obs.sort("frame")
+        .group_by("plant_id", maintain_order=False)
+        .agg(
+            pl.col("frame").min().alias("first_frame"),
+            pl.col("frame").max().alias("last_frame"),
+            pl.col("t_ns").min().alias("first_t_ns"),
+            pl.col("t_ns").max().alias("last_t_ns"),
+            pl.len().cast(pl.Int64).alias("n_obs"),
+            complete.sum().cast(pl.Int64).alias("n_complete"),
+            (pl.col("match") == "reidentified").sum().cast(pl.Int64).alias("n_reidentified"),
+            pl.col("touches_edge").any().alias("touches_edge"),
+            *first_pos,
+            *field,
+            *(pl.col(c).filter(complete).median().alias(c) for c in (*_SHAPE_COLS, *fd_cols)),
+        )
+        .rename({"frame": "position_frame"})
+        .sort("plant_id")
+    )
+    known = df["along_m"].is_not_null() & df["across_m"].is_not_null()
+    if len(df) and bool(known.all()):
+        lateral, gap = df["across_m"].to_numpy(), cfg.row_gap_m
+    else:
+        lateral = df["x_px"].to_numpy()
+        gap = cfg.row_gap_m / (gsd_mm / 1000.0) if gsd_mm else cfg.row_gap_px
+    flags = [
+        pl.when(pl.col("n_obs") < cfg.min_sightings).then(pl.lit("few_sightings")),
+        pl.when(pl.col("n_complete") == 0).then(pl.lit("never_complete")),
+        pl.when(pl.col("touches_edge")).then(pl.lit("edge")),
+    ]
+    df = df.with_columns(
+        pl.Series("row", assign_rows(lateral, gap), pl.Int64),
+        pl.when(known).then(pl.lit("field")).otherwise(pl.lit("image")).alias("position_source"),
+        pl.concat_str(flags, separator=";", ignore_nulls=True).alias("quality"),
+    ).with_columns(pl.when(pl.col("quality") == "").then(pl.lit("ok")).otherwise(pl.col("quality")).alias("quality"))
+    lead = ["plant_id", "first_frame", "last_frame", "first_t_ns", "last_t_ns", "n_obs", "n_complete",
+            "n_reidentified", "position_source", "along_m", "across_m", "position_frame", "x_px", "y_px",
+            "row"]  # fmt: skip
+    return df.select(*lead, *_SHAPE_COLS, *fd_cols, "touches_edge", "quality")
+
+
+class PlantTableSink:
+    """``plants.parquet`` + ``plants.csv``: one row per plant ID (see :func:`plant_table`)."""
+
+    name = "plants"
+
+    def __init__(self, outdir: str | Path, gsd_mm: float | None = None, cfg: PlantTableConfig = PlantTableConfig()):
+        self.outdir = Path(outdir)
+        self.cfg = cfg
+        self.gsd_mm = gsd_mm
+        self._cols = ObservationColumns(gsd_mm, cfg.edge_margin_px)
+        self.table: pl.DataFrame | None = None
+
+    def __enter__(self) -> PlantTableSink:
+        return self
+
+    def write(self, tf: TrackedFrame) -> None:
+        self._cols.add(tf)
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is not None:
+            return
+        self.table = plant_table(self._cols.frame(), self.cfg, self.gsd_mm)
+        write_table(self.table, self.outdir / "plants.parquet", self.outdir / "plants.csv")
+
+    def summary(self) -> dict[str, Any]:
+        if self.table is None:
+            return {}
+        q = self.table["quality"]
+        return {"plants": len(self.table), "plants_quality_ok": int((q == "ok").sum())}

@@ -1,0 +1,154 @@
+"""``pass.rrd``: a Rerun recording of the pass (camera image, plant masks, boxes, sprays, per-plant series).
+
+Entities: ``camera/image`` (EncodedImage of the original bytes; an Image when the drive held raw pixels),
+``camera/image/plants`` (SegmentationImage of plant IDs), ``camera/image/boxes`` (Boxes2D labelled with
+IDs), ``camera/image/sprays`` (Points2D at sprayed centroids), ``sprayer`` (TextLog), ``plants/<id>/area``
+(Scalars), ``stats/plants_in_view``, ``stats/unique_plants``, ``stats/sprays`` (Scalars). Timelines:
+``frame`` (sequence) and ``sensor_time`` (timestamp). The AnnotationContext at ``/`` is static and grows
+as new plant IDs appear, so each ID keeps one colour and label for the whole pass.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import rerun as rr
+
+from replay.records import TrackedFrame
+from replay.sinks._files import plant_colour
+from replay.sinks.spray import SprayLogSink
+
+APP_ID = "vegetrack"
+
+
+class RerunSink:
+    """Streams the pass into ``path`` (written by Rerun's file sink; the output dir makes it atomic)."""
+
+    name = "rerun"
+
+    def __init__(self, path: str | Path, sprays: SprayLogSink | None = None, recording_name: str | None = None):
+        self.path = Path(path)
+        self.sprays = sprays
+        self.recording_name = recording_name
+        self._rec: rr.RecordingStream | None = None
+        self._known: set[int] = set()
+        self._n_known_logged = 0
+        self._frames: list[int] = []
+        self._times: list[int] = []
+        self._in_view: list[int] = []
+        self._unique: list[int] = []
+        self._spray_count: list[int] = []
+        self._n_sprays = 0
+        self._area: dict[int, tuple[list[int], list[int], list[float]]] = defaultdict(lambda: ([], [], []))
+
+    def __enter__(self) -> RerunSink:
+        rec = rr.RecordingStream(APP_ID)
+        rec.save(self.path)  # before anything is logged
+        if self.recording_name:
+            rec.send_recording_name(self.recording_name)
+        self._rec = rec
+        return self
+
+    def _grow_context(self, ids: np.ndarray) -> None:
+        new = {int(i) for i in ids} - self._known
+        if not new:
+            return
+        self._known |= new
+        infos = [rr.AnnotationInfo(id=0, label="background", color=(0, 0, 0, 0))]
+        infos += [rr.AnnotationInfo(id=i, label=f"plant {i}", color=plant_colour(i)) for i in sorted(self._known)]
+        self._rec.log("/", rr.AnnotationContext(infos), static=True)
+
+    def write(self, tf: TrackedFrame) -> None:
+        rec = self._rec
+        assert rec is not None, "RerunSink used outside its with-block"
+        f = tf.frame
+        rec.set_time("frame", sequence=f.index)
+        rec.set_time("sensor_time", timestamp=np.datetime64(int(f.t_ns), "ns"))
+        if f.data is not None and f.media_type:
+            rec.log("camera/image", rr.EncodedImage(contents=f.data, media_type=f.media_type))
+        else:
+            rec.log("camera/image", rr.Image(f.image, color_model="BGR"))
+        ids = tf.plant_ids.astype(np.int64)
+        self._grow_context(ids)
+        dtype = np.uint16 if (len(ids) == 0 or ids.max() < 65536) else np.uint32
+        rec.log("camera/image/plants", rr.SegmentationImage(tf.instances.label_image(ids, dtype=dtype)))
+        if len(ids):
+            rec.log(
+                "camera/image/boxes",
+                rr.Boxes2D(
+                    array=tf.instances.boxes,
+                    array_format=rr.Box2DFormat.XYXY,
+                    labels=[str(i) for i in ids],
+                    class_ids=ids,
+                ),
+            )
+        else:
+            rec.log("camera/image/boxes", rr.Clear(recursive=False))
+        events = self.sprays.events_at(f.index) if self.sprays is not None else []
+        if events:
+            rec.log(
+                "camera/image/sprays",
+                rr.Points2D(
+                    [(e.x_px, e.y_px) for e in events],
+                    radii=12.0,
+                    colors=(0, 160, 255),
+                    labels=[f"spray {e.plant_id} n{e.nozzle}" for e in events],
+                    class_ids=[e.plant_id for e in events],
+                ),
+            )
+            for e in events:
+                dose = "?" if e.dose_ml is None else f"{e.dose_ml:.3f} ml"
+                flag = f" SUSPECTED DOUBLE of {e.double_of}" if e.suspected_double else ""
+                rec.log(
+                    "sprayer",
+                    rr.TextLog(
+                        f"plant {e.plant_id} nozzle {e.nozzle} {dose}{flag}",
+                        level="WARN" if e.suspected_double else "INFO",
+                    ),
+                )
+        else:
+            rec.log("camera/image/sprays", rr.Clear(recursive=False))
+        self._n_sprays += len(events)
+        # Series are sent as columns at the end: one call per entity instead of one per frame.
+        self._frames.append(f.index)
+        self._times.append(int(f.t_ns))
+        self._in_view.append(len(ids))
+        self._unique.append(len(self._known))
+        self._spray_count.append(self._n_sprays)
+        for pid, area in zip(ids.tolist(), tf.shape.area.tolist(), strict=True):
+            fr, ts, ar = self._area[pid]
+            fr.append(f.index)
+            ts.append(int(f.t_ns))
+            ar.append(float(area))
+
+    def _send_series(self, entity: str, frames: list[int], times: list[int], values: list[float]) -> None:
+        self._rec.send_columns(
+            entity,
+            indexes=[
+                rr.TimeColumn("frame", sequence=np.asarray(frames, np.int64)),
+                rr.TimeColumn("sensor_time", timestamp=np.asarray(times, np.int64).astype("datetime64[ns]")),
+            ],
+            columns=rr.Scalars.columns(scalars=np.asarray(values, np.float64)),
+        )
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        rec = self._rec
+        if rec is None:
+            return
+        try:
+            if exc_type is None and self._frames:
+                self._send_series("stats/plants_in_view", self._frames, self._times, self._in_view)
+                self._send_series("stats/unique_plants", self._frames, self._times, self._unique)
+                self._send_series("stats/sprays", self._frames, self._times, self._spray_count)
+                for pid in sorted(self._area):
+                    self._send_series(f"plants/{pid}/area_px", *self._area[pid])
+            rec.flush()
+        finally:
+            rec.disconnect()
+            self._rec = None
+
+    def summary(self) -> dict[str, Any]:
+        return {"rrd": self.path.name}

@@ -1,0 +1,192 @@
+"""The output sinks on hand-made TrackedFrames (see replay_fakes.py)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import polars as pl
+import pytest
+
+from replay.errors import OutputError
+from replay.sinks import (
+    Fanout,
+    ObservationsSink,
+    OutputDir,
+    PlantTableConfig,
+    PlantTableSink,
+    SprayConfig,
+    SprayLogSink,
+    SummarySink,
+    TracksSink,
+    fingerprint,
+)
+from replay.sinks.plants import assign_rows
+from replay.sinks.spray import SprayPlanner
+from tests.replay_fakes import PLANTS, H, out_and_back, pass_frames
+
+GSD = 1.4
+
+
+def run_sinks(tmp_path, frames, cfg=None):
+    cfg = cfg or SprayConfig(nozzle_row_px=180.0)
+    with OutputDir(tmp_path / "out") as d:
+        plants = PlantTableSink(d, gsd_mm=GSD, cfg=PlantTableConfig(row_gap_m=0.05))
+        obs = ObservationsSink(d / "observations.parquet", gsd_mm=GSD)
+        spray = SprayLogSink(d, cfg, gsd_mm=GSD)
+        tracks = TracksSink(d / "tracks.txt")
+        summary = SummarySink(d / "summary.json", {"input": {"path": "fake"}}, parts=[plants, obs, spray, tracks])
+        with Fanout([summary, plants, obs, spray, tracks]) as sinks:
+            for tf in frames:
+                sinks.write(tf)
+    return tmp_path / "out"
+
+
+def test_out_and_back_is_one_row_and_one_spray_per_plant(tmp_path):
+    out = run_sinks(tmp_path, pass_frames(PLANTS, out_and_back()))
+    plants = pl.read_parquet(out / "plants.parquet")
+    sprays = pl.read_parquet(out / "spray_log.parquet")
+    assert plants["plant_id"].to_list() == [1, 2, 3, 4, 5]
+    assert sorted(sprays["plant_id"].to_list()) == [1, 2, 3, 4, 5]
+    assert not sprays["suspected_double"].any()
+    # every plant was seen twice (out and back): reappearances are re-identifications, not new rows
+    assert (plants["n_reidentified"] >= 1).sum() >= 3
+    assert plants["row"].to_list() == [0, 1, 0, 1, 0]
+    assert set(plants["quality"].to_list()) == {"ok"}
+    # sprayed when the centroid first reaches row 180, on the way out (before the turn at frame 49)
+    assert (sprays["frame"] < 49).all() and (sprays["y_px"] >= 180).all()
+    assert (sprays["y_px"] < 180 + 12 + 1).all()
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["outputs"]["plants"] == 5 and summary["outputs"]["sprays"] == 5
+    assert summary["outputs"]["suspected_doubles"] == 0
+    assert summary["frames"]["processed"] == 99
+    assert summary["time_s"]["stages"]["segment"] == pytest.approx(99 * 3 / 1000)
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        [
+            "plants.parquet",
+            "plants.csv",
+            "observations.parquet",
+            "spray_log.parquet",
+            "spray_log.csv",
+            "tracks.txt",
+            "summary.json",
+        ]  # fmt: skip
+    )
+    assert pl.read_csv(out / "plants.csv")["plant_id"].to_list() == [1, 2, 3, 4, 5]
+
+
+def test_plant_table_agrees_with_observations(tmp_path):
+    out = run_sinks(tmp_path, pass_frames(PLANTS, out_and_back()))
+    obs = pl.read_parquet(out / "observations.parquet")
+    plants = pl.read_parquet(out / "plants.parquet")
+    counts = obs.group_by("plant_id").agg(pl.len().alias("n"), pl.col("complete").sum().alias("c")).sort("plant_id")
+    assert counts["n"].to_list() == plants["n_obs"].to_list()
+    assert counts["c"].to_list() == plants["n_complete"].to_list()
+    r = 12
+    # a full disc of radius 12 has ~450 px; the median complete area is that, whatever the partial sightings
+    assert plants["area_px"].to_numpy() == pytest.approx(np.full(5, 441.0), abs=20)
+    assert plants["area_cm2"].to_numpy() == pytest.approx(plants["area_px"].to_numpy() * 0.14**2)
+    assert plants["fd_1"].to_list() == pytest.approx([0.1] * 5)
+    assert set(obs["match"].unique().to_list()) == {"new", "tracked", "reidentified"}
+    first = obs.filter(pl.col("complete")).sort("frame").group_by("plant_id").first().sort("plant_id")
+    assert plants["x_px"].to_list() == pytest.approx(first["x_px"].to_list())
+    assert plants["position_frame"].to_list() == first["frame"].to_list()
+    assert r > 0
+
+
+def test_failed_reid_sprays_again_and_is_flagged_double(tmp_path):
+    frames = pass_frames(PLANTS, out_and_back(), relabel_after=49)
+    out = run_sinks(tmp_path, frames, SprayConfig(nozzle_row_px=100.0))
+    sprays = pl.read_parquet(out / "spray_log.parquet").sort("frame")
+    plants = pl.read_parquet(out / "plants.parquet")
+    # plants that came back under a new ID are new rows and get a second spray, flagged as doubles
+    new_ids = set(plants["plant_id"].to_list()) - {1, 2, 3, 4, 5}
+    assert new_ids
+    doubles = sprays.filter(pl.col("suspected_double"))
+    assert set(doubles["plant_id"].to_list()) == new_ids
+    originals = {pid: plant for pid, plant in zip(doubles["plant_id"], doubles["double_of"], strict=True)}
+    assert all(1 <= v <= 5 for v in originals.values())
+    assert not sprays.filter(pl.col("plant_id") <= 5)["suspected_double"].any()
+
+
+def test_field_positions_used_when_motion_known(tmp_path):
+    frames = pass_frames(PLANTS, out_and_back(), with_motion=True, relabel_after=49)
+    out = run_sinks(tmp_path, frames, SprayConfig(nozzle_row_px=100.0, nozzle_behind_m=(180 - H / 2) * 0.0014))
+    sprays = pl.read_parquet(out / "spray_log.parquet")
+    plants = pl.read_parquet(out / "plants.parquet")
+    assert (sprays["line"] == "field").all()
+    assert (sprays.filter(pl.col("plant_id") <= 5)["y_px"] >= 179).all()  # the metres line = row 180
+    assert (plants["position_source"] == "field").all()
+    orig = plants.filter(pl.col("plant_id") <= 5).sort("plant_id")
+    assert orig["along_m"].to_numpy() == pytest.approx(PLANTS[:, 1] * 0.0014, abs=0.002)
+    doubles = sprays.filter(pl.col("suspected_double"))
+    assert len(doubles) == len(plants) - 5 > 0
+
+
+def test_dose_and_nozzle():
+    frames = pass_frames(PLANTS, out_and_back())
+    planner = SprayPlanner(SprayConfig(nozzle_row_px=180.0, nozzle_width_m=0.1, ml_per_cm2=0.5), gsd_mm=GSD)
+    events = [e for tf in frames for e in planner.update(tf)]
+    assert [e.nozzle for e in sorted(events, key=lambda e: e.plant_id)] == [
+        0,
+        1,
+        0,
+        1,
+        0,
+    ]  # x 50 and 130 px, bins of 71 px
+    for e in events:
+        assert e.dose_ml == pytest.approx(0.5 * e.area_cm2)
+        assert e.area_cm2 == pytest.approx(e.area_px * 0.14**2)
+
+
+def test_rows_split_at_gaps():
+    assert assign_rows(np.array([10.0, 200.0, 12.0, np.nan, 205.0]), gap=50).tolist() == [0, 1, 0, -1, 1]
+    assert assign_rows(np.array([]), gap=5).tolist() == []
+
+
+def test_existing_outdir_refused_and_force_replaces_only_when_done(tmp_path):
+    out = run_sinks(tmp_path, pass_frames(PLANTS, out_and_back(10)))
+    with pytest.raises(OutputError, match="exists"):
+        OutputDir(out).__enter__()
+    before = (out / "summary.json").read_text()
+    with pytest.raises(KeyboardInterrupt), OutputDir(out, force=True) as d:
+        (d / "summary.json").write_text("{}")
+        raise KeyboardInterrupt
+    assert (out / "summary.json").read_text() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+    with OutputDir(out, force=True) as d:
+        (d / "summary.json").write_text("{}")
+    assert (out / "summary.json").read_text() == "{}"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+
+
+def test_force_refuses_a_folder_that_is_not_an_output(tmp_path):
+    (tmp_path / "home").mkdir()
+    (tmp_path / "home" / "precious.txt").write_text("x")
+    with pytest.raises(OutputError, match="not a vegetrack output"):
+        OutputDir(tmp_path / "home", force=True).__enter__()
+
+
+def test_interrupted_sinks_leave_nothing(tmp_path):
+    frames = pass_frames(PLANTS, out_and_back(10))
+    with pytest.raises(KeyboardInterrupt), OutputDir(tmp_path / "out") as d:
+        sinks = [PlantTableSink(d), SprayLogSink(d), TracksSink(d / "tracks.txt")]
+        with Fanout(sinks) as fan:
+            for k, tf in enumerate(frames):
+                fan.write(tf)
+                if k == 5:
+                    raise KeyboardInterrupt
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_fingerprint_changes_with_content(tmp_path):
+    f = tmp_path / "d.bin"
+    f.write_bytes(b"a" * 3_000_000)
+    a = fingerprint(f)
+    f.write_bytes(b"a" * 2_999_999 + b"b")
+    b = fingerprint(f)
+    assert a["size_bytes"] == b["size_bytes"] == 3_000_000
+    assert a["fingerprint"] != b["fingerprint"]
+    (tmp_path / "dir").mkdir()
+    (tmp_path / "dir" / "x").write_bytes(b"1")
+    assert fingerprint(tmp_path / "dir")["files"] == 1
