@@ -23,3 +23,9 @@ class Assignment:
 
     def __len__(self) -> int:
         return int(self.plant_ids.shape[0])
+
+
+# An incomplete detection (at the top or bottom edge) that continues no active track: it has no ID
+# (plant_ids 0) until the plant is completely in view. Pipelines leave such instances out of TrackedFrame.
+MATCH_UNTRACKED = -1
+UNTRACKED_ID = 0

@@ -4,7 +4,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
+
+from tracking.instances import Instances
 
 
 @dataclass(frozen=True, eq=False)
@@ -40,3 +43,151 @@ class Shape:
 
     def __len__(self) -> int:
         return int(self.fd.shape[0])
+
+    def select(self, index: np.ndarray) -> Shape:
+        """The rows ``index`` (int indices or a bool mask)."""
+        idx = np.asarray(index)
+        if idx.dtype == bool:
+            idx = np.flatnonzero(idx)
+        return Shape(
+            fd=self.fd[idx],
+            ratio=self.ratio[idx],
+            angle=self.angle[idx],
+            major=self.major[idx],
+            minor=self.minor[idx],
+            area=self.area[idx],
+            perimeter=self.perimeter[idx],
+            centroid=self.centroid[idx],
+            complete=self.complete[idx],
+        )
+
+
+# -- feature extraction -------------------------------------------------------------------------------
+
+# Default number of Fourier descriptors I (the paper's baseline, FD_5).
+N_FD = 5
+# A plant whose box comes within this many pixels of the top or bottom image edge is incomplete.
+EDGE_MARGIN_PX = 2
+# |Γ1| is floored at this fraction of |Γ0| (the mean radius): a centrally symmetric shape has Γ1 = 0.
+FD_FLOOR = 0.05
+# θ is divided by this (degrees) so that it lies in [0, 2), the magnitude of R (1 for a circle, ~1-3 for plants).
+ANGLE_DIVISOR_DEG = 90.0
+
+
+def outer_contour(mask: np.ndarray) -> np.ndarray:
+    """The longest external border of a bool mask (Suzuki85, all points), as (N, 2) int32 x, y.
+
+    A mask of several pieces keeps its largest piece's border (the FD needs one closed curve).
+    """
+    cs, _ = cv2.findContours(mask.view(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not cs:
+        return np.zeros((0, 2), np.int32)
+    best = max(cs, key=len) if len(cs) > 1 else cs[0]
+    return best.reshape(-1, 2)
+
+
+def fourier_descriptors(contour: np.ndarray, n_fd: int = N_FD, floor: float = FD_FLOOR) -> np.ndarray:
+    """Centroid-distance Fourier descriptors |Γk| / |Γ1|, k = 2 .. n_fd + 1 (paper eq. 3-6).
+
+    Γ is the DFT of the distances r_n of the contour points to their centroid, divided by N. The
+    ratio makes the descriptor invariant to translation, rotation, start point and scale. |Γ1| is 0
+    for every centrally symmetric shape (circle, ellipse, square), where the paper's ratio is noise over
+    noise, so the denominator is ``max(|Γ1|, floor · |Γ0|)``: a circle's FD is then ≈ 0, and
+    ``floor = 0`` is the paper's formula exactly. Contours shorter than n_fd + 2 points give zeros for
+    the missing harmonics.
+    """
+    out = np.zeros(n_fd, np.float64)
+    n = len(contour)
+    if n < 3:
+        return out
+    pts = contour.astype(np.float64)
+    r = np.hypot(*(pts - pts.mean(axis=0)).T)
+    spec = np.abs(np.fft.rfft(r)) / n  # |Γk|, k = 0 .. n//2 (r is real, so |Γ_{N-k}| = |Γk|)
+    k = min(n_fd + 2, spec.size)
+    out[: k - 2] = spec[2:k] / max(spec[1], floor * spec[0], 1e-12)
+    return out
+
+
+def ellipse_features(contour: np.ndarray) -> tuple[float, float, float]:
+    """(major, minor, θ in degrees [0, 180)) of the Fitzgibbon ellipse fit (``cv2.fitEllipse``).
+
+    θ is the direction of the major axis, measured from the image x axis towards +y. Fewer than five
+    points (or a degenerate fit) give a circle of the contour's extent with θ = 0.
+    """
+    if len(contour) >= 5:
+        (_, _), (w, h), ang = cv2.fitEllipse(contour.reshape(-1, 1, 2))
+        if np.isfinite(w) and np.isfinite(h) and min(w, h) > 0:
+            if h >= w:
+                return float(h), float(w), float((ang + 90.0) % 180.0)
+            return float(w), float(h), float(ang % 180.0)
+    if len(contour) == 0:
+        return 1.0, 1.0, 0.0
+    ext = float(max(1.0, *(np.ptp(contour, axis=0) + 1)))
+    return ext, ext, 0.0
+
+
+def shape_features(
+    instances: Instances,
+    n_fd: int = N_FD,
+    edge_margin_px: int = EDGE_MARGIN_PX,
+    angle_divisor_deg: float = ANGLE_DIVISOR_DEG,
+    fd_floor: float = FD_FLOOR,
+) -> Shape:
+    """Shape features of every instance (paper, Feature Extraction).
+
+    ``angle`` is θ / ``angle_divisor_deg``; ``complete`` is False where the box comes within
+    ``edge_margin_px`` of the top or bottom edge of the image.
+    """
+    n = len(instances)
+    fd = np.zeros((n, n_fd), np.float64)
+    major = np.ones(n, np.float64)
+    minor = np.ones(n, np.float64)
+    theta = np.zeros(n, np.float64)
+    perim = np.zeros(n, np.float64)
+    area = np.zeros(n, np.float64)
+    centroid = np.zeros((n, 2), np.float64)
+    for i, m in enumerate(instances.masks):
+        c = outer_contour(m)
+        fd[i] = fourier_descriptors(c, n_fd, fd_floor)
+        major[i], minor[i], theta[i] = ellipse_features(c)
+        perim[i] = cv2.arcLength(c.reshape(-1, 1, 2), True) if len(c) > 1 else 0.0
+        mo = cv2.moments(m.view(np.uint8), binaryImage=True)
+        area[i] = mo["m00"]
+        if mo["m00"] > 0:
+            centroid[i] = (mo["m10"] / mo["m00"], mo["m01"] / mo["m00"])
+    if n:
+        centroid += instances.origins.astype(np.float64)
+    h = instances.image_shape[0]
+    boxes = instances.boxes
+    complete = (boxes[:, 1] >= edge_margin_px) & (boxes[:, 3] <= h - edge_margin_px)
+    return Shape(
+        fd=fd,
+        ratio=major / minor,
+        angle=theta / angle_divisor_deg,
+        major=major,
+        minor=minor,
+        area=area,
+        perimeter=perim,
+        centroid=centroid,
+        complete=complete.astype(bool),
+    )
+
+
+def empty_shape(n_fd: int = N_FD) -> Shape:
+    z = np.zeros(0, np.float64)
+    return Shape(np.zeros((0, n_fd)), z, z, z, z, z, z, np.zeros((0, 2)), np.zeros(0, bool))
+
+
+def shape_vectors(shape: Shape, use_contour: bool = True, use_blob: bool = True) -> np.ndarray:
+    """The paper's shape feature F_s = [FD_1..I, R, θ] per instance (eq. 11), (N, D) float64.
+
+    ``use_contour``/``use_blob`` drop the FD or the ellipse part (the paper's ablation).
+    """
+    parts = []
+    if use_contour:
+        parts.append(shape.fd)
+    if use_blob:
+        parts.append(np.stack([shape.ratio, shape.angle], axis=1))
+    if not parts:
+        raise ValueError("shape_vectors: at least one of contour and blob features is needed")
+    return np.concatenate(parts, axis=1)

@@ -1,0 +1,139 @@
+"""Shape features and matching costs on tiny hand-made inputs."""
+
+import cv2
+import numpy as np
+import pytest
+
+from tracking.costs import (
+    GATED_COST,
+    assign,
+    combined_cost,
+    cosine_distance_matrix,
+    gate,
+    giou_matrix,
+    position_cost,
+)
+from tracking.instances import Instances
+from tracking.kalman import BoxKalman
+from tracking.shape import ellipse_features, fourier_descriptors, outer_contour, shape_features, shape_vectors
+
+
+def _ellipse(h=400, w=400, center=(200, 200), axes=(90, 30), angle=0.0):
+    m = np.zeros((h, w), np.uint8)
+    cv2.ellipse(m, center, axes, angle, 0, 360, 1, -1)
+    return m.astype(bool)
+
+
+def _star(h=400, w=400, center=(200, 200), r0=80, amp=0.3, lobes=5, egg=0.0):
+    phi = np.linspace(0, 2 * np.pi, 400, endpoint=False)
+    r = r0 * (1 + amp * np.cos(lobes * phi) + egg * np.cos(phi))
+    pts = np.stack([center[0] + r * np.cos(phi), center[1] + r * np.sin(phi)], 1).round().astype(np.int32)
+    m = np.zeros((h, w), np.uint8)
+    cv2.fillPoly(m, [pts], 1)
+    return m.astype(bool)
+
+
+def test_circle_fd_is_about_zero():
+    for r in (20, 60, 120):
+        m = np.zeros((300, 300), np.uint8)
+        cv2.circle(m, (150, 150), r, 1, -1)
+        fd = fourier_descriptors(outer_contour(m.astype(bool)), 5)
+        assert np.all(fd < 0.12), (r, fd)
+
+
+def test_star_fd_peaks_at_its_lobe_count():
+    for lobes in (3, 4, 6):
+        fd = fourier_descriptors(outer_contour(_star(lobes=lobes)), 6)  # FD_i = |Γ_{i+1}| / |Γ1|
+        assert np.argmax(fd) == lobes - 2, (lobes, fd)
+
+
+def test_fd_is_invariant_to_scale_shift_and_rotation():
+    a = fourier_descriptors(outer_contour(_star(r0=60, lobes=4, amp=0.25, egg=0.1)), 5)
+    b = fourier_descriptors(outer_contour(_star(r0=120, lobes=4, amp=0.25, egg=0.1, center=(190, 210))), 5)
+    turned = np.ascontiguousarray(np.rot90(_star(r0=60, lobes=4, amp=0.25, egg=0.1)))
+    c = fourier_descriptors(outer_contour(turned), 5)
+    assert a[2] > 1.0  # |Γ4| / |Γ1| = 0.25 / 0.1 in the continuous shape
+    assert np.allclose(a, b, rtol=0.1, atol=0.05)
+    assert np.allclose(a, c, rtol=0.1, atol=0.05)
+
+
+def test_ellipse_ratio_and_angle():
+    major, minor, theta = ellipse_features(outer_contour(_ellipse(axes=(90, 30), angle=30)))
+    assert major / minor == pytest.approx(3.0, rel=0.03)
+    assert theta == pytest.approx(30.0, abs=1.0)
+    _, _, theta2 = ellipse_features(outer_contour(_ellipse(axes=(30, 90), angle=30)))
+    assert theta2 == pytest.approx(120.0, abs=1.0)  # the major axis is now perpendicular
+
+
+def test_shape_features_fields_and_completeness():
+    masks = [_ellipse(center=(200, 200), axes=(60, 40)), _ellipse(center=(200, 30), axes=(60, 40))]
+    inst = Instances.from_full_masks(masks)
+    s = shape_features(inst, n_fd=3, edge_margin_px=2)
+    assert s.fd.shape == (2, 3)
+    assert s.complete.tolist() == [True, False]  # the second touches the top edge
+    assert s.ratio[0] == pytest.approx(1.5, rel=0.03)
+    assert s.area[0] == pytest.approx(np.pi * 60 * 40, rel=0.02)
+    assert s.perimeter[0] > 0
+    assert np.allclose(s.centroid[0], (200, 200), atol=0.5)
+    assert shape_vectors(s).shape == (2, 5)
+    assert shape_vectors(s, use_contour=False).shape == (2, 2)
+    assert shape_vectors(s, use_blob=False).shape == (2, 3)
+
+
+def test_shape_features_of_nothing():
+    s = shape_features(Instances.empty((100, 100)))
+    assert len(s) == 0 and s.fd.shape == (0, 5)
+
+
+def test_giou_of_known_boxes():
+    a = np.array([[0, 0, 10, 10]], float)
+    b = np.array([[0, 0, 10, 10], [5, 0, 15, 10], [20, 0, 30, 10], [0, 0, 5, 5]], float)
+    g = giou_matrix(a, b)[0]
+    assert g[0] == pytest.approx(1.0)
+    assert g[1] == pytest.approx(50 / 150)  # IoU 1/3, enclosing box = union
+    assert g[2] == pytest.approx(0 - (300 - 200) / 300)  # disjoint: negative
+    assert g[3] == pytest.approx(0.25)
+    assert giou_matrix(a, np.array([[1000, 1000, 1010, 1010]]))[0, 0] < -0.95
+    assert np.allclose(position_cost(a, b), -g)
+    assert giou_matrix(np.zeros((0, 4)), b).shape == (0, 4)
+
+
+def test_cosine_distance_signs():
+    a = np.array([[1.0, 0.0], [1.0, 1.0], [0.0, 0.0]])
+    b = np.array([[2.0, 0.0], [0.0, 3.0], [-1.0, 0.0]])
+    d = cosine_distance_matrix(a, b)
+    assert d[0, 0] == pytest.approx(0.0)
+    assert d[0, 1] == pytest.approx(1.0)
+    assert d[0, 2] == pytest.approx(2.0)
+    assert d[1, 0] == pytest.approx(1 - 1 / np.sqrt(2))
+    assert np.all(d[2] == 1.0)
+
+
+def test_combined_cost_and_gate():
+    ds = np.array([[0.05, 0.05], [0.05, 0.2]])
+    dp = np.array([[-1.0, 0.5], [0.0, -1.0]])
+    c = combined_cost(ds, dp, np.array([1.0, 0.0]))
+    assert np.allclose(c, [[0.0, 0.075], [0.05, 0.2]])
+    assert gate(c, dp, 0.1, 0.4).tolist() == [[True, False], [True, False]]
+
+
+def test_assign_drops_gated_pairs():
+    cost = np.array([[0.01, 0.5], [0.02, 0.9]])
+    allowed = cost < 0.1
+    r, c = assign(cost, allowed)
+    assert list(zip(r.tolist(), c.tolist(), strict=True)) in ([(0, 0)], [(1, 0)])
+    assert r.size == 1
+    r, c = assign(np.zeros((0, 3)), np.zeros((0, 3), bool))
+    assert r.size == 0
+    assert GATED_COST > 1e3
+
+
+def test_kalman_learns_constant_velocity():
+    kf = BoxKalman()
+    rows = kf.add(np.array([[0, 0, 10, 10], [100, 200, 140, 230]], float))
+    for t in range(1, 15):
+        kf.predict(rows)
+        kf.update(rows, np.array([[0, 5 * t, 10, 10 + 5 * t], [100 - 2 * t, 200, 140 - 2 * t, 230]], float))
+    pred = kf.predict(rows)
+    assert np.allclose(pred, [[0, 75, 10, 85], [70, 200, 110, 230]], atol=0.5)
+    assert np.allclose(kf.velocity(rows), [[0, 5], [-2, 0]], atol=0.1)

@@ -1,0 +1,115 @@
+"""A constant-velocity Kalman filter on boxes, batched over tracks.
+
+State per track: (cx, cy, w, h, vcx, vcy, vw, vh) in pixels and pixels per frame; measurement: the
+box centre and size. All tracks share F, H, Q and R, so predict and update are a few batched matrix
+products over the selected rows.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+_DIM = 8
+
+
+@dataclass(frozen=True)
+class KalmanConfig:
+    """Noise levels (pixels, standard deviations) of the box filter."""
+
+    meas_std_px: float = 3.0  # box centre / size measurement noise
+    pos_std_px: float = 2.0  # process noise on position and size, per frame
+    vel_std_px: float = 2.0  # process noise on velocity, per frame (robot speed changes, turns)
+    init_vel_std_px: float = 30.0  # a new track's velocity is unknown: 0 ± this
+
+    def __post_init__(self) -> None:
+        for name in ("meas_std_px", "pos_std_px", "vel_std_px", "init_vel_std_px"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"kalman.{name} must be > 0, got {getattr(self, name)}")
+
+
+def xyxy_to_z(boxes: np.ndarray) -> np.ndarray:
+    b = np.asarray(boxes, np.float64).reshape(-1, 4)
+    return np.stack([(b[:, 0] + b[:, 2]) / 2, (b[:, 1] + b[:, 3]) / 2, b[:, 2] - b[:, 0], b[:, 3] - b[:, 1]], 1)
+
+
+def z_to_xyxy(z: np.ndarray) -> np.ndarray:
+    cx, cy, w, h = z[:, 0], z[:, 1], z[:, 2].clip(0), z[:, 3].clip(0)
+    return np.stack([cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2], 1)
+
+
+class BoxKalman:
+    """Filter states of many tracks, addressed by row index (rows are never removed)."""
+
+    def __init__(self, config: KalmanConfig | None = None, capacity: int = 64) -> None:
+        self.config = config or KalmanConfig()
+        c = self.config
+        self._f = np.eye(_DIM)
+        self._f[:4, 4:] = np.eye(4)
+        self._h = np.eye(4, _DIM)
+        self._q = np.diag([c.pos_std_px**2] * 4 + [c.vel_std_px**2] * 4)
+        self._r = np.eye(4) * c.meas_std_px**2
+        self._p0 = np.diag([c.meas_std_px**2] * 4 + [c.init_vel_std_px**2] * 4)
+        self.mean = np.zeros((capacity, _DIM))
+        self.cov = np.zeros((capacity, _DIM, _DIM))
+        self.n = 0
+
+    def __len__(self) -> int:
+        return self.n
+
+    def add(self, boxes: np.ndarray) -> np.ndarray:
+        """New filters at these boxes (velocity 0); returns their row indices."""
+        z = xyxy_to_z(boxes)
+        k = len(z)
+        if self.n + k > len(self.mean):
+            cap = max(2 * len(self.mean), self.n + k)
+            self.mean = np.concatenate([self.mean, np.zeros((cap - len(self.mean), _DIM))])
+            self.cov = np.concatenate([self.cov, np.zeros((cap - len(self.cov), _DIM, _DIM))])
+        rows = np.arange(self.n, self.n + k)
+        self.n += k
+        self.reset(rows, boxes)
+        return rows
+
+    def reset(self, rows: np.ndarray, boxes: np.ndarray) -> None:
+        """Restart these filters at these boxes with unknown velocity."""
+        z = xyxy_to_z(boxes)
+        self.mean[rows] = 0.0
+        self.mean[rows, :4] = z
+        self.cov[rows] = self._p0
+
+    def predict(self, rows: np.ndarray, shift: np.ndarray | None = None) -> np.ndarray:
+        """Advance these filters one frame; returns their predicted boxes (K, 4) xyxy.
+
+        ``shift`` (2,) or (K, 2) is an optional known image motion of the ground (dx, dy) added to
+        the predicted centre, for callers that know it (the paper's tracker does not).
+        """
+        rows = np.asarray(rows, np.intp)
+        m = self.mean[rows] @ self._f.T
+        if shift is not None:
+            m[:, :2] += shift
+        self.mean[rows] = m
+        self.cov[rows] = self._f @ self.cov[rows] @ self._f.T + self._q
+        return z_to_xyxy(m[:, :4])
+
+    def update(self, rows: np.ndarray, boxes: np.ndarray) -> None:
+        """Correct these filters with measured boxes (K, 4) xyxy."""
+        rows = np.asarray(rows, np.intp)
+        if rows.size == 0:
+            return
+        z = xyxy_to_z(boxes)
+        m, p = self.mean[rows], self.cov[rows]
+        s = p[:, :4, :4] + self._r  # H P H^T + R
+        pht = p[:, :, :4]  # P H^T
+        gain = np.linalg.solve(s, pht.transpose(0, 2, 1)).transpose(0, 2, 1)  # P H^T S^-1 (S symmetric)
+        innov = z - m[:, :4]
+        self.mean[rows] = m + np.einsum("kij,kj->ki", gain, innov)
+        self.cov[rows] = p - gain @ p[:, :4, :]
+
+    def boxes(self, rows: np.ndarray) -> np.ndarray:
+        """Current box estimates (K, 4) xyxy."""
+        return z_to_xyxy(self.mean[np.asarray(rows, np.intp), :4])
+
+    def velocity(self, rows: np.ndarray) -> np.ndarray:
+        """Current centre velocity estimates (K, 2) px/frame."""
+        return self.mean[np.asarray(rows, np.intp), 4:6].copy()
