@@ -3,6 +3,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 DEMO_DIR ?= demo-out
 TRACKEVAL := trackeval==1.3.0
+TRACKERS := trackers==2.6.1
 
 .PHONY: demo test install install-test bench clean
 
@@ -33,6 +34,7 @@ test: $(VENV)/.installed-test
 
 bench: $(VENV)/.installed-test
 	$(BIN)/pip install -q -e '.[bench]'
+	$(BIN)/pip install -q --no-deps $(TRACKERS)
 	$(BIN)/python -m analysis.bench
 
 clean:
