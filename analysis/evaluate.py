@@ -15,6 +15,8 @@ Spray metrics (per-frame one-to-one matching at mask IoU >= 0.5, as CLEAR does):
 
 from __future__ import annotations
 
+import contextlib
+import io
 import os
 from collections.abc import Mapping
 from pathlib import Path
@@ -116,9 +118,16 @@ def _mask_ious(a: list[dict], b: list[dict]) -> np.ndarray:
     return np.asarray(ious, np.float64).reshape(len(a), len(b))
 
 
+def _trackeval():
+    """The trackeval package; its import prints notes about optional datasets to stdout, kept off ours."""
+    with contextlib.redirect_stdout(io.StringIO()):
+        import trackeval
+    return trackeval
+
+
 def _kitti_mots_preprocessor():
     """TrackEval's KittiMOTS dataset object, without its file checks, for its preprocessing step."""
-    from trackeval.datasets.kitti_mots import KittiMOTS
+    KittiMOTS = _trackeval().datasets.kitti_mots.KittiMOTS  # noqa: N806
 
     ds = KittiMOTS.__new__(KittiMOTS)
     ds.class_name_to_class_id = {"car": str(PLANT_CLASS), "pedestrian": "2", "ignore": str(IGNORE_CLASS)}
@@ -126,8 +135,8 @@ def _kitti_mots_preprocessor():
 
 
 def _trackeval_metrics(raw: dict[str, Any]) -> dict[str, float]:
-    from trackeval.metrics import CLEAR, HOTA, Identity
-
+    metrics = _trackeval().metrics
+    CLEAR, HOTA, Identity = metrics.CLEAR, metrics.HOTA, metrics.Identity  # noqa: N806
     data = _kitti_mots_preprocessor().get_preprocessed_seq_data(raw, "car")
     hota = HOTA().eval_sequence(data)
     clear = CLEAR({"PRINT_CONFIG": False}).eval_sequence(data)
@@ -181,7 +190,7 @@ def _evaluate(gt: dict[int, _Rows], pred: dict[int, _Rows], num_timesteps: int |
     if not gt:
         raise InputError(f"{where}: the ground truth has no objects")
     raw = _raw_data(gt, pred, n, where)
-    from trackeval.utils import TrackEvalException
+    TrackEvalException = _trackeval().utils.TrackEvalException  # noqa: N806
 
     try:
         out: dict[str, Any] = _trackeval_metrics(raw)
