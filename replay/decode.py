@@ -1,0 +1,221 @@
+"""Decoded messages to records: images to BGR arrays, poses to planar odometry, spray events.
+
+A message is whatever a reader's deserializer returns: an object with attributes (ROS 2 CDR via
+mcap-ros2, rosbags dataclasses, protobuf) or a ``dict`` (JSON). Type names are canonical
+``pkg/Type`` (``sensor_msgs/CompressedImage``) or ``foxglove.CompressedImage``; see :func:`canonical_type`.
+Every failure raises :class:`DecodeError`; callers add file, topic and frame.
+"""
+
+from __future__ import annotations
+
+import base64
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import cv2
+import numpy as np
+
+from replay.errors import DecodeError
+
+FILE_IMAGE = "image/file"  # an image file of a folder drive: the message is its bytes
+IMAGE_TYPES = frozenset(
+    {"sensor_msgs/CompressedImage", "sensor_msgs/Image", "foxglove.CompressedImage", "foxglove.RawImage", FILE_IMAGE}
+)
+ODOMETRY_TYPES = frozenset({"nav_msgs/Odometry", "geometry_msgs/PoseStamped", "geometry_msgs/TransformStamped"})
+SPRAYER_TYPES = frozenset({"vegetrack_msgs/SprayEvent"})
+
+# ROS bayer_* pattern -> OpenCV conversion (pattern named by the top-left 2x2 block).
+_BAYER = {
+    "rggb": cv2.COLOR_BayerRGGB2BGR,
+    "bggr": cv2.COLOR_BayerBGGR2BGR,
+    "gbrg": cv2.COLOR_BayerGBRG2BGR,
+    "grbg": cv2.COLOR_BayerGRBG2BGR,
+}
+# encoding -> (channels, bytes per channel, conversion to BGR or None)
+_RAW = {
+    "bgr8": (3, 1, None),
+    "8UC3": (3, 1, None),
+    "rgb8": (3, 1, cv2.COLOR_RGB2BGR),
+    "bgra8": (4, 1, cv2.COLOR_BGRA2BGR),
+    "8UC4": (4, 1, cv2.COLOR_BGRA2BGR),
+    "rgba8": (4, 1, cv2.COLOR_RGBA2BGR),
+    "mono8": (1, 1, cv2.COLOR_GRAY2BGR),
+    "8UC1": (1, 1, cv2.COLOR_GRAY2BGR),
+    "mono16": (1, 2, cv2.COLOR_GRAY2BGR),
+    "16UC1": (1, 2, cv2.COLOR_GRAY2BGR),
+    "bgr16": (3, 2, None),
+    "rgb16": (3, 2, cv2.COLOR_RGB2BGR),
+    "uyvy": (2, 1, cv2.COLOR_YUV2BGR_UYVY),
+    "yuv422": (2, 1, cv2.COLOR_YUV2BGR_UYVY),
+    "yuyv": (2, 1, cv2.COLOR_YUV2BGR_YUYV),
+    "yuv422_yuy2": (2, 1, cv2.COLOR_YUV2BGR_YUYV),
+}
+
+
+@dataclass(frozen=True, slots=True)
+class DecodedImage:
+    """A BGR uint8 image plus the compressed bytes it came from (if any)."""
+
+    bgr: np.ndarray
+    data: bytes | None = None
+    media_type: str | None = None
+
+
+def canonical_type(name: str) -> str:
+    """``sensor_msgs/msg/Image`` and ``sensor_msgs/Image`` -> ``sensor_msgs/Image``."""
+    return name.replace("/msg/", "/")
+
+
+def topic_kind(msgtype: str) -> str:
+    """One of "image", "odometry", "sprayer", "other" for a message type name."""
+    t = canonical_type(msgtype)
+    if t in IMAGE_TYPES:
+        return "image"
+    if t in ODOMETRY_TYPES:
+        return "odometry"
+    if t in SPRAYER_TYPES:
+        return "sprayer"
+    return "other"
+
+
+def field(msg: Any, name: str) -> Any:
+    """A field of a decoded message, whether it is an object or a JSON dict."""
+    try:
+        return msg[name] if isinstance(msg, dict) else getattr(msg, name)
+    except (KeyError, AttributeError) as e:
+        raise DecodeError(f"message has no field {name!r}") from e
+
+
+def _bytes(value: Any) -> bytes:
+    if isinstance(value, bytes):
+        return value
+    if isinstance(value, str):  # JSON carries bytes as base64
+        try:
+            return base64.b64decode(value, validate=True)
+        except ValueError as e:
+            raise DecodeError(f"image data is not valid base64: {e}") from e
+    if isinstance(value, np.ndarray):
+        return value.astype(np.uint8, copy=False).tobytes()
+    if isinstance(value, (bytearray, memoryview)):
+        return bytes(value)
+    if isinstance(value, list):
+        return bytes(value)
+    raise DecodeError(f"image data has unexpected type {type(value).__name__}")
+
+
+def media_type_of(data: bytes) -> str | None:
+    if data[:3] == b"\xff\xd8\xff":
+        return "image/jpeg"
+    if data[:8] == b"\x89PNG\r\n\x1a\n":
+        return "image/png"
+    if data[:4] == b"RIFF" and data[8:12] == b"WEBP":
+        return "image/webp"
+    return None
+
+
+def decode_compressed(data: bytes) -> DecodedImage:
+    """JPEG/PNG/WebP bytes to BGR (16-bit PNGs are scaled to 8 bits, grey is expanded)."""
+    if not data:
+        raise DecodeError("compressed image is empty")
+    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+    if img is None:
+        raise DecodeError(f"cannot decode {len(data)} bytes of compressed image (starts {data[:4].hex()})")
+    return DecodedImage(img, data, media_type_of(data))
+
+
+def decode_raw(encoding: str, height: int, width: int, step: int, data: bytes, big_endian: bool = False) -> np.ndarray:
+    """An uncompressed ROS/Foxglove image buffer to BGR uint8."""
+    enc = encoding.strip()
+    low = enc.lower()
+    if height <= 0 or width <= 0:
+        raise DecodeError(f"image of size {width}x{height}")
+    if low.startswith("bayer_"):
+        pattern, bits = low[6:10], low[10:]
+        if pattern not in _BAYER or bits not in ("8", "16"):
+            raise DecodeError(f"unsupported bayer encoding {encoding!r}")
+        channels, depth, code = 1, int(bits) // 8, _BAYER[pattern]
+    elif enc in _RAW or low in _RAW:
+        channels, depth, code = _RAW.get(enc) or _RAW[low]
+    else:
+        raise DecodeError(f"unsupported image encoding {encoding!r}")
+    row = width * channels * depth
+    step = step or row
+    if step < row or len(data) < step * (height - 1) + row:
+        raise DecodeError(f"{encoding} image {width}x{height} step {step} needs more than the {len(data)} bytes given")
+    buf = np.frombuffer(data, np.uint8)
+    if len(buf) < step * height:  # last row may lack its padding
+        buf = np.concatenate([buf, np.zeros(step * height - len(buf), np.uint8)])
+    rows = buf[: step * height].reshape(height, step)[:, :row]
+    if depth == 2:
+        dt = np.dtype(">u2" if big_endian else "<u2")
+        px = np.ascontiguousarray(rows).view(dt).reshape(height, width, channels).astype(np.uint16)
+        if low.startswith("bayer_"):
+            px = cv2.cvtColor(px[:, :, 0], code)
+            return (px >> 8).astype(np.uint8)
+        px = (px >> 8).astype(np.uint8)
+    else:
+        px = np.ascontiguousarray(rows).reshape(height, width, channels)
+    if channels == 1:
+        px = px[:, :, 0]
+    return px if code is None else cv2.cvtColor(px, code)
+
+
+def decode_image(msg: Any, msgtype: str) -> DecodedImage:
+    """Any supported image message to a :class:`DecodedImage`."""
+    t = canonical_type(msgtype)
+    try:
+        if t == FILE_IMAGE:
+            return decode_compressed(_bytes(msg))
+        if t in ("sensor_msgs/CompressedImage", "foxglove.CompressedImage"):
+            return decode_compressed(_bytes(field(msg, "data")))
+        if t == "sensor_msgs/Image":
+            bgr = decode_raw(
+                str(field(msg, "encoding")),
+                int(field(msg, "height")),
+                int(field(msg, "width")),
+                int(field(msg, "step")),
+                _bytes(field(msg, "data")),
+                bool(field(msg, "is_bigendian")),
+            )
+            return DecodedImage(bgr)
+        if t == "foxglove.RawImage":
+            bgr = decode_raw(
+                str(field(msg, "encoding")),
+                int(field(msg, "height")),
+                int(field(msg, "width")),
+                int(field(msg, "step")),
+                _bytes(field(msg, "data")),
+            )
+            return DecodedImage(bgr)
+    except cv2.error as e:
+        raise DecodeError(f"OpenCV cannot convert the image: {e.err}") from e
+    raise DecodeError(f"{msgtype} is not an image type")
+
+
+def yaw_of(q: Any) -> float:
+    """Yaw (rotation about z) of a quaternion with fields x, y, z, w."""
+    x, y, z, w = (float(field(q, k)) for k in ("x", "y", "z", "w"))
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def planar_pose(msg: Any, msgtype: str) -> tuple[float, float, float]:
+    """(x, y, yaw) of an Odometry, PoseStamped or TransformStamped message."""
+    t = canonical_type(msgtype)
+    if t == "nav_msgs/Odometry":
+        pose = field(field(msg, "pose"), "pose")
+        pos, rot = field(pose, "position"), field(pose, "orientation")
+    elif t == "geometry_msgs/PoseStamped":
+        pose = field(msg, "pose")
+        pos, rot = field(pose, "position"), field(pose, "orientation")
+    elif t == "geometry_msgs/TransformStamped":
+        tf = field(msg, "transform")
+        pos, rot = field(tf, "translation"), field(tf, "rotation")
+    else:
+        raise DecodeError(f"{msgtype} is not an odometry type")
+    return float(field(pos, "x")), float(field(pos, "y")), yaw_of(rot)
+
+
+def spray_fields(msg: Any) -> tuple[int, float]:
+    """(nozzle, dose_ml) of a vegetrack_msgs/SprayEvent."""
+    return int(field(msg, "nozzle")), float(field(msg, "dose_ml"))

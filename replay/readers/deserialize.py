@@ -1,0 +1,102 @@
+"""Payload bytes to message objects, per channel, by message and schema encoding.
+
+A deserializer is built once per topic, and only for the topics actually read: a schema nobody can
+parse on some other topic never stops the image topic. Build failures raise :class:`DecodeError`.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from typing import Any
+
+from replay.errors import DecodeError
+
+SPRAY_EVENT_MSG = "builtin_interfaces/Time stamp\nint32 nozzle\nfloat64 dose_ml\n"
+SPRAY_EVENT_MSG_ROS1 = "time stamp\nint32 nozzle\nfloat64 dose_ml\n"
+SPRAY_EVENT = "vegetrack_msgs/msg/SprayEvent"
+
+
+def _ros2_typestore(name: str, encoding: str, text: str):
+    from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    if text and encoding == "ros2idl":
+        sep = "=" * 80 + "\n"
+        parts = text.split(sep)[1:] if text.startswith(sep + "IDL: ") else [text]
+        typs = {}
+        for part in parts:
+            idl = part.split("\n", 1)[1] if part.startswith("IDL: ") else part
+            typs.update(get_types_from_idl(idl))
+        store.register(typs)
+    elif text:
+        store.register(get_types_from_msg(text, name))
+    elif name.replace("/msg/", "/") == "vegetrack_msgs/SprayEvent":
+        store.register(get_types_from_msg(SPRAY_EVENT_MSG, SPRAY_EVENT))
+    return store
+
+
+def rosbags_cdr(name: str, encoding: str = "", text: str = "") -> Callable[[bytes], Any]:
+    """CDR via rosbags' type store (IDL schemas, bags without embedded definitions)."""
+    store = _ros2_typestore(name, encoding, text)
+    typename = name if "/msg/" in name else name.replace("/", "/msg/", 1)
+    store.get_msgdef(typename)  # fails now, not per message, for unknown types
+    return lambda data: store.deserialize_cdr(data, typename)
+
+
+def rosbags_ros1(name: str, text: str) -> Callable[[bytes], Any]:
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    store = get_typestore(Stores.ROS1_NOETIC)
+    typename = name if "/msg/" in name else name.replace("/", "/msg/", 1)
+    if text:
+        store.register(get_types_from_msg(text, typename))
+    elif name.replace("/msg/", "/") == "vegetrack_msgs/SprayEvent":
+        store.register(get_types_from_msg(SPRAY_EVENT_MSG_ROS1, SPRAY_EVENT))
+    store.get_msgdef(typename)
+    return lambda data: store.deserialize_ros1(data, typename)
+
+
+def _mcap_ros2(name: str, data: bytes) -> Callable[[bytes], Any]:
+    from mcap.records import Schema
+    from mcap_ros2.decoder import DecoderFactory
+
+    fn = DecoderFactory().decoder_for("cdr", Schema(id=1, name=name, encoding="ros2msg", data=data))
+    if fn is None:
+        raise ValueError("no decoder")
+    return fn
+
+
+def _protobuf(name: str, data: bytes) -> Callable[[bytes], Any]:
+    from mcap.records import Schema
+    from mcap_protobuf.decoder import DecoderFactory
+
+    fn = DecoderFactory().decoder_for("protobuf", Schema(id=1, name=name, encoding="protobuf", data=data))
+    if fn is None:
+        raise ValueError("no decoder")
+    return fn
+
+
+def make_deserializer(
+    message_encoding: str, schema_name: str, schema_encoding: str, schema_data: bytes, where: str
+) -> Callable[[bytes], Any]:
+    """A decoder for one channel; ``where`` names the file and topic in errors."""
+    try:
+        if message_encoding == "cdr":
+            if schema_encoding == "ros2msg" and schema_data:
+                try:
+                    return _mcap_ros2(schema_name, schema_data)
+                except Exception:  # mcap-ros2 fails on some valid schemas; rosbags parses more
+                    return rosbags_cdr(schema_name, "ros2msg", schema_data.decode())
+            return rosbags_cdr(schema_name, schema_encoding, schema_data.decode())
+        if message_encoding == "protobuf":
+            return _protobuf(schema_name, schema_data)
+        if message_encoding == "json":
+            return json.loads
+        if message_encoding == "ros1":
+            return rosbags_ros1(schema_name, schema_data.decode())
+    except Exception as e:  # parsers of the three libraries raise assorted types on bad schemas
+        raise DecodeError(
+            f"{where}: cannot parse schema {schema_name!r} ({schema_encoding or 'no schema'}): {type(e).__name__}: {e}"
+        ) from e
+    raise DecodeError(f"{where}: message encoding {message_encoding!r} cannot be decoded")

@@ -1,0 +1,507 @@
+"""MCAP files read record by record, so damage costs only what it touches.
+
+One pass walks the data section itself (no seeking reader): a truncated file yields every complete
+chunk before the cut; a chunk that fails to decompress or fails its CRC is skipped; a record whose
+header is garbage is skipped by jumping to the next chunk of the summary's chunk index, when the
+summary is intact. Messages of the wanted topics come out in log-time order: chunks are merged on
+their start times, so memory holds about one chunk whatever the file's length.
+"""
+
+from __future__ import annotations
+
+import heapq
+import struct
+import zlib
+from collections.abc import Callable, Collection, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from replay.errors import DecodeError, DriveError, Warnings
+from replay.readers import ChannelInfo, Damage, RawMessage
+from replay.readers.deserialize import make_deserializer
+
+MAGIC = b"\x89MCAP0\r\n"
+_HEAD = struct.Struct("<BQ")
+_U16, _U32, _U64 = struct.Struct("<H"), struct.Struct("<I"), struct.Struct("<Q")
+_MSG = struct.Struct("<HIQQ")
+_CHUNK = struct.Struct("<QQQI")
+_FOOTER = struct.Struct("<QQI")
+HEADER, FOOTER, SCHEMA, CHANNEL, MESSAGE, CHUNK, CHUNK_INDEX, STATISTICS, DATA_END = 1, 2, 3, 4, 5, 6, 8, 11, 15
+_VALID_OPS = set(range(1, 16)) | set(range(0x80, 0x100))
+
+
+@dataclass(frozen=True, slots=True)
+class Schema:
+    id: int
+    name: str
+    encoding: str
+    data: bytes
+
+
+@dataclass(frozen=True, slots=True)
+class Channel:
+    id: int
+    schema_id: int
+    topic: str
+    encoding: str
+
+
+@dataclass(frozen=True, slots=True)
+class ChunkRef:
+    """A chunk as the chunk index describes it; ``index_offsets`` are its message indexes per channel."""
+
+    offset: int
+    length: int
+    start_ns: int
+    index_offsets: dict[int, int]
+
+
+@dataclass
+class Summary:
+    schemas: dict[int, Schema] = field(default_factory=dict)
+    channels: dict[int, Channel] = field(default_factory=dict)
+    counts: dict[int, int] = field(default_factory=dict)
+    chunks: list[ChunkRef] = field(default_factory=list)
+    times: dict[int, tuple[int, int]] = field(default_factory=dict)
+    start_ns: int | None = None
+    end_ns: int | None = None
+    has_stats: bool = False
+
+
+class _Cursor:
+    """Reads MCAP primitives from a buffer; raises ValueError past its end."""
+
+    __slots__ = ("buf", "pos", "end")
+
+    def __init__(self, buf: memoryview, pos: int = 0, end: int | None = None) -> None:
+        self.buf, self.pos, self.end = buf, pos, len(buf) if end is None else end
+
+    def take(self, n: int) -> memoryview:
+        if n < 0 or self.pos + n > self.end:
+            raise ValueError(f"field of {n} bytes runs past the record")
+        out = self.buf[self.pos : self.pos + n]
+        self.pos += n
+        return out
+
+    def u16(self) -> int:
+        return _U16.unpack(self.take(2))[0]
+
+    def u32(self) -> int:
+        return _U32.unpack(self.take(4))[0]
+
+    def u64(self) -> int:
+        return _U64.unpack(self.take(8))[0]
+
+    def string(self) -> str:
+        return str(self.take(self.u32()), "utf-8")
+
+    def map_bytes(self) -> _Cursor:
+        n = self.u32()
+        sub = _Cursor(self.buf, self.pos, self.pos + n)
+        self.take(n)
+        return sub
+
+
+def _schema(c: _Cursor) -> Schema:
+    sid = c.u16()
+    name, enc = c.string(), c.string()
+    return Schema(sid, name, enc, bytes(c.take(c.u32())))
+
+
+def _channel(c: _Cursor) -> Channel:
+    cid, sid = c.u16(), c.u16()
+    return Channel(cid, sid, c.string(), c.string())
+
+
+def _decompress(compression: str, data: memoryview, size: int) -> bytes:
+    if compression == "":
+        return bytes(data)
+    if compression == "zstd":
+        import zstandard
+
+        return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+    if compression == "lz4":
+        import lz4.frame
+
+        return lz4.frame.decompress(data)
+    raise ValueError(f"unknown chunk compression {compression!r}")
+
+
+class McapFile:
+    """One MCAP file as a :class:`replay.readers.Reader`."""
+
+    format = "mcap"
+
+    def __init__(self, path: Path, warnings: Warnings, damage: Damage | None = None) -> None:
+        self.path = Path(path)
+        self.warnings = warnings
+        self.damage = damage if damage is not None else Damage()
+        try:
+            self.size = self.path.stat().st_size
+            with open(self.path, "rb") as fh:
+                magic = fh.read(8)
+                head = fh.read(9)
+                self.profile = self._profile(fh, head)
+        except OSError as e:
+            raise DriveError(f"{self.path}: cannot read: {e.strerror}") from e
+        if self.size == 0:
+            raise DriveError(f"{self.path}: empty file (0 bytes)")
+        if magic != MAGIC:
+            raise DriveError(f"{self.path}: not an MCAP file (starts with {magic[:8].hex()})")
+        self.summary = self._read_summary()
+        self._scanned: Summary | None = None
+        self._deserializers: dict[str, Callable[[bytes], Any]] = {}
+
+    # -- open ---------------------------------------------------------------------------------------
+
+    @staticmethod
+    def _profile(fh, head: bytes) -> str:
+        if len(head) < 9:
+            return ""
+        op, length = _HEAD.unpack(head)
+        if op != HEADER or length > 1 << 20:
+            return ""
+        try:
+            return _Cursor(memoryview(fh.read(length))).string()
+        except (ValueError, UnicodeDecodeError):
+            return ""
+
+    def _read_summary(self) -> Summary | None:
+        """The summary section, or None when the file has none or it is damaged."""
+        if self.size < 8 + 9 + 20 + 8 + 8:
+            return None
+        try:
+            with open(self.path, "rb") as fh:
+                fh.seek(self.size - 37)
+                tail = fh.read(37)
+                op, length = _HEAD.unpack_from(tail)
+                if tail[-8:] != MAGIC or op != FOOTER or length != 20:
+                    return None
+                start, _offsets, crc = _FOOTER.unpack_from(tail, 9)
+                footer_at = self.size - 37
+                if start == 0 or not 8 <= start <= footer_at:
+                    return None
+                fh.seek(start)
+                body = fh.read(footer_at - start)
+            if crc and zlib.crc32(tail[:25], zlib.crc32(body)) != crc:
+                self._report(
+                    "summary_crc",
+                    start,
+                    f"{self.path}: summary at offset {start} fails its CRC; reading the file record by record",
+                )
+                return None
+            return self._parse_summary(memoryview(body))
+        except (OSError, ValueError, UnicodeDecodeError, struct.error):
+            return None
+
+    @staticmethod
+    def _parse_summary(buf: memoryview) -> Summary:
+        s = Summary()
+        pos = 0
+        while pos + 9 <= len(buf):
+            op, length = _HEAD.unpack_from(buf, pos)
+            c = _Cursor(buf, pos + 9, pos + 9 + length)
+            if c.end > len(buf):
+                raise ValueError("summary record runs past the summary")
+            if op == SCHEMA:
+                sc = _schema(c)
+                s.schemas[sc.id] = sc
+            elif op == CHANNEL:
+                ch = _channel(c)
+                s.channels[ch.id] = ch
+            elif op == CHUNK_INDEX:
+                t0, t1, off, chunk_len = c.u64(), c.u64(), c.u64(), c.u64()
+                idx = c.map_bytes()
+                ids: dict[int, int] = {}
+                while idx.pos < idx.end:
+                    cid = idx.u16()
+                    ids[cid] = idx.u64()
+                s.chunks.append(ChunkRef(off, chunk_len, t0, ids))
+                for cid in ids:
+                    lo, hi = s.times.get(cid, (t0, t1))
+                    s.times[cid] = (min(lo, t0), max(hi, t1))
+            elif op == STATISTICS:
+                s.has_stats = True
+                c.u64(), c.u16(), c.u32(), c.u32(), c.u32(), c.u32()
+                s.start_ns, s.end_ns = c.u64(), c.u64()
+                m = c.map_bytes()
+                while m.pos < m.end:
+                    cid = m.u16()
+                    s.counts[cid] = m.u64()
+            pos = c.end
+        s.chunks.sort(key=lambda r: r.offset)
+        return s
+
+    # -- the pass -----------------------------------------------------------------------------------
+
+    def _top_records(self, fh, state: _Pass) -> Iterator[tuple[int, int, memoryview | None]]:
+        """Chunk (and, unindexed, schema/channel/message) records with their offsets, damage reported."""
+        if self.summary is not None and self.summary.chunks:
+            yield from self._indexed_chunks(fh)
+        else:
+            yield from self._linear_records(fh, state)
+
+    def _indexed_chunks(self, fh) -> Iterator[tuple[int, int, memoryview | None]]:
+        """Each chunk read on its own from the chunk index: damage to one never hides another."""
+        assert self.summary is not None
+        for ref in self.summary.chunks:
+            off, length = ref.offset, ref.length
+            fh.seek(off)
+            head = fh.read(9)
+            ok = len(head) == 9 and off + length <= self.size
+            op, body_len = _HEAD.unpack(head) if len(head) == 9 else (0, 0)
+            if not ok or op != CHUNK or body_len + 9 != length:
+                self.damage.chunks_skipped += self._report(
+                    "chunk_damaged", off, f"{self.path}: chunk at offset {off} has a damaged record header; skipped"
+                )
+                yield CHUNK, off, None
+                continue
+            yield CHUNK, off, memoryview(fh.read(body_len))
+
+    def _lost(self, fh, off: int, wanted: set[int]) -> list[tuple[int, int, int]]:
+        """(channel, count, start time) of the wanted messages in the skipped chunk at ``off``, by its index."""
+        if self.summary is None:
+            return []
+        ref = next((r for r in self.summary.chunks if r.offset == off), None)
+        out = []
+        for cid, at in ref.index_offsets.items() if ref else ():
+            if cid not in wanted:
+                continue
+            try:
+                fh.seek(at)
+                op, _len, _cid, nbytes = struct.unpack("<BQHI", fh.read(15))
+            except (OSError, struct.error):
+                continue
+            if op == 7 and _cid == cid:
+                out.append((cid, nbytes // 16, ref.start_ns))  # (log_time, offset) pairs
+        return out
+
+    def _linear_records(self, fh, state: _Pass) -> Iterator[tuple[int, int, memoryview | None]]:
+        pos = 8
+        fh.seek(pos)
+        while True:
+            head = fh.read(9)
+            if len(head) < 9:
+                self._truncated(pos, state, f"the file ends at offset {self.size} without a footer")
+                return
+            op, length = _HEAD.unpack(head)
+            if op not in _VALID_OPS:
+                self._report(
+                    "record_damaged",
+                    pos,
+                    f"{self.path}: unreadable record at offset {pos} (opcode 0x{op:02x}); the rest of the file is lost",
+                )
+                return
+            if pos + 9 + length > self.size:
+                need = pos + 9 + length - self.size
+                self._truncated(pos, state, f"record at offset {pos} needs {need} more bytes")
+                return
+            if op in (DATA_END, FOOTER):
+                return
+            if op in (CHUNK, SCHEMA, CHANNEL, MESSAGE):
+                yield op, pos, memoryview(fh.read(length))
+            else:
+                fh.seek(length, 1)
+            pos += 9 + length
+
+    def _report(self, kind: str, offset: int, message: str) -> bool:
+        return self.damage.report(self.warnings, kind, str(self.path), offset, message)
+
+    def _truncated(self, pos: int, state: _Pass, what: str) -> None:
+        self.damage.truncated = True
+        self.damage.messages_recovered = max(self.damage.messages_recovered, state.messages)
+        self._report(
+            "truncated",
+            pos,
+            f"{self.path}: truncated: {what}; recovered {state.messages} messages from {state.chunks} complete "
+            f"chunks before offset {pos}, anything after it is lost",
+        )
+
+    def _chunk(self, body: memoryview, offset: int) -> tuple[int, int, bytes] | None:
+        try:
+            t0, t1, usize, crc = _CHUNK.unpack_from(body)
+            c = _Cursor(body, _CHUNK.size)
+            compression = c.string()
+            data = c.take(c.u64())
+            raw = _decompress(compression, data, usize)
+        except Exception as e:  # zstd/lz4 raise their own error types on garbage
+            self.damage.chunks_skipped += self._report(
+                "chunk_damaged",
+                offset,
+                f"{self.path}: chunk at offset {offset} cannot be read ({type(e).__name__}: {e}); skipped",
+            )
+            return None
+        if crc and zlib.crc32(raw) != crc:
+            self.damage.chunks_skipped += self._report(
+                "chunk_crc",
+                offset,
+                f"{self.path}: chunk at offset {offset} fails its CRC (messages {t0}..{t1} ns); skipped",
+            )
+            return None
+        return t0, t1, raw
+
+    def _pass(self, wanted: Collection[str], state: _Pass) -> Iterator[RawMessage]:
+        """Messages of ``wanted`` topics in log-time order; ``state`` collects what was seen."""
+        heap: list[tuple[int, int, int, bytes, int, int]] = []
+        seq = 0
+        source = str(self.path)
+
+        def push(t: int, cid: int, data: bytes, off: int, lost: int = 0) -> None:
+            nonlocal seq
+            heapq.heappush(heap, (t, seq, cid, data, off, lost))
+            seq += 1
+
+        def take(cid: int, t: int, data: bytes, off: int) -> None:
+            state.seen(cid, t)
+            ch = state.channels.get(cid)
+            if ch is not None and ch.topic in wanted:
+                push(t, cid, data, off)
+
+        def pop_before(t_ns: int) -> Iterator[RawMessage]:
+            while heap and heap[0][0] < t_ns:
+                t, _, cid, data, moff, lost = heapq.heappop(heap)
+                yield RawMessage(state.channels[cid].topic, t, data, source, moff, lost)
+
+        with open(self.path, "rb") as fh:
+            for op, off, body in self._top_records(fh, state):
+                try:
+                    if op == CHUNK:
+                        got = None if body is None else self._chunk(body, off)
+                        if got is None:
+                            ids = {cid for cid, ch in state.channels.items() if ch.topic in wanted}
+                            for cid, n, t0 in self._lost(fh, off, ids):
+                                push(t0, cid, b"", off, n)
+                            continue
+                        t0, _t1, raw = got
+                        yield from pop_before(t0)
+                        self._inner(memoryview(raw), off, state, take)
+                        state.chunks += 1
+                    elif op == SCHEMA:
+                        sc = _schema(_Cursor(body))
+                        state.schemas[sc.id] = sc
+                    elif op == CHANNEL:
+                        ch = _channel(_Cursor(body))
+                        state.channels[ch.id] = ch
+                    elif op == MESSAGE:
+                        cid, _s, t, _p = _MSG.unpack_from(body)
+                        yield from pop_before(t)
+                        take(cid, t, bytes(body[_MSG.size :]), off)
+                except (ValueError, struct.error, UnicodeDecodeError) as e:
+                    self._report(
+                        "record_damaged",
+                        off,
+                        f"{self.path}: record at offset {off} is malformed ({e}); skipped",
+                    )
+        yield from pop_before(1 << 64)
+
+    def _inner(self, buf: memoryview, off: int, state: _Pass, take: Callable[[int, int, bytes, int], None]) -> None:
+        pos, n = 0, len(buf)
+        while pos + 9 <= n:
+            op, length = _HEAD.unpack_from(buf, pos)
+            end = pos + 9 + length
+            if end > n:
+                raise ValueError(f"record at {pos} inside the chunk runs past it")
+            if op == MESSAGE:
+                cid, _s, t, _p = _MSG.unpack_from(buf, pos + 9)
+                take(cid, t, bytes(buf[pos + 9 + _MSG.size : end]), off)
+            elif op == SCHEMA:
+                sc = _schema(_Cursor(buf, pos + 9, end))
+                state.schemas[sc.id] = sc
+            elif op == CHANNEL:
+                ch = _channel(_Cursor(buf, pos + 9, end))
+                state.channels[ch.id] = ch
+            pos = end
+
+    # -- Reader protocol ----------------------------------------------------------------------------
+
+    def _new_pass(self) -> _Pass:
+        st = _Pass()
+        if self.summary is not None:
+            st.schemas.update(self.summary.schemas)
+            st.channels.update(self.summary.channels)
+        return st
+
+    def scan(self) -> list[ChannelInfo]:
+        state = self._new_pass()
+        for _ in self._pass((), state):
+            pass
+        self._scanned = state.as_summary()
+        if self.summary is not None and self.summary.has_stats:
+            for cid, ch in self.summary.channels.items():
+                want, got = self.summary.counts.get(cid, 0), state.counts.get(cid, 0)
+                if want != got:
+                    self._report(
+                        "count_mismatch",
+                        cid,
+                        f"{self.path}: topic {ch.topic}: the index counts {want} messages, {got} can be read",
+                    )
+        return self._infos(self._scanned)
+
+    def _known(self) -> Summary:
+        if self.summary is not None and self.summary.has_stats:
+            return self.summary
+        if self._scanned is None:
+            self.scan()
+        assert self._scanned is not None
+        return self._scanned
+
+    def channels(self) -> list[ChannelInfo]:
+        """From the summary (chunk-level times) when it has statistics, else from a pass."""
+        return self._infos(self._known())
+
+    @staticmethod
+    def _infos(s: Summary) -> list[ChannelInfo]:
+        out = []
+        for cid, ch in sorted(s.channels.items()):
+            sc = s.schemas.get(ch.schema_id)
+            first, last = s.times.get(cid, (None, None))
+            out.append(ChannelInfo(ch.topic, sc.name if sc else "", ch.encoding, s.counts.get(cid, 0), first, last))
+        return out
+
+    def messages(self, topics: Collection[str]) -> Iterator[RawMessage]:
+        yield from self._pass(set(topics), self._new_pass())
+
+    def _channel_of(self, topic: str) -> tuple[Channel, Schema | None]:
+        s = self.summary if self.summary is not None else self._known()
+        for ch in s.channels.values():
+            if ch.topic == topic:
+                return ch, s.schemas.get(ch.schema_id)
+        raise DecodeError(f"{self.path}: no channel for topic {topic}")
+
+    def msgtype(self, topic: str) -> str:
+        _ch, sc = self._channel_of(topic)
+        return sc.name if sc else ""
+
+    def deserializer(self, topic: str) -> Callable[[bytes], Any]:
+        if topic not in self._deserializers:
+            ch, sc = self._channel_of(topic)
+            self._deserializers[topic] = make_deserializer(
+                ch.encoding,
+                sc.name if sc else "",
+                sc.encoding if sc else "",
+                sc.data if sc else b"",
+                where=f"{self.path}: topic {topic}",
+            )
+        return self._deserializers[topic]
+
+
+@dataclass
+class _Pass:
+    """What one pass over a file has seen so far."""
+
+    schemas: dict[int, Schema] = field(default_factory=dict)
+    channels: dict[int, Channel] = field(default_factory=dict)
+    counts: dict[int, int] = field(default_factory=dict)
+    times: dict[int, tuple[int, int]] = field(default_factory=dict)
+    messages: int = 0
+    chunks: int = 0
+
+    def seen(self, cid: int, t: int) -> None:
+        self.messages += 1
+        self.counts[cid] = self.counts.get(cid, 0) + 1
+        lo, hi = self.times.get(cid, (t, t))
+        self.times[cid] = (min(lo, t), max(hi, t))
+
+    def as_summary(self) -> Summary:
+        return Summary(self.schemas, self.channels, self.counts, times=self.times, has_stats=True)

@@ -1,0 +1,116 @@
+"""Image encodings, poses and kinds in replay.decode, on tiny hand-made buffers."""
+
+from __future__ import annotations
+
+import base64
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from replay import decode
+from replay.errors import DecodeError
+
+H, W = 6, 8
+
+
+def _bgr() -> np.ndarray:
+    rng = np.random.default_rng(3)
+    return rng.integers(0, 256, (H, W, 3), dtype=np.uint8)
+
+
+def _raw(encoding: str, data: bytes, step: int, big: bool = False, h: int = H, w: int = W) -> np.ndarray:
+    msg = {"encoding": encoding, "height": h, "width": w, "step": step, "data": data, "is_bigendian": int(big)}
+    return decode.decode_image(msg, "sensor_msgs/msg/Image").bgr
+
+
+@pytest.mark.parametrize(
+    ("encoding", "make"),
+    [
+        ("bgr8", lambda b: b),
+        ("rgb8", lambda b: b[:, :, ::-1]),
+        ("bgra8", lambda b: np.dstack([b, np.full((H, W), 255, np.uint8)])),
+        ("rgba8", lambda b: np.dstack([b[:, :, ::-1], np.full((H, W), 7, np.uint8)])),
+    ],
+)
+def test_colour_encodings(encoding, make):
+    bgr = _bgr()
+    px = np.ascontiguousarray(make(bgr))
+    assert np.array_equal(_raw(encoding, px.tobytes(), px.shape[1] * px.shape[2]), bgr)
+
+
+def test_row_padding_is_dropped():
+    bgr = _bgr()
+    padded = np.zeros((H, W * 3 + 5), np.uint8)
+    padded[:, : W * 3] = bgr.reshape(H, -1)
+    assert np.array_equal(_raw("bgr8", padded.tobytes(), W * 3 + 5), bgr)
+
+
+def test_mono8_and_mono16_both_endians():
+    grey = _bgr()[:, :, 0]
+    out = _raw("mono8", grey.tobytes(), W)
+    assert out.shape == (H, W, 3) and np.array_equal(out[:, :, 1], grey)
+    wide = grey.astype(np.uint16) * 256 + 17
+    for big in (False, True):
+        data = wide.astype(">u2" if big else "<u2").tobytes()
+        assert np.array_equal(_raw("mono16", data, W * 2, big)[:, :, 2], grey)
+
+
+@pytest.mark.parametrize("pattern", ["rggb", "bggr", "gbrg", "grbg"])
+def test_bayer_patterns_give_the_right_colour(pattern):
+    b, g, r = 30, 100, 200
+    val = {"r": r, "g": g, "b": b}
+    mosaic = np.zeros((8, 8), np.uint8)
+    for i, ch in enumerate(pattern):
+        mosaic[i // 2 :: 2, i % 2 :: 2] = val[ch]
+    out = _raw(f"bayer_{pattern}8", mosaic.tobytes(), 8, h=8, w=8)
+    assert tuple(int(v) for v in out[4, 4]) == (b, g, r)
+    out16 = _raw(f"bayer_{pattern}16", (mosaic.astype("<u2") * 256).tobytes(), 16, h=8, w=8)
+    assert tuple(int(v) for v in out16[4, 4]) == (b, g, r)
+
+
+def test_compressed_jpeg_png_and_json_base64():
+    bgr = _bgr()
+    ok, png = cv2.imencode(".png", bgr)
+    got = decode.decode_image({"format": "png", "data": png.tobytes()}, "sensor_msgs/msg/CompressedImage")
+    assert np.array_equal(got.bgr, bgr) and got.media_type == "image/png" and got.data == png.tobytes()
+    b64 = base64.b64encode(png.tobytes()).decode()
+    got = decode.decode_image({"format": "png", "data": b64}, "foxglove.CompressedImage")
+    assert np.array_equal(got.bgr, bgr)
+    ok, jpg = cv2.imencode(".jpg", bgr)
+    got = decode.decode_image({"format": "jpeg", "data": jpg.tobytes()}, "sensor_msgs/CompressedImage")
+    assert got.media_type == "image/jpeg" and got.bgr.shape == (H, W, 3)
+
+
+def test_foxglove_raw_image():
+    bgr = _bgr()
+    msg = {"encoding": "rgb8", "height": H, "width": W, "step": W * 3, "data": bgr[:, :, ::-1].tobytes()}
+    assert np.array_equal(decode.decode_image(msg, "foxglove.RawImage").bgr, bgr)
+
+
+def test_bad_images_raise_decode_error():
+    with pytest.raises(DecodeError, match="cannot decode"):
+        decode.decode_image({"data": b"\x00\x01\x02"}, "sensor_msgs/msg/CompressedImage")
+    with pytest.raises(DecodeError, match="empty"):
+        decode.decode_image({"data": b""}, "sensor_msgs/msg/CompressedImage")
+    with pytest.raises(DecodeError, match="unsupported image encoding"):
+        _raw("32FC7", b"\x00" * 100, 8)
+    with pytest.raises(DecodeError, match="needs more"):
+        _raw("bgr8", b"\x00" * 10, W * 3)
+    with pytest.raises(DecodeError, match="no field"):
+        decode.decode_image({"height": 1}, "sensor_msgs/msg/Image")
+
+
+def test_planar_poses_and_kinds():
+    q = {"x": 0.0, "y": 0.0, "z": math.sin(0.3), "w": math.cos(0.3)}
+    odom = {"pose": {"pose": {"position": {"x": 1.5, "y": -2.0, "z": 0.0}, "orientation": q}}}
+    assert decode.planar_pose(odom, "nav_msgs/msg/Odometry") == pytest.approx((1.5, -2.0, 0.6))
+    ps = {"pose": {"position": {"x": 1.0, "y": 2.0, "z": 0.0}, "orientation": q}}
+    assert decode.planar_pose(ps, "geometry_msgs/PoseStamped") == pytest.approx((1.0, 2.0, 0.6))
+    tf = {"transform": {"translation": {"x": 3.0, "y": 4.0, "z": 0.0}, "rotation": q}}
+    assert decode.planar_pose(tf, "geometry_msgs/msg/TransformStamped") == pytest.approx((3.0, 4.0, 0.6))
+    assert decode.topic_kind("sensor_msgs/msg/Image") == "image"
+    assert decode.topic_kind("foxglove.RawImage") == "image"
+    assert decode.topic_kind("vegetrack_msgs/msg/SprayEvent") == "sprayer"
+    assert decode.topic_kind("std_msgs/msg/String") == "other"

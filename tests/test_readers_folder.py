@@ -1,0 +1,108 @@
+"""Image folders, the KITTI MOTS / LettuceMOTS layout and the simulate OUTDIR lookup."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+from readers_helpers import frame_image, jpeg
+
+from replay.drive import open_drive
+from replay.errors import DriveError, Warnings
+from replay.records import Selection
+
+
+def quiet() -> Warnings:
+    return Warnings(echo=False)
+
+
+def _folder(path, n=6, ext=".jpg", names=None):
+    path.mkdir(parents=True)
+    datas = []
+    for k in range(n):
+        img = frame_image(k)
+        name = names[k] if names else f"{k:06d}{ext}"
+        if ext == ".png":
+            ok, buf = cv2.imencode(".png", img)
+            data = buf.tobytes()
+        else:
+            data = jpeg(img)
+        (path / name).write_bytes(data)
+        datas.append(data)
+    return datas
+
+
+def test_folder_with_timestamps_csv(tmp_path):
+    images = tmp_path / "out" / "images"
+    datas = _folder(images)
+    times = [1_000 + 66_666_667 * k for k in range(6)]
+    (images / "timestamps.csv").write_text("frame,t_ns\n" + "".join(f"{k},{t}\n" for k, t in enumerate(times)))
+    (tmp_path / "out" / "gt.txt").write_text("")
+    for path in (images, tmp_path / "out"):  # the folder itself or the OUTDIR holding it
+        d = open_drive(path, quiet())
+        assert d.format == "folder" and d.image_topic() == "images"
+        frames = list(d.frames())
+        assert [f.t_ns for f in frames] == times and [f.data for f in frames] == datas
+        assert frames[2].source.endswith("000002.jpg") and frames[0].media_type == "image/jpeg"
+        assert d.ground_truth() == tmp_path / "out" / "gt.txt"
+    d = open_drive(images, quiet())
+    assert [f.index for f in d.frames(selection=Selection(start_s=0.1, every=2))] == [2, 4]
+
+
+def test_folder_fps_from_scene_and_default(tmp_path):
+    images = tmp_path / "a" / "images"
+    _folder(images, n=3, ext=".png")
+    (tmp_path / "a" / "scene.json").write_text(json.dumps({"fps": 10}))
+    d = open_drive(images, quiet())
+    assert [f.t_ns for f in d.frames()] == [0, 100_000_000, 200_000_000]
+    assert d.scene() == {"fps": 10}
+    other = tmp_path / "b"
+    _folder(other, n=2, names=["img_a.png", "img_b.png"], ext=".png")
+    d = open_drive(other, quiet())
+    assert [f.t_ns for f in d.frames()] == [0, round(1e9 / 15)] and d.scene() is None
+
+
+def test_numeric_names_sort_numerically(tmp_path):
+    folder = tmp_path / "f"
+    _folder(folder, n=3, names=["2.jpg", "10.jpg", "1.jpg"])
+    assert [f.source.rsplit("/", 1)[1] for f in open_drive(folder, quiet()).frames()] == ["1.jpg", "2.jpg", "10.jpg"]
+
+
+def test_bad_timestamps_and_bad_images(tmp_path):
+    images = tmp_path / "images"
+    _folder(images, n=3)
+    (images / "timestamps.csv").write_text("t,frame\n0,0\n")
+    with pytest.raises(DriveError, match="header 'frame,t_ns'"):
+        open_drive(images, quiet())
+    (images / "timestamps.csv").write_text("frame,t_ns\n0,0\n1,5\n")
+    with pytest.raises(DriveError, match="no timestamp for frame 2"):
+        open_drive(images, quiet())
+    (images / "timestamps.csv").unlink()
+    (images / "000001.jpg").write_bytes(b"\xff\xd8\xff not really")
+    w = quiet()
+    d = open_drive(images, w)
+    assert [f.index for f in d.frames()] == [0, 2] and d.stats.frames_damaged == 1
+    assert "000001.jpg" in w.messages[0]
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(DriveError, match="no drive here"):
+        open_drive(empty, quiet())
+
+
+def test_kitti_layout(tmp_path):
+    root = tmp_path / "LettuceMOTS"
+    _folder(root / "images" / "0003", n=4, ext=".png")
+    _folder(root / "images" / "0004", n=2, ext=".png")
+    (root / "instances_txt").mkdir()
+    (root / "instances_txt" / "0003.txt").write_text("")
+    (root / "instances" / "0004").mkdir(parents=True)
+    d = open_drive(root / "images" / "0003", quiet())
+    assert d.format == "kitti" and d.ground_truth() == root / "instances_txt" / "0003.txt"
+    frames = list(d.frames())
+    assert len(frames) == 4 and frames[1].t_ns == round(1e9 / 15) and frames[0].media_type == "image/png"
+    assert np.array_equal(frames[3].image, frame_image(3))  # PNG is lossless
+    assert open_drive(root / "images" / "0004", quiet()).ground_truth() == root / "instances" / "0004"
+    with pytest.raises(DriveError, match="KITTI MOTS root with 2 sequences"):
+        open_drive(root, quiet())
