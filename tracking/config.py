@@ -20,6 +20,7 @@ from typing import Any
 
 from replay.config import override
 from replay.errors import ConfigError
+from tracking.fieldmap import FieldConfig
 from tracking.kalman import KalmanConfig
 from tracking.shape import ANGLE_DIVISOR_DEG, EDGE_MARGIN_PX, FD_FLOOR, N_FD
 
@@ -70,15 +71,19 @@ class TrackerConfig:
     features: FeatureConfig = field(default_factory=FeatureConfig)
     association: AssociationConfig = field(default_factory=AssociationConfig)
     kalman: KalmanConfig = field(default_factory=KalmanConfig)
+    fieldmap: FieldConfig = field(default_factory=FieldConfig)  # used by the field tracker only
 
 
-PRESETS: tuple[str, ...] = ("paper",)
+PRESETS: tuple[str, ...] = ("paper", "field")
+DEFAULT_PRESET = "field"
 
 
 def preset(name: str) -> TrackerConfig:
     """The named preset. ``paper``: the LettuceMOTS defaults (I = 5, T_all = 0.1, T_p = 0.4, s = 6)."""
     if name == "paper":
         return TrackerConfig()
+    if name == "field":  # position from the field map and shape for active and returning tracks alike
+        return TrackerConfig(name="field", association=AssociationConfig(alpha_inactive=1.0))
     raise ConfigError(f"unknown tracker preset {name!r} (known: {', '.join(PRESETS)})")
 
 

@@ -28,6 +28,18 @@ class FieldConfig:
       the view are candidates.
     - ``refine_min_weight``: a complete sighting moves the field position by at least this fraction of the
       way (a running mean at first, then an exponential one that follows slow drift of the pose).
+
+    Used by the ``field`` tracker (:mod:`tracking.field_tracker`):
+
+    - ``min_motion_confidence``: below it, a motion counts as unknown and the frame's shift is the median
+      constant-velocity (Kalman) guess of the active tracks.
+    - ``pose_correction``: after matching, move the pose by the median offset between the matched plants'
+      sightings and their stored field positions (at least ``pose_min_matches`` of them): the map, not the
+      integrated motion, then anchors the pose, so a plant seen again lands on its stored place.
+    - ``position_only_t_p``: a complete detection whose shape cost fails the gate may still continue a
+      track whose predicted box it overlaps closely: δp = −GIoU below this.
+    - ``track_partial``: incomplete detections (cut by the image edge) are matched by position to any
+      candidate, and start a track when they match none; the paper leaves them untracked until complete.
     """
 
     gsd_mm: float = 1.4
@@ -36,10 +48,17 @@ class FieldConfig:
     cell_m: float = 0.25
     view_margin_px: float = 120.0
     refine_min_weight: float = 0.25
+    min_motion_confidence: float = 0.15
+    pose_correction: bool = True
+    pose_min_matches: int = 2
+    position_only_t_p: float = -0.3
+    track_partial: bool = True
 
     def __post_init__(self) -> None:
         if self.gsd_mm <= 0 or self.cell_m <= 0 or self.view_margin_px < 0:
             raise ValueError("FieldConfig: gsd_mm and cell_m must be > 0, view_margin_px >= 0")
+        if self.pose_min_matches < 1:
+            raise ValueError(f"FieldConfig.pose_min_matches must be >= 1, got {self.pose_min_matches}")
         if not 0.0 < self.refine_min_weight <= 1.0:
             raise ValueError(f"FieldConfig.refine_min_weight must be in (0, 1], got {self.refine_min_weight}")
 

@@ -180,7 +180,10 @@ class PaperTracker:
 
 
 # name -> (module, class); implementations are imported only when asked for.
-_IMPLEMENTATIONS: dict[str, tuple[str, str]] = {"paper": ("tracking.tracker", "PaperTracker")}
+_IMPLEMENTATIONS: dict[str, tuple[str, str]] = {
+    "paper": ("tracking.tracker", "PaperTracker"),
+    "field": ("tracking.field_tracker", "FieldTracker"),
+}
 
 
 def make_tracker(cfg: TrackerConfig | str = "paper") -> Tracker:

@@ -1,0 +1,175 @@
+"""The field map and the ``field`` preset on hand-made drives: plants at field positions, exact motion."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from tracking.assignment import MATCH_REID, UNTRACKED_ID
+from tracking.config import preset
+from tracking.fieldmap import FieldConfig, FieldMap, field_to_image
+from tracking.instances import Instances
+from tracking.motion import motions_from_poses
+from tracking.tracker import features_for, make_tracker
+
+H, W = 600, 600
+GSD_MM = 4.0
+G = GSD_MM / 1000
+
+
+def _mask(key: int, cx: float, cy: float, r0: float = 24.0) -> np.ndarray:
+    """A lobed blob distinct per key (same key: same shape), cut by the image edge."""
+    phi = np.linspace(0, 2 * np.pi, 240, endpoint=False)
+    r = r0 * (1 + (0.1 + 0.05 * (key % 3)) * np.cos((3 + key % 4) * phi) + 0.04 * (key % 7) * np.cos(phi + key))
+    pts = np.stack([cx + (1 + 0.1 * (key % 5)) * r * np.cos(phi), cy + r * np.sin(phi)], 1)
+    m = np.zeros((H, W), np.uint8)
+    cv2.fillPoly(m, [pts.round().astype(np.int32)], 1)
+    return m.astype(bool)
+
+
+def _drive(plants: np.ndarray, keys: np.ndarray, poses: np.ndarray):
+    """Per frame: (Instances, truth plant index per instance), for plants (P, 2) seen from each pose."""
+    out = []
+    for pose in poses:
+        xy = field_to_image(plants, pose, G, (W / 2, H / 2))
+        vis = np.flatnonzero((xy[:, 0] > -30) & (xy[:, 0] < W + 30) & (xy[:, 1] > -30) & (xy[:, 1] < H + 30))
+        masks, truth = [], []
+        for p in vis:
+            m = _mask(int(keys[p]), *xy[p])
+            if m.sum() > 30:
+                masks.append(m)
+                truth.append(p)
+        inst = Instances.from_full_masks(masks) if masks else Instances.empty((H, W))
+        out.append((inst, np.asarray(truth, np.int64)))
+    return out
+
+
+def _track(name: str, frames, poses, with_motion: bool = True):
+    cfg = preset(name)
+    if name == "field":
+        from replay.config import override
+
+        cfg = override(cfg, {"fieldmap": {"gsd_mm": GSD_MM}})
+    tr = make_tracker(cfg)
+    motions = motions_from_poses(poses, GSD_MM)
+    res = []
+    for k, (inst, _) in enumerate(frames):
+        res.append(tr.update(inst, features_for(inst, tr.config.features), k, motions[k] if with_motion else None))
+    return tr, res
+
+
+def _back_and_forth(n: int, step: float) -> np.ndarray:
+    along = np.concatenate([np.arange(n) * step, (n - 1) * step - np.arange(1, n) * step])
+    return np.stack([along, 0.01 * np.sin(along), np.zeros_like(along)], 1)
+
+
+@pytest.fixture(scope="module")
+def rows_drive():
+    """Two rows of distinct plants every 0.3 m over 4 m; forward 3 m and back (22.5 px/frame)."""
+    along = np.arange(-1.0, 4.0, 0.3)
+    plants = np.concatenate([np.stack([along, np.full_like(along, c)], 1) for c in (-0.3, 0.3)])
+    plants[:, 0] += np.random.default_rng(0).uniform(-0.03, 0.03, len(plants))
+    keys = np.arange(len(plants))
+    poses = _back_and_forth(34, 0.09)
+    return poses, _drive(plants, keys, poses)
+
+
+def _consistent(frames, res) -> tuple[int, int]:
+    """(plants given more than one ID, IDs given to more than one plant)."""
+    pairs = {
+        (int(t), int(i))
+        for (_, truth), a in zip(frames, res, strict=True)
+        for t, i in zip(truth, a.plant_ids, strict=True)
+    }
+    pairs = {(t, i) for t, i in pairs if i != UNTRACKED_ID}
+    by_plant: dict[int, set[int]] = {}
+    by_id: dict[int, set[int]] = {}
+    for t, i in pairs:
+        by_plant.setdefault(t, set()).add(i)
+        by_id.setdefault(i, set()).add(t)
+    return sum(len(v) > 1 for v in by_plant.values()), sum(len(v) > 1 for v in by_id.values())
+
+
+def test_plant_returning_after_many_new_plants_gets_its_old_id(rows_drive):
+    poses, frames = rows_drive
+    tr, res = _track("field", frames, poses)
+    assert _consistent(frames, res) == (0, 0)
+    first_ids = {int(t): int(i) for t, i in zip(frames[0][1], res[0].plant_ids, strict=True) if i != UNTRACKED_ID}
+    last = {int(t): int(i) for t, i in zip(frames[-1][1], res[-1].plant_ids, strict=True) if i != UNTRACKED_ID}
+    assert len(tr.store) > max(first_ids.values()) + 2 * tr.config.association.id_window  # far beyond the window
+    assert all(last[t] == first_ids[t] for t in last if t in first_ids)
+    assert sum(t in first_ids for t in last) >= 8
+    assert (np.concatenate([a.kinds for a in res]) == MATCH_REID).any()
+    # the paper's ID window misses them: the same drive gives the returning plants new IDs
+    _, paper = _track("paper", frames, poses)
+    assert _consistent(frames, paper)[0] > 0
+
+
+def test_field_positions_are_where_the_plants_are(rows_drive):
+    poses, frames = rows_drive
+    tr, res = _track("field", frames, poses)
+    along = np.arange(-1.0, 4.0, 0.3)
+    truth = np.concatenate([np.stack([along, np.full_like(along, c)], 1) for c in (-0.3, 0.3)])
+    truth[:, 0] += np.random.default_rng(0).uniform(-0.03, 0.03, len(truth))
+    pid = {
+        int(i): int(t)
+        for (_, tt), a in zip(frames, res, strict=True)
+        for t, i in zip(tt, a.plant_ids, strict=True)
+        if i
+    }
+    ids = np.array([i for i in sorted(pid) if tr.store.has_shape[i - 1]])  # seen complete at least once
+    assert ids.size > 20
+    # the blob's centroid is off its nominal centre: shift the truth by it (image x = across, y = -along)
+    off = np.array([np.argwhere(_mask(pid[i], W / 2, H / 2))[:, ::-1].mean(0) - (W / 2, H / 2) for i in ids])
+    want = truth[[pid[i] for i in ids]] + np.stack([-off[:, 1], off[:, 0]], 1) * G
+    err = tr.field_xy(ids) - want
+    assert np.abs(err).max() < 0.004  # metres: one pixel
+    assert tr.camera_xy == pytest.approx((poses[-1, 0], poses[-1, 1]), abs=0.01)
+
+
+def test_equal_neighbours_are_not_swapped_when_they_return():
+    """Two plants of the same shape side by side leave the view and come back: each keeps its ID."""
+    plants = np.array([[0.0, -0.12], [0.0, 0.12], [0.6, 0.0], [1.2, -0.1]])
+    keys = np.array([5, 5, 1, 2])  # the first two are identical
+    poses = _back_and_forth(40, -0.06)  # backwards: they leave at the top, then return
+    poses[:, 0] += 0.4
+    frames = _drive(plants, keys, poses)
+    gone = [k for k, (_, t) in enumerate(frames) if not np.isin([0, 1], t).any()]
+    assert len(gone) > 5  # both out of view for a while
+    tr, res = _track("field", frames, poses)
+    assert _consistent(frames, res) == (0, 0)
+    back = gone[-1] + 1
+
+    def ids_of(k: int) -> list[int]:
+        return [int(res[k].plant_ids[list(frames[k][1]).index(p)]) for p in (0, 1)]
+
+    assert ids_of(0) == ids_of(len(frames) - 1) and len(set(ids_of(0))) == 2
+    assert (res[back].kinds[np.isin(frames[back][1], [0, 1])] == MATCH_REID).all()
+
+
+def test_kalman_fallback_without_motion(rows_drive):
+    poses, frames = rows_drive
+    n = 25  # forward part only: constant velocity
+    tr, res = _track("field", frames[:n], poses[:n], with_motion=False)
+    assert _consistent(frames[:n], res) == (0, 0)
+    assert tr.last_pose_source == "kalman"
+
+
+def test_candidates_come_from_the_index_and_match_brute_force():
+    rng = np.random.default_rng(1)
+    fm = FieldMap(FieldConfig(gsd_mm=1.4), (1080, 810))
+    n = 20_000
+    xy_field = np.stack([rng.uniform(-5, 200, n), rng.uniform(-0.5, 0.5, n)], 1)
+    fm.set_pose(np.array([-0.0, 0.0, 0.0]))
+    px = fm.to_image(xy_field)
+    boxes = np.concatenate([px - 20, px + 20], 1)
+    fm.observe(np.arange(1, n + 1), boxes, px, np.ones(n, bool))
+    for pose in ([50.0, 0.0, 0.0], [120.3, 0.05, 0.02], [-4.0, 0.0, 0.0]):
+        fm.set_pose(np.array(pose))
+        got = fm.candidates()
+        b = fm.predicted_boxes(np.arange(1, n + 1), clip=False)
+        m = fm.config.view_margin_px
+        inside = (b[:, 2] > -m) & (b[:, 0] < 810 + m) & (b[:, 3] > -m) & (b[:, 1] < 1080 + m)
+        assert got.tolist() == (np.flatnonzero(inside) + 1).tolist()
+        assert 0 < got.size < 300

@@ -1,0 +1,168 @@
+"""The ``field`` tracker: the paper's costs and assignment, with positions from a field map.
+
+Per frame:
+
+1. The camera pose advances by the frame's ego-motion (odometry or image); when none is known (or its
+   confidence is low), by the median constant-velocity (Kalman) guess of the active tracks.
+2. Candidates: every stored track whose predicted box (its field position seen from the current pose)
+   lies in or near the view, found through the field map's grid index, plus the active tracks. No ID
+   window: a plant is found again wherever its ID lies.
+3. Complete detections: δ = δs (1 + α δp) with the same α for active and returning tracks (position and
+   shape for both), gated by T_all and T_p, Hungarian (:func:`tracking.tracker.associate`).
+4. The detections left: position only, against any candidate left: incomplete ones and complete ones
+   against tracks with no shape yet with δp < ``incomplete_t_p``, complete ones against shaped tracks
+   only with a close overlap (δp < ``position_only_t_p``: a shape feature that jumped, e.g. the ellipse
+   angle wrapping at 0/180°, does not break a track whose box is where the map says). With
+   ``track_partial`` an incomplete detection that matches nothing starts a track at once (the map says
+   no stored plant is there).
+5. The pose is corrected by the median offset of the matched plants from their stored positions, then
+   every sighting refines its track's field position.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from tracking.assignment import MATCH_NEW, MATCH_REID, MATCH_TRACKED, MATCH_UNTRACKED, UNTRACKED_ID, Assignment
+from tracking.config import TrackerConfig, preset
+from tracking.costs import assign, position_cost
+from tracking.fieldmap import FieldMap, advance_pose
+from tracking.instances import Instances
+from tracking.motion import Motion
+from tracking.shape import Shape, shape_vectors
+from tracking.store import TrackStore
+from tracking.tracker import appearance_order, associate
+
+
+def _centres(boxes: np.ndarray) -> np.ndarray:
+    return np.stack([(boxes[:, 0] + boxes[:, 2]) / 2, (boxes[:, 1] + boxes[:, 3]) / 2], axis=1)
+
+
+class FieldTracker:
+    """Tracker of preset ``field``. ``field`` is its :class:`FieldMap` (pose, positions, index)."""
+
+    def __init__(self, config: TrackerConfig | None = None) -> None:
+        self.config = config or preset("field")
+        self.store = TrackStore(self.config.features.n_fd, self.config.kalman)
+        self.field = FieldMap(self.config.fieldmap)
+        self._active = np.zeros(0, np.int64)
+        self.last_pose_source = "none"  # what moved the pose in the last frame: motion source, "kalman", "none"
+
+    @property
+    def active_ids(self) -> np.ndarray:
+        return self._active.copy()
+
+    @property
+    def camera_xy(self) -> tuple[float, float]:
+        """The camera's field position (along, across) in metres."""
+        return float(self.field.pose[0]), float(self.field.pose[1])
+
+    def field_xy(self, ids: np.ndarray) -> np.ndarray:
+        """Field positions (K, 2) (along, across) in metres of these tracks."""
+        return self.field.positions(ids)
+
+    # -- steps -----------------------------------------------------------------------------------------
+
+    def _advance(self, motion: Motion | None) -> np.ndarray:
+        """Move the pose; return the active tracks' Kalman-predicted boxes (the filters always advance)."""
+        store, fm = self.store, self.field
+        act = self._active
+        pred = store.kf.predict(store.rows(act)) if act.size else np.zeros((0, 4))
+        cfg = self.config.fieldmap
+        if motion is not None and motion.known and motion.confidence >= cfg.min_motion_confidence:
+            fm.advance(motion)
+            self.last_pose_source = motion.source
+        elif act.size:
+            shift = np.median(_centres(pred) - _centres(store.last_box[store.rows(act)]), axis=0)
+            fm.advance(Motion(float(shift[0]), float(shift[1]), 0.0, 0.0, "image"))
+            self.last_pose_source = "kalman"
+        elif motion is not None and motion.known:
+            fm.advance(motion)
+            self.last_pose_source = motion.source
+        else:
+            self.last_pose_source = "none"
+        return pred
+
+    def _correct_pose(self, ids: np.ndarray, centroids: np.ndarray) -> None:
+        """Shift the pose so that these matched plants' stored positions meet their sightings (median)."""
+        cfg = self.config.fieldmap
+        if not cfg.pose_correction or ids.size < cfg.pose_min_matches:
+            return
+        fm = self.field
+        pos = fm.positions(ids)
+        ok = np.isfinite(pos[:, 0])
+        if ok.sum() < cfg.pose_min_matches:
+            return
+        r = np.median(centroids[ok] - fm.to_image(pos[ok]), axis=0)
+        fm.set_pose(advance_pose(fm.pose, Motion(float(r[0]), float(r[1]), 0.0, 1.0, "image"), fm.gsd_m))
+
+    # -- the frame -------------------------------------------------------------------------------------
+
+    def update(self, instances: Instances, shape: Shape, frame_index: int, motion: Motion | None = None) -> Assignment:
+        n = len(instances)
+        if len(shape) != n:
+            raise ValueError(f"frame {frame_index}: {n} instances but {len(shape)} shapes")
+        acfg, fcfg, mcfg = self.config.association, self.config.features, self.config.fieldmap
+        store, fm = self.store, self.field
+        if tuple(instances.image_shape) != fm.image_shape:
+            fm.set_image_shape(instances.image_shape)
+        ids = np.full(n, UNTRACKED_ID, np.int64)
+        kinds = np.full(n, MATCH_UNTRACKED, np.int8)
+        det_boxes = instances.boxes.astype(np.float64)
+
+        self._advance(motion)
+        cand = np.union1d(self._active, fm.candidates()) if len(store) else np.zeros(0, np.int64)
+        cand_rows = store.rows(cand)
+        boxes = fm.predicted_boxes(cand)
+        is_active = np.isin(cand, self._active)
+        alpha = np.full(cand.size, acfg.alpha_active)
+        has_shape = store.has_shape[cand_rows]
+        taken = np.zeros(cand.size, bool)
+        complete = np.flatnonzero(shape.complete)
+
+        # complete detections: shape and position, active and stored tracks alike
+        if complete.size and cand.size:
+            tv = shape_vectors(store.shape_of(cand), fcfg.use_contour, fcfg.use_blob)
+            dv = shape_vectors(shape.select(complete), fcfg.use_contour, fcfg.use_blob)
+            m = associate(tv, boxes, alpha, dv, det_boxes[complete], acfg, has_shape)
+            ids[complete[m.cols]] = cand[m.rows]
+            kinds[complete[m.cols]] = np.where(is_active[m.rows], MATCH_TRACKED, MATCH_REID)
+            taken[m.rows] = True
+
+        # position only: incomplete detections against any candidate left, complete ones against shapeless ones
+        rest = np.flatnonzero(ids == UNTRACKED_ID)
+        free = np.flatnonzero(~taken)
+        if rest.size and free.size:
+            pos = position_cost(boxes[free], det_boxes[rest])
+            ok = pos < acfg.incomplete_t_p
+            # a complete detection whose shape disagrees needs a close overlap with a track that has one
+            shaped = shape.complete[rest][None, :] & has_shape[free][:, None]
+            ok &= ~shaped | (pos < mcfg.position_only_t_p)
+            if not mcfg.track_partial:
+                ok &= is_active[free][:, None]
+            r, c = assign(pos, ok)
+            ids[rest[c]] = cand[free[r]]
+            kinds[rest[c]] = np.where(is_active[free[r]], MATCH_TRACKED, MATCH_REID)
+
+        # filters, pose, store and map
+        tracked = np.flatnonzero(kinds == MATCH_TRACKED)
+        reid = np.flatnonzero(kinds == MATCH_REID)
+        store.kf.update(store.rows(ids[tracked]), det_boxes[tracked])
+        store.kf.reset(store.rows(ids[reid]), det_boxes[reid])
+        seen = np.concatenate([tracked, reid])
+        anchor = seen[shape.complete[seen]]
+        self._correct_pose(ids[anchor], shape.centroid[anchor])
+        store.observe(ids[seen], frame_index, det_boxes[seen], shape.select(seen), shape.complete[seen])
+
+        starts = ids == UNTRACKED_ID
+        if not mcfg.track_partial:
+            starts &= shape.complete
+        new = appearance_order(shape, np.flatnonzero(starts))
+        if new.size:
+            ids[new] = store.new(frame_index, det_boxes[new], shape.select(new), shape.complete[new])
+            kinds[new] = MATCH_NEW
+        known = np.flatnonzero(ids != UNTRACKED_ID)
+        fm.observe(ids[known], det_boxes[known], shape.centroid[known], shape.complete[known])
+        store.set_field_xy(ids[known], fm.positions(ids[known]))
+        self._active = np.sort(ids[known])
+        return Assignment(ids, kinds)
