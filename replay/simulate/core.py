@@ -1,0 +1,282 @@
+"""``simulate(outdir, cfg)``: render one field pass and write the drive with its exact ground truth."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import polars as pl
+from scipy import ndimage
+
+from replay.errors import OutputError
+from replay.mots import MotsWriter
+from replay.simulate import sprayer as spr
+from replay.simulate.camera import CX, CY, PROJECTION, Camera
+from replay.simulate.config import (
+    CAMERA_HEIGHT_M,
+    CAMERA_OFFSET_ALONG_M,
+    FPS,
+    GENERATOR_VERSION,
+    GSD_MM,
+    IMAGE_H,
+    IMAGE_TOPIC,
+    IMAGE_W,
+    JPEG_QUALITY,
+    ODOM_PER_FRAME,
+    ODOM_TOPIC,
+    SPRAY_TOPIC,
+    SimConfig,
+    SimResult,
+)
+from replay.simulate.field import Field, build_field
+from replay.simulate.motion import Trajectory, make_trajectory
+from replay.simulate.writers import WRITERS
+from tracking.instances import Instances
+
+
+def check_outdir(outdir: Path, force: bool) -> None:
+    """Refuse an existing non-empty OUTDIR unless ``force``."""
+    if outdir.exists() and not force:
+        if not outdir.is_dir():
+            raise OutputError(f"{outdir}: exists and is not a directory (use --force to replace it)")
+        if any(outdir.iterdir()):
+            raise OutputError(f"{outdir}: exists and is not empty (use --force to replace it)")
+
+
+def _install(tmp: Path, outdir: Path, force: bool) -> None:
+    """Move the finished ``tmp`` into place; with ``force`` the old OUTDIR goes only once the new one is in."""
+    check_outdir(outdir, force)
+    if outdir.is_dir() and not any(outdir.iterdir()):
+        outdir.rmdir()
+    if not outdir.exists() and not outdir.is_symlink():
+        os.rename(tmp, outdir)
+        return
+    trash = Path(tempfile.mkdtemp(prefix=f".{outdir.name}.old-", dir=outdir.parent))
+    os.rename(outdir, trash / "old")
+    os.rename(tmp, outdir)
+    shutil.rmtree(trash, ignore_errors=True)
+
+
+def simulate(outdir: str | os.PathLike[str], cfg: SimConfig, force: bool = False) -> SimResult:
+    """Render ``cfg`` into ``outdir``: the drive, ``gt.txt``, ``gt_plants.parquet`` and ``scene.json``."""
+    outdir = Path(outdir)
+    check_outdir(outdir, force)
+    try:
+        outdir.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{outdir.name}.tmp-", dir=outdir.parent))
+        umask = os.umask(0)
+        os.umask(umask)
+        tmp.chmod(0o777 & ~umask)
+    except OSError as e:
+        raise OutputError(f"{outdir}: cannot create the output directory: {e.strerror}") from e
+    try:
+        result = _render_into(tmp, outdir, cfg)
+        _install(tmp, outdir, force)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return result
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Scene:
+    """Everything a drive is rendered from; frame k is ``camera.render(k, *pose(k))``."""
+
+    cfg: SimConfig
+    traj: Trajectory
+    field: Field
+    camera: Camera
+    spray: spr.SprayLog
+
+    def pose(self, k: int) -> tuple[float, float, float]:
+        return float(self.traj.along[k]), float(self.traj.across[k]), float(self.traj.yaw[k])
+
+    def render(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """Frame k before JPEG: BGR uint8 and the uint16 label image (plant number, 0 = none)."""
+        return self.camera.render(k, *self.pose(k))
+
+
+def build_scene(cfg: SimConfig) -> Scene:
+    root = np.random.Generator(np.random.PCG64(cfg.seed))
+    traj_rng, field_rng, cam_rng, spray_rng = (
+        np.random.Generator(np.random.PCG64(s)) for s in root.integers(0, 2**63, 4)
+    )
+    traj = make_trajectory(cfg, traj_rng)
+    field = build_field(cfg, field_rng, traj)
+    camera = Camera(field, cfg.light, cam_rng)
+    spray = spr.simulate_sprayer(
+        spray_rng,
+        traj.t_ns,
+        traj.along,
+        traj.across,
+        field.centroid,
+        field.area_cm2,
+        cfg.nozzle_offset_m,
+        cfg.sprayer_faults,
+    )
+    return Scene(cfg, traj, field, camera, spray)
+
+
+def _render_into(tmp: Path, outdir: Path, cfg: SimConfig) -> SimResult:
+    t_start = time.perf_counter()
+    scene = build_scene(cfg)
+    traj, field, spray = scene.traj, scene.field, scene.spray
+    mosaic_s = time.perf_counter() - t_start
+
+    n_plants = len(field.plants)
+    seen = np.zeros(n_plants + 1, np.int64)
+    first = np.full(n_plants + 1, -1, np.int64)
+    last = np.full(n_plants + 1, -1, np.int64)
+    render_s = 0.0
+    drive_name, writer_cls = WRITERS[cfg.format]
+    oi = si = 0
+    n_odom, n_ev = len(traj.odom_t_ns), len(spray.t_ns)
+    with writer_cls(tmp / drive_name) as drive, MotsWriter(tmp / "gt.txt") as gt:
+        for k in range(len(traj)):
+            t = int(traj.t_ns[k])
+            while oi < n_odom and traj.odom_t_ns[oi] <= t:
+                x, y, yaw = traj.odom_xyyaw[oi]
+                drive.odom(int(traj.odom_t_ns[oi]), x, y, yaw, float(traj.odom_speed[oi]))
+                oi += 1
+            while si < n_ev and spray.t_ns[si] <= t:
+                drive.spray(int(spray.t_ns[si]), int(spray.nozzle[si]), float(spray.dose_ml[si]))
+                si += 1
+            t0 = time.perf_counter()
+            img, labels = scene.render(k)
+            ok, jpeg = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+            render_s += time.perf_counter() - t0
+            if not ok:
+                raise OutputError(f"frame {k}: JPEG encoding failed")
+            drive.image(t, k, jpeg.tobytes())
+            numbers, inst = label_instances(labels)
+            seen[numbers] += 1
+            first[numbers] = np.where(first[numbers] < 0, k, first[numbers])
+            last[numbers] = k
+            gt.write(k, 1000 + numbers, inst)
+        for j in range(oi, n_odom):
+            x, y, yaw = traj.odom_xyyaw[j]
+            drive.odom(int(traj.odom_t_ns[j]), x, y, yaw, float(traj.odom_speed[j]))
+        for j in range(si, n_ev):
+            drive.spray(int(spray.t_ns[j]), int(spray.nozzle[j]), float(spray.dose_ml[j]))
+
+    plants_path = tmp / "gt_plants.parquet"
+    _plants_table(field, spray, seen, first, last).write_parquet(plants_path)
+    (tmp / "scene.json").write_text(json.dumps(_scene(cfg, traj, field, drive_name), indent=1) + "\n")
+    total = time.perf_counter() - t_start
+    final = [outdir / drive_name, outdir / "gt.txt", outdir / "gt_plants.parquet", outdir / "scene.json"]
+    return SimResult(
+        outdir=outdir,
+        drive=final[0],
+        gt=final[1],
+        plants=final[2],
+        scene=final[3],
+        frames=len(traj),
+        dropped_frames=traj.dropped,
+        plant_count=int((seen[1:] > 0).sum()),
+        spray_events=n_ev,
+        render_s=mosaic_s + render_s,
+        total_s=total,
+        paths=tuple(final),
+    )
+
+
+def label_instances(labels: np.ndarray) -> tuple[np.ndarray, Instances]:
+    """The plant numbers present in a label image (ascending) and their masks as Instances."""
+    slices = ndimage.find_objects(labels)
+    numbers = np.array([n + 1 for n, sl in enumerate(slices) if sl is not None], np.int64)
+    if len(numbers) == 0:
+        return numbers, Instances.empty(labels.shape)
+    masks = [labels[slices[n - 1]] == n for n in numbers]
+    origins = [(slices[n - 1][1].start, slices[n - 1][0].start) for n in numbers]
+    return numbers, Instances.from_crops(masks, origins, labels.shape)
+
+
+def _plants_table(field: Field, spray: spr.SprayLog, seen: np.ndarray, first: np.ndarray, last: np.ndarray):
+    rows = []
+    for k, p in enumerate(field.plants):
+        if seen[p.number] == 0:
+            continue
+        lengths = np.array([lf.length_mm for lf in p.leaves])
+        widths = np.array([lf.width_mm for lf in p.leaves])
+        rows.append(
+            {
+                "plant_id": 1000 + p.number,
+                "row": p.row,
+                "along_m": float(field.centroid[k, 0]),
+                "across_m": float(field.centroid[k, 1]),
+                "stem_along_m": p.along_m,
+                "stem_across_m": p.across_m,
+                "area_cm2": float(field.area_cm2[k]),
+                "leaf_count": len(p.leaves),
+                "leaf_length_mm": float(lengths.mean()),
+                "max_leaf_length_mm": float(lengths.max()),
+                "leaf_width_mm": float(widths.mean()),
+                "orientation_deg": p.orientation_deg,
+                "curl_rad": float(np.mean([abs(lf.curl) for lf in p.leaves])),
+                "ruffle": float(np.mean([lf.ruffle for lf in p.leaves])),
+                "times_sprayed": int(spray.times_sprayed[k]),
+                "passed_nozzle": bool(spray.passed[k]),
+                "spray_fault": str(spray.fault[k]),
+                "seen_frames": int(seen[p.number]),
+                "first_frame": int(first[p.number]),
+                "last_frame": int(last[p.number]),
+            }
+        )
+    return pl.DataFrame(rows, schema_overrides={"plant_id": pl.Int64, "row": pl.Int8})
+
+
+def _scene(cfg: SimConfig, traj: Trajectory, field: Field, drive_name: str) -> dict:
+    g_m = GSD_MM / 1000.0
+    f = CAMERA_HEIGHT_M / g_m
+    gaps = np.flatnonzero(np.diff(traj.sched) > 1)
+    return {
+        "generator_version": GENERATOR_VERSION,
+        "seed": cfg.seed,
+        "config": dataclasses.asdict(cfg),
+        "drive": drive_name,
+        "frames": len(traj),
+        "image_width": IMAGE_W,
+        "image_height": IMAGE_H,
+        "fps": FPS,
+        "gsd_mm": GSD_MM,
+        "camera_height_m": CAMERA_HEIGHT_M,
+        "intrinsics": {"fx": f, "fy": f, "cx": CX, "cy": CY},
+        "camera_offset_m": {"along": CAMERA_OFFSET_ALONG_M, "across": 0.0},
+        "topics": {"image": IMAGE_TOPIC, "odometry": ODOM_TOPIC, "sprayer": SPRAY_TOPIC},
+        "odometry": {
+            "rate_hz": FPS * ODOM_PER_FRAME,
+            "convention": "base pose in ROS axes: x = along_m, y = -across_m (left positive), yaw = yaw_rad; "
+            "camera = base + rotate(yaw) * camera_offset_m; scale error, drift and jitter added",
+        },
+        "spray": {
+            "nozzle_row_px": CY + cfg.nozzle_offset_m / g_m,
+            "nozzle_offset_m": cfg.nozzle_offset_m,
+            "nozzle_count": spr.NOZZLE_COUNT,
+            "nozzle_width_m": spr.NOZZLE_WIDTH_M,
+            "ml_per_cm2": spr.ML_PER_CM2,
+            "rule": "fires when a plant's canopy centroid first crosses the nozzle line (either direction); "
+            "nozzle = clip(floor((image_x - cx) * gsd_m / nozzle_width_m + nozzle_count / 2)); "
+            "dose = area_cm2 * ml_per_cm2 (+-3%)",
+            "fault_rate": cfg.sprayer_faults,
+        },
+        "motion_profile": {
+            "motion": cfg.motion,
+            "speed_mps": cfg.speed_mps,
+            "dropped_frames": traj.dropped,
+            "dropped_after_frames": [int(k) for k in gaps],
+            "along_range_m": [float(traj.along.min()), float(traj.along.max())],
+        },
+        "bed": {"plants": len(field.plants), "stage": cfg.stage, "light": cfg.light},
+        "projection": PROJECTION,
+        "trajectory": [
+            [int(t), round(float(a), 6), round(float(c), 6), round(float(y), 7)]
+            for t, a, c, y in zip(traj.t_ns, traj.along, traj.across, traj.yaw, strict=True)
+        ],
+    }

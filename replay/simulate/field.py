@@ -1,0 +1,74 @@
+"""The whole field pass rendered once: a colour mosaic and a label mosaic of visible plant pixels."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from replay.simulate.config import GSD_MM, IMAGE_H, IMAGE_W, SimConfig
+from replay.simulate.motion import Trajectory
+from replay.simulate.plants import Plant, draw_plant, draw_weed, layout, make_plant
+from replay.simulate.soil import render_soil, sun_vector, value_noise
+
+MARGIN_M = 0.30  # beyond the camera's reach on every side (yaw, plants straddling the edge)
+
+
+@dataclass(frozen=True, eq=False)
+class Field:
+    """Mosaic pixel (col, row) of a field point: col = (across - across0) / g, row = (along0 - along) / g."""
+
+    colour: np.ndarray  # (Hm, Wm, 3) uint8 BGR
+    labels: np.ndarray  # (Hm, Wm) uint16 plant number, 0 = no plant
+    along0: float  # along (m) of mosaic row 0
+    across0: float  # across (m) of mosaic column 0
+    plants: tuple[Plant, ...]
+    area_cm2: np.ndarray  # (P,) true (unoccluded) canopy area
+    centroid: np.ndarray  # (P, 2) true canopy centroid (along_m, across_m)
+
+    def to_px(self, along: np.ndarray | float, across: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
+        g = GSD_MM / 1000.0
+        return (np.asarray(across) - self.across0) / g, (self.along0 - np.asarray(along)) / g
+
+
+def build_field(cfg: SimConfig, rng: np.random.Generator, traj: Trajectory) -> Field:
+    g = GSD_MM / 1000.0
+    half_h, half_w = IMAGE_H * g / 2, IMAGE_W * g / 2
+    along_lo = float(traj.along.min()) - half_h - MARGIN_M
+    along_hi = float(traj.along.max()) + half_h + MARGIN_M
+    across_lim = half_w + float(np.abs(traj.across).max()) + MARGIN_M
+    hm = int(np.ceil((along_hi - along_lo) / g))
+    wm = int(np.ceil(2 * across_lim / g))
+    along0, across0 = along_hi, -across_lim
+    across_of_col = across0 + np.arange(wm) * g
+    soil_rng, plant_rng, weed_rng = (np.random.Generator(np.random.PCG64(s)) for s in rng.integers(0, 2**63, 3))
+
+    colour, _height = render_soil(soil_rng, (hm, wm), across_of_col, cfg.light)
+    labels = np.zeros((hm, wm), np.uint16)
+    tex = (1.0 + 0.06 * value_noise(plant_rng, (hm, wm), 2.0) + 0.05 * value_noise(plant_rng, (hm, wm), 12.0)).astype(
+        np.float32
+    )
+    sun = sun_vector(cfg.light)
+    sun_xy = -sun[:2] / sun[2]  # shadow offset on the ground per mm of height
+
+    # plants whose stem lies inside the mosaic, leaving room for the largest leaves
+    spots = layout(plant_rng, cfg.stage, along_lo + 0.2, along_hi - 0.2)
+    plants = [make_plant(plant_rng, i + 1, row, a, c, cfg.stage) for i, (row, a, c) in enumerate(spots)]
+
+    n_weeds = int(round(cfg.weeds * len(plants)))
+    if n_weeds:
+        wx = weed_rng.uniform(60, wm - 60, n_weeds)
+        wy = weed_rng.uniform(60, hm - 60, n_weeds)
+        for x, y in zip(wx, wy, strict=True):
+            draw_weed(weed_rng, colour, (float(x), float(y)))
+
+    areas = np.zeros(len(plants))
+    cents = np.zeros((len(plants), 2))
+    for k, p in enumerate(plants):
+        col, row = (float(v) for v in ((p.across_m - across0) / g, (along0 - p.along_m) / g))
+        mask, x0, y0 = draw_plant(p, colour, labels, tex, (col, row), sun_xy, cfg.light == "sunny")
+        ys, xs = np.nonzero(mask)
+        areas[k] = len(xs) * (GSD_MM / 10.0) ** 2
+        cents[k] = (along0 - (y0 + ys.mean()) * g, across0 + (x0 + xs.mean()) * g)
+    out = np.clip(colour, 0, 255).astype(np.uint8)
+    return Field(out, labels, along0, across0, tuple(plants), areas, cents)

@@ -1,0 +1,223 @@
+"""Lettuce plants: the bed layout, each plant's own procedural shape, and drawing into the mosaic.
+
+Every plant draws its leaves from the same colour and texture family, so only shape, size and
+position tell neighbours apart. A plant is drawn once into the field mosaic, so it looks the same
+every time the camera sees it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from replay.simulate.config import GSD_MM
+
+GOLDEN = np.deg2rad(137.5)
+
+# per stage: in-row spacing (m, mean), leaf count range, outer leaf length (mm), width/length
+STAGE_PARAMS = {
+    "seedling": {"spacing": 0.23, "leaves": (3, 5), "length": (20.0, 40.0), "width": (0.40, 0.62)},
+    "rosette": {"spacing": 0.20, "leaves": (7, 11), "length": (55.0, 82.0), "width": (0.70, 0.95)},
+    "heading": {"spacing": 0.17, "leaves": (12, 17), "length": (112.0, 150.0), "width": (0.85, 1.05)},
+}
+
+
+@dataclass(frozen=True)
+class Leaf:
+    angle: float  # radians, direction of the midrib from the stem (image axes)
+    length_mm: float
+    width_mm: float
+    curl: float  # midrib bend over the leaf, radians
+    ruffle: float  # relative margin waviness
+    ruffle_freq: float
+    phase: float
+    brightness: float
+    youth: float  # 0 = old outer leaf, 1 = young inner leaf (lighter)
+    lift: float  # height above ground (mm), for shadows and draw order
+
+
+@dataclass(frozen=True)
+class Plant:
+    number: int  # 1-based; the GT id is 1000 + number
+    row: int
+    along_m: float  # stem position
+    across_m: float
+    orientation_deg: float
+    leaves: tuple[Leaf, ...]
+
+    @property
+    def reach_mm(self) -> float:
+        return max(lf.length_mm for lf in self.leaves) * 1.15 + 4.0
+
+
+def layout(rng: np.random.Generator, stage: str, along_lo: float, along_hi: float) -> list[tuple[int, float, float]]:
+    """(row, along, across) of every plant between ``along_lo`` and ``along_hi``, in along order."""
+    p = STAGE_PARAMS[stage]
+    row_gap = rng.uniform(0.25, 0.30)
+    spacing = float(np.clip(p["spacing"] + rng.normal(0, 0.01), 0.15, 0.25))
+    out = []
+    for row in (0, 1):
+        across0 = (-0.5 if row == 0 else 0.5) * row_gap + rng.normal(0, 0.005)
+        a = along_lo + rng.uniform(0, spacing) + (0.5 * spacing if row == 1 else 0.0)
+        while a < along_hi:
+            out.append((row, a + rng.normal(0, 0.012), across0 + rng.normal(0, 0.008)))
+            a += float(np.clip(spacing + rng.normal(0, 0.018), 0.15, 0.25))
+    out.sort(key=lambda r: (r[1], r[0]))
+    return out
+
+
+def make_plant(rng: np.random.Generator, number: int, row: int, along: float, across: float, stage: str) -> Plant:
+    p = STAGE_PARAMS[stage]
+    n = int(rng.integers(p["leaves"][0], p["leaves"][1] + 1))
+    orient = rng.uniform(0, 2 * np.pi)
+    size = rng.uniform(*p["length"])
+    wratio = rng.uniform(*p["width"])
+    curl_bias = rng.normal(0, 0.25)
+    leaves = []
+    for i in range(n):
+        frac = i / max(n - 1, 1)  # 0 = outermost (oldest)
+        if stage == "seedling":
+            if i < 2:  # cotyledons: small, opposite
+                angle = orient + i * np.pi + rng.normal(0, 0.15)
+                length, width = size * rng.uniform(0.38, 0.5), size * rng.uniform(0.22, 0.3)
+            else:
+                angle = orient + np.pi / 2 + (i - 2) * GOLDEN + rng.normal(0, 0.3)
+                length = size * rng.uniform(0.75, 1.05) * (1 - 0.25 * (i - 2) / 3)
+                width = length * wratio * rng.uniform(0.9, 1.1)
+        else:
+            angle = orient + i * GOLDEN + rng.normal(0, 0.22)
+            shrink = 1.0 - (0.55 if stage == "heading" else 0.45) * frac**1.3
+            length = size * shrink * rng.uniform(0.85, 1.12)
+            width = length * wratio * rng.uniform(0.88, 1.12) * (1.05 if stage == "heading" and frac > 0.6 else 1.0)
+        leaves.append(
+            Leaf(
+                angle=float(angle),
+                length_mm=float(length),
+                width_mm=float(width),
+                curl=float(curl_bias + rng.normal(0, 0.35)),
+                ruffle=float(rng.uniform(0.03, 0.09) * (1.6 if stage == "heading" else 1.0)),
+                ruffle_freq=float(rng.uniform(4.0, 9.0)),
+                phase=float(rng.uniform(0, 2 * np.pi)),
+                brightness=float(rng.uniform(0.88, 1.1)),
+                youth=float(frac),
+                lift=float(5.0 + 60.0 * frac * (size / 140.0) + rng.uniform(0, 4)),
+            )
+        )
+    return Plant(number, row, float(along), float(across), float(np.rad2deg(orient) % 360), tuple(leaves))
+
+
+def leaf_polygon(leaf: Leaf, centre: tuple[float, float], n: int = 30) -> np.ndarray:
+    """Outline (K, 2) of one leaf in pixels: a curved midrib, an obovate blade, a wavy margin."""
+    px = 1.0 / GSD_MM
+    length, width = leaf.length_mm * px, leaf.width_mm * px
+    s = np.linspace(0.0, 1.0, n)
+    ang = leaf.angle + leaf.curl * s**1.5
+    step = length / (n - 1)
+    d = np.stack([np.cos(ang), np.sin(ang)], 1)
+    mid = np.asarray(centre, np.float64)[None, :] + np.cumsum(d * step, 0) - d[0] * step
+    normal = np.stack([-d[:, 1], d[:, 0]], 1)
+    sp = s**0.75  # widest beyond the middle
+    blade = np.clip(1.0 - np.abs(2 * sp - 1) ** 2.4, 0.0, None) ** (1 / 2.4)
+    petiole = np.clip(s / 0.12, 0.0, 1.0)
+    half = 0.5 * width * blade * petiole + 0.7
+    wave_l = 1.0 + leaf.ruffle * np.sin(2 * np.pi * leaf.ruffle_freq * s + leaf.phase) * s
+    wave_r = 1.0 + leaf.ruffle * np.sin(2 * np.pi * leaf.ruffle_freq * s + leaf.phase + 1.9) * s
+    left = mid + normal * (half * wave_l)[:, None]
+    right = mid - normal * (half * wave_r)[:, None]
+    return np.concatenate([left, right[::-1]], 0)
+
+
+LEAF_OLD = np.array([88.0, 150.0, 112.0], np.float32)  # BGR, outer leaves
+LEAF_YOUNG = np.array([118.0, 196.0, 170.0], np.float32)  # inner, paler yellow-green
+VEIN = np.array([170.0, 222.0, 205.0], np.float32)
+
+
+def draw_plant(
+    plant: Plant,
+    colour: np.ndarray,
+    labels: np.ndarray,
+    tex: np.ndarray,
+    centre_px: tuple[float, float],
+    sun_xy: np.ndarray,
+    sunny: bool,
+) -> np.ndarray:
+    """Draw ``plant`` into ``colour`` (float32 BGR) and ``labels`` (uint16) around ``centre_px``.
+
+    Leaves are drawn outer to inner, each casting a soft shadow on what lies below it. Returns the
+    plant's full canopy mask as a bool patch together with its origin, packed as (mask, x0, y0).
+    """
+    hm, wm = labels.shape
+    r = int(np.ceil(plant.reach_mm / GSD_MM)) + 12
+    cx, cy = centre_px
+    x0, y0 = int(np.floor(cx)) - r, int(np.floor(cy)) - r
+    x1, y1 = x0 + 2 * r + 1, y0 + 2 * r + 1
+    if x0 < 0 or y0 < 0 or x1 > wm or y1 > hm:
+        raise ValueError(f"plant {plant.number} at {centre_px} does not fit the mosaic {wm}x{hm}")
+    patch = colour[y0:y1, x0:x1]
+    ptex = tex[y0:y1, x0:x1]
+    local = (cx - x0, cy - y0)
+    size = patch.shape[:2]
+    yy, xx = np.mgrid[0 : size[0], 0 : size[1]].astype(np.float32)
+    dist = np.sqrt((xx - local[0]) ** 2 + (yy - local[1]) ** 2)
+    canopy = np.zeros(size, np.uint8)
+    shadow_k = 0.55 if sunny else 0.8
+    for leaf in sorted(plant.leaves, key=lambda lf: lf.lift):
+        poly = leaf_polygon(leaf, local)
+        m = np.zeros(size, np.uint8)
+        cv2.fillPoly(m, [np.round(poly * 4).astype(np.int32)], 1, lineType=cv2.LINE_8, shift=2)
+        # soft shadow of this leaf on everything already there
+        off = sun_xy * leaf.lift / GSD_MM
+        shift = np.float32([[1, 0, -off[0]], [0, 1, -off[1]]])
+        sh = cv2.warpAffine(m.astype(np.float32), shift, (size[1], size[0]))
+        sh = cv2.GaussianBlur(sh, (0, 0), 1.5 + leaf.lift / 25.0)
+        sh *= 1.0 - m
+        patch *= (1.0 - (1.0 - shadow_k) * sh)[..., None]
+        inside = m.astype(bool)
+        rr = np.clip(dist[inside] / (leaf.length_mm / GSD_MM), 0.0, 1.0)
+        young = np.clip(leaf.youth * 0.7 + (1.0 - rr) * 0.45, 0.0, 1.0)
+        col = LEAF_OLD[None, :] * (1 - young[:, None]) + LEAF_YOUNG[None, :] * young[:, None]
+        col *= (leaf.brightness * ptex[inside])[:, None]
+        patch[inside] = col
+        # leaf margin a touch darker, midrib paler
+        edge = inside & ~cv2.erode(m, np.ones((3, 3), np.uint8)).astype(bool)
+        patch[edge] *= 0.86
+        mid = leaf_midrib(leaf, local)
+        vein = np.zeros(size, np.uint8)
+        thick = 1 if leaf.length_mm < 50 else 2
+        cv2.polylines(vein, [np.round(mid * 4).astype(np.int32)], False, 1, thick, lineType=cv2.LINE_8, shift=2)
+        vein_in = vein.astype(bool) & inside
+        patch[vein_in] = patch[vein_in] * 0.55 + VEIN[None, :] * 0.45
+        canopy |= m
+    mask = canopy.astype(bool)
+    labels[y0:y1, x0:x1][mask] = plant.number
+    return mask, x0, y0
+
+
+def leaf_midrib(leaf: Leaf, centre: tuple[float, float], n: int = 16) -> np.ndarray:
+    px = 1.0 / GSD_MM
+    s = np.linspace(0.0, 0.85, n)
+    ang = leaf.angle + leaf.curl * s**1.5
+    step = leaf.length_mm * px * 0.85 / (n - 1)
+    d = np.stack([np.cos(ang), np.sin(ang)], 1)
+    return np.asarray(centre)[None, :] + np.cumsum(d * step, 0) - d[0] * step
+
+
+def draw_weed(rng: np.random.Generator, colour: np.ndarray, centre: tuple[float, float]) -> None:
+    """A small green distractor: a grass tuft or a tiny broadleaf weed, darker than the lettuce."""
+    cx, cy = centre
+    base = np.array([60.0, 125.0, 85.0], np.float32) * rng.uniform(0.8, 1.1)
+    if rng.random() < 0.5:  # grass tuft: thin blades
+        for _ in range(int(rng.integers(3, 8))):
+            ang = rng.uniform(0, 2 * np.pi)
+            length = rng.uniform(8, 28)
+            p1 = (int(cx + length * np.cos(ang)), int(cy + length * np.sin(ang)))
+            cv2.line(colour, (int(cx), int(cy)), p1, base.tolist(), int(rng.integers(1, 3)), lineType=cv2.LINE_AA)
+    else:  # small broadleaf: a few round leaves
+        for _ in range(int(rng.integers(2, 6))):
+            ang = rng.uniform(0, 2 * np.pi)
+            d = rng.uniform(2, 9)
+            c = (int(cx + d * np.cos(ang)), int(cy + d * np.sin(ang)))
+            ax = (int(rng.uniform(3, 8)), int(rng.uniform(2, 5)))
+            cv2.ellipse(colour, c, ax, float(np.rad2deg(ang)), 0, 360, (base * rng.uniform(0.9, 1.15)).tolist(), -1)
