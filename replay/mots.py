@@ -38,8 +38,11 @@ def encode_rles(instances: Instances) -> list[str]:
     h, w = instances.image_shape
     out = []
     for i in range(len(instances)):
-        rle = mask_utils.encode(np.asfortranarray(instances.full_mask(i).astype(np.uint8)))
-        out.append(rle["counts"].decode("ascii"))
+        full = np.zeros((h, w), np.uint8, order="F")  # built in Fortran order: no 1 MB copies per mask
+        x0, y0 = instances.origins[i]
+        m = instances.masks[i]
+        full[y0 : y0 + m.shape[0], x0 : x0 + m.shape[1]] = m
+        out.append(mask_utils.encode(full)["counts"].decode("ascii"))
     return out
 
 
