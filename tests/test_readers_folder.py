@@ -106,3 +106,11 @@ def test_kitti_layout(tmp_path):
     assert open_drive(root / "images" / "0004", quiet()).ground_truth() == root / "instances" / "0004"
     with pytest.raises(DriveError, match="KITTI MOTS root with 2 sequences"):
         open_drive(root, quiet())
+
+
+def test_numbered_files_keep_their_numbers_across_gaps(tmp_path):
+    folder = tmp_path / "gaps"
+    _folder(folder, n=3, names=["000002.png", "000003.png", "000007.png"], ext=".png")
+    d = open_drive(folder, quiet())
+    assert [(f.index, f.t_ns) for f in d.frames()] == [(k, round(k * 1e9 / 15)) for k in (2, 3, 7)]
+    assert [f.index for f in d.frames(selection=Selection(every=2))] == [2, 7]

@@ -1,6 +1,7 @@
 """Image folders as drives: ``images/*.jpg|png`` and the KITTI MOTS / LettuceMOTS sequence layout.
 
-Frame k is the k-th image in name order (numeric names sort numerically). Times come from
+Frame k is the k-th image in name order; where every name is a number (``000042.png``), the number is
+the frame index, so ground truth keyed by it lines up even when files are missing. Times come from
 ``timestamps.csv`` (header ``frame,t_ns``) inside the folder when present, else from ``k / fps``
 with ``fps`` from a ``scene.json`` beside the folder, else 15 fps (the LettuceMOTS camera).
 """
@@ -80,13 +81,14 @@ class ImageFolder:
             raise DriveError(f"{self.path}: cannot list: {e.strerror}") from e
         if not self.files:
             raise DriveError(f"{self.path}: no .jpg or .png images in the folder")
+        self.numbered = all(f.stem.isdigit() for f in self.files)
         self.times = self._times()
 
     def _times(self) -> list[int]:
         csv_path = self.path / "timestamps.csv"
         if not csv_path.is_file():
             step = 1e9 / _fps(self.path, self.warnings)
-            return [round(k * step) for k in range(len(self.files))]
+            return [round((int(f.stem) if self.numbered else k) * step) for k, f in enumerate(self.files)]
         table = _timestamps(csv_path)
         if len(table) != len(self.files):
             self.warnings.warn(
@@ -94,7 +96,7 @@ class ImageFolder:
             )
         times = []
         for k, f in enumerate(self.files):
-            key = int(f.stem) if f.stem.isdigit() else k
+            key = int(f.stem) if self.numbered else k
             if key not in table:
                 raise DriveError(f"{csv_path}: no timestamp for frame {key} ({f.name})")
             times.append(table[key])
@@ -111,7 +113,11 @@ class ImageFolder:
     def messages(self, topics: Collection[str]) -> Iterator[RawMessage]:
         if FOLDER_TOPIC not in topics:
             return
+        numbered, expect = self.numbered, 0
         for f, t in zip(self.files, self.times, strict=True):
+            if numbered and int(f.stem) > expect:  # a gap in the numbers: frames missing, numbers kept
+                yield RawMessage(FOLDER_TOPIC, t, b"", str(f), None, int(f.stem) - expect)
+            expect = int(f.stem) + 1 if numbered else expect
             try:
                 data = f.read_bytes()
             except OSError as e:
