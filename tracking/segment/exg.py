@@ -9,11 +9,10 @@ Pipeline (``ExgSegmenter.__call__``):
 3. Otsu's threshold on the index histogram, never below ``min_threshold`` (an image without plants
    must not split its soil in two).
 4. Opening removes specks; closing groups the leaves of one plant into one blob.
-5. Connected components, then touching plants are split: cores are the parts of a component whose
-   distance to the background is at least ``split_alpha`` times the component's largest distance and
-   at least ``split_min_radius_px``; a component with two or more cores is split along the watershed of
-   its distance transform (the necks between plants). Leaves narrower than ``split_min_radius_px`` are
-   never split off, so a seedling with two leaves stays one plant.
+5. Connected components, then touching plants are split (:mod:`tracking.segment.split`): plant
+   centres are the bumps of the distance transform, bumps joined by a high ridge are merged, and each
+   blob is cut into a weighted Voronoi diagram of its centres. A bump must be ``split_min_radius_px``
+   high, so thin leaves are never split off: a seedling with two leaves stays one plant.
 6. Pieces smaller than ``min_area_px`` or than ``min_rel_area`` times the median piece (the crop's
    size), weeds and specks, are dropped; pieces cut by the image edge get ``edge_rel_area`` instead.
 7. The instance masks are the full-resolution vegetation pixels of each piece (``refine=True``), or the
@@ -32,6 +31,7 @@ import numpy as np
 from scipy import ndimage
 
 from tracking.instances import Instances
+from tracking.segment.split import SplitParams, split_blobs
 
 # (weight of R, G, B) on chromatic coordinates; plants have the high values.
 _INDEX_WEIGHTS: dict[str, tuple[float, float, float]] = {
@@ -59,8 +59,11 @@ class ExgConfig:
     open_px: int = 3  # opening diameter: removes specks and hair-thin structures
     close_px: int = 9  # closing diameter: bridges gaps between the leaves of one plant
     split: bool = True  # split touching plants
-    split_alpha: float = 0.6  # core = distance >= alpha * the component's largest distance
-    split_min_radius_px: float = 14.0  # a core must be this far inside (≈ 2 cm at 1.4 mm/px)
+    split_min_radius_px: float = 14.0  # a plant centre must be this far inside its blob (≈ 2 cm at 1.4 mm/px)
+    split_window: float = 0.5  # a centre is the highest point within this x the blob's largest radius
+    split_min_peak: float = 0.5  # ... and at least this x the blob's largest radius high
+    split_saddle: float = 0.95  # two centres are one plant if the ridge between them stays above this x the lower
+    split_weight: float = 0.5  # pixel -> centre minimising |p - c| - weight * radius
     min_area_px: int = 60  # absolute floor for an instance (specks; ≈ 1.2 cm² at 1.4 mm/px)
     min_rel_area: float = 0.15  # weeds: pieces under this fraction of the median piece are dropped
     edge_rel_area: float = 0.05  # the same for pieces cut by the image edge
@@ -71,8 +74,9 @@ class ExgConfig:
             raise ValueError(f"index must be one of {sorted(_INDEX_WEIGHTS)}, got {self.index!r}")
         if not 0.05 <= self.scale <= 1.0:
             raise ValueError(f"scale must be in [0.05, 1], got {self.scale}")
-        if not 0.0 < self.split_alpha < 1.0:
-            raise ValueError(f"split_alpha must be in (0, 1), got {self.split_alpha}")
+        for name in ("split_window", "split_min_peak", "split_saddle", "split_weight"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
         if self.open_px < 0 or self.close_px < 0 or self.min_area_px < 0:
             raise ValueError("open_px, close_px and min_area_px must be >= 0")
 
@@ -168,7 +172,10 @@ class ExgSegmenter:
         if n <= 1:
             return Instances.empty((h, w))
         if cfg.split:
-            labels, n = self._split(blob, labels, n, cfg.split_min_radius_px * f)
+            params = SplitParams(
+                cfg.split_min_radius_px * f, cfg.split_window, cfg.split_min_peak, cfg.split_saddle, cfg.split_weight
+            )
+            labels, n = split_blobs(blob, labels, n, params)
         labels = np.where(veg > 0, labels, 0)  # pieces keep only vegetation pixels
         labels, n = self._filter(labels, n, (sh, sw), cfg.min_area_px * fx * fy)
         if n == 0:
@@ -184,7 +191,10 @@ class ExgSegmenter:
         sh, sw = labels.shape
         fx, fy = fxy
         same = (sh, sw) == (h, w)
-        grow = np.ones((3, 3), np.uint8)
+        grown = labels
+        if not same and self.config.refine:  # plant pixels just outside a piece at work resolution join it
+            lab = labels.astype(np.uint16) if labels.max() < 65535 else labels.astype(np.float32)
+            grown = np.where(labels > 0, labels, cv2.dilate(lab, np.ones((3, 3), np.uint8)).astype(np.int32))
         masks, origins = [], []
         for i, sl in enumerate(ndimage.find_objects(labels), 1):
             if sl is None:
@@ -198,57 +208,13 @@ class ExgSegmenter:
             sy0, sy1 = max(ys.start - 1, 0), min(ys.stop + 1, sh)
             x0, x1 = int(round(sx0 / fx)), min(int(round(sx1 / fx)), w)
             y0, y1 = int(round(sy0 / fy)), min(int(round(sy1 / fy)), h)
-            crop = labels[sy0:sy1, sx0:sx1]
-            piece = (crop == i).view(np.uint8)
-            if self.config.refine:  # plant pixels just outside the piece at work resolution belong to it
-                piece = cv2.dilate(piece, grow) & (crop == 0) | piece
+            piece = (grown[sy0:sy1, sx0:sx1] == i).view(np.uint8)
             m = cv2.resize(piece, (x1 - x0, y1 - y0), interpolation=cv2.INTER_NEAREST)
             if self.config.refine:
                 m &= self._mask(image[y0:y1, x0:x1], t)
             masks.append(m.view(bool))
             origins.append((x0, y0))
         return Instances.from_crops(masks, origins, (h, w))
-
-    def _split(self, blob: np.ndarray, labels: np.ndarray, n: int, min_radius: float) -> tuple[np.ndarray, int]:
-        """Split components with several cores along the watershed of the distance transform."""
-        dist = cv2.distanceTransform(blob, cv2.DIST_L2, 5)
-        fg = labels > 0
-        dmax = np.zeros(n, np.float32)
-        np.maximum.at(dmax, labels[fg], dist[fg])
-        lut = np.maximum(self.config.split_alpha * dmax, min_radius)
-        core = (dist >= lut[labels]) & (labels > 0)
-        ncores, cores = cv2.connectedComponents(core.astype(np.uint8), connectivity=8, ltype=cv2.CV_32S)
-        if ncores <= 1:
-            return labels, n
-        # component of each core; components holding two or more cores get split
-        core_comp = np.zeros(ncores, np.int64)
-        inside = cores > 0
-        core_comp[cores[inside]] = labels[inside]
-        core_comp = core_comp[1:]
-        per_comp = np.bincount(core_comp, minlength=n)
-        multi = np.flatnonzero(per_comp >= 2)
-        if multi.size == 0:
-            return labels, n
-        out = labels.copy()
-        next_id = n
-        slices = ndimage.find_objects(labels)
-        for c in multi:
-            sl = slices[c - 1]
-            sub = labels[sl] == c
-            mk = np.where(sub, cores[sl], 0)
-            # markers 1..k inside this component; outside it, an impassable ridge
-            uniq, inv = np.unique(mk, return_inverse=True)
-            mk = inv.reshape(mk.shape).astype(np.int32)  # 0 stays 0 (uniq[0] == 0)
-            kmax = len(uniq) - 1
-            d = dist[sl]
-            relief = np.clip((d.max() - d) * 16.0, 0, 65000).astype(np.uint16)
-            relief[~sub] = 65535
-            ws = np.where(sub, ndimage.watershed_ift(relief, mk), 0)
-            view = out[sl]
-            for j in range(2, kmax + 1):
-                view[ws == j] = next_id
-                next_id += 1
-        return out, next_id
 
     def _filter(self, labels: np.ndarray, n: int, shape: tuple[int, int], min_area: float) -> tuple[np.ndarray, int]:
         """Drop specks and weeds (small relative to the median piece); relabel 1..k."""
