@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import polars as pl
@@ -31,9 +32,9 @@ GSD = 1.4
 def run_sinks(tmp_path, frames, cfg=None):
     cfg = cfg or SprayConfig(nozzle_row_px=180.0)
     with OutputDir(tmp_path / "out") as d:
-        plants = PlantTableSink(d, gsd_mm=GSD, cfg=PlantTableConfig(row_gap_m=0.05))
-        obs = ObservationsSink(d / "observations.parquet", gsd_mm=GSD)
         spray = SprayLogSink(d, cfg, gsd_mm=GSD)
+        plants = PlantTableSink(d, gsd_mm=GSD, cfg=PlantTableConfig(row_gap_m=0.05), sprays=spray)
+        obs = ObservationsSink(d / "observations.parquet", gsd_mm=GSD)
         tracks = TracksSink(d / "tracks.txt")
         summary = SummarySink(d / "summary.json", {"input": {"path": "fake"}}, parts=[plants, obs, spray, tracks])
         with Fanout([summary, plants, obs, spray, tracks]) as sinks:
@@ -48,6 +49,9 @@ def test_out_and_back_is_one_row_and_one_spray_per_plant(tmp_path):
     sprays = pl.read_parquet(out / "spray_log.parquet")
     assert plants["plant_id"].to_list() == [1, 2, 3, 4, 5]
     assert sorted(sprays["plant_id"].to_list()) == [1, 2, 3, 4, 5]
+    assert plants["sprays"].to_list() == [1] * 5
+    joined = plants.join(sprays, on="plant_id")
+    assert joined["spray_frame"].to_list() == joined["frame"].to_list()
     assert not sprays["suspected_double"].any()
     # every plant was seen twice (out and back): reappearances are re-identifications, not new rows
     assert (plants["n_reidentified"] >= 1).sum() >= 3
@@ -125,18 +129,30 @@ def test_field_positions_used_when_motion_known(tmp_path):
 
 def test_dose_and_nozzle():
     frames = pass_frames(PLANTS, out_and_back())
-    planner = SprayPlanner(SprayConfig(nozzle_row_px=180.0, nozzle_width_m=0.1, ml_per_cm2=0.5), gsd_mm=GSD)
-    events = [e for tf in frames for e in planner.update(tf)]
-    assert [e.nozzle for e in sorted(events, key=lambda e: e.plant_id)] == [
-        0,
-        1,
-        0,
-        1,
-        0,
-    ]  # x 50 and 130 px, bins of 71 px
+    cfg = SprayConfig(nozzle_row_px=180.0, nozzle_width_m=0.1, nozzle_count=4, ml_per_cm2=0.5)
+    planner = SprayPlanner(cfg, gsd_mm=GSD)
+    events = sorted((e for tf in frames for e in planner.update(tf)), key=lambda e: e.plant_id)
+    # x = 50 and 130 px are 40 px (0.056 m) either side of the centre: bins 1 and 2 of 4 centred 0.1 m bins
+    assert [e.nozzle for e in events] == [1, 2, 1, 2, 1]
     for e in events:
         assert e.dose_ml == pytest.approx(0.5 * e.area_cm2)
         assert e.area_cm2 == pytest.approx(e.area_px * 0.14**2)
+    planner = SprayPlanner(replace(cfg, nozzle_count=2, nozzle_width_m=0.02), gsd_mm=GSD)  # clipped to 0/1
+    assert [e.nozzle for e in sorted((e for tf in frames for e in planner.update(tf)), key=lambda e: e.plant_id)] == [
+        0, 1, 0, 1, 0,
+    ]  # fmt: skip
+
+
+def test_a_plant_first_seen_past_the_line_is_sprayed_only_when_it_crosses_back():
+    # the drive starts over plant 0 (already past the row-100 line) and reverses: it crosses back up
+    plants = np.array([[90.0, -20.0], [90.0, 400.0]])
+    camera = np.concatenate([np.zeros(3), -np.arange(1, 15) * 5.0])
+    planner = SprayPlanner(SprayConfig(nozzle_row_px=100.0), gsd_mm=GSD)
+    events = [e for tf in pass_frames(plants, camera) for e in planner.update(tf)]
+    assert [e.plant_id for e in events] == [1]
+    assert events[0].y_px < 100  # sprayed on the way up, at the crossing
+    forward = SprayPlanner(SprayConfig(nozzle_row_px=100.0), gsd_mm=GSD)
+    assert [e for tf in pass_frames(plants, np.arange(10) * 5.0) for e in forward.update(tf)] == []
 
 
 def test_rows_split_at_gaps():

@@ -12,6 +12,7 @@ import polars as pl
 from replay.records import TrackedFrame
 from replay.sinks._files import write_table
 from replay.sinks.observations import ObservationColumns
+from replay.sinks.spray import SprayLogSink, spray_table
 
 _SHAPE_COLS = ("area_px", "area_cm2", "perimeter_px", "major_px", "minor_px", "ratio", "angle")
 
@@ -103,15 +104,38 @@ def plant_table(
     return df.select(*lead, *_SHAPE_COLS, *fd_cols, "touches_edge", "quality")
 
 
+def with_sprays(table: pl.DataFrame, sprays: pl.DataFrame) -> pl.DataFrame:
+    """The plant table with each plant's spray: ``sprays`` (count), ``spray_frame``, ``spray_t_ns``, ``dose_ml``."""
+    per = sprays.group_by("plant_id").agg(
+        pl.len().cast(pl.Int64).alias("sprays"),
+        pl.col("frame").min().alias("spray_frame"),
+        pl.col("t_ns").min().alias("spray_t_ns"),
+        pl.col("dose_ml").sum().alias("dose_ml"),
+    )
+    out = table.join(per, on="plant_id", how="left").with_columns(pl.col("sprays").fill_null(0))
+    return out.select(*(c for c in out.columns if c != "quality"), "quality")
+
+
 class PlantTableSink:
-    """``plants.parquet`` + ``plants.csv``: one row per plant ID (see :func:`plant_table`)."""
+    """``plants.parquet`` + ``plants.csv``: one row per plant ID (see :func:`plant_table`).
+
+    With ``sprays`` (the run's :class:`~replay.sinks.spray.SprayLogSink`) each row also says when the plant
+    was sprayed and with how much (:func:`with_sprays`).
+    """
 
     name = "plants"
 
-    def __init__(self, outdir: str | Path, gsd_mm: float | None = None, cfg: PlantTableConfig = PlantTableConfig()):
+    def __init__(
+        self,
+        outdir: str | Path,
+        gsd_mm: float | None = None,
+        cfg: PlantTableConfig = PlantTableConfig(),
+        sprays: SprayLogSink | None = None,
+    ):
         self.outdir = Path(outdir)
         self.cfg = cfg
         self.gsd_mm = gsd_mm
+        self.sprays = sprays
         self._cols = ObservationColumns(gsd_mm, cfg.edge_margin_px)
         self.table: pl.DataFrame | None = None
 
@@ -125,6 +149,8 @@ class PlantTableSink:
         if exc_type is not None:
             return
         self.table = plant_table(self._cols.frame(), self.cfg, self.gsd_mm)
+        if self.sprays is not None:
+            self.table = with_sprays(self.table, spray_table(self.sprays.planner.events))
         write_table(self.table, self.outdir / "plants.parquet", self.outdir / "plants.csv")
 
     def summary(self) -> dict[str, Any]:

@@ -1,9 +1,14 @@
 """The spray log: one spray per plant ID when its centroid first reaches the nozzle line.
 
 The nozzle line is an image row (``nozzle_row_px``), or — when motion is known (the frame has a camera field
-position) — a distance ``nozzle_behind_m`` behind the camera along the pass. The nozzle is the lateral bin
-of width ``nozzle_width_m`` counted from the image's left edge. The dose is ``ml_per_cm2`` times the plant's
-canopy area (its latest complete sighting, else the current one).
+position) — a distance ``nozzle_behind_m`` behind the camera along the pass. A plant is sprayed the first
+time its centroid crosses the line, in either direction, between two of its sightings (driving forward it
+moves down across the line; driving back, up). A plant first seen already past the line and moving away
+never reaches it and is not sprayed, as a real boom behind the camera could not reach it either.
+
+The nozzle is the lateral bin of width ``nozzle_width_m``: ``nozzle_count`` bins side by side, centred on the
+image centre, numbered from the image's left. The dose is ``ml_per_cm2`` times the plant's canopy area (its
+latest complete sighting, else the current one).
 
 A plant ID is sprayed at most once, so a re-identified plant is never sprayed again. A plant whose ID
 changed would be: a spray within ``double_radius_m`` of an earlier spray's ground position is flagged
@@ -32,9 +37,10 @@ class SprayConfig:
 
     nozzle_row_px: float | None = None  # None: scene.json spray.nozzle_row_px, else 5/6 of the image height
     nozzle_behind_m: float | None = None  # None: the row's distance behind the image centre (needs the GSD)
-    nozzle_width_m: float = 0.10  # lateral width of one nozzle's bin
-    nozzle_width_px: float = 70.0  # the same in pixels, used when the ground sampling is unknown
-    ml_per_cm2: float = 0.05  # dose per cm² of canopy
+    nozzle_width_m: float = 0.15  # lateral width of one nozzle's bin
+    nozzle_width_px: float = 107.0  # the same in pixels, used when the ground sampling is unknown
+    nozzle_count: int = 4  # nozzles side by side, centred on the image centre
+    ml_per_cm2: float = 0.01  # dose per cm² of canopy
     double_radius_m: float = 0.04  # a second spray this close to an earlier one is a suspected double
     double_radius_px: float = 30.0  # the same in pixels, used when the ground sampling is unknown
 
@@ -108,6 +114,7 @@ class SprayPlanner:
         self.sprayed: set[int] = set()
         self._positions = np.zeros((0, 2))
         self._last_complete_area: dict[int, float] = {}
+        self._past_line: dict[int, bool] = {}  # each plant's side of the line at its latest sighting
         self._dr = _DeadReckoning()
         self.row_px: float | None = cfg.nozzle_row_px
         self.behind_m: float | None = cfg.nozzle_behind_m
@@ -119,7 +126,7 @@ class SprayPlanner:
         if self.row_px is None:
             self.row_px = h * 5.0 / 6.0
         if self.behind_m is None and self.gsd_m is not None:
-            self.behind_m = (self.row_px - h / 2.0) * self.gsd_m
+            self.behind_m = (self.row_px - (h - 1) / 2.0) * self.gsd_m  # pixel-centre coordinates
 
     def resolved(self) -> dict[str, Any]:
         """The nozzle geometry actually used (for summary.json)."""
@@ -129,9 +136,11 @@ class SprayPlanner:
             "gsd_mm": None if self.gsd_m is None else self.gsd_m * 1000,
         }
 
-    def nozzle_of(self, x_from_left_px: np.ndarray) -> np.ndarray:
+    def nozzle_of(self, x_from_centre_px: np.ndarray) -> np.ndarray:
+        """Nozzle index of lateral image offsets from the image centre (px)."""
         width_px = self.cfg.nozzle_width_m / self.gsd_m if self.gsd_m else self.cfg.nozzle_width_px
-        return np.floor(np.asarray(x_from_left_px) / width_px).astype(np.int64)
+        k = np.floor(np.asarray(x_from_centre_px) / width_px + self.cfg.nozzle_count / 2)
+        return np.clip(k, 0, self.cfg.nozzle_count - 1).astype(np.int64)
 
     def update(self, tf: TrackedFrame) -> list[SprayEvent]:
         """The sprays triggered in this frame (also appended to :attr:`events`)."""
@@ -150,19 +159,22 @@ class SprayPlanner:
         if use_field:
             cam_along, cam_across = tf.camera_xy
             fxy = np.asarray(tf.field_xy, np.float64)
-            reached = (cam_along - fxy[:, 0]) >= self.behind_m
-            x_left = (fxy[:, 1] - cam_across) / self.gsd_m + w / 2.0
+            past = (cam_along - fxy[:, 0]) >= self.behind_m
+            x_rel = (fxy[:, 1] - cam_across) / self.gsd_m
             ground = fxy
         else:
-            reached = cxy[:, 1] >= self.row_px
-            x_left = cxy[:, 0]
-            ground = self._dr.ground(cxy, (w / 2.0, h / 2.0))
-        nozzles = self.nozzle_of(x_left)
+            past = cxy[:, 1] >= self.row_px
+            x_rel = cxy[:, 0] - (w - 1) / 2.0
+            ground = self._dr.ground(cxy, ((w - 1) / 2.0, (h - 1) / 2.0))
+        before = [self._past_line.get(int(p)) for p in ids]
+        self._past_line.update(zip(ids.tolist(), past.tolist(), strict=True))
+        crossed = [i for i in range(len(ids)) if before[i] is not None and before[i] != bool(past[i])]
+        nozzles = self.nozzle_of(x_rel)
         radius = self._radius(use_field)
         out = []
-        for i in np.flatnonzero(reached):
+        for i in crossed:
             pid = int(ids[i])
-            if pid in self.sprayed:
+            if pid in self.sprayed or pid <= 0:
                 continue
             area_px = self._last_complete_area.get(pid, float(shape.area[i]))
             area_cm2 = None if self.gsd_m is None else area_px * (self.gsd_m * 100.0) ** 2

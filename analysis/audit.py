@@ -1,0 +1,335 @@
+"""The spray audit of a replay's outputs: was every plant sprayed exactly once?
+
+Three views, each in ``audit.json``:
+
+- **by plant ID** (always): the spray log against the plant table.
+- **ground truth** (``gt``: a simulated drive's folder or its ``gt.txt``): each spray event is matched to the
+  ground-truth plant whose mask, at the spray frame, covers the sprayed plant's centroid — or, failing that,
+  has the largest IoU with the sprayed plant's mask in ``tracks.txt``; events matching none "hit no plant".
+  Ground-truth plants are those visible in the replayed frame range; the top-level counts are then theirs.
+- **the sprayer's own commands** (a sprayer topic in the drive, ``/sprayer/events`` in simulated drives):
+  each command is matched to the planned spray with the same nozzle closest in time (within
+  ``tolerance_s``), then counted per planned plant and, with ground truth, per ground-truth plant.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import polars as pl
+
+from replay.errors import InputError
+from replay.mots import MotsFrame, read_mots
+from tracking.instances import Instances
+
+LISTED = 50  # at most this many IDs are listed per category
+
+
+@dataclass(frozen=True)
+class AuditConfig:
+    tolerance_s: float = 0.5  # a sprayer command this close in time (same nozzle) is the planned spray
+
+
+def _read_parquet(path: Path) -> pl.DataFrame:
+    try:
+        return pl.read_parquet(path)
+    except FileNotFoundError as e:
+        raise InputError(f"{path}: missing; is {path.parent} a vegetrack replay output?") from e
+    except (OSError, pl.exceptions.PolarsError) as e:
+        raise InputError(f"{path}: unreadable table: {e}") from e
+
+
+def load_outputs(outdir: Path) -> tuple[pl.DataFrame, pl.DataFrame, dict[str, Any]]:
+    if not outdir.is_dir():
+        raise InputError(f"{outdir}: no such replay output folder")
+    plants = _read_parquet(outdir / "plants.parquet")
+    sprays = _read_parquet(outdir / "spray_log.parquet")
+    summary_path = outdir / "summary.json"
+    try:
+        summary = json.loads(summary_path.read_text(encoding="utf-8"))
+    except FileNotFoundError as e:
+        raise InputError(f"{summary_path}: missing; is {outdir} a vegetrack replay output?") from e
+    except (OSError, ValueError) as e:
+        raise InputError(f"{summary_path}: unreadable: {e}") from e
+    return plants, sprays, summary
+
+
+def count_categories(counts: dict[int, int], universe: list[int]) -> dict[str, Any]:
+    """How many of ``universe`` were sprayed 0, 1, 2, or more times, given spray ``counts`` per ID."""
+    n = Counter(counts.get(u, 0) for u in universe)
+    never = sorted(u for u in universe if counts.get(u, 0) == 0)
+    more = sorted(u for u in universe if counts.get(u, 0) > 1)
+    return {
+        "sprayed_exactly_once": n[1],
+        "sprayed_twice": n[2],
+        "sprayed_more_than_once": sum(v for k, v in n.items() if k > 1),
+        "never_sprayed": n[0],
+        "never_sprayed_ids": never[:LISTED],
+        "sprayed_more_than_once_ids": more[:LISTED],
+    }
+
+
+def audit_by_plant(plants: pl.DataFrame, sprays: pl.DataFrame) -> dict[str, Any]:
+    counts = dict(Counter(sprays["plant_id"].to_list()))
+    known = set(plants["plant_id"].to_list())
+    out = count_categories(counts, sorted(known))
+    out["sprays_of_unknown_plants"] = sum(v for k, v in counts.items() if k not in known)
+    return out
+
+
+# -- ground truth -------------------------------------------------------------------------------------
+
+
+def gt_file(gt: Path) -> Path:
+    path = gt / "gt.txt" if gt.is_dir() else gt
+    if not path.is_file():
+        raise InputError(f"{gt}: no ground truth (expected a simulated drive folder with gt.txt, or a gt.txt)")
+    return path
+
+
+def _covering(inst: Instances, x: float, y: float) -> int | None:
+    xi, yi = int(round(x)), int(round(y))
+    for j, m in enumerate(inst.masks):
+        x0, y0 = (int(v) for v in inst.origins[j])
+        if x0 <= xi < x0 + m.shape[1] and y0 <= yi < y0 + m.shape[0] and m[yi - y0, xi - x0]:
+            return j
+    return None
+
+
+def _iou(a: Instances, i: int, b: Instances, j: int) -> float:
+    (ax, ay), (bx, by) = a.origins[i], b.origins[j]
+    ma, mb = a.masks[i], b.masks[j]
+    x0, y0 = max(ax, bx), max(ay, by)
+    x1, y1 = min(ax + ma.shape[1], bx + mb.shape[1]), min(ay + ma.shape[0], by + mb.shape[0])
+    inter = 0
+    if x1 > x0 and y1 > y0:
+        inter = int((ma[y0 - ay : y1 - ay, x0 - ax : x1 - ax] & mb[y0 - by : y1 - by, x0 - bx : x1 - bx]).sum())
+    union = int(ma.sum()) + int(mb.sum()) - inter
+    return inter / union if union else 0.0
+
+
+def match_sprays_to_gt(
+    sprays: pl.DataFrame, gt: dict[int, MotsFrame], tracks: dict[int, MotsFrame] | None
+) -> tuple[list[int | None], Counter]:
+    """The ground-truth plant ID each spray hit (None: no plant), and how each match was made."""
+    hits: list[int | None] = []
+    how: Counter = Counter()
+    for frame, pid, x, y in sprays.select("frame", "plant_id", "x_px", "y_px").iter_rows():
+        g = gt.get(int(frame))
+        hit = None
+        if g is not None and len(g.instances):
+            j = _covering(g.instances, x, y)
+            if j is not None:
+                hit, kind = int(g.ids[j]), "centroid"
+            elif tracks is not None and (t := tracks.get(int(frame))) is not None:
+                own = np.flatnonzero(t.ids == pid)
+                if own.size:
+                    ious = [_iou(t.instances, int(own[0]), g.instances, k) for k in range(len(g.instances))]
+                    k = int(np.argmax(ious))
+                    if ious[k] > 0:
+                        hit, kind = int(g.ids[k]), "iou"
+        hits.append(hit)
+        how[kind if hit is not None else "none"] += 1
+    return hits, how
+
+
+def gt_reaching_line(gt: dict[int, MotsFrame], frames: range, row_px: float | None) -> set[int]:
+    """Ground-truth plants whose centroid crossed image row ``row_px`` between two of their sightings."""
+    if row_px is None:
+        return set()
+    side: dict[int, bool] = {}
+    out: set[int] = set()
+    for f in sorted(k for k in gt if k in frames):
+        g = gt[f]
+        for j, pid in enumerate(g.ids.tolist()):
+            ys, _ = np.nonzero(g.instances.masks[j])
+            past = float(ys.mean() + g.instances.origins[j, 1]) >= row_px
+            if pid in side and side[pid] != past:
+                out.add(pid)
+            side[pid] = past
+    return out
+
+
+def audit_ground_truth(
+    sprays: pl.DataFrame, summary: dict[str, Any], gt_path: Path, tracks_path: Path
+) -> tuple[dict[str, Any], list[int | None], list[int]]:
+    """The ground-truth view, the GT plant each spray hit, and the GT plants in the replayed frames."""
+    gt = read_mots(gt_file(gt_path))
+    tracks = read_mots(tracks_path) if tracks_path.is_file() else None
+    frames = summary.get("frames", {})
+    first = (frames.get("first") or {}).get("frame", min(gt, default=0))
+    last = (frames.get("last") or {}).get("frame", max(gt, default=-1))
+    replayed = range(int(first), int(last) + 1)
+    universe = sorted({int(i) for f, g in gt.items() if f in replayed for i in g.ids.tolist()})
+    hits, how = match_sprays_to_gt(sprays, gt, tracks)
+    counts = dict(Counter(h for h in hits if h is not None))
+    out = {"gt_plants": len(universe), **count_categories(counts, universe)}
+    row = (summary.get("outputs", {}).get("spray_geometry") or {}).get("nozzle_row_px")
+    reaching = gt_reaching_line(gt, replayed, row)
+    out["gt_plants_crossing_nozzle_line"] = len(reaching)
+    out["never_sprayed_crossing_nozzle_line"] = sum(1 for u in reaching if counts.get(u, 0) == 0)
+    out["sprays_hit_no_plant"] = how["none"]
+    out["spray_matches"] = {"centroid": how["centroid"], "iou": how["iou"], "none": how["none"]}
+    out["sprays_hitting_another_sprayed_plant"] = sum(v - 1 for v in counts.values() if v > 1)
+    return out, hits, universe
+
+
+# -- the sprayer's own commands -------------------------------------------------------------------------
+
+
+def audit_sprayer(
+    sprays: pl.DataFrame,
+    commands: list[Any],
+    plants: pl.DataFrame,
+    hits: list[int | None] | None,
+    gt_universe: list[int] | None,
+    cfg: AuditConfig,
+) -> dict[str, Any]:
+    """Commands matched one-to-one to planned sprays (optimal assignment on time difference, nozzle the same
+    or a neighbour for a plant on a nozzle boundary, within the tolerance); a command left over is a
+    repeated shot of the nearest allowed planned spray, or matches none."""
+    from scipy.optimize import linear_sum_assignment
+
+    tol = cfg.tolerance_s * 1e9
+    ev_t = sprays["t_ns"].to_numpy().astype(np.float64)
+    ev_noz = sprays["nozzle"].to_numpy()
+    ev_pid = sprays["plant_id"].to_numpy()
+    ev_dose = sprays["dose_ml"].to_numpy()
+    c_t = np.asarray([c.t_ns for c in commands], np.float64)
+    c_noz = np.asarray([c.nozzle for c in commands], np.int64)
+    c_dose = np.asarray([c.dose_ml for c in commands], np.float64)
+    dt = np.abs(c_t[:, None] - ev_t[None, :])
+    dn = np.abs(c_noz[:, None] - ev_noz[None, :])
+    allowed = (dt <= tol) & (dn <= 1)
+    cost = np.where(allowed, dt / tol + 0.5 * (dn > 0), 1e6)
+    match = np.full(len(commands), -1, np.int64)
+    if cost.size:
+        rows, cols = linear_sum_assignment(cost)
+        ok = allowed[rows, cols]
+        match[rows[ok]] = cols[ok]
+    for i in np.flatnonzero(match < 0):
+        if allowed[i].any():
+            match[i] = int(np.argmin(np.where(allowed[i], cost[i], np.inf)))
+    matched = match >= 0
+    per_event = np.bincount(match[matched], minlength=len(sprays))
+    unmatched = int((~matched).sum())
+    nozzle_mismatch = int((c_noz[matched] != ev_noz[match[matched]]).sum())
+    dose = ev_dose[match[matched]] if matched.any() else np.zeros(0)
+    good = np.isfinite(dose) & (dose > 0)
+    dose_ratio = (c_dose[matched][good] / dose[good]).tolist()
+    by_plant = Counter()
+    for k, pid in enumerate(ev_pid.tolist()):
+        by_plant[int(pid)] += int(per_event[k])
+    out: dict[str, Any] = {
+        "commands": len(commands),
+        "commands_matching_a_planned_spray": int(per_event.sum()),
+        "commands_matching_no_planned_spray": unmatched,
+        "planned_sprays_fired_once": int((per_event == 1).sum()),
+        "planned_sprays_fired_more_than_once": int((per_event > 1).sum()),
+        "planned_sprays_not_fired": int((per_event == 0).sum()),
+        "plants_never_commanded": int(sum(1 for p in plants["plant_id"].to_list() if by_plant.get(int(p), 0) == 0)),
+        "matched_on_a_neighbouring_nozzle": nozzle_mismatch,
+        "median_dose_ratio": float(np.median(dose_ratio)) if dose_ratio else None,
+        "tolerance_s": cfg.tolerance_s,
+    }
+    if hits is not None and gt_universe is not None:
+        gt_counts: Counter = Counter()
+        for k, h in enumerate(hits):
+            if h is not None:
+                gt_counts[h] += int(per_event[k])
+        out["gt_commanded"] = count_categories(dict(gt_counts), gt_universe)
+    return out
+
+
+def _sprayer_commands(summary: dict[str, Any], topic: str | None, first_ns: int, last_ns: int, tol_ns: int):
+    from replay.drive import open_drive
+    from replay.errors import Warnings
+
+    path = (summary.get("input") or {}).get("path")
+    if not path or not Path(path).exists():
+        return None, f"the drive {path!r} named in summary.json is not there"
+    drive = open_drive(path, Warnings(echo=False))
+    sprayer = [t for t in drive.topics() if t.kind == "sprayer" and t.count]
+    if topic is None and not sprayer:
+        return None, "the drive recorded no sprayer commands"
+    if topic is not None and topic not in {t.name for t in drive.topics()}:
+        raise InputError(f"{path}: no topic {topic}; sprayer topics: {', '.join(t.name for t in sprayer) or 'none'}")
+    cmds = [c for c in drive.sprays(topic) if first_ns - tol_ns <= c.t_ns <= last_ns + tol_ns]
+    return cmds, None
+
+
+def audit(
+    outdir: str | Path, gt: str | Path | None = None, spray_topic: str | None = None, cfg: AuditConfig = AuditConfig()
+) -> dict[str, Any]:
+    """The audit of a replay output folder (see the module doc)."""
+    outdir = Path(outdir)
+    plants, sprays, summary = load_outputs(outdir)
+    doc: dict[str, Any] = {
+        "outdir": str(outdir.resolve()),
+        "plants": len(plants),
+        "sprays": len(sprays),
+        "suspected_doubles": int(sprays["suspected_double"].sum()) if len(sprays) else 0,
+    }
+    by_plant = audit_by_plant(plants, sprays)
+    doc["by_plant_id"] = by_plant
+    hits = universe = None
+    top = by_plant
+    if gt is not None:
+        top, hits, universe = audit_ground_truth(sprays, summary, Path(gt), outdir / "tracks.txt")
+        doc["ground_truth"] = {"path": str(gt_file(Path(gt)).resolve()), **top}
+    for k in ("sprayed_exactly_once", "sprayed_more_than_once", "never_sprayed"):
+        doc[k] = top[k]
+    if gt is not None:
+        doc["gt_plants"] = top["gt_plants"]
+        doc["sprays_hit_no_plant"] = top["sprays_hit_no_plant"]
+    frames = summary.get("frames", {})
+    first_ns = (frames.get("first") or {}).get("t_ns", 0)
+    last_ns = (frames.get("last") or {}).get("t_ns", 0)
+    cmds, why = _sprayer_commands(summary, spray_topic, first_ns, last_ns, int(cfg.tolerance_s * 1e9))
+    if cmds is None:
+        doc["sprayer"] = {"available": False, "reason": why}
+    else:
+        doc["sprayer"] = {"available": True, **audit_sprayer(sprays, cmds, plants, hits, universe, cfg)}
+    return doc
+
+
+def format_audit(doc: dict[str, Any]) -> str:
+    """The audit as a few human lines."""
+    lines = [
+        f"audit of {doc['outdir']}",
+        f"  plants {doc['plants']}, sprays {doc['sprays']}, suspected doubles {doc['suspected_doubles']}",
+    ]
+    b = doc["by_plant_id"]
+    lines.append(
+        f"  by plant ID: exactly once {b['sprayed_exactly_once']}, more than once {b['sprayed_more_than_once']}, "
+        f"never {b['never_sprayed']}"
+    )
+    if "ground_truth" in doc:
+        g = doc["ground_truth"]
+        lines.append(
+            f"  ground truth ({g['gt_plants']} plants): exactly once {g['sprayed_exactly_once']}, twice "
+            f"{g['sprayed_twice']}, more than once {g['sprayed_more_than_once']}, never {g['never_sprayed']} "
+            f"({g['never_sprayed_crossing_nozzle_line']} of them crossed the nozzle line); "
+            f"sprays hitting no plant {g['sprays_hit_no_plant']}"
+        )
+    s = doc["sprayer"]
+    if not s["available"]:
+        lines.append(f"  sprayer commands: none ({s['reason']})")
+    else:
+        lines.append(
+            f"  sprayer commands {s['commands']}: {s['planned_sprays_fired_once']} planned sprays fired once, "
+            f"{s['planned_sprays_fired_more_than_once']} more than once, {s['planned_sprays_not_fired']} not fired; "
+            f"{s['commands_matching_no_planned_spray']} commands match no planned spray"
+        )
+        if "gt_commanded" in s:
+            c = s["gt_commanded"]
+            lines.append(
+                f"  sprayer vs ground truth: exactly once {c['sprayed_exactly_once']}, more than once "
+                f"{c['sprayed_more_than_once']}, never {c['never_sprayed']}"
+            )
+    return "\n".join(lines)
