@@ -33,12 +33,14 @@ def _star(h=400, w=400, center=(200, 200), r0=80, amp=0.3, lobes=5, egg=0.0):
     return m.astype(bool)
 
 
-def test_circle_fd_is_about_zero():
+def test_circle_fd_is_about_zero_when_normalised_by_the_mean_radius():
     for r in (20, 60, 120):
         m = np.zeros((300, 300), np.uint8)
         cv2.circle(m, (150, 150), r, 1, -1)
-        fd = fourier_descriptors(outer_contour(m.astype(bool)), 5)
-        assert np.all(fd < 0.12), (r, fd)
+        c = outer_contour(m.astype(bool))
+        assert np.all(fourier_descriptors(c, 5, floor=1.0) < 0.02), r
+        # the paper's |Γk| / |Γ1| is undefined for a circle (Γ1 = 0): the floor keeps it finite
+        assert np.all(np.isfinite(fourier_descriptors(c, 5)))
 
 
 def test_star_fd_peaks_at_its_lobe_count():
@@ -48,13 +50,30 @@ def test_star_fd_peaks_at_its_lobe_count():
 
 
 def test_fd_is_invariant_to_scale_shift_and_rotation():
-    a = fourier_descriptors(outer_contour(_star(r0=60, lobes=4, amp=0.25, egg=0.1)), 5)
-    b = fourier_descriptors(outer_contour(_star(r0=120, lobes=4, amp=0.25, egg=0.1, center=(190, 210))), 5)
-    turned = np.ascontiguousarray(np.rot90(_star(r0=60, lobes=4, amp=0.25, egg=0.1)))
-    c = fourier_descriptors(outer_contour(turned), 5)
-    assert a[2] > 1.0  # |Γ4| / |Γ1| = 0.25 / 0.1 in the continuous shape
-    assert np.allclose(a, b, rtol=0.1, atol=0.05)
-    assert np.allclose(a, c, rtol=0.1, atol=0.05)
+    shapes = [
+        _star(r0=60, lobes=4, amp=0.25),
+        _star(r0=120, lobes=4, amp=0.25, center=(190, 210)),
+        np.ascontiguousarray(np.rot90(_star(r0=60, lobes=4, amp=0.25))),
+    ]
+    by_radius = np.array([fourier_descriptors(outer_contour(m), 5, floor=1.0) for m in shapes])
+    assert by_radius[0, 2] > 0.1  # |Γ4| / |Γ0| ≈ 0.25 / 2 for four lobes of amplitude 0.25
+    assert np.allclose(by_radius[1:], by_radius[0], rtol=0.1, atol=0.01)
+    # the paper's |Γk| / |Γ1|: Γ1 is tiny (pixel noise), so only the direction is stable, which is what
+    # the cosine distance looks at
+    paper = np.array([fourier_descriptors(outer_contour(m), 5) for m in _eggs()])
+    assert np.all(cosine_distance_matrix(paper[:1], paper[1:]) < 0.05)
+
+
+def _eggs():
+    """One asymmetric shape (Γ1 clearly > 0) at two scales and turned by 90°."""
+    out = []
+    for r0, turn in ((50, False), (110, False), (50, True)):
+        m = np.zeros((400, 400), np.uint8)
+        cv2.ellipse(m, (200, 200), (r0, int(r0 * 0.6)), 0, 0, 360, 1, -1)
+        cv2.circle(m, (200 + int(r0 * 0.9), 200), int(r0 * 0.35), 1, -1)  # a bump on one side only
+        m = m.astype(bool)
+        out.append(np.ascontiguousarray(np.rot90(m)) if turn else m)
+    return out
 
 
 def test_ellipse_ratio_and_angle():

@@ -68,8 +68,9 @@ class Shape:
 N_FD = 5
 # A plant whose box comes within this many pixels of the top or bottom image edge is incomplete.
 EDGE_MARGIN_PX = 2
-# |Γ1| is floored at this fraction of |Γ0| (the mean radius): a centrally symmetric shape has Γ1 = 0.
-FD_FLOOR = 0.05
+# |Γ1| is floored at this fraction of |Γ0| (the mean radius), a guard only: a centrally symmetric shape
+# has Γ1 = 0. Simulated plants have |Γ1|/|Γ0| ≈ 0.003-0.025 (5-95 %), so the paper's ratio stands.
+FD_FLOOR = 1e-3
 # θ is divided by this (degrees) so that it lies in [0, 2), the magnitude of R (1 for a circle, ~1-3 for plants).
 ANGLE_DIVISOR_DEG = 90.0
 
@@ -91,10 +92,11 @@ def fourier_descriptors(contour: np.ndarray, n_fd: int = N_FD, floor: float = FD
 
     Γ is the DFT of the distances r_n of the contour points to their centroid, divided by N. The
     ratio makes the descriptor invariant to translation, rotation, start point and scale. |Γ1| is 0
-    for every centrally symmetric shape (circle, ellipse, square), where the paper's ratio is noise over
-    noise, so the denominator is ``max(|Γ1|, floor · |Γ0|)``: a circle's FD is then ≈ 0, and
-    ``floor = 0`` is the paper's formula exactly. Contours shorter than n_fd + 2 points give zeros for
-    the missing harmonics.
+    for every centrally symmetric shape (circle, ellipse, square), where the paper's ratio is undefined,
+    so the denominator is ``max(|Γ1|, floor · |Γ0|)``: ``floor = 0`` is the paper's formula exactly, the
+    default 1e-3 only keeps such shapes finite, and ``floor >= 1`` normalises by the mean radius |Γ0|
+    (then a circle's FD is ≈ 0). Contours shorter than n_fd + 2 points give zeros for the missing
+    harmonics.
     """
     out = np.zeros(n_fd, np.float64)
     n = len(contour)
