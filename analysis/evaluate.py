@@ -34,13 +34,14 @@ IGNORE_CLASS = 10
 HOTA_KEYS = ("HOTA", "DetA", "AssA", "AssRe", "AssPr", "DetRe", "DetPr", "LocA")
 SUMMARY_KEYS = (*HOTA_KEYS, "MOTA", "IDF1", "IDSW")
 
-# (ids, classes, rles) of one frame
-_Rows = tuple[list[int], list[int], list[dict]]
+# One frame of a KITTI MOTS file: (ids, classes, pycocotools RLE dicts)
+Rows = tuple[list[int], list[int], list[dict]]
 
 
-def _read_rows(path: str | os.PathLike[str]) -> tuple[dict[int, _Rows], tuple[int, int] | None]:
+def read_rows(path: str | os.PathLike[str]) -> tuple[dict[int, Rows], tuple[int, int] | None]:
+    """The rows of a KITTI MOTS file by frame, masks left RLE-encoded, and the image size (H, W)."""
     path = Path(path)
-    frames: dict[int, _Rows] = {}
+    frames: dict[int, Rows] = {}
     size = None
     try:
         with open(path, encoding="ascii") as fh:
@@ -59,8 +60,8 @@ def _read_rows(path: str | os.PathLike[str]) -> tuple[dict[int, _Rows], tuple[in
     return frames, size
 
 
-def _rows_from_instances(frames: Mapping[int, tuple[np.ndarray, Instances]]) -> dict[int, _Rows]:
-    out: dict[int, _Rows] = {}
+def _rows_from_instances(frames: Mapping[int, tuple[np.ndarray, Instances]]) -> dict[int, Rows]:
+    out: dict[int, Rows] = {}
     for t, (ids, inst) in frames.items():
         h, w = inst.image_shape
         rles = [{"size": [h, w], "counts": r.encode("ascii")} for r in encode_rles(inst)]
@@ -68,7 +69,7 @@ def _rows_from_instances(frames: Mapping[int, tuple[np.ndarray, Instances]]) -> 
     return out
 
 
-def _raw_data(gt: dict[int, _Rows], pred: dict[int, _Rows], num_timesteps: int, where: str) -> dict[str, Any]:
+def _raw_data(gt: Mapping[int, Rows], pred: Mapping[int, Rows], num_timesteps: int, where: str) -> dict[str, Any]:
     """The raw sequence dict of TrackEval's KittiMOTS._load_raw_file + get_raw_seq_data."""
     raw: dict[str, Any] = {
         k: [None] * num_timesteps
@@ -182,7 +183,10 @@ def spray_metrics(raw: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def _evaluate(gt: dict[int, _Rows], pred: dict[int, _Rows], num_timesteps: int | None, where: str) -> dict:
+def evaluate_rows(
+    gt: Mapping[int, Rows], pred: Mapping[int, Rows], num_timesteps: int | None = None, where: str = "tracks"
+) -> dict[str, Any]:
+    """Metrics of per-frame (ids, classes, RLE dicts) rows, as :func:`read_rows` gives them."""
     last = max([*gt, *pred], default=-1)
     n = last + 1 if num_timesteps is None else num_timesteps
     if n <= last:
@@ -208,11 +212,11 @@ def evaluate_tracks(
 
     ``num_timesteps`` defaults to the last frame in either file + 1.
     """
-    gt, gsize = _read_rows(gt_path)
-    pred, psize = _read_rows(pred_path)
+    gt, gsize = read_rows(gt_path)
+    pred, psize = read_rows(pred_path)
     if gsize and psize and gsize != psize:
         raise InputError(f"{pred_path}: image size {psize} differs from the ground truth's {gsize} ({gt_path})")
-    return _evaluate(gt, pred, num_timesteps, f"{gt_path} vs {pred_path}")
+    return evaluate_rows(gt, pred, num_timesteps, f"{gt_path} vs {pred_path}")
 
 
 def evaluate_frames(
@@ -221,7 +225,7 @@ def evaluate_frames(
     num_timesteps: int | None = None,
 ) -> dict[str, Any]:
     """:func:`evaluate_tracks` on in-memory ``{frame: (ids, Instances)}`` mappings."""
-    return _evaluate(_rows_from_instances(gt), _rows_from_instances(pred), num_timesteps, "in-memory tracks")
+    return evaluate_rows(_rows_from_instances(gt), _rows_from_instances(pred), num_timesteps, "in-memory tracks")
 
 
 def format_summary(res: Mapping[str, Any]) -> str:
