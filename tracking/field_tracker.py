@@ -113,18 +113,19 @@ class FieldTracker:
         self._advance(motion)
         cand = np.union1d(self._active, fm.candidates()) if len(store) else np.zeros(0, np.int64)
         cand_rows = store.rows(cand)
-        boxes = fm.predicted_boxes(cand)
         is_active = np.isin(cand, self._active)
+        raw = fm.predicted_boxes(cand, is_active, clip=False)
+        boxes = fm.predicted_boxes(cand, is_active)
         alpha = np.full(cand.size, acfg.alpha_active)
         has_shape = store.has_shape[cand_rows]
-        taken = np.zeros(cand.size, bool)
+        taken = ~fm.visible(raw)  # out of view: not matchable
         complete = np.flatnonzero(shape.complete)
 
         # complete detections: shape and position, active and stored tracks alike
         if complete.size and cand.size:
             tv = shape_vectors(store.shape_of(cand), fcfg.use_contour, fcfg.use_blob)
             dv = shape_vectors(shape.select(complete), fcfg.use_contour, fcfg.use_blob)
-            m = associate(tv, boxes, alpha, dv, det_boxes[complete], acfg, has_shape)
+            m = associate(tv, boxes, alpha, dv, det_boxes[complete], acfg, has_shape & ~taken)
             ids[complete[m.cols]] = cand[m.rows]
             kinds[complete[m.cols]] = np.where(is_active[m.rows], MATCH_TRACKED, MATCH_REID)
             taken[m.rows] = True

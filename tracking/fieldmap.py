@@ -25,7 +25,8 @@ from tracking.motion import Motion
 class FieldConfig:
     """- ``gsd_mm``: ground sampling (mm per pixel); ``cx``, ``cy``: principal point (None: image centre).
     - ``cell_m``: grid hash cell size. ``view_margin_px``: tracks whose predicted box lies within this of
-      the view are candidates.
+      the view are candidates. ``edge_tol_px``: a predicted box must reach this close to the image to be
+      matched, and is clipped to the image grown by it (a sliver at the edge still overlaps).
     - ``refine_min_weight``: a complete sighting moves the field position by at least this fraction of the
       way (a running mean at first, then an exponential one that follows slow drift of the pose).
 
@@ -47,6 +48,7 @@ class FieldConfig:
     cy: float | None = None
     cell_m: float = 0.25
     view_margin_px: float = 120.0
+    edge_tol_px: float = 4.0
     refine_min_weight: float = 0.25
     min_motion_confidence: float = 0.15
     pose_correction: bool = True
@@ -242,12 +244,13 @@ class FieldMap:
         out[ok] = self.xy[ids[ok] - 1]
         return out
 
-    def predicted_boxes(self, ids: np.ndarray, clip: bool = True) -> np.ndarray:
+    def predicted_boxes(self, ids: np.ndarray, active: np.ndarray | None = None, clip: bool = True) -> np.ndarray:
         """Image boxes (K, 4) of these tracks seen from the current pose.
 
-        A track last seen complete: its field position plus the box offsets of that sighting. A track last
-        seen incomplete (entering or leaving the view): its last box carried along by the pose. Clipped to
-        the image when ``clip`` (what of the plant the camera can see), so a box fully outside has area 0.
+        From the track's field position plus the box offsets of its last complete sighting; for a track
+        seen in the previous frame (``active``) whose sighting there was incomplete (entering or leaving the
+        view), and for one never seen complete, its last box carried along by the pose instead. With
+        ``clip``, clipped to the image grown by ``edge_tol_px`` (what of the plant the camera can see).
         """
         ids = np.asarray(ids, np.int64)
         if ids.size == 0:
@@ -255,16 +258,25 @@ class FieldMap:
         r = ids - 1
         ctr = self.to_image(self.xy[r])
         boxes = np.concatenate([ctr, ctr], axis=1) + self.box_off[r]
-        inc = ~self.last_complete[r]
-        if inc.any():
-            c = self.to_image(self.last_xy[r[inc]])
-            half = self.last_wh[r[inc]] / 2
-            boxes[inc] = np.concatenate([c - half, c + half], axis=1)
+        act = np.zeros(ids.size, bool) if active is None else np.asarray(active, bool)
+        carry = (act & ~self.last_complete[r]) | (self.weight[r] == 0)
+        if carry.any():
+            c = self.to_image(self.last_xy[r[carry]])
+            half = self.last_wh[r[carry]] / 2
+            boxes[carry] = np.concatenate([c - half, c + half], axis=1)
         if clip:
             h, w = self.image_shape
-            boxes[:, 0::2] = boxes[:, 0::2].clip(0, w)
-            boxes[:, 1::2] = boxes[:, 1::2].clip(0, h)
+            t = self.config.edge_tol_px
+            boxes[:, 0::2] = boxes[:, 0::2].clip(-t, w + t)
+            boxes[:, 1::2] = boxes[:, 1::2].clip(-t, h + t)
         return boxes
+
+    def visible(self, boxes: np.ndarray) -> np.ndarray:
+        """Which predicted (unclipped) boxes reach into the image grown by ``edge_tol_px``."""
+        h, w = self.image_shape
+        t = self.config.edge_tol_px
+        b = np.asarray(boxes).reshape(-1, 4)
+        return (b[:, 2] > -t) & (b[:, 0] < w + t) & (b[:, 3] > -t) & (b[:, 1] < h + t)
 
     def candidates(self, margin_px: float | None = None) -> np.ndarray:
         """IDs of the tracks whose predicted box lies in the view or within ``margin_px`` of it."""
@@ -275,7 +287,7 @@ class FieldMap:
         keys = self.index.query(corners.min(0) - reach, corners.max(0) + reach)
         if keys.size == 0:
             return keys
-        b = self.predicted_boxes(keys, clip=False)
+        b = self.predicted_boxes(keys, np.ones(keys.size, bool), clip=False)
         inside = (b[:, 2] > -m) & (b[:, 0] < w + m) & (b[:, 3] > -m) & (b[:, 1] < h + m)
         return keys[inside]
 
