@@ -245,7 +245,7 @@ def replay_drive(
         if cfg.output.rrd:
             from replay.sinks.rerun_sink import RerunSink
 
-            sinks.append(RerunSink(tmp / "pass.rrd", spray, recording_name=drive.path.name))
+            sinks.append(RerunSink(tmp / "pass.rrd", spray, recording_name=drive.path.name, gsd_mm=cfg.gsd_mm))
         fan: Fanout | None = None
 
         def late() -> dict[str, Any]:

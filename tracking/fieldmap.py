@@ -296,3 +296,23 @@ class FieldMap:
         ids = np.arange(1, self.n + 1, dtype=np.int64)
         ok = np.isfinite(self.xy[: self.n, 0])
         return {"ids": ids[ok], "positions": self.xy[: self.n][ok].copy(), "footprint": self.footprint()}
+
+
+# -- what a viewer shows (Rerun ``field/map``) -------------------------------------------------------
+
+
+def map_xy(field_xy: np.ndarray) -> np.ndarray:
+    """Field points (N, 2) (along, across) as 2-D view coordinates (across, -along): forward is up, as in
+    the camera image, so the map and the image turn the same way."""
+    p = np.asarray(field_xy, np.float64).reshape(-1, 2)
+    return np.stack([p[:, 1], -p[:, 0]], axis=1)
+
+
+def footprint_xy(
+    camera_xy: tuple[float, float], image_shape: tuple[int, int], gsd_mm: float, yaw: float = 0.0
+) -> np.ndarray:
+    """The camera's view on the ground as a closed strip (5, 2) in :func:`map_xy` coordinates."""
+    h, w = image_shape
+    pose = np.array([camera_xy[0], camera_xy[1], yaw], np.float64)
+    corners = np.array([[0.0, 0.0], [w, 0.0], [w, h], [0.0, h], [0.0, 0.0]])
+    return map_xy(image_to_field(corners, pose, gsd_mm / 1000.0, (w / 2.0, h / 2.0)))

@@ -3,7 +3,10 @@
 Entities: ``camera/image`` (EncodedImage of the original bytes; an Image when the drive held raw pixels),
 ``camera/image/plants`` (SegmentationImage of plant IDs), ``camera/image/boxes`` (Boxes2D labelled with
 IDs), ``camera/image/sprays`` (Points2D at sprayed centroids), ``sprayer`` (TextLog), ``plants/<id>/area``
-(Scalars), ``stats/plants_in_view``, ``stats/unique_plants``, ``stats/sprays`` (Scalars). Timelines:
+(Scalars), ``stats/plants_in_view``, ``stats/unique_plants``, ``stats/sprays`` (Scalars). When the frames
+carry field positions: ``field/map/camera`` (the camera's footprint, LineStrips2D, when the GSD is known),
+``field/map/in_view`` (Points2D of the plants in view) and, static at the end, ``field/map/plants`` (every
+plant at its last field position), in metres with forward up (:func:`tracking.fieldmap.map_xy`). Timelines:
 ``frame`` (sequence) and ``sensor_time`` (timestamp). The AnnotationContext at ``/`` is static and grows
 as new plant IDs appear, so each ID keeps one colour and label for the whole pass.
 """
@@ -29,8 +32,16 @@ class RerunSink:
 
     name = "rerun"
 
-    def __init__(self, path: str | Path, sprays: SprayLogSink | None = None, recording_name: str | None = None):
+    def __init__(
+        self,
+        path: str | Path,
+        sprays: SprayLogSink | None = None,
+        recording_name: str | None = None,
+        gsd_mm: float | None = None,
+    ):
         self.path = Path(path)
+        self.gsd_mm = gsd_mm
+        self._field: dict[int, np.ndarray] = {}  # plant id -> last field position (along, across)
         self.sprays = sprays
         self.recording_name = recording_name
         self._rec: rr.RecordingStream | None = None
@@ -112,6 +123,8 @@ class RerunSink:
         else:
             rec.log("camera/image/sprays", rr.Clear(recursive=False))
         self._n_sprays += len(events)
+        if tf.camera_xy is not None and tf.field_xy is not None:
+            self._log_field_map(tf, ids)
         # Series are sent as columns at the end: one call per entity instead of one per frame.
         self._frames.append(f.index)
         self._times.append(int(f.t_ns))
@@ -123,6 +136,18 @@ class RerunSink:
             fr.append(f.index)
             ts.append(int(f.t_ns))
             ar.append(float(area))
+
+    def _log_field_map(self, tf: TrackedFrame, ids: np.ndarray) -> None:
+        from tracking.fieldmap import footprint_xy, map_xy
+
+        rec = self._rec
+        if self.gsd_mm is not None:
+            rec.log("field/map/camera", rr.LineStrips2D([footprint_xy(tf.camera_xy, tf.frame.shape, self.gsd_mm)]))
+        xy = np.asarray(tf.field_xy, np.float64).reshape(-1, 2)
+        ok = np.isfinite(xy).all(axis=1)
+        rec.log("field/map/in_view", rr.Points2D(map_xy(xy[ok]), radii=0.02, class_ids=ids[ok]))
+        for pid, p in zip(ids[ok].tolist(), xy[ok], strict=True):
+            self._field[pid] = p
 
     def _send_series(self, entity: str, frames: list[int], times: list[int], values: list[float]) -> None:
         self._rec.send_columns(
@@ -145,6 +170,13 @@ class RerunSink:
                 self._send_series("stats/sprays", self._frames, self._times, self._spray_count)
                 for pid in sorted(self._area):
                     self._send_series(f"plants/{pid}/area_px", *self._area[pid])
+                if self._field:
+                    from tracking.fieldmap import map_xy
+
+                    pids = sorted(self._field)
+                    xy = map_xy(np.stack([self._field[p] for p in pids]))
+                    labels = [str(p) for p in pids]
+                    rec.log("field/map/plants", rr.Points2D(xy, radii=0.02, class_ids=pids, labels=labels), static=True)
             rec.flush()
         finally:
             rec.disconnect()
