@@ -224,7 +224,10 @@ def replay_drive(
     if masks is None:
         seg = cfg.segmenter
         segmenter = make_segmenter(seg.spec, seg.onnx if seg.spec.lower().endswith(".onnx") else seg.exg)
-    tracker = make_tracker(cfg.tracker)
+    tcfg = cfg.tracker
+    if cfg.gsd_mm is not None and tcfg.fieldmap.gsd_mm != cfg.gsd_mm:  # field positions in the drive's metres
+        tcfg = dataclasses.replace(tcfg, fieldmap=dataclasses.replace(tcfg.fieldmap, gsd_mm=cfg.gsd_mm))
+    tracker = make_tracker(tcfg)
     motion, motion_used = _motion_source(cfg, drive, scene, warnings)
     header = {
         "app": "vegetrack replay",

@@ -32,7 +32,7 @@ def _drive(plants: np.ndarray, keys: np.ndarray, poses: np.ndarray):
     """Per frame: (Instances, truth plant index per instance), for plants (P, 2) seen from each pose."""
     out = []
     for pose in poses:
-        xy = field_to_image(plants, pose, G, (W / 2, H / 2))
+        xy = field_to_image(plants, pose, G, ((W - 1) / 2, (H - 1) / 2))
         vis = np.flatnonzero((xy[:, 0] > -30) & (xy[:, 0] < W + 30) & (xy[:, 1] > -30) & (xy[:, 1] < H + 30))
         masks, truth = [], []
         for p in vis:

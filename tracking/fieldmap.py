@@ -23,7 +23,8 @@ from tracking.motion import Motion
 
 @dataclass(frozen=True)
 class FieldConfig:
-    """- ``gsd_mm``: ground sampling (mm per pixel); ``cx``, ``cy``: principal point (None: image centre).
+    """- ``gsd_mm``: ground sampling (mm per pixel); ``cx``, ``cy``: principal point in pixel-centre
+      coordinates (None: the image centre, ((W - 1) / 2, (H - 1) / 2)).
     - ``cell_m``: grid hash cell size. ``view_margin_px``: tracks whose predicted box lies within this of
       the view are candidates. ``edge_tol_px``: a predicted box must reach this close to the image to be
       matched, and is clipped to the image grown by it (a sliver at the edge still overlaps).
@@ -164,7 +165,8 @@ class FieldMap:
         h, w = int(image_shape[0]), int(image_shape[1])
         self.image_shape = (h, w)
         cfg = self.config
-        self.centre = (w / 2.0 if cfg.cx is None else cfg.cx, h / 2.0 if cfg.cy is None else cfg.cy)
+        # pixel-centre coordinates (pixel i spans [i - 0.5, i + 0.5]), as mask centroids and scene.json's cx, cy
+        self.centre = ((w - 1) / 2.0 if cfg.cx is None else cfg.cx, (h - 1) / 2.0 if cfg.cy is None else cfg.cy)
 
     def __len__(self) -> int:
         return len(self.index)
@@ -314,5 +316,5 @@ def footprint_xy(
     """The camera's view on the ground as a closed strip (5, 2) in :func:`map_xy` coordinates."""
     h, w = image_shape
     pose = np.array([camera_xy[0], camera_xy[1], yaw], np.float64)
-    corners = np.array([[0.0, 0.0], [w, 0.0], [w, h], [0.0, h], [0.0, 0.0]])
-    return map_xy(image_to_field(corners, pose, gsd_mm / 1000.0, (w / 2.0, h / 2.0)))
+    corners = np.array([[0.0, 0.0], [w, 0.0], [w, h], [0.0, h], [0.0, 0.0]]) - 0.5  # the outer pixel edges
+    return map_xy(image_to_field(corners, pose, gsd_mm / 1000.0, ((w - 1) / 2.0, (h - 1) / 2.0)))
