@@ -90,6 +90,8 @@ def field(msg: Any, name: str) -> Any:
 def _bytes(value: Any) -> bytes:
     if isinstance(value, bytes):
         return value
+    if isinstance(value, memoryview):
+        return value.tobytes()
     if isinstance(value, str):  # JSON carries bytes as base64
         try:
             return base64.b64decode(value, validate=True)
@@ -97,7 +99,7 @@ def _bytes(value: Any) -> bytes:
             raise DecodeError(f"image data is not valid base64: {e}") from e
     if isinstance(value, np.ndarray):
         return value.astype(np.uint8, copy=False).tobytes()
-    if isinstance(value, (bytearray, memoryview)):
+    if isinstance(value, bytearray):
         return bytes(value)
     if isinstance(value, list):
         return bytes(value)

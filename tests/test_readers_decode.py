@@ -114,3 +114,30 @@ def test_planar_poses_and_kinds():
     assert decode.topic_kind("foxglove.RawImage") == "image"
     assert decode.topic_kind("vegetrack_msgs/msg/SprayEvent") == "sprayer"
     assert decode.topic_kind("std_msgs/msg/String") == "other"
+
+
+@pytest.mark.parametrize("frame_id", ["", "c", "cam", "camera_down_optical"])
+@pytest.mark.parametrize("fmt", ["", "jpeg", "rgb8; jpeg compressed bgr8"])
+def test_compressed_image_fast_paths_match_the_generic_decoders(frame_id, fmt):
+    from rosbags.typesys import Stores, get_typestore
+
+    from replay.readers.deserialize import compressed_image_cdr, compressed_image_ros1, rosbags_cdr, rosbags_ros1
+
+    name = "sensor_msgs/msg/CompressedImage"
+    for store_id, fast, generic, ser in (
+        (Stores.ROS2_HUMBLE, compressed_image_cdr, rosbags_cdr(name), "serialize_cdr"),
+        (Stores.ROS1_NOETIC, compressed_image_ros1, rosbags_ros1(name, ""), "serialize_ros1"),
+    ):
+        store = get_typestore(store_id)
+        t = store.types
+        hdr_kw = {"seq": 3} if store_id == Stores.ROS1_NOETIC else {}
+        hdr = t["std_msgs/msg/Header"](
+            stamp=t["builtin_interfaces/msg/Time"](sec=5, nanosec=7), frame_id=frame_id, **hdr_kw
+        )
+        payload = np.arange(13, dtype=np.uint8)
+        raw = bytes(getattr(store, ser)(t[name](header=hdr, format=fmt, data=payload), name))
+        got = fast(raw)
+        ref = generic(raw)
+        assert got["format"] == ref.format == fmt and bytes(got["data"]) == ref.data.tobytes() == payload.tobytes()
+        with pytest.raises(DecodeError):
+            fast(raw[: len(raw) - 5])

@@ -29,7 +29,8 @@ class ChannelInfo:
 
 @dataclass(frozen=True, slots=True)
 class RawMessage:
-    """One undecoded message: ``data`` is the serialized payload, ``offset`` where it lies in ``source``.
+    """One undecoded message: ``data`` is the serialized payload (a view into the chunk where possible),
+    ``offset`` where it lies in ``source``.
 
     ``lost > 0`` marks a gap instead: that many messages of the topic were in a skipped chunk (known from
     the file's index), so frame numbers after it still match the recording.
@@ -37,7 +38,7 @@ class RawMessage:
 
     topic: str
     t_ns: int
-    data: bytes
+    data: bytes | memoryview
     source: str
     offset: int | None = None
     lost: int = 0
@@ -86,7 +87,7 @@ class Reader(Protocol):
         """Messages of ``topics`` in time order, lazily."""
         ...
 
-    def deserializer(self, topic: str) -> Callable[[bytes], Any]:
+    def deserializer(self, topic: str) -> Callable[[bytes | memoryview], Any]:
         """A function from payload bytes to a message object; raises DecodeError if the schema is unusable."""
         ...
 

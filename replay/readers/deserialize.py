@@ -7,6 +7,7 @@ parse on some other topic never stops the image topic. Build failures raise :cla
 from __future__ import annotations
 
 import json
+import struct
 from collections.abc import Callable
 from typing import Any
 
@@ -34,6 +35,49 @@ def _ros2_typestore(name: str, encoding: str, text: str):
     elif name.replace("/msg/", "/") == "vegetrack_msgs/SprayEvent":
         store.register(get_types_from_msg(SPRAY_EVENT_MSG, SPRAY_EVENT))
     return store
+
+
+COMPRESSED_IMAGE_TYPES = frozenset({"sensor_msgs/msg/CompressedImage", "sensor_msgs/CompressedImage"})
+_U32 = struct.Struct("<I")
+
+
+def _string_end(buf: memoryview, pos: int, what: str) -> int:
+    if pos + 4 > len(buf):
+        raise DecodeError(f"CompressedImage ends before its {what}")
+    end = pos + 4 + _U32.unpack_from(buf, pos)[0]
+    if end > len(buf):
+        raise DecodeError(f"CompressedImage {what} runs {end - len(buf)} bytes past the message")
+    return end
+
+
+def compressed_image_cdr(data: bytes | memoryview) -> dict[str, Any]:
+    """sensor_msgs/msg/CompressedImage from little-endian CDR without copying the image bytes.
+
+    The hot path of every replay: mcap-ros2's generic decoder costs ~10x more per frame. Layout after
+    the 4-byte encapsulation header: stamp (int32, uint32), frame_id, format (strings: uint32 length with
+    the NUL, 4-aligned), data (uint32 count + bytes, 4-aligned).
+    """
+    buf = memoryview(data)
+    if len(buf) < 16 or buf[1] != 1:  # 0x0001 = CDR little-endian
+        raise DecodeError(f"not a little-endian CDR CompressedImage (header {bytes(buf[:4]).hex()})")
+    body = buf[4:]
+    pos = _string_end(body, 8, "frame_id")
+    pos = (pos + 3) & ~3
+    fmt_end = _string_end(body, pos, "format")
+    fmt = str(body[pos + 4 : max(pos + 4, fmt_end - 1)], "utf-8", "replace")
+    pos = (fmt_end + 3) & ~3
+    end = _string_end(body, pos, "data")
+    return {"format": fmt, "data": body[pos + 4 : end]}
+
+
+def compressed_image_ros1(data: bytes | memoryview) -> dict[str, Any]:
+    """sensor_msgs/CompressedImage from ROS 1 serialization (seq, stamp, frame_id, format, data; no padding)."""
+    buf = memoryview(data)
+    pos = _string_end(buf, 12, "frame_id")
+    fmt_end = _string_end(buf, pos, "format")
+    fmt = str(buf[pos + 4 : fmt_end], "utf-8", "replace")
+    end = _string_end(buf, fmt_end, "data")
+    return {"format": fmt, "data": buf[fmt_end + 4 : end]}
 
 
 def rosbags_cdr(name: str, encoding: str = "", text: str = "") -> Callable[[bytes], Any]:
@@ -77,10 +121,22 @@ def _protobuf(name: str, data: bytes) -> Callable[[bytes], Any]:
     return fn
 
 
+def _as_bytes(fn: Callable[[bytes], Any]) -> Callable[[bytes | memoryview], Any]:
+    return lambda data: fn(data if isinstance(data, bytes) else bytes(data))
+
+
 def make_deserializer(
     message_encoding: str, schema_name: str, schema_encoding: str, schema_data: bytes, where: str
-) -> Callable[[bytes], Any]:
+) -> Callable[[bytes | memoryview], Any]:
     """A decoder for one channel; ``where`` names the file and topic in errors."""
+    if message_encoding in ("cdr", "ros1") and schema_name in COMPRESSED_IMAGE_TYPES:
+        return compressed_image_cdr if message_encoding == "cdr" else compressed_image_ros1
+    return _as_bytes(_generic(message_encoding, schema_name, schema_encoding, schema_data, where))
+
+
+def _generic(
+    message_encoding: str, schema_name: str, schema_encoding: str, schema_data: bytes, where: str
+) -> Callable[[bytes], Any]:
     try:
         if message_encoding == "cdr":
             if schema_encoding == "ros2msg" and schema_data:

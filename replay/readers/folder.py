@@ -125,7 +125,7 @@ class ImageFolder:
                 data = b""
             yield RawMessage(FOLDER_TOPIC, t, data, str(f), None)
 
-    def deserializer(self, topic: str) -> Callable[[bytes], Any]:
+    def deserializer(self, topic: str) -> Callable[[bytes | memoryview], Any]:
         return lambda data: data
 
     def msgtype(self, topic: str) -> str:

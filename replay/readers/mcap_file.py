@@ -151,7 +151,7 @@ class McapFile:
             raise DriveError(f"{self.path}: not an MCAP file (starts with {magic[:8].hex()})")
         self.summary = self._read_summary()
         self._scanned: Summary | None = None
-        self._deserializers: dict[str, Callable[[bytes], Any]] = {}
+        self._deserializers: dict[str, Callable[[bytes | memoryview], Any]] = {}
 
     # -- open ---------------------------------------------------------------------------------------
 
@@ -343,16 +343,16 @@ class McapFile:
 
     def _pass(self, wanted: Collection[str], state: _Pass) -> Iterator[RawMessage]:
         """Messages of ``wanted`` topics in log-time order; ``state`` collects what was seen."""
-        heap: list[tuple[int, int, int, bytes, int, int]] = []
+        heap: list[tuple[int, int, int, memoryview | bytes, int, int]] = []
         seq = 0
         source = str(self.path)
 
-        def push(t: int, cid: int, data: bytes, off: int, lost: int = 0) -> None:
+        def push(t: int, cid: int, data: memoryview | bytes, off: int, lost: int = 0) -> None:
             nonlocal seq
             heapq.heappush(heap, (t, seq, cid, data, off, lost))
             seq += 1
 
-        def take(cid: int, t: int, data: bytes, off: int) -> None:
+        def take(cid: int, t: int, data: memoryview, off: int) -> None:
             state.seen(cid, t)
             ch = state.channels.get(cid)
             if ch is not None and ch.topic in wanted:
@@ -386,7 +386,7 @@ class McapFile:
                     elif op == MESSAGE:
                         cid, _s, t, _p = _MSG.unpack_from(body)
                         yield from pop_before(t)
-                        take(cid, t, bytes(body[_MSG.size :]), off)
+                        take(cid, t, body[_MSG.size :], off)
                 except (ValueError, struct.error, UnicodeDecodeError) as e:
                     self._report(
                         "record_damaged",
@@ -395,7 +395,9 @@ class McapFile:
                     )
         yield from pop_before(1 << 64)
 
-    def _inner(self, buf: memoryview, off: int, state: _Pass, take: Callable[[int, int, bytes, int], None]) -> None:
+    def _inner(
+        self, buf: memoryview, off: int, state: _Pass, take: Callable[[int, int, memoryview, int], None]
+    ) -> None:
         pos, n = 0, len(buf)
         while pos + 9 <= n:
             op, length = _HEAD.unpack_from(buf, pos)
@@ -404,7 +406,7 @@ class McapFile:
                 raise ValueError(f"record at {pos} inside the chunk runs past it")
             if op == MESSAGE:
                 cid, _s, t, _p = _MSG.unpack_from(buf, pos + 9)
-                take(cid, t, bytes(buf[pos + 9 + _MSG.size : end]), off)
+                take(cid, t, buf[pos + 9 + _MSG.size : end], off)  # a view: no copy of the image
             elif op == SCHEMA:
                 sc = _schema(_Cursor(buf, pos + 9, end))
                 state.schemas[sc.id] = sc
@@ -473,7 +475,7 @@ class McapFile:
         _ch, sc = self._channel_of(topic)
         return sc.name if sc else ""
 
-    def deserializer(self, topic: str) -> Callable[[bytes], Any]:
+    def deserializer(self, topic: str) -> Callable[[bytes | memoryview], Any]:
         if topic not in self._deserializers:
             ch, sc = self._channel_of(topic)
             self._deserializers[topic] = make_deserializer(

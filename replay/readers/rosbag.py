@@ -16,7 +16,13 @@ from typing import Any
 
 from replay.errors import DecodeError, DriveError, Warnings
 from replay.readers import ChannelInfo, Damage, RawMessage, Reader
-from replay.readers.deserialize import rosbags_cdr, rosbags_ros1
+from replay.readers.deserialize import (
+    COMPRESSED_IMAGE_TYPES,
+    compressed_image_cdr,
+    compressed_image_ros1,
+    rosbags_cdr,
+    rosbags_ros1,
+)
 from replay.readers.mcap_file import McapFile
 
 
@@ -41,7 +47,7 @@ class _Merged:
                 return p
         raise DecodeError(f"no storage file holds topic {topic}")
 
-    def deserializer(self, topic: str) -> Callable[[bytes], Any]:
+    def deserializer(self, topic: str) -> Callable[[bytes | memoryview], Any]:
         return self._part(topic).deserializer(topic)
 
     def msgtype(self, topic: str) -> str:
@@ -55,7 +61,7 @@ class _RosbagsFile:
         self.path = path
         self._reader = reader
         self._ros1 = ros1
-        self._deser: dict[str, Callable[[bytes], Any]] = {}
+        self._deser: dict[str, Callable[[bytes | memoryview], Any]] = {}
 
     def _conns(self, topics: Collection[str] | None = None) -> list[Any]:
         return [c for c in self._reader.connections if topics is None or c.topic in topics]
@@ -91,7 +97,7 @@ class _RosbagsFile:
     def messages(self, topics: Collection[str]) -> Iterator[RawMessage]:
         src = str(self.path)
         for conn, t, data in self._iter(self._conns(topics)):
-            yield RawMessage(conn.topic, t, bytes(data), src, None)
+            yield RawMessage(conn.topic, t, data, src, None)
 
     def msgtype(self, topic: str) -> str:
         conns = self._conns((topic,))
@@ -99,12 +105,14 @@ class _RosbagsFile:
             raise DecodeError(f"{self.path}: no topic {topic}")
         return conns[0].msgtype
 
-    def deserializer(self, topic: str) -> Callable[[bytes], Any]:
+    def deserializer(self, topic: str) -> Callable[[bytes | memoryview], Any]:
         if topic not in self._deser:
             conn = self._conns((topic,))[0]
             where = f"{self.path}: topic {topic}"
             try:
-                if self._ros1:
+                if conn.msgtype in COMPRESSED_IMAGE_TYPES:
+                    fn = compressed_image_ros1 if self._ros1 else compressed_image_cdr
+                elif self._ros1:
                     fn = rosbags_ros1(conn.msgtype, conn.msgdef.data)
                 else:
                     fmt = conn.msgdef.format.name  # NONE, MSG, IDL
