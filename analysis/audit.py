@@ -8,8 +8,9 @@ Three views, each in ``audit.json``:
   has the largest IoU with the sprayed plant's mask in ``tracks.txt``; events matching none "hit no plant".
   Ground-truth plants are those visible in the replayed frame range; the top-level counts are then theirs.
 - **the sprayer's own commands** (a sprayer topic in the drive, ``/sprayer/events`` in simulated drives):
-  each command is matched to the planned spray with the same nozzle closest in time (within
-  ``tolerance_s``), then counted per planned plant and, with ground truth, per ground-truth plant.
+  commands are matched one-to-one to planned sprays (same or neighbouring nozzle, within ``tolerance_s``);
+  a command left over within ``repeat_window_s`` of a planned spray is a repeated shot of it. They are then
+  counted per planned plant and, with ground truth, per ground-truth plant.
 """
 
 from __future__ import annotations
@@ -32,7 +33,9 @@ LISTED = 50  # at most this many IDs are listed per category
 
 @dataclass(frozen=True)
 class AuditConfig:
-    tolerance_s: float = 0.5  # a sprayer command this close in time (same nozzle) is the planned spray
+    tolerance_s: float = 0.15  # a sprayer command this close in time to a planned spray is that spray
+    repeat_window_s: float = 0.5  # a further command this close to a planned spray is a repeated shot of it
+    dose_scale: float = 0.1  # a dose differing by this fraction (from the typical ratio) costs like one tolerance
 
 
 def _read_parquet(path: Path) -> pl.DataFrame:
@@ -191,8 +194,8 @@ def audit_sprayer(
     cfg: AuditConfig,
 ) -> dict[str, Any]:
     """Commands matched one-to-one to planned sprays (optimal assignment on time difference, nozzle the same
-    or a neighbour for a plant on a nozzle boundary, within the tolerance); a command left over is a
-    repeated shot of the nearest allowed planned spray, or matches none."""
+    or a neighbour for a plant on a nozzle boundary, within ``tolerance_s``); a command left over is a
+    repeated shot of the nearest planned spray within ``repeat_window_s``, or matches none."""
     from scipy.optimize import linear_sum_assignment
 
     tol = cfg.tolerance_s * 1e9
@@ -205,16 +208,26 @@ def audit_sprayer(
     c_dose = np.asarray([c.dose_ml for c in commands], np.float64)
     dt = np.abs(c_t[:, None] - ev_t[None, :])
     dn = np.abs(c_noz[:, None] - ev_noz[None, :])
+    # The dose is a signature of the plant (∝ its area): |log| of the dose ratio, relative to the typical
+    # ratio (the sprayer may use another ml/cm²), tells apart two plants sprayed at nearly the same time.
+    with np.errstate(divide="ignore", invalid="ignore"):
+        log_ratio = np.log(c_dose[:, None] / ev_dose[None, :])
+    finite = np.isfinite(log_ratio)
+    near = (dt <= tol) & (dn <= 1) & finite
+    typical = np.median(log_ratio[near]) if near.any() else 0.0
+    dose_cost = np.where(finite, np.abs(log_ratio - typical) / np.log1p(cfg.dose_scale), 0.0)
     allowed = (dt <= tol) & (dn <= 1)
-    cost = np.where(allowed, dt / tol + 0.5 * (dn > 0), 1e6)
+    cost = np.where(allowed, dt / tol + 0.5 * (dn > 0) + dose_cost, 1e6)
     match = np.full(len(commands), -1, np.int64)
     if cost.size:
         rows, cols = linear_sum_assignment(cost)
         ok = allowed[rows, cols]
         match[rows[ok]] = cols[ok]
+    window = cfg.repeat_window_s * 1e9
+    repeat = (dt <= window) & (dn <= 1)
     for i in np.flatnonzero(match < 0):
-        if allowed[i].any():
-            match[i] = int(np.argmin(np.where(allowed[i], cost[i], np.inf)))
+        if repeat[i].any():
+            match[i] = int(np.argmin(np.where(repeat[i], dt[i] / window + 0.5 * (dn[i] > 0) + dose_cost[i], np.inf)))
     matched = match >= 0
     per_event = np.bincount(match[matched], minlength=len(sprays))
     unmatched = int((~matched).sum())
@@ -236,6 +249,7 @@ def audit_sprayer(
         "matched_on_a_neighbouring_nozzle": nozzle_mismatch,
         "median_dose_ratio": float(np.median(dose_ratio)) if dose_ratio else None,
         "tolerance_s": cfg.tolerance_s,
+        "repeat_window_s": cfg.repeat_window_s,
     }
     if hits is not None and gt_universe is not None:
         gt_counts: Counter = Counter()
@@ -290,7 +304,7 @@ def audit(
     frames = summary.get("frames", {})
     first_ns = (frames.get("first") or {}).get("t_ns", 0)
     last_ns = (frames.get("last") or {}).get("t_ns", 0)
-    cmds, why = _sprayer_commands(summary, spray_topic, first_ns, last_ns, int(cfg.tolerance_s * 1e9))
+    cmds, why = _sprayer_commands(summary, spray_topic, first_ns, last_ns, int(cfg.repeat_window_s * 1e9))
     if cmds is None:
         doc["sprayer"] = {"available": False, "reason": why}
     else:

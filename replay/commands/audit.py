@@ -28,7 +28,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=float,
         default=None,
         metavar="S",
-        help="time tolerance matching sprayer commands to planned sprays (default 0.5)",
+        help="time tolerance matching sprayer commands to planned sprays (default 0.15)",
     )
     parser.add_argument("--json", action="store_true", help="print audit.json instead of the summary lines")
 

@@ -1,0 +1,233 @@
+"""`vegetrack replay` and `vegetrack audit` end to end on small simulated drives (the sim_drive fixture)."""
+
+from __future__ import annotations
+
+import json
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+import pytest
+import rerun as rr
+
+from replay.cli import main
+from replay.mots import encode_rles, read_mots
+from replay.sinks import fingerprint
+
+OUTPUTS = {"plants.parquet", "plants.csv", "observations.parquet", "spray_log.parquet", "spray_log.csv",
+           "tracks.txt", "pass.rrd", "summary.json"}  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def forward(sim_drive, tmp_path_factory):
+    """A 40-frame forward drive replayed with the default segmenter and tracker."""
+    sim = sim_drive(frames=40)
+    out = tmp_path_factory.mktemp("replay") / "out"
+    assert main(["replay", str(sim), "--out", str(out), "--quiet"]) == 0
+    return sim, out
+
+
+@pytest.fixture(scope="module")
+def out_and_back(sim_drive, tmp_path_factory):
+    """A 60-frame back-and-forth drive, with a faulty sprayer, replayed with its ground-truth masks."""
+    sim = sim_drive(motion="back-forth", frames=60, sprayer_faults=0.6)
+    out = tmp_path_factory.mktemp("replay") / "out"
+    assert main(["replay", str(sim), "--out", str(out), "--masks", str(sim / "gt.txt"), "--quiet", "--no-rrd"]) == 0
+    return sim, out
+
+
+def test_every_output_exists_and_agrees(forward):
+    sim, out = forward
+    assert {p.name for p in out.iterdir()} == OUTPUTS
+    plants = pl.read_parquet(out / "plants.parquet")
+    sprays = pl.read_parquet(out / "spray_log.parquet")
+    obs = pl.read_parquet(out / "observations.parquet")
+    summary = json.loads((out / "summary.json").read_text())
+    assert len(plants) > 5 and len(sprays) > 0
+    assert plants["plant_id"].is_unique().all()
+    assert set(sprays["plant_id"].to_list()) <= set(plants["plant_id"].to_list())
+    assert sprays["plant_id"].is_unique().all()  # each plant ID at most once
+    assert set(obs["plant_id"].unique().to_list()) == set(plants["plant_id"].to_list())
+    o = summary["outputs"]
+    assert o["plants"] == len(plants) and o["sprays"] == len(sprays) and o["observations"] == len(obs)
+    assert o["suspected_doubles"] == int(sprays["suspected_double"].sum())
+    assert int(plants["sprays"].sum()) == len(sprays)
+    counts = obs.group_by("plant_id").len().sort("plant_id")
+    assert counts["len"].to_list() == plants.sort("plant_id")["n_obs"].to_list()
+    assert summary["frames"]["processed"] == summary["frames"]["frames_read"] == 40
+    assert summary["input"]["fingerprint"] == fingerprint(sim / "drive.mcap")["fingerprint"]
+    assert summary["config"]["spray"]["nozzle_row_px"] == pytest.approx(
+        json.loads((sim / "scene.json").read_text())["spray"]["nozzle_row_px"]
+    )
+    for stage in ("read", "decode", "segment", "features", "motion", "associate", "write"):
+        assert summary["time_s"]["stages"][stage] >= 0
+    assert summary["versions"]["rerun-sdk"] == "0.41.0"
+    # tracks.txt holds exactly the observations
+    tracks = read_mots(out / "tracks.txt")
+    pairs = {(f, int(i)) for f, mf in tracks.items() for i in mf.ids}
+    assert pairs == set(zip(obs["frame"].to_list(), obs["plant_id"].to_list(), strict=True))
+    # sprays happen where the centroid crosses the nozzle row, in the frame the observation table says
+    row = summary["outputs"]["spray_geometry"]["nozzle_row_px"]
+    at = sprays.join(obs, on=["frame", "plant_id"], suffix="_obs")
+    assert len(at) == len(sprays)
+    assert (at["y_px"] >= row).all()  # forward: crossing downwards
+    assert np.allclose(at["x_px"].to_numpy(), at["x_px_obs"].to_numpy())
+    assert pl.read_csv(out / "spray_log.csv")["plant_id"].to_list() == sprays["plant_id"].to_list()
+
+
+def test_pass_rrd_reads_back(forward):
+    _, out = forward
+    chunks = rr.chunk.RrdReader(out / "pass.rrd").stream().to_chunks()
+    ents = defaultdict(int)
+    for c in chunks:
+        ents[c.entity_path] += c.num_rows
+    assert ents["/camera/image"] == 40
+    assert ents["/camera/image/plants"] == 40
+    assert ents["/stats/unique_plants"] == 40
+    n_plants = len(pl.read_parquet(out / "plants.parquet"))
+    assert len([e for e in ents if e.startswith("/plants/")]) == n_plants
+
+
+def test_a_plant_seen_out_and_back_is_one_row_and_one_spray(out_and_back):
+    sim, out = out_and_back
+    gt = read_mots(sim / "gt.txt")
+    tracks = read_mots(out / "tracks.txt")
+    ids_of_gt = defaultdict(set)
+    for f, mf in tracks.items():  # instances are the GT masks, so a track's mask is exactly one GT mask
+        gt_of_rle = dict(zip(encode_rles(gt[f].instances), gt[f].ids.tolist(), strict=True))
+        for rle, pid in zip(encode_rles(mf.instances), mf.ids.tolist(), strict=True):
+            ids_of_gt[gt_of_rle[rle]].add(pid)
+    truth = pl.read_parquet(sim / "gt_plants.parquet")
+    returning = truth.filter(
+        (pl.col("seen_frames") < pl.col("last_frame") - pl.col("first_frame") + 1) & (pl.col("seen_frames") >= 10)
+    )
+    assert len(returning) >= 3, "the drive should have plants that leave the view and come back"
+    sprays = pl.read_parquet(out / "spray_log.parquet")
+    plants = pl.read_parquet(out / "plants.parquet")
+    for g, passed in zip(returning["plant_id"].to_list(), returning["passed_nozzle"].to_list(), strict=True):
+        (pid,) = ids_of_gt[g]  # one plant ID, so one row of plants.parquet
+        assert len(plants.filter(pl.col("plant_id") == pid)) == 1
+        assert len(sprays.filter(pl.col("plant_id") == pid)) == int(passed)
+
+
+def test_audit_against_ground_truth_and_sprayer(out_and_back, capsys):
+    sim, out = out_and_back
+    assert main(["audit", str(out), "--gt", str(sim)]) == 0
+    printed = capsys.readouterr().out
+    assert "ground truth" in printed and "sprayer commands" in printed
+    doc = json.loads((out / "audit.json").read_text())
+    truth = pl.read_parquet(sim / "gt_plants.parquet")
+    assert doc["gt_plants"] == int((truth["seen_frames"] > 0).sum())
+    assert doc["sprayed_exactly_once"] + doc["sprayed_more_than_once"] + doc["never_sprayed"] == doc["gt_plants"]
+    # with GT masks and re-identification, every plant that crossed the nozzle line got exactly one spray
+    assert doc["ground_truth"]["never_sprayed_crossing_nozzle_line"] == 0
+    assert doc["sprayed_exactly_once"] == int(truth["passed_nozzle"].sum())
+    assert doc["sprayed_more_than_once"] == 0 and doc["sprays_hit_no_plant"] == 0
+    # the faulty sprayer's own commands: its misses and double shots are found, plant by plant
+    s = doc["sprayer"]
+    passed = truth.filter(pl.col("passed_nozzle"))
+    assert s["available"] and s["commands"] == int(truth["times_sprayed"].sum())
+    assert (passed["times_sprayed"] != 1).any(), "the drive should have sprayer faults"
+    c = s["gt_commanded"]
+    assert c["sprayed_more_than_once"] == int((passed["times_sprayed"] > 1).sum())
+    assert c["sprayed_exactly_once"] == int((passed["times_sprayed"] == 1).sum())
+    assert s["planned_sprays_not_fired"] == int((passed["times_sprayed"] == 0).sum())
+    assert s["commands_matching_no_planned_spray"] == 0
+    assert s["median_dose_ratio"] == pytest.approx(1.0, abs=0.1)
+
+
+def test_existing_outdir_is_refused_with_exit_2(forward, capsys):
+    sim, out = forward
+    before = (out / "summary.json").read_text()
+    assert main(["replay", str(sim), "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "exists" in err and "--force" in err and err.count("\n") == 1
+    assert (out / "summary.json").read_text() == before
+
+
+def test_force_replaces_and_no_rrd_skips_it(sim_drive, tmp_path):
+    sim = sim_drive(frames=40)
+    out = tmp_path / "out"
+    assert main(["replay", str(sim), "--out", str(out), "--quiet", "--no-rrd", "--end", "1"]) == 0
+    assert "pass.rrd" not in {p.name for p in out.iterdir()}
+    first = json.loads((out / "summary.json").read_text())
+    assert first["frames"]["processed"] == 15 and first["config"]["output"]["rrd"] is False
+    assert main(["replay", str(sim), "--out", str(out), "--quiet", "--no-rrd", "--every", "4", "--force"]) == 0
+    again = json.loads((out / "summary.json").read_text())
+    assert again["frames"]["processed"] == 10 and again["selection"]["every"] == 4
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+
+
+def test_interrupted_replay_leaves_nothing(sim_drive, tmp_path, monkeypatch):
+    from replay.sinks import fanout
+
+    sim = sim_drive(frames=40)
+    calls = {"n": 0}
+    real = fanout.Fanout.write
+
+    def interrupt(self, tf):
+        calls["n"] += 1
+        if calls["n"] == 10:
+            raise KeyboardInterrupt
+        real(self, tf)
+
+    monkeypatch.setattr(fanout.Fanout, "write", interrupt)
+    assert main(["replay", str(sim), "--out", str(tmp_path / "out"), "--quiet"]) == 130
+    assert list(tmp_path.iterdir()) == []
+    # and an existing output survives an interrupted --force replay untouched
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "summary.json").write_text("{}")
+    calls["n"] = 0
+    assert main(["replay", str(sim), "--out", str(tmp_path / "out"), "--quiet", "--force"]) == 130
+    assert [p.name for p in tmp_path.iterdir()] == ["out"]
+    assert (tmp_path / "out" / "summary.json").read_text() == "{}"
+
+
+def test_config_file_then_flags(sim_drive, tmp_path, capsys):
+    sim = sim_drive(frames=40)
+    toml = tmp_path / "replay.toml"
+    toml.write_text("gsd_mm = 2.0\n[spray]\nml_per_cm2 = 0.5\nnozzle_row_px = 700\n[output]\nrrd = false\n")
+    out = tmp_path / "out"
+    args = ["replay", str(sim), "--out", str(out), "--config", str(toml), "--gsd-mm", "1.5", "--end", "1.5", "--quiet"]
+    assert main(args) == 0
+    cfg = json.loads((out / "summary.json").read_text())["config"]
+    assert cfg["gsd_mm"] == 1.5 and cfg["spray"]["ml_per_cm2"] == 0.5 and cfg["spray"]["nozzle_row_px"] == 700
+    assert cfg["output"]["rrd"] is False and cfg["tracker_preset"] == "paper"
+    sprays = pl.read_parquet(out / "spray_log.parquet")
+    assert len(sprays) and sprays["dose_ml"].to_numpy() == pytest.approx(0.5 * sprays["area_px"].to_numpy() * 0.15**2)
+    toml.write_text("[spray]\nbogus = 1\n")
+    assert main(["replay", str(sim), "--out", str(tmp_path / "o2"), "--config", str(toml), "--quiet"]) == 2
+    assert "bogus" in capsys.readouterr().err
+    assert not (tmp_path / "o2").exists()
+
+
+def test_bad_inputs_are_one_line_exit_2(tmp_path, capsys):
+    assert main(["replay", str(tmp_path / "nope.mcap"), "--out", str(tmp_path / "o")]) == 2
+    assert main(["audit", str(tmp_path / "nothing")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 2 and "Traceback" not in err
+
+
+def test_progress_bar_only_on_a_terminal(capsys):
+    from replay.session import Progress
+
+    p = Progress(total=10, enabled=True)
+    for _ in range(10):
+        p.step()
+    p.close()
+    err = capsys.readouterr().err
+    assert "frames 10/10" in err and "fps" in err and "ETA" in err
+    q = Progress(total=10, enabled=False)
+    q.step()
+    q.close()
+    assert capsys.readouterr().err == ""
+
+
+def test_outputs_are_keyed_by_plant_and_frame(forward):
+    _, out = forward
+    for name, keys in (("plants.parquet", {"plant_id", "first_frame", "first_t_ns"}),
+                       ("observations.parquet", {"plant_id", "frame", "t_ns"}),
+                       ("spray_log.parquet", {"plant_id", "frame", "t_ns"})):  # fmt: skip
+        assert keys <= set(pl.read_parquet(out / name).columns), name
+    assert Path(out / "plants.csv").read_text().splitlines()[0].startswith("plant_id,")
