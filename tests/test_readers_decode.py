@@ -141,3 +141,23 @@ def test_compressed_image_fast_paths_match_the_generic_decoders(frame_id, fmt):
         assert got["format"] == ref.format == fmt and bytes(got["data"]) == ref.data.tobytes() == payload.tobytes()
         with pytest.raises(DecodeError):
             fast(raw[: len(raw) - 5])
+
+
+def test_yuv422_and_ros2idl_schemas():
+    grey = np.full((2, 4), 128, np.uint8)
+    uyvy = np.stack([grey, grey], axis=-1)  # U=V=128, Y=128: mid grey
+    out = _raw("yuv422", uyvy.tobytes(), 8, h=2, w=4)
+    assert out.shape == (2, 4, 3) and np.all(np.abs(out.astype(int) - 128) <= 2)
+
+    from rosbags.typesys import Stores, get_types_from_idl, get_typestore
+
+    from replay.readers.deserialize import make_deserializer
+
+    idl = "module pkg { module msg { struct Pt { double x; double y; }; }; };\n"
+    store = get_typestore(Stores.EMPTY)
+    store.register(get_types_from_idl(idl))
+    raw = bytes(store.serialize_cdr(store.types["pkg/msg/Pt"](x=1.5, y=-2.0), "pkg/msg/Pt"))
+    msg = make_deserializer("cdr", "pkg/msg/Pt", "ros2idl", idl.encode(), where="t")(memoryview(raw))
+    assert (msg.x, msg.y) == (1.5, -2.0)
+    with pytest.raises(DecodeError, match="cannot parse schema"):
+        make_deserializer("cdr", "pkg/msg/Pt", "ros2idl", b"module {", where="t")

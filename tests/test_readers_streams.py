@@ -111,3 +111,29 @@ def test_memory_does_not_grow_with_drive_length(tmp_path):
     n_long, long = _peak_bytes(path, None)
     assert (n_short, n_long) == (60, 600)
     assert long < short * 1.5 + 256_000, (short, long)
+
+
+def test_bag_folder_counts_are_checked_against_metadata(sim_drive, tmp_path):
+    import shutil
+
+    folder = tmp_path / "drive"
+    shutil.copytree(sim_drive(frames=12, fmt="ros2bag") / "drive", folder)
+    meta = folder / "metadata.yaml"
+    text = meta.read_text()
+    marker = "  - message_count: 12\n    topic_metadata:\n      name: /camera/down/image_raw/compressed"
+    assert marker in text
+    meta.write_text(text.replace(marker, marker.replace("count: 12", "count: 15")))
+    w = quiet()
+    d = open_drive(folder, w)
+    assert len(list(d.frames())) == 12
+    assert w.counts.get("count_mismatch") == 1 and "metadata says 15 messages, the storage holds 12" in w.messages[0]
+
+
+def test_truncated_ros1_bag_is_a_clear_error(sim_drive, tmp_path):
+    data = (sim_drive(frames=12, fmt="ros1bag") / "drive.bag").read_bytes()
+    bad = tmp_path / "cut.bag"
+    bad.write_bytes(data[: len(data) // 2])
+    from replay.errors import DriveError
+
+    with pytest.raises(DriveError, match="cut.bag"):
+        open_drive(bad, quiet())
