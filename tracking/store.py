@@ -150,6 +150,16 @@ class TrackStore:
     def set_field_xy(self, ids: np.ndarray, xy: np.ndarray) -> None:
         self.field_xy[self.rows(ids)] = xy
 
+    def shape_matrix(self, ids: np.ndarray, use_contour: bool = True, use_blob: bool = True) -> np.ndarray:
+        """The stored shape vectors [FD, R, θ] of these tracks, as ``shape.shape_vectors`` builds them."""
+        r = self.rows(ids)
+        parts = []
+        if use_contour:
+            parts.append(self.fd[r])
+        if use_blob:
+            parts.append(np.stack([self.ratio[r], self.angle[r]], axis=1))
+        return np.concatenate(parts, axis=1)
+
     def shape_of(self, ids: np.ndarray) -> Shape:
         """The last complete shape of these tracks as a Shape (rows without one are zeros, complete=False)."""
         r = self.rows(ids)

@@ -115,7 +115,10 @@ class PaperTracker:
         s = self.config.association.id_window
         lo, hi = max(1, self._window[0] - s), min(len(store), self._window[1] + s)
         ids = np.arange(lo, hi + 1, dtype=np.int64)
-        ids = ids[store.has_shape[ids - 1] & ~np.isin(ids, self._active)]
+        keep = store.has_shape[ids - 1].copy()
+        act = self._active[(self._active >= lo) & (self._active <= hi)]
+        keep[act - lo] = False
+        ids = ids[keep]
         return self._active, ids
 
     def update(self, instances: Instances, shape: Shape, frame_index: int, motion: Motion | None = None) -> Assignment:
@@ -142,8 +145,8 @@ class PaperTracker:
 
         # 2. complete detections: shape and position against active and stored tracks
         if complete.size and cand.size:
-            tv = shape_vectors(store.shape_of(cand), fcfg.use_contour, fcfg.use_blob)
-            dv = shape_vectors(shape.select(complete), fcfg.use_contour, fcfg.use_blob)
+            tv = store.shape_matrix(cand, fcfg.use_contour, fcfg.use_blob)
+            dv = shape_vectors(shape, fcfg.use_contour, fcfg.use_blob)[complete]
             m = associate(tv, cand_boxes, alpha, dv, det_boxes[complete], acfg, store.has_shape[cand_rows])
             det = complete[m.cols]
             ids[det] = cand[m.rows]
