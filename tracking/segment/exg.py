@@ -98,29 +98,30 @@ class ExgSegmenter:
     # -- pixel classification ------------------------------------------------------------------------
 
     def index_image(self, bgr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(index float32, bright bool) of a BGR image."""
-        lin, total = self._linear(bgr, 0.0)
+        """(index float32, bright bool) of a BGR image (whole-image cv2 arithmetic)."""
+        wr, wg, wb = _INDEX_WEIGHTS[self.config.index]
+        b, g, r = cv2.split(bgr)
+        total = cv2.add(cv2.add(b, g, dtype=cv2.CV_16S), r, dtype=cv2.CV_16S)
+        lin = cv2.addWeighted(b, wb, g, wg, 0.0, dtype=cv2.CV_32F)
+        lin = cv2.addWeighted(lin, 1.0, r, wr, 0.0, dtype=cv2.CV_32F)
         idx = cv2.divide(lin, np.maximum(total, 1).astype(np.float32))
         return idx, total >= self.config.min_brightness
 
     def _linear(self, bgr: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """(wR - t) R + (wG - t) G + (wB - t) B as float32, and R + G + B as int16.
+        """(wR - t) R + (wG - t) G + (wB - t) B and R + G + B, float32 (H, W) each (for small crops).
 
         index > t  <=>  this linear form > 0, so the full-resolution mask needs no division.
         """
         wr, wg, wb = _INDEX_WEIGHTS[self.config.index]
-        b, g, r = cv2.split(bgr)
-        total = cv2.add(cv2.add(b, g, dtype=cv2.CV_16S), r, dtype=cv2.CV_16S)
-        lin = cv2.addWeighted(b, wb - t, g, wg - t, 0.0, dtype=cv2.CV_32F)
-        lin = cv2.addWeighted(lin, 1.0, r, wr - t, 0.0, dtype=cv2.CV_32F)
-        return lin, total
+        weights = np.array([[wb - t, 1.0], [wg - t, 1.0], [wr - t, 1.0]], np.float32)
+        out = bgr.reshape(-1, 3).astype(np.float32) @ weights
+        h, w = bgr.shape[:2]
+        return out[:, 0].reshape(h, w), out[:, 1].reshape(h, w)
 
     def _mask(self, bgr: np.ndarray, t: float) -> np.ndarray:
-        """uint8 0/1 mask of plant pixels: index above ``t`` and bright enough."""
+        """Bool mask of plant pixels: index above ``t`` and bright enough."""
         lin, total = self._linear(bgr, t)
-        above = cv2.compare(lin, 0.0, cv2.CMP_GT)
-        bright = cv2.compare(total, float(self.config.min_brightness), cv2.CMP_GE)
-        return cv2.bitwise_and(above, bright, dst=above) // 255
+        return (lin > 0) & (total >= self.config.min_brightness)
 
     def _threshold(self, idx: np.ndarray, bright: np.ndarray) -> float:
         cfg = self.config
@@ -209,10 +210,10 @@ class ExgSegmenter:
             x0, x1 = int(round(sx0 / fx)), min(int(round(sx1 / fx)), w)
             y0, y1 = int(round(sy0 / fy)), min(int(round(sy1 / fy)), h)
             piece = (grown[sy0:sy1, sx0:sx1] == i).view(np.uint8)
-            m = cv2.resize(piece, (x1 - x0, y1 - y0), interpolation=cv2.INTER_NEAREST)
+            m = cv2.resize(piece, (x1 - x0, y1 - y0), interpolation=cv2.INTER_NEAREST).view(bool)
             if self.config.refine:
                 m &= self._mask(image[y0:y1, x0:x1], t)
-            masks.append(m.view(bool))
+            masks.append(m)
             origins.append((x0, y0))
         return Instances.from_crops(masks, origins, (h, w))
 

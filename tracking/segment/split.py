@@ -33,77 +33,88 @@ class SplitParams:
 
 
 def split_blobs(blob: np.ndarray, labels: np.ndarray, n: int, p: SplitParams) -> tuple[np.ndarray, int]:
-    """Split the components ``labels`` (1..n-1) of the uint8 mask ``blob``; returns new labels and count."""
+    """Split the components ``labels`` (1..n-1) of the uint8 mask ``blob``; returns new labels and count.
+
+    The bumps of all blobs are found at once, with one window sized by the median blob radius (a window
+    smaller than a blob's radius never reaches past the blob), so single-plant blobs cost nothing more.
+    """
     dist = cv2.distanceTransform(blob, cv2.DIST_L2, 5)
     fg = labels > 0
     rmax = np.zeros(n, np.float32)
     np.maximum.at(rmax, labels[fg], dist[fg])
-    candidates = np.flatnonzero(rmax >= p.min_radius)
-    if candidates.size == 0:
+    cand = rmax >= p.min_radius
+    cand[0] = False
+    if not cand.any():
         return labels, n
-    out = labels
+    k = max(3, int(2 * round(p.window * float(np.median(rmax[cand]))) + 1))
+    local = cv2.dilate(dist, cv2.getStructuringElement(cv2.MORPH_RECT, (k, k)))
+    floor = np.where(cand, np.maximum(p.min_radius, p.min_peak * rmax), np.inf).astype(np.float32)
+    # candidate tops are few: test their own blob's floor on them only
+    ys, xs = np.nonzero((dist >= local) & (dist >= p.min_radius))
+    ok = dist[ys, xs] >= floor[labels[ys, xs]]
+    ys, xs = ys[ok], xs[ok]
+    if ys.size < 2:
+        return labels, n
+    top = np.zeros(dist.shape, np.uint8)
+    top[ys, xs] = 1
+    m, plab = cv2.connectedComponents(top, connectivity=8, ltype=cv2.CV_32S)
+    if m <= 2:
+        return labels, n
+    pid = plab[ys, xs]
+    counts = np.maximum(np.bincount(pid, minlength=m), 1)
+    cent = np.stack([np.bincount(pid, xs, m) / counts, np.bincount(pid, ys, m) / counts], axis=1)
+    blob_of = np.zeros(m, np.int64)
+    blob_of[pid] = labels[ys, xs]
+    height = np.zeros(m, np.float64)
+    np.maximum.at(height, pid, dist[ys, xs])
+    per_blob = np.bincount(blob_of[1:], minlength=n)
+    multi = np.flatnonzero(per_blob >= 2)
+    if multi.size == 0:
+        return labels, n
+    out = labels.copy()
     next_id = n
     slices = ndimage.find_objects(labels)
-    for c in candidates:
-        if c == 0:
-            continue
+    for c in multi:
         sl = slices[c - 1]
         sub = labels[sl] == c
+        peaks = np.flatnonzero(blob_of == c)
+        peaks = peaks[np.argsort(-height[peaks], kind="stable")]
+        centres = cent[peaks] - [sl[1].start, sl[0].start]
+        radii = height[peaks]
         d = np.where(sub, dist[sl], 0.0).astype(np.float32)
-        centres, radii = _peaks(d, float(rmax[c]), p)
-        if len(radii) < 2:
-            continue
         groups = _merge(d, centres, radii, p.saddle)
         if groups.max() == 0:
             continue
         piece = _assign(sub, centres, radii, groups, p.weight)
-        if out is labels:
-            out = labels.copy()
+        g = int(groups.max()) + 1
+        ids = np.concatenate([[c], np.arange(next_id, next_id + g - 1)]).astype(out.dtype)
         view = out[sl]
-        for j in range(1, int(groups.max()) + 1):
-            view[sub & (piece == j)] = next_id
-            next_id += 1
+        view[sub] = ids[piece[sub]]
+        next_id += g - 1
     return out, next_id
-
-
-def _peaks(d: np.ndarray, rmax: float, p: SplitParams) -> tuple[np.ndarray, np.ndarray]:
-    """Centres (k, 2) as (x, y) and heights (k,) of the bumps of distance map ``d``."""
-    k = max(3, int(2 * round(p.window * rmax) + 1))
-    local = cv2.dilate(d, cv2.getStructuringElement(cv2.MORPH_RECT, (k, k)))
-    floor = max(p.min_radius, p.min_peak * rmax)
-    top = ((d >= local) & (d >= floor)).view(np.uint8)
-    m, lab, _, cent = cv2.connectedComponentsWithStats(top, connectivity=8)
-    if m <= 2:
-        return np.zeros((0, 2)), np.zeros(0)
-    heights = np.zeros(m, np.float64)
-    on = top.view(bool)
-    np.maximum.at(heights, lab[on], d[on])
-    heights = heights[1:]
-    order = np.argsort(-heights, kind="stable")
-    return cent[1:][order].astype(np.float64), heights[order]
 
 
 def _merge(d: np.ndarray, centres: np.ndarray, radii: np.ndarray, saddle: float) -> np.ndarray:
     """Group index (0..g-1) of each peak: peaks joined by a high ridge are one plant."""
     k = len(radii)
+    i, j = np.triu_indices(k, 1)
+    t = np.linspace(0.0, 1.0, 33)[1:-1]
+    pts = centres[i, None, :] + t[None, :, None] * (centres[j] - centres[i])[:, None, :]  # (pairs, 31, 2)
+    h, w = d.shape
+    xs = np.clip(np.rint(pts[..., 0]).astype(np.intp), 0, w - 1)
+    ys = np.clip(np.rint(pts[..., 1]).astype(np.intp), 0, h - 1)
+    joined = d[ys, xs].min(axis=1) >= saddle * np.minimum(radii[i], radii[j])
     parent = np.arange(k)
 
-    def root(i: int) -> int:
-        while parent[i] != i:
-            parent[i] = parent[parent[i]]
-            i = int(parent[i])
-        return i
+    def root(a: int) -> int:
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = int(parent[a])
+        return a
 
-    h, w = d.shape
-    samples = np.linspace(0.0, 1.0, 33)[1:-1]
-    for i in range(k):
-        for j in range(i + 1, k):
-            seg = centres[i] + samples[:, None] * (centres[j] - centres[i])
-            xs = np.clip(np.rint(seg[:, 0]).astype(int), 0, w - 1)
-            ys = np.clip(np.rint(seg[:, 1]).astype(int), 0, h - 1)
-            if d[ys, xs].min() >= saddle * min(radii[i], radii[j]):
-                parent[root(j)] = root(i)
-    roots = np.array([root(i) for i in range(k)])
+    for a, b in zip(i[joined], j[joined], strict=True):
+        parent[root(int(b))] = root(int(a))
+    roots = np.array([root(a) for a in range(k)])
     _, groups = np.unique(roots, return_inverse=True)
     return groups.reshape(-1)
 
