@@ -31,18 +31,38 @@ class MotsFrame:
     instances: Instances
 
 
+def _crop_counts(mask: np.ndarray, x0: int, y0: int, h: int, w: int) -> list[int]:
+    """COCO RLE counts (column-major runs, starting with a run of zeros) of a crop placed at (x0, y0)."""
+    mh, mw = mask.shape
+    padded = np.zeros((mw, mh + 2), np.int8)
+    padded[:, 1:-1] = mask.T  # one row per image column
+    d = np.diff(padded, axis=1)
+    sc, sr = np.nonzero(d == 1)
+    ec, er = np.nonzero(d == -1)
+    starts = (x0 + sc) * h + y0 + sr  # flat column-major indices in the full image
+    ends = (x0 + ec) * h + y0 + er
+    if len(starts) > 1:  # a run reaching the image bottom continues at the next column's top
+        joined = starts[1:] == ends[:-1]
+        if joined.any():
+            starts = np.concatenate([starts[:1], starts[1:][~joined]])
+            ends = np.concatenate([ends[:-1][~joined], ends[-1:]])
+    bounds = np.empty(2 * len(starts) + 2, np.int64)
+    bounds[0], bounds[-1] = 0, h * w
+    bounds[1:-1:2], bounds[2:-1:2] = starts, ends
+    counts = np.diff(bounds)
+    return (counts[:-1] if counts[-1] == 0 else counts).tolist()
+
+
 def encode_rles(instances: Instances) -> list[str]:
-    """Compressed RLE strings of every instance's full-frame mask."""
+    """Compressed RLE strings of every instance's full-frame mask, computed from the crops (no full masks)."""
     if len(instances) == 0:
         return []
     h, w = instances.image_shape
     out = []
-    for i in range(len(instances)):
-        full = np.zeros((h, w), np.uint8, order="F")  # built in Fortran order: no 1 MB copies per mask
-        x0, y0 = instances.origins[i]
-        m = instances.masks[i]
-        full[y0 : y0 + m.shape[0], x0 : x0 + m.shape[1]] = m
-        out.append(mask_utils.encode(full)["counts"].decode("ascii"))
+    for i, m in enumerate(instances.masks):
+        x0, y0 = (int(v) for v in instances.origins[i])
+        rle = mask_utils.frPyObjects({"size": [h, w], "counts": _crop_counts(m, x0, y0, h, w)}, h, w)
+        out.append(rle["counts"].decode("ascii"))
     return out
 
 
