@@ -99,7 +99,8 @@ def build_config(toml_path: str | Path | None = None, cli: Mapping[str, Any] | N
 
 
 def resolve_geometry(cfg: ReplayConfig, scene: dict | None) -> ReplayConfig:
-    """Fill what the config leaves open (GSD, nozzle line and boom) from the drive's scene.json."""
+    """Fill what the config leaves open (GSD, nozzle line and boom) from the drive's scene.json; the tracker's
+    field map works in the drive's GSD."""
     scene = scene or {}
     gsd = cfg.gsd_mm if cfg.gsd_mm is not None else scene.get("gsd_mm")
     spray = cfg.spray
@@ -111,8 +112,14 @@ def resolve_geometry(cfg: ReplayConfig, scene: dict | None) -> ReplayConfig:
     for key in ("nozzle_width_m", "nozzle_count", "ml_per_cm2"):
         if getattr(spray, key) == getattr(defaults, key) and s.get(key) is not None:
             changes[key] = type(getattr(defaults, key))(s[key])
+    tracker = cfg.tracker
+    if gsd is not None and tracker.fieldmap.gsd_mm != gsd:  # field positions in the drive's metres
+        tracker = dataclasses.replace(tracker, fieldmap=dataclasses.replace(tracker.fieldmap, gsd_mm=float(gsd)))
     return dataclasses.replace(
-        cfg, gsd_mm=None if gsd is None else float(gsd), spray=dataclasses.replace(spray, **changes)
+        cfg,
+        gsd_mm=None if gsd is None else float(gsd),
+        spray=dataclasses.replace(spray, **changes),
+        tracker=tracker,
     )
 
 
@@ -224,10 +231,7 @@ def replay_drive(
     if masks is None:
         seg = cfg.segmenter
         segmenter = make_segmenter(seg.spec, seg.onnx if seg.spec.lower().endswith(".onnx") else seg.exg)
-    tcfg = cfg.tracker
-    if cfg.gsd_mm is not None and tcfg.fieldmap.gsd_mm != cfg.gsd_mm:  # field positions in the drive's metres
-        tcfg = dataclasses.replace(tcfg, fieldmap=dataclasses.replace(tcfg.fieldmap, gsd_mm=cfg.gsd_mm))
-    tracker = make_tracker(tcfg)
+    tracker = make_tracker(cfg.tracker)
     motion, motion_used = _motion_source(cfg, drive, scene, warnings)
     header = {
         "app": "vegetrack replay",
