@@ -107,22 +107,6 @@ class ExgSegmenter:
         idx = cv2.divide(lin, np.maximum(total, 1).astype(np.float32))
         return idx, total >= self.config.min_brightness
 
-    def _linear(self, bgr: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """(wR - t) R + (wG - t) G + (wB - t) B and R + G + B, float32 (H, W) each (for small crops).
-
-        index > t  <=>  this linear form > 0, so the full-resolution mask needs no division.
-        """
-        wr, wg, wb = _INDEX_WEIGHTS[self.config.index]
-        weights = np.array([[wb - t, 1.0], [wg - t, 1.0], [wr - t, 1.0]], np.float32)
-        out = bgr.reshape(-1, 3).astype(np.float32) @ weights
-        h, w = bgr.shape[:2]
-        return out[:, 0].reshape(h, w), out[:, 1].reshape(h, w)
-
-    def _mask(self, bgr: np.ndarray, t: float) -> np.ndarray:
-        """Bool mask of plant pixels: index above ``t`` and bright enough."""
-        lin, total = self._linear(bgr, t)
-        return (lin > 0) & (total >= self.config.min_brightness)
-
     def _threshold(self, idx: np.ndarray, bright: np.ndarray) -> float:
         cfg = self.config
         if cfg.threshold is not None:
@@ -177,28 +161,33 @@ class ExgSegmenter:
                 cfg.split_min_radius_px * f, cfg.split_window, cfg.split_min_peak, cfg.split_saddle, cfg.split_weight
             )
             labels, n = split_blobs(blob, labels, n, params)
-        labels = np.where(veg > 0, labels, 0)  # pieces keep only vegetation pixels
-        labels, n = self._filter(labels, n, (sh, sw), cfg.min_area_px * fx * fy)
-        if n == 0:
+        labels *= veg  # pieces keep only vegetation pixels
+        keep = self._filter(labels, n, cfg.min_area_px * fx * fy)
+        if not keep.any():
             return Instances.empty((h, w))
-        return self._instances(image, labels, (fx, fy), t)
+        return self._instances(image, labels, keep, (fx, fy), t)
 
-    def _instances(self, image: np.ndarray, labels: np.ndarray, fxy: tuple[float, float], t: float) -> Instances:
-        """Full-resolution box-cropped masks of the work-resolution pieces ``labels`` (1..n).
+    def _instances(
+        self, image: np.ndarray, labels: np.ndarray, keep: np.ndarray, fxy: tuple[float, float], t: float
+    ) -> Instances:
+        """Full-resolution box-cropped masks of the kept work-resolution pieces ``labels``.
 
-        Everything at full resolution happens inside each piece's box (a few % of the image).
+        With ``refine``, only a piece's rim (2 work pixels wide) is tested at full resolution: its
+        inside is plant at both resolutions, and the rim also takes in plant pixels just outside it.
         """
         h, w = image.shape[:2]
         sh, sw = labels.shape
         fx, fy = fxy
         same = (sh, sw) == (h, w)
+        refine = self.config.refine and not same
         grown = labels
-        if not same and self.config.refine:  # plant pixels just outside a piece at work resolution join it
+        if refine:
             lab = labels.astype(np.uint16) if labels.max() < 65535 else labels.astype(np.float32)
             grown = np.where(labels > 0, labels, cv2.dilate(lab, np.ones((3, 3), np.uint8)).astype(np.int32))
+        k3 = np.ones((3, 3), np.uint8)
         masks, origins = [], []
         for i, sl in enumerate(ndimage.find_objects(labels), 1):
-            if sl is None:
+            if sl is None or not keep[i]:
                 continue
             ys, xs = sl
             if same:
@@ -209,31 +198,43 @@ class ExgSegmenter:
             sy0, sy1 = max(ys.start - 1, 0), min(ys.stop + 1, sh)
             x0, x1 = int(round(sx0 / fx)), min(int(round(sx1 / fx)), w)
             y0, y1 = int(round(sy0 / fy)), min(int(round(sy1 / fy)), h)
-            piece = (grown[sy0:sy1, sx0:sx1] == i).view(np.uint8)
-            m = cv2.resize(piece, (x1 - x0, y1 - y0), interpolation=cv2.INTER_NEAREST).view(bool)
-            if self.config.refine:
-                m &= self._mask(image[y0:y1, x0:x1], t)
+            size = (x1 - x0, y1 - y0)
+            if not refine:
+                piece = (labels[sy0:sy1, sx0:sx1] == i).view(np.uint8)
+                masks.append(cv2.resize(piece, size, interpolation=cv2.INTER_NEAREST).view(bool))
+                origins.append((x0, y0))
+                continue
+            outer = (grown[sy0:sy1, sx0:sx1] == i).view(np.uint8)
+            inner = cv2.erode((labels[sy0:sy1, sx0:sx1] == i).view(np.uint8), k3)
+            m = cv2.resize(inner, size, interpolation=cv2.INTER_NEAREST).view(bool)
+            rim = cv2.resize(outer - inner, size, interpolation=cv2.INTER_NEAREST)
+            ry, rx = np.nonzero(rim)
+            px = image[y0 + ry, x0 + rx]
+            m[ry, rx] = self._plant_pixels(px, t)
             masks.append(m)
             origins.append((x0, y0))
         return Instances.from_crops(masks, origins, (h, w))
 
-    def _filter(self, labels: np.ndarray, n: int, shape: tuple[int, int], min_area: float) -> tuple[np.ndarray, int]:
-        """Drop specks and weeds (small relative to the median piece); relabel 1..k."""
+    def _plant_pixels(self, bgr: np.ndarray, t: float) -> np.ndarray:
+        """Bool per pixel of an (N, 3) BGR array: index above ``t`` and bright enough."""
+        wr, wg, wb = _INDEX_WEIGHTS[self.config.index]
+        weights = np.array([[wb - t, 1.0], [wg - t, 1.0], [wr - t, 1.0]], np.float32)
+        out = bgr.astype(np.float32) @ weights
+        return (out[:, 0] > 0) & (out[:, 1] >= self.config.min_brightness)
+
+    def _filter(self, labels: np.ndarray, n: int, min_area: float) -> np.ndarray:
+        """Which pieces to keep (bool by label): not specks, not weeds (small next to the median piece)."""
         cfg = self.config
         area = np.bincount(labels.ravel(), minlength=n)[:n].astype(np.float64)
         area[0] = 0
-        present = np.flatnonzero(area >= max(min_area, 1.0))
-        if present.size == 0:
-            return np.zeros_like(labels), 0
-        ref = float(np.median(area[present]))
-        h, w = shape
+        big = area >= max(min_area, 1.0)
+        if not big.any():
+            return big
+        ref = float(np.median(area[big]))
         edge = np.zeros(n, bool)
         for border in (labels[0], labels[-1], labels[:, 0], labels[:, -1]):
-            edge[np.unique(border)] = True
+            edge[border] = True
         rel = np.where(edge, cfg.edge_rel_area, cfg.min_rel_area)
-        keep = (area >= max(min_area, 1.0)) & (area >= rel * ref)
+        keep = big & (area >= rel * ref)
         keep[0] = False
-        lut = np.zeros(n, np.int32)
-        kept = np.flatnonzero(keep)
-        lut[kept] = np.arange(1, kept.size + 1, dtype=np.int32)
-        return lut[labels], int(kept.size)
+        return keep
