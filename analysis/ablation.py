@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import sys
 import time
@@ -106,21 +107,23 @@ class GroundTruth:
 def track_gt(gt: GroundTruth, cfg: TrackerConfig) -> tuple[dict[int, Rows], np.ndarray]:
     """Track the ground-truth masks; the result rows reuse the GT's RLE strings (same masks).
 
-    Also returns the seconds each frame spent in feature extraction and in association, (frames, 2).
+    Also returns the seconds each frame spent in feature extraction and in association, wall clock and
+    this thread's CPU time: (frames, 4) = (features wall, associate wall, features CPU, associate CPU).
     """
     tracker = make_tracker(cfg)
     pred: dict[int, Rows] = {}
-    times = np.zeros((gt.frames, 2))
-    clock = time.perf_counter
+    times = np.zeros((gt.frames, 4))
+    clock, cpu = time.perf_counter, time.thread_time
     for t in range(gt.frames):
         mf = gt.masks.get(t)
         if mf is None:
             continue
-        t0 = clock()
+        t0, c0 = clock(), cpu()
         shape = features_for(mf.instances, cfg.features)
-        t1 = clock()
+        t1, c1 = clock(), cpu()
         a = tracker.update(mf.instances, shape, t)
-        times[t] = (t1 - t0, clock() - t1)
+        t2, c2 = clock(), cpu()
+        times[t] = (t1 - t0, t2 - t1, c1 - c0, c2 - c1)
         keep = np.flatnonzero(a.plant_ids > 0)
         pred[t] = (
             [int(a.plant_ids[i]) for i in keep],
@@ -155,8 +158,9 @@ def run_segmenter(drive_dir: Path, work: Path, spec: str = "exg") -> dict[str, A
 
 
 def run_speed(gt: GroundTruth, runs: int) -> dict[str, float]:
-    """ms/frame of feature extraction and of association: the median over runs of each run's mean, and
-    the median over all frames of all runs (less sensitive to other load on a shared machine)."""
+    """ms/frame of feature extraction and of association: the median over runs of each run's mean (wall
+    clock and thread CPU time), and the median frame over all runs. On a shared, loaded machine the CPU
+    time and the median frame are the fair figures; the wall-clock mean includes time the thread waited."""
     cfg = preset("paper")
     per_run, per_frame = [], []
     for _ in range(runs):
@@ -169,8 +173,11 @@ def run_speed(gt: GroundTruth, runs: int) -> dict[str, float]:
     return {
         "features_ms": float(med_run[0]),
         "associate_ms": float(med_run[1]),
+        "features_cpu_ms": float(med_run[2]),
+        "associate_cpu_ms": float(med_run[3]),
         "features_ms_frame_median": float(med_frame[0]),
         "associate_ms_frame_median": float(med_frame[1]),
+        "load_average": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
         "runs": runs,
         "plants_in_view": float(in_view),
         "frames": gt.frames,
@@ -254,14 +261,16 @@ def markdown(results: dict[str, Any], command: str) -> str:
             "### Speed",
             "",
             f"Rosette drive, GT masks, {sp['frames']} frames, {sp['plants_in_view']:.1f} plants in view on average; "
-            f"{sp['runs']} runs. Mean ms/frame of a run (median over runs), and the median frame over all runs:",
+            f"{sp['runs']} runs; 1-minute load average at the end {sp['load_average']:.1f} on 2 cores. Mean ms/frame "
+            "of a run (median over runs) in CPU time of the tracking thread and in wall-clock time, and the median "
+            "frame's wall-clock time over all runs:",
             "",
-            "| stage | mean ms/frame | median frame, ms |",
-            "|---|---|---|",
-            f"| feature extraction (contours, FD, ellipse, area, perimeter) | {sp['features_ms']:.3f} | "
-            f"{sp['features_ms_frame_median']:.3f} |",
-            f"| association (Kalman, costs, gating, Hungarian, store) | {sp['associate_ms']:.3f} | "
-            f"{sp['associate_ms_frame_median']:.3f} |",
+            "| stage | CPU ms/frame | wall ms/frame | median frame, wall ms |",
+            "|---|---|---|---|",
+            f"| feature extraction (contours, FD, ellipse, area, perimeter) | {sp['features_cpu_ms']:.3f} | "
+            f"{sp['features_ms']:.3f} | {sp['features_ms_frame_median']:.3f} |",
+            f"| association (Kalman, costs, gating, Hungarian, store) | {sp['associate_cpu_ms']:.3f} | "
+            f"{sp['associate_ms']:.3f} | {sp['associate_ms_frame_median']:.3f} |",
             "",
             "The paper reports 6.45 ms/frame for its tracking (features + association) on an i7-10700K; "
             "the target here is < 1 ms/frame for association.",
@@ -328,8 +337,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _cores() -> int:
-    import os
-
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 

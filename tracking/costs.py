@@ -20,20 +20,18 @@ def giou_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     GIoU = IoU − |C − U| / |C|, with C the smallest box enclosing both and U their union (eq. 13).
     Degenerate (zero-area) pairs give IoU 0 and an enclosing term of 0 where C is empty.
     """
-    a = np.asarray(a, np.float64).reshape(-1, 1, 4)
-    b = np.asarray(b, np.float64).reshape(1, -1, 4)
-    area_a = (a[..., 2] - a[..., 0]).clip(0) * (a[..., 3] - a[..., 1]).clip(0)
-    area_b = (b[..., 2] - b[..., 0]).clip(0) * (b[..., 3] - b[..., 1]).clip(0)
-    iw = (np.minimum(a[..., 2], b[..., 2]) - np.maximum(a[..., 0], b[..., 0])).clip(0)
-    ih = (np.minimum(a[..., 3], b[..., 3]) - np.maximum(a[..., 1], b[..., 1])).clip(0)
-    inter = iw * ih
+    a = np.asarray(a, np.float64).reshape(-1, 4)
+    b = np.asarray(b, np.float64).reshape(-1, 4)
+    ax0, ay0, ax1, ay1 = (c[:, None] for c in a.T)
+    bx0, by0, bx1, by1 = b.T
+    area_a = np.maximum(ax1 - ax0, 0.0) * np.maximum(ay1 - ay0, 0.0)
+    area_b = np.maximum(bx1 - bx0, 0.0) * np.maximum(by1 - by0, 0.0)
+    inter = np.maximum(np.minimum(ax1, bx1) - np.maximum(ax0, bx0), 0.0)
+    inter *= np.maximum(np.minimum(ay1, by1) - np.maximum(ay0, by0), 0.0)
     union = area_a + area_b - inter
-    cw = np.maximum(a[..., 2], b[..., 2]) - np.minimum(a[..., 0], b[..., 0])
-    ch = np.maximum(a[..., 3], b[..., 3]) - np.minimum(a[..., 1], b[..., 1])
-    enclose = cw * ch
-    with np.errstate(divide="ignore", invalid="ignore"):
-        iou = np.where(union > 0, inter / union, 0.0)
-        extra = np.where(enclose > 0, np.abs(enclose - union) / enclose, 0.0)
+    enclose = (np.maximum(ax1, bx1) - np.minimum(ax0, bx0)) * (np.maximum(ay1, by1) - np.minimum(ay0, by0))
+    iou = np.divide(inter, union, out=np.zeros_like(inter), where=union > 0)
+    extra = np.divide(np.abs(enclose - union), enclose, out=np.zeros_like(inter), where=enclose > 0)
     return iou - extra
 
 
@@ -52,9 +50,8 @@ def cosine_distance_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     na = np.linalg.norm(a, axis=1)
     nb = np.linalg.norm(b, axis=1)
     denom = na[:, None] * nb[None, :]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        sim = np.where(denom > 0, (a @ b.T) / denom, 0.0)
-    return 1.0 - np.clip(sim, -1.0, 1.0)
+    sim = np.divide(a @ b.T, denom, out=np.zeros_like(denom), where=denom > 0)
+    return 1.0 - np.minimum(np.maximum(sim, -1.0), 1.0)
 
 
 def combined_cost(shape_cost: np.ndarray, pos_cost: np.ndarray, alpha: np.ndarray | float) -> np.ndarray:

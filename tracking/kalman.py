@@ -30,13 +30,18 @@ class KalmanConfig:
 
 
 def xyxy_to_z(boxes: np.ndarray) -> np.ndarray:
+    """(K, 4) xyxy -> (K, 4) centre x, centre y, width, height."""
     b = np.asarray(boxes, np.float64).reshape(-1, 4)
-    return np.stack([(b[:, 0] + b[:, 2]) / 2, (b[:, 1] + b[:, 3]) / 2, b[:, 2] - b[:, 0], b[:, 3] - b[:, 1]], 1)
+    z = np.empty_like(b)
+    z[:, :2] = (b[:, :2] + b[:, 2:]) * 0.5
+    z[:, 2:] = b[:, 2:] - b[:, :2]
+    return z
 
 
 def z_to_xyxy(z: np.ndarray) -> np.ndarray:
-    cx, cy, w, h = z[:, 0], z[:, 1], z[:, 2].clip(0), z[:, 3].clip(0)
-    return np.stack([cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2], 1)
+    """(K, 4) centre x, centre y, width, height -> (K, 4) xyxy (negative sizes count as 0)."""
+    half = np.maximum(z[:, 2:4], 0.0) * 0.5
+    return np.concatenate([z[:, :2] - half, z[:, :2] + half], axis=1)
 
 
 class BoxKalman:
