@@ -110,36 +110,6 @@ def fourier_descriptors(contour: np.ndarray, n_fd: int = N_FD, floor: float = FD
     return out
 
 
-def fourier_descriptors_batch(contours: list[np.ndarray], n_fd: int = N_FD, floor: float = FD_FLOOR) -> np.ndarray:
-    """:func:`fourier_descriptors` of many contours at once, (len(contours), n_fd).
-
-    Only Γ0 .. Γ_{n_fd+1} are needed, so they are computed directly from the DFT sum (eq. 5) over all
-    contour points together instead of one FFT per contour; the result equals the per-contour FFT.
-    """
-    n = len(contours)
-    out = np.zeros((n, n_fd), np.float64)
-    lens = np.fromiter((len(c) for c in contours), np.int64, count=n)
-    use = np.flatnonzero(lens >= 3)
-    if use.size == 0:
-        return out
-    lens = lens[use]
-    pts = np.concatenate([contours[i] for i in use]).astype(np.float64)
-    starts = np.concatenate([[0], np.cumsum(lens)[:-1]])
-    seg = np.repeat(np.arange(use.size), lens)
-    cent = np.add.reduceat(pts, starts, axis=0) / lens[:, None]
-    r = np.hypot(*(pts - cent[seg]).T)
-    pos = np.arange(len(pts)) - starts[seg]
-    k = np.arange(n_fd + 2, dtype=np.float64)
-    phase = (2 * np.pi / lens[seg] * pos)[:, None] * k[None, :]
-    re = np.add.reduceat(r[:, None] * np.cos(phase), starts, axis=0)
-    im = np.add.reduceat(r[:, None] * np.sin(phase), starts, axis=0)
-    spec = np.hypot(re, im) / lens[:, None]  # |Γk|, (M, n_fd + 2)
-    spec[k[None, :] > (lens // 2)[:, None]] = 0.0  # harmonics a short contour does not have (as rfft)
-    denom = np.maximum(np.maximum(spec[:, 1], floor * spec[:, 0]), 1e-12)
-    out[use] = spec[:, 2:] / denom[:, None]
-    return out
-
-
 def ellipse_features(contour: np.ndarray) -> tuple[float, float, float]:
     """(major, minor, θ in degrees [0, 180)) of the Fitzgibbon ellipse fit (``cv2.fitEllipse``).
 
@@ -177,9 +147,10 @@ def shape_features(
     perim = np.zeros(n, np.float64)
     area = np.zeros(n, np.float64)
     centroid = np.zeros((n, 2), np.float64)
-    contours = [outer_contour(m) for m in instances.masks]
-    fd = fourier_descriptors_batch(contours, n_fd, fd_floor)
-    for i, (m, c) in enumerate(zip(instances.masks, contours, strict=True)):
+    fd = np.zeros((n, n_fd), np.float64)
+    for i, m in enumerate(instances.masks):
+        c = outer_contour(m)
+        fd[i] = fourier_descriptors(c, n_fd, fd_floor)
         major[i], minor[i], theta[i] = ellipse_features(c)
         perim[i] = cv2.arcLength(c.reshape(-1, 1, 2), True) if len(c) > 1 else 0.0
         cols = np.count_nonzero(m, axis=0)
