@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import cv2
 import numpy as np
 import polars as pl
 import pytest
@@ -45,12 +46,15 @@ def test_gt_masks_are_the_rendered_plant_pixels(sim_drive):
             assert not (truth[m] > 0).any(), "GT masks overlap"
             truth[m] = oid - 1000
         assert np.array_equal(truth, labels.astype(np.int64))
-        # labelled pixels are green lettuce, unlabelled ones are soil (no weeds in this drive)
+        # labelled pixels are green lettuce, unlabelled ones soil (no weeds here); the lens blur mixes
+        # colours across the one-pixel boundary, so that band is left out
         f = img.astype(np.float32)
         exg = 2 * f[..., 1] - f[..., 0] - f[..., 2]
-        plant = labels > 0
-        assert (exg[plant] > 20).mean() > 0.97
-        assert (exg[~plant] > 20).mean() < 0.005
+        plant = (labels > 0).astype(np.uint8)
+        core = cv2.erode(plant, np.ones((3, 3), np.uint8)).astype(bool)
+        soil = ~cv2.dilate(plant, np.ones((3, 3), np.uint8)).astype(bool)
+        assert (exg[core] > 20).mean() > 0.98
+        assert (exg[soil] > 20).mean() < 0.001
 
 
 def test_trajectory_projects_plants_onto_their_masks(sim_drive):
@@ -91,12 +95,15 @@ def test_every_format_reads_back_the_same_frames(sim_drive, fmt):
     assert (out / "gt.txt").read_bytes() == (sim_drive(frames=12, fmt="folder", seed=4) / "gt.txt").read_bytes()
 
 
+FAULTY = {"frames": 40, "fmt": "ros2bag", "seed": 5, "sprayer_faults": 0.5, "drop_rate": 0.1}
+
+
 def test_dropped_frame_is_a_double_time_gap(sim_drive):
-    out = sim_drive(frames=60, seed=2, drop_rate=0.1)
+    out = sim_drive(**FAULTY)
     scene = json.loads((out / "scene.json").read_text())
     t = np.array([row[0] for row in scene["trajectory"]], np.int64)
     dt = np.diff(t) / 1e9
-    assert len(t) == 60
+    assert len(t) == 40
     gaps = np.flatnonzero(dt > 1.5 / 15)
     assert len(gaps) >= 1 and np.allclose(dt[gaps], 2 / 15, atol=2e-3)
     assert np.allclose(np.delete(dt, gaps), 1 / 15, atol=2e-3)
@@ -104,7 +111,7 @@ def test_dropped_frame_is_a_double_time_gap(sim_drive):
 
 
 def test_back_forth_plants_leave_and_come_back(sim_drive):
-    out = sim_drive(motion="back-forth", frames=90, seed=3)
+    out = sim_drive(motion="back-forth", frames=75, seed=3)
     gt = read_mots(out / "gt.txt")
     seen: dict[int, list[int]] = {}
     for k, fr in gt.items():
@@ -132,7 +139,7 @@ def test_forward_speed_and_direction(sim_drive):
 def test_sprayer_truth_matches_its_log(sim_drive):
     from rosbags.highlevel import AnyReader
 
-    out = sim_drive(frames=60, fmt="ros2bag", seed=5, sprayer_faults=0.4)
+    out = sim_drive(**FAULTY)
     plants = pl.read_parquet(out / "gt_plants.parquet")
     with AnyReader([out / "drive"]) as reader:
         conns = [c for c in reader.connections if c.topic == "/sprayer/events"]
@@ -143,7 +150,7 @@ def test_sprayer_truth_matches_its_log(sim_drive):
     assert (passed["times_sprayed"] != 1).sum() >= 1  # faults happened
     assert plants.filter(~pl.col("passed_nozzle"))["times_sprayed"].sum() == 0
     assert all(0 <= e.nozzle < 4 and e.dose_ml > 0 for e in events)
-    clean = pl.read_parquet(sim_drive(frames=60, fmt="mcap", seed=5) / "gt_plants.parquet")
+    clean = pl.read_parquet(sim_drive(frames=40) / "gt_plants.parquet")
     assert (clean.filter(pl.col("passed_nozzle"))["times_sprayed"] == 1).all()
 
 

@@ -31,40 +31,44 @@ def project(along: np.ndarray, across: np.ndarray, pose: tuple[float, float, flo
     return np.stack([CX + cs * dx - sn * dy, CY + sn * dx + cs * dy], -1)
 
 
+WHEEL_BAND = 340  # the wheels cover only the bottom rows
+
+
 def _wheel_templates(rng: np.random.Generator) -> tuple[list[np.ndarray], np.ndarray]:
-    """Wheels in the two bottom corners: BGR images per tread phase, and the covered pixels."""
-    h, w = IMAGE_H, IMAGE_W
+    """Wheels in the two bottom corners, seen from above and a little from the side: a black lugged
+    tyre with the white rim showing on its inner side. For the bottom ``WHEEL_BAND`` rows: BGR images
+    per tread phase, and the covered pixels.
+    """
+    h, w, y0 = WHEEL_BAND, IMAGE_W, IMAGE_H - WHEEL_BAND
     cover = np.zeros((h, w), np.uint8)
-    rim_specs = []
-    for side in (0, 1):
-        cx = 28 if side == 0 else w - 28
-        centre, axes = (cx, h + 40), (92, 350)
-        cv2.ellipse(cover, centre, axes, 0, 0, 360, 1, -1, lineType=cv2.LINE_8)
-        rim_specs.append((centre, axes, side))
-    grain = value_noise(rng, (h, w), 2.0)
-    yy = np.arange(h, dtype=np.float32)[:, None]
+    static = np.zeros((h, w, 3), np.float32)  # flank and rim, the same in every phase
+    alpha = np.zeros((h, w), np.float32)
+    grain = value_noise(rng, (h, w), 1.5)
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    for sgn, x_tyre in ((1, 20), (-1, w - 20)):
+        cv2.ellipse(cover, (x_tyre, IMAGE_H + 40 - y0), (112, 360), 0, 0, 360, 1, -1)
+        rc, ra = (x_tyre + sgn * 40, IMAGE_H + 60 - y0), (56, 280)
+        flank = np.zeros((h, w), np.float32)
+        cv2.ellipse(flank, (rc[0] - sgn * 6, rc[1]), (ra[0] + 14, ra[1] + 30), 0, 0, 360, 1.0, -1, cv2.LINE_AA)
+        static += flank[..., None] * (48.0 - static)
+        rim = np.zeros((h, w), np.float32)
+        cv2.ellipse(rim, rc, ra, 0, 0, 360, 1.0, -1, lineType=cv2.LINE_AA)
+        lit = np.clip(1.0 - 0.35 * np.abs(xx - rc[0]) / ra[0], 0.0, 1.0) * (212.0 + 4.0 * grain)
+        static += rim[..., None] * (lit[..., None] * np.float32([0.98, 1.0, 1.02]) - static)
+        cv2.ellipse(static, rc, ra, 0, 0, 360, (140, 142, 146), 4, lineType=cv2.LINE_AA)
+        hub = (rc[0] + sgn * 8, rc[1] - 90)
+        cv2.ellipse(static, hub, (18, 60), 0, 0, 360, (160, 162, 166), -1, cv2.LINE_AA)
+        for k in range(6):  # wheel nuts
+            a = k * np.pi / 3
+            cv2.circle(static, (hub[0] + int(11 * np.cos(a)), hub[1] + int(38 * np.sin(a))), 3, (70, 72, 75), -1, 16)
+        np.maximum(alpha, flank, out=alpha)
+    pitch = TREAD_PITCH_M * 1000 / GSD_MM
+    chevron = yy + y0 + 0.35 * np.abs(xx - w / 2)
     out = []
     for phase in range(TREAD_PHASES):
-        img = np.zeros((h, w, 3), np.float32)
-        rubber = 32.0 + 6.0 * grain
-        lug = ((yy / (TREAD_PITCH_M * 1000 / GSD_MM) + phase / TREAD_PHASES) % 1.0) < 0.45
-        rubber = rubber + np.where(lug, 14.0, 0.0)
-        img[:] = rubber[..., None]
-        for centre, _axes, side in rim_specs:
-            inner = 1 if side == 0 else -1
-            rc = (centre[0] + inner * 22, centre[1] - 10)
-            cv2.ellipse(img, rc, (52, 250), 0, 0, 360, (222, 226, 228), -1, lineType=cv2.LINE_AA)
-            cv2.ellipse(img, rc, (52, 250), 0, 0, 360, (150, 152, 156), 3, lineType=cv2.LINE_AA)
-            cv2.ellipse(img, (rc[0], rc[1] - 40), (20, 70), 0, 0, 360, (170, 172, 176), -1, lineType=cv2.LINE_AA)
-            for k in range(5):  # bolts
-                cv2.circle(
-                    img,
-                    (rc[0] + int(10 * np.cos(k * 1.26)), rc[1] - 40 + int(35 * np.sin(k * 1.26))),
-                    3,
-                    (90, 92, 95),
-                    -1,
-                    lineType=cv2.LINE_AA,
-                )
+        lug = ((chevron / pitch + phase / TREAD_PHASES) % 1.0) < 0.5  # lugs shift as the wheel turns
+        rubber = (26.0 + 5.0 * grain + np.where(lug, 16.0, 0.0))[..., None]
+        img = rubber + alpha[..., None] * (static - rubber)
         out.append(np.clip(img, 0, 255).astype(np.uint8))
     return out, cover.astype(bool)
 
@@ -98,11 +102,8 @@ class Camera:
         # light as a uint8 multiplier (x/128), sensor noise split into its positive and negative parts,
         # so a frame is three saturating uint8 operations
         self.shade = np.clip(np.round(_shade_map(rng, light) * 128.0), 0, 255).astype(np.uint8)
-        wheels, mask = _wheel_templates(rng)
-        rows = np.flatnonzero(mask.any(1))
-        self.wheel_rows = slice(int(rows[0]), IMAGE_H)  # wheels only touch the bottom rows
-        self.wheels = [w[self.wheel_rows] for w in wheels]
-        self.wheel_mask = mask[self.wheel_rows]
+        self.wheels, self.wheel_mask = _wheel_templates(rng)
+        self.wheel_rows = slice(IMAGE_H - WHEEL_BAND, IMAGE_H)
         noise = np.round(rng.standard_normal((IMAGE_H + 64, IMAGE_W + 64, 3)) * 2.5)
         self.noise_up = np.clip(noise, 0, 255).astype(np.uint8)
         self.noise_down = np.clip(-noise, 0, 255).astype(np.uint8)

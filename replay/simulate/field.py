@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from replay.simulate.config import GSD_MM, IMAGE_H, IMAGE_W, SimConfig
@@ -45,9 +46,11 @@ def build_field(cfg: SimConfig, rng: np.random.Generator, traj: Trajectory) -> F
 
     colour, _height = render_soil(soil_rng, (hm, wm), across_of_col, cfg.light)
     labels = np.zeros((hm, wm), np.uint16)
-    tex = (1.0 + 0.06 * value_noise(plant_rng, (hm, wm), 2.0) + 0.05 * value_noise(plant_rng, (hm, wm), 12.0)).astype(
-        np.float32
-    )
+    # the leaf surface: blistered at 2-3 px, blotchy at 1-2 cm, with a few glints in sun
+    tex = 1.0 + 0.07 * value_noise(plant_rng, (hm, wm), 2.2) + 0.05 * value_noise(plant_rng, (hm, wm), 12.0)
+    if cfg.light == "sunny":
+        tex += 0.35 * np.clip(value_noise(plant_rng, (hm, wm), 2.0) - 1.8, 0.0, None)
+    tex = tex.astype(np.float32)
     sun = sun_vector(cfg.light)
     sun_xy = -sun[:2] / sun[2]  # shadow offset on the ground per mm of height
 
@@ -57,7 +60,10 @@ def build_field(cfg: SimConfig, rng: np.random.Generator, traj: Trajectory) -> F
 
     n_weeds = int(round(cfg.weeds * len(plants)))
     if n_weeds:
-        wx = weed_rng.uniform(60, wm - 60, n_weeds)
+        bed = (np.array([-0.38, 0.38]) - across0) / g  # weeds grow on the bed, a few in the furrows
+        wx = np.where(
+            weed_rng.random(n_weeds) < 0.85, weed_rng.uniform(*bed, n_weeds), weed_rng.uniform(60, wm - 60, n_weeds)
+        )
         wy = weed_rng.uniform(60, hm - 60, n_weeds)
         for x, y in zip(wx, wy, strict=True):
             draw_weed(weed_rng, colour, (float(x), float(y)))
@@ -70,5 +76,6 @@ def build_field(cfg: SimConfig, rng: np.random.Generator, traj: Trajectory) -> F
         ys, xs = np.nonzero(mask)
         areas[k] = len(xs) * (GSD_MM / 10.0) ** 2
         cents[k] = (along0 - (y0 + ys.mean()) * g, across0 + (x0 + xs.mean()) * g)
+    colour = cv2.GaussianBlur(colour, (0, 0), 0.6)  # the lens is not perfectly sharp
     out = np.clip(colour, 0, 255).astype(np.uint8)
     return Field(out, labels, along0, across0, tuple(plants), areas, cents)

@@ -61,8 +61,8 @@ def _profile(motion: str, t: np.ndarray, duration: float) -> np.ndarray:
     """Speed as a fraction of cruise speed: forward, or forward, slow, reverse and back past the start."""
     if motion == "forward":
         return np.ones_like(t)
-    t_turn = 0.40 * duration
-    turn = float(np.clip(0.12 * duration, 0.5, 1.6))
+    t_turn = 0.42 * duration
+    turn = float(np.clip(0.10 * duration, 0.5, 1.6))
     x = np.clip((t - t_turn) / turn, 0.0, 1.0)
     return np.cos(np.pi * x)
 

@@ -18,9 +18,9 @@ GOLDEN = np.deg2rad(137.5)
 
 # per stage: in-row spacing (m, mean), leaf count range, outer leaf length (mm), width/length
 STAGE_PARAMS = {
-    "seedling": {"spacing": 0.23, "leaves": (3, 5), "length": (20.0, 40.0), "width": (0.40, 0.62)},
-    "rosette": {"spacing": 0.20, "leaves": (7, 11), "length": (55.0, 82.0), "width": (0.70, 0.95)},
-    "heading": {"spacing": 0.17, "leaves": (12, 17), "length": (112.0, 150.0), "width": (0.85, 1.05)},
+    "seedling": {"spacing": 0.23, "leaves": (3, 5), "length": (46.0, 66.0), "width": (0.36, 0.5)},
+    "rosette": {"spacing": 0.21, "leaves": (8, 13), "length": (62.0, 90.0), "width": (0.75, 1.0)},
+    "heading": {"spacing": 0.22, "leaves": (14, 20), "length": (100.0, 128.0), "width": (0.85, 1.05)},
 }
 
 
@@ -81,7 +81,7 @@ def make_plant(rng: np.random.Generator, number: int, row: int, along: float, ac
         if stage == "seedling":
             if i < 2:  # cotyledons: small, opposite
                 angle = orient + i * np.pi + rng.normal(0, 0.15)
-                length, width = size * rng.uniform(0.38, 0.5), size * rng.uniform(0.22, 0.3)
+                length, width = size * rng.uniform(0.4, 0.52), size * rng.uniform(0.2, 0.26)
             else:
                 angle = orient + np.pi / 2 + (i - 2) * GOLDEN + rng.normal(0, 0.3)
                 length = size * rng.uniform(0.75, 1.05) * (1 - 0.25 * (i - 2) / 3)
@@ -97,10 +97,10 @@ def make_plant(rng: np.random.Generator, number: int, row: int, along: float, ac
                 length_mm=float(length),
                 width_mm=float(width),
                 curl=float(curl_bias + rng.normal(0, 0.35)),
-                ruffle=float(rng.uniform(0.03, 0.09) * (1.6 if stage == "heading" else 1.0)),
-                ruffle_freq=float(rng.uniform(4.0, 9.0)),
+                ruffle=float(rng.uniform(0.04, 0.10) * (1.4 if stage == "heading" else 1.0)),
+                ruffle_freq=float(rng.uniform(7.0, 13.0)),
                 phase=float(rng.uniform(0, 2 * np.pi)),
-                brightness=float(rng.uniform(0.88, 1.1)),
+                brightness=float(rng.uniform(0.82, 1.14)),
                 youth=float(frac),
                 lift=float(5.0 + 60.0 * frac * (size / 140.0) + rng.uniform(0, 4)),
             )
@@ -108,7 +108,7 @@ def make_plant(rng: np.random.Generator, number: int, row: int, along: float, ac
     return Plant(number, row, float(along), float(across), float(np.rad2deg(orient) % 360), tuple(leaves))
 
 
-def leaf_polygon(leaf: Leaf, centre: tuple[float, float], n: int = 30) -> np.ndarray:
+def leaf_polygon(leaf: Leaf, centre: tuple[float, float], n: int = 48) -> np.ndarray:
     """Outline (K, 2) of one leaf in pixels: a curved midrib, an obovate blade, a wavy margin."""
     px = 1.0 / GSD_MM
     length, width = leaf.length_mm * px, leaf.width_mm * px
@@ -120,7 +120,7 @@ def leaf_polygon(leaf: Leaf, centre: tuple[float, float], n: int = 30) -> np.nda
     normal = np.stack([-d[:, 1], d[:, 0]], 1)
     sp = s**0.75  # widest beyond the middle
     blade = np.clip(1.0 - np.abs(2 * sp - 1) ** 2.4, 0.0, None) ** (1 / 2.4)
-    petiole = np.clip(s / 0.12, 0.0, 1.0)
+    petiole = np.clip(s / 0.06, 0.0, 1.0)
     half = 0.5 * width * blade * petiole + 0.7
     wave_l = 1.0 + leaf.ruffle * np.sin(2 * np.pi * leaf.ruffle_freq * s + leaf.phase) * s
     wave_r = 1.0 + leaf.ruffle * np.sin(2 * np.pi * leaf.ruffle_freq * s + leaf.phase + 1.9) * s
@@ -129,8 +129,8 @@ def leaf_polygon(leaf: Leaf, centre: tuple[float, float], n: int = 30) -> np.nda
     return np.concatenate([left, right[::-1]], 0)
 
 
-LEAF_OLD = np.array([88.0, 150.0, 112.0], np.float32)  # BGR, outer leaves
-LEAF_YOUNG = np.array([118.0, 196.0, 170.0], np.float32)  # inner, paler yellow-green
+LEAF_OLD = np.array([100.0, 160.0, 126.0], np.float32)  # BGR, outer leaves
+LEAF_YOUNG = np.array([138.0, 206.0, 184.0], np.float32)  # inner, paler yellow-green
 VEIN = np.array([170.0, 222.0, 205.0], np.float32)
 
 
@@ -160,9 +160,9 @@ def draw_plant(
     local = (cx - x0, cy - y0)
     size = patch.shape[:2]
     yy, xx = np.mgrid[0 : size[0], 0 : size[1]].astype(np.float32)
-    dist = np.sqrt((xx - local[0]) ** 2 + (yy - local[1]) ** 2)
     canopy = np.zeros(size, np.uint8)
-    shadow_k = 0.55 if sunny else 0.8
+    shadow_k = 0.5 if sunny else 0.8
+    smap = np.zeros(size, np.float32)
     for leaf in sorted(plant.leaves, key=lambda lf: lf.lift):
         poly = leaf_polygon(leaf, local)
         m = np.zeros(size, np.uint8)
@@ -172,36 +172,36 @@ def draw_plant(
         shift = np.float32([[1, 0, -off[0]], [0, 1, -off[1]]])
         sh = cv2.warpAffine(m.astype(np.float32), shift, (size[1], size[0]))
         sh = cv2.GaussianBlur(sh, (0, 0), 1.5 + leaf.lift / 25.0)
-        sh *= 1.0 - m
-        patch *= (1.0 - (1.0 - shadow_k) * sh)[..., None]
         inside = m.astype(bool)
-        rr = np.clip(dist[inside] / (leaf.length_mm / GSD_MM), 0.0, 1.0)
-        young = np.clip(leaf.youth * 0.7 + (1.0 - rr) * 0.45, 0.0, 1.0)
-        col = LEAF_OLD[None, :] * (1 - young[:, None]) + LEAF_YOUNG[None, :] * young[:, None]
-        col *= (leaf.brightness * ptex[inside])[:, None]
-        patch[inside] = col
-        # leaf margin a touch darker, midrib paler
+        smap[inside] = 0.0  # a leaf on top is lit again; shadows do not compound
+        np.maximum(smap, sh * (1.0 - m), out=smap)
+        patch[inside] = _leaf_colour(leaf, xx[inside] - local[0], yy[inside] - local[1], ptex[inside], sunny)
         edge = inside & ~cv2.erode(m, np.ones((3, 3), np.uint8)).astype(bool)
-        patch[edge] *= 0.86
-        mid = leaf_midrib(leaf, local)
-        vein = np.zeros(size, np.uint8)
-        thick = 1 if leaf.length_mm < 50 else 2
-        cv2.polylines(vein, [np.round(mid * 4).astype(np.int32)], False, 1, thick, lineType=cv2.LINE_8, shift=2)
-        vein_in = vein.astype(bool) & inside
-        patch[vein_in] = patch[vein_in] * 0.55 + VEIN[None, :] * 0.45
+        patch[edge] *= 0.84  # the margin of an upper leaf shows against the one below
         canopy |= m
+    patch *= (1.0 - (1.0 - shadow_k) * smap)[..., None]
     mask = canopy.astype(bool)
     labels[y0:y1, x0:x1][mask] = plant.number
     return mask, x0, y0
 
 
-def leaf_midrib(leaf: Leaf, centre: tuple[float, float], n: int = 16) -> np.ndarray:
-    px = 1.0 / GSD_MM
-    s = np.linspace(0.0, 0.85, n)
-    ang = leaf.angle + leaf.curl * s**1.5
-    step = leaf.length_mm * px * 0.85 / (n - 1)
-    d = np.stack([np.cos(ang), np.sin(ang)], 1)
-    return np.asarray(centre)[None, :] + np.cumsum(d * step, 0) - d[0] * step
+def _leaf_colour(leaf: Leaf, dx: np.ndarray, dy: np.ndarray, tex: np.ndarray, sunny: bool) -> np.ndarray:
+    """BGR of leaf pixels at offsets (dx, dy) from the stem: one shared palette, shaded by position on
+    the blade (darker at the base, pale midrib and lateral veins, margins catching the light)."""
+    length, width = leaf.length_mm / GSD_MM, leaf.width_mm / GSD_MM
+    a = leaf.angle + 0.3 * leaf.curl
+    ux, uy = np.cos(a), np.sin(a)
+    s = np.clip((dx * ux + dy * uy) / length, 0.0, 1.0)
+    t = (-dx * uy + dy * ux - length * leaf.curl * s**2.5 / 2.5) / (0.5 * width)
+    young = np.clip(leaf.youth * 0.75 + (1.0 - s) * 0.35, 0.0, 1.0)
+    col = LEAF_OLD[None, :] * (1.0 - young[:, None]) + LEAF_YOUNG[None, :] * young[:, None]
+    light = 0.74 + 0.32 * np.sqrt(s) + (0.12 if sunny else 0.05) * np.clip(np.abs(t), 0, 1) ** 2
+    phase = s * (4.0 + 0.05 * leaf.length_mm) - 0.55 * np.abs(t)
+    lateral = np.exp(-((((phase % 1.0) - 0.5) / 0.07) ** 2)) * np.clip(1.0 - np.abs(t), 0.0, 1.0) * (s > 0.08)
+    midrib = np.exp(-(((t * 0.5 * width) / (0.8 + 1.2 * (1.0 - s))) ** 2)) * (s < 0.9)
+    vein = np.clip(0.9 * midrib + 0.45 * lateral, 0.0, 1.0)
+    col *= (light * leaf.brightness * tex)[:, None]
+    return col * (1.0 - 0.5 * vein[:, None]) + VEIN[None, :] * (0.5 * vein[:, None])
 
 
 def draw_weed(rng: np.random.Generator, colour: np.ndarray, centre: tuple[float, float]) -> None:
@@ -211,13 +211,13 @@ def draw_weed(rng: np.random.Generator, colour: np.ndarray, centre: tuple[float,
     if rng.random() < 0.5:  # grass tuft: thin blades
         for _ in range(int(rng.integers(3, 8))):
             ang = rng.uniform(0, 2 * np.pi)
-            length = rng.uniform(8, 28)
+            length = rng.uniform(15, 45)
             p1 = (int(cx + length * np.cos(ang)), int(cy + length * np.sin(ang)))
             cv2.line(colour, (int(cx), int(cy)), p1, base.tolist(), int(rng.integers(1, 3)), lineType=cv2.LINE_AA)
     else:  # small broadleaf: a few round leaves
-        for _ in range(int(rng.integers(2, 6))):
+        for _ in range(int(rng.integers(3, 8))):
             ang = rng.uniform(0, 2 * np.pi)
-            d = rng.uniform(2, 9)
+            d = rng.uniform(3, 12)
             c = (int(cx + d * np.cos(ang)), int(cy + d * np.sin(ang)))
-            ax = (int(rng.uniform(3, 8)), int(rng.uniform(2, 5)))
+            ax = (int(rng.uniform(4, 11)), int(rng.uniform(2, 6)))
             cv2.ellipse(colour, c, ax, float(np.rad2deg(ang)), 0, 360, (base * rng.uniform(0.9, 1.15)).tolist(), -1)

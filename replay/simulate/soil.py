@@ -27,32 +27,55 @@ def value_noise(rng: np.random.Generator, shape: tuple[int, int], scale_px: floa
 def sun_vector(light: str) -> np.ndarray:
     """Unit vector towards the sun in (x right, y down, z up) mosaic axes."""
     if light == "sunny":
-        az, el = np.deg2rad(215.0), np.deg2rad(38.0)  # from the upper left of the image
+        az, el = np.deg2rad(330.0), np.deg2rad(38.0)  # from the upper right of the image
     else:
-        az, el = np.deg2rad(215.0), np.deg2rad(72.0)
+        az, el = np.deg2rad(330.0), np.deg2rad(72.0)
     return np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], np.float32)
 
 
+def _blobs(rng: np.random.Generator, shape: tuple[int, int], density: float, sigma: float, amp: float) -> np.ndarray:
+    """Random Gaussian bumps: ``density`` per pixel, ``sigma`` px wide, about ``amp`` mm high."""
+    h, w = shape
+    imp = np.zeros(shape, np.float32)
+    n = int(h * w * density)
+    np.add.at(imp, (rng.integers(0, h, n), rng.integers(0, w, n)), rng.uniform(0.3, 1.0, n).astype(np.float32))
+    return cv2.GaussianBlur(imp, (0, 0), sigma) * np.float32(amp * 2 * np.pi * sigma**2)
+
+
 def _clods(rng: np.random.Generator, shape: tuple[int, int]) -> np.ndarray:
-    """Height (mm) of soil clods: many small lumps, a few big ones, irregular outlines."""
+    """Height (mm) of the soil surface: crumbs at three scales plus irregular clods 1-6 cm across."""
     h, w = shape
     height = np.zeros(shape, np.float32)
-    area = h * w
-    for r_lo, r_hi, density, lift in ((14, 30, 0.10, 1.0), (6, 14, 0.28, 0.9), (2, 6, 0.55, 0.7)):
-        n = int(area * density / (np.pi * ((r_lo + r_hi) / 2) ** 2))
-        cx = rng.integers(0, w, n)
-        cy = rng.integers(0, h, n)
-        ra = rng.uniform(r_lo, r_hi, n)
-        rb = ra * rng.uniform(0.5, 1.0, n)
-        ang = rng.uniform(0, 180, n)
-        z = ra * lift * GSD_MM * rng.uniform(0.4, 0.9, n)
-        for i in range(n):
-            cv2.ellipse(
-                height, (int(cx[i]), int(cy[i])), (int(ra[i]), int(rb[i])), float(ang[i]), 0, 360, float(z[i]), -1
-            )
-    height = cv2.GaussianBlur(height, (0, 0), 2.2)
-    height += 3.0 * value_noise(rng, shape, 3.0)  # crumbly surface between the clods
+    for density, sigma, amp in ((0.0012, 6.0, 7.0), (0.008, 2.6, 3.4), (0.03, 1.2, 0.8)):
+        height += _blobs(rng, shape, density, sigma, amp)
+    clods = np.zeros(shape, np.float32)
+    n = int(h * w * 0.0006)
+    cx, cy = rng.integers(0, w, n), rng.integers(0, h, n)
+    radius = 4.0 + 18.0 * rng.power(0.45, n)  # many small clods, a few big ones
+    lift = rng.uniform(0.5, 0.9, n)
+    ang = np.linspace(0, 2 * np.pi, 9, endpoint=False)
+    for i in range(n):
+        rr = radius[i] * rng.uniform(0.6, 1.2, 9)
+        pts = np.stack([cx[i] + rr * np.cos(ang), cy[i] + 0.8 * rr * np.sin(ang)], 1)
+        cv2.fillPoly(clods, [pts.astype(np.int32)], float(radius[i] * lift[i]))
+    clods = cv2.GaussianBlur(clods, (0, 0), 2.5)
+    height += clods + 0.5 * cv2.GaussianBlur(clods, (0, 0), 6.0)
+    height += 0.6 * value_noise(rng, shape, 1.5)
     return height
+
+
+def cast_shadow(height: np.ndarray, light: str, steps: tuple[float, ...]) -> np.ndarray:
+    """0..1: how much of the sun each pixel loses to higher ground towards the sun (steps in px)."""
+    sun = sun_vector(light)
+    horiz = float(np.hypot(sun[0], sun[1]))
+    d, tan_el = sun[:2] / horiz, sun[2] / horiz
+    h, w = height.shape
+    shadow = np.zeros(height.shape, np.float32)
+    for t in steps:
+        m = np.float32([[1, 0, -d[0] * t], [0, 1, -d[1] * t]])  # samples height at p + t * d
+        ahead = cv2.warpAffine(height, m, (w, h), borderMode=cv2.BORDER_REFLECT)
+        np.maximum(shadow, np.clip((ahead - height - t * GSD_MM * tan_el) / 1.5, 0.0, 1.0), out=shadow)
+    return cv2.GaussianBlur(shadow, (0, 0), 0.8)
 
 
 def render_soil(
@@ -63,39 +86,38 @@ def render_soil(
     ``across_of_col``: the across position (m) of each mosaic column, for the bed profile.
     """
     h, w = shape
-    c = np.abs(across_of_col).astype(np.float32)
-    x = np.clip((c - BED_HALF_WIDTH_M) / SHOULDER_M, 0.0, 1.0)
-    profile = (1.0 - (3 * x**2 - 2 * x**3)) * 110.0  # bed stands ~11 cm above the furrow
-    height = profile[None, :] + _clods(rng, shape)
-    # wheel ruts and tractor-scuffed furrow: rougher and darker outside the bed
-    furrow = (x > 0.5).astype(np.float32)[None, :]
-    height += furrow * 6.0 * value_noise(rng, shape, 9.0)
+    # the bed's edges wander a few cm along the pass
+    wander = 0.015 * value_noise(rng, (h, 2), 180.0) + 0.004 * value_noise(rng, (h, 2), 12.0)
+    c = across_of_col.astype(np.float32)[None, :]
+    edge = np.where(c < 0, BED_HALF_WIDTH_M + wander[:, :1], BED_HALF_WIDTH_M + wander[:, 1:])
+    x = np.clip((np.abs(c) - edge) / SHOULDER_M, 0.0, 1.0)
+    profile = (1.0 - (3 * x**2 - 2 * x**3)) * 110.0  # the bed stands ~11 cm above the furrows
+    furrow = (x > 0.5).astype(np.float32)
+    height = profile + _clods(rng, shape) * (1.0 + 0.6 * furrow)  # trodden, rougher furrow
 
     mm = GSD_MM
     gx = cv2.Sobel(height, cv2.CV_32F, 1, 0, ksize=3) / (8 * mm)
     gy = cv2.Sobel(height, cv2.CV_32F, 0, 1, ksize=3) / (8 * mm)
     sun = sun_vector(light)
     norm = np.sqrt(gx * gx + gy * gy + 1.0)
-    lambert = (-gx * sun[0] - gy * sun[1] + sun[2]) / norm
-    lambert = np.clip(lambert, 0.0, None) / sun[2]
-    # crevices between clods get less sky light
-    occl = np.clip((cv2.GaussianBlur(height, (0, 0), 6.0) - height) / 12.0, 0.0, 1.0)
-    direct, sky, crevice = (0.85, 0.22, 0.25) if light == "sunny" else (0.45, 0.55, 0.30)
-    shade = sky + direct * lambert - crevice * occl
-    shade = np.clip(shade, 0.05, 1.6)
-
-    albedo = 1.0 + 0.10 * value_noise(rng, shape, 160.0) + 0.06 * value_noise(rng, shape, 25.0)
-    albedo -= furrow * 0.12
+    lambert = np.clip((-gx * sun[0] - gy * sun[1] + sun[2]) / norm, 0.0, None)
+    occl = np.clip((cv2.GaussianBlur(height, (0, 0), 5.0) - height) / 6.0, 0.0, 1.0)
     if light == "sunny":
-        base = np.array([128.0, 126.0, 134.0], np.float32)  # dry, pale grey-brown soil in sun (BGR)
+        shadow = cast_shadow(height, light, (1.5, 3, 5, 8, 12, 17, 24, 40, 70, 110))
+        shade = 0.34 + 1.05 * lambert * (1.0 - shadow) - 0.25 * occl
     else:
-        base = np.array([92.0, 100.0, 112.0], np.float32)  # duller and browner under cloud
-    tint = 1.0 + 0.04 * value_noise(rng, shape, 60.0)
-    img = np.empty((h, w, 3), np.float32)
+        shade = 0.5 + 0.58 * lambert - 0.35 * occl
+    shade = np.clip(shade, 0.05, 1.8)
+
+    albedo = 1.0 + 0.08 * value_noise(rng, shape, 120.0) + 0.05 * value_noise(rng, shape, 20.0)
+    albedo += 0.04 * rng.standard_normal(shape).astype(np.float32)
+    albedo -= furrow * 0.10
+    if light == "sunny":
+        base = np.array([132.0, 134.0, 150.0], np.float32)  # dry, pale grey-brown soil in sun (BGR)
+    else:
+        base = np.array([108.0, 114.0, 128.0], np.float32)  # duller and browner under cloud
     lum = shade * albedo
-    img[..., 0] = base[0] * lum / tint
-    img[..., 1] = base[1] * lum
-    img[..., 2] = base[2] * lum * tint
+    img = lum[..., None] * base[None, None, :]
     _debris(rng, img, shape)
     return img, height
 
@@ -103,11 +125,11 @@ def render_soil(
 def _debris(rng: np.random.Generator, img: np.ndarray, shape: tuple[int, int]) -> None:
     """Pale pebbles and a little dry straw."""
     h, w = shape
-    n_pebbles = int(h * w / 9000)
+    n_pebbles = int(h * w / 20000)
     for _ in range(n_pebbles):
         x, y = int(rng.integers(0, w)), int(rng.integers(0, h))
         r = int(rng.integers(1, 4))
-        v = float(rng.uniform(150, 215))
+        v = float(rng.uniform(125, 180))
         cv2.circle(img, (x, y), r, (v * 0.97, v * 0.98, v), -1, lineType=cv2.LINE_AA)
     n_straw = int(h * w / 120_000)
     for _ in range(n_straw):
