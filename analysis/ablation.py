@@ -66,6 +66,24 @@ PAPER_ROWS: dict[str, dict[str, tuple[float, float]]] = {
 }
 
 
+NOTES = (
+    "Notes on reading these numbers:",
+    "",
+    "- The drives are simulated, so only the trends compare with the paper, not the levels. The paper's DetA "
+    "(~70 %) is low because it drops every plant cut by the top or bottom edge; here such a plant keeps the ID "
+    "of the track it continues (position only, its shape unused), and only a plant entering the view stays "
+    "untracked until complete, so DetA with GT masks is ~88-95 %.",
+    "- FD is the paper's |Γk|/|Γ1|. Centring on the centroid removes the first harmonic of the centroid distance "
+    "to first order, so |Γ1| is tiny (|Γ1|/|Γ0| 0.003-0.025 on simulated plants) and the FD part dwarfs R and θ "
+    "in the cosine distance: with and without the blob feature then give the same result wherever |Γ1| is "
+    "tiny (seedling, rosette). `features.fd_floor` (default 1e-3 · |Γ0|) only guards Γ1 = 0; "
+    "`fd_floor = 1` normalises by the mean radius instead.",
+    "- θ is the ellipse's major-axis angle in degrees / 90 (so in [0, 2), like R ≥ 1). For round plants "
+    "(R ≈ 1) it is arbitrary and wraps between ~0 and ~2 from one frame to the next, a source of the "
+    "remaining ID switches when the blob feature weighs in.",
+)
+
+
 def variants() -> list[tuple[str, dict[str, Any]]]:
     """(label, overrides onto the paper preset) for every ablation row."""
     out: list[tuple[str, dict[str, Any]]] = []
@@ -254,6 +272,7 @@ def markdown(results: dict[str, Any], command: str) -> str:
             paper = PAPER_ROWS.get(label, {}).get(c.paper_seq)
             row += [_cell(r["HOTA"], paper and paper[0]), _cell(r["AssPr"], paper and paper[1])]
         lines.append("| " + " | ".join(row) + " |")
+    lines += ["", *NOTES]
     sp = results.get("speed")
     if sp:
         lines += [
@@ -303,7 +322,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-segmenter", action="store_true", help="skip the exg segmenter runs")
     ap.add_argument("--update", default=None, metavar="BENCHMARKS.md", help="replace its ## Tracking section")
     ap.add_argument("--json", default=None, metavar="OUT.json", help="also write all numbers as JSON")
+    ap.add_argument("--from-json", default=None, metavar="IN.json", help="only re-render a --json result")
     args = ap.parse_args(argv)
+    if args.from_json:
+        md = markdown(
+            json.loads(Path(args.from_json).read_text()), "python -m analysis.ablation --update docs/BENCHMARKS.md"
+        )
+        print(md)
+        if args.update:
+            update_section(Path(args.update), md)
+        return 0
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
     stages = args.stages.split(",")
