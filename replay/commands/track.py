@@ -39,6 +39,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="tracker.KEY=VALUE",
         help="override one tracker setting, e.g. tracker.features.n_fd=7 (repeatable)",
     )
+    parser.add_argument(
+        "--motion",
+        default=None,
+        choices=("auto", "odometry", "image", "none"),
+        help="ego-motion source for trackers that use it (default auto: none for paper)",
+    )
     parser.add_argument("--force", action="store_true", help="replace an existing DIR/tracks.txt")
     parser.add_argument("--quiet", action="store_true", help="print nothing on success")
     add_selection_arguments(parser)
@@ -52,6 +58,8 @@ def _overrides(args: argparse.Namespace) -> dict[str, Any]:
         out["tracker_preset"] = args.tracker
     if args.segmenter is not None:
         out["segmenter"] = {"spec": args.segmenter}
+    if args.motion is not None:
+        out["motion"] = args.motion
     sets = parse_sets(args.set)
     if sets:
         out["tracker"] = sets
@@ -62,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
     from replay.drive import open_drive
     from replay.mots import MotsWriter
     from replay.pipeline import track_drive
-    from replay.session import build_config
+    from replay.session import _motion_source, build_config
     from tracking.segment import make_segmenter
     from tracking.tracker import make_tracker
 
@@ -83,6 +91,7 @@ def run(args: argparse.Namespace) -> int:
         seg = cfg.segmenter
         segmenter = make_segmenter(seg.spec, seg.onnx if seg.spec.lower().endswith(".onnx") else seg.exg)
     tracker = make_tracker(cfg.tracker)
+    motion, motion_name = _motion_source(cfg, drive, drive.scene(), warnings)
     out.mkdir(parents=True, exist_ok=True)
     timings: list[list[float]] = []
     n_obs = 0
@@ -92,6 +101,7 @@ def run(args: argparse.Namespace) -> int:
         tracker,
         segmenter=segmenter,
         masks=args.masks_from,
+        motion=motion,
         topic=args.topic,
         selection=selection_from_args(args),
     )
@@ -104,9 +114,10 @@ def run(args: argparse.Namespace) -> int:
     if not args.quiet:
         med = np.median(np.asarray(timings), axis=0) if timings else np.zeros(len(STAGES))
         per = ", ".join(f"{k} {v:.2f}" for k, v in zip(STAGES, med, strict=True))
+        source = args.masks_from or f"segmenter {cfg.segmenter.spec}"
         print(
             f"tracked {len(timings)} frames in {wall:.1f} s: {len(tracker.store)} plant IDs, {n_obs} observations "
-            f"(tracker {cfg.tracker.name}, instances from {args.masks_from or 'segmenter ' + cfg.segmenter.spec})"
+            f"(tracker {cfg.tracker.name}, motion {motion_name}, instances from {source})"
         )
         print(f"median ms/frame: {per}")
         print(f"wrote {target}")
