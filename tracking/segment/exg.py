@@ -59,7 +59,7 @@ class ExgConfig:
     open_px: int = 3  # opening diameter: removes specks and hair-thin structures
     close_px: int = 9  # closing diameter: bridges gaps between the leaves of one plant
     split: bool = True  # split touching plants
-    split_min_radius_px: float = 14.0  # a plant centre must be this far inside its blob (≈ 2 cm at 1.4 mm/px)
+    split_min_radius_px: float = 20.0  # a plant centre must be this far inside its blob (≈ 2.8 cm at 1.4 mm/px)
     split_window: float = 0.5  # a centre is the highest point within this x the blob's largest radius
     split_min_peak: float = 0.5  # ... and at least this x the blob's largest radius high
     split_saddle: float = 0.95  # two centres are one plant if the ridge between them stays above this x the lower
