@@ -35,7 +35,8 @@ LISTED = 50  # at most this many IDs are listed per category
 class AuditConfig:
     tolerance_s: float = 0.15  # a sprayer command this close in time to a planned spray is that spray
     repeat_window_s: float = 0.5  # a further command this close to a planned spray is a repeated shot of it
-    dose_scale: float = 0.1  # a dose differing by this fraction (from the typical ratio) costs like one tolerance
+    dose_scale: float = 0.15  # a dose differing by this fraction (from the typical ratio) costs like one tolerance
+    unmatched_cost: float = 1.25  # cost of leaving a command or a planned spray unmatched (one tolerance = 1)
 
 
 def _read_parquet(path: Path) -> pl.DataFrame:
@@ -220,7 +221,17 @@ def audit_sprayer(
     cost = np.where(allowed, dt / tol + 0.5 * (dn > 0) + dose_cost, 1e6)
     match = np.full(len(commands), -1, np.int64)
     if cost.size:
-        rows, cols = linear_sum_assignment(cost)
+        # Square problem with a "stay unmatched" option for every command and every planned spray: a pair
+        # is matched only if it costs less than leaving both unmatched (2 * unmatched_cost).
+        nc, ne = cost.shape
+        big = np.full((nc + ne, nc + ne), 1e6)
+        big[:nc, :ne] = cost
+        big[np.arange(nc), ne + np.arange(nc)] = cfg.unmatched_cost
+        big[nc + np.arange(ne), np.arange(ne)] = cfg.unmatched_cost
+        big[nc:, ne:] = 0.0
+        rows, cols = linear_sum_assignment(big)
+        ok = (rows < nc) & (cols < ne)
+        rows, cols = rows[ok], cols[ok]
         ok = allowed[rows, cols]
         match[rows[ok]] = cols[ok]
     window = cfg.repeat_window_s * 1e9

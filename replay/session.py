@@ -29,6 +29,7 @@ from replay.config import load_toml, override, to_dict
 from replay.errors import ConfigError, DriveError, Warnings
 from replay.records import Selection
 from replay.sinks import (
+    Background,
     Fanout,
     ObservationsSink,
     OutputDir,
@@ -60,6 +61,7 @@ class SegmenterSettings:
 @dataclass(frozen=True)
 class OutputSettings:
     rrd: bool = True  # write pass.rrd
+    background: bool = True  # write the outputs in a second thread while the next frames are processed
     plants: PlantTableConfig = field(default_factory=PlantTableConfig)
 
 
@@ -268,14 +270,14 @@ def replay_drive(
 
         summary = SummarySink(tmp / "summary.json", header, parts=sinks, late=late)
         fan = Fanout([summary, *sinks])
-        with fan:
+        with Background(fan) if cfg.output.background else fan as writer:
             frames = track_drive(
                 drive, tracker, segmenter=segmenter, masks=masks, motion=motion, topic=topic, selection=selection
             )
             try:
                 for tf in frames:
                     _fill_field_positions(tf, tracker)
-                    fan.write(tf)
+                    writer.write(tf)
                     bar.step()
             finally:
                 bar.close()

@@ -11,6 +11,7 @@ import pytest
 
 from replay.errors import OutputError
 from replay.sinks import (
+    Background,
     Fanout,
     ObservationsSink,
     OutputDir,
@@ -206,3 +207,39 @@ def test_fingerprint_changes_with_content(tmp_path):
     (tmp_path / "dir").mkdir()
     (tmp_path / "dir" / "x").write_bytes(b"1")
     assert fingerprint(tmp_path / "dir")["files"] == 1
+
+
+class _Failing:
+    name = "failing"
+
+    def __init__(self, at: int) -> None:
+        self.at, self.n, self.closed_with = at, 0, "open"
+
+    def __enter__(self):
+        return self
+
+    def write(self, tf) -> None:
+        self.n += 1
+        if self.n == self.at:
+            raise ValueError(f"boom at frame {tf.frame.index}")
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        self.closed_with = exc_type
+
+
+def test_background_writes_in_order_and_raises_worker_errors(tmp_path):
+    frames = pass_frames(PLANTS, out_and_back(20))
+    with OutputDir(tmp_path / "out") as d, Background(Fanout([SprayLogSink(d), TracksSink(d / "tracks.txt")])) as bg:
+        for tf in frames:
+            bg.write(tf)
+    fg = tmp_path / "fg"
+    with OutputDir(fg) as d, Fanout([SprayLogSink(d), TracksSink(d / "tracks.txt")]) as fan:
+        for tf in frames:
+            fan.write(tf)
+    assert (tmp_path / "out" / "tracks.txt").read_text() == (fg / "tracks.txt").read_text()
+    failing = _Failing(at=5)
+    with pytest.raises(ValueError, match="boom at frame 4"), OutputDir(tmp_path / "bad"), Background(failing) as bg:
+        for tf in frames:
+            bg.write(tf)
+    assert failing.closed_with is ValueError and not (tmp_path / "bad").exists()
+    assert failing.n == 5  # frames queued after the error are dropped

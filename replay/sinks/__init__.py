@@ -8,10 +8,11 @@ clean ``__exit__`` (nothing to call by hand) and discarded on an exception.
 - :class:`TracksSink`: ``tracks.txt`` (KITTI MOTS)
 - :class:`SummarySink`: ``summary.json``
 
-:class:`OutputDir` makes the whole folder atomic; :class:`Fanout` drives several sinks as one.
+:class:`OutputDir` makes the whole folder atomic; :class:`Fanout` drives several sinks as one and
+:class:`Background` writes them in a second thread.
 """
 
-from replay.sinks.fanout import Fanout
+from replay.sinks.fanout import Background, Fanout
 from replay.sinks.observations import ObservationsSink
 from replay.sinks.outdir import OutputDir
 from replay.sinks.plants import PlantTableConfig, PlantTableSink
@@ -20,6 +21,7 @@ from replay.sinks.summary import SummarySink, fingerprint
 from replay.sinks.tracks import TracksSink
 
 __all__ = [
+    "Background",
     "Fanout",
     "ObservationsSink",
     "OutputDir",

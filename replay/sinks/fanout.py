@@ -1,7 +1,10 @@
-"""Several sinks driven as one: entered together, each write timed, finalised in reverse order."""
+"""Several sinks driven as one: entered together, each write timed, finalised in reverse order; and the
+option to write them in a background thread while the loop goes on."""
 
 from __future__ import annotations
 
+import queue
+import threading
 import time
 from contextlib import ExitStack
 from typing import Any, Protocol
@@ -59,3 +62,55 @@ class Fanout:
 
     def __exit__(self, exc_type, exc, tb) -> bool:
         return bool(self._stack.__exit__(exc_type, exc, tb))
+
+
+class Background:
+    """Runs a sink's ``write`` in one worker thread, in order, behind a bounded queue.
+
+    The loop keeps decoding and segmenting the next frames while the outputs are written (JPEG decoding,
+    OpenCV, numpy and Rerun's encoder release the GIL, so two cores overlap). An error in the worker is
+    raised in the caller at its next ``write`` or at the end; on any exception (Ctrl-C included) the frames
+    still queued are dropped and the sink is closed with that exception, so it finalises nothing.
+    """
+
+    _STOP = object()
+
+    def __init__(self, sink: Any, depth: int = 8) -> None:
+        self.sink = sink
+        self._queue: queue.Queue = queue.Queue(maxsize=depth)
+        self._error: BaseException | None = None
+        self._abort = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="vegetrack-sinks", daemon=True)
+
+    def __enter__(self) -> Background:
+        self.sink.__enter__()
+        self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        while True:
+            tf = self._queue.get()
+            if tf is self._STOP:
+                return
+            if self._error is not None or self._abort.is_set():
+                continue  # drain, so the caller never blocks on a full queue
+            try:
+                self.sink.write(tf)
+            except BaseException as e:  # re-raised in the caller's thread
+                self._error = e
+
+    def write(self, tf: TrackedFrame) -> None:
+        if self._error is not None:
+            raise self._error
+        self._queue.put(tf)
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        if exc_type is not None:
+            self._abort.set()
+        self._queue.put(self._STOP)
+        self._thread.join()
+        if exc_type is None and self._error is not None:
+            err = self._error
+            self.sink.__exit__(type(err), err, err.__traceback__)
+            raise err
+        return bool(self.sink.__exit__(exc_type, exc, tb))
