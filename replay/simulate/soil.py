@@ -104,7 +104,7 @@ def render_soil(
     occl = np.clip((cv2.GaussianBlur(height, (0, 0), 5.0) - height) / 6.0, 0.0, 1.0)
     if light == "sunny":
         shadow = cast_shadow(height, light, (1.5, 3, 5, 8, 12, 17, 24, 40, 70, 110))
-        shade = 0.34 + 1.05 * lambert * (1.0 - shadow) - 0.25 * occl
+        shade = 0.30 + 1.32 * lambert * (1.0 - shadow) - 0.25 * occl
     else:
         shade = 0.5 + 0.58 * lambert - 0.35 * occl
     shade = np.clip(shade, 0.05, 1.8)
@@ -113,7 +113,7 @@ def render_soil(
     albedo += 0.04 * rng.standard_normal(shape).astype(np.float32)
     albedo -= furrow * 0.10
     if light == "sunny":
-        base = np.array([132.0, 134.0, 150.0], np.float32)  # dry, pale grey-brown soil in sun (BGR)
+        base = np.array([134.0, 132.0, 142.0], np.float32)  # dry, pale grey-brown soil in sun (BGR)
     else:
         base = np.array([108.0, 114.0, 128.0], np.float32)  # duller and browner under cloud
     lum = shade * albedo

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 NOZZLE_COUNT = 4
-NOZZLE_WIDTH_M = 0.15
+NOZZLE_WIDTH_M = 0.20  # rows (+-0.125..0.15 m) fall in the middle of nozzles 1 and 2
 ML_PER_CM2 = 0.01
 DOUBLE_DELAY_S = (0.15, 0.40)
 
