@@ -33,7 +33,9 @@ def out_and_back(sim_drive, tmp_path_factory):
     """A 60-frame back-and-forth drive, with a faulty sprayer, replayed with its ground-truth masks."""
     sim = sim_drive(motion="back-forth", frames=60, sprayer_faults=0.6)
     out = tmp_path_factory.mktemp("replay") / "out"
-    assert main(["replay", str(sim), "--out", str(out), "--masks", str(sim / "gt.txt"), "--quiet", "--no-rrd"]) == 0
+    assert (
+        main(["replay", str(sim), "--out", str(out), "--masks-from", str(sim / "gt.txt"), "--quiet", "--no-rrd"]) == 0
+    )
     return sim, out
 
 
@@ -189,11 +191,13 @@ def test_config_file_then_flags(sim_drive, tmp_path, capsys):
     toml = tmp_path / "replay.toml"
     toml.write_text("gsd_mm = 2.0\n[spray]\nml_per_cm2 = 0.5\nnozzle_row_px = 700\n[output]\nrrd = false\n")
     out = tmp_path / "out"
-    args = ["replay", str(sim), "--out", str(out), "--config", str(toml), "--gsd-mm", "1.5", "--end", "1.5", "--quiet"]
+    args = ["replay", str(sim), "--out", str(out), "--config", str(toml), "--gsd-mm", "1.5", "--end", "1.5", "--quiet",
+            "--set", "gsd_mm=3", "--set", "spray.double_radius_m=0.1"]  # fmt: skip
     assert main(args) == 0
     cfg = json.loads((out / "summary.json").read_text())["config"]
     assert cfg["gsd_mm"] == 1.5 and cfg["spray"]["ml_per_cm2"] == 0.5 and cfg["spray"]["nozzle_row_px"] == 700
     assert cfg["output"]["rrd"] is False and cfg["tracker_preset"] == "paper"
+    assert cfg["spray"]["double_radius_m"] == 0.1  # --set, and --gsd-mm wins over --set gsd_mm
     sprays = pl.read_parquet(out / "spray_log.parquet")
     assert len(sprays) and sprays["dose_ml"].to_numpy() == pytest.approx(0.5 * sprays["area_px"].to_numpy() * 0.15**2)
     toml.write_text("[spray]\nbogus = 1\n")

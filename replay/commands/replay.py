@@ -21,9 +21,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, metavar="OUTDIR", help="output folder (refused if it exists)")
     parser.add_argument("--segmenter", default=None, metavar="{exg,PATH.onnx}", help="segmenter (default exg)")
     parser.add_argument(
-        "--masks",
+        "--masks-from",
         default=None,
-        metavar="MOTS.txt",
+        metavar="GT.txt",
         help="take the instance masks from a KITTI MOTS file (e.g. gt.txt) instead of segmenting",
     )
     parser.add_argument("--tracker", default=None, metavar="PRESET", help="tracker preset (default paper)")
@@ -41,6 +41,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         choices=("auto", "odometry", "image", "none"),
         help="ego-motion source for trackers that use it (default auto)",
     )
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override one config setting, e.g. spray.ml_per_cm2=0.02 or tracker.features.n_fd=7 (repeatable)",
+    )
     parser.add_argument("--no-rrd", action="store_true", help="do not write pass.rrd")
     parser.add_argument("--force", action="store_true", help="replace an existing OUTDIR once the new one is done")
     parser.add_argument("--quiet", action="store_true", help="no progress bar and no closing report")
@@ -48,10 +55,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def cli_overrides(args: argparse.Namespace) -> dict[str, Any]:
-    """The flags that were given, as a mapping onto :class:`replay.session.ReplayConfig`."""
-    out: dict[str, Any] = {}
+    """The flags that were given, as a mapping onto :class:`replay.session.ReplayConfig` (``--set`` first, so
+    the named flags win)."""
+    from tracking.config import parse_sets
+
+    out: dict[str, Any] = parse_sets(args.set, prefix="")
     if args.segmenter is not None:
-        out["segmenter"] = {"spec": args.segmenter}
+        out["segmenter"] = {**out.get("segmenter", {}), "spec": args.segmenter}
     if args.tracker is not None:
         out["tracker_preset"] = args.tracker
     if args.gsd_mm is not None:
@@ -59,7 +69,7 @@ def cli_overrides(args: argparse.Namespace) -> dict[str, Any]:
     if args.motion is not None:
         out["motion"] = args.motion
     if args.no_rrd:
-        out["output"] = {"rrd": False}
+        out["output"] = {**out.get("output", {}), "rrd": False}
     return out
 
 
@@ -75,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
         cfg,
         selection=selection_from_args(args),
         topic=args.topic,
-        masks=args.masks,
+        masks=args.masks_from,
         force=args.force,
         progress=progress,
         warnings=warnings,

@@ -1,0 +1,172 @@
+"""End-to-end ``vegetrack replay`` throughput, with and without the Rerun output, next to a bare
+read-and-decode loop over the same drive, in one run.
+
+python -m analysis.bench_replay [--work out/bench/replay] [--frames 150] [--repeats 3] [--write-docs]
+
+A simulated rosette drive (810x1080 JPEG, forward) is rendered once under ``--work``. Each repeat runs,
+back to back on the same drive: (1) ``Drive.frames()`` alone (read + JPEG decode, nothing else); (2) a replay
+with the default segmenter (exg) and tracker (paper) and every output but ``pass.rrd``; (3) the same with
+``pass.rrd``; (4) as (2) with the outputs written in the main thread instead of the background writer.
+Wall clock per mode (a replay includes opening the drive, the setup and writing every file), medians over
+the repeats, and the ratio to the decode-only time of the same repeat. The per-stage split is the median
+over the ``--no-rrd`` replays' summary.json. ``--write-docs`` replaces the ``## Replay`` section of
+docs/BENCHMARKS.md (only that section).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import platform
+import re
+import shutil
+import statistics
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import cv2
+
+from replay.drive import open_drive
+from replay.errors import Warnings
+from replay.session import ReplayConfig, replay_drive
+from replay.simulate import SimConfig, simulate
+
+DOCS = Path(__file__).resolve().parents[1] / "docs" / "BENCHMARKS.md"
+MODES = ("decode only", "replay, no rrd", "replay + pass.rrd", "replay, no rrd, outputs in main thread")
+
+
+def _drive(work: Path, frames: int, seed: int) -> Path:
+    out = work / f"rosette-forward-{frames}-{seed}"
+    if not (out / "scene.json").exists():
+        simulate(out, SimConfig(stage="rosette", motion="forward", frames=frames, seed=seed), force=True)
+    return out
+
+
+def _decode_only(path: Path) -> tuple[float, int]:
+    t = time.perf_counter()
+    n = sum(1 for _ in open_drive(path, Warnings(echo=False)).frames())
+    return time.perf_counter() - t, n
+
+
+def _replay(path: Path, out: Path, cfg: ReplayConfig) -> tuple[float, dict[str, Any]]:
+    shutil.rmtree(out, ignore_errors=True)
+    t = time.perf_counter()
+    res = replay_drive(path, out, cfg, warnings=Warnings(echo=False))
+    return time.perf_counter() - t, res.summary
+
+
+def run(work: Path, frames: int, repeats: int, seed: int) -> dict[str, Any]:
+    work.mkdir(parents=True, exist_ok=True)
+    drive = _drive(work, frames, seed)
+    base = ReplayConfig()
+    cfgs = {
+        MODES[1]: dataclasses.replace(base, output=dataclasses.replace(base.output, rrd=False)),
+        MODES[2]: base,
+        MODES[3]: dataclasses.replace(base, output=dataclasses.replace(base.output, rrd=False, background=False)),
+    }
+    wall: dict[str, list[float]] = {m: [] for m in MODES}
+    ratio: dict[str, list[float]] = {m: [] for m in MODES[1:]}
+    stages: list[dict[str, float]] = []
+    n = 0
+    for _ in range(repeats):
+        dec, n = _decode_only(drive)
+        wall[MODES[0]].append(dec)
+        for mode, cfg in cfgs.items():
+            s, summary = _replay(drive, work / "out", cfg)
+            wall[mode].append(s)
+            ratio[mode].append(s / dec)
+            if mode == MODES[1]:
+                stages.append(summary["time_s"]["stages"])
+    shutil.rmtree(work / "out", ignore_errors=True)
+    jpeg = sum(p.stat().st_size for p in drive.glob("drive.mcap")) / max(n, 1)
+    return {
+        "frames": n,
+        "repeats": repeats,
+        "jpeg_kb": jpeg / 1024,
+        "load_avg": os.getloadavg()[0],
+        "modes": {
+            m: {
+                "wall_s": statistics.median(wall[m]),
+                "fps": n / statistics.median(wall[m]),
+                "x_decode": statistics.median(ratio[m]) if m in ratio else 1.0,
+            }
+            for m in MODES
+        },
+        "stage_ms_per_frame": {
+            k: statistics.median(st.get(k, 0.0) for st in stages) / n * 1e3
+            for k in ("read", "decode", "segment", "features", "motion", "associate", "write")
+        },
+    }
+
+
+def markdown(res: dict[str, Any], command: str) -> str:
+    lines = [
+        "## Replay",
+        "",
+        f"Command: `{command}`  ",
+        f"Machine: {platform.machine()} {os.cpu_count()}-core CPU (shared; 1-min load average {res['load_avg']:.1f} "
+        f"at the end), Python {platform.python_version()}, OpenCV {cv2.__version__}  ",
+        f"Date: {datetime.now(timezone.utc).strftime('%Y-%m-%d %H:%M UTC')}",
+        "",
+        f"`vegetrack replay` end to end (open, segment with exg, track with the paper preset, write every output) "
+        f"on a simulated rosette drive of {res['frames']} frames (810x1080 JPEG, ~{res['jpeg_kb']:.0f} kB each), "
+        "next to a bare `Drive.frames()` read-and-decode loop over the same drive; wall clock, medians of "
+        f"{res['repeats']} repeats in one run, each mode run back to back within a repeat; × decode = median of "
+        "the per-repeat ratios. Aim: a replay without Rerun at most 2× the decode-only time.",
+        "",
+        "| mode | wall s | frames/s | × decode-only |",
+        "|---|---:|---:|---:|",
+    ]
+    for m, r in res["modes"].items():
+        lines.append(f"| {m} | {r['wall_s']:.2f} | {r['fps']:.1f} | {r['x_decode']:.2f} |")
+    st = res["stage_ms_per_frame"]
+    lines += [
+        "",
+        "Where a `--no-rrd` replay's time goes (summary.json `time_s.stages`, ms per frame, medians; `write` runs "
+        "in the background thread, overlapped with the next frames):",
+        "",
+        "| " + " | ".join(st) + " |",
+        "|" + "---:|" * len(st),
+        "| " + " | ".join(f"{v:.2f}" for v in st.values()) + " |",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def write_section(section: str, path: Path = DOCS) -> None:
+    """Replace (or append) the ``## Replay`` section of the shared benchmarks file, atomically."""
+    text = path.read_text(encoding="utf-8") if path.exists() else "# Benchmarks\n"
+    pattern = re.compile(r"^## Replay\n.*?(?=^## |\Z)", re.S | re.M)
+    if pattern.search(text):
+        text = pattern.sub(lambda _m: section + "\n", text, count=1)
+    else:
+        text = text.rstrip("\n") + "\n\n" + section
+    tmp = path.with_name(path.name + ".tmp-replay")
+    tmp.write_text(text.rstrip("\n") + "\n", encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--work", type=Path, default=Path("out/bench/replay"), help="where the drive is cached")
+    ap.add_argument("--frames", type=int, default=150)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--seed", type=int, default=5)
+    ap.add_argument("--json", type=Path, default=None, help="also write the raw numbers here")
+    ap.add_argument("--write-docs", action="store_true", help="update the ## Replay section of docs/BENCHMARKS.md")
+    args = ap.parse_args()
+    res = run(args.work, args.frames, args.repeats, args.seed)
+    md = markdown(res, f"python -m analysis.bench_replay --frames {args.frames} --repeats {args.repeats}")
+    print(md)
+    if args.json:
+        args.json.write_text(json.dumps(res, indent=2))
+    if args.write_docs:
+        write_section(md)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
