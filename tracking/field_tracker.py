@@ -15,7 +15,11 @@ Per frame:
    angle wrapping at 0/180°, does not break a track whose box is where the map says). With
    ``track_partial`` an incomplete detection that matches nothing starts a track at once (the map says
    no stored plant is there).
-5. The pose is corrected by the median offset of the matched plants from their stored positions, then
+5. A detection left unmatched starts a track, unless most of its box lies inside the predicted box of a
+   track in view (``birth_max_overlap``): the map holds a plant there, so it is a fragment (a split
+   segmentation), and it stays untracked rather than becoming a second ID for that plant; nor does an
+   incomplete sliver thinner than ``birth_min_px``.
+6. The pose is corrected by the median offset of the matched plants from their stored positions, then
    every sighting refines its track's field position.
 """
 
@@ -36,6 +40,14 @@ from tracking.tracker import appearance_order, associate
 
 def _centres(boxes: np.ndarray) -> np.ndarray:
     return np.stack([(boxes[:, 0] + boxes[:, 2]) / 2, (boxes[:, 1] + boxes[:, 3]) / 2], axis=1)
+
+
+def _max_ioa(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """For each box of ``a`` (M, 4), the largest share of its area inside any box of ``b`` (N, 4)."""
+    iw = (np.minimum(a[:, None, 2], b[None, :, 2]) - np.maximum(a[:, None, 0], b[None, :, 0])).clip(0)
+    ih = (np.minimum(a[:, None, 3], b[None, :, 3]) - np.maximum(a[:, None, 1], b[None, :, 1])).clip(0)
+    area = ((a[:, 2] - a[:, 0]) * (a[:, 3] - a[:, 1])).clip(1e-9)
+    return (iw * ih / area[:, None]).max(axis=1)
 
 
 class FieldTracker:
@@ -118,7 +130,8 @@ class FieldTracker:
         boxes = fm.predicted_boxes(cand, is_active)
         alpha = np.full(cand.size, acfg.alpha_active)
         has_shape = store.has_shape[cand_rows]
-        taken = ~fm.visible(raw)  # out of view: not matchable
+        invisible = ~fm.visible(raw)
+        taken = invisible.copy()  # out of view: not matchable
         complete = np.flatnonzero(shape.complete)
 
         # complete detections: shape and position, active and stored tracks alike
@@ -158,6 +171,13 @@ class FieldTracker:
         starts = ids == UNTRACKED_ID
         if not mcfg.track_partial:
             starts &= shape.complete
+        thin = np.minimum(det_boxes[:, 2] - det_boxes[:, 0], det_boxes[:, 3] - det_boxes[:, 1]) < mcfg.birth_min_px
+        starts &= ~(thin & ~shape.complete)  # a sliver at the edge: wait until more of it is in view
+        seen_here = ~invisible
+        if starts.any() and seen_here.any():
+            # no new plant where the map already has one: a fragment of a split plant, not a plant
+            st = np.flatnonzero(starts)
+            starts[st[_max_ioa(det_boxes[st], boxes[seen_here]) > mcfg.birth_max_overlap]] = False
         new = appearance_order(shape, np.flatnonzero(starts))
         if new.size:
             ids[new] = store.new(frame_index, det_boxes[new], shape.select(new), shape.complete[new])

@@ -40,6 +40,9 @@ class FieldConfig:
       integrated motion, then anchors the pose, so a plant seen again lands on its stored place.
     - ``position_only_t_p``: a complete detection whose shape cost fails the gate may still continue a
       track whose predicted box it overlaps closely: δp = −GIoU below this.
+    - ``birth_max_overlap``: an unmatched detection whose box lies more than this share inside the
+      predicted box of a track in view starts no track (it is a fragment of that plant); nor does an
+      incomplete one thinner than ``birth_min_px`` (a sliver at the image edge).
     - ``track_partial``: incomplete detections (cut by the image edge) are matched by position to any
       candidate, and start a track when they match none; the paper leaves them untracked until complete.
     """
@@ -55,6 +58,8 @@ class FieldConfig:
     pose_correction: bool = True
     pose_min_matches: int = 2
     position_only_t_p: float = -0.3
+    birth_max_overlap: float = 0.5
+    birth_min_px: float = 4.0
     track_partial: bool = True
 
     def __post_init__(self) -> None:
@@ -160,6 +165,7 @@ class FieldMap:
         self.last_xy = np.full((cap, 2), np.nan)  # field position of the last sighting's box centre
         self.last_wh = np.zeros((cap, 2))
         self.last_complete = np.zeros(cap, bool)
+        self.last_cut = np.zeros((cap, 4), bool)  # the last box touched the image's left, top, right, bottom
 
     def set_image_shape(self, image_shape: tuple[int, int]) -> None:
         h, w = int(image_shape[0]), int(image_shape[1])
@@ -203,6 +209,7 @@ class FieldMap:
             a = getattr(self, name)
             setattr(self, name, np.concatenate([a, np.full((new - cap, *a.shape[1:]), fill, a.dtype)]))
         self.last_complete = np.concatenate([self.last_complete, np.zeros(new - cap, bool)])
+        self.last_cut = np.concatenate([self.last_cut, np.zeros((new - cap, 4), bool)])
 
     def observe(self, ids: np.ndarray, boxes: np.ndarray, centroids: np.ndarray, complete: np.ndarray) -> None:
         """Sightings at the current pose: boxes (K, 4) xyxy and mask centroids (K, 2) in pixels.
@@ -222,6 +229,8 @@ class FieldMap:
         self.last_xy[r] = self.to_field(box_c)
         self.last_wh[r] = boxes[:, 2:] - boxes[:, :2]
         self.last_complete[r] = complete
+        h, w = self.image_shape
+        self.last_cut[r] = np.stack([boxes[:, 0] <= 1, boxes[:, 1] <= 1, boxes[:, 2] >= w - 1, boxes[:, 3] >= h - 1], 1)
         fresh = ~np.isfinite(self.xy[r, 0])
         upd = complete | fresh
         ru = r[upd]
@@ -251,7 +260,8 @@ class FieldMap:
 
         From the track's field position plus the box offsets of its last complete sighting; for a track
         seen in the previous frame (``active``) whose sighting there was incomplete (entering or leaving the
-        view), and for one never seen complete, its last box carried along by the pose instead. With
+        view), and for one never seen complete, its last box carried along by the pose instead, still
+        reaching the image edge that cut it (the hidden part comes into view as the plant enters). With
         ``clip``, clipped to the image grown by ``edge_tol_px`` (what of the plant the camera can see).
         """
         ids = np.asarray(ids, np.int64)
@@ -265,7 +275,15 @@ class FieldMap:
         if carry.any():
             c = self.to_image(self.last_xy[r[carry]])
             half = self.last_wh[r[carry]] / 2
-            boxes[carry] = np.concatenate([c - half, c + half], axis=1)
+            b = np.concatenate([c - half, c + half], axis=1)
+            # a box cut by the image edge hides more of the plant beyond it: keep it reaching that edge
+            h, w = self.image_shape
+            cut = self.last_cut[r[carry]]
+            b[:, 0] = np.where(cut[:, 0], np.minimum(b[:, 0], 0.0), b[:, 0])
+            b[:, 1] = np.where(cut[:, 1], np.minimum(b[:, 1], 0.0), b[:, 1])
+            b[:, 2] = np.where(cut[:, 2], np.maximum(b[:, 2], w), b[:, 2])
+            b[:, 3] = np.where(cut[:, 3], np.maximum(b[:, 3], h), b[:, 3])
+            boxes[carry] = b
         if clip:
             h, w = self.image_shape
             t = self.config.edge_tol_px
