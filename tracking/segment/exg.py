@@ -81,6 +81,21 @@ class ExgConfig:
             raise ValueError("open_px, close_px and min_area_px must be >= 0")
 
 
+def otsu_bin(hist: np.ndarray) -> float | None:
+    """Otsu's threshold of a histogram: the bin k maximising the between-class variance of
+    bins <= k and bins > k (as OpenCV's THRESH_OTSU); None for fewer than two pixels."""
+    total = float(hist.sum())
+    if total < 2:
+        return None
+    p = hist.astype(np.float64) / total
+    omega = np.cumsum(p)
+    mu = np.cumsum(p * np.arange(p.size))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        between = (mu[-1] * omega - mu) ** 2 / (omega * (1.0 - omega))
+    between[~np.isfinite(between)] = 0.0
+    return float(np.argmax(between))
+
+
 def _disc(diameter: float) -> np.ndarray | None:
     d = int(round(diameter))
     if d < 2:
@@ -112,11 +127,13 @@ class ExgSegmenter:
         if cfg.threshold is not None:
             return float(cfg.threshold)
         lo, hi = _INDEX_RANGE[cfg.index]
-        q = np.clip((idx[bright] - lo) * (255.0 / (hi - lo)), 0, 255).astype(np.uint8)
-        if q.size < 2:
+        scale = 255.0 / (hi - lo)
+        q = cv2.convertScaleAbs(cv2.max(idx, lo), alpha=scale, beta=-lo * scale)  # bins 0..255, saturated
+        hist = cv2.calcHist([q], [0], bright.view(np.uint8), [256], [0, 256]).ravel()
+        t = otsu_bin(hist)
+        if t is None:
             return float("inf")
-        t, _ = cv2.threshold(q.reshape(1, -1), 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
-        return max(float(t) * (hi - lo) / 255.0 + lo, cfg.min_threshold)
+        return max(t / scale + lo, cfg.min_threshold)
 
     def threshold_for(self, bgr: np.ndarray) -> float:
         """The index threshold this image gets (Otsu at work resolution, floored)."""
