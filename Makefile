@@ -26,7 +26,12 @@ install-test: $(VENV)/.installed-test
 
 demo: $(VENV)/.installed
 	$(BIN)/vegetrack simulate $(DEMO_DIR)/drive --stage rosette --motion back-forth --frames 245 --seed 7 --force
-	@echo "demo: the simulated drive is in $(DEMO_DIR)/drive"
+	$(BIN)/vegetrack replay $(DEMO_DIR)/drive --out $(DEMO_DIR)/replay --force
+	$(BIN)/vegetrack audit $(DEMO_DIR)/replay --gt $(DEMO_DIR)/drive
+	@echo "demo: the simulated drive (with its ground truth gt.txt, gt_plants.parquet) is in $(DEMO_DIR)/drive"
+	@echo "demo: plants.parquet/.csv, observations.parquet, spray_log.parquet/.csv, tracks.txt, summary.json,"
+	@echo "      audit.json and pass.rrd are in $(DEMO_DIR)/replay"
+	@echo "demo: open the pass with: $(BIN)/rerun $(DEMO_DIR)/replay/pass.rrd   (or: rerun $(DEMO_DIR)/replay/pass.rrd)"
 
 test: $(VENV)/.installed-test
 	$(BIN)/ruff check .

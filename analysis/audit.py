@@ -9,7 +9,8 @@ Three views, each in ``audit.json``:
   Ground-truth plants are those visible in the replayed frame range; the top-level counts are then theirs.
 - **the sprayer's own commands** (a sprayer topic in the drive, ``/sprayer/events`` in simulated drives):
   commands are matched one-to-one to planned sprays (same or neighbouring nozzle, within ``tolerance_s``);
-  a command left over within ``repeat_window_s`` of a planned spray is a repeated shot of it. They are then
+  a command left over within ``repeat_window_s`` of a planned spray, same nozzle and dose, is a repeated shot
+  of it. They are then
   counted per planned plant and, with ground truth, per ground-truth plant.
 """
 
@@ -196,7 +197,8 @@ def audit_sprayer(
 ) -> dict[str, Any]:
     """Commands matched one-to-one to planned sprays (optimal assignment on time difference, nozzle the same
     or a neighbour for a plant on a nozzle boundary, within ``tolerance_s``); a command left over is a
-    repeated shot of the nearest planned spray within ``repeat_window_s``, or matches none."""
+    repeated shot of the nearest planned spray within ``repeat_window_s`` on the same nozzle with the same
+    dose (within ``dose_scale``), or matches none."""
     from scipy.optimize import linear_sum_assignment
 
     tol = cfg.tolerance_s * 1e9
@@ -235,7 +237,7 @@ def audit_sprayer(
         ok = allowed[rows, cols]
         match[rows[ok]] = cols[ok]
     window = cfg.repeat_window_s * 1e9
-    repeat = (dt <= window) & (dn <= 1)
+    repeat = (dt <= window) & (dn == 0) & (dose_cost <= 1.0)  # a repeated shot: same nozzle, same dose
     for i in np.flatnonzero(match < 0):
         if repeat[i].any():
             match[i] = int(np.argmin(np.where(repeat[i], dt[i] / window + 0.5 * (dn[i] > 0) + dose_cost[i], np.inf)))
