@@ -10,7 +10,7 @@ import pytest
 
 from replay.errors import ConfigError, ModelError
 from tracking.segment import make_segmenter
-from tracking.segment.exg import ExgConfig, ExgSegmenter
+from tracking.segment.exg import ExgConfig, ExgSegmenter, otsu_bin
 
 REAL = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "real"
 SOIL = (70, 95, 120)  # BGR brown
@@ -132,3 +132,14 @@ def test_make_segmenter_config_mapping_and_errors():
 def test_rejects_non_bgr_input():
     with pytest.raises(ValueError, match="BGR uint8"):
         ExgSegmenter()(np.zeros((10, 10), np.uint8))
+
+
+def test_otsu_bin_equals_opencv():
+    rng = np.random.default_rng(3)
+    for _ in range(10):
+        soil = rng.normal(60, 10, 5000)
+        plants = rng.normal(rng.uniform(100, 200), 15, int(rng.uniform(20, 3000)))
+        q = np.concatenate([soil, plants]).clip(0, 255).astype(np.uint8)
+        t, _ = cv2.threshold(q.reshape(1, -1), 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+        assert otsu_bin(np.bincount(q, minlength=256)) == t
+    assert otsu_bin(np.zeros(256)) is None

@@ -20,12 +20,13 @@ N = 64  # candidates
 IN = 64  # model input 64 x 64, prototypes 16 x 16
 
 
-def _model(path: Path, outputs: dict[str, np.ndarray], input_shape=(1, 3, IN, IN)) -> Path:
+def _model(path: Path, outputs: dict[str, np.ndarray], input_shape=(1, 3, IN, IN), dynamic_outputs=False) -> Path:
     """An ONNX graph with one image input whose outputs are the given constant tensors."""
     nodes, outs = [], []
     for name, value in outputs.items():
         nodes.append(helper.make_node("Constant", [], [name], value=numpy_helper.from_array(value, name + "_c")))
-        outs.append(helper.make_tensor_value_info(name, TensorProto.FLOAT, list(value.shape)))
+        shape = [None] * value.ndim if dynamic_outputs else list(value.shape)
+        outs.append(helper.make_tensor_value_info(name, TensorProto.FLOAT, shape))
     inp = helper.make_tensor_value_info("images", TensorProto.FLOAT, list(input_shape))
     graph = helper.make_graph(nodes, "yolo_stub", [inp], outs)
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
@@ -183,3 +184,18 @@ def test_detect_layout_with_dynamic_candidate_axis():
     lay = detect_layout(["p", "d"], [(1, 32, 160, 160), (1, 25200, 38)])
     assert (lay.kind, lay.nc, lay.det, lay.proto) == ("yolov5", 1, 1, 0)
     assert detect_layout(["d", "p"], [(1, 37, 8400), (1, 32, 160, 160)]).kind == "yolov8"
+
+
+def test_dynamic_input_and_output_shapes(tmp_path):
+    """A dynamic-size export: the input size comes from the config."""
+    rows = _rows(False)
+    path = _model(
+        tmp_path / "dyn.onnx",
+        {"output0": rows.T[None].copy(), "output1": _protos()},
+        input_shape=("batch", 3, "height", "width"),
+        dynamic_outputs=True,
+    )
+    seg = make_segmenter(str(path), {"input_size": [IN, IN]})
+    assert seg.input_size == (IN, IN)
+    inst = seg(np.zeros((128, 64, 3), np.uint8))
+    np.testing.assert_allclose(np.sort(inst.scores)[::-1], [0.9, 0.7, 0.6], rtol=1e-6)
