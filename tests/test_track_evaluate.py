@@ -107,6 +107,22 @@ def test_equals_trackeval_kitti_mots_file_path(tmp_path):
     assert {k: mem[k] for k in HOTA_KEYS} == {k: ours[k] for k in HOTA_KEYS}
 
 
+def test_equals_trackeval_with_an_ignore_region(tmp_path):
+    gt, pred = _case()
+    gt_file, pred_file = tmp_path / "gt.txt", tmp_path / "tracks.txt"
+    _write(gt_file, gt)
+    with MotsWriter(tmp_path / "ignore.txt") as w:  # a KITTI class-10 region over the false positive
+        w.write(6, np.asarray([10000]), _inst([(62, 38, 78, 52)]), class_id=10)
+    gt_file.write_text(gt_file.read_text() + (tmp_path / "ignore.txt").read_text())
+    _write(pred_file, pred)
+    ours = evaluate_tracks(gt_file, pred_file)
+    ref = _trackeval_file_path(tmp_path, gt_file, pred_file, ours["frames"])
+    for k in HOTA_KEYS:
+        assert ours[k] == pytest.approx(100 * np.mean(ref["HOTA"][k]), abs=1e-9), k
+    assert ours["CLR_FP"] == ref["CLEAR"]["CLR_FP"] == 0  # the only false positive lies in the ignore region
+    assert ours["spray"]["gt_plants"] == 3
+
+
 def test_spray_metrics():
     gt, pred = _case()
     sp = evaluate_frames(gt, pred)["spray"]
