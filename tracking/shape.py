@@ -80,7 +80,7 @@ def outer_contour(mask: np.ndarray) -> np.ndarray:
 
     A mask of several pieces keeps its largest piece's border (the FD needs one closed curve).
     """
-    cs, _ = cv2.findContours(mask.view(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    cs, _ = cv2.findContours(np.ascontiguousarray(mask).view(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     if not cs:
         return np.zeros((0, 2), np.int32)
     best = max(cs, key=len) if len(cs) > 1 else cs[0]
