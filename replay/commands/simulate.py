@@ -45,7 +45,8 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"simulated {res.frames} frames ({res.dropped_frames} dropped), {res.plant_count} plants, "
         f"{res.spray_events} spray events in {res.total_s:.1f} s "
-        f"(render {1000 * res.render_s / max(res.frames, 1):.1f} ms/frame)"
+        f"(field {res.mosaic_s:.1f} s, then {res.frame_ms.get('render', 0) + res.frame_ms.get('jpeg', 0):.1f} ms "
+        "per frame to render and encode)"
     )
     for p in res.paths:
         print(f"  {p}")

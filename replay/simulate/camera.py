@@ -81,7 +81,7 @@ def _shade_map(rng: np.random.Generator, light: str) -> np.ndarray:
     shade = 1.0 - 0.25 * r2
     if light == "sunny":
         # the robot frame's shadow: a band down the right side and one across the bottom, soft edges
-        right = 1.0 / (1.0 + np.exp(-(xx - (w - 120 + rng.uniform(-20, 20))) / 9.0))
+        right = 1.0 / (1.0 + np.exp(-(xx - (w - 165 + rng.uniform(-20, 20))) / 9.0))
         bottom = 1.0 / (1.0 + np.exp(-(yy - (h - 200 + rng.uniform(-30, 30))) / 12.0))
         band = np.maximum(right, bottom * 0.9)
         strut = np.exp(-(((yy - (h * rng.uniform(0.25, 0.4))) / 18.0) ** 2)) * (xx > w * 0.55)

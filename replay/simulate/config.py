@@ -81,6 +81,8 @@ class SimResult:
     dropped_frames: int
     plant_count: int
     spray_events: int
-    render_s: float  # mosaic + per-frame rendering (not the drive writing)
+    render_s: float  # mosaic + per-frame rendering and JPEG encoding (not the drive or GT writing)
     total_s: float
     paths: tuple[Path, ...] = field(default=())
+    mosaic_s: float = 0.0  # the field rendered once (soil, plants, weeds)
+    frame_ms: dict[str, float] = field(default_factory=dict)  # per-frame medians: render, jpeg, write, gt

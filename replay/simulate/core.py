@@ -134,7 +134,7 @@ def _render_into(tmp: Path, outdir: Path, cfg: SimConfig) -> SimResult:
     seen = np.zeros(n_plants + 1, np.int64)
     first = np.full(n_plants + 1, -1, np.int64)
     last = np.full(n_plants + 1, -1, np.int64)
-    render_s = 0.0
+    stage_s: list[tuple[float, float, float, float]] = []
     drive_name, writer_cls = WRITERS[cfg.format]
     oi = si = 0
     n_odom, n_ev = len(traj.odom_t_ns), len(spray.t_ns)
@@ -150,16 +150,19 @@ def _render_into(tmp: Path, outdir: Path, cfg: SimConfig) -> SimResult:
                 si += 1
             t0 = time.perf_counter()
             img, labels = scene.render(k)
+            t1 = time.perf_counter()
             ok, jpeg = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
-            render_s += time.perf_counter() - t0
+            t2 = time.perf_counter()
             if not ok:
                 raise OutputError(f"frame {k}: JPEG encoding failed")
             drive.image(t, k, jpeg.tobytes())
+            t3 = time.perf_counter()
             numbers, inst = label_instances(labels)
             seen[numbers] += 1
             first[numbers] = np.where(first[numbers] < 0, k, first[numbers])
             last[numbers] = k
             gt.write(k, 1000 + numbers, inst)
+            stage_s.append((t1 - t0, t2 - t1, t3 - t2, time.perf_counter() - t3))
         for j in range(oi, n_odom):
             x, y, yaw = traj.odom_xyyaw[j]
             drive.odom(int(traj.odom_t_ns[j]), x, y, yaw, float(traj.odom_speed[j]))
@@ -181,8 +184,13 @@ def _render_into(tmp: Path, outdir: Path, cfg: SimConfig) -> SimResult:
         dropped_frames=traj.dropped,
         plant_count=int((seen[1:] > 0).sum()),
         spray_events=n_ev,
-        render_s=mosaic_s + render_s,
+        render_s=mosaic_s + float(np.sum([r + j for r, j, _, _ in stage_s])),
         total_s=total,
+        mosaic_s=mosaic_s,
+        frame_ms={
+            name: float(np.median([st[i] for st in stage_s]) * 1000)
+            for i, name in enumerate(("render", "jpeg", "write", "gt"))
+        },
         paths=tuple(final),
     )
 

@@ -12,7 +12,8 @@ from replay.simulate.motion import Trajectory
 from replay.simulate.plants import Plant, draw_plant, draw_weed, layout, make_plant
 from replay.simulate.soil import render_soil, sun_vector, value_noise
 
-MARGIN_M = 0.30  # beyond the camera's reach on every side (yaw, plants straddling the edge)
+MARGIN_M = 0.30  # beyond the camera's reach along the pass: plants straddling the edge of the view
+ACROSS_MARGIN_M = 0.08  # across, only the yaw needs room (the rows are well inside the view)
 
 
 @dataclass(frozen=True, eq=False)
@@ -37,7 +38,7 @@ def build_field(cfg: SimConfig, rng: np.random.Generator, traj: Trajectory) -> F
     half_h, half_w = IMAGE_H * g / 2, IMAGE_W * g / 2
     along_lo = float(traj.along.min()) - half_h - MARGIN_M
     along_hi = float(traj.along.max()) + half_h + MARGIN_M
-    across_lim = half_w + float(np.abs(traj.across).max()) + MARGIN_M
+    across_lim = half_w + float(np.abs(traj.across).max()) + ACROSS_MARGIN_M
     hm = int(np.ceil((along_hi - along_lo) / g))
     wm = int(np.ceil(2 * across_lim / g))
     along0, across0 = along_hi, -across_lim

@@ -19,8 +19,8 @@ GOLDEN = np.deg2rad(137.5)
 # per stage: in-row spacing (m, mean), leaf count range, outer leaf length (mm), width/length
 STAGE_PARAMS = {
     "seedling": {"spacing": 0.23, "leaves": (3, 5), "length": (46.0, 66.0), "width": (0.36, 0.5)},
-    "rosette": {"spacing": 0.21, "leaves": (8, 13), "length": (62.0, 90.0), "width": (0.75, 1.0)},
-    "heading": {"spacing": 0.22, "leaves": (14, 20), "length": (100.0, 128.0), "width": (0.85, 1.05)},
+    "rosette": {"spacing": 0.21, "leaves": (8, 13), "length": (72.0, 100.0), "width": (0.75, 1.0)},
+    "heading": {"spacing": 0.20, "leaves": (14, 20), "length": (108.0, 135.0), "width": (0.85, 1.05)},
 }
 
 
