@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 import cv2
+import lz4.frame as lz4_frame
 import numpy as np
 import pytest
 from mcap.reader import make_reader
@@ -199,3 +200,29 @@ def test_info_cli_text_json_and_errors(drive30, tmp_path):
     empty.write_bytes(b"")
     bad = subprocess.run([*run, str(empty)], capture_output=True, text=True, check=False)
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "Traceback" not in bad.stderr
+
+
+@pytest.mark.parametrize("compression", [CompressionType.LZ4, CompressionType.ZSTD])
+def test_compressed_chunks_round_trip(tmp_path, compression):
+    path = tmp_path / "c.mcap"
+    datas = write_ros2_mcap(path, frames=20, chunk_size=12_000, compression=compression)
+    d = open_drive(path, quiet())
+    assert [f.data for f in d.frames()] == datas
+    assert len(list(d.odometry())) == 20 and d.stats.chunks_skipped == 0
+
+
+@pytest.mark.parametrize("linked", [True, False])
+@pytest.mark.parametrize("block_size", [lz4_frame.BLOCKSIZE_MAX64KB, lz4_frame.BLOCKSIZE_MAX1MB])
+@pytest.mark.parametrize("checksums", [False, True])
+def test_lz4_frames_decompress_into_a_buffer(linked, block_size, checksums):
+    from replay.readers.chunkbuf import lz4_frame_into
+
+    rng = np.random.default_rng(0)
+    data = b"".join([rng.bytes(70_000), b"abc" * 60_000, rng.bytes(1000), bytes(200_000)])
+    src = lz4_frame.compress(
+        data, block_size=block_size, block_linked=linked, content_checksum=checksums, block_checksum=checksums
+    )
+    out = bytearray(len(data))
+    assert lz4_frame_into(memoryview(src), memoryview(out)) == len(data) and bytes(out) == data
+    with pytest.raises(ValueError):
+        lz4_frame_into(memoryview(src), memoryview(bytearray(len(data) - 1)))

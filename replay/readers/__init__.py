@@ -29,8 +29,10 @@ class ChannelInfo:
 
 @dataclass(frozen=True, slots=True)
 class RawMessage:
-    """One undecoded message: ``data`` is the serialized payload (a view into the chunk where possible),
-    ``offset`` where it lies in ``source``.
+    """One undecoded message: ``data`` is the serialized payload, ``offset`` where it lies in ``source``.
+
+    ``data`` may be a view into a buffer the reader reuses: it is valid until the next message is asked
+    for (copy it to keep it).
 
     ``lost > 0`` marks a gap instead: that many messages of the topic were in a skipped chunk (known from
     the file's index), so frame numbers after it still match the recording.

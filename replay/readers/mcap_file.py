@@ -1,10 +1,11 @@
 """MCAP files read record by record, so damage costs only what it touches.
 
-One pass walks the data section itself (no seeking reader): a truncated file yields every complete
-chunk before the cut; a chunk that fails to decompress or fails its CRC is skipped; a record whose
-header is garbage is skipped by jumping to the next chunk of the summary's chunk index, when the
-summary is intact. Messages of the wanted topics come out in log-time order: chunks are merged on
-their start times, so memory holds about one chunk whatever the file's length.
+No seeking reader: with an intact summary each chunk of the chunk index is read on its own, so a
+damaged chunk never hides another, and the message index says how many frames a skipped chunk held
+(frame numbers after it stay right). Without one (a truncated file) the data section is walked record
+by record and every complete chunk before the cut is yielded. A chunk that fails to decompress or
+fails its CRC is skipped with a warning. Messages of the wanted topics come out in log-time order:
+chunks are merged on their start times, so memory holds about one chunk whatever the file's length.
 """
 
 from __future__ import annotations
@@ -19,113 +20,31 @@ from typing import Any
 
 from replay.errors import DecodeError, DriveError, Warnings
 from replay.readers import ChannelInfo, Damage, RawMessage
+from replay.readers.chunkbuf import ChunkBuffers
 from replay.readers.deserialize import make_deserializer
-
-MAGIC = b"\x89MCAP0\r\n"
-_HEAD = struct.Struct("<BQ")
-_U16, _U32, _U64 = struct.Struct("<H"), struct.Struct("<I"), struct.Struct("<Q")
-_MSG = struct.Struct("<HIQQ")
-_CHUNK = struct.Struct("<QQQI")
-_FOOTER = struct.Struct("<QQI")
-HEADER, FOOTER, SCHEMA, CHANNEL, MESSAGE, CHUNK, CHUNK_INDEX, STATISTICS, DATA_END = 1, 2, 3, 4, 5, 6, 8, 11, 15
-_VALID_OPS = set(range(1, 16)) | set(range(0x80, 0x100))
-
-
-@dataclass(frozen=True, slots=True)
-class Schema:
-    id: int
-    name: str
-    encoding: str
-    data: bytes
-
-
-@dataclass(frozen=True, slots=True)
-class Channel:
-    id: int
-    schema_id: int
-    topic: str
-    encoding: str
-
-
-@dataclass(frozen=True, slots=True)
-class ChunkRef:
-    """A chunk as the chunk index describes it; ``index_offsets`` are its message indexes per channel."""
-
-    offset: int
-    length: int
-    start_ns: int
-    index_offsets: dict[int, int]
-
-
-@dataclass
-class Summary:
-    schemas: dict[int, Schema] = field(default_factory=dict)
-    channels: dict[int, Channel] = field(default_factory=dict)
-    counts: dict[int, int] = field(default_factory=dict)
-    chunks: list[ChunkRef] = field(default_factory=list)
-    times: dict[int, tuple[int, int]] = field(default_factory=dict)
-    start_ns: int | None = None
-    end_ns: int | None = None
-    has_stats: bool = False
-
-
-class _Cursor:
-    """Reads MCAP primitives from a buffer; raises ValueError past its end."""
-
-    __slots__ = ("buf", "pos", "end")
-
-    def __init__(self, buf: memoryview, pos: int = 0, end: int | None = None) -> None:
-        self.buf, self.pos, self.end = buf, pos, len(buf) if end is None else end
-
-    def take(self, n: int) -> memoryview:
-        if n < 0 or self.pos + n > self.end:
-            raise ValueError(f"field of {n} bytes runs past the record")
-        out = self.buf[self.pos : self.pos + n]
-        self.pos += n
-        return out
-
-    def u16(self) -> int:
-        return _U16.unpack(self.take(2))[0]
-
-    def u32(self) -> int:
-        return _U32.unpack(self.take(4))[0]
-
-    def u64(self) -> int:
-        return _U64.unpack(self.take(8))[0]
-
-    def string(self) -> str:
-        return str(self.take(self.u32()), "utf-8")
-
-    def map_bytes(self) -> _Cursor:
-        n = self.u32()
-        sub = _Cursor(self.buf, self.pos, self.pos + n)
-        self.take(n)
-        return sub
-
-
-def _schema(c: _Cursor) -> Schema:
-    sid = c.u16()
-    name, enc = c.string(), c.string()
-    return Schema(sid, name, enc, bytes(c.take(c.u32())))
-
-
-def _channel(c: _Cursor) -> Channel:
-    cid, sid = c.u16(), c.u16()
-    return Channel(cid, sid, c.string(), c.string())
-
-
-def _decompress(compression: str, data: memoryview, size: int) -> bytes:
-    if compression == "":
-        return bytes(data)
-    if compression == "zstd":
-        import zstandard
-
-        return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
-    if compression == "lz4":
-        import lz4.frame
-
-        return lz4.frame.decompress(data)
-    raise ValueError(f"unknown chunk compression {compression!r}")
+from replay.readers.mcap_records import (
+    CHANNEL,
+    CHUNK,
+    CHUNK_HEAD,
+    DATA_END,
+    FOOTER,
+    FOOTER_BODY,
+    HEAD,
+    HEADER,
+    MAGIC,
+    MESSAGE,
+    MSG,
+    SCHEMA,
+    U64,
+    VALID_OPS,
+    Channel,
+    Cursor,
+    Schema,
+    Summary,
+    parse_summary,
+    read_channel,
+    read_schema,
+)
 
 
 class McapFile:
@@ -159,11 +78,11 @@ class McapFile:
     def _profile(fh, head: bytes) -> str:
         if len(head) < 9:
             return ""
-        op, length = _HEAD.unpack(head)
+        op, length = HEAD.unpack(head)
         if op != HEADER or length > 1 << 20:
             return ""
         try:
-            return _Cursor(memoryview(fh.read(length))).string()
+            return Cursor(memoryview(fh.read(length))).string()
         except (ValueError, UnicodeDecodeError):
             return ""
 
@@ -175,10 +94,10 @@ class McapFile:
             with open(self.path, "rb") as fh:
                 fh.seek(self.size - 37)
                 tail = fh.read(37)
-                op, length = _HEAD.unpack_from(tail)
+                op, length = HEAD.unpack_from(tail)
                 if tail[-8:] != MAGIC or op != FOOTER or length != 20:
                     return None
-                start, _offsets, crc = _FOOTER.unpack_from(tail, 9)
+                start, _offsets, crc = FOOTER_BODY.unpack_from(tail, 9)
                 footer_at = self.size - 37
                 if start == 0 or not 8 <= start <= footer_at:
                     return None
@@ -191,58 +110,24 @@ class McapFile:
                     f"{self.path}: summary at offset {start} fails its CRC; reading the file record by record",
                 )
                 return None
-            return self._parse_summary(memoryview(body))
+            return parse_summary(memoryview(body))
         except (OSError, ValueError, UnicodeDecodeError, struct.error):
             return None
 
-    @staticmethod
-    def _parse_summary(buf: memoryview) -> Summary:
-        s = Summary()
-        pos = 0
-        while pos + 9 <= len(buf):
-            op, length = _HEAD.unpack_from(buf, pos)
-            c = _Cursor(buf, pos + 9, pos + 9 + length)
-            if c.end > len(buf):
-                raise ValueError("summary record runs past the summary")
-            if op == SCHEMA:
-                sc = _schema(c)
-                s.schemas[sc.id] = sc
-            elif op == CHANNEL:
-                ch = _channel(c)
-                s.channels[ch.id] = ch
-            elif op == CHUNK_INDEX:
-                t0, t1, off, chunk_len = c.u64(), c.u64(), c.u64(), c.u64()
-                idx = c.map_bytes()
-                ids: dict[int, int] = {}
-                while idx.pos < idx.end:
-                    cid = idx.u16()
-                    ids[cid] = idx.u64()
-                s.chunks.append(ChunkRef(off, chunk_len, t0, ids))
-                for cid in ids:
-                    lo, hi = s.times.get(cid, (t0, t1))
-                    s.times[cid] = (min(lo, t0), max(hi, t1))
-            elif op == STATISTICS:
-                s.has_stats = True
-                c.u64(), c.u16(), c.u32(), c.u32(), c.u32(), c.u32()
-                s.start_ns, s.end_ns = c.u64(), c.u64()
-                m = c.map_bytes()
-                while m.pos < m.end:
-                    cid = m.u16()
-                    s.counts[cid] = m.u64()
-            pos = c.end
-        s.chunks.sort(key=lambda r: r.offset)
-        return s
-
     # -- the pass -----------------------------------------------------------------------------------
 
-    def _top_records(self, fh, state: _Pass) -> Iterator[tuple[int, int, memoryview | None]]:
-        """Chunk (and, unindexed, schema/channel/message) records with their offsets, damage reported."""
+    def _top_records(self, fh, state: _Pass) -> Iterator[tuple[int, int, int]]:
+        """(opcode, offset, body length) of the records to read, ``fh`` left at the body; damage reported.
+
+        Indexed files give their chunks (length -1: the chunk's record header is damaged); others give
+        chunk, schema, channel and message records of the data section in file order.
+        """
         if self.summary is not None and self.summary.chunks:
             yield from self._indexed_chunks(fh)
         else:
             yield from self._linear_records(fh, state)
 
-    def _indexed_chunks(self, fh) -> Iterator[tuple[int, int, memoryview | None]]:
+    def _indexed_chunks(self, fh) -> Iterator[tuple[int, int, int]]:
         """Each chunk read on its own from the chunk index: damage to one never hides another."""
         assert self.summary is not None
         for ref in self.summary.chunks:
@@ -250,14 +135,14 @@ class McapFile:
             fh.seek(off)
             head = fh.read(9)
             ok = len(head) == 9 and off + length <= self.size
-            op, body_len = _HEAD.unpack(head) if len(head) == 9 else (0, 0)
+            op, body_len = HEAD.unpack(head) if len(head) == 9 else (0, 0)
             if not ok or op != CHUNK or body_len + 9 != length:
                 self.damage.chunks_skipped += self._report(
                     "chunk_damaged", off, f"{self.path}: chunk at offset {off} has a damaged record header; skipped"
                 )
-                yield CHUNK, off, None
+                yield CHUNK, off, -1
                 continue
-            yield CHUNK, off, memoryview(fh.read(body_len))
+            yield CHUNK, off, body_len
 
     def _lost(self, fh, off: int, wanted: set[int]) -> list[tuple[int, int, int]]:
         """(channel, count, start time) of the wanted messages in the skipped chunk at ``off``, by its index."""
@@ -277,16 +162,16 @@ class McapFile:
                 out.append((cid, nbytes // 16, ref.start_ns))  # (log_time, offset) pairs
         return out
 
-    def _linear_records(self, fh, state: _Pass) -> Iterator[tuple[int, int, memoryview | None]]:
+    def _linear_records(self, fh, state: _Pass) -> Iterator[tuple[int, int, int]]:
         pos = 8
-        fh.seek(pos)
         while True:
+            fh.seek(pos)
             head = fh.read(9)
             if len(head) < 9:
                 self._truncated(pos, state, f"the file ends at offset {self.size} without a footer")
                 return
-            op, length = _HEAD.unpack(head)
-            if op not in _VALID_OPS:
+            op, length = HEAD.unpack(head)
+            if op not in VALID_OPS:
                 self._report(
                     "record_damaged",
                     pos,
@@ -300,9 +185,7 @@ class McapFile:
             if op in (DATA_END, FOOTER):
                 return
             if op in (CHUNK, SCHEMA, CHANNEL, MESSAGE):
-                yield op, pos, memoryview(fh.read(length))
-            else:
-                fh.seek(length, 1)
+                yield op, pos, length
             pos += 9 + length
 
     def _report(self, kind: str, offset: int, message: str) -> bool:
@@ -318,13 +201,13 @@ class McapFile:
             f"chunks before offset {pos}, anything after it is lost",
         )
 
-    def _chunk(self, body: memoryview, offset: int) -> tuple[int, int, bytes] | None:
+    def _chunk(self, body: memoryview, offset: int, bufs: ChunkBuffers) -> tuple[int, int, memoryview] | None:
         try:
-            t0, t1, usize, crc = _CHUNK.unpack_from(body)
-            c = _Cursor(body, _CHUNK.size)
+            t0, t1, usize, crc = CHUNK_HEAD.unpack_from(body)
+            c = Cursor(body, CHUNK_HEAD.size)
             compression = c.string()
             data = c.take(c.u64())
-            raw = _decompress(compression, data, usize)
+            raw = bufs.decompress(compression, data, usize)
         except Exception as e:  # zstd/lz4 raise their own error types on garbage
             self.damage.chunks_skipped += self._report(
                 "chunk_damaged",
@@ -342,10 +225,15 @@ class McapFile:
         return t0, t1, raw
 
     def _pass(self, wanted: Collection[str], state: _Pass) -> Iterator[RawMessage]:
-        """Messages of ``wanted`` topics in log-time order; ``state`` collects what was seen."""
+        """Messages of ``wanted`` topics in log-time order; ``state`` collects what was seen.
+
+        Payloads are views into the pass's reusable chunk buffers, valid until the next message is asked
+        for; messages still waiting in the merge heap are copied out before a buffer is overwritten.
+        """
         heap: list[tuple[int, int, int, memoryview | bytes, int, int]] = []
         seq = 0
         source = str(self.path)
+        bufs = ChunkBuffers()
 
         def push(t: int, cid: int, data: memoryview | bytes, off: int, lost: int = 0) -> None:
             nonlocal seq
@@ -363,30 +251,41 @@ class McapFile:
                 t, _, cid, data, moff, lost = heapq.heappop(heap)
                 yield RawMessage(state.channels[cid].topic, t, data, source, moff, lost)
 
+        def detach() -> None:  # the order keys stay, so the heap stays a heap
+            for i, e in enumerate(heap):
+                if isinstance(e[3], memoryview):
+                    heap[i] = (*e[:3], e[3].tobytes(), *e[4:])
+
         with open(self.path, "rb") as fh:
-            for op, off, body in self._top_records(fh, state):
+            for op, off, length in self._top_records(fh, state):
                 try:
                     if op == CHUNK:
-                        got = None if body is None else self._chunk(body, off)
+                        start = fh.read(8) if length >= 8 else b""
+                        if len(start) == 8:  # the chunk's first log time: whatever is older can go now
+                            yield from pop_before(U64.unpack(start)[0])
+                        detach()
+                        fh.seek(off + 9)
+                        body = bufs.read(fh, length) if length >= 0 else None
+                        got = None if body is None else self._chunk(body, off, bufs)
                         if got is None:
                             ids = {cid for cid, ch in state.channels.items() if ch.topic in wanted}
                             for cid, n, t0 in self._lost(fh, off, ids):
                                 push(t0, cid, b"", off, n)
                             continue
-                        t0, _t1, raw = got
-                        yield from pop_before(t0)
-                        self._inner(memoryview(raw), off, state, take)
+                        self._inner(got[2], off, state, take)
                         state.chunks += 1
-                    elif op == SCHEMA:
-                        sc = _schema(_Cursor(body))
+                        continue
+                    body = memoryview(fh.read(length))
+                    if op == SCHEMA:
+                        sc = read_schema(Cursor(body))
                         state.schemas[sc.id] = sc
                     elif op == CHANNEL:
-                        ch = _channel(_Cursor(body))
+                        ch = read_channel(Cursor(body))
                         state.channels[ch.id] = ch
                     elif op == MESSAGE:
-                        cid, _s, t, _p = _MSG.unpack_from(body)
+                        cid, _s, t, _p = MSG.unpack_from(body)
                         yield from pop_before(t)
-                        take(cid, t, body[_MSG.size :], off)
+                        take(cid, t, body[MSG.size :], off)
                 except (ValueError, struct.error, UnicodeDecodeError) as e:
                     self._report(
                         "record_damaged",
@@ -400,18 +299,18 @@ class McapFile:
     ) -> None:
         pos, n = 0, len(buf)
         while pos + 9 <= n:
-            op, length = _HEAD.unpack_from(buf, pos)
+            op, length = HEAD.unpack_from(buf, pos)
             end = pos + 9 + length
             if end > n:
                 raise ValueError(f"record at {pos} inside the chunk runs past it")
             if op == MESSAGE:
-                cid, _s, t, _p = _MSG.unpack_from(buf, pos + 9)
-                take(cid, t, buf[pos + 9 + _MSG.size : end], off)  # a view: no copy of the image
+                cid, _s, t, _p = MSG.unpack_from(buf, pos + 9)
+                take(cid, t, buf[pos + 9 + MSG.size : end], off)  # a view: no copy of the image
             elif op == SCHEMA:
-                sc = _schema(_Cursor(buf, pos + 9, end))
+                sc = read_schema(Cursor(buf, pos + 9, end))
                 state.schemas[sc.id] = sc
             elif op == CHANNEL:
-                ch = _channel(_Cursor(buf, pos + 9, end))
+                ch = read_channel(Cursor(buf, pos + 9, end))
                 state.channels[ch.id] = ch
             pos = end
 

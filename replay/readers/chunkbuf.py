@@ -1,0 +1,102 @@
+"""Reusable buffers for reading and decompressing MCAP chunks.
+
+A fresh megabyte-sized ``bytes`` per chunk costs a page fault per 4 kB on first touch: measured here,
+``lz4.frame.decompress`` of a 1.3 MB chunk of JPEGs took ~0.4 ms per frame against ~0.04 ms when
+decompressing into memory that is reused. So one pass keeps two buffers (the chunk record as read, its
+decompressed contents) and overwrites them chunk after chunk. Views into them are valid until the
+next chunk is read; the MCAP pass copies whatever it still holds before that.
+"""
+
+from __future__ import annotations
+
+import struct
+from typing import BinaryIO
+
+_LZ4_MAGIC = 0x184D2204
+_LZ4_BLOCK_MAX = {4: 1 << 16, 5: 1 << 18, 6: 1 << 20, 7: 1 << 22}
+_U32 = struct.Struct("<I")
+
+
+def _grown(buf: bytearray, n: int) -> bytearray:
+    """``buf`` if it holds ``n`` bytes, else a new, larger one (never resized: views may still exist)."""
+    return buf if len(buf) >= n else bytearray(max(n, 2 * len(buf)))
+
+
+def lz4_frame_into(src: memoryview, out: memoryview) -> int:
+    """Decompress one LZ4 frame into ``out``; returns the number of bytes written."""
+    import lz4.block
+
+    if len(src) < 7 or _U32.unpack_from(src, 0)[0] != _LZ4_MAGIC:
+        raise ValueError("not an LZ4 frame")
+    flg, bd = src[4], src[5]
+    if flg >> 6 != 1:
+        raise ValueError(f"LZ4 frame version {flg >> 6} is not supported")
+    linked, block_sum = not flg & 0x20, bool(flg & 0x10)
+    pos = 6 + (8 if flg & 0x08 else 0) + (4 if flg & 0x01 else 0) + 1
+    block_max = _LZ4_BLOCK_MAX.get((bd >> 4) & 7)
+    if block_max is None:
+        raise ValueError("LZ4 frame with an invalid block size")
+    n = 0
+    while True:
+        (size,) = _U32.unpack_from(src, pos)
+        pos += 4
+        if size == 0:
+            return n
+        stored, size = size & 0x80000000, size & 0x7FFFFFFF
+        if pos + size > len(src):
+            raise ValueError("LZ4 block runs past the chunk")
+        block = src[pos : pos + size]
+        pos += size + (4 if block_sum else 0)
+        if stored:
+            piece: bytes | memoryview = block
+        else:
+            prefix = bytes(out[max(0, n - 65536) : n]) if linked and n else None
+            piece = lz4.block.decompress(block, uncompressed_size=block_max, dict=prefix)
+        if n + len(piece) > len(out):
+            raise ValueError("LZ4 frame decompresses to more than the chunk's uncompressed size")
+        out[n : n + len(piece)] = piece
+        n += len(piece)
+
+
+def zstd_into(src: memoryview, out: memoryview) -> int:
+    import zstandard
+
+    reader = zstandard.ZstdDecompressor().stream_reader(src)
+    n = 0
+    while n < len(out):
+        k = reader.readinto(out[n:])
+        if k == 0:
+            break
+        n += k
+    return n
+
+
+class ChunkBuffers:
+    """The two buffers of one pass."""
+
+    def __init__(self) -> None:
+        self._body = bytearray()
+        self._raw = bytearray()
+
+    def read(self, fh: BinaryIO, n: int) -> memoryview | None:
+        """The next ``n`` bytes of ``fh``, or None when the file ends first."""
+        self._body = _grown(self._body, n)
+        view = memoryview(self._body)[:n]
+        got = fh.readinto(view)
+        return view if got == n else None
+
+    def decompress(self, compression: str, data: memoryview, size: int) -> memoryview:
+        """The chunk's records: ``data`` itself when stored uncompressed."""
+        if compression == "":
+            return data
+        self._raw = _grown(self._raw, size)
+        out = memoryview(self._raw)[:size]
+        if compression == "lz4":
+            n = lz4_frame_into(data, out)
+        elif compression == "zstd":
+            n = zstd_into(data, out)
+        else:
+            raise ValueError(f"unknown chunk compression {compression!r}")
+        if n != size:
+            raise ValueError(f"chunk decompresses to {n} bytes, its header says {size}")
+        return out
