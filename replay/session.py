@@ -4,7 +4,7 @@ Config is data: :class:`ReplayConfig` defaults, overridden by a TOML file, overr
 :func:`build_config`). A TOML file may hold any of these tables::
 
     gsd_mm = 1.4                  # ground sampling, mm per pixel (else the drive's scene.json)
-    tracker_preset = "paper"      # the base of [tracker]
+    tracker_preset = "field"      # the base of [tracker] (tracking.config.DEFAULT_PRESET)
     motion = "auto"               # auto | odometry | image | none
     [segmenter]                   # spec = "exg" or a path to a .onnx model; [segmenter.exg], [segmenter.onnx]
     [tracker]                     # tracking.config.TrackerConfig fields, e.g. [tracker.association]
@@ -43,7 +43,7 @@ from replay.sinks import (
 )
 from replay.sinks.outdir import check_target
 from replay.sinks.summary import plain, versions
-from tracking.config import TrackerConfig, preset
+from tracking.config import DEFAULT_PRESET, TrackerConfig, preset
 from tracking.motion import ImageMotionConfig
 from tracking.segment.exg import ExgConfig
 from tracking.segment.onnx_yolo import OnnxConfig
@@ -72,8 +72,8 @@ class ReplayConfig:
     gsd_mm: float | None = None  # None: the drive's scene.json
     motion: str = "auto"  # auto: none for the paper tracker (it ignores motion), else odometry, else images
     segmenter: SegmenterSettings = field(default_factory=SegmenterSettings)
-    tracker_preset: str = "paper"
-    tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    tracker_preset: str = DEFAULT_PRESET
+    tracker: TrackerConfig = field(default_factory=lambda: preset(DEFAULT_PRESET))
     image_motion: ImageMotionConfig = field(default_factory=ImageMotionConfig)
     spray: SprayConfig = field(default_factory=SprayConfig)
     output: OutputSettings = field(default_factory=OutputSettings)
@@ -89,7 +89,7 @@ def build_config(toml_path: str | Path | None = None, cli: Mapping[str, Any] | N
     """Defaults, then the TOML file, then ``cli`` (a nested mapping of the flags that were given)."""
     doc = load_toml(toml_path) if toml_path is not None else {}
     cli = dict(cli or {})
-    name = cli.get("tracker_preset") or doc.get("tracker_preset") or "paper"
+    name = cli.get("tracker_preset") or doc.get("tracker_preset") or DEFAULT_PRESET
     if not isinstance(name, str):
         raise ConfigError(f"config: tracker_preset must be a preset name, got {name!r}")
     try:

@@ -196,7 +196,7 @@ def test_config_file_then_flags(sim_drive, tmp_path, capsys):
     assert main(args) == 0
     cfg = json.loads((out / "summary.json").read_text())["config"]
     assert cfg["gsd_mm"] == 1.5 and cfg["spray"]["ml_per_cm2"] == 0.5 and cfg["spray"]["nozzle_row_px"] == 700
-    assert cfg["output"]["rrd"] is False and cfg["tracker_preset"] == "paper"
+    assert cfg["output"]["rrd"] is False and cfg["tracker_preset"] == "field"
     assert cfg["spray"]["double_radius_m"] == 0.1  # --set, and --gsd-mm wins over --set gsd_mm
     sprays = pl.read_parquet(out / "spray_log.parquet")
     assert len(sprays) and sprays["dose_ml"].to_numpy() == pytest.approx(0.5 * sprays["area_px"].to_numpy() * 0.15**2)

@@ -26,7 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="GT.txt",
         help="take the instance masks from a KITTI MOTS file (e.g. gt.txt) instead of segmenting",
     )
-    parser.add_argument("--tracker", default=None, metavar="PRESET", help="tracker preset (default paper)")
+    parser.add_argument("--tracker", default=None, metavar="PRESET", help="tracker preset: field (default) or paper")
     parser.add_argument("--config", default=None, metavar="FILE.toml", help="config file (CLI flags override it)")
     parser.add_argument(
         "--gsd-mm",

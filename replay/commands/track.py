@@ -26,7 +26,7 @@ STAGES = ("read", "decode", "segment", "features", "motion", "associate", "total
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("drive", metavar="DRIVE", help=".mcap, ROS 2 bag folder, ROS 1 .bag, image folder, KITTI seq")
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder; tracks go to DIR/tracks.txt")
-    parser.add_argument("--tracker", default=None, metavar="PRESET", help="tracker preset (default paper)")
+    parser.add_argument("--tracker", default=None, metavar="PRESET", help="tracker preset: field (default) or paper")
     parser.add_argument("--config", default=None, metavar="FILE.toml", help="config file (flags override it)")
     parser.add_argument("--segmenter", default=None, metavar="{exg,PATH.onnx}", help="segmenter (default exg)")
     parser.add_argument(
