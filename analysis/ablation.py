@@ -78,9 +78,13 @@ NOTES = (
     "in the cosine distance: with and without the blob feature then give the same result wherever |Γ1| is "
     "tiny (seedling, rosette). `features.fd_floor` (default 1e-3 · |Γ0|) only guards Γ1 = 0; "
     "`fd_floor = 1` normalises by the mean radius instead.",
-    "- θ is the ellipse's major-axis angle in degrees / 90 (so in [0, 2), like R ≥ 1). For round plants "
-    "(R ≈ 1) it is arbitrary and wraps between ~0 and ~2 from one frame to the next, a source of the "
-    "remaining ID switches when the blob feature weighs in.",
+    "- θ is the ellipse's major-axis angle in degrees / 90 (so in [0, 2), like R ≥ 1); the paper only says it "
+    "is normalised to R's magnitude. For round plants (R ≈ 1) θ is arbitrary and wraps between ~0 and ~2 "
+    "from one frame to the next, a source of the remaining ID switches where the blob feature weighs in. "
+    "The last four rows show how much these open choices move the result.",
+    "- The paper's failure cases show here too: at the turning point the Kalman filter still predicts the old "
+    "direction, so a whole row can shift by one ID; returning plants are then matched by shape alone "
+    "(α = 0) among similar neighbours inside the ID window.",
 )
 
 
@@ -93,6 +97,11 @@ def variants() -> list[tuple[str, dict[str, Any]]]:
         label = f"FD_{n} w/o blob" + (" (contour only)" if n == 5 else "")
         out.append((label, {"features": {"n_fd": n, "use_blob": False}}))
     out.append(("blob only", {"features": {"use_contour": False}}))
+    # our choices the paper leaves open: θ's scale, and FD normalised by |Γ0| instead of |Γ1|
+    out.append(("θ / 30° (ours: θ / 90°)", {"features": {"angle_divisor_deg": 30.0}}))
+    out.append(("θ / 180°", {"features": {"angle_divisor_deg": 180.0}}))
+    out.append(("θ in radians", {"features": {"angle_divisor_deg": 180.0 / np.pi}}))
+    out.append(("FD = |Γk| / |Γ0| (fd_floor = 1)", {"features": {"fd_floor": 1.0}}))
     return out
 
 
