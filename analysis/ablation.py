@@ -82,9 +82,11 @@ NOTES = (
     "is normalised to R's magnitude. For round plants (R ≈ 1) θ is arbitrary and wraps between ~0 and ~2 "
     "from one frame to the next, a source of the remaining ID switches where the blob feature weighs in. "
     "The last four rows show how much these open choices move the result.",
-    "- The paper's failure cases show here too: at the turning point the Kalman filter still predicts the old "
-    "direction, so a whole row can shift by one ID; returning plants are then matched by shape alone "
-    "(α = 0) among similar neighbours inside the ID window.",
+    "- Where the paper preset fails (heading, GT masks, seed 11): at a dropped frame the plants move twice as "
+    "far as the Kalman filter predicts, and four tracks each take their neighbour's plant, since in "
+    "δs (1 + δp) a slightly closer shape outweighs a worse overlap; on the way back, returning plants are "
+    "matched by shape alone (α = 0) among similar neighbours inside the ID window, and some take a "
+    "neighbour's ID.",
 )
 
 
