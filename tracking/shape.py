@@ -176,11 +176,6 @@ def shape_features(
     )
 
 
-def empty_shape(n_fd: int = N_FD) -> Shape:
-    z = np.zeros(0, np.float64)
-    return Shape(np.zeros((0, n_fd)), z, z, z, z, z, z, np.zeros((0, 2)), np.zeros(0, bool))
-
-
 def shape_vectors(shape: Shape, use_contour: bool = True, use_blob: bool = True) -> np.ndarray:
     """The paper's shape feature F_s = [FD_1..I, R, θ] per instance (eq. 11), (N, D) float64.
 
