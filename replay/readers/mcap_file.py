@@ -12,13 +12,17 @@ from __future__ import annotations
 
 import heapq
 import struct
-import zlib
 from collections.abc import Callable, Collection, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from replay.errors import DecodeError, DriveError, Warnings
+
+try:  # ISA-L's CRC-32 is ~20x zlib's on chunk-sized buffers; same polynomial
+    from isal.isal_zlib import crc32
+except ImportError:  # pragma: no cover
+    from zlib import crc32
 from replay.readers import ChannelInfo, Damage, RawMessage
 from replay.readers.chunkbuf import ChunkBuffers
 from replay.readers.deserialize import make_deserializer
@@ -103,7 +107,7 @@ class McapFile:
                     return None
                 fh.seek(start)
                 body = fh.read(footer_at - start)
-            if crc and zlib.crc32(tail[:25], zlib.crc32(body)) != crc:
+            if crc and crc32(tail[:25], crc32(body)) != crc:
                 self._report(
                     "summary_crc",
                     start,
@@ -215,7 +219,7 @@ class McapFile:
                 f"{self.path}: chunk at offset {offset} cannot be read ({type(e).__name__}: {e}); skipped",
             )
             return None
-        if crc and zlib.crc32(raw) != crc:
+        if crc and crc32(raw) != crc:
             self.damage.chunks_skipped += self._report(
                 "chunk_crc",
                 offset,
