@@ -18,11 +18,6 @@ from pathlib import Path
 from typing import Any
 
 from replay.errors import DecodeError, DriveError, Warnings
-
-try:  # ISA-L's CRC-32 is ~20x zlib's on chunk-sized buffers; same polynomial
-    from isal.isal_zlib import crc32
-except ImportError:  # pragma: no cover
-    from zlib import crc32
 from replay.readers import ChannelInfo, Damage, RawMessage
 from replay.readers.chunkbuf import ChunkBuffers
 from replay.readers.deserialize import make_deserializer
@@ -49,6 +44,11 @@ from replay.readers.mcap_records import (
     read_channel,
     read_schema,
 )
+
+try:  # ISA-L's CRC-32 is ~20x zlib's on chunk-sized buffers; same polynomial
+    from isal.isal_zlib import crc32
+except ImportError:  # pragma: no cover
+    from zlib import crc32
 
 
 class McapFile:
