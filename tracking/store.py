@@ -16,7 +16,7 @@ from tracking.kalman import BoxKalman, KalmanConfig
 from tracking.shape import Shape
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Track:
     """A snapshot of one stored track."""
 

@@ -47,7 +47,7 @@ class Tracker(Protocol):
     ) -> Assignment: ...
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Match:
     """Result of one association step: matched (track row, detection column) pairs and their costs."""
 
