@@ -32,11 +32,14 @@ def test_simulated_drives_read_back_identically_in_every_format(sim_drive):
         frames = list(d.frames())
         assert [f.t_ns for f in frames] == [int(row[0]) for row in scene["trajectory"]]
         assert frames[0].shape == (scene["image_height"], scene["image_width"])
-        read[fmt] = (frames, list(d.odometry()), list(d.sprays()))
-    ref_frames, ref_odom, ref_sprays = read["mcap"]
+        picked = [f.index for f in d.frames(selection=Selection(start_s=0.3, end_s=0.7, every=2))]
+        read[fmt] = (frames, list(d.odometry()), list(d.sprays()), picked)
+    ref_frames, ref_odom, ref_sprays, ref_picked = read["mcap"]
+    assert ref_picked == [5, 7, 9]  # 15 fps: [0.3 s, 0.7 s) holds frames 5..10
     assert ref_odom and [f.index for f in ref_frames] == list(range(len(ref_frames)))
     for fmt in FORMATS[1:]:
-        frames, odom, sprays = read[fmt]
+        frames, odom, sprays, picked = read[fmt]
+        assert picked == ref_picked
         assert [(f.index, f.t_ns, f.data) for f in frames] == [(f.index, f.t_ns, f.data) for f in ref_frames]
         assert all(np.array_equal(a.image, b.image) for a, b in zip(frames, ref_frames, strict=True))
         if fmt != "folder":  # a folder holds images only

@@ -19,7 +19,7 @@ _U32 = struct.Struct("<I")
 
 def _grown(buf: bytearray, n: int) -> bytearray:
     """``buf`` if it holds ``n`` bytes, else a new, larger one (never resized: views may still exist)."""
-    return buf if len(buf) >= n else bytearray(max(n, 2 * len(buf)))
+    return buf if len(buf) >= n else bytearray(max(n + n // 4, 2 * len(buf)))
 
 
 def lz4_frame_into(src: memoryview, out: memoryview) -> int:

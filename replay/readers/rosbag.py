@@ -67,11 +67,21 @@ class _RosbagsFile:
         return [c for c in self._reader.connections if topics is None or c.topic in topics]
 
     def channels(self) -> list[ChannelInfo]:
+        """From the file's index: counts per connection; times are the file's span (exact ones need scan())."""
+        start, end = self._span()
         out = []
         for c in self._conns():
             enc = "ros1" if self._ros1 else c.ext.serialization_format
-            out.append(ChannelInfo(c.topic, c.msgtype, enc, c.msgcount, None, None))
+            t0, t1 = (start, end) if c.msgcount else (None, None)
+            out.append(ChannelInfo(c.topic, c.msgtype, enc, c.msgcount, t0, t1))
         return out
+
+    def _span(self) -> tuple[int | None, int | None]:
+        try:
+            start, end = self._reader.start_time, self._reader.end_time
+        except Exception:  # rosbags raises on files without usable chunk info
+            return None, None
+        return (start, max(start, end - 1)) if start < end else (None, None)
 
     def scan(self) -> list[ChannelInfo]:
         counts: dict[int, int] = {}
