@@ -15,8 +15,8 @@ Pipeline (``ExgSegmenter.__call__``):
    high, so thin leaves are never split off: a seedling with two leaves stays one plant.
 6. Pieces smaller than ``min_area_px`` or than ``min_rel_area`` times the median piece (the crop's
    size), weeds and specks, are dropped; pieces cut by the image edge get ``edge_rel_area`` instead.
-7. The instance masks are the full-resolution vegetation pixels of each piece (``refine=True``), or the
-   pieces upsampled (``refine=False``).
+7. The instance masks are the pieces upsampled, with their rim (2 work pixels wide) re-tested at full
+   resolution (``refine=True``: sharp edges at a fraction of a full-resolution pass), or just upsampled.
 
 Pixel sizes in the config are full-resolution pixels; the defaults fit a downward camera at about
 1.4 mm/px (LettuceMOTS), and hold for images of a similar plant scale in pixels.
@@ -67,7 +67,7 @@ class ExgConfig:
     min_area_px: int = 60  # absolute floor for an instance (specks; ≈ 1.2 cm² at 1.4 mm/px)
     min_rel_area: float = 0.15  # weeds: pieces under this fraction of the median piece are dropped
     edge_rel_area: float = 0.05  # the same for pieces cut by the image edge
-    refine: bool = True  # masks from full-resolution pixels (sharper edges, ~1-2 ms)
+    refine: bool = True  # re-test each mask's rim at full resolution (sharper edges, ~1-3 ms)
 
     def __post_init__(self) -> None:
         if self.index not in _INDEX_WEIGHTS:
