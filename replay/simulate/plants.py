@@ -142,47 +142,65 @@ def draw_plant(
     centre_px: tuple[float, float],
     sun_xy: np.ndarray,
     sunny: bool,
-) -> np.ndarray:
+) -> tuple[np.ndarray, int, int]:
     """Draw ``plant`` into ``colour`` (float32 BGR) and ``labels`` (uint16) around ``centre_px``.
 
-    Leaves are drawn outer to inner, each casting a soft shadow on what lies below it. Returns the
-    plant's full canopy mask as a bool patch together with its origin, packed as (mask, x0, y0).
+    Leaves are drawn outer to inner, each casting a soft shadow on what lies below it (its own lower
+    leaves, the soil, neighbours drawn before). Returns the plant's whole canopy mask (bool) and the
+    mask's top-left corner (x0, y0) in the mosaic.
     """
     hm, wm = labels.shape
-    r = int(np.ceil(plant.reach_mm / GSD_MM)) + 12
+    lifts = [lf.lift for lf in plant.leaves]
+    reach = plant.reach_mm / GSD_MM
+    max_shift = float(np.hypot(*sun_xy)) * max(lifts) / GSD_MM
+    r = int(np.ceil(reach + max_shift + 3 * _blur(max(lifts)))) + 3
     cx, cy = centre_px
-    x0, y0 = int(np.floor(cx)) - r, int(np.floor(cy)) - r
-    x1, y1 = x0 + 2 * r + 1, y0 + 2 * r + 1
-    if x0 < 0 or y0 < 0 or x1 > wm or y1 > hm:
-        raise ValueError(f"plant {plant.number} at {centre_px} does not fit the mosaic {wm}x{hm}")
-    patch = colour[y0:y1, x0:x1]
-    ptex = tex[y0:y1, x0:x1]
+    x0, y0 = max(int(np.floor(cx)) - r, 0), max(int(np.floor(cy)) - r, 0)
+    x1, y1 = min(int(np.floor(cx)) + r + 1, wm), min(int(np.floor(cy)) + r + 1, hm)
+    patch, ptex = colour[y0:y1, x0:x1], tex[y0:y1, x0:x1]
     local = (cx - x0, cy - y0)
-    size = patch.shape[:2]
-    yy, xx = np.mgrid[0 : size[0], 0 : size[1]].astype(np.float32)
-    canopy = np.zeros(size, np.uint8)
-    shadow_k = 0.5 if sunny else 0.8
-    smap = np.zeros(size, np.float32)
+    ph, pw = patch.shape[:2]
+    canopy = np.zeros((ph, pw), np.uint8)
+    smap = np.zeros((ph, pw), np.float32)
+    kernel = np.ones((3, 3), np.uint8)
     for leaf in sorted(plant.leaves, key=lambda lf: lf.lift):
         poly = leaf_polygon(leaf, local)
-        m = np.zeros(size, np.uint8)
-        cv2.fillPoly(m, [np.round(poly * 4).astype(np.int32)], 1, lineType=cv2.LINE_8, shift=2)
-        # soft shadow of this leaf on everything already there
         off = sun_xy * leaf.lift / GSD_MM
-        shift = np.float32([[1, 0, -off[0]], [0, 1, -off[1]]])
-        sh = cv2.warpAffine(m.astype(np.float32), shift, (size[1], size[0]))
-        sh = cv2.GaussianBlur(sh, (0, 0), 1.5 + leaf.lift / 25.0)
+        sigma = _blur(leaf.lift)
+        pad = 3 * sigma + 2
+        lo = np.minimum(poly.min(0), poly.min(0) + off) - pad
+        hi = np.maximum(poly.max(0), poly.max(0) + off) + pad
+        rx0, ry0 = max(int(lo[0]), 0), max(int(lo[1]), 0)
+        rx1, ry1 = min(int(np.ceil(hi[0])) + 1, pw), min(int(np.ceil(hi[1])) + 1, ph)
+        if rx1 <= rx0 or ry1 <= ry0:
+            continue
+        size = (rx1 - rx0, ry1 - ry0)
+        m = np.zeros((size[1], size[0]), np.uint8)
+        pts = np.round((poly - (rx0, ry0)) * 4).astype(np.int32)
+        cv2.fillPoly(m, [pts], 1, lineType=cv2.LINE_8, shift=2)
+        # soft shadow of this leaf on everything already there
+        sh = cv2.warpAffine(m.astype(np.float32), np.float32([[1, 0, off[0]], [0, 1, off[1]]]), size)
+        sh = cv2.GaussianBlur(sh, (0, 0), sigma)
         inside = m.astype(bool)
-        smap[inside] = 0.0  # a leaf on top is lit again; shadows do not compound
-        np.maximum(smap, sh * (1.0 - m), out=smap)
-        patch[inside] = _leaf_colour(leaf, xx[inside] - local[0], yy[inside] - local[1], ptex[inside], sunny)
-        edge = inside & ~cv2.erode(m, np.ones((3, 3), np.uint8)).astype(bool)
-        patch[edge] *= 0.84  # the margin of an upper leaf shows against the one below
-        canopy |= m
-    patch *= (1.0 - (1.0 - shadow_k) * smap)[..., None]
+        view = (slice(ry0, ry1), slice(rx0, rx1))
+        sm = smap[view]
+        sm[inside] = 0.0  # a leaf on top is lit again; shadows do not compound
+        np.maximum(sm, sh * (1.0 - m), out=sm)
+        ys, xs = np.nonzero(inside)
+        pv = patch[view]
+        pv[inside] = _leaf_colour(leaf, xs + (rx0 - local[0]), ys + (ry0 - local[1]), ptex[view][inside], sunny)
+        edge = inside & ~cv2.erode(m, kernel).astype(bool)
+        pv[edge] *= 0.84  # the margin of an upper leaf shows against the one below
+        canopy[view] |= m
+    patch *= (1.0 - (0.5 if sunny else 0.2) * smap)[..., None]
     mask = canopy.astype(bool)
     labels[y0:y1, x0:x1][mask] = plant.number
     return mask, x0, y0
+
+
+def _blur(lift_mm: float) -> float:
+    """Softness (px) of a leaf's shadow: the higher the leaf, the softer."""
+    return 1.5 + lift_mm / 25.0
 
 
 def _leaf_colour(leaf: Leaf, dx: np.ndarray, dy: np.ndarray, tex: np.ndarray, sunny: bool) -> np.ndarray:

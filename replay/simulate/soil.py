@@ -106,7 +106,7 @@ def render_soil(
         shadow = cast_shadow(height, light, (1.5, 3, 5, 8, 12, 17, 24, 40, 70, 110))
         shade = 0.30 + 1.32 * lambert * (1.0 - shadow) - 0.25 * occl
     else:
-        shade = 0.5 + 0.58 * lambert - 0.35 * occl
+        shade = 0.45 + 0.66 * lambert - 0.2 * occl
     shade = np.clip(shade, 0.05, 1.8)
 
     albedo = 1.0 + 0.08 * value_noise(rng, shape, 120.0) + 0.05 * value_noise(rng, shape, 20.0)
