@@ -51,7 +51,7 @@ def test_track_and_evaluate_commands(back_forth, tmp_path, capsys):
     out = tmp_path / "run"
     drive = str(_drive_file(back_forth))
     gt = str(back_forth / "gt.txt")
-    assert main(["track", drive, "--out", str(out), "--masks-from", gt]) == 0
+    assert main(["track", drive, "--out", str(out), "--masks-from", gt, "--tracker", "paper"]) == 0
     assert (out / "tracks.txt").is_file()
     res = evaluate_tracks(gt, out / "tracks.txt")
     assert res["HOTA"] > 80 and res["AssPr"] > 90
@@ -68,6 +68,8 @@ def test_track_and_evaluate_commands(back_forth, tmp_path, capsys):
     assert main(args) == 0
     assert not list(out.glob("*.tmp"))
     # bad settings are one-line errors, exit 2
+    (tmp_path / "bad.toml").write_text('[tracker.association]\nt_all = "x"\n')
+    assert main(["track", drive, "--out", str(tmp_path / "x"), "--config", str(tmp_path / "bad.toml")]) == 2
     assert main(["track", drive, "--out", str(tmp_path / "x"), "--set", "tracker.features.bogus=1"]) == 2
     assert main(["track", drive, "--out", str(tmp_path / "x"), "--tracker", "nope"]) == 2
     assert "Traceback" not in capsys.readouterr().err
