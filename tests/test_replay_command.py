@@ -88,7 +88,8 @@ def test_pass_rrd_reads_back(forward):
     assert ents["/camera/image/plants"] == 40
     assert ents["/stats/unique_plants"] == 40
     n_plants = len(pl.read_parquet(out / "plants.parquet"))
-    assert len([e for e in ents if e.startswith("/plants/")]) == n_plants
+    areas = [e for e in ents if e.startswith("/plants/")]
+    assert len(areas) == n_plants and all(e.endswith("/area_cm2") for e in areas)  # the GSD is known
 
 
 def test_a_plant_seen_out_and_back_is_one_row_and_one_spray(out_and_back):
@@ -235,3 +236,29 @@ def test_outputs_are_keyed_by_plant_and_frame(forward):
                        ("spray_log.parquet", {"plant_id", "frame", "t_ns"})):  # fmt: skip
         assert keys <= set(pl.read_parquet(out / name).columns), name
     assert Path(out / "plants.csv").read_text().splitlines()[0].startswith("plant_id,")
+
+
+def test_sigint_leaves_no_outdir(sim_drive, tmp_path):
+    """A real Ctrl-C (SIGINT to the process) in the middle of a replay: exit 130, nothing left behind."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    sim = sim_drive(frames=40)
+    out = tmp_path / "out"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "replay.cli", "replay", str(sim), "--out", str(out), "--quiet"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 60
+    while not list(tmp_path.glob("out.tmp-*/*")) and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert proc.poll() is None, "the replay finished before it could be interrupted"
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "interrupted" in err and "Traceback" not in err
+    assert list(tmp_path.iterdir()) == []

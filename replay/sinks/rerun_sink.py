@@ -2,12 +2,13 @@
 
 Entities: ``camera/image`` (EncodedImage of the original bytes; an Image when the drive held raw pixels),
 ``camera/image/plants`` (SegmentationImage of plant IDs), ``camera/image/boxes`` (Boxes2D labelled with
-IDs), ``camera/image/sprays`` (Points2D at sprayed centroids), ``sprayer`` (TextLog), ``plants/<id>/area``
-(Scalars), ``stats/plants_in_view``, ``stats/unique_plants``, ``stats/sprays`` (Scalars). When the frames
-carry field positions: ``field/map/camera`` (the camera's footprint, LineStrips2D, when the GSD is known),
-``field/map/in_view`` (Points2D of the plants in view) and, static at the end, ``field/map/plants`` (every
-plant at its last field position), in metres with forward up (:func:`tracking.fieldmap.map_xy`). Timelines:
-``frame`` (sequence) and ``sensor_time`` (timestamp). The AnnotationContext at ``/`` is static and grows
+IDs), ``camera/image/sprays`` (Points2D at sprayed centroids), ``sprayer`` (TextLog),
+``plants/<id>/area_cm2`` (Scalars; ``area_px`` when the GSD is unknown), ``stats/plants_in_view``,
+``stats/unique_plants``, ``stats/sprays`` (Scalars). When the frames carry field positions:
+``field/map/camera`` (the camera's footprint, LineStrips2D, when the GSD is known), ``field/map/in_view``
+(Points2D of the plants in view) and, static at the end, ``field/map/plants`` (every plant at its last
+field position), in metres with forward up (:func:`tracking.fieldmap.map_xy`). Timelines: ``frame``
+(sequence) and ``sensor_time`` (timestamp). The AnnotationContext at ``/`` is static and grows
 as new plant IDs appear, so each ID keeps one colour and label for the whole pass.
 """
 
@@ -168,8 +169,10 @@ class RerunSink:
                 self._send_series("stats/plants_in_view", self._frames, self._times, self._in_view)
                 self._send_series("stats/unique_plants", self._frames, self._times, self._unique)
                 self._send_series("stats/sprays", self._frames, self._times, self._spray_count)
+                unit, scale = ("area_cm2", (self.gsd_mm / 10.0) ** 2) if self.gsd_mm else ("area_px", 1.0)
                 for pid in sorted(self._area):
-                    self._send_series(f"plants/{pid}/area_px", *self._area[pid])
+                    fr, ts, ar = self._area[pid]
+                    self._send_series(f"plants/{pid}/{unit}", fr, ts, [a * scale for a in ar])
                 if self._field:
                     from tracking.fieldmap import map_xy
 
