@@ -148,6 +148,24 @@ def _spray_counts(tfs: list[TrackedFrame], gt: dict[int, tuple[np.ndarray, Insta
     return {"per_plant": counts, "unmatched": unmatched}
 
 
+def _id_changes(tfs: list[TrackedFrame], gt: dict[int, tuple[np.ndarray, Instances]]) -> list[str]:
+    """Where a ground-truth plant's predicted ID changes: ``"frame F: plant G a->b"``."""
+    last: dict[int, int] = {}
+    out = []
+    for tf in tfs:
+        ids, g_inst = gt.get(tf.frame.index, (np.zeros(0, np.int64), None))
+        if g_inst is None:
+            continue
+        for i, g in enumerate(_gt_match(tf.instances, g_inst)):
+            if g < 0:
+                continue
+            gid, pid = int(ids[g]), int(tf.plant_ids[i])
+            if gid in last and last[gid] != pid:
+                out.append(f"frame {tf.frame.index}: plant {gid} {last[gid]}->{pid}")
+            last[gid] = pid
+    return out
+
+
 def _tracked(d: DriveData, dets: list[Instances], shapes: list[Shape], assign: list[Assignment]) -> list[TrackedFrame]:
     out = []
     for k, (inst, sh, a) in enumerate(zip(dets, shapes, assign, strict=True)):
@@ -194,6 +212,7 @@ def run_drive(d: DriveData, trackers: tuple[str, ...]) -> dict[str, Any]:
                 "sprays_on_no_plant": sp["unmatched"],
                 "failed_plants": {str(p): int(c) for p, c in zip(due, n, strict=True) if c != 1},
                 "assoc_ms": float(np.median(ms)),
+                "id_changes": _id_changes(tfs, d.gt) if name.startswith("field") else [],
             }
     return res
 
@@ -246,7 +265,7 @@ def _prefill(tr, n: int, inst: Instances, shape: Shape) -> None:
     tr._active = np.zeros(0, np.int64)
 
 
-def markdown(res: dict[str, Any], scale: dict[str, dict[int, float]], cmd: str) -> str:
+def markdown(res: dict[str, Any], scale: dict[str, dict[int, float]], cmd: str, motion: str | None = None) -> str:
     lines = [
         SECTION,
         "",
@@ -272,6 +291,14 @@ def markdown(res: dict[str, Any], scale: dict[str, dict[int, float]], cmd: str) 
                     f"{v['sprayed_never']:.1f} |"
                 )
         lines.append("")
+    fails = [
+        f"- {drive}, {k.split('/')[0]}: " + "; ".join(v["id_changes"])
+        for drive, r in res.items()
+        for k, v in r.items()
+        if "/" in k and k.split("/", 1)[1] == "field" and v["id_changes"]
+    ]
+    lines += ["### Where `field` (odometry motion) changes a plant's ID", ""]
+    lines += (fails or ["- nowhere"]) + [""]
     names = [k.split("/", 1)[1] for k in next(iter(res.values())) if k.startswith(inputs[0] + "/")]
     lines += ["### Per-frame cost (median over drives, ms)", "", "| step | " + " | ".join(names) + " |"]
     lines.append("|---|" + "---:|" * len(names))
@@ -287,6 +314,9 @@ def markdown(res: dict[str, Any], scale: dict[str, dict[int, float]], cmd: str) 
     for label, row in scale.items():
         lines.append(f"| {label} | " + " | ".join(f"{row[n]:.2f}" for n in ns) + " |")
     lines.append("")
+    if motion:
+        lines += ["### Ego-motion accuracy (`python -m analysis.bench_motion`, 240-frame drives, seed 11)", ""]
+        lines += [motion, ""]
     return "\n".join(lines)
 
 
@@ -315,7 +345,13 @@ def main() -> int:
     ap.add_argument("--trackers", default=",".join(TRACKERS))
     ap.add_argument("--json", type=Path, default=Path("out/bench/peers.json"))
     ap.add_argument("--docs", type=Path, default=None)
+    ap.add_argument("--no-motion", action="store_true", help="skip the ego-motion accuracy table")
     args = ap.parse_args()
+    motion_md = None
+    if not args.no_motion:
+        from analysis import bench_motion
+
+        motion_md = bench_motion.markdown(bench_motion.run(args.work, 240, 11))
     inputs = tuple(args.inputs.split(","))
     trackers = tuple(args.trackers.split(","))
     res: dict[str, Any] = {}
@@ -336,7 +372,7 @@ def main() -> int:
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps({"drives": res, "scaling": scale}, indent=1))
     cmd = "python -m analysis.peers" + (f" --docs {args.docs}" if args.docs else "")
-    text = markdown(res, scale, cmd)
+    text = markdown(res, scale, cmd, motion_md)
     print(text)
     if args.docs:
         write_section(args.docs, text)
