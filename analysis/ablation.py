@@ -103,7 +103,7 @@ def variants() -> list[tuple[str, dict[str, Any]]]:
     out.append(("θ / 30° (ours: θ / 90°)", {"features": {"angle_divisor_deg": 30.0}}))
     out.append(("θ / 180°", {"features": {"angle_divisor_deg": 180.0}}))
     out.append(("θ in radians", {"features": {"angle_divisor_deg": 180.0 / np.pi}}))
-    out.append(("FD = |Γk| / |Γ0| (fd_floor = 1)", {"features": {"fd_floor": 1.0}}))
+    out.append(("FD normalised by Γ0, not Γ1 (fd_floor = 1)", {"features": {"fd_floor": 1.0}}))
     return out
 
 
