@@ -1,13 +1,14 @@
 """Segmentation benchmark: speed of the default segmenter and its COCO mask AP on simulated drives.
 
 python -m analysis.bench_seg [--work out/bench/seg] [--frames 60] [--seed 0] [--repeat 40] [--json out.json]
+                             [--update docs/BENCHMARKS.md]
 
 - Speed: ms per 810 x 1080 frame of ``make_segmenter("exg")`` on one core (the process is pinned to
   one CPU, OpenCV to one thread): median wall time and median thread CPU time over ``--repeat`` runs,
   on the real LettuceMOTS frame (``../shared/data/real``, when present) and on one frame of each stage.
 - Quality: for each stage a drive is simulated (cached under ``--work``), every frame is segmented and
   scored against its ``gt.txt`` with pycocotools (AP, AP50, AP75), next to the paper's YOLOv5 numbers
-  on the LettuceMOTS test sequence of the same growth period.
+  on the LettuceMOTS test sequence of the same growth period; seedling and rosette again with weeds.
 """
 
 from __future__ import annotations
@@ -51,10 +52,13 @@ def one_core() -> str:
     return where
 
 
-def sim_drive(work: Path, stage: str, frames: int, seed: int) -> Path:
-    out = work / f"{stage}-{frames}-{seed}"
+WEEDY = ("seedling", "rosette")  # also measured with weeds=1.0 (about one weed per plant)
+
+
+def sim_drive(work: Path, stage: str, frames: int, seed: int, weeds: float = 0.0) -> Path:
+    out = work / (f"{stage}-{frames}-{seed}" + (f"-weeds{weeds:g}" if weeds else ""))
     if not (out / "scene.json").exists():
-        simulate(out, SimConfig(stage=stage, frames=frames, seed=seed, format="folder"), force=True)
+        simulate(out, SimConfig(stage=stage, frames=frames, seed=seed, format="folder", weeds=weeds), force=True)
     return out
 
 
@@ -96,6 +100,8 @@ def run(work: Path, frames: int, seed: int, repeat: int) -> dict[str, Any]:
         frame = next(f for f in open_drive(d).frames() if f.index >= frames // 2)
         speed[f"simulated {stage}, frame {frame.index}"] = time_frame(seg, frame.image, repeat)
     qual = {stage: quality(seg, d) for stage, d in drives.items()}
+    for stage in WEEDY:
+        qual[f"{stage} + weeds"] = quality(seg, sim_drive(work, stage, frames, seed, weeds=1.0))
     return {
         "command": f"python -m analysis.bench_seg --frames {frames} --seed {seed} --repeat {repeat}",
         "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
@@ -106,9 +112,47 @@ def run(work: Path, frames: int, seed: int, repeat: int) -> dict[str, Any]:
     }
 
 
+NOTES = """Notes on reading these numbers:
+
+- Speed: one 810×1080 BGR frame in, `Instances` out (JPEG decode not included). The machine is shared
+  by several processes (see the load average), so wall times are inflated; the thread's CPU time is the
+  better estimate of the cost on a free core. The target is ≤ 8 ms per frame on one core: met on the real
+  LettuceMOTS frame and on seedling/rosette frames; heading frames (big touching heads: the split and the
+  large masks) cost more.
+- Quality: the paper's numbers are YOLOv5 on the real LettuceMOTS test sequences; ours are the
+  weight-free default on simulated drives, so only the pattern compares, not the levels. AP75 and AP
+  are high on separate plants (seedling, rosette): a mask is a threshold of a clean vegetation index.
+- Heading is where threshold-and-split is weakest, as expected: heads overlap, and a cut through the
+  overlap is a guess (the distance-transform bumps find the plants, AP50 stays high, but the boundary of
+  an overlapped head is off, so AP75 drops), and a head only just entering at the top or bottom edge is
+  too shallow to be split off its neighbour and is merged into it (fewer predicted than GT per frame).
+- Weeds the size of seedlings are counted as plants (size relative to the crop is the only weed test):
+  seedling AP falls by a third with one weed per plant; at rosette stage weeds are small next to the
+  crop and mostly dropped. A trained model (`--segmenter model.onnx`) is the answer for weedy fields.
+- Real images (tests/test_seg_exg.py): 13 of 13 seedlings on `lettucemots_0003_000000.jpg`, each
+  instance on exactly one README box; 18 of 18 plants on `plantcv_brassica_tray.jpg`, no mat or label."""
+
+
+def update_section(path: Path, body: str) -> None:
+    """Replace (or append) the ``## Segmentation`` section of ``path``, leaving the others as they are."""
+    text = path.read_text(encoding="utf-8") if path.exists() else "# Benchmarks\n"
+    head = "## Segmentation"
+    start = text.find("\n" + head + "\n")
+    section = f"{head}\n\n{body}\n"
+    if start < 0:
+        new = text.rstrip("\n") + "\n\n" + section
+    else:
+        nxt = text.find("\n## ", start + 1)
+        new = text[: start + 1] + section + ("" if nxt < 0 else "\n" + text[nxt + 1 :])
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(new, encoding="utf-8")
+    os.replace(tmp, path)
+
+
 def markdown(res: dict[str, Any]) -> str:
     lines = [
-        f"`{res['command']}` — {res['date']}, {res['machine']}.",
+        f"Command: `{res['command']}` ({res['date']}; {res['machine']}). Median of each frame's time; AP by "
+        "pycocotools COCOeval (segm) over every frame of each drive.",
         "",
         "| frame (810×1080) | median wall ms | median CPU ms |",
         "|---|---|---|",
@@ -121,11 +165,15 @@ def markdown(res: dict[str, Any]) -> str:
         "|---|---|---|---|---|---|---|",
     ]
     for stage, q in res["quality"].items():
-        seq, ap, ap50, ap75 = PAPER_YOLOV5[stage]
+        paper = "—"
+        if stage in PAPER_YOLOV5:
+            seq, ap, ap50, ap75 = PAPER_YOLOV5[stage]
+            paper = f"({seq}) {ap:.3f} / {ap50:.3f} / {ap75:.3f}"
         lines.append(
             f"| {stage} | {q['frames']} | {q['gt_per_frame']:.1f} / {q['pred_per_frame']:.1f} | {q['AP']:.3f} | "
-            f"{q['AP50']:.3f} | {q['AP75']:.3f} | ({seq}) {ap:.3f} / {ap50:.3f} / {ap75:.3f} |"
+            f"{q['AP50']:.3f} | {q['AP75']:.3f} | {paper} |"
         )
+    lines += ["", NOTES]
     return "\n".join(lines)
 
 
@@ -136,9 +184,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--repeat", type=int, default=40)
     ap.add_argument("--json", type=Path, default=None, help="also write the results as JSON")
+    ap.add_argument("--update", type=Path, default=None, help="replace the ## Segmentation section of this file")
     args = ap.parse_args(argv)
     res = run(args.work, args.frames, args.seed, args.repeat)
-    print(markdown(res))
+    text = markdown(res)
+    print(text)
+    if args.update is not None:
+        update_section(args.update, text)
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(res, indent=2) + "\n", encoding="utf-8")

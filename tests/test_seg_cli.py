@@ -121,3 +121,17 @@ def test_drive_segment_then_evaluate_seg(sim_drive, tmp_path, capsys):
     assert main(["evaluate-seg", "--gt", str(sim / "gt.txt"), "--pred", str(tmp_path / "nothing")]) == 2
     (tmp_path / "empty").mkdir()
     assert main(["evaluate-seg", "--gt", str(sim / "gt.txt"), "--pred", str(tmp_path / "empty")]) == 2
+
+
+def test_bench_update_replaces_only_its_section(tmp_path):
+    from analysis.bench_seg import update_section
+
+    doc = tmp_path / "B.md"
+    doc.write_text("# Benchmarks\n\n## Tracking\n\nkeep\n\n## Segmentation\n\nold\n\n## Field\n\nalso\n")
+    update_section(doc, "new table")
+    assert (
+        doc.read_text() == "# Benchmarks\n\n## Tracking\n\nkeep\n\n## Segmentation\n\nnew table\n\n## Field\n\nalso\n"
+    )
+    doc.write_text("# Benchmarks\n\n## Tracking\n\nkeep\n")
+    update_section(doc, "first")
+    assert doc.read_text().endswith("## Tracking\n\nkeep\n\n## Segmentation\n\nfirst\n")
