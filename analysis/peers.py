@@ -272,6 +272,17 @@ def markdown(res: dict[str, Any], scale: dict[str, dict[int, float]], cmd: str, 
         f"Command: `{cmd}`. Machine: {platform.machine()} CPU, 2 cores ({platform.python_implementation()} "
         f"{platform.python_version()}). Date: {dt.date.today().isoformat()}.",
         "",
+        "- Drives: `vegetrack simulate` (SimConfig defaults: 0.375 m/s, 1 % dropped frames), 180 frames, seed 7, "
+        "each stage forward and back-forth (forward 40 % of the time, then back past the start).",
+        "- Same detections and shape features for every tracker. `field`: odometry motion from the drive; "
+        "`field (image motion)`: phase correlation instead. Peers: `trackers` 2.6.1 SORT/ByteTrack/OC-SORT with "
+        "their defaults at 15 FPS; norfair 2.1.1 with IoU distance (< 0.7), hit counter 15, initialisation "
+        "delay 2, and ReID by the cosine distance of our shape vector (< 0.01, best of 0.1/0.03/0.01/0.003 on "
+        "one drive), dead tracks kept for the whole drive.",
+        "- Sprayed once / twice+ / never: the replay's `SprayPlanner` (one spray per ID when its centroid crosses "
+        "the scene's nozzle row) on each tracker's output; a spray counts for the ground-truth plant its mask "
+        "overlaps with IoU >= 0.5; shares over the plants the planner sprays when given the ground-truth tracks.",
+        "",
     ]
     inputs = sorted({k.split("/")[0] for r in res.values() for k in r if "/" in k})
     for inp in inputs:
@@ -334,19 +345,7 @@ def write_section(path: Path, text: str) -> None:
     tmp.replace(path)
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--work", type=Path, default=Path("out/bench/sim"))
-    ap.add_argument("--frames", type=int, default=180)
-    ap.add_argument("--seed", type=int, default=7)
-    ap.add_argument("--inputs", default="gt,exg")
-    ap.add_argument("--stages", default=",".join(STAGES))
-    ap.add_argument("--motions", default=",".join(MOTIONS))
-    ap.add_argument("--trackers", default=",".join(TRACKERS))
-    ap.add_argument("--json", type=Path, default=Path("out/bench/peers.json"))
-    ap.add_argument("--docs", type=Path, default=None)
-    ap.add_argument("--no-motion", action="store_true", help="skip the ego-motion accuracy table")
-    args = ap.parse_args()
+def _run(args: argparse.Namespace) -> tuple[dict[str, Any], dict[str, dict[int, float]], str | None]:
     motion_md = None
     if not args.no_motion:
         from analysis import bench_motion
@@ -369,8 +368,31 @@ def main() -> int:
                     )
     scale = scaling()
     print(scale)
-    args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps({"drives": res, "scaling": scale}, indent=1))
+    return res, scale, motion_md
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--work", type=Path, default=Path("out/bench/sim"))
+    ap.add_argument("--frames", type=int, default=180)
+    ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--inputs", default="gt,exg")
+    ap.add_argument("--stages", default=",".join(STAGES))
+    ap.add_argument("--motions", default=",".join(MOTIONS))
+    ap.add_argument("--trackers", default=",".join(TRACKERS))
+    ap.add_argument("--json", type=Path, default=Path("out/bench/peers.json"))
+    ap.add_argument("--docs", type=Path, default=None)
+    ap.add_argument("--no-motion", action="store_true", help="skip the ego-motion accuracy table")
+    ap.add_argument("--from-json", type=Path, default=None, help="re-render the tables of an earlier run's --json")
+    args = ap.parse_args()
+    if args.from_json is not None:
+        doc = json.loads(args.from_json.read_text())
+        res, motion_md = doc["drives"], doc.get("motion_md")
+        scale = {label: {int(n): v for n, v in row.items()} for label, row in doc["scaling"].items()}
+    else:
+        res, scale, motion_md = _run(args)
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps({"drives": res, "scaling": scale, "motion_md": motion_md}, indent=1))
     cmd = "python -m analysis.peers" + (f" --docs {args.docs}" if args.docs else "")
     text = markdown(res, scale, cmd, motion_md)
     print(text)
