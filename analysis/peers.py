@@ -389,6 +389,10 @@ def main() -> int:
         doc = json.loads(args.from_json.read_text())
         res, motion_md = doc["drives"], doc.get("motion_md")
         scale = {label: {int(n): v for n, v in row.items()} for label, row in doc["scaling"].items()}
+        if motion_md is None and not args.no_motion:
+            from analysis import bench_motion
+
+            motion_md = bench_motion.markdown(bench_motion.run(args.work, 240, 11))
     else:
         res, scale, motion_md = _run(args)
         args.json.parent.mkdir(parents=True, exist_ok=True)
