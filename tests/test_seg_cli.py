@@ -135,3 +135,17 @@ def test_bench_update_replaces_only_its_section(tmp_path):
     doc.write_text("# Benchmarks\n\n## Tracking\n\nkeep\n")
     update_section(doc, "first")
     assert doc.read_text().endswith("## Tracking\n\nkeep\n\n## Segmentation\n\nfirst\n")
+
+
+def test_segment_with_an_onnx_model(tmp_path, capsys):
+    pytest.importorskip("onnx")
+    from test_seg_onnx import _model, _protos, _rows
+
+    model = _model(tmp_path / "stub.onnx", {"output0": _rows(False).T[None].copy(), "output1": _protos()})
+    img = tmp_path / "a.png"
+    cv2.imwrite(str(img), np.zeros((128, 64, 3), np.uint8))
+    out = tmp_path / "seg"
+    assert main(["segment", str(img), "--out", str(out), "--segmenter", str(model)]) == 0
+    rec = json.loads((out / "a.json").read_text())
+    assert sorted(it["score"] for it in rec["instances"]) == pytest.approx([0.6, 0.7, 0.9])
+    assert json.loads((out / "summary.json").read_text())["segmenter"]["name"] == "onnx:stub.onnx"
