@@ -69,7 +69,7 @@ N_FD = 5
 # A plant whose box comes within this many pixels of the top or bottom image edge is incomplete.
 EDGE_MARGIN_PX = 2
 # |Γ1| is floored at this fraction of |Γ0| (the mean radius), a guard only: a centrally symmetric shape
-# has Γ1 = 0. Simulated plants have |Γ1|/|Γ0| ≈ 0.003-0.025 (5-95 %), so the paper's ratio stands.
+# has Γ1 = 0. Simulated plants have |Γ1|/|Γ0| ≈ 0.002-0.04 (5-95 %), so the paper's ratio stands.
 FD_FLOOR = 1e-3
 # θ is divided by this (degrees) so that it lies in [0, 2), the magnitude of R (1 for a circle, ~1-3 for plants).
 ANGLE_DIVISOR_DEG = 90.0
