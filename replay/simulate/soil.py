@@ -46,8 +46,19 @@ def _clods(rng: np.random.Generator, shape: tuple[int, int]) -> np.ndarray:
     """Height (mm) of the soil surface: crumbs at three scales plus irregular clods 1-6 cm across."""
     h, w = shape
     height = np.zeros(shape, np.float32)
-    for density, sigma, amp in ((0.0012, 6.0, 7.0), (0.008, 2.6, 3.4), (0.03, 1.2, 0.8)):
+    for density, sigma, amp in ((0.0012, 6.0, 7.0), (0.012, 2.4, 2.0)):
         height += _blobs(rng, shape, density, sigma, amp)
+    # crumbs: thousands of small aggregates 2-8 px across, each a little plateau with crisp edges
+    crumbs = np.zeros(shape, np.float32)
+    n = int(0.6 * h * w / 50.0)
+    cx, cy = rng.integers(0, w, n), rng.integers(0, h, n)
+    ra = 1.5 + 6.0 * rng.power(0.5, n)
+    rb = ra * rng.uniform(0.5, 1.0, n)
+    ang = rng.uniform(0, 180, n)
+    z = ra * rng.uniform(0.4, 1.0, n) * 1.2
+    for i in range(n):
+        cv2.ellipse(crumbs, (int(cx[i]), int(cy[i])), (int(ra[i]), int(rb[i])), float(ang[i]), 0, 360, float(z[i]), -1)
+    height += cv2.GaussianBlur(crumbs, (0, 0), 0.9)
     clods = np.zeros(shape, np.float32)
     n = int(h * w * 0.0006)
     cx, cy = rng.integers(0, w, n), rng.integers(0, h, n)
@@ -58,7 +69,7 @@ def _clods(rng: np.random.Generator, shape: tuple[int, int]) -> np.ndarray:
         rr = radius[i] * rng.uniform(0.6, 1.2, 9)
         pts = np.stack([cx[i] + rr * np.cos(ang), cy[i] + 0.8 * rr * np.sin(ang)], 1)
         cv2.fillPoly(clods, [pts.astype(np.int32)], float(radius[i] * lift[i]))
-    clods = cv2.GaussianBlur(clods, (0, 0), 2.5)
+    clods = cv2.GaussianBlur(clods, (0, 0), 1.6)
     height += clods + 0.5 * cv2.GaussianBlur(clods, (0, 0), 6.0)
     height += 0.6 * value_noise(rng, shape, 1.5)
     return height
@@ -102,22 +113,24 @@ def render_soil(
     norm = np.sqrt(gx * gx + gy * gy + 1.0)
     lambert = np.clip((-gx * sun[0] - gy * sun[1] + sun[2]) / norm, 0.0, None)
     occl = np.clip((cv2.GaussianBlur(height, (0, 0), 5.0) - height) / 6.0, 0.0, 1.0)
+    # warm direct sun plus cooler sky light; under cloud only soft sky light
     if light == "sunny":
         shadow = cast_shadow(height, light, (1.5, 3, 5, 8, 12, 17, 24, 40, 70, 110))
-        shade = 0.30 + 1.32 * lambert * (1.0 - shadow) - 0.25 * occl
+        sky = np.clip(0.40 - 0.25 * occl, 0.05, None)
+        sun_light = 1.22 * lambert * (1.0 - shadow)
+        sky_col, sun_col = np.float32([1.04, 1.0, 0.95]), np.float32([0.94, 0.99, 1.07])
+        base = np.array([134.0, 132.0, 138.0], np.float32)  # dry, pale grey-brown soil (BGR)
     else:
-        shade = 0.45 + 0.66 * lambert - 0.2 * occl
-    shade = np.clip(shade, 0.05, 1.8)
+        sky = np.clip(0.45 + 0.66 * lambert - 0.2 * occl, 0.05, None)
+        sun_light = np.zeros_like(sky)
+        sky_col, sun_col = np.float32([1.0, 1.0, 1.0]), np.float32([1.0, 1.0, 1.0])
+        base = np.array([108.0, 114.0, 128.0], np.float32)  # duller and browner under cloud
 
     albedo = 1.0 + 0.08 * value_noise(rng, shape, 120.0) + 0.05 * value_noise(rng, shape, 20.0)
     albedo += 0.04 * rng.standard_normal(shape).astype(np.float32)
     albedo -= furrow * 0.10
-    if light == "sunny":
-        base = np.array([134.0, 132.0, 142.0], np.float32)  # dry, pale grey-brown soil in sun (BGR)
-    else:
-        base = np.array([108.0, 114.0, 128.0], np.float32)  # duller and browner under cloud
-    lum = shade * albedo
-    img = lum[..., None] * base[None, None, :]
+    img = (albedo * sky)[..., None] * (base * sky_col)[None, None, :]
+    img += (albedo * sun_light)[..., None] * (base * sun_col)[None, None, :]
     _debris(rng, img, shape)
     return img, height
 
