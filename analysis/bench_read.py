@@ -72,6 +72,16 @@ def _whole(path: Path) -> float:
 
 def run(work: Path, frames: int, repeats: int, seed: int, formats: tuple[str, ...] = FORMATS) -> dict[str, Any]:
     drives = {fmt: _drive(work, fmt, frames, seed) for fmt in formats}
+    date = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    load = [os.getloadavg()[0]]
+    chunks = "-"
+    if "mcap" in drives:
+        from mcap.reader import make_reader
+
+        with open(drives["mcap"] / "drive.mcap", "rb") as fh:
+            index = make_reader(fh).get_summary().chunk_indexes
+        kinds = sorted({c.compression or "uncompressed" for c in index})
+        chunks = f"{'/'.join(kinds)}, {sum(c.uncompressed_size for c in index) / len(index) / 1e6:.1f} MB each"
     first = next(open_drive(drives[formats[0]], Warnings(echo=False)).frames())
     assert first.data, "the benchmark needs JPEG frames"
     paired: dict[str, list[tuple[float, float, int, float, float]]] = {fmt: [] for fmt in formats}
@@ -83,7 +93,11 @@ def run(work: Path, frames: int, repeats: int, seed: int, formats: tuple[str, ..
             paired[fmt].append(_paired(drives[fmt]))
             whole[fmt].append(_whole(drives[fmt]))
     n = paired[formats[0]][0][2]
+    load.append(os.getloadavg()[0])
     out: dict[str, Any] = {
+        "date": date,
+        "mcap_chunks": chunks,
+        "load_avg": load,
         "frames": n,
         "repeats": repeats,
         "image": list(first.shape),
@@ -113,19 +127,27 @@ def markdown(res: dict[str, Any], command: str) -> str:
         f"Command: `{command}`  ",
         f"Machine: {platform.machine()} {os.cpu_count()}-core CPU, Python {platform.python_version()}, "
         f"OpenCV {cv2.__version__}  ",
-        f"Date: {datetime.now(timezone.utc).strftime('%Y-%m-%d %H:%M UTC')}",
+        f"Date: {res['date']}; 1-minute load average {res['load_avg'][0]:.1f} at the start, "
+        f"{res['load_avg'][1]:.1f} at the end (the machine is shared with the other engineers' runs)",
         "",
         f"Read plus decode of a simulated drive ({res['frames']} frames of {w}x{h} JPEG, "
-        f"~{res['jpeg_kb']:.0f} kB each, odometry and sprayer topics alongside; MCAP chunks as the simulator "
-        f"writes them), medians of {res['repeats']} repeats in one run. Paired timing in thread CPU time: each frame's "
+        f"~{res['jpeg_kb']:.0f} kB each, odometry and sprayer topics alongside; MCAP chunks "
+        f"{res['mcap_chunks']}, as the simulator writes them), medians of {res['repeats']} repeats in one run. "
+        "Paired timing in thread CPU time: each frame's "
         "`Drive.frames()` step (read, CRC, deserialize, `cv2.imdecode`, Frame) is followed at once by a bare "
         "`cv2.imdecode` of the same JPEG bytes held in memory, so both see the same load on the shared 2-core "
         "machine; overhead = reader time / bare time - 1 (median over repeats). `read`/`decode` split the reader's "
-        "wall time (from `Drive.stats`; decode = deserialize + image decode). Whole-drive frames/s includes "
+        "wall time (from `Drive.stats`, so inflated by the machine's load; decode = deserialize + image "
+        "decode). Whole-drive frames/s includes "
         "`open_drive`. Target: overhead <= 10 %.",
         "",
-        "| reader | CPU ms/frame | bare imdecode CPU ms/frame | overhead | read ms/frame | decode ms/frame "
-        "| whole drive frames/s (wall) |",
+        "What the reader adds to the decode: reading the chunk, decompressing it into a buffer reused from chunk "
+        "to chunk (a fresh megabyte-sized buffer per chunk costs a page fault per 4 kB), its CRC (ISA-L), the "
+        "CDR fields of the CompressedImage (parsed without copying the JPEG) and one copy of the JPEG bytes "
+        "into `Frame.data`.",
+        "",
+        "| reader | CPU ms/frame | bare imdecode CPU ms/frame | overhead | read ms/frame (wall) "
+        "| decode ms/frame (wall) | whole drive frames/s (wall) |",
         "|---|---:|---:|---:|---:|---:|---:|",
     ]
     for fmt, r in res["formats"].items():
@@ -163,6 +185,7 @@ def main() -> int:
     formats = tuple(f for f in args.formats.split(",") if f)
     res = run(args.work, args.frames, args.repeats, args.seed, formats)
     command = f"python -m analysis.bench_read --frames {args.frames} --repeats {args.repeats}"
+    command += " --write-docs" if args.write_docs else ""
     md = markdown(res, command)
     print(md)
     if args.json:
