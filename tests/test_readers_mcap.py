@@ -226,3 +226,28 @@ def test_lz4_frames_decompress_into_a_buffer(linked, block_size, checksums):
     assert lz4_frame_into(memoryview(src), memoryview(out)) == len(data) and bytes(out) == data
     with pytest.raises(ValueError):
         lz4_frame_into(memoryview(src), memoryview(bytearray(len(data) - 1)))
+
+
+def test_raw_sensor_msgs_image_topic(tmp_path):
+    from readers_helpers import IMAGE
+
+    path = tmp_path / "raw.mcap"
+    with open(path, "wb") as fh:
+        w = Ros2Writer(fh, compression=CompressionType.LZ4)
+        s = w.register_msgdef("sensor_msgs/msg/Image", IMAGE)
+        for k in range(3):
+            img = frame_image(k)
+            msg = {
+                "header": {"stamp": stamp(T0 + k), "frame_id": "c"},
+                "height": img.shape[0],
+                "width": img.shape[1],
+                "encoding": "rgb8",
+                "is_bigendian": 0,
+                "step": img.shape[1] * 3,
+                "data": img[:, :, ::-1].tobytes(),
+            }
+            w.write_message("/camera/image_raw", s, msg, log_time=T0 + k)
+        w.finish()
+    frames = list(open_drive(path, quiet()).frames())
+    assert [f.index for f in frames] == [0, 1, 2] and all(f.data is None for f in frames)
+    assert all(np.array_equal(f.image, frame_image(f.index)) for f in frames)
