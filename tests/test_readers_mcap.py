@@ -251,3 +251,20 @@ def test_raw_sensor_msgs_image_topic(tmp_path):
     frames = list(open_drive(path, quiet()).frames())
     assert [f.index for f in frames] == [0, 1, 2] and all(f.data is None for f in frames)
     assert all(np.array_equal(f.image, frame_image(f.index)) for f in frames)
+
+
+def test_unindexed_file_keeps_frame_numbers_past_a_bad_chunk(drive30, tmp_path):
+    path, datas = drive30
+    spans = _chunk_spans(path)
+    data = bytearray(path.read_bytes()[: spans[-1][1]])  # cut after the last chunk: no summary, no footer
+    data[(spans[1][0] + spans[1][1]) // 2] ^= 0x33
+    bad = tmp_path / "cut_flip.mcap"
+    bad.write_bytes(bytes(data))
+    w = quiet()
+    d = open_drive(bad, w)
+    frames = list(d.frames())
+    got = [f.index for f in frames]
+    lost = sorted(set(range(30)) - set(got))
+    assert lost and lost == list(range(lost[0], lost[-1] + 1)) and got[-1] == 29
+    assert all(f.data == datas[f.index] for f in frames)
+    assert w.counts.get("chunk_crc") == 1

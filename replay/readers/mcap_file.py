@@ -32,6 +32,7 @@ from replay.readers.mcap_records import (
     HEADER,
     MAGIC,
     MESSAGE,
+    MESSAGE_INDEX,
     MSG,
     SCHEMA,
     U64,
@@ -188,7 +189,7 @@ class McapFile:
                 return
             if op in (DATA_END, FOOTER):
                 return
-            if op in (CHUNK, SCHEMA, CHANNEL, MESSAGE):
+            if op in (CHUNK, SCHEMA, CHANNEL, MESSAGE, MESSAGE_INDEX):
                 yield op, pos, length
             pos += 9 + length
 
@@ -260,13 +261,16 @@ class McapFile:
                 if isinstance(e[3], memoryview):
                     heap[i] = (*e[:3], e[3].tobytes(), *e[4:])
 
+        skipped: tuple[int, int] | None = None  # (offset, first time) of a chunk just skipped, unindexed
         with open(self.path, "rb") as fh:
             for op, off, length in self._top_records(fh, state):
                 try:
                     if op == CHUNK:
+                        skipped = None
                         start = fh.read(8) if length >= 8 else b""
+                        t_first = U64.unpack(start)[0] if len(start) == 8 else 0
                         if len(start) == 8:  # the chunk's first log time: whatever is older can go now
-                            yield from pop_before(U64.unpack(start)[0])
+                            yield from pop_before(t_first)
                         detach()
                         fh.seek(off + 9)
                         body = bufs.read(fh, length) if length >= 0 else None
@@ -275,12 +279,19 @@ class McapFile:
                             ids = {cid for cid, ch in state.channels.items() if ch.topic in wanted}
                             for cid, n, t0 in self._lost(fh, off, ids):
                                 push(t0, cid, b"", off, n)
+                            skipped = (off, t_first) if self.summary is None else None
                             continue
                         self._inner(got[2], off, state, take)
                         state.chunks += 1
                         continue
                     body = memoryview(fh.read(length))
-                    if op == SCHEMA:
+                    if op == MESSAGE_INDEX:  # after a skipped chunk: how many messages it held, per channel
+                        if skipped is not None:
+                            cid, nbytes = struct.unpack_from("<HI", body)
+                            ch = state.channels.get(cid)
+                            if ch is not None and ch.topic in wanted and nbytes // 16:
+                                push(skipped[1], cid, b"", skipped[0], nbytes // 16)
+                    elif op == SCHEMA:
                         sc = read_schema(Cursor(body))
                         state.schemas[sc.id] = sc
                     elif op == CHANNEL:
