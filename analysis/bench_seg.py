@@ -1,6 +1,6 @@
 """Segmentation benchmark: speed of the default segmenter and its COCO mask AP on simulated drives.
 
-python -m analysis.bench_seg [--work out/bench/seg] [--frames 60] [--seed 0] [--repeat 40] [--json out.json]
+python -m analysis.bench_seg [--work out/bench/seg] [--frames 60] [--seed 0] [--repeat 100] [--json out.json]
                              [--update docs/BENCHMARKS.md]
 
 - Speed: ms per 810 x 1080 frame of ``make_segmenter("exg")`` on one core (the process is pinned to
@@ -71,7 +71,12 @@ def time_frame(seg: Any, image: np.ndarray, repeat: int) -> dict[str, float]:
         seg(image)
         cpu.append(time.thread_time() - c0)
         wall.append(time.perf_counter() - t0)
-    return {"wall_ms": 1000 * float(np.median(wall)), "cpu_ms": 1000 * float(np.median(cpu)), "repeat": repeat}
+    return {
+        "wall_ms": 1000 * float(np.median(wall)),
+        "cpu_ms": 1000 * float(np.median(cpu)),
+        "cpu_min_ms": 1000 * float(np.min(cpu)),
+        "repeat": repeat,
+    }
 
 
 def quality(seg: Any, drive_dir: Path) -> dict[str, Any]:
@@ -116,12 +121,14 @@ NOTES = """Notes on reading these numbers:
 
 - Speed: one 810×1080 BGR frame in, `Instances` out (JPEG decode not included). The machine is shared
   by several processes (see the load average), so wall times are inflated; the thread's CPU time is the
-  better estimate of the cost on a free core. The target is ≤ 8 ms per frame on one core: met on the real
-  LettuceMOTS frame and on seedling/rosette frames; heading frames (big touching heads: the split and the
-  large masks) cost more.
+  better estimate of the cost on a free core (it is inflated too, by the shared caches and cores; the
+  fastest of the runs is the nearest to an idle machine). The target is
+  ≤ 8 ms per frame on one core: met on the real LettuceMOTS frame and on seedling frames; rosette and
+  heading frames exceed it (more and bigger plants: the split pass and the full-resolution mask rims).
 - Quality: the paper's numbers are YOLOv5 on the real LettuceMOTS test sequences; ours are the
-  weight-free default on simulated drives, so only the pattern compares, not the levels. AP75 and AP
-  are high on separate plants (seedling, rosette): a mask is a threshold of a clean vegetation index.
+  weight-free default on simulated drives, so only the pattern compares, not the levels. On separate
+  plants (seedling) a mask is a threshold of a clean vegetation index and AP75 is high; at rosette
+  stage some neighbours touch and an oblong or lobed plant is now and then cut in two.
 - Heading is where threshold-and-split is weakest, as expected: heads overlap, and a cut through the
   overlap is a guess (the distance-transform bumps find the plants, AP50 stays high, but the boundary of
   an overlapped head is off, so AP75 drops), and a head only just entering at the top or bottom edge is
@@ -154,11 +161,11 @@ def markdown(res: dict[str, Any]) -> str:
         f"Command: `{res['command']}` ({res['date']}; {res['machine']}). Median of each frame's time; AP by "
         "pycocotools COCOeval (segm) over every frame of each drive.",
         "",
-        "| frame (810×1080) | median wall ms | median CPU ms |",
-        "|---|---|---|",
+        "| frame (810×1080) | median wall ms | median CPU ms | fastest run, CPU ms |",
+        "|---|---|---|---|",
     ]
     for name, s in res["speed"].items():
-        lines.append(f"| {name} | {s['wall_ms']:.1f} | {s['cpu_ms']:.1f} |")
+        lines.append(f"| {name} | {s['wall_ms']:.1f} | {s['cpu_ms']:.1f} | {s['cpu_min_ms']:.1f} |")
     lines += [
         "",
         "| stage | frames | GT / predicted per frame | AP | AP50 | AP75 | paper YOLOv5 (seq) AP / AP50 / AP75 |",
@@ -182,7 +189,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--work", type=Path, default=Path("out/bench/seg"), help="where simulated drives are cached")
     ap.add_argument("--frames", type=int, default=60)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--repeat", type=int, default=40)
+    ap.add_argument("--repeat", type=int, default=100)
     ap.add_argument("--json", type=Path, default=None, help="also write the results as JSON")
     ap.add_argument("--update", type=Path, default=None, help="replace the ## Segmentation section of this file")
     args = ap.parse_args(argv)
