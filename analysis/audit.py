@@ -167,9 +167,12 @@ def audit_ground_truth(
     gt = read_mots(gt_file(gt_path))
     tracks = read_mots(tracks_path) if tracks_path.is_file() else None
     frames = summary.get("frames", {})
-    first = (frames.get("first") or {}).get("frame", min(gt, default=0))
-    last = (frames.get("last") or {}).get("frame", max(gt, default=-1))
-    replayed = range(int(first), int(last) + 1)
+    if frames.get("processed") == 0:
+        replayed = range(0)
+    else:
+        first = (frames.get("first") or {}).get("frame", min(gt, default=0))
+        last = (frames.get("last") or {}).get("frame", max(gt, default=-1))
+        replayed = range(int(first), int(last) + 1)
     universe = sorted({int(i) for f, g in gt.items() if f in replayed for i in g.ids.tolist()})
     hits, how = match_sprays_to_gt(sprays, gt, tracks)
     counts = dict(Counter(h for h in hits if h is not None))

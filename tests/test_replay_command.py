@@ -262,3 +262,14 @@ def test_sigint_leaves_no_outdir(sim_drive, tmp_path):
     assert proc.returncode == 130, err
     assert "interrupted" in err and "Traceback" not in err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_selection_with_no_frames_gives_empty_outputs(sim_drive, tmp_path):
+    sim = sim_drive(frames=40)
+    out = tmp_path / "out"
+    assert main(["replay", str(sim), "--out", str(out), "--start", "100", "--quiet"]) == 0
+    assert {p.name for p in out.iterdir()} == OUTPUTS
+    assert len(pl.read_parquet(out / "plants.parquet")) == 0 and len(pl.read_parquet(out / "spray_log.parquet")) == 0
+    assert main(["audit", str(out), "--gt", str(sim)]) == 0
+    doc = json.loads((out / "audit.json").read_text())
+    assert doc["gt_plants"] == 0 and doc["sprays"] == 0 and doc["sprayer"]["commands"] == 0
