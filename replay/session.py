@@ -105,22 +105,13 @@ def resolve_geometry(cfg: ReplayConfig, scene: dict | None) -> ReplayConfig:
     field map works in the drive's GSD."""
     scene = scene or {}
     gsd = cfg.gsd_mm if cfg.gsd_mm is not None else scene.get("gsd_mm")
-    spray = cfg.spray
-    s = scene.get("spray") or {}
-    defaults = SprayConfig()
-    changes: dict[str, Any] = {}
-    if spray.nozzle_row_px is None and s.get("nozzle_row_px") is not None:
-        changes["nozzle_row_px"] = float(s["nozzle_row_px"])
-    for key in ("nozzle_width_m", "nozzle_count", "ml_per_cm2"):
-        if getattr(spray, key) == getattr(defaults, key) and s.get(key) is not None:
-            changes[key] = type(getattr(defaults, key))(s[key])
     tracker = cfg.tracker
     if gsd is not None and tracker.fieldmap.gsd_mm != gsd:  # field positions in the drive's metres
         tracker = dataclasses.replace(tracker, fieldmap=dataclasses.replace(tracker.fieldmap, gsd_mm=float(gsd)))
     return dataclasses.replace(
         cfg,
         gsd_mm=None if gsd is None else float(gsd),
-        spray=dataclasses.replace(spray, **changes),
+        spray=cfg.spray.resolved(scene.get("spray")),
         tracker=tracker,
     )
 

@@ -19,7 +19,7 @@ the next), in pixels.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -30,19 +30,33 @@ from replay.records import TrackedFrame
 from replay.sinks._files import write_table
 from tracking.assignment import MATCH_TRACKED
 
+FALLBACKS = (("nozzle_width_m", 0.15), ("nozzle_count", 4), ("ml_per_cm2", 0.01))  # neither config nor scene says
+
 
 @dataclass(frozen=True)
 class SprayConfig:
-    """Where the nozzles are and how much they spray. ``None`` values are resolved from the drive."""
+    """Where the nozzles are and how much they spray. ``None``: from the drive's scene.json, else a fallback."""
 
     nozzle_row_px: float | None = None  # None: scene.json spray.nozzle_row_px, else 5/6 of the image height
     nozzle_behind_m: float | None = None  # None: the row's distance behind the image centre (needs the GSD)
-    nozzle_width_m: float = 0.15  # lateral width of one nozzle's bin
+    nozzle_width_m: float | None = None  # lateral width of one nozzle's bin (fallback 0.15)
     nozzle_width_px: float = 107.0  # the same in pixels, used when the ground sampling is unknown
-    nozzle_count: int = 4  # nozzles side by side, centred on the image centre
-    ml_per_cm2: float = 0.01  # dose per cm² of canopy
+    nozzle_count: int | None = None  # nozzles side by side, centred on the image centre (fallback 4)
+    ml_per_cm2: float | None = None  # dose per cm² of canopy (fallback 0.01)
     double_radius_m: float = 0.04  # a second spray this close to an earlier one is a suspected double
     double_radius_px: float = 30.0  # the same in pixels, used when the ground sampling is unknown
+
+    def resolved(self, scene_spray: dict | None = None) -> SprayConfig:
+        """Unset values from a scene.json ``spray`` table, then the fallbacks (``nozzle_row_px`` may stay None)."""
+        scene_spray = scene_spray or {}
+        changes: dict[str, Any] = {}
+        if self.nozzle_row_px is None and scene_spray.get("nozzle_row_px") is not None:
+            changes["nozzle_row_px"] = float(scene_spray["nozzle_row_px"])
+        for key, fallback in FALLBACKS:
+            if getattr(self, key) is None:
+                value = scene_spray.get(key)
+                changes[key] = type(fallback)(value) if value is not None else fallback
+        return replace(self, **changes) if changes else self
 
 
 @dataclass(frozen=True)
@@ -108,6 +122,7 @@ class SprayPlanner:
     """Decides, frame by frame, which plants get sprayed. Pure logic; :class:`SprayLogSink` writes the log."""
 
     def __init__(self, cfg: SprayConfig = SprayConfig(), gsd_mm: float | None = None) -> None:
+        cfg = cfg.resolved()
         self.cfg = cfg
         self.gsd_m = None if gsd_mm is None else gsd_mm / 1000.0
         self.events: list[SprayEvent] = []
