@@ -102,3 +102,17 @@ def test_several_faults_never_escape_the_api(base, cut, flips):
     if not isinstance(got, VegetrackError):
         frames, _stats, _info = got
         assert len(frames) <= FRAMES
+
+
+@SETTINGS
+@given(frac=st.floats(0.0, 1.0, exclude_max=True), mask=st.integers(1, 255))
+def test_flip_in_an_unindexed_file_keeps_frame_numbers(base, frac, mask):
+    data, datas, chunks = base
+    bad = bytearray(data[: chunks[-1][1]])  # no summary: the record-by-record walk
+    pos = 8 + int(frac * (len(bad) - 8))
+    bad[pos] ^= mask
+    got = _read(bytes(bad))
+    if isinstance(got, VegetrackError):
+        return  # e.g. the channel record itself was hit: a clear error, nothing to number
+    frames, _stats, _info = got
+    assert all(b == datas[k] for k, b in frames), "a frame came back with another frame's number"
