@@ -141,7 +141,6 @@ def _motion_source(cfg: ReplayConfig, drive, scene: dict | None, warnings: Warni
         raise ConfigError("motion from odometry needs the ground sampling: give --gsd-mm")
     if cfg.gsd_mm is not None and mount.gsd_mm != cfg.gsd_mm:
         mount = dataclasses.replace(mount, gsd_mm=cfg.gsd_mm)
-    warnings.counts.setdefault("odometry_samples", len(samples))
     return odometry_motion(OdometryMotion(samples, mount)), "odometry"
 
 
