@@ -50,7 +50,7 @@ def build_field(cfg: SimConfig, rng: np.random.Generator, traj: Trajectory) -> F
     # the leaf surface: blistered at 2-3 px, blotchy at 1-2 cm, with a few glints in sun
     tex = 1.0 + 0.07 * value_noise(plant_rng, (hm, wm), 2.2) + 0.05 * value_noise(plant_rng, (hm, wm), 12.0)
     if cfg.light == "sunny":
-        tex += 0.35 * np.clip(value_noise(plant_rng, (hm, wm), 2.0) - 1.8, 0.0, None)
+        tex += 0.5 * np.clip(value_noise(plant_rng, (hm, wm), 2.0) - 1.6, 0.0, None)
     tex = tex.astype(np.float32)
     sun = sun_vector(cfg.light)
     sun_xy = -sun[:2] / sun[2]  # shadow offset on the ground per mm of height

@@ -18,7 +18,7 @@ GOLDEN = np.deg2rad(137.5)
 
 # per stage: in-row spacing (m, mean), leaf count range, outer leaf length (mm), width/length
 STAGE_PARAMS = {
-    "seedling": {"spacing": 0.23, "leaves": (3, 5), "length": (46.0, 66.0), "width": (0.36, 0.5)},
+    "seedling": {"spacing": 0.23, "leaves": (3, 5), "length": (48.0, 70.0), "width": (0.38, 0.52)},
     "rosette": {"spacing": 0.21, "leaves": (8, 13), "length": (72.0, 100.0), "width": (0.75, 1.0)},
     "heading": {"spacing": 0.20, "leaves": (14, 20), "length": (108.0, 135.0), "width": (0.85, 1.05)},
 }
@@ -81,7 +81,7 @@ def make_plant(rng: np.random.Generator, number: int, row: int, along: float, ac
         if stage == "seedling":
             if i < 2:  # cotyledons: small, opposite
                 angle = orient + i * np.pi + rng.normal(0, 0.15)
-                length, width = size * rng.uniform(0.4, 0.52), size * rng.uniform(0.2, 0.26)
+                length, width = size * rng.uniform(0.45, 0.6), size * rng.uniform(0.22, 0.28)
             else:
                 angle = orient + np.pi / 2 + (i - 2) * GOLDEN + rng.normal(0, 0.3)
                 length = size * rng.uniform(0.75, 1.05) * (1 - 0.25 * (i - 2) / 3)
@@ -129,8 +129,8 @@ def leaf_polygon(leaf: Leaf, centre: tuple[float, float], n: int = 48) -> np.nda
     return np.concatenate([left, right[::-1]], 0)
 
 
-LEAF_OLD = np.array([100.0, 160.0, 126.0], np.float32)  # BGR, outer leaves
-LEAF_YOUNG = np.array([138.0, 206.0, 184.0], np.float32)  # inner, paler yellow-green
+LEAF_OLD = np.array([100.0, 152.0, 118.0], np.float32)  # BGR, outer leaves
+LEAF_YOUNG = np.array([140.0, 196.0, 172.0], np.float32)  # inner, paler yellow-green
 VEIN = np.array([170.0, 222.0, 205.0], np.float32)
 
 
