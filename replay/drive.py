@@ -15,14 +15,17 @@ import time
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from replay import decode
 from replay.errors import ConfigError, DecodeError, DriveError, TopicError, Warnings
 from replay.readers import ChannelInfo, Reader
 from replay.readers.detect import find_reader
-from replay.readers.folder import kitti_ground_truth
+from replay.readers.folder import kitti_ground_truth, read_instance_pngs
 from replay.records import Frame, OdomSample, Selection, SprayCommand
+
+if TYPE_CHECKING:
+    from replay.mots import MotsFrame
 
 _LISTED_DECODE_WARNINGS = 5
 
@@ -313,6 +316,14 @@ class Drive:
             "scene": (self._base / "scene.json").is_file(),
             "ground_truth": str(gt) if (gt := self.ground_truth()) else None,
         }
+
+
+def load_ground_truth(path: str | os.PathLike[str]) -> dict[int, MotsFrame]:
+    """What :meth:`Drive.ground_truth` points at, read: a KITTI MOTS text file or a folder of instance PNGs."""
+    from replay.mots import read_mots
+
+    p = Path(path)
+    return read_instance_pngs(p) if p.is_dir() else read_mots(p)
 
 
 def _names(topics: list[TopicInfo]) -> str:

@@ -114,3 +114,29 @@ def test_numbered_files_keep_their_numbers_across_gaps(tmp_path):
     d = open_drive(folder, quiet())
     assert [(f.index, f.t_ns) for f in d.frames()] == [(k, round(k * 1e9 / 15)) for k in (2, 3, 7)]
     assert [f.index for f in d.frames(selection=Selection(every=2))] == [2, 7]
+
+
+def test_instance_pngs_read_like_the_text_format(tmp_path):
+    from replay.drive import load_ground_truth
+    from replay.mots import MotsWriter
+    from tracking.instances import Instances
+
+    seq = tmp_path / "instances" / "0001"
+    seq.mkdir(parents=True)
+    lab = np.zeros((20, 30), np.uint16)
+    lab[2:6, 3:9] = 1001
+    lab[10:18, 12:20] = 1004
+    lab[0:2, 25:30] = 10000  # ignore region
+    lab[15:19, 0:4] = 2001  # another class
+    cv2.imwrite(str(seq / "000003.png"), lab)
+    cv2.imwrite(str(seq / "000004.png"), np.zeros((20, 30), np.uint16))
+    gt = load_ground_truth(seq)
+    assert sorted(gt) == [3]
+    assert gt[3].ids.tolist() == [1001, 1004]
+    assert gt[3].instances.areas.tolist() == [24, 64]
+    txt = tmp_path / "0001.txt"
+    with MotsWriter(txt) as w:
+        w.write(3, gt[3].ids, Instances.from_full_masks([lab == 1001, lab == 1004]))
+    back = load_ground_truth(txt)
+    for i in range(2):
+        assert np.array_equal(back[3].instances.full_mask(i), gt[3].instances.full_mask(i))

@@ -12,11 +12,14 @@ import csv
 import json
 from collections.abc import Callable, Collection, Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from replay.decode import FILE_IMAGE
 from replay.errors import DriveError, Warnings
 from replay.readers import ChannelInfo, Damage, RawMessage
+
+if TYPE_CHECKING:
+    from replay.mots import MotsFrame
 
 IMAGE_SUFFIXES = frozenset({".jpg", ".jpeg", ".png"})
 FOLDER_TOPIC = "images"
@@ -150,3 +153,32 @@ def kitti_sequences(root: Path) -> list[Path]:
     if not images.is_dir():
         return []
     return sorted(p for p in images.iterdir() if p.is_dir() and image_files(p))
+
+
+def read_instance_pngs(folder: Path, class_ids: tuple[int, ...] = (1,)) -> dict[int, MotsFrame]:
+    """KITTI MOTS instance PNGs (``000042.png``: uint16, pixel = class * 1000 + object, 0 background,
+    10000 ignore) as :func:`replay.mots.read_mots` returns a text file: ``{frame: MotsFrame}``, ids as in
+    the text format (``1000 * class + object``), only objects of ``class_ids``."""
+    import cv2
+    import numpy as np
+
+    from replay.mots import MotsFrame
+    from tracking.instances import Instances
+
+    out: dict[int, MotsFrame] = {}
+    files = [p for p in image_files(folder) if p.suffix.lower() == ".png" and p.stem.isdigit()]
+    if not files:
+        raise DriveError(f"{folder}: no numbered instance PNGs")
+    for p in files:
+        img = cv2.imread(str(p), cv2.IMREAD_ANYDEPTH)
+        if img is None or img.ndim != 2:
+            raise DriveError(f"{p}: not a single-channel instance PNG")
+        ids = np.unique(img)
+        ids = ids[np.isin(ids // 1000, class_ids) & (ids > 0)].astype(np.int64)
+        if len(ids) == 0:
+            continue
+        compact = np.searchsorted(ids, img).astype(np.int32) + 1  # 1..N for kept ids
+        compact[~np.isin(img, ids)] = 0
+        inst = Instances.from_label_image(compact, classes=(ids // 1000).astype(np.int32))
+        out[int(p.stem)] = MotsFrame(int(p.stem), ids, inst)
+    return out
