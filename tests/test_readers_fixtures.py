@@ -83,3 +83,19 @@ def test_ros1_and_ros2_messages_deserialize():
     d = open_drive(FIXTURES / "ros2/talker", Warnings(echo=False))
     m = next(d._reader.messages(("/topic",)))
     assert "Hello" in d._reader.deserializer("/topic")(m.data).data
+
+
+REAL = FIXTURES.parent / "real" / "lettucemots_0003_000000.jpg"
+
+
+@pytest.mark.skipif(not REAL.is_file(), reason="../shared/data/real is absent")
+def test_real_lettucemots_frame_in_a_kitti_layout(tmp_path):
+    seq = tmp_path / "LettuceMOTS" / "images" / "0003"
+    seq.mkdir(parents=True)
+    (seq / "000000.jpg").write_bytes(REAL.read_bytes())
+    (tmp_path / "LettuceMOTS" / "instances_txt").mkdir()
+    (tmp_path / "LettuceMOTS" / "instances_txt" / "0003.txt").write_text("")
+    d = open_drive(tmp_path / "LettuceMOTS", Warnings(echo=False))  # the root with one sequence
+    assert d.format == "kitti" and d.ground_truth().name == "0003.txt"
+    (frame,) = d.frames()
+    assert frame.shape == (1080, 810) and frame.index == 0 and frame.data == REAL.read_bytes()
