@@ -233,11 +233,14 @@ class ExgSegmenter:
         return Instances.from_crops(masks, origins, (h, w))
 
     def _plant_pixels(self, bgr: np.ndarray, t: float) -> np.ndarray:
-        """Bool per pixel of an (N, 3) BGR array: index above ``t`` and bright enough."""
-        wr, wg, wb = _INDEX_WEIGHTS[self.config.index]
-        weights = np.array([[wb - t, 1.0], [wg - t, 1.0], [wr - t, 1.0]], np.float32)
-        out = bgr.astype(np.float32) @ weights
-        return (out[:, 0] > 0) & (out[:, 1] >= self.config.min_brightness)
+        """Bool per pixel of an (N, 3) BGR array: index above ``t`` and bright enough.
+
+        index > t  <=>  (wB - t) B + (wG - t) G + (wR - t) R > 0: no division (and no BLAS call).
+        """
+        wr, wg, wb = (np.float32(v - t) for v in _INDEX_WEIGHTS[self.config.index])
+        f = bgr.astype(np.float32)
+        b, g, r = f[:, 0], f[:, 1], f[:, 2]
+        return (b * wb + g * wg + r * wr > 0) & (b + g + r >= self.config.min_brightness)
 
     def _filter(self, labels: np.ndarray, n: int, min_area: float) -> np.ndarray:
         """Which pieces to keep (bool by label): not specks, not weeds (small next to the median piece)."""
