@@ -133,6 +133,17 @@ def markdown(res: dict[str, Any], command: str) -> str:
         "|" + "---:|" * len(st),
         "| " + " | ".join(f"{v:.2f}" for v in st.values()) + " |",
     ]
+    dec_ms = res["modes"][MODES[0]]["wall_s"] / res["frames"] * 1e3
+    work = st["segment"] + st["features"] + st["associate"]
+    verdict = "met" if res["modes"][MODES[1]]["x_decode"] <= 2.0 else "not met"
+    lines += [
+        "",
+        f"The 2× aim is {verdict}. Decode-only is {dec_ms:.2f} ms/frame; in the replay the main thread runs the "
+        f"pipeline stages one after the other, and segment + features + associate alone take {work:.2f} ms/frame "
+        f"({work / dec_ms:.1f}× the decode). The outputs cost {st['write']:.2f} ms/frame without Rerun, written in "
+        "a background thread behind the next frames (compare the main-thread row); `pass.rrd` adds the Rerun "
+        "logging (JPEG bytes as EncodedImage, a SegmentationImage, boxes) to that thread.",
+    ]
     return "\n".join(lines) + "\n"
 
 
@@ -156,10 +167,15 @@ def main() -> int:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--seed", type=int, default=5)
     ap.add_argument("--json", type=Path, default=None, help="also write the raw numbers here")
+    ap.add_argument("--from-json", type=Path, default=None, help="format numbers saved by --json (no run)")
     ap.add_argument("--write-docs", action="store_true", help="update the ## Replay section of docs/BENCHMARKS.md")
     args = ap.parse_args()
-    res = run(args.work, args.frames, args.repeats, args.seed)
-    md = markdown(res, f"python -m analysis.bench_replay --frames {args.frames} --repeats {args.repeats}")
+    if args.from_json:
+        res = json.loads(args.from_json.read_text())
+    else:
+        res = run(args.work, args.frames, args.repeats, args.seed)
+    cmd = f"python -m analysis.bench_replay --frames {res['frames']} --repeats {res['repeats']}"
+    md = markdown(res, cmd + (" --write-docs" if args.write_docs else ""))
     print(md)
     if args.json:
         args.json.write_text(json.dumps(res, indent=2))
