@@ -106,13 +106,17 @@ def test_several_faults_never_escape_the_api(base, cut, flips):
 
 @SETTINGS
 @given(frac=st.floats(0.0, 1.0, exclude_max=True), mask=st.integers(1, 255))
-def test_flip_in_an_unindexed_file_keeps_frame_numbers(base, frac, mask):
+def test_flip_in_an_unindexed_file_loses_at_most_its_chunk(base, frac, mask):
     data, datas, chunks = base
-    bad = bytearray(data[: chunks[-1][1]])  # no summary: the record-by-record walk
+    bad = bytearray(data[: chunks[-1][1]])  # no summary: the record-by-record walk, resyncing on damage
     pos = 8 + int(frac * (len(bad) - 8))
     bad[pos] ^= mask
     got = _read(bytes(bad))
+    in_first = pos < chunks[0][1]  # the first chunk also holds the channel definitions
     if isinstance(got, VegetrackError):
-        return  # e.g. the channel record itself was hit: a clear error, nothing to number
+        assert in_first, f"flip at {pos}: {got}"
+        return
     frames, _stats, _info = got
     assert all(b == datas[k] for k, b in frames), "a frame came back with another frame's number"
+    hit = next((held for start, end, held in chunks if start <= pos < end), set())
+    assert set(range(FRAMES)) - {k for k, _ in frames} <= hit

@@ -176,22 +176,79 @@ class McapFile:
                 self._truncated(pos, state, f"the file ends at offset {self.size} without a footer")
                 return
             op, length = HEAD.unpack(head)
-            if op not in VALID_OPS:
-                self._report(
-                    "record_damaged",
-                    pos,
-                    f"{self.path}: unreadable record at offset {pos} (opcode 0x{op:02x}); the rest of the file is lost",
-                )
-                return
-            if pos + 9 + length > self.size:
-                need = pos + 9 + length - self.size
-                self._truncated(pos, state, f"record at offset {pos} needs {need} more bytes")
+            if op not in VALID_OPS or pos + 9 + length > self.size:
+                nxt = self._find_record(fh, pos + 1)
+                if nxt is not None:
+                    self._report(
+                        "record_damaged",
+                        pos,
+                        f"{self.path}: unreadable record at offset {pos}; resumed at offset {nxt}",
+                    )
+                    pos = nxt
+                    continue
+                if op in VALID_OPS:
+                    self._truncated(
+                        pos, state, f"record at offset {pos} needs {pos + 9 + length - self.size} more bytes"
+                    )
+                else:
+                    self._report(
+                        "record_damaged",
+                        pos,
+                        f"{self.path}: unreadable record at offset {pos} (opcode 0x{op:02x}); the rest is lost",
+                    )
                 return
             if op in (DATA_END, FOOTER):
                 return
             if op in (CHUNK, SCHEMA, CHANNEL, MESSAGE, MESSAGE_INDEX):
                 yield op, pos, length
             pos += 9 + length
+
+    def _find_record(self, fh, start: int, window: int = 1 << 22) -> int | None:
+        """The offset of the next well-formed chunk or message index record at or after ``start``."""
+        pos = start
+        while pos < self.size:
+            fh.seek(pos)
+            buf = fh.read(window + 64)
+            found = [
+                i for i in (self._scan(buf, b"\x06", window, pos), self._scan(buf, b"\x07", window, pos)) if i >= 0
+            ]
+            if found:
+                return pos + min(found)
+            pos += window
+        return None
+
+    def _scan(self, buf: bytes, op: bytes, window: int, base: int) -> int:
+        check = self._chunk_header_at if op == b"\x06" else self._index_header_at
+        at = buf.find(op)
+        while 0 <= at < window:
+            if check(buf, at, base + at):
+                return at
+            at = buf.find(op, at + 1)
+        return -1
+
+    def _index_header_at(self, buf: bytes, i: int, offset: int) -> bool:
+        if i + 15 > len(buf):
+            return False
+        (length,) = U64.unpack_from(buf, i + 1)
+        nbytes = int.from_bytes(buf[i + 11 : i + 15], "little")
+        return offset + 9 + length <= self.size and nbytes == length - 6 and nbytes % 16 == 0
+
+    def _chunk_header_at(self, buf: bytes, i: int, offset: int) -> bool:
+        if i + 9 + CHUNK_HEAD.size + 4 > len(buf):
+            return False
+        (length,) = U64.unpack_from(buf, i + 1)
+        if offset + 9 + length > self.size or length < CHUNK_HEAD.size + 12:
+            return False
+        clen = int.from_bytes(buf[i + 9 + CHUNK_HEAD.size : i + 13 + CHUNK_HEAD.size], "little")
+        comp_at = i + 13 + CHUNK_HEAD.size
+        if (
+            clen > 4
+            or comp_at + clen + 8 > len(buf)
+            or bytes(buf[comp_at : comp_at + clen]) not in (b"", b"lz4", b"zstd")
+        ):
+            return False
+        (dlen,) = U64.unpack_from(buf, comp_at + clen)
+        return dlen == length - (CHUNK_HEAD.size + 4 + clen + 8)
 
     def _report(self, kind: str, offset: int, message: str) -> bool:
         return self.damage.report(self.warnings, kind, str(self.path), offset, message)
@@ -261,16 +318,14 @@ class McapFile:
                 if isinstance(e[3], memoryview):
                     heap[i] = (*e[:3], e[3].tobytes(), *e[4:])
 
-        skipped: tuple[int, int] | None = None  # (offset, first time) of a chunk just skipped, unindexed
+        read_until = -1  # the latest log time of the chunks read (unindexed files: see MESSAGE_INDEX)
         with open(self.path, "rb") as fh:
             for op, off, length in self._top_records(fh, state):
                 try:
                     if op == CHUNK:
-                        skipped = None
                         start = fh.read(8) if length >= 8 else b""
-                        t_first = U64.unpack(start)[0] if len(start) == 8 else 0
                         if len(start) == 8:  # the chunk's first log time: whatever is older can go now
-                            yield from pop_before(t_first)
+                            yield from pop_before(U64.unpack(start)[0])
                         detach()
                         fh.seek(off + 9)
                         body = bufs.read(fh, length) if length >= 0 else None
@@ -279,18 +334,18 @@ class McapFile:
                             ids = {cid for cid, ch in state.channels.items() if ch.topic in wanted}
                             for cid, n, t0 in self._lost(fh, off, ids):
                                 push(t0, cid, b"", off, n)
-                            skipped = (off, t_first) if self.summary is None else None
                             continue
-                        self._inner(got[2], off, state, take)
+                        read_until = max(read_until, self._inner(got[2], off, state, take))
                         state.chunks += 1
                         continue
                     body = memoryview(fh.read(length))
-                    if op == MESSAGE_INDEX:  # after a skipped chunk: how many messages it held, per channel
-                        if skipped is not None:
-                            cid, nbytes = struct.unpack_from("<HI", body)
-                            ch = state.channels.get(cid)
-                            if ch is not None and ch.topic in wanted and nbytes // 16:
-                                push(skipped[1], cid, b"", skipped[0], nbytes // 16)
+                    if op == MESSAGE_INDEX:  # newer than all read: the index of a chunk that was lost
+                        cid, nbytes = struct.unpack_from("<HI", body)
+                        ch = state.channels.get(cid)
+                        if nbytes >= 16 and ch is not None and ch.topic in wanted:
+                            (t_idx,) = U64.unpack_from(body, 6)
+                            if t_idx > read_until:
+                                push(t_idx, cid, b"", off, nbytes // 16)
                     elif op == SCHEMA:
                         sc = read_schema(Cursor(body))
                         state.schemas[sc.id] = sc
@@ -309,10 +364,9 @@ class McapFile:
                     )
         yield from pop_before(1 << 64)
 
-    def _inner(
-        self, buf: memoryview, off: int, state: _Pass, take: Callable[[int, int, memoryview, int], None]
-    ) -> None:
-        pos, n = 0, len(buf)
+    def _inner(self, buf: memoryview, off: int, state: _Pass, take: Callable[[int, int, memoryview, int], None]) -> int:
+        """Takes the chunk's messages; returns their latest log time (-1 if none)."""
+        pos, n, latest = 0, len(buf), -1
         while pos + 9 <= n:
             op, length = HEAD.unpack_from(buf, pos)
             end = pos + 9 + length
@@ -321,6 +375,7 @@ class McapFile:
             if op == MESSAGE:
                 cid, _s, t, _p = MSG.unpack_from(buf, pos + 9)
                 take(cid, t, buf[pos + 9 + MSG.size : end], off)  # a view: no copy of the image
+                latest = max(latest, t)
             elif op == SCHEMA:
                 sc = read_schema(Cursor(buf, pos + 9, end))
                 state.schemas[sc.id] = sc
@@ -328,6 +383,7 @@ class McapFile:
                 ch = read_channel(Cursor(buf, pos + 9, end))
                 state.channels[ch.id] = ch
             pos = end
+        return latest
 
     # -- Reader protocol ----------------------------------------------------------------------------
 
