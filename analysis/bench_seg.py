@@ -122,9 +122,9 @@ NOTES = """Notes on reading these numbers:
 - Speed: one 810×1080 BGR frame in, `Instances` out (JPEG decode not included). The machine is shared
   by several processes (see the load average), so wall times are inflated; the thread's CPU time is the
   better estimate of the cost on a free core (it is inflated too, by the shared caches and cores; the
-  fastest of the runs is the nearest to an idle machine). The target is
-  ≤ 8 ms per frame on one core: met on the real LettuceMOTS frame and on seedling frames; rosette and
-  heading frames exceed it (more and bigger plants: the split pass and the full-resolution mask rims).
+  fastest of the runs is the nearest to an idle machine). The target is ≤ 8 ms per frame on one core:
+  in this run the real LettuceMOTS frame and the seedling frame are at or under it; rosette and heading
+  frames are over it (more and bigger plants: the split pass and the full-resolution mask rims).
 - Quality: the paper's numbers are YOLOv5 on the real LettuceMOTS test sequences; ours are the
   weight-free default on simulated drives, so only the pattern compares, not the levels. On separate
   plants (seedling) a mask is a threshold of a clean vegetation index and AP75 is high; at rosette
@@ -192,8 +192,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeat", type=int, default=100)
     ap.add_argument("--json", type=Path, default=None, help="also write the results as JSON")
     ap.add_argument("--update", type=Path, default=None, help="replace the ## Segmentation section of this file")
+    ap.add_argument("--from-json", type=Path, default=None, help="re-render the results of an earlier --json")
     args = ap.parse_args(argv)
-    res = run(args.work, args.frames, args.seed, args.repeat)
+    if args.from_json is not None:
+        res = json.loads(args.from_json.read_text(encoding="utf-8"))
+    else:
+        res = run(args.work, args.frames, args.seed, args.repeat)
     text = markdown(res)
     print(text)
     if args.update is not None:
