@@ -143,3 +143,17 @@ def test_otsu_bin_equals_opencv():
         t, _ = cv2.threshold(q.reshape(1, -1), 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
         assert otsu_bin(np.bincount(q, minlength=256)) == t
     assert otsu_bin(np.zeros(256)) is None
+
+
+@pytest.mark.parametrize("shape", [(1, 1), (2, 3), (5, 7), (200, 100)])
+@pytest.mark.parametrize("colour", [(0, 0, 0), LEAF, (255, 255, 255)])
+def test_tiny_and_uniform_images(shape, colour):
+    img = np.empty((*shape, 3), np.uint8)
+    img[:] = colour
+    inst = ExgSegmenter()(img)
+    assert inst.image_shape == shape
+    # all green and big enough: one plant filling the frame; otherwise nothing
+    expected = 1 if colour == LEAF and shape[0] * shape[1] >= 60 * 4 else 0
+    assert len(inst) == expected
+    if expected:
+        assert int(inst.areas[0]) == shape[0] * shape[1]

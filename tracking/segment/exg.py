@@ -128,7 +128,7 @@ class ExgSegmenter:
             return float(cfg.threshold)
         lo, hi = _INDEX_RANGE[cfg.index]
         scale = 255.0 / (hi - lo)
-        q = cv2.convertScaleAbs(cv2.max(idx, lo), alpha=scale, beta=-lo * scale)  # bins 0..255, saturated
+        q = cv2.convertScaleAbs(np.maximum(idx, np.float32(lo)), alpha=scale, beta=-lo * scale)  # bins 0..255
         hist = cv2.calcHist([q], [0], bright.view(np.uint8), [256], [0, 256]).ravel()
         t = otsu_bin(hist)
         if t is None:

@@ -39,6 +39,7 @@ def split_blobs(blob: np.ndarray, labels: np.ndarray, n: int, p: SplitParams) ->
     smaller than a blob's radius never reaches past the blob), so single-plant blobs cost nothing more.
     """
     dist = cv2.distanceTransform(blob, cv2.DIST_L2, 5)
+    np.minimum(dist, float(max(blob.shape)), out=dist)  # a blob filling the image has no background at all
     if float(dist.max()) < p.min_radius:  # nothing deep enough to hold two plants
         return labels, n
     fg = labels > 0
