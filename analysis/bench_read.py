@@ -144,7 +144,9 @@ def markdown(res: dict[str, Any], command: str) -> str:
         "What the reader adds to the decode: reading the chunk, decompressing it into a buffer reused from chunk "
         "to chunk (a fresh megabyte-sized buffer per chunk costs a page fault per 4 kB), its CRC (ISA-L), the "
         "CDR fields of the CompressedImage (parsed without copying the JPEG) and one copy of the JPEG bytes "
-        "into `Frame.data`.",
+        "into `Frame.data`. ROS 1 bags go through rosbags, which reads every chunk into fresh memory and "
+        "copies every message out of it, so that path costs more. On this loaded machine, repeated runs move "
+        "each overhead figure by about 2 points.",
         "",
         "| reader | CPU ms/frame | bare imdecode CPU ms/frame | overhead | read ms/frame (wall) "
         "| decode ms/frame (wall) | whole drive frames/s (wall) |",
