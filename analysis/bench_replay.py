@@ -6,7 +6,7 @@ python -m analysis.bench_replay [--work out/bench/replay] [--frames 150] [--repe
 A simulated rosette drive (810x1080 JPEG, forward) is rendered once under ``--work``. Each repeat runs,
 back to back on the same drive: (1) ``Drive.frames()`` alone (read + JPEG decode, nothing else); (2) a replay
 with the default segmenter (exg) and tracker (paper) and every output but ``pass.rrd``; (3) the same with
-``pass.rrd``; (4) as (2) with the outputs written in the main thread instead of the background writer.
+``pass.rrd``; (4) as (2) in one thread: no read-ahead thread decoding the next frames, no background writer.
 Wall clock per mode (a replay includes opening the drive, the setup and writing every file), medians over
 the repeats, and the ratio to the decode-only time of the same repeat. The per-stage split is the median
 over the ``--no-rrd`` replays' summary.json. ``--write-docs`` replaces the ``## Replay`` section of
@@ -36,7 +36,7 @@ from replay.session import ReplayConfig, replay_drive
 from replay.simulate import SimConfig, simulate
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "BENCHMARKS.md"
-MODES = ("decode only", "replay, no rrd", "replay + pass.rrd", "replay, no rrd, outputs in main thread")
+MODES = ("decode only", "replay, no rrd", "replay + pass.rrd", "replay, no rrd, one thread (no read-ahead, no writer)")
 
 
 def _drive(work: Path, frames: int, seed: int) -> Path:
@@ -66,7 +66,9 @@ def run(work: Path, frames: int, repeats: int, seed: int) -> dict[str, Any]:
     cfgs = {
         MODES[1]: dataclasses.replace(base, output=dataclasses.replace(base.output, rrd=False)),
         MODES[2]: base,
-        MODES[3]: dataclasses.replace(base, output=dataclasses.replace(base.output, rrd=False, background=False)),
+        MODES[3]: dataclasses.replace(
+            base, read_ahead=0, output=dataclasses.replace(base.output, rrd=False, background=False)
+        ),
     }
     wall: dict[str, list[float]] = {m: [] for m in MODES}
     ratio: dict[str, list[float]] = {m: [] for m in MODES[1:]}
@@ -126,8 +128,7 @@ def markdown(res: dict[str, Any], command: str) -> str:
     st = res["stage_ms_per_frame"]
     lines += [
         "",
-        "Where a `--no-rrd` replay's time goes (summary.json `time_s.stages`, ms per frame, medians; `write` runs "
-        "in the background thread, overlapped with the next frames):",
+        "Where a `--no-rrd` replay's time goes (summary.json `time_s.stages`, ms per frame, medians):",
         "",
         "| " + " | ".join(st) + " |",
         "|" + "---:|" * len(st),
@@ -138,11 +139,13 @@ def markdown(res: dict[str, Any], command: str) -> str:
     verdict = "met" if res["modes"][MODES[1]]["x_decode"] <= 2.0 else "not met"
     lines += [
         "",
-        f"The 2× aim is {verdict}. Decode-only is {dec_ms:.2f} ms/frame; in the replay the main thread runs the "
-        f"pipeline stages one after the other, and segment + features + associate alone take {work:.2f} ms/frame "
-        f"({work / dec_ms:.1f}× the decode). The outputs cost {st['write']:.2f} ms/frame without Rerun, written in "
-        "a background thread behind the next frames (compare the main-thread row); `pass.rrd` adds the Rerun "
-        "logging (JPEG bytes as EncodedImage, a SegmentationImage, boxes) to that thread.",
+        f"The 2× aim is {verdict}. Decode-only is {dec_ms:.2f} ms/frame; the loop's own work, segment + features "
+        f"+ associate, takes {work:.2f} ms/frame ({work / dec_ms:.1f}× the decode) however the rest is arranged. "
+        "A read-ahead thread decodes the next frames and a background thread writes the outputs "
+        f"({st['write']:.2f} ms/frame without Rerun), so both overlap that work; compare the one-thread row. "
+        "`pass.rrd` adds the Rerun logging (JPEG bytes as EncodedImage, a SegmentationImage, boxes) to the writer "
+        "thread. `read`/`decode` are the reader thread's time, the others the loop's (including waits for the "
+        "GIL while the other threads run).",
     ]
     return "\n".join(lines) + "\n"
 

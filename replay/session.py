@@ -19,6 +19,7 @@ import dataclasses
 import sys
 import time
 from collections.abc import Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -77,12 +78,15 @@ class ReplayConfig:
     image_motion: ImageMotionConfig = field(default_factory=ImageMotionConfig)
     spray: SprayConfig = field(default_factory=SprayConfig)
     output: OutputSettings = field(default_factory=OutputSettings)
+    read_ahead: int = 4  # frames read and decoded ahead in a second thread (0: in the loop's thread)
 
     def __post_init__(self) -> None:
         if self.motion not in MOTION_SOURCES:
             raise ValueError(f"motion must be one of {', '.join(MOTION_SOURCES)}, got {self.motion!r}")
         if self.gsd_mm is not None and not self.gsd_mm > 0:
             raise ValueError(f"gsd_mm must be > 0, got {self.gsd_mm}")
+        if self.read_ahead < 0:
+            raise ValueError(f"read_ahead must be >= 0, got {self.read_ahead}")
 
 
 def build_config(toml_path: str | Path | None = None, cli: Mapping[str, Any] | None = None) -> ReplayConfig:
@@ -205,7 +209,6 @@ def replay_drive(
     ``masks``: a KITTI MOTS file (e.g. a simulated drive's ``gt.txt``) used instead of the segmenter.
     """
     from replay.drive import open_drive
-    from replay.pipeline import track_drive
     from tracking.segment import make_segmenter
     from tracking.tracker import make_tracker
 
@@ -261,17 +264,44 @@ def replay_drive(
         summary = SummarySink(tmp / "summary.json", header, parts=sinks, late=late)
         fan = Fanout([summary, *sinks])
         with Background(fan) if cfg.output.background else fan as writer:
-            frames = track_drive(
-                drive, tracker, segmenter=segmenter, masks=masks, motion=motion, topic=topic, selection=selection
-            )
+            args = (drive, tracker, segmenter, masks, motion, topic, selection, cfg.read_ahead)
             try:
-                for tf in frames:
-                    _fill_field_positions(tf, tracker)
-                    writer.write(tf)
-                    bar.step()
+                with _tracked_frames(*args) as frames:
+                    for tf in frames:
+                        _fill_field_positions(tf, tracker)
+                        writer.write(tf)
+                        bar.step()
             finally:
                 bar.close()
     return ReplayResult(outdir, summary.doc or {})
+
+
+@contextmanager
+def _tracked_frames(drive, tracker, segmenter, masks, motion, topic: str, selection: Selection, read_ahead: int):
+    """The pipeline over the drive's frames, read ``read_ahead`` frames ahead in a second thread; both
+    generators are closed on the way out (so the reader thread stops at once on an error or Ctrl-C)."""
+    from replay.pipeline import masks_from, segmented, track_drive, track_frames
+    from replay.prefetch import prefetched
+
+    if read_ahead == 0:
+        frames = None
+        tracked = track_drive(drive, tracker, segmenter=segmenter, masks=masks, motion=motion, topic=topic,
+                              selection=selection)  # fmt: skip
+    else:
+        source = segmented(segmenter) if masks is None else masks_from(masks)
+
+        def seconds() -> tuple[float, float]:
+            s = drive.stats
+            return s.read_s, s.decode_s
+
+        frames = prefetched(lambda: drive.frames(topic, selection), depth=read_ahead)
+        tracked = track_frames(frames, source, tracker, motion, stage_seconds=seconds)
+    try:
+        yield tracked
+    finally:
+        tracked.close()
+        if frames is not None:
+            frames.close()
 
 
 def _fill_field_positions(tf, tracker) -> None:

@@ -178,6 +178,9 @@ def test_interrupted_replay_leaves_nothing(sim_drive, tmp_path, monkeypatch):
     monkeypatch.setattr(fanout.Fanout, "write", interrupt)
     assert main(["replay", str(sim), "--out", str(tmp_path / "out"), "--quiet"]) == 130
     assert list(tmp_path.iterdir()) == []
+    import threading
+
+    assert not [t.name for t in threading.enumerate() if t.name.startswith("vegetrack-")]  # reader, writer stopped
     # and an existing output survives an interrupted --force replay untouched
     (tmp_path / "out").mkdir()
     (tmp_path / "out" / "summary.json").write_text("{}")
