@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import tempfile
+import time
 from pathlib import Path
 from statistics import median
 
@@ -31,20 +32,22 @@ def main() -> int:
     args = ap.parse_args()
     print(
         "| stage | motion | format | frames | field mosaic s | render ms/frame | JPEG ms/frame | "
-        "write ms/frame | GT ms/frame | wall s |"
+        "write ms/frame | GT ms/frame | wall s | CPU s |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         for stage, motion, fmt in CASES:
-            runs = []
+            runs, cpu = [], []
             for r in range(args.repeat):
                 cfg = SimConfig(stage=stage, motion=motion, frames=args.frames, seed=r, format=fmt)
+                c0 = time.process_time()
                 runs.append(simulate(Path(tmp) / f"{stage}-{motion}-{fmt}-{r}", cfg))
+                cpu.append(time.process_time() - c0)
             ms = {k: median(x.frame_ms[k] for x in runs) for k in ("render", "jpeg", "write", "gt")}
             print(
                 f"| {stage} | {motion} | {fmt} | {args.frames} | {median(x.mosaic_s for x in runs):.2f} | "
                 f"{ms['render']:.1f} | {ms['jpeg']:.1f} | {ms['write']:.1f} | {ms['gt']:.1f} | "
-                f"{median(x.total_s for x in runs):.1f} |",
+                f"{median(x.total_s for x in runs):.1f} | {median(cpu):.1f} |",
                 flush=True,
             )
     return 0
