@@ -8,17 +8,19 @@ Per frame:
    lies in or near the view, found through the field map's grid index, plus the active tracks. No ID
    window: a plant is found again wherever its ID lies.
 3. Complete detections: δ = δs (1 + α δp) with the same α for active and returning tracks (position and
-   shape for both), gated by T_all and T_p, Hungarian (:func:`tracking.tracker.associate`).
+   shape for both), gated by T_all and T_p, Hungarian (:mod:`tracking.costs`), where leaving a detection
+   unmatched costs T_all: the solver never prefers a chain of poor admissible pairs (each plant taking its
+   neighbour's track) to leaving one detection out.
 4. The detections left: position only, against any candidate left: incomplete ones and complete ones
    against tracks with no shape yet with δp < ``incomplete_t_p``, complete ones against shaped tracks
    only with a close overlap (δp < ``position_only_t_p``: a shape feature that jumped, e.g. the ellipse
    angle wrapping at 0/180°, does not break a track whose box is where the map says). With
    ``track_partial`` an incomplete detection that matches nothing starts a track at once (the map says
    no stored plant is there).
-5. A detection left unmatched starts a track, unless most of its box lies inside the predicted box of a
-   track in view (``birth_max_overlap``): the map holds a plant there, so it is a fragment (a split
-   segmentation), and it stays untracked rather than becoming a second ID for that plant; nor does an
-   incomplete sliver thinner than ``birth_min_px``.
+5. A detection left unmatched starts a track, unless it is a fragment of a plant matched in this frame
+   (most of its box inside that track's predicted box, and completing the match's box towards it: a
+   split segmentation), which stays untracked rather than becoming a second ID for that plant; nor does
+   an incomplete sliver thinner than ``birth_min_px``.
 6. The pose is corrected by the median offset of the matched plants from their stored positions, then
    every sighting refines its track's field position.
 """
@@ -29,25 +31,50 @@ import numpy as np
 
 from tracking.assignment import MATCH_NEW, MATCH_REID, MATCH_TRACKED, MATCH_UNTRACKED, UNTRACKED_ID, Assignment
 from tracking.config import TrackerConfig, preset
-from tracking.costs import assign, position_cost
+from tracking.costs import assign, combined_cost, cosine_distance_matrix, gate, giou_matrix, position_cost
 from tracking.fieldmap import FieldMap, advance_pose
 from tracking.instances import Instances
 from tracking.motion import Motion
 from tracking.shape import Shape, shape_vectors
 from tracking.store import TrackStore
-from tracking.tracker import appearance_order, associate
+from tracking.tracker import appearance_order
 
 
 def _centres(boxes: np.ndarray) -> np.ndarray:
     return np.stack([(boxes[:, 0] + boxes[:, 2]) / 2, (boxes[:, 1] + boxes[:, 3]) / 2], axis=1)
 
 
-def _max_ioa(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """For each box of ``a`` (M, 4), the largest share of its area inside any box of ``b`` (N, 4)."""
-    iw = (np.minimum(a[:, None, 2], b[None, :, 2]) - np.maximum(a[:, None, 0], b[None, :, 0])).clip(0)
-    ih = (np.minimum(a[:, None, 3], b[None, :, 3]) - np.maximum(a[:, None, 1], b[None, :, 1])).clip(0)
-    area = ((a[:, 2] - a[:, 0]) * (a[:, 3] - a[:, 1])).clip(1e-9)
-    return (iw * ih / area[:, None]).max(axis=1)
+def _assign_or_leave(cost: np.ndarray, allowed: np.ndarray, leave: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`tracking.costs.assign` with one more option per detection: staying unmatched at cost ``leave``.
+
+    ``assign`` always matches as many pairs as it can, so gated-out pairs it is forced into weigh more than
+    any admissible ones; with a dummy row per detection nothing is forced.
+    """
+    m, n = cost.shape
+    dummy = np.eye(n, dtype=bool)
+    rows, cols = assign(np.concatenate([cost, np.full((n, n), leave)]), np.concatenate([allowed, dummy]))
+    keep = rows < m
+    return rows[keep], cols[keep]
+
+
+def _fragments(new: np.ndarray, pred: np.ndarray, det: np.ndarray, max_overlap: float) -> np.ndarray:
+    """Which unmatched boxes ``new`` (K, 4) are fragments of a plant matched this frame.
+
+    ``pred`` (T, 4): the matched tracks' predicted boxes, ``det`` (T, 4): the boxes they were matched to.
+    A fragment lies mostly (> ``max_overlap`` of its area) inside a track's predicted box, and joined with
+    that track's detection it fits the predicted box better (GIoU) than the detection alone: the rest of
+    the same plant (a split segmentation), not a neighbour whose box overlaps.
+    """
+    iw = (np.minimum(new[:, None, 2], pred[None, :, 2]) - np.maximum(new[:, None, 0], pred[None, :, 0])).clip(0)
+    ih = (np.minimum(new[:, None, 3], pred[None, :, 3]) - np.maximum(new[:, None, 1], pred[None, :, 1])).clip(0)
+    area = ((new[:, 2] - new[:, 0]) * (new[:, 3] - new[:, 1])).clip(1e-9)
+    inside = iw * ih / area[:, None] > max_overlap
+    out = np.zeros(len(new), bool)
+    for j, t in zip(*np.nonzero(inside), strict=True):
+        joined = np.concatenate([np.minimum(new[j, :2], det[t, :2]), np.maximum(new[j, 2:], det[t, 2:])])
+        fit = giou_matrix(np.stack([joined, det[t]]), pred[t : t + 1])[:, 0]
+        out[j] |= bool(fit[0] > fit[1])
+    return out
 
 
 class FieldTracker:
@@ -138,10 +165,13 @@ class FieldTracker:
         if complete.size and cand.size:
             tv = shape_vectors(store.shape_of(cand), fcfg.use_contour, fcfg.use_blob)
             dv = shape_vectors(shape.select(complete), fcfg.use_contour, fcfg.use_blob)
-            m = associate(tv, boxes, alpha, dv, det_boxes[complete], acfg, has_shape & ~taken)
-            ids[complete[m.cols]] = cand[m.rows]
-            kinds[complete[m.cols]] = np.where(is_active[m.rows], MATCH_TRACKED, MATCH_REID)
-            taken[m.rows] = True
+            pos = position_cost(boxes, det_boxes[complete])
+            cost = combined_cost(cosine_distance_matrix(tv, dv), pos, alpha)
+            ok = gate(cost, pos, acfg.t_all, acfg.t_p) & (has_shape & ~taken)[:, None]
+            r, c = _assign_or_leave(cost, ok, acfg.t_all)
+            ids[complete[c]] = cand[r]
+            kinds[complete[c]] = np.where(is_active[r], MATCH_TRACKED, MATCH_REID)
+            taken[r] = True
 
         # position only: incomplete detections against any candidate left, complete ones against shapeless ones
         rest = np.flatnonzero(ids == UNTRACKED_ID)
@@ -154,7 +184,7 @@ class FieldTracker:
             ok &= ~shaped | (pos < mcfg.position_only_t_p)
             if not mcfg.track_partial:
                 ok &= is_active[free][:, None]
-            r, c = assign(pos, ok)
+            r, c = _assign_or_leave(pos, ok, acfg.incomplete_t_p)
             ids[rest[c]] = cand[free[r]]
             kinds[rest[c]] = np.where(is_active[free[r]], MATCH_TRACKED, MATCH_REID)
 
@@ -173,11 +203,11 @@ class FieldTracker:
             starts &= shape.complete
         thin = np.minimum(det_boxes[:, 2] - det_boxes[:, 0], det_boxes[:, 3] - det_boxes[:, 1]) < mcfg.birth_min_px
         starts &= ~(thin & ~shape.complete)  # a sliver at the edge: wait until more of it is in view
-        seen_here = ~invisible
-        if starts.any() and seen_here.any():
+        if starts.any() and seen.size:
             # no new plant where the map already has one: a fragment of a split plant, not a plant
             st = np.flatnonzero(starts)
-            starts[st[_max_ioa(det_boxes[st], boxes[seen_here]) > mcfg.birth_max_overlap]] = False
+            rows = np.searchsorted(cand, ids[seen])
+            starts[st[_fragments(det_boxes[st], boxes[rows], det_boxes[seen], mcfg.birth_max_overlap)]] = False
         new = appearance_order(shape, np.flatnonzero(starts))
         if new.size:
             ids[new] = store.new(frame_index, det_boxes[new], shape.select(new), shape.complete[new])

@@ -41,7 +41,8 @@ class FieldConfig:
     - ``position_only_t_p``: a complete detection whose shape cost fails the gate may still continue a
       track whose predicted box it overlaps closely: δp = −GIoU below this.
     - ``birth_max_overlap``: an unmatched detection whose box lies more than this share inside the
-      predicted box of a track in view starts no track (it is a fragment of that plant); nor does an
+      predicted box of a track matched in this frame, and completes that match's box towards it, starts no
+      track (it is a fragment of that plant); nor does an
       incomplete one thinner than ``birth_min_px`` (a sliver at the image edge).
     - ``track_partial``: incomplete detections (cut by the image edge) are matched by position to any
       candidate, and start a track when they match none; the paper leaves them untracked until complete.
