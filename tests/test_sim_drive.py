@@ -163,3 +163,33 @@ def test_plants_table_columns(sim_drive):
     assert set(plants["plant_id"].to_list()) == gt_ids
     assert set(plants["row"].unique().to_list()) == {0, 1}
     assert (plants["area_cm2"] > 30).all() and (plants["seen_frames"] > 0).all()
+
+
+def test_odometry_is_the_base_pose_in_ros_axes(sim_drive):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    out = sim_drive(frames=40)
+    scene = json.loads((out / "scene.json").read_text())
+    traj = np.array(scene["trajectory"])
+    with open(out / "drive.mcap", "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        odom = [
+            (
+                m.log_time,
+                o.pose.pose.position.x,
+                o.pose.pose.position.y,
+                2 * np.arctan2(o.pose.pose.orientation.z, o.pose.pose.orientation.w),
+            )
+            for _, _, m, o in reader.iter_decoded_messages(topics=["/odom"])
+        ]
+    odom = np.array(odom, dtype=np.float64)
+    assert 1.8 < len(odom) / len(traj) < 2.2  # 30 Hz against 15 FPS
+    t = traj[:, 0]
+    off = scene["camera_offset_m"]["along"]
+    x = np.interp(t, odom[:, 0], odom[:, 1])
+    y = np.interp(t, odom[:, 0], odom[:, 2])
+    yaw = np.interp(t, odom[:, 0], odom[:, 3])
+    assert np.abs((x + off) - traj[:, 1]).max() < 0.03  # scale error and jitter, not a different axis
+    assert np.abs(y + traj[:, 2]).max() < 0.01  # y is to the left: -across
+    assert np.abs(yaw - traj[:, 3]).max() < 0.01
