@@ -54,7 +54,10 @@ def split_blobs(blob: np.ndarray, labels: np.ndarray, n: int, p: SplitParams) ->
     floor = np.where(cand, np.maximum(p.min_radius, p.min_peak * rmax), np.inf).astype(np.float32)
     # candidate tops are few: test their own blob's floor on them only
     ys, xs = np.nonzero((dist >= local) & (dist >= p.min_radius))
-    ok = dist[ys, xs] >= floor[labels[ys, xs]]
+    # a plant cut by the image edge shows only a cap: its bump needs only the absolute height there
+    h, w = dist.shape
+    at_edge = (ys <= 1) | (ys >= h - 2) | (xs <= 1) | (xs >= w - 2)
+    ok = (dist[ys, xs] >= floor[labels[ys, xs]]) | (at_edge & cand[labels[ys, xs]])
     ys, xs = ys[ok], xs[ok]
     if ys.size < 2:
         return labels, n
