@@ -112,6 +112,7 @@ def run(work: Path, frames: int, repeats: int, seed: int, formats: tuple[str, ..
             "ms_per_frame": reader_ms,
             "bare_ms_per_frame": bare_ms,
             "overhead_pct": statistics.median((r[0] / r[1] - 1.0) * 100.0 for r in runs),
+            "overhead_best_pct": min((r[0] / r[1] - 1.0) * 100.0 for r in runs),
             "whole_drive_fps": n / statistics.median(whole[fmt]),
             "read_ms_per_frame": statistics.median(r[3] for r in runs) / n * 1e3,
             "decode_ms_per_frame": statistics.median(r[4] for r in runs) / n * 1e3,
@@ -144,17 +145,18 @@ def markdown(res: dict[str, Any], command: str) -> str:
         "What the reader adds to the decode: reading the chunk, decompressing it into a buffer reused from chunk "
         "to chunk (a fresh megabyte-sized buffer per chunk costs a page fault per 4 kB), its CRC (ISA-L), the "
         "CDR fields of the CompressedImage (parsed without copying the JPEG) and one copy of the JPEG bytes "
-        "into `Frame.data`. ROS 1 bags go through rosbags, which reads every chunk into fresh memory and "
-        "copies every message out of it, so that path costs more. On this loaded machine, repeated runs move "
-        "each overhead figure by about 2 points.",
+        "into `Frame.data` (ROS 1 bags: opened with rosbags, their chunks walked the same way). The machine "
+        "is shared: while other benchmarks compete for memory bandwidth the copies slow down more than the "
+        "decode and every reader reads higher, so the best repeat is shown next to the median.",
         "",
-        "| reader | CPU ms/frame | bare imdecode CPU ms/frame | overhead | read ms/frame (wall) "
-        "| decode ms/frame (wall) | whole drive frames/s (wall) |",
-        "|---|---:|---:|---:|---:|---:|---:|",
+        "| reader | CPU ms/frame | bare imdecode CPU ms/frame | overhead (median) | overhead (best repeat) "
+        "| read ms/frame (wall) | decode ms/frame (wall) | whole drive frames/s (wall) |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for fmt, r in res["formats"].items():
         lines.append(
             f"| {fmt} | {r['ms_per_frame']:.2f} | {r['bare_ms_per_frame']:.2f} | {r['overhead_pct']:+.1f} % | "
+            f"{r['overhead_best_pct']:+.1f} % | "
             f"{r['read_ms_per_frame']:.3f} | {r['decode_ms_per_frame']:.2f} | {r['whole_drive_fps']:.0f} |"
         )
     return "\n".join(lines) + "\n"
