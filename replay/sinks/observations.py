@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -10,9 +11,9 @@ import polars as pl
 
 from replay.records import TrackedFrame
 from replay.sinks._files import write_table
-from tracking.assignment import MATCH_KINDS
+from tracking.assignment import MATCH_KINDS, MATCH_UNTRACKED
 
-KIND_NAMES = np.array([MATCH_KINDS[k] for k in sorted(MATCH_KINDS)], dtype=object)
+KIND_NAMES = MappingProxyType({**MATCH_KINDS, MATCH_UNTRACKED: "untracked"})
 
 
 def px_to_cm2(gsd_mm: float | None) -> float | None:
@@ -37,7 +38,7 @@ def observation_columns(tf: TrackedFrame, gsd_mm: float | None = None, edge_marg
         "frame": np.full(n, tf.frame.index, np.int64),
         "t_ns": np.full(n, tf.frame.t_ns, np.int64),
         "plant_id": tf.plant_ids.astype(np.int64),
-        "match": KIND_NAMES[tf.kinds.astype(np.int64)] if n else np.zeros(0, object),
+        "match": np.array([KIND_NAMES.get(int(k), "unknown") for k in tf.kinds], dtype=object),
         "score": inst.scores.astype(np.float32),
         "x0": inst.boxes[:, 0].astype(np.float32),
         "y0": inst.boxes[:, 1].astype(np.float32),
