@@ -64,9 +64,9 @@ def test_wheels_cover_the_bottom_corners_and_hide_plants(scenes):
     assert img[band][mask].std() > 20  # tyre and rim, not one flat colour
 
 
-def test_weeds_are_green_but_not_ground_truth():
-    plain = build_scene(SimConfig(frames=8, seed=4))
-    weedy = build_scene(SimConfig(frames=8, seed=4, weeds=2.0))
+def test_weeds_are_green_but_not_ground_truth(scenes):
+    plain = scenes["rosette"]
+    weedy = build_scene(SimConfig(stage="rosette", frames=8, seed=2, weeds=2.0))
     assert np.array_equal(plain.field.labels, weedy.field.labels)
     f = weedy.field.colour.astype(np.int32)
     exg = 2 * f[..., 1] - f[..., 0] - f[..., 2]
@@ -76,7 +76,7 @@ def test_weeds_are_green_but_not_ground_truth():
     assert (exg[soil] > 30).sum() > 20 * (exg0[soil] > 30).sum() + 500
 
 
-def test_cloudy_is_flatter_than_sunny():
-    sunny = build_scene(SimConfig(frames=4, seed=6)).render(0)[0]
-    cloudy = build_scene(SimConfig(frames=4, seed=6, light="cloudy")).render(0)[0]
+def test_cloudy_is_flatter_than_sunny(scenes):
+    sunny = scenes["rosette"].render(0)[0]
+    cloudy = build_scene(SimConfig(stage="rosette", frames=8, seed=2, light="cloudy")).render(0)[0]
     assert sunny[200:800, 250:560].std() > 1.3 * cloudy[200:800, 250:560].std()

@@ -10,19 +10,30 @@ import pytest
 from replay.cli import main
 
 
-@pytest.mark.parametrize(
-    "extra",
-    [["--frames", "0"], ["--stage", "flowering"], ["--weeds", "-1"], ["--sprayer-faults", "2"], ["--seed", "x"]],
-)
-def test_bad_argument_is_one_line_and_exit_2(tmp_path, extra):
+def test_bad_argument_is_one_line_and_exit_2_in_a_real_process(tmp_path):
     proc = subprocess.run(
-        [sys.executable, "-m", "replay.cli", "simulate", str(tmp_path / "out"), *extra],
+        [sys.executable, "-m", "replay.cli", "simulate", str(tmp_path / "out"), "--frames", "0"],
         capture_output=True,
         text=True,
         check=False,
     )
     assert proc.returncode == 2
-    assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
+    assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr and "--frames" in proc.stderr
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize(
+    "extra",
+    [["--frames", "-3"], ["--stage", "flowering"], ["--weeds", "-1"], ["--sprayer-faults", "2"], ["--seed", "x"]],
+)
+def test_bad_argument_is_one_line_and_exit_2(tmp_path, capsys, extra):
+    try:
+        rc = main(["simulate", str(tmp_path / "out"), *extra])
+    except SystemExit as e:  # argparse's own errors
+        rc = e.code
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and extra[0].lstrip("-").split("-")[0] in err
     assert not (tmp_path / "out").exists()
 
 

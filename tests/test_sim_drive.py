@@ -19,16 +19,16 @@ FORMATS = ("mcap", "ros2bag", "ros1bag", "folder")
 
 
 def test_same_arguments_same_bytes(tmp_path):
-    cfg = SimConfig(stage="seedling", frames=6, seed=11, format="folder", weeds=0.5)
+    cfg = SimConfig(stage="seedling", frames=5, seed=11, format="folder", weeds=0.5, sprayer_faults=0.3)
     a, b = simulate(tmp_path / "a", cfg), simulate(tmp_path / "b", cfg)
     assert a.gt.read_bytes() == b.gt.read_bytes()
-    for k in range(6):
+    for k in range(5):
         name = f"images/{k:06d}.jpg"
         assert (a.outdir / name).read_bytes() == (b.outdir / name).read_bytes()
-    sa, sb = json.loads(a.scene.read_text()), json.loads(b.scene.read_text())
-    assert sa == sb
-    c = simulate(tmp_path / "c", SimConfig(stage="seedling", frames=6, seed=12, format="folder"))
-    assert c.gt.read_bytes() != a.gt.read_bytes()
+    assert a.scene.read_bytes() == b.scene.read_bytes()
+    assert pl.read_parquet(a.plants).equals(pl.read_parquet(b.plants))
+    other = build_scene(SimConfig(stage="seedling", frames=5, seed=12))
+    assert not np.array_equal(other.render(0)[1], build_scene(cfg).render(0)[1])
 
 
 def test_gt_masks_are_the_rendered_plant_pixels(sim_drive):
