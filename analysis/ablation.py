@@ -82,12 +82,13 @@ NOTES = (
     "- θ is the ellipse's major-axis angle in degrees / 90 (so in [0, 2), like R ≥ 1); the paper only says it "
     "is normalised to R's magnitude. For round plants (R ≈ 1) θ is arbitrary and wraps between ~0 and ~2 "
     "from one frame to the next, a source of the remaining ID switches where the blob feature weighs in. "
-    "The last four rows show how much these open choices move the result.",
-    "- Where the paper preset fails (heading, GT masks, seed 11): at a dropped frame the plants move twice as "
-    "far as the Kalman filter predicts, and four tracks each take their neighbour's plant, since in "
-    "δs (1 + δp) a slightly closer shape outweighs a worse overlap; on the way back, returning plants are "
-    "matched by shape alone (α = 0) among similar neighbours inside the ID window, and some take a "
-    "neighbour's ID.",
+    "The θ and Γ0 rows show how much these open choices move the result.",
+    "- Gated pairs: the paper sets them to ∞ before the Hungarian step. Replacing ∞ by a large finite cost "
+    '(the usual implementation, row "matching = most") makes the solver match as many detections as it '
+    "can: when a new plant enters next to a row of look-alikes whose boxes touch (δp ≈ 0, so δ = δs < T_all), "
+    "it shifts the whole row by one ID to give the newcomer a track (heading: 48 ID switches). The preset "
+    'uses `matching = "gain"`: the least total cost where a match left unmade costs T_all, so a good '
+    "match is never traded for two poor ones.",
 )
 
 
@@ -105,6 +106,7 @@ def variants() -> list[tuple[str, dict[str, Any]]]:
     out.append(("θ / 180°", {"features": {"angle_divisor_deg": 180.0}}))
     out.append(("θ in radians", {"features": {"angle_divisor_deg": 180.0 / np.pi}}))
     out.append(("FD normalised by Γ0, not Γ1 (fd_floor = 1)", {"features": {"fd_floor": 1.0}}))
+    out.append(("Hungarian with big-M gating (matching = most)", {"association": {"matching": "most"}}))
     return out
 
 

@@ -18,4 +18,4 @@ def test_update_section_replaces_only_tracking(tmp_path):
 
 def test_ablation_rows_cover_the_papers_tables():
     labels = [label for label, _ in variants()]
-    assert len(labels) == 15 and "FD_5 + blob (baseline)" in labels and "blob only" in labels
+    assert len(labels) == 16 and "FD_5 + blob (baseline)" in labels and "blob only" in labels

@@ -156,3 +156,14 @@ def test_kalman_learns_constant_velocity():
     pred = kf.predict(rows)
     assert np.allclose(pred, [[0, 75, 10, 85], [70, 200, 110, 230]], atol=0.5)
     assert np.allclose(kf.velocity(rows), [[0, 5], [-2, 0]], atol=0.1)
+
+
+def test_gain_matching_does_not_trade_a_good_match_for_two_poor_ones():
+    # tracks T1, T2 (T2's plant is not among these detections); detections d1 (T1's plant) and dn (a new
+    # plant next to it): d1-T1 is a perfect match, while d1-T2 and dn-T1 are poor but under the gate
+    cost = np.array([[0.0, 0.06], [0.06, 0.5]])
+    allowed = cost < 0.1
+    r, c = assign(cost, allowed)  # the most matches: both poor ones
+    assert sorted(zip(r.tolist(), c.tolist(), strict=True)) == [(0, 1), (1, 0)]
+    r, c = assign(cost, allowed, unmatched_cost=0.1)  # the best total: the perfect one alone
+    assert list(zip(r.tolist(), c.tolist(), strict=True)) == [(0, 0)]

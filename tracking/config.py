@@ -45,6 +45,9 @@ class FeatureConfig:
             raise ValueError("features: angle_divisor_deg must be > 0, fd_floor and edge_margin_px >= 0")
 
 
+MATCHINGS = ("most", "gain")
+
+
 @dataclass(frozen=True)
 class AssociationConfig:
     """Data association (paper, Data Association, eq. 12-17)."""
@@ -57,10 +60,16 @@ class AssociationConfig:
     # An incomplete detection (touching the top/bottom edge) continues an active track when
     # δp < incomplete_t_p, by position alone; otherwise it stays untracked (ID 0) until complete.
     incomplete_t_p: float = 0.4
+    # How the Hungarian step treats gated pairs: "most" makes the most admissible matches, then the
+    # cheapest; "gain" the cheapest total where a match left unmade costs its gate (T_all, or
+    # incomplete_t_p), so no good match is traded for an extra poor one (see costs.assign).
+    matching: str = "gain"
 
     def __post_init__(self) -> None:
         if self.id_window < 0:
             raise ValueError(f"association.id_window must be >= 0, got {self.id_window}")
+        if self.matching not in MATCHINGS:
+            raise ValueError(f"association.matching must be one of {MATCHINGS}, got {self.matching!r}")
 
 
 @dataclass(frozen=True)

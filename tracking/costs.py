@@ -67,15 +67,21 @@ def gate(cost: np.ndarray, pos_cost: np.ndarray, t_all: float, t_p: float) -> np
     return (cost < t_all) & (pos_cost < t_p)
 
 
-def assign(cost: np.ndarray, allowed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Minimum-cost one-to-one matching over the admissible pairs (Hungarian, scipy).
+def assign(cost: np.ndarray, allowed: np.ndarray, unmatched_cost: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """One-to-one matching over the admissible pairs (Hungarian, scipy).
 
-    Pairs not ``allowed`` cost :data:`GATED_COST` and are dropped from the result, so every returned
-    (row, col) pair is admissible. Returns (rows, cols) int arrays of equal length.
+    ``unmatched_cost=None``: the most admissible pairs, and among those the least total cost (pairs not
+    ``allowed`` cost :data:`GATED_COST`). With ``unmatched_cost = u``: the least total of the matched
+    costs plus ``u`` for every pair left unmade, i.e. the most total gain ``u − cost`` (for gated costs
+    below ``u`` every admissible pair gains); a match is then never made only to make another one possible.
+    Every returned (row, col) pair is admissible. Returns (rows, cols) int arrays of equal length.
     """
     if cost.size == 0 or not allowed.any():
         return np.zeros(0, np.intp), np.zeros(0, np.intp)
-    c = np.where(allowed, cost, GATED_COST)
+    if unmatched_cost is None:
+        c = np.where(allowed, cost, GATED_COST)
+    else:
+        c = np.where(allowed, np.minimum(cost - unmatched_cost, 0.0), 0.0)
     rows, cols = linear_sum_assignment(c)
     keep = allowed[rows, cols]
     return rows[keep], cols[keep]

@@ -77,7 +77,7 @@ def associate(
     allowed = gate(cost, pos, cfg.t_all, cfg.t_p)
     if track_ok is not None:
         allowed &= np.asarray(track_ok, bool)[:, None]
-    rows, cols = assign(cost, allowed)
+    rows, cols = assign(cost, allowed, cfg.t_all if cfg.matching == "gain" else None)
     return Match(rows, cols, cost, pos, allowed)
 
 
@@ -157,7 +157,8 @@ class PaperTracker:
         free = np.flatnonzero(~taken[: active.size])
         if partial.size and free.size:
             pos = position_cost(pred[free], det_boxes[partial])
-            r, c = assign(pos, pos < acfg.incomplete_t_p)
+            gain = acfg.incomplete_t_p if acfg.matching == "gain" else None
+            r, c = assign(pos, pos < acfg.incomplete_t_p, gain)
             ids[partial[c]] = active[free[r]]
             kinds[partial[c]] = MATCH_TRACKED
 
