@@ -10,8 +10,8 @@ Three views, each in ``audit.json``:
 - **the sprayer's own commands** (a sprayer topic in the drive, ``/sprayer/events`` in simulated drives):
   commands are matched one-to-one to planned sprays (same or neighbouring nozzle, within ``tolerance_s``);
   a command left over within ``repeat_window_s`` of a planned spray, same nozzle and dose, is a repeated shot
-  of it. They are then
-  counted per planned plant and, with ground truth, per ground-truth plant.
+  of it. They are then counted per planned plant and, with ground truth, per ground-truth plant (a command
+  matching no planned spray is matched directly to a ground-truth plant crossing the nozzle line then).
 """
 
 from __future__ import annotations
@@ -143,27 +143,38 @@ def match_sprays_to_gt(
     return hits, how
 
 
-def gt_reaching_line(gt: dict[int, MotsFrame], frames: range, row_px: float | None) -> set[int]:
-    """Ground-truth plants whose centroid crossed image row ``row_px`` between two of their sightings."""
+def gt_crossings(gt: dict[int, MotsFrame], frames: range, row_px: float | None) -> dict[int, tuple[int, float]]:
+    """Ground-truth plants whose centroid crossed image row ``row_px`` between two of their sightings:
+    plant ID -> (frame of the first crossing, centroid x there)."""
     if row_px is None:
-        return set()
+        return {}
     side: dict[int, bool] = {}
-    out: set[int] = set()
+    out: dict[int, tuple[int, float]] = {}
     for f in sorted(k for k in gt if k in frames):
         g = gt[f]
         for j, pid in enumerate(g.ids.tolist()):
-            ys, _ = np.nonzero(g.instances.masks[j])
-            past = float(ys.mean() + g.instances.origins[j, 1]) >= row_px
-            if pid in side and side[pid] != past:
-                out.add(pid)
+            ys, xs = np.nonzero(g.instances.masks[j])
+            x0, y0 = g.instances.origins[j]
+            past = float(ys.mean() + y0) >= row_px
+            if pid in side and side[pid] != past and pid not in out:
+                out[pid] = (f, float(xs.mean() + x0))
             side[pid] = past
     return out
 
 
+@dataclass(frozen=True)
+class GroundTruthView:
+    doc: dict[str, Any]
+    hits: list[int | None]  # the GT plant each planned spray hit
+    universe: list[int]  # GT plants in the replayed frames
+    crossings: dict[int, tuple[int, float]]  # GT plant -> (frame, x) where it first crossed the nozzle line
+    image_width: int
+
+
 def audit_ground_truth(
     sprays: pl.DataFrame, summary: dict[str, Any], gt_path: Path, tracks_path: Path
-) -> tuple[dict[str, Any], list[int | None], list[int]]:
-    """The ground-truth view, the GT plant each spray hit, and the GT plants in the replayed frames."""
+) -> GroundTruthView:
+    """The ground-truth view: counts, the GT plant each spray hit, the GT plants in the replayed frames."""
     gt = read_mots(gt_file(gt_path))
     tracks = read_mots(tracks_path) if tracks_path.is_file() else None
     frames = summary.get("frames", {})
@@ -178,40 +189,40 @@ def audit_ground_truth(
     counts = dict(Counter(h for h in hits if h is not None))
     out = {"gt_plants": len(universe), **count_categories(counts, universe)}
     row = (summary.get("outputs", {}).get("spray_geometry") or {}).get("nozzle_row_px")
-    reaching = gt_reaching_line(gt, replayed, row)
-    out["gt_plants_crossing_nozzle_line"] = len(reaching)
-    out["never_sprayed_crossing_nozzle_line"] = sum(1 for u in reaching if counts.get(u, 0) == 0)
+    crossings = gt_crossings(gt, replayed, row)
+    out["gt_plants_crossing_nozzle_line"] = len(crossings)
+    out["never_sprayed_crossing_nozzle_line"] = sum(1 for u in crossings if counts.get(u, 0) == 0)
     out["sprays_hit_no_plant"] = how["none"]
     out["spray_matches"] = {"centroid": how["centroid"], "iou": how["iou"], "none": how["none"]}
     out["sprays_hitting_another_sprayed_plant"] = sum(v - 1 for v in counts.values() if v > 1)
-    return out, hits, universe
+    width = next((int(g.instances.image_shape[1]) for g in gt.values()), 0)
+    return GroundTruthView(out, hits, universe, crossings, width)
 
 
 # -- the sprayer's own commands -------------------------------------------------------------------------
 
 
-def audit_sprayer(
-    sprays: pl.DataFrame,
-    commands: list[Any],
-    plants: pl.DataFrame,
-    hits: list[int | None] | None,
-    gt_universe: list[int] | None,
+def match_commands(
+    c_t: np.ndarray,
+    c_noz: np.ndarray,
+    c_dose: np.ndarray,
+    ev_t: np.ndarray,
+    ev_noz: np.ndarray,
+    ev_dose: np.ndarray,
     cfg: AuditConfig,
-) -> dict[str, Any]:
-    """Commands matched one-to-one to planned sprays (optimal assignment on time difference, nozzle the same
-    or a neighbour for a plant on a nozzle boundary, within ``tolerance_s``); a command left over is a
-    repeated shot of the nearest planned spray within ``repeat_window_s`` on the same nozzle with the same
-    dose (within ``dose_scale``), or matches none."""
+) -> np.ndarray:
+    """For each command, the index of the event it fired for, or -1.
+
+    One-to-one first (optimal assignment on time difference, nozzle the same or a neighbour for a plant on
+    a nozzle boundary, within ``tolerance_s``); then a command left over is a repeated shot of the nearest
+    event within ``repeat_window_s`` on the same nozzle with the same dose (within ``dose_scale``).
+    """
     from scipy.optimize import linear_sum_assignment
 
     tol = cfg.tolerance_s * 1e9
-    ev_t = sprays["t_ns"].to_numpy().astype(np.float64)
-    ev_noz = sprays["nozzle"].to_numpy()
-    ev_pid = sprays["plant_id"].to_numpy()
-    ev_dose = sprays["dose_ml"].to_numpy()
-    c_t = np.asarray([c.t_ns for c in commands], np.float64)
-    c_noz = np.asarray([c.nozzle for c in commands], np.int64)
-    c_dose = np.asarray([c.dose_ml for c in commands], np.float64)
+    match = np.full(len(c_t), -1, np.int64)
+    if len(c_t) == 0 or len(ev_t) == 0:
+        return match
     dt = np.abs(c_t[:, None] - ev_t[None, :])
     dn = np.abs(c_noz[:, None] - ev_noz[None, :])
     # The dose is a signature of the plant (∝ its area): |log| of the dose ratio, relative to the typical
@@ -224,31 +235,53 @@ def audit_sprayer(
     dose_cost = np.where(finite, np.abs(log_ratio - typical) / np.log1p(cfg.dose_scale), 0.0)
     allowed = (dt <= tol) & (dn <= 1)
     cost = np.where(allowed, dt / tol + 0.5 * (dn > 0) + dose_cost, 1e6)
-    match = np.full(len(commands), -1, np.int64)
-    if cost.size:
-        # Square problem with a "stay unmatched" option for every command and every planned spray: a pair
-        # is matched only if it costs less than leaving both unmatched (2 * unmatched_cost).
-        nc, ne = cost.shape
-        big = np.full((nc + ne, nc + ne), 1e6)
-        big[:nc, :ne] = cost
-        big[np.arange(nc), ne + np.arange(nc)] = cfg.unmatched_cost
-        big[nc + np.arange(ne), np.arange(ne)] = cfg.unmatched_cost
-        big[nc:, ne:] = 0.0
-        rows, cols = linear_sum_assignment(big)
-        ok = (rows < nc) & (cols < ne)
-        rows, cols = rows[ok], cols[ok]
-        ok = allowed[rows, cols]
-        match[rows[ok]] = cols[ok]
+    # Square problem with a "stay unmatched" option for every command and every event: a pair is matched
+    # only if it costs less than leaving both unmatched (2 * unmatched_cost).
+    nc, ne = cost.shape
+    big = np.full((nc + ne, nc + ne), 1e6)
+    big[:nc, :ne] = cost
+    big[np.arange(nc), ne + np.arange(nc)] = cfg.unmatched_cost
+    big[nc + np.arange(ne), np.arange(ne)] = cfg.unmatched_cost
+    big[nc:, ne:] = 0.0
+    rows, cols = linear_sum_assignment(big)
+    ok = (rows < nc) & (cols < ne)
+    rows, cols = rows[ok], cols[ok]
+    ok = allowed[rows, cols]
+    match[rows[ok]] = cols[ok]
     window = cfg.repeat_window_s * 1e9
     repeat = (dt <= window) & (dn == 0) & (dose_cost <= 1.0)  # a repeated shot: same nozzle, same dose
     for i in np.flatnonzero(match < 0):
         if repeat[i].any():
-            match[i] = int(np.argmin(np.where(repeat[i], dt[i] / window + 0.5 * (dn[i] > 0) + dose_cost[i], np.inf)))
+            match[i] = int(np.argmin(np.where(repeat[i], dt[i] / window + dose_cost[i], np.inf)))
+    return match
+
+
+def audit_sprayer(
+    sprays: pl.DataFrame,
+    commands: list[Any],
+    plants: pl.DataFrame,
+    cfg: AuditConfig,
+    gtv: GroundTruthView | None = None,
+    gt_line_events: tuple[list[int], np.ndarray, np.ndarray] | None = None,
+) -> dict[str, Any]:
+    """The sprayer's commands against the planned sprays (:func:`match_commands`), per planned spray and plant.
+
+    With ground truth, commands are also counted per GT plant: through the planned spray they matched, or,
+    for a command matching none, directly to a GT plant crossing the nozzle line (``gt_line_events``: GT
+    IDs, crossing times, nozzles) that no matched command already covers.
+    """
+    ev_t = sprays["t_ns"].to_numpy().astype(np.float64)
+    ev_noz = sprays["nozzle"].to_numpy()
+    ev_pid = sprays["plant_id"].to_numpy()
+    ev_dose = sprays["dose_ml"].to_numpy().astype(np.float64)
+    c_t = np.asarray([c.t_ns for c in commands], np.float64)
+    c_noz = np.asarray([c.nozzle for c in commands], np.int64)
+    c_dose = np.asarray([c.dose_ml for c in commands], np.float64)
+    match = match_commands(c_t, c_noz, c_dose, ev_t, ev_noz, ev_dose, cfg)
     matched = match >= 0
     per_event = np.bincount(match[matched], minlength=len(sprays))
-    unmatched = int((~matched).sum())
     nozzle_mismatch = int((c_noz[matched] != ev_noz[match[matched]]).sum())
-    dose = ev_dose[match[matched]] if matched.any() else np.zeros(0)
+    dose = ev_dose[match[matched]]
     good = np.isfinite(dose) & (dose > 0)
     dose_ratio = (c_dose[matched][good] / dose[good]).tolist()
     by_plant = Counter()
@@ -257,7 +290,7 @@ def audit_sprayer(
     out: dict[str, Any] = {
         "commands": len(commands),
         "commands_matching_a_planned_spray": int(per_event.sum()),
-        "commands_matching_no_planned_spray": unmatched,
+        "commands_matching_no_planned_spray": int((~matched).sum()),
         "planned_sprays_fired_once": int((per_event == 1).sum()),
         "planned_sprays_fired_more_than_once": int((per_event > 1).sum()),
         "planned_sprays_not_fired": int((per_event == 0).sum()),
@@ -267,13 +300,46 @@ def audit_sprayer(
         "tolerance_s": cfg.tolerance_s,
         "repeat_window_s": cfg.repeat_window_s,
     }
-    if hits is not None and gt_universe is not None:
+    if gtv is not None:
         gt_counts: Counter = Counter()
-        for k, h in enumerate(hits):
+        for k, h in enumerate(gtv.hits):
             if h is not None:
                 gt_counts[h] += int(per_event[k])
-        out["gt_commanded"] = count_categories(dict(gt_counts), gt_universe)
+        direct = 0
+        left = np.flatnonzero(~matched)
+        if gt_line_events is not None and left.size:
+            ids, g_t, g_noz = gt_line_events
+            free = [k for k, g in enumerate(ids) if gt_counts.get(g, 0) == 0]
+            m2 = match_commands(c_t[left], c_noz[left], c_dose[left], g_t[free], g_noz[free],
+                                np.full(len(free), np.nan), cfg)  # fmt: skip
+            for j in m2[m2 >= 0].tolist():
+                gt_counts[ids[free[j]]] += 1
+                direct += 1
+        out["gt_commanded"] = count_categories(dict(gt_counts), gtv.universe)
+        out["gt_commanded"]["commands_attributed_directly"] = direct
     return out
+
+
+def gt_line_events(
+    gtv: GroundTruthView, observations: pl.DataFrame, summary: dict[str, Any]
+) -> tuple[list[int], np.ndarray, np.ndarray] | None:
+    """When and on which nozzle each GT plant first crossed the nozzle line (times interpolated from the
+    replayed frames' ``t_ns``; nozzles by the replay's own spray geometry)."""
+    from replay.sinks.spray import SprayConfig, SprayPlanner
+
+    if not gtv.crossings or len(observations) == 0:
+        return None
+    ft = observations.select("frame", "t_ns").unique("frame").sort("frame")
+    config = summary.get("config") or {}
+    try:
+        planner = SprayPlanner(SprayConfig(**(config.get("spray") or {})), config.get("gsd_mm"))
+    except (TypeError, ValueError):
+        return None
+    ids = sorted(gtv.crossings)
+    frames = np.asarray([gtv.crossings[g][0] for g in ids], np.float64)
+    xs = np.asarray([gtv.crossings[g][1] for g in ids], np.float64)
+    t = np.interp(frames, ft["frame"].to_numpy().astype(np.float64), ft["t_ns"].to_numpy().astype(np.float64))
+    return ids, t, planner.nozzle_of(xs - (gtv.image_width - 1) / 2.0)
 
 
 def _sprayer_commands(summary: dict[str, Any], topic: str | None, first_ns: int, last_ns: int, tol_ns: int):
@@ -307,10 +373,11 @@ def audit(
     }
     by_plant = audit_by_plant(plants, sprays)
     doc["by_plant_id"] = by_plant
-    hits = universe = None
+    gtv = None
     top = by_plant
     if gt is not None:
-        top, hits, universe = audit_ground_truth(sprays, summary, Path(gt), outdir / "tracks.txt")
+        gtv = audit_ground_truth(sprays, summary, Path(gt), outdir / "tracks.txt")
+        top = gtv.doc
         doc["ground_truth"] = {"path": str(gt_file(Path(gt)).resolve()), **top}
     for k in ("sprayed_exactly_once", "sprayed_more_than_once", "never_sprayed"):
         doc[k] = top[k]
@@ -324,7 +391,10 @@ def audit(
     if cmds is None:
         doc["sprayer"] = {"available": False, "reason": why}
     else:
-        doc["sprayer"] = {"available": True, **audit_sprayer(sprays, cmds, plants, hits, universe, cfg)}
+        events = None
+        if gtv is not None:
+            events = gt_line_events(gtv, _read_parquet(outdir / "observations.parquet"), summary)
+        doc["sprayer"] = {"available": True, **audit_sprayer(sprays, cmds, plants, cfg, gtv, events)}
     return doc
 
 
@@ -360,6 +430,7 @@ def format_audit(doc: dict[str, Any]) -> str:
             c = s["gt_commanded"]
             lines.append(
                 f"  sprayer vs ground truth: exactly once {c['sprayed_exactly_once']}, more than once "
-                f"{c['sprayed_more_than_once']}, never {c['never_sprayed']}"
+                f"{c['sprayed_more_than_once']}, never {c['never_sprayed']} ({c['commands_attributed_directly']} "
+                "commands matched to a ground-truth plant directly)"
             )
     return "\n".join(lines)
