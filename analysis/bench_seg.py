@@ -122,9 +122,8 @@ NOTES = """Notes on reading these numbers:
 - Speed: one 810×1080 BGR frame in, `Instances` out (JPEG decode not included). The machine is shared
   by several processes (see the load average), so wall times are inflated; the thread's CPU time is the
   better estimate of the cost on a free core (it is inflated too, by the shared caches and cores; the
-  fastest of the runs is the nearest to an idle machine). The target is ≤ 8 ms per frame on one core:
-  in this run the real LettuceMOTS frame and the seedling frame are at or under it; rosette and heading
-  frames are over it (more and bigger plants: the split pass and the full-resolution mask rims).
+  fastest of the runs is the nearest to an idle machine); on this machine they vary by a third or more
+  from one run to the next with the load. The target is ≤ 8 ms per frame on one core: {target}
 - Quality: the paper's numbers are YOLOv5 on the real LettuceMOTS test sequences; ours are the
   weight-free default on simulated drives, so only the pattern compares, not the levels. On separate
   plants (seedling) a mask is a threshold of a clean vegetation index and AP75 is high; at rosette
@@ -180,7 +179,16 @@ def markdown(res: dict[str, Any]) -> str:
             f"| {stage} | {q['frames']} | {q['gt_per_frame']:.1f} / {q['pred_per_frame']:.1f} | {q['AP']:.3f} | "
             f"{q['AP50']:.3f} | {q['AP75']:.3f} | {paper} |"
         )
-    lines += ["", NOTES]
+    speed = res["speed"]
+    fast = [k for k, v in speed.items() if v["cpu_min_ms"] <= 8.0]
+    med = [k for k, v in speed.items() if v["cpu_ms"] <= 8.0]
+    slow = [k for k, v in speed.items() if v["cpu_min_ms"] > 8.0]
+    target = (
+        f"in this run the fastest run is within it on {', '.join(fast) or 'no frame'} (the median on "
+        f"{', '.join(med) or 'no frame'}), and over it on {', '.join(slow) or 'no frame'}. Rosette and heading "
+        "frames cost most: more and bigger plants lengthen the split pass and the full-resolution mask rims."
+    )
+    lines += ["", NOTES.replace("{target}", target)]
     return "\n".join(lines)
 
 
