@@ -41,13 +41,27 @@ from replay.simulate.writers import WRITERS
 from tracking.instances import Instances
 
 
+def is_sim_output(path: Path) -> bool:
+    """Whether ``path`` is a directory an earlier ``simulate`` wrote (its scene.json says so)."""
+    try:
+        scene = json.loads((path / "scene.json").read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(scene, dict) and str(scene.get("generator_version", "")).startswith("vegetrack-sim")
+
+
 def check_outdir(outdir: Path, force: bool) -> None:
-    """Refuse an existing non-empty OUTDIR unless ``force``."""
-    if outdir.exists() and not force:
-        if not outdir.is_dir():
-            raise OutputError(f"{outdir}: exists and is not a directory (use --force to replace it)")
-        if any(outdir.iterdir()):
-            raise OutputError(f"{outdir}: exists and is not empty (use --force to replace it)")
+    """Refuse an existing non-empty OUTDIR unless ``force``; even then, replace only an earlier simulation."""
+    if not outdir.exists() and not outdir.is_symlink():
+        return
+    if not outdir.is_dir() or outdir.is_symlink():
+        raise OutputError(f"{outdir}: exists and is not a directory; refusing to replace it")
+    if not any(outdir.iterdir()):
+        return
+    if not force:
+        raise OutputError(f"{outdir}: exists and is not empty (use --force to replace an earlier simulation)")
+    if not is_sim_output(outdir):
+        raise OutputError(f"{outdir}: not a vegetrack simulate output (no scene.json of ours); refusing to replace it")
 
 
 def _install(tmp: Path, outdir: Path, force: bool) -> None:
@@ -55,7 +69,7 @@ def _install(tmp: Path, outdir: Path, force: bool) -> None:
     check_outdir(outdir, force)
     if outdir.is_dir() and not any(outdir.iterdir()):
         outdir.rmdir()
-    if not outdir.exists() and not outdir.is_symlink():
+    if not outdir.exists():
         os.rename(tmp, outdir)
         return
     trash = Path(tempfile.mkdtemp(prefix=f".{outdir.name}.old-", dir=outdir.parent))
