@@ -5,7 +5,7 @@ python -m analysis.bench_replay [--work out/bench/replay] [--frames 150] [--repe
 
 A simulated rosette drive (810x1080 JPEG, forward) is rendered once under ``--work``. Each repeat runs,
 back to back on the same drive: (1) ``Drive.frames()`` alone (read + JPEG decode, nothing else); (2) a replay
-with the default segmenter (exg) and tracker (paper) and every output but ``pass.rrd``; (3) the same with
+with the default config (segmenter, tracker preset, motion) and every output but ``pass.rrd``; (3) the same with
 ``pass.rrd``; (4) as (2) in one thread: no read-ahead thread decoding the next frames, no background writer.
 Wall clock per mode (a replay includes opening the drive, the setup and writing every file), medians over
 the repeats, and the ratio to the decode-only time of the same repeat. The per-stage split is the median
@@ -46,17 +46,17 @@ def _drive(work: Path, frames: int, seed: int) -> Path:
     return out
 
 
-def _decode_only(path: Path) -> tuple[float, int]:
-    t = time.perf_counter()
+def _decode_only(path: Path) -> tuple[float, float, int]:
+    t, c = time.perf_counter(), time.process_time()
     n = sum(1 for _ in open_drive(path, Warnings(echo=False)).frames())
-    return time.perf_counter() - t, n
+    return time.perf_counter() - t, time.process_time() - c, n
 
 
-def _replay(path: Path, out: Path, cfg: ReplayConfig) -> tuple[float, dict[str, Any]]:
+def _replay(path: Path, out: Path, cfg: ReplayConfig) -> tuple[float, float, dict[str, Any]]:
     shutil.rmtree(out, ignore_errors=True)
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     res = replay_drive(path, out, cfg, warnings=Warnings(echo=False))
-    return time.perf_counter() - t, res.summary
+    return time.perf_counter() - t, time.process_time() - c, res.summary
 
 
 def run(work: Path, frames: int, repeats: int, seed: int) -> dict[str, Any]:
@@ -71,18 +71,23 @@ def run(work: Path, frames: int, repeats: int, seed: int) -> dict[str, Any]:
         ),
     }
     wall: dict[str, list[float]] = {m: [] for m in MODES}
+    cpu: dict[str, list[float]] = {m: [] for m in MODES}
     ratio: dict[str, list[float]] = {m: [] for m in MODES[1:]}
     stages: list[dict[str, float]] = []
     n = 0
+    motion = None
     for _ in range(repeats):
-        dec, n = _decode_only(drive)
+        dec, dec_cpu, n = _decode_only(drive)
         wall[MODES[0]].append(dec)
+        cpu[MODES[0]].append(dec_cpu)
         for mode, cfg in cfgs.items():
-            s, summary = _replay(drive, work / "out", cfg)
+            s, c, summary = _replay(drive, work / "out", cfg)
             wall[mode].append(s)
+            cpu[mode].append(c)
             ratio[mode].append(s / dec)
             if mode == MODES[1]:
                 stages.append(summary["time_s"]["stages"])
+                motion = summary.get("motion_source")
     shutil.rmtree(work / "out", ignore_errors=True)
     jpeg = sum(p.stat().st_size for p in drive.glob("drive.mcap")) / max(n, 1)
     return {
@@ -90,11 +95,14 @@ def run(work: Path, frames: int, repeats: int, seed: int) -> dict[str, Any]:
         "repeats": repeats,
         "jpeg_kb": jpeg / 1024,
         "load_avg": os.getloadavg()[0],
+        "tracker": base.tracker_preset,
+        "motion": motion,
         "modes": {
             m: {
                 "wall_s": statistics.median(wall[m]),
                 "fps": n / statistics.median(wall[m]),
                 "x_decode": statistics.median(ratio[m]) if m in ratio else 1.0,
+                "cpu_s": statistics.median(cpu[m]),
             }
             for m in MODES
         },
@@ -114,17 +122,20 @@ def markdown(res: dict[str, Any], command: str) -> str:
         f"at the end), Python {platform.python_version()}, OpenCV {cv2.__version__}  ",
         f"Date: {datetime.now(timezone.utc).strftime('%Y-%m-%d %H:%M UTC')}",
         "",
-        f"`vegetrack replay` end to end (open, segment with exg, track with the paper preset, write every output) "
+        f"`vegetrack replay` end to end with its defaults (open, segment with exg, track with the "
+        f"`{res.get('tracker', 'paper')}` preset, motion from {res.get('motion') or 'none'}, write every output) "
         f"on a simulated rosette drive of {res['frames']} frames (810x1080 JPEG, ~{res['jpeg_kb']:.0f} kB each), "
         "next to a bare `Drive.frames()` read-and-decode loop over the same drive; wall clock, medians of "
         f"{res['repeats']} repeats in one run, each mode run back to back within a repeat; × decode = median of "
-        "the per-repeat ratios. Aim: a replay without Rerun at most 2× the decode-only time.",
+        "the per-repeat ratios; CPU = process time of all threads (less sensitive to the machine's other load). "
+        "Aim: a replay without Rerun at most 2× the decode-only time.",
         "",
-        "| mode | wall s | frames/s | × decode-only |",
-        "|---|---:|---:|---:|",
+        "| mode | wall s | frames/s | × decode-only | CPU s (all threads) |",
+        "|---|---:|---:|---:|---:|",
     ]
     for m, r in res["modes"].items():
-        lines.append(f"| {m} | {r['wall_s']:.2f} | {r['fps']:.1f} | {r['x_decode']:.2f} |")
+        cpu_s = f"{r['cpu_s']:.2f}" if "cpu_s" in r else "-"
+        lines.append(f"| {m} | {r['wall_s']:.2f} | {r['fps']:.1f} | {r['x_decode']:.2f} | {cpu_s} |")
     st = res["stage_ms_per_frame"]
     lines += [
         "",
