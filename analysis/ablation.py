@@ -72,16 +72,16 @@ NOTES = (
     "- The drives are simulated, so only the trends compare with the paper, not the levels. The paper's DetA "
     "(~70 %) is low because it drops every plant cut by the top or bottom edge; here such a plant keeps the ID "
     "of the track it continues (position only, its shape unused), and only a plant entering the view stays "
-    "untracked until complete, so DetA with GT masks is ~88-95 %.",
+    "untracked until complete, so DetA with GT masks is ~86-95 %.",
     "- FD is the paper's |Γk|/|Γ1|. Centring on the centroid removes the first harmonic of the centroid distance "
     "to first order, so |Γ1| is tiny (|Γ1|/|Γ0| 0.002-0.04, 5-95 % over the three drives) and the FD part "
-    "usually dwarfs R and θ in the cosine distance: on the seedling and rosette drives the result is the same "
-    "with and without the blob feature; on heading (round heads, weak harmonics) the blob feature still "
-    "counts. `features.fd_floor` (default 1e-3 · |Γ0|) only guards Γ1 = 0; `fd_floor = 1` normalises by the "
-    "mean radius instead, and then R and θ dominate.",
+    "usually dwarfs R and θ in the cosine distance: with and without the blob feature the results are within "
+    "a point of each other here, unlike the paper's, while blob alone is clearly worse on rosette and heading. "
+    "`features.fd_floor` (default 1e-3 · |Γ0|) only guards Γ1 = 0; `fd_floor = 1` normalises by the mean "
+    "radius instead, and then R and θ dominate.",
     "- θ is the ellipse's major-axis angle in degrees / 90 (so in [0, 2), like R ≥ 1); the paper only says it "
     "is normalised to R's magnitude. For round plants (R ≈ 1) θ is arbitrary and wraps between ~0 and ~2 "
-    "from one frame to the next, a source of the remaining ID switches where the blob feature weighs in. "
+    "from one frame to the next. "
     "The θ and Γ0 rows show how much these open choices move the result.",
     "- Gated pairs: the paper sets them to ∞ before the Hungarian step. Replacing ∞ by a large finite cost "
     '(the usual implementation, row "matching = most") makes the solver match as many detections as it '
