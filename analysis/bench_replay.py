@@ -153,7 +153,9 @@ def markdown(res: dict[str, Any], command: str) -> str:
         f"The 2× aim is {verdict}. Decode-only is {dec_ms:.2f} ms/frame; the loop's own work, segment + features "
         f"+ associate, takes {work:.2f} ms/frame ({work / dec_ms:.1f}× the decode) however the rest is arranged. "
         "A read-ahead thread decodes the next frames and a background thread writes the outputs "
-        f"({st['write']:.2f} ms/frame without Rerun), so both overlap that work; compare the one-thread row. "
+        f"({st['write']:.2f} ms/frame without Rerun) alongside that work: in this run the one-thread replay took "
+        f"{res['modes'][MODES[3]]['wall_s'] / res['modes'][MODES[1]]['wall_s']:.2f}× the wall time of the "
+        "threaded one (they gain only when the machine has a core to spare). "
         "`pass.rrd` adds the Rerun logging (JPEG bytes as EncodedImage, a SegmentationImage, boxes) to the writer "
         "thread. `read`/`decode` are the reader thread's time, the others the loop's (including waits for the "
         "GIL while the other threads run).",
