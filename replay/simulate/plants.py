@@ -97,7 +97,7 @@ def make_plant(rng: np.random.Generator, number: int, row: int, along: float, ac
                 length_mm=float(length),
                 width_mm=float(width),
                 curl=float(curl_bias + rng.normal(0, 0.35)),
-                ruffle=float(rng.uniform(0.04, 0.10) * (1.4 if stage == "heading" else 1.0)),
+                ruffle=float(rng.uniform(0.035, 0.08) * (1.4 if stage == "heading" else 1.0)),
                 ruffle_freq=float(rng.uniform(7.0, 13.0)),
                 phase=float(rng.uniform(0, 2 * np.pi)),
                 brightness=float(rng.uniform(0.82, 1.14)),
@@ -108,7 +108,7 @@ def make_plant(rng: np.random.Generator, number: int, row: int, along: float, ac
     return Plant(number, row, float(along), float(across), float(np.rad2deg(orient) % 360), tuple(leaves))
 
 
-def leaf_polygon(leaf: Leaf, centre: tuple[float, float], n: int = 48) -> np.ndarray:
+def leaf_polygon(leaf: Leaf, centre: tuple[float, float], n: int = 64) -> np.ndarray:
     """Outline (K, 2) of one leaf in pixels: a curved midrib, an obovate blade, a wavy margin."""
     px = 1.0 / GSD_MM
     length, width = leaf.length_mm * px, leaf.width_mm * px
