@@ -3,11 +3,12 @@
 python -m analysis.bench_read [--work out/bench/read] [--frames 120] [--repeats 7] [--write-docs]
 
 For each format a simulated drive (810x1080 JPEG frames, odometry and sprayer topics alongside) is
-rendered once under ``--work``. Each repeat reads every drive with ``Drive.frames()`` and times each
-frame's step in thread CPU time, then at once a bare ``cv2.imdecode`` of the same JPEG bytes (paired,
-so a shared, loaded machine slows both alike); and times a whole-drive read (wall clock, with
-``open_drive``). Reported: medians over
-the repeats, per frame, and each reader's overhead over the bare decode. ``--write-docs`` puts the
+rendered once under ``--work``. Each repeat times, per format and in thread CPU time (a shared machine
+takes the CPU away from both alike), a bare ``cv2.imdecode`` loop over the drive's JPEG bytes held in
+memory and right after it a ``Drive.frames()`` loop over the drive. (Interleaving the two frame by
+frame was tried first: it defeats the allocator's reuse of the 2.6 MB image buffers and costs the
+reader ~370 page faults per frame, which a plain loop does not pay.) Reported: medians over the
+repeats, per frame, and each reader's overhead over its bare loop. ``--write-docs`` puts the
 table into the ``## Readers`` section of docs/BENCHMARKS.md (only that section is touched).
 """
 
@@ -18,6 +19,7 @@ import json
 import os
 import platform
 import re
+import resource
 import statistics
 import time
 from datetime import datetime, timezone
@@ -42,35 +44,74 @@ def _drive(work: Path, fmt: str, frames: int, seed: int) -> Path:
     return out
 
 
-def _paired(path: Path) -> tuple[float, float, int, float, float]:
-    """(reader s, bare imdecode s, frames, read s, decode s) in thread CPU time: each frame's bare decode
-    is timed right after the reader produced it, so both see the same machine (the 2-core box is shared)."""
-    clock = time.thread_time
+def _faults() -> int:
+    return resource.getrusage(resource.RUSAGE_THREAD).ru_minflt
+
+
+def _bare(jpegs: list[bytes]) -> tuple[float, int]:
+    """(thread CPU s, minor page faults) of a bare ``cv2.imdecode`` loop over JPEG bytes held in memory."""
+    f0, t0 = _faults(), time.thread_time()
+    for b in jpegs:
+        img = cv2.imdecode(np.frombuffer(b, np.uint8), cv2.IMREAD_COLOR)
+        assert img is not None
+    return time.thread_time() - t0, _faults() - f0
+
+
+def _reader(path: Path) -> tuple[float, float, int, float, float, int]:
+    """(thread CPU s of iterating ``Drive.frames()``, wall s with ``open_drive``, frames, read s, decode s,
+    minor page faults)."""
+    w0 = time.perf_counter()
     d = open_drive(path, Warnings(echo=False))
-    frames = d.frames()
-    reader = bare = 0.0
-    n = 0
-    while True:
-        t0 = clock()
-        f = next(frames, None)
-        t1 = clock()
-        if f is None:
-            break
-        reader += t1 - t0
-        img = cv2.imdecode(np.frombuffer(f.data, np.uint8), cv2.IMREAD_COLOR)
-        bare += clock() - t1
-        assert img is not None and img.shape == f.image.shape
-        n += 1
-    return reader, bare, n, d.stats.read_s, d.stats.decode_s
+    f0, t0 = _faults(), time.thread_time()
+    n = sum(1 for _ in d.frames())
+    cpu, faults = time.thread_time() - t0, _faults() - f0
+    return cpu, time.perf_counter() - w0, n, d.stats.read_s, d.stats.decode_s, faults
 
 
-def _whole(path: Path) -> float:
-    t0 = time.perf_counter()
-    sum(1 for _ in open_drive(path, Warnings(echo=False)).frames())
-    return time.perf_counter() - t0
+def tune_malloc() -> bool:
+    """Fix glibc's mmap/trim thresholds (32/64 MB) so freed frame buffers are reused, not given back."""
+    import ctypes
+    import ctypes.util
+
+    name = ctypes.util.find_library("c")
+    if not name:
+        return False
+    libc = ctypes.CDLL(name)
+    m_trim_threshold, m_mmap_threshold = -1, -3
+    return bool(libc.mallopt(m_mmap_threshold, 32 << 20)) and bool(libc.mallopt(m_trim_threshold, 64 << 20))
+
+
+def _measure(drives: dict[str, Path], jpegs: list[bytes], repeats: int) -> dict[str, dict[str, float]]:
+    bare: dict[str, list[tuple[float, int]]] = {fmt: [] for fmt in drives}
+    read: dict[str, list[tuple[float, float, int, float, float, int]]] = {fmt: [] for fmt in drives}
+    for path in drives.values():  # warm the page cache, the allocator and the decoders' imports
+        _bare(jpegs)
+        _reader(path)
+    for _ in range(repeats):
+        for fmt, path in drives.items():  # each reader loop right after its own bare loop
+            bare[fmt].append(_bare(jpegs))
+            read[fmt].append(_reader(path))
+    n = len(jpegs)
+    out = {}
+    for fmt, runs in read.items():
+        assert all(r[2] == n for r in runs), f"{fmt}: read {runs[0][2]} frames, expected {n}"
+        ratios = [(r[0] / b[0] - 1.0) * 100.0 for r, b in zip(runs, bare[fmt], strict=True)]
+        out[fmt] = {
+            "ms_per_frame": statistics.median(r[0] for r in runs) / n * 1e3,
+            "bare_ms_per_frame": statistics.median(b[0] for b in bare[fmt]) / n * 1e3,
+            "faults_per_frame": statistics.median(r[5] for r in runs) / n,
+            "bare_faults_per_frame": statistics.median(b[1] for b in bare[fmt]) / n,
+            "overhead_pct": statistics.median(ratios),
+            "overhead_best_pct": min(ratios),
+            "whole_drive_fps": n / statistics.median(r[1] for r in runs),
+            "read_ms_per_frame": statistics.median(r[3] for r in runs) / n * 1e3,
+            "decode_ms_per_frame": statistics.median(r[4] for r in runs) / n * 1e3,
+        }
+    return out
 
 
 def run(work: Path, frames: int, repeats: int, seed: int, formats: tuple[str, ...] = FORMATS) -> dict[str, Any]:
+    """Both allocator settings in one run: glibc's defaults first, then the thresholds fixed."""
     drives = {fmt: _drive(work, fmt, frames, seed) for fmt in formats}
     date = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     load = [os.getloadavg()[0]]
@@ -82,42 +123,22 @@ def run(work: Path, frames: int, repeats: int, seed: int, formats: tuple[str, ..
             index = make_reader(fh).get_summary().chunk_indexes
         kinds = sorted({c.compression or "uncompressed" for c in index})
         chunks = f"{'/'.join(kinds)}, {sum(c.uncompressed_size for c in index) / len(index) / 1e6:.1f} MB each"
-    first = next(open_drive(drives[formats[0]], Warnings(echo=False)).frames())
-    assert first.data, "the benchmark needs JPEG frames"
-    paired: dict[str, list[tuple[float, float, int, float, float]]] = {fmt: [] for fmt in formats}
-    whole: dict[str, list[float]] = {fmt: [] for fmt in formats}
-    for fmt in formats:  # warm the page cache and the decoders' imports
-        _whole(drives[fmt])
-    for _ in range(repeats):
-        for fmt in formats:
-            paired[fmt].append(_paired(drives[fmt]))
-            whole[fmt].append(_whole(drives[fmt]))
-    n = paired[formats[0]][0][2]
+    jpegs = [f.data for f in open_drive(drives[formats[0]], Warnings(echo=False)).frames()]
+    assert all(jpegs), "the benchmark needs JPEG frames"
+    default = _measure(drives, jpegs, repeats)
+    tuned = _measure(drives, jpegs, repeats) if tune_malloc() else {}
     load.append(os.getloadavg()[0])
-    out: dict[str, Any] = {
+    return {
         "date": date,
         "mcap_chunks": chunks,
         "load_avg": load,
-        "frames": n,
+        "frames": len(jpegs),
         "repeats": repeats,
-        "image": list(first.shape),
-        "jpeg_kb": len(first.data) / 1024,
-        "formats": {},
+        "image": list(cv2.imdecode(np.frombuffer(jpegs[0], np.uint8), cv2.IMREAD_COLOR).shape[:2]),
+        "jpeg_kb": sum(map(len, jpegs)) / len(jpegs) / 1024,
+        "formats": default,
+        "formats_tuned_malloc": tuned,
     }
-    for fmt, runs in paired.items():
-        assert all(r[2] == n for r in runs), f"{fmt}: read {runs[0][2]} frames, expected {n}"
-        reader_ms = statistics.median(r[0] for r in runs) / n * 1e3
-        bare_ms = statistics.median(r[1] for r in runs) / n * 1e3
-        out["formats"][fmt] = {
-            "ms_per_frame": reader_ms,
-            "bare_ms_per_frame": bare_ms,
-            "overhead_pct": statistics.median((r[0] / r[1] - 1.0) * 100.0 for r in runs),
-            "overhead_best_pct": min((r[0] / r[1] - 1.0) * 100.0 for r in runs),
-            "whole_drive_fps": n / statistics.median(whole[fmt]),
-            "read_ms_per_frame": statistics.median(r[3] for r in runs) / n * 1e3,
-            "decode_ms_per_frame": statistics.median(r[4] for r in runs) / n * 1e3,
-        }
-    return out
 
 
 def markdown(res: dict[str, Any], command: str) -> str:
@@ -134,31 +155,44 @@ def markdown(res: dict[str, Any], command: str) -> str:
         f"Read plus decode of a simulated drive ({res['frames']} frames of {w}x{h} JPEG, "
         f"~{res['jpeg_kb']:.0f} kB each, odometry and sprayer topics alongside; MCAP chunks "
         f"{res['mcap_chunks']}, as the simulator writes them), medians of {res['repeats']} repeats in one run. "
-        "Paired timing in thread CPU time: each frame's "
-        "`Drive.frames()` step (read, CRC, deserialize, `cv2.imdecode`, Frame) is followed at once by a bare "
-        "`cv2.imdecode` of the same JPEG bytes held in memory, so both see the same load on the shared 2-core "
-        "machine; overhead = reader time / bare time - 1 (median over repeats). `read`/`decode` split the reader's "
-        "wall time (from `Drive.stats`, so inflated by the machine's load; decode = deserialize + image "
-        "decode). Whole-drive frames/s includes "
-        "`open_drive`. Target: overhead <= 10 %.",
+        "Each repeat times, in thread CPU time, a bare `cv2.imdecode` loop over the drive's JPEG bytes held in "
+        "memory and right after it a `Drive.frames()` loop over the drive (read, CRC, deserialize, "
+        "`cv2.imdecode`, Frame), once per format; overhead = reader loop / the bare loop before it - 1. "
+        "`read`/`decode` split the reader's wall time (from `Drive.stats`, so inflated by the machine's load; "
+        "decode = deserialize + image decode). Whole-drive frames/s (wall) includes `open_drive`. "
+        "Target: overhead <= 10 %.",
         "",
-        "What the reader adds to the decode: reading the chunk, decompressing it into a buffer reused from chunk "
-        "to chunk (a fresh megabyte-sized buffer per chunk costs a page fault per 4 kB), its CRC (ISA-L), the "
-        "CDR fields of the CompressedImage (parsed without copying the JPEG) and one copy of the JPEG bytes "
-        "into `Frame.data` (ROS 1 bags: opened with rosbags, their chunks walked the same way). The machine "
-        "is shared: while other benchmarks compete for memory bandwidth the copies slow down more than the "
-        "decode and every reader reads higher, so the best repeat is shown next to the median.",
-        "",
-        "| reader | CPU ms/frame | bare imdecode CPU ms/frame | overhead (median) | overhead (best repeat) "
-        "| read ms/frame (wall) | decode ms/frame (wall) | whole drive frames/s (wall) |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|",
+        "Both allocator settings, in the same run: with glibc's defaults, freed buffers of a few MB are given "
+        "back to the kernel and the next frame's image and `Frame.data` fault their pages in again (page "
+        "faults per frame from `getrusage`), which the bare loop, freeing and reallocating one buffer size, "
+        "mostly escapes. With "
+        "the mmap/trim thresholds fixed at 32/64 MB (`mallopt`; the second table) those faults go away "
+        "and what is left is the reader's own work: reading the chunk, decompressing it into a buffer reused "
+        "from chunk to chunk, its CRC (ISA-L), the CDR fields of the CompressedImage (parsed without copying "
+        "the JPEG) and one copy of the JPEG bytes into `Frame.data` (ROS 1 bags: opened with rosbags, their "
+        "chunks walked the same way). The best repeat is shown next to the median.",
     ]
-    for fmt, r in res["formats"].items():
-        lines.append(
-            f"| {fmt} | {r['ms_per_frame']:.2f} | {r['bare_ms_per_frame']:.2f} | {r['overhead_pct']:+.1f} % | "
-            f"{r['overhead_best_pct']:+.1f} % | "
-            f"{r['read_ms_per_frame']:.3f} | {r['decode_ms_per_frame']:.2f} | {r['whole_drive_fps']:.0f} |"
-        )
+    for title, table in (
+        ("glibc malloc defaults", res["formats"]),
+        ("mmap/trim thresholds fixed", res["formats_tuned_malloc"]),
+    ):
+        if not table:
+            continue
+        lines += [
+            "",
+            f"{title}:",
+            "",
+            "| reader | CPU ms/frame | bare imdecode CPU ms/frame | overhead (median) | overhead (best repeat) "
+            "| page faults/frame (reader, bare) | read ms/frame (wall) | decode ms/frame (wall) "
+            "| whole drive frames/s (wall) |",
+            "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+        ]
+        for fmt, r in table.items():
+            lines.append(
+                f"| {fmt} | {r['ms_per_frame']:.2f} | {r['bare_ms_per_frame']:.2f} | {r['overhead_pct']:+.1f} % | "
+                f"{r['overhead_best_pct']:+.1f} % | {r['faults_per_frame']:.0f}, {r['bare_faults_per_frame']:.0f} | "
+                f"{r['read_ms_per_frame']:.3f} | {r['decode_ms_per_frame']:.2f} | {r['whole_drive_fps']:.0f} |"
+            )
     return "\n".join(lines) + "\n"
 
 
