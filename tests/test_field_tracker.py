@@ -173,15 +173,3 @@ def test_candidates_come_from_the_index_and_match_brute_force():
         inside = (b[:, 2] > -m) & (b[:, 0] < 810 + m) & (b[:, 3] > -m) & (b[:, 1] < 1080 + m)
         assert got.tolist() == (np.flatnonzero(inside) + 1).tolist()
         assert 0 < got.size < 300
-
-
-def test_leaving_a_detection_unmatched_beats_a_chain_of_poor_pairs():
-    from tracking.costs import assign
-    from tracking.field_tracker import _assign_or_leave
-
-    cost = np.array([[0.0, 0.09], [0.09, 0.5]])  # rows: tracks T1, T2; columns: detections d1, d2
-    allowed = np.array([[True, True], [True, False]])  # d2 may not take T2 (e.g. T2 has no shape yet)
-    r, c = assign(cost, allowed)
-    assert sorted(zip(r.tolist(), c.tolist(), strict=True)) == [(0, 1), (1, 0)]  # all matched, T1's plant swapped
-    r, c = _assign_or_leave(cost, allowed, 0.1)
-    assert list(zip(r.tolist(), c.tolist(), strict=True)) == [(0, 0)]  # T1 keeps d1, d2 stays unmatched

@@ -8,9 +8,9 @@ Per frame:
    lies in or near the view, found through the field map's grid index, plus the active tracks. No ID
    window: a plant is found again wherever its ID lies.
 3. Complete detections: δ = δs (1 + α δp) with the same α for active and returning tracks (position and
-   shape for both), gated by T_all and T_p, Hungarian (:mod:`tracking.costs`), where leaving a detection
-   unmatched costs T_all: the solver never prefers a chain of poor admissible pairs (each plant taking its
-   neighbour's track) to leaving one detection out.
+   shape for both), gated by T_all and T_p, Hungarian (:func:`tracking.tracker.associate`; with the
+   default "gain" matching a match left unmade costs its gate, so no chain of poor pairs, each plant
+   taking its neighbour's track, is preferred to leaving one detection out).
 4. The detections left: position only, against any candidate left: incomplete ones and complete ones
    against tracks with no shape yet with δp < ``incomplete_t_p``, complete ones against shaped tracks
    only with a close overlap (δp < ``position_only_t_p``: a shape feature that jumped, e.g. the ellipse
@@ -31,30 +31,17 @@ import numpy as np
 
 from tracking.assignment import MATCH_NEW, MATCH_REID, MATCH_TRACKED, MATCH_UNTRACKED, UNTRACKED_ID, Assignment
 from tracking.config import TrackerConfig, preset
-from tracking.costs import assign, combined_cost, cosine_distance_matrix, gate, giou_matrix, position_cost
+from tracking.costs import assign, giou_matrix, position_cost
 from tracking.fieldmap import FieldMap, advance_pose
 from tracking.instances import Instances
 from tracking.motion import Motion
 from tracking.shape import Shape, shape_vectors
 from tracking.store import TrackStore
-from tracking.tracker import appearance_order
+from tracking.tracker import appearance_order, associate
 
 
 def _centres(boxes: np.ndarray) -> np.ndarray:
     return np.stack([(boxes[:, 0] + boxes[:, 2]) / 2, (boxes[:, 1] + boxes[:, 3]) / 2], axis=1)
-
-
-def _assign_or_leave(cost: np.ndarray, allowed: np.ndarray, leave: float) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`tracking.costs.assign` with one more option per detection: staying unmatched at cost ``leave``.
-
-    ``assign`` always matches as many pairs as it can, so gated-out pairs it is forced into weigh more than
-    any admissible ones; with a dummy row per detection nothing is forced.
-    """
-    m, n = cost.shape
-    dummy = np.eye(n, dtype=bool)
-    rows, cols = assign(np.concatenate([cost, np.full((n, n), leave)]), np.concatenate([allowed, dummy]))
-    keep = rows < m
-    return rows[keep], cols[keep]
 
 
 def _fragments(new: np.ndarray, pred: np.ndarray, det: np.ndarray, max_overlap: float) -> np.ndarray:
@@ -165,10 +152,8 @@ class FieldTracker:
         if complete.size and cand.size:
             tv = shape_vectors(store.shape_of(cand), fcfg.use_contour, fcfg.use_blob)
             dv = shape_vectors(shape.select(complete), fcfg.use_contour, fcfg.use_blob)
-            pos = position_cost(boxes, det_boxes[complete])
-            cost = combined_cost(cosine_distance_matrix(tv, dv), pos, alpha)
-            ok = gate(cost, pos, acfg.t_all, acfg.t_p) & (has_shape & ~taken)[:, None]
-            r, c = _assign_or_leave(cost, ok, acfg.t_all)
+            m = associate(tv, boxes, alpha, dv, det_boxes[complete], acfg, has_shape & ~taken)
+            r, c = m.rows, m.cols
             ids[complete[c]] = cand[r]
             kinds[complete[c]] = np.where(is_active[r], MATCH_TRACKED, MATCH_REID)
             taken[r] = True
@@ -184,7 +169,7 @@ class FieldTracker:
             ok &= ~shaped | (pos < mcfg.position_only_t_p)
             if not mcfg.track_partial:
                 ok &= is_active[free][:, None]
-            r, c = _assign_or_leave(pos, ok, acfg.incomplete_t_p)
+            r, c = assign(pos, ok, acfg.incomplete_t_p if acfg.matching == "gain" else None)
             ids[rest[c]] = cand[free[r]]
             kinds[rest[c]] = np.where(is_active[free[r]], MATCH_TRACKED, MATCH_REID)
 
