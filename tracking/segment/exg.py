@@ -28,7 +28,6 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy import ndimage
 
 from tracking.instances import Instances
 from tracking.segment.split import SplitParams, split_blobs
@@ -170,24 +169,34 @@ class ExgSegmenter:
         k = _disc(cfg.close_px * f)
         if k is not None:
             blob = cv2.morphologyEx(veg, cv2.MORPH_CLOSE, k)
-        n, labels = cv2.connectedComponents(blob, connectivity=8, ltype=cv2.CV_32S)
+        n, labels, stats, _ = cv2.connectedComponentsWithStats(blob, connectivity=8, ltype=cv2.CV_32S)
         if n <= 1:
             return Instances.empty((h, w))
+        boxes = np.empty((n, 4), np.int64)  # x0, y0, x1, y1 of each label
+        boxes[:, :2] = stats[:, :2]
+        boxes[:, 2:] = stats[:, :2] + stats[:, 2:4]
         if cfg.split:
             params = SplitParams(
                 cfg.split_min_radius_px * f, cfg.split_window, cfg.split_min_peak, cfg.split_saddle, cfg.split_weight
             )
-            labels, n = split_blobs(blob, labels, n, params)
+            labels, n, boxes = split_blobs(blob, labels, n, params, boxes)
         labels *= veg  # pieces keep only vegetation pixels
         keep = self._filter(labels, n, cfg.min_area_px * fx * fy)
         if not keep.any():
             return Instances.empty((h, w))
-        return self._instances(image, labels, keep, (fx, fy), t)
+        return self._instances(image, labels, boxes, keep, (fx, fy), t)
 
     def _instances(
-        self, image: np.ndarray, labels: np.ndarray, keep: np.ndarray, fxy: tuple[float, float], t: float
+        self,
+        image: np.ndarray,
+        labels: np.ndarray,
+        boxes: np.ndarray,
+        keep: np.ndarray,
+        fxy: tuple[float, float],
+        t: float,
     ) -> Instances:
-        """Full-resolution box-cropped masks of the kept work-resolution pieces ``labels``.
+        """Full-resolution box-cropped masks of the kept work-resolution pieces ``labels`` (each inside its
+        row of ``boxes``; the crops are tightened by :meth:`Instances.from_crops`).
 
         With ``refine``, only a piece's rim (2 work pixels wide) is tested at full resolution: its
         inside is plant at both resolutions, and the rim also takes in plant pixels just outside it.
@@ -203,16 +212,14 @@ class ExgSegmenter:
             grown = np.where(labels > 0, labels, cv2.dilate(lab, np.ones((3, 3), np.uint8)).astype(np.int32))
         k3 = np.ones((3, 3), np.uint8)
         masks, origins = [], []
-        for i, sl in enumerate(ndimage.find_objects(labels), 1):
-            if sl is None or not keep[i]:
-                continue
-            ys, xs = sl
+        for i in np.flatnonzero(keep):
+            bx0, by0, bx1, by1 = (int(v) for v in boxes[i])
             if same:
-                masks.append(labels[sl] == i)
-                origins.append((xs.start, ys.start))
+                masks.append(labels[by0:by1, bx0:bx1] == i)
+                origins.append((bx0, by0))
                 continue
-            sx0, sx1 = max(xs.start - 1, 0), min(xs.stop + 1, sw)
-            sy0, sy1 = max(ys.start - 1, 0), min(ys.stop + 1, sh)
+            sx0, sx1 = max(bx0 - 1, 0), min(bx1 + 1, sw)
+            sy0, sy1 = max(by0 - 1, 0), min(by1 + 1, sh)
             x0, x1 = int(round(sx0 / fx)), min(int(round(sx1 / fx)), w)
             y0, y1 = int(round(sy0 / fy)), min(int(round(sy1 / fy)), h)
             size = (x1 - x0, y1 - y0)
@@ -224,10 +231,9 @@ class ExgSegmenter:
             outer = (grown[sy0:sy1, sx0:sx1] == i).view(np.uint8)
             inner = cv2.erode((labels[sy0:sy1, sx0:sx1] == i).view(np.uint8), k3)
             m = cv2.resize(inner, size, interpolation=cv2.INTER_NEAREST).view(bool)
-            rim = cv2.resize(outer - inner, size, interpolation=cv2.INTER_NEAREST)
-            ry, rx = np.nonzero(rim)
-            px = image[y0 + ry, x0 + rx]
-            m[ry, rx] = self._plant_pixels(px, t)
+            rim = cv2.resize(outer - inner, size, interpolation=cv2.INTER_NEAREST).view(bool)
+            crop = np.ascontiguousarray(image[y0:y1, x0:x1]).reshape(-1, 3)
+            m |= rim & self._plant_pixels(crop, t).reshape(rim.shape)  # the rim is outside the inside
             masks.append(m)
             origins.append((x0, y0))
         return Instances.from_crops(masks, origins, (h, w))

@@ -20,7 +20,6 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy import ndimage
 
 
 @dataclass(frozen=True)
@@ -32,8 +31,12 @@ class SplitParams:
     weight: float
 
 
-def split_blobs(blob: np.ndarray, labels: np.ndarray, n: int, p: SplitParams) -> tuple[np.ndarray, int]:
-    """Split the components ``labels`` (1..n-1) of the uint8 mask ``blob``; returns new labels and count.
+def split_blobs(
+    blob: np.ndarray, labels: np.ndarray, n: int, p: SplitParams, boxes: np.ndarray
+) -> tuple[np.ndarray, int, np.ndarray]:
+    """Split the components ``labels`` (1..n-1) of the uint8 mask ``blob``, whose boxes are ``boxes``
+    ((n, 4) int x0, y0, x1, y1, row 0 unused); returns new labels, count and boxes (a piece of a split
+    blob gets its blob's box: it holds the piece, not always tightly).
 
     The bumps of all blobs are found at once, with one window sized by the median blob radius (a window
     smaller than a blob's radius never reaches past the blob), so single-plant blobs cost nothing more.
@@ -41,14 +44,14 @@ def split_blobs(blob: np.ndarray, labels: np.ndarray, n: int, p: SplitParams) ->
     dist = cv2.distanceTransform(blob, cv2.DIST_L2, 5)
     np.minimum(dist, float(max(blob.shape)), out=dist)  # a blob filling the image has no background at all
     if float(dist.max()) < p.min_radius:  # nothing deep enough to hold two plants
-        return labels, n
+        return labels, n, boxes
     fg = labels > 0
     rmax = np.zeros(n, np.float32)
     np.maximum.at(rmax, labels[fg], dist[fg])
     cand = rmax >= p.min_radius
     cand[0] = False
     if not cand.any():
-        return labels, n
+        return labels, n, boxes
     k = max(3, int(2 * round(p.window * float(np.median(rmax[cand]))) + 1))
     local = cv2.dilate(dist, cv2.getStructuringElement(cv2.MORPH_RECT, (k, k)))
     floor = np.where(cand, np.maximum(p.min_radius, p.min_peak * rmax), np.inf).astype(np.float32)
@@ -60,12 +63,12 @@ def split_blobs(blob: np.ndarray, labels: np.ndarray, n: int, p: SplitParams) ->
     ok = (dist[ys, xs] >= floor[labels[ys, xs]]) | (at_edge & cand[labels[ys, xs]])
     ys, xs = ys[ok], xs[ok]
     if ys.size < 2:
-        return labels, n
+        return labels, n, boxes
     top = np.zeros(dist.shape, np.uint8)
     top[ys, xs] = 1
     m, plab = cv2.connectedComponents(top, connectivity=8, ltype=cv2.CV_32S)
     if m <= 2:
-        return labels, n
+        return labels, n, boxes
     pid = plab[ys, xs]
     counts = np.maximum(np.bincount(pid, minlength=m), 1)
     cent = np.stack([np.bincount(pid, xs, m) / counts, np.bincount(pid, ys, m) / counts], axis=1)
@@ -76,12 +79,13 @@ def split_blobs(blob: np.ndarray, labels: np.ndarray, n: int, p: SplitParams) ->
     per_blob = np.bincount(blob_of[1:], minlength=n)
     multi = np.flatnonzero(per_blob >= 2)
     if multi.size == 0:
-        return labels, n
+        return labels, n, boxes
     out = labels.copy()
     next_id = n
-    slices = ndimage.find_objects(labels)
+    new_boxes = [boxes]
     for c in multi:
-        sl = slices[c - 1]
+        x0, y0, x1, y1 = (int(v) for v in boxes[c])
+        sl = (slice(y0, y1), slice(x0, x1))
         sub = labels[sl] == c
         peaks = np.flatnonzero(blob_of == c)
         peaks = peaks[np.argsort(-height[peaks], kind="stable")]
@@ -97,7 +101,8 @@ def split_blobs(blob: np.ndarray, labels: np.ndarray, n: int, p: SplitParams) ->
         view = out[sl]
         view[sub] = ids[piece[sub]]
         next_id += g - 1
-    return out, next_id
+        new_boxes.append(np.repeat(boxes[c : c + 1], g - 1, axis=0))
+    return out, next_id, np.concatenate(new_boxes)
 
 
 def _merge(d: np.ndarray, centres: np.ndarray, radii: np.ndarray, saddle: float) -> np.ndarray:
