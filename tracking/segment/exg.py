@@ -102,6 +102,23 @@ def _disc(diameter: float) -> np.ndarray | None:
     return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (d, d))
 
 
+def _label_boxes(mask: np.ndarray, labels: np.ndarray, n: int) -> np.ndarray:
+    """(n, 4) int64 x0, y0, x1, y1 of each 8-connected component ``labels`` of the uint8 ``mask`` (row 0
+    unused), from the bounding rectangles of its borders: much cheaper than connectedComponentsWithStats."""
+    cs, _ = cv2.findContours(mask, cv2.RETR_LIST, cv2.CHAIN_APPROX_SIMPLE)
+    rects = np.array([cv2.boundingRect(c) for c in cs], np.int64).reshape(-1, 4)
+    first = np.array([c[0, 0] for c in cs], np.int64).reshape(-1, 2)
+    lab = labels[first[:, 1], first[:, 0]]  # a border's pixels belong to its component (holes' too)
+    boxes = np.zeros((n, 4), np.int64)
+    boxes[:, :2] = np.iinfo(np.int64).max
+    np.minimum.at(boxes[:, 0], lab, rects[:, 0])
+    np.minimum.at(boxes[:, 1], lab, rects[:, 1])
+    np.maximum.at(boxes[:, 2], lab, rects[:, 0] + rects[:, 2])
+    np.maximum.at(boxes[:, 3], lab, rects[:, 1] + rects[:, 3])
+    boxes[0] = 0
+    return boxes
+
+
 class ExgSegmenter:
     """Vegetation-index segmenter; ``seg(bgr) -> Instances`` with class 1 and score 1."""
 
@@ -169,12 +186,10 @@ class ExgSegmenter:
         k = _disc(cfg.close_px * f)
         if k is not None:
             blob = cv2.morphologyEx(veg, cv2.MORPH_CLOSE, k)
-        n, labels, stats, _ = cv2.connectedComponentsWithStats(blob, connectivity=8, ltype=cv2.CV_32S)
+        n, labels = cv2.connectedComponents(blob, connectivity=8, ltype=cv2.CV_32S)
         if n <= 1:
             return Instances.empty((h, w))
-        boxes = np.empty((n, 4), np.int64)  # x0, y0, x1, y1 of each label
-        boxes[:, :2] = stats[:, :2]
-        boxes[:, 2:] = stats[:, :2] + stats[:, 2:4]
+        boxes = _label_boxes(blob, labels, n)
         if cfg.split:
             params = SplitParams(
                 cfg.split_min_radius_px * f, cfg.split_window, cfg.split_min_peak, cfg.split_saddle, cfg.split_weight
