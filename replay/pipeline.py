@@ -13,7 +13,9 @@ a plant ID >= 1 and a kind in :data:`tracking.assignment.MATCH_KINDS`.
 from __future__ import annotations
 
 import os
+import threading
 import time
+from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -71,6 +73,46 @@ def masks_from(path: str | os.PathLike[str]) -> InstanceSource:
     return lookup
 
 
+class InstancesAhead:
+    """Runs an instance source where the frames are produced (e.g. in the read-ahead thread), so that
+    segmenting the next frames overlaps the features and association of this one.
+
+    ``frames(it)`` wraps the frame iterator: each frame is passed on after its instances are made. The
+    object is itself the instance source of the loop: called with the frames in the same order, it hands
+    back their instances (and ``last_ms``, the time they took). Results are those of the wrapped source.
+    """
+
+    def __init__(self, source: InstanceSource) -> None:
+        self._source = source
+        self._ready: deque[tuple[Frame, Instances, float]] = deque()
+        self._lock = threading.Lock()
+        self.last_ms = 0.0
+
+    def frames(self, frames: Iterable[Frame]) -> Iterator[Frame]:
+        clock = time.perf_counter
+        it = iter(frames)
+        try:
+            for frame in it:
+                t0 = clock()
+                inst = self._source(frame)
+                ms = (clock() - t0) * 1e3
+                with self._lock:
+                    self._ready.append((frame, inst, ms))
+                yield frame
+        finally:
+            close = getattr(it, "close", None)
+            if close is not None:
+                close()
+
+    def __call__(self, frame: Frame) -> Instances:
+        with self._lock:
+            done, inst, ms = self._ready.popleft()
+        if done is not frame:
+            raise RuntimeError(f"InstancesAhead: frame {frame.index} out of order (expected {done.index})")
+        self.last_ms = ms
+        return inst
+
+
 def track_frames(
     frames: Iterable[Frame],
     instances: InstanceSource,
@@ -80,7 +122,8 @@ def track_frames(
     stage_seconds: Callable[[], tuple[float, float]] | None = None,
 ) -> Iterator[TrackedFrame]:
     """Track a stream of frames. ``stage_seconds()`` (optional) returns the running (read, decode)
-    seconds of the frame source, so the time of pulling a frame can be split into those two stages."""
+    seconds of the frame source, so the time of pulling a frame can be split into those two stages.
+    With an :class:`InstancesAhead` source, ``segment`` is the time its frames' instances took there."""
     it = iter(frames)
     clock = time.perf_counter
     fcfg = tracker.config.features
@@ -99,6 +142,7 @@ def track_frames(
             read_ms, decode_ms = (t1 - t0) * 1e3, 0.0
         inst = instances(frame)
         t2 = clock()
+        seg_ms = instances.last_ms if isinstance(instances, InstancesAhead) else (t2 - t1) * 1e3
         shape = features_for(inst, fcfg)
         t3 = clock()
         mo = motion(frame) if motion is not None else None
@@ -112,7 +156,7 @@ def track_frames(
         timings = {
             "read": read_ms,
             "decode": decode_ms,
-            "segment": (t2 - t1) * 1e3,
+            "segment": seg_ms,
             "features": (t3 - t2) * 1e3,
             "motion": (t4 - t3) * 1e3,
             "associate": (t5 - t4) * 1e3,

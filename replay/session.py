@@ -78,7 +78,7 @@ class ReplayConfig:
     image_motion: ImageMotionConfig = field(default_factory=ImageMotionConfig)
     spray: SprayConfig = field(default_factory=SprayConfig)
     output: OutputSettings = field(default_factory=OutputSettings)
-    read_ahead: int = 4  # frames read and decoded ahead in a second thread (0: in the loop's thread)
+    read_ahead: int = 4  # frames decoded, and segmented, ahead in two more threads (0: all in the loop's thread)
 
     def __post_init__(self) -> None:
         if self.motion not in MOTION_SOURCES:
@@ -278,9 +278,11 @@ def replay_drive(
 
 @contextmanager
 def _tracked_frames(drive, tracker, segmenter, masks, motion, topic: str, selection: Selection, read_ahead: int):
-    """The pipeline over the drive's frames, read ``read_ahead`` frames ahead in a second thread; both
-    generators are closed on the way out (so the reader thread stops at once on an error or Ctrl-C)."""
-    from replay.pipeline import masks_from, segmented, track_drive, track_frames
+    """The pipeline over the drive's frames: read and decoded ``read_ahead`` frames ahead in one thread,
+    segmented up to ``read_ahead`` frames ahead in another (cv2 releases the GIL: the three stages overlap on
+    several cores; the results are the same, in order); the generators are closed on the way out (so the
+    threads stop at once on an error or Ctrl-C)."""
+    from replay.pipeline import InstancesAhead, masks_from, segmented, track_drive, track_frames
     from replay.prefetch import prefetched
 
     if read_ahead == 0:
@@ -288,13 +290,16 @@ def _tracked_frames(drive, tracker, segmenter, masks, motion, topic: str, select
         tracked = track_drive(drive, tracker, segmenter=segmenter, masks=masks, motion=motion, topic=topic,
                               selection=selection)  # fmt: skip
     else:
-        source = segmented(segmenter) if masks is None else masks_from(masks)
+        source = InstancesAhead(segmented(segmenter) if masks is None else masks_from(masks))
 
         def seconds() -> tuple[float, float]:
             s = drive.stats
             return s.read_s, s.decode_s
 
-        frames = prefetched(lambda: drive.frames(topic, selection), depth=read_ahead)
+        def decoded():
+            return prefetched(lambda: drive.frames(topic, selection), depth=read_ahead)
+
+        frames = prefetched(lambda: source.frames(decoded()), depth=read_ahead)
         tracked = track_frames(frames, source, tracker, motion, stage_seconds=seconds)
     try:
         yield tracked
