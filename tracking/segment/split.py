@@ -56,7 +56,10 @@ def split_blobs(
     local = cv2.dilate(dist, cv2.getStructuringElement(cv2.MORPH_RECT, (k, k)))
     floor = np.where(cand, np.maximum(p.min_radius, p.min_peak * rmax), np.inf).astype(np.float32)
     # candidate tops are few: test their own blob's floor on them only
-    ys, xs = np.nonzero((dist >= local) & (dist >= p.min_radius))
+    tops = cv2.findNonZero(cv2.compare(dist, local, cv2.CMP_GE) & (dist >= p.min_radius).view(np.uint8))
+    if tops is None:
+        return labels, n, boxes
+    xs, ys = tops.reshape(-1, 2).T.astype(np.intp)  # raster order, as np.nonzero
     # a plant cut by the image edge shows only a cap: its bump needs only the absolute height there
     h, w = dist.shape
     at_edge = (ys <= 1) | (ys >= h - 2) | (xs <= 1) | (xs >= w - 2)
