@@ -153,11 +153,10 @@ def shape_features(
         fd[i] = fourier_descriptors(c, n_fd, fd_floor)
         major[i], minor[i], theta[i] = ellipse_features(c)
         perim[i] = cv2.arcLength(c.reshape(-1, 1, 2), True) if len(c) > 1 else 0.0
-        cols = np.count_nonzero(m, axis=0)
-        rows = np.count_nonzero(m, axis=1)
-        area[i] = cols.sum()
+        mo = cv2.moments(np.ascontiguousarray(m).view(np.uint8), binaryImage=True)  # exact integer sums
+        area[i] = mo["m00"]
         if area[i] > 0:
-            centroid[i] = (cols @ np.arange(len(cols)) / area[i], rows @ np.arange(len(rows)) / area[i])
+            centroid[i] = (mo["m10"] / area[i], mo["m01"] / area[i])
     if n:
         centroid += instances.origins.astype(np.float64)
     h = instances.image_shape[0]
