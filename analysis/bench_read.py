@@ -167,10 +167,10 @@ def markdown(res: dict[str, Any], command: str) -> str:
         "faults per frame from `getrusage`), which the bare loop, freeing and reallocating one buffer size, "
         "mostly escapes. With "
         "the mmap/trim thresholds fixed at 32/64 MB (`mallopt`; the second table) those faults go away "
-        "and what is left is the reader's own work: reading the chunk, decompressing it into a buffer reused "
-        "from chunk to chunk, its CRC (ISA-L), the CDR fields of the CompressedImage (parsed without copying "
-        "the JPEG) and one copy of the JPEG bytes into `Frame.data` (ROS 1 bags: opened with rosbags, their "
-        "chunks walked the same way). The best repeat is shown next to the median.",
+        "and what is left is the reader's own work: reading the chunk (records parsed by the `mcap` library), "
+        "decompressing it into a buffer reused from chunk to chunk, its CRC (ISA-L), the CDR fields of the "
+        "CompressedImage (parsed without copying the JPEG) and one copy of the JPEG bytes into `Frame.data` "
+        "(ROS 1 bags: read with `rosbags.rosbag1.Reader`). The best repeat is shown next to the median.",
     ]
     for title, table in (
         ("glibc malloc defaults", res["formats"]),

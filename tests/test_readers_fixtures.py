@@ -99,19 +99,3 @@ def test_real_lettucemots_frame_in_a_kitti_layout(tmp_path):
     assert d.format == "kitti" and d.ground_truth().name == "0003.txt"
     (frame,) = d.frames()
     assert frame.shape == (1080, 810) and frame.index == 0 and frame.data == REAL.read_bytes()
-
-
-@pytest.mark.parametrize("name", ["ros1/example.bag", "ros1/example-lz4.bag", "ros1/example-bz2.bag"])
-def test_ros1_chunk_walk_matches_rosbags(name):
-    from rosbags.rosbag1 import Reader
-
-    from replay.readers.ros1_stream import ros1_messages
-
-    reader = Reader(FIXTURES / name)
-    reader.open()
-    try:
-        ref = [(c.id, t, bytes(d)) for c, t, d in reader.messages()]
-        ours = [(cid, t, bytes(d)) for cid, t, d in ros1_messages(reader, {c.id for c in reader.connections})]
-    finally:
-        reader.close()
-    assert ours == ref and len(ours) == 8647

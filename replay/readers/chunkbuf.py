@@ -1,16 +1,15 @@
-"""Reusable buffers for reading and decompressing MCAP chunks.
+"""A reusable buffer for decompressing MCAP chunks.
 
 A fresh megabyte-sized ``bytes`` per chunk costs a page fault per 4 kB on first touch: measured here,
 ``lz4.frame.decompress`` of a 1.3 MB chunk of JPEGs took ~0.4 ms per frame against ~0.04 ms when
-decompressing into memory that is reused. So one pass keeps two buffers (the chunk record as read, its
-decompressed contents) and overwrites them chunk after chunk. Views into them are valid until the
-next chunk is read; the MCAP pass copies whatever it still holds before that.
+decompressing into memory that is reused. So one pass keeps one buffer for the decompressed contents
+and overwrites it chunk after chunk. Views into it are valid until the next chunk is decompressed; the
+MCAP pass copies whatever it still holds before that.
 """
 
 from __future__ import annotations
 
 import struct
-from typing import BinaryIO
 
 _LZ4_MAGIC = 0x184D2204
 _LZ4_BLOCK_MAX = {4: 1 << 16, 5: 1 << 18, 6: 1 << 20, 7: 1 << 22}
@@ -72,18 +71,10 @@ def zstd_into(src: memoryview, out: memoryview) -> int:
 
 
 class ChunkBuffers:
-    """The two buffers of one pass."""
+    """The decompression buffer of one pass."""
 
     def __init__(self) -> None:
-        self._body = bytearray()
         self._raw = bytearray()
-
-    def read(self, fh: BinaryIO, n: int) -> memoryview | None:
-        """The next ``n`` bytes of ``fh``, or None when the file ends first."""
-        self._body = _grown(self._body, n)
-        view = memoryview(self._body)[:n]
-        got = fh.readinto(view)
-        return view if got == n else None
 
     def decompress(self, compression: str, data: memoryview, size: int) -> memoryview:
         """The chunk's records: ``data`` itself when stored uncompressed."""

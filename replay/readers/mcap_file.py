@@ -1,55 +1,83 @@
-"""MCAP files read record by record, so damage costs only what it touches.
+"""MCAP files read with the ``mcap`` library, record by record, so damage costs only what it touches.
 
-No seeking reader: with an intact summary each chunk of the chunk index is read on its own, so a
-damaged chunk never hides another, and the message index says how many frames a skipped chunk held
-(frame numbers after it stay right). Without one (a truncated file) the data section is walked record
-by record and every complete chunk before the cut is yielded. A chunk that fails to decompress or
-fails its CRC is skipped with a warning. Messages of the wanted topics come out in log-time order:
-chunks are merged on their start times, so memory holds about one chunk whatever the file's length.
+The library parses the records (``StreamReader`` for the data section, ``SeekingReader.get_summary``
+for the summary, ``Schema.read``/``Channel.read`` inside chunks); what it cannot do is done here. With
+an intact summary each chunk of the chunk index is read on its own, so a damaged chunk never hides
+another, and the message index says how many frames a skipped chunk held (frame numbers after it stay
+right). Without one (a truncated file) the data section is walked record by record, every complete
+chunk before the cut is yielded, and a damaged record header is stepped over by finding the next
+plausible chunk. A chunk that fails to decompress or fails its CRC is skipped with a warning. Messages
+of the wanted topics come out in log-time order: chunks are merged on their start times, so memory
+holds about one chunk whatever the file's length.
+
+One fast path instead of ``breakup_chunk``: chunks are decompressed into a buffer reused from chunk to
+chunk and messages are views into it (:func:`_chunk_records`).
 """
 
 from __future__ import annotations
 
 import heapq
+import io
 import struct
+import zlib
 from collections.abc import Callable, Collection, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
+
+from mcap.data_stream import ReadDataStream
+from mcap.exceptions import EndOfFile, McapError
+from mcap.opcode import Opcode
+from mcap.reader import FOOTER_SIZE, SeekingReader
+from mcap.records import Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, Message, MessageIndex, Schema
+from mcap.stream_reader import StreamReader
 
 from replay.errors import DecodeError, DriveError, Warnings
 from replay.readers import ChannelInfo, Damage, RawMessage
 from replay.readers.chunkbuf import ChunkBuffers
 from replay.readers.deserialize import make_deserializer
-from replay.readers.mcap_records import (
-    CHANNEL,
-    CHUNK,
-    CHUNK_HEAD,
-    DATA_END,
-    FOOTER,
-    FOOTER_BODY,
-    HEAD,
-    HEADER,
-    MAGIC,
-    MESSAGE,
-    MESSAGE_INDEX,
-    MSG,
-    SCHEMA,
-    U64,
-    VALID_OPS,
-    Channel,
-    Cursor,
-    Schema,
-    Summary,
-    parse_summary,
-    read_channel,
-    read_schema,
-)
+from replay.readers.mcap_resync import find_record
 
-try:  # ISA-L's CRC-32 is ~20x zlib's on chunk-sized buffers; same polynomial
+try:  # ISA-L's CRC-32 is ~7x zlib's on chunk-sized buffers; same polynomial
     from isal.isal_zlib import crc32
 except ImportError:  # pragma: no cover
     from zlib import crc32
+
+MAGIC = b"\x89MCAP0\r\n"
+_HEAD = struct.Struct("<BQ")  # opcode, length of a record inside a chunk (the fast path, _chunk_records)
+# what the library raises on a damaged record (struct.error: a field cut short; UnicodeDecodeError: a name)
+_BROKEN = (McapError, struct.error, ValueError, UnicodeDecodeError, MemoryError)
+
+
+class _Exact:
+    """A file view for the library: a read past the file's end raises EndOfFile instead of coming up short.
+
+    The library trusts record lengths; a short read would hand back a cut chunk or message as if whole.
+    """
+
+    def __init__(self, fh: BinaryIO, size: int) -> None:
+        self.fh, self.size = fh, size
+
+    @classmethod
+    def over(cls, data: memoryview) -> _Exact:
+        return cls(io.BytesIO(data), len(data))
+
+    def read(self, n: int = -1) -> bytes:
+        if n < 0 or self.fh.tell() + n > self.size:
+            raise EndOfFile()
+        return self.fh.read(n)
+
+
+@dataclass
+class _Known:
+    """Schemas, channels and per-channel counts and times: from the summary or from a pass."""
+
+    schemas: dict[int, Schema] = field(default_factory=dict)
+    channels: dict[int, Channel] = field(default_factory=dict)
+    counts: dict[int, int] = field(default_factory=dict)
+    times: dict[int, tuple[int, int]] = field(default_factory=dict)
+    chunks: list[ChunkIndex] = field(default_factory=list)
+    has_stats: bool = False
 
 
 class McapFile:
@@ -65,8 +93,7 @@ class McapFile:
             self.size = self.path.stat().st_size
             with open(self.path, "rb") as fh:
                 magic = fh.read(8)
-                head = fh.read(9)
-                self.profile = self._profile(fh, head)
+                self.profile = self._profile(fh)
         except OSError as e:
             raise DriveError(f"{self.path}: cannot read: {e.strerror}") from e
         if self.size == 0:
@@ -74,110 +101,128 @@ class McapFile:
         if magic != MAGIC:
             raise DriveError(f"{self.path}: not an MCAP file (starts with {magic[:8].hex()})")
         self.summary = self._read_summary()
-        self._scanned: Summary | None = None
+        self._scanned: _Known | None = None
         self._deserializers: dict[str, Callable[[bytes | memoryview], Any]] = {}
 
     # -- open ---------------------------------------------------------------------------------------
 
-    @staticmethod
-    def _profile(fh, head: bytes) -> str:
-        if len(head) < 9:
-            return ""
-        op, length = HEAD.unpack(head)
-        if op != HEADER or length > 1 << 20:
-            return ""
-        try:
-            return Cursor(memoryview(fh.read(length))).string()
-        except (ValueError, UnicodeDecodeError):
-            return ""
+    def _records(self, fh: BinaryIO, at: int, **kw: Any) -> Iterator[Any]:
+        """The library's records from offset ``at`` on (no magic expected there)."""
+        fh.seek(at)
+        return StreamReader(_Exact(fh, self.size), skip_magic=True, record_size_limit=self.size - at, **kw).records
 
-    def _read_summary(self) -> Summary | None:
+    def _profile(self, fh: BinaryIO) -> str:
+        try:
+            head = next(self._records(fh, 8), None)
+        except _BROKEN:
+            return ""
+        return head.profile if isinstance(head, Header) else ""
+
+    def _read_summary(self) -> _Known | None:
         """The summary section, or None when the file has none or it is damaged."""
-        if self.size < 8 + 9 + 20 + 8 + 8:
+        at = self.size - FOOTER_SIZE - len(MAGIC)
+        if at < len(MAGIC):
             return None
         try:
             with open(self.path, "rb") as fh:
-                fh.seek(self.size - 37)
-                tail = fh.read(37)
-                op, length = HEAD.unpack_from(tail)
-                if tail[-8:] != MAGIC or op != FOOTER or length != 20:
+                fh.seek(self.size - len(MAGIC))
+                footer = next(self._records(fh, at), None) if fh.read(8) == MAGIC else None
+                if not isinstance(footer, Footer) or not len(MAGIC) <= footer.summary_start <= at:
                     return None
-                start, _offsets, crc = FOOTER_BODY.unpack_from(tail, 9)
-                footer_at = self.size - 37
-                if start == 0 or not 8 <= start <= footer_at:
+                fh.seek(footer.summary_start)
+                crc_span = fh.read(self.size - len(MAGIC) - 4 - footer.summary_start)
+                if footer.summary_crc and zlib.crc32(crc_span) != footer.summary_crc:
+                    self._report(
+                        "summary_crc",
+                        footer.summary_start,
+                        f"{self.path}: summary at offset {footer.summary_start} fails its CRC; "
+                        "reading the file record by record",
+                    )
                     return None
-                fh.seek(start)
-                body = fh.read(footer_at - start)
-            if crc and crc32(tail[:25], crc32(body)) != crc:
-                self._report(
-                    "summary_crc",
-                    start,
-                    f"{self.path}: summary at offset {start} fails its CRC; reading the file record by record",
-                )
-                return None
-            return parse_summary(memoryview(body))
-        except (OSError, ValueError, UnicodeDecodeError, struct.error):
+                fh.seek(0)
+                s = SeekingReader(fh, record_size_limit=self.size).get_summary()
+        except (OSError, *_BROKEN):
             return None
+        if s is None:
+            return None
+        known = _Known(dict(s.schemas), dict(s.channels), chunks=sorted(s.chunk_indexes, key=_offset))
+        for ci in known.chunks:
+            for cid in ci.message_index_offsets:
+                lo, hi = known.times.get(cid, (ci.message_start_time, ci.message_end_time))
+                known.times[cid] = (min(lo, ci.message_start_time), max(hi, ci.message_end_time))
+        if s.statistics is not None:
+            known.has_stats = True
+            known.counts.update(s.statistics.channel_message_counts)
+        return known
 
     # -- the pass -----------------------------------------------------------------------------------
 
-    def _top_records(self, fh, state: _Pass) -> Iterator[tuple[int, int, int]]:
-        """(opcode, offset, body length) of the records to read, ``fh`` left at the body; damage reported.
+    def _top_records(self, fh: BinaryIO, state: _Pass) -> Iterator[tuple[int, Any]]:
+        """(offset, record) of the records to read; damage reported.
 
-        Indexed files give their chunks (length -1: the chunk's record header is damaged); others give
-        chunk, schema, channel and message records of the data section in file order.
+        Indexed files give their chunks (None: the chunk's record is damaged); others give the records
+        of the data section in file order.
         """
         if self.summary is not None and self.summary.chunks:
             yield from self._indexed_chunks(fh)
         else:
             yield from self._linear_records(fh, state)
 
-    def _indexed_chunks(self, fh) -> Iterator[tuple[int, int, int]]:
+    def _indexed_chunks(self, fh: BinaryIO) -> Iterator[tuple[int, Chunk | None]]:
         """Each chunk read on its own from the chunk index: damage to one never hides another."""
         assert self.summary is not None
-        for ref in self.summary.chunks:
-            off, length = ref.offset, ref.length
-            fh.seek(off)
-            head = fh.read(9)
-            ok = len(head) == 9 and off + length <= self.size
-            op, body_len = HEAD.unpack(head) if len(head) == 9 else (0, 0)
-            if not ok or op != CHUNK or body_len + 9 != length:
+        for ci in self.summary.chunks:
+            off, end = ci.chunk_start_offset, ci.chunk_start_offset + ci.chunk_length
+            try:
+                rec = next(self._records(fh, off, emit_chunks=True), None) if end <= self.size else None
+                ok = isinstance(rec, Chunk) and fh.tell() == end
+            except _BROKEN:
+                ok = False
+            if not ok:
                 self.damage.chunks_skipped += self._report(
                     "chunk_damaged", off, f"{self.path}: chunk at offset {off} has a damaged record header; skipped"
                 )
-                yield CHUNK, off, -1
-                continue
-            yield CHUNK, off, body_len
+                rec = None
+            yield off, rec
 
-    def _lost(self, fh, off: int, wanted: set[int]) -> list[tuple[int, int, int]]:
+    def _lost(self, fh: BinaryIO, off: int, wanted: set[int]) -> list[tuple[int, int, int]]:
         """(channel, count, start time) of the wanted messages in the skipped chunk at ``off``, by its index."""
         if self.summary is None:
             return []
-        ref = next((r for r in self.summary.chunks if r.offset == off), None)
+        ci = next((c for c in self.summary.chunks if c.chunk_start_offset == off), None)
         out = []
-        for cid, at in ref.index_offsets.items() if ref else ():
+        for cid, at in ci.message_index_offsets.items() if ci else ():
             if cid not in wanted:
                 continue
             try:
-                fh.seek(at)
-                op, _len, _cid, nbytes = struct.unpack("<BQHI", fh.read(15))
-            except (OSError, struct.error):
+                idx = next(self._records(fh, at), None)
+            except _BROKEN:
                 continue
-            if op == 7 and _cid == cid:
-                out.append((cid, nbytes // 16, ref.start_ns))  # (log_time, offset) pairs
+            if isinstance(idx, MessageIndex) and idx.channel_id == cid:
+                out.append((cid, len(idx.records), ci.message_start_time))
         return out
 
-    def _linear_records(self, fh, state: _Pass) -> Iterator[tuple[int, int, int]]:
-        pos = 8
+    def _linear_records(self, fh: BinaryIO, state: _Pass) -> Iterator[tuple[int, Any]]:
+        pos = len(MAGIC)
         while True:
-            fh.seek(pos)
-            head = fh.read(9)
-            if len(head) < 9:
-                self._truncated(pos, state, f"the file ends at offset {self.size} without a footer")
+            try:
+                for rec in self._records(fh, pos, emit_chunks=True):
+                    off, pos = pos, fh.tell()
+                    n = _size(rec)
+                    if n is not None and pos - n > off:  # the library stepped over a record it does not know
+                        self._report(
+                            "record_damaged",
+                            off,
+                            f"{self.path}: unreadable record at offset {off}; resumed at offset {pos - n}",
+                        )
+                        off = pos - n
+                    if isinstance(rec, DataEnd | Footer):
+                        return
+                    yield off, rec
+                    fh.seek(pos)
                 return
-            op, length = HEAD.unpack(head)
-            if op not in VALID_OPS or pos + 9 + length > self.size:
-                nxt = self._find_record(fh, pos + 1)
+            except _BROKEN as e:
+                nxt = find_record(fh, pos + 1, self.size)
                 if nxt is not None:
                     self._report(
                         "record_damaged",
@@ -186,69 +231,16 @@ class McapFile:
                     )
                     pos = nxt
                     continue
-                if op in VALID_OPS:
-                    self._truncated(
-                        pos, state, f"record at offset {pos} needs {pos + 9 + length - self.size} more bytes"
-                    )
+                if isinstance(e, EndOfFile):
+                    what = f"the record at offset {pos} runs past the end of the file ({self.size} bytes)"
+                    self._truncated(pos, state, what)
                 else:
                     self._report(
                         "record_damaged",
                         pos,
-                        f"{self.path}: unreadable record at offset {pos} (opcode 0x{op:02x}); the rest is lost",
+                        f"{self.path}: unreadable record at offset {pos} ({type(e).__name__}: {e}); the rest is lost",
                     )
                 return
-            if op in (DATA_END, FOOTER):
-                return
-            if op in (CHUNK, SCHEMA, CHANNEL, MESSAGE, MESSAGE_INDEX):
-                yield op, pos, length
-            pos += 9 + length
-
-    def _find_record(self, fh, start: int, window: int = 1 << 22) -> int | None:
-        """The offset of the next well-formed chunk or message index record at or after ``start``."""
-        pos = start
-        while pos < self.size:
-            fh.seek(pos)
-            buf = fh.read(window + 64)
-            found = [
-                i for i in (self._scan(buf, b"\x06", window, pos), self._scan(buf, b"\x07", window, pos)) if i >= 0
-            ]
-            if found:
-                return pos + min(found)
-            pos += window
-        return None
-
-    def _scan(self, buf: bytes, op: bytes, window: int, base: int) -> int:
-        check = self._chunk_header_at if op == b"\x06" else self._index_header_at
-        at = buf.find(op)
-        while 0 <= at < window:
-            if check(buf, at, base + at):
-                return at
-            at = buf.find(op, at + 1)
-        return -1
-
-    def _index_header_at(self, buf: bytes, i: int, offset: int) -> bool:
-        if i + 15 > len(buf):
-            return False
-        (length,) = U64.unpack_from(buf, i + 1)
-        nbytes = int.from_bytes(buf[i + 11 : i + 15], "little")
-        return offset + 9 + length <= self.size and nbytes == length - 6 and nbytes % 16 == 0
-
-    def _chunk_header_at(self, buf: bytes, i: int, offset: int) -> bool:
-        if i + 9 + CHUNK_HEAD.size + 4 > len(buf):
-            return False
-        (length,) = U64.unpack_from(buf, i + 1)
-        if offset + 9 + length > self.size or length < CHUNK_HEAD.size + 12:
-            return False
-        clen = int.from_bytes(buf[i + 9 + CHUNK_HEAD.size : i + 13 + CHUNK_HEAD.size], "little")
-        comp_at = i + 13 + CHUNK_HEAD.size
-        if (
-            clen > 4
-            or comp_at + clen + 8 > len(buf)
-            or bytes(buf[comp_at : comp_at + clen]) not in (b"", b"lz4", b"zstd")
-        ):
-            return False
-        (dlen,) = U64.unpack_from(buf, comp_at + clen)
-        return dlen == length - (CHUNK_HEAD.size + 4 + clen + 8)
 
     def _report(self, kind: str, offset: int, message: str) -> bool:
         return self.damage.report(self.warnings, kind, str(self.path), offset, message)
@@ -263,50 +255,47 @@ class McapFile:
             f"chunks before offset {pos}, anything after it is lost",
         )
 
-    def _chunk(self, body: memoryview, offset: int, bufs: ChunkBuffers) -> tuple[int, int, memoryview] | None:
+    def _chunk(self, chunk: Chunk, offset: int, bufs: ChunkBuffers) -> list[Any] | None:
+        """The chunk's schema, channel and message records; None (warned) when it cannot be read."""
         try:
-            t0, t1, usize, crc = CHUNK_HEAD.unpack_from(body)
-            c = Cursor(body, CHUNK_HEAD.size)
-            compression = c.string()
-            data = c.take(c.u64())
-            raw = bufs.decompress(compression, data, usize)
+            raw = bufs.decompress(chunk.compression, memoryview(chunk.data), chunk.uncompressed_size)
+            if chunk.uncompressed_crc and crc32(raw) != chunk.uncompressed_crc:
+                kind = "chunk_crc"
+                msg = f"fails its CRC (messages {chunk.message_start_time}..{chunk.message_end_time} ns)"
+            else:
+                return _chunk_records(raw)
         except Exception as e:  # zstd/lz4 raise their own error types on garbage
-            self.damage.chunks_skipped += self._report(
-                "chunk_damaged",
-                offset,
-                f"{self.path}: chunk at offset {offset} cannot be read ({type(e).__name__}: {e}); skipped",
-            )
-            return None
-        if crc and crc32(raw) != crc:
-            self.damage.chunks_skipped += self._report(
-                "chunk_crc",
-                offset,
-                f"{self.path}: chunk at offset {offset} fails its CRC (messages {t0}..{t1} ns); skipped",
-            )
-            return None
-        return t0, t1, raw
+            kind, msg = "chunk_damaged", f"cannot be read ({type(e).__name__}: {e})"
+        self.damage.chunks_skipped += self._report(
+            kind, offset, f"{self.path}: chunk at offset {offset} {msg}; skipped"
+        )
+        return None
 
     def _pass(self, wanted: Collection[str], state: _Pass) -> Iterator[RawMessage]:
-        """Messages of ``wanted`` topics in log-time order; ``state`` collects what was seen.
-
-        Payloads are views into the pass's reusable chunk buffers, valid until the next message is asked
-        for; messages still waiting in the merge heap are copied out before a buffer is overwritten.
-        """
-        heap: list[tuple[int, int, int, memoryview | bytes, int, int]] = []
+        """Messages of ``wanted`` topics in log-time order; ``state`` collects what was seen."""
+        heap: list[tuple[int, int, int, bytes | memoryview, int, int]] = []
         seq = 0
         source = str(self.path)
         bufs = ChunkBuffers()
 
-        def push(t: int, cid: int, data: memoryview | bytes, off: int, lost: int = 0) -> None:
+        def push(t: int, cid: int, data: bytes | memoryview, off: int, lost: int = 0) -> None:
             nonlocal seq
             heapq.heappush(heap, (t, seq, cid, data, off, lost))
             seq += 1
 
-        def take(cid: int, t: int, data: memoryview, off: int) -> None:
-            state.seen(cid, t)
-            ch = state.channels.get(cid)
-            if ch is not None and ch.topic in wanted:
-                push(t, cid, data, off)
+        def take(rec: Any, off: int) -> int:
+            """Keeps a schema, channel or message record; returns a message's log time (-1 otherwise)."""
+            if isinstance(rec, Message):
+                state.seen(rec.channel_id, rec.log_time)
+                ch = state.channels.get(rec.channel_id)
+                if ch is not None and ch.topic in wanted:
+                    push(rec.log_time, rec.channel_id, rec.data, off)
+                return rec.log_time
+            if isinstance(rec, Schema):
+                state.schemas[rec.id] = rec
+            elif isinstance(rec, Channel):
+                state.channels[rec.id] = rec
+            return -1
 
         def pop_before(t_ns: int) -> Iterator[RawMessage]:
             while heap and heap[0][0] < t_ns:
@@ -318,72 +307,31 @@ class McapFile:
                 if isinstance(e[3], memoryview):
                     heap[i] = (*e[:3], e[3].tobytes(), *e[4:])
 
-        read_until = -1  # the latest log time of the chunks read (unindexed files: see MESSAGE_INDEX)
+        read_until = -1  # the latest log time of the chunks read (unindexed files: see MessageIndex)
         with open(self.path, "rb") as fh:
-            for op, off, length in self._top_records(fh, state):
-                try:
-                    if op == CHUNK:
-                        start = fh.read(8) if length >= 8 else b""
-                        if len(start) == 8:  # the chunk's first log time: whatever is older can go now
-                            yield from pop_before(U64.unpack(start)[0])
-                        detach()
-                        fh.seek(off + 9)
-                        body = bufs.read(fh, length) if length >= 0 else None
-                        got = None if body is None else self._chunk(body, off, bufs)
-                        if got is None:
-                            ids = {cid for cid, ch in state.channels.items() if ch.topic in wanted}
-                            for cid, n, t0 in self._lost(fh, off, ids):
-                                push(t0, cid, b"", off, n)
-                            continue
-                        read_until = max(read_until, self._inner(got[2], off, state, take))
-                        state.chunks += 1
+            for off, rec in self._top_records(fh, state):
+                if isinstance(rec, Chunk) or rec is None:
+                    if rec is not None:  # the chunk's first log time: whatever is older can go now
+                        yield from pop_before(rec.message_start_time)
+                    detach()
+                    inner = None if rec is None else self._chunk(rec, off, bufs)
+                    if inner is None:
+                        ids = {cid for cid, ch in state.channels.items() if ch.topic in wanted}
+                        for cid, n, t0 in self._lost(fh, off, ids):
+                            push(t0, cid, b"", off, n)
                         continue
-                    body = memoryview(fh.read(length))
-                    if op == MESSAGE_INDEX:  # newer than all read: the index of a chunk that was lost
-                        cid, nbytes = struct.unpack_from("<HI", body)
-                        ch = state.channels.get(cid)
-                        if nbytes >= 16 and ch is not None and ch.topic in wanted:
-                            (t_idx,) = U64.unpack_from(body, 6)
-                            if t_idx > read_until:
-                                push(t_idx, cid, b"", off, nbytes // 16)
-                    elif op == SCHEMA:
-                        sc = read_schema(Cursor(body))
-                        state.schemas[sc.id] = sc
-                    elif op == CHANNEL:
-                        ch = read_channel(Cursor(body))
-                        state.channels[ch.id] = ch
-                    elif op == MESSAGE:
-                        cid, _s, t, _p = MSG.unpack_from(body)
-                        yield from pop_before(t)
-                        take(cid, t, body[MSG.size :], off)
-                except (ValueError, struct.error, UnicodeDecodeError) as e:
-                    self._report(
-                        "record_damaged",
-                        off,
-                        f"{self.path}: record at offset {off} is malformed ({e}); skipped",
-                    )
+                    for r in inner:
+                        read_until = max(read_until, take(r, off))
+                    state.chunks += 1
+                elif isinstance(rec, MessageIndex):  # newer than all read: the index of a chunk that was lost
+                    ch = state.channels.get(rec.channel_id)
+                    if rec.records and ch is not None and ch.topic in wanted and rec.records[0][0] > read_until:
+                        push(rec.records[0][0], rec.channel_id, b"", off, len(rec.records))
+                else:
+                    if isinstance(rec, Message):
+                        yield from pop_before(rec.log_time)
+                    take(rec, off)
         yield from pop_before(1 << 64)
-
-    def _inner(self, buf: memoryview, off: int, state: _Pass, take: Callable[[int, int, memoryview, int], None]) -> int:
-        """Takes the chunk's messages; returns their latest log time (-1 if none)."""
-        pos, n, latest = 0, len(buf), -1
-        while pos + 9 <= n:
-            op, length = HEAD.unpack_from(buf, pos)
-            end = pos + 9 + length
-            if end > n:
-                raise ValueError(f"record at {pos} inside the chunk runs past it")
-            if op == MESSAGE:
-                cid, _s, t, _p = MSG.unpack_from(buf, pos + 9)
-                take(cid, t, buf[pos + 9 + MSG.size : end], off)  # a view: no copy of the image
-                latest = max(latest, t)
-            elif op == SCHEMA:
-                sc = read_schema(Cursor(buf, pos + 9, end))
-                state.schemas[sc.id] = sc
-            elif op == CHANNEL:
-                ch = read_channel(Cursor(buf, pos + 9, end))
-                state.channels[ch.id] = ch
-            pos = end
-        return latest
 
     # -- Reader protocol ----------------------------------------------------------------------------
 
@@ -398,7 +346,7 @@ class McapFile:
         state = self._new_pass()
         for _ in self._pass((), state):
             pass
-        self._scanned = state.as_summary()
+        self._scanned = state.as_known()
         if self.summary is not None and self.summary.has_stats:
             for cid, ch in self.summary.channels.items():
                 want, got = self.summary.counts.get(cid, 0), state.counts.get(cid, 0)
@@ -410,7 +358,7 @@ class McapFile:
                     )
         return self._infos(self._scanned)
 
-    def _known(self) -> Summary:
+    def _known(self) -> _Known:
         if self.summary is not None and self.summary.has_stats:
             return self.summary
         if self._scanned is None:
@@ -423,12 +371,14 @@ class McapFile:
         return self._infos(self._known())
 
     @staticmethod
-    def _infos(s: Summary) -> list[ChannelInfo]:
+    def _infos(s: _Known) -> list[ChannelInfo]:
         out = []
         for cid, ch in sorted(s.channels.items()):
             sc = s.schemas.get(ch.schema_id)
             first, last = s.times.get(cid, (None, None))
-            out.append(ChannelInfo(ch.topic, sc.name if sc else "", ch.encoding, s.counts.get(cid, 0), first, last))
+            out.append(
+                ChannelInfo(ch.topic, sc.name if sc else "", ch.message_encoding, s.counts.get(cid, 0), first, last)
+            )
         return out
 
     def messages(self, topics: Collection[str]) -> Iterator[RawMessage]:
@@ -449,13 +399,57 @@ class McapFile:
         if topic not in self._deserializers:
             ch, sc = self._channel_of(topic)
             self._deserializers[topic] = make_deserializer(
-                ch.encoding,
+                ch.message_encoding,
                 sc.name if sc else "",
                 sc.encoding if sc else "",
                 sc.data if sc else b"",
                 where=f"{self.path}: topic {topic}",
             )
         return self._deserializers[topic]
+
+
+def _offset(ci: ChunkIndex) -> int:
+    return ci.chunk_start_offset
+
+
+_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel, sequence, log time, publish time
+
+
+def _chunk_records(raw: memoryview) -> list[Any]:
+    """The library's records of a decompressed chunk, messages holding views of ``raw`` (no copy of an image).
+
+    ``breakup_chunk`` decompresses into fresh memory and copies every message out of it. Measured on the
+    read benchmark's drive (120 JPEG frames, lz4 chunks of 1.2 MB) with glibc's malloc defaults, that
+    is +33-36 % over a bare imdecode loop against +10-21 % with this path (the fresh buffers fault their
+    pages in); with the mmap/trim thresholds fixed the two are within a few per cent.
+    Views are valid until the next chunk is decompressed; the pass copies out what it still holds.
+    """
+    out: list[Any] = []
+    pos, n = 0, len(raw)
+    while pos + 9 <= n:
+        op, length = _HEAD.unpack_from(raw, pos)
+        end = pos + 9 + length
+        if end > n:
+            raise ValueError(f"record at {pos} inside the chunk runs past it")
+        if op == Opcode.MESSAGE:
+            cid, seq, t, pub = _MESSAGE_HEAD.unpack_from(raw, pos + 9)
+            out.append(Message(cid, t, raw[pos + 9 + _MESSAGE_HEAD.size : end], pub, seq))  # type: ignore[arg-type]
+        elif op in (Opcode.SCHEMA, Opcode.CHANNEL):
+            small = ReadDataStream(_Exact.over(raw[pos + 9 : end]))
+            out.append(Schema.read(small) if op == Opcode.SCHEMA else Channel.read(small))
+        pos = end
+    return out
+
+
+def _size(rec: Any) -> int | None:
+    """The bytes a chunk, message or message index record takes (opcode and length included)."""
+    if isinstance(rec, Chunk):
+        return 9 + 8 + 8 + 8 + 4 + 4 + len(rec.compression.encode()) + 8 + len(rec.data)
+    if isinstance(rec, Message):
+        return 9 + 22 + len(rec.data)
+    if isinstance(rec, MessageIndex):
+        return 9 + 6 + 16 * len(rec.records)
+    return None
 
 
 @dataclass
@@ -475,5 +469,5 @@ class _Pass:
         lo, hi = self.times.get(cid, (t, t))
         self.times[cid] = (min(lo, t), max(hi, t))
 
-    def as_summary(self) -> Summary:
-        return Summary(self.schemas, self.channels, self.counts, times=self.times, has_stats=True)
+    def as_known(self) -> _Known:
+        return _Known(self.schemas, self.channels, self.counts, self.times, has_stats=True)

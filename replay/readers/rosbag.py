@@ -24,7 +24,6 @@ from replay.readers.deserialize import (
     rosbags_ros1,
 )
 from replay.readers.mcap_file import McapFile
-from replay.readers.ros1_stream import ros1_messages
 
 
 class _Merged:
@@ -101,12 +100,7 @@ class _RosbagsFile:
         if not conns:
             return
         try:
-            if self._ros1:
-                byid = {c.id: c for c in conns}
-                for cid, t, data in ros1_messages(self._reader, byid):
-                    yield byid[cid], t, data
-            else:
-                yield from self._reader.messages(connections=conns)
+            yield from self._reader.messages(connections=conns)
         except Exception as e:  # rosbags raises ReaderError and struct/zlib/lz4 errors on damaged files
             raise DriveError(f"{self.path}: unreadable data: {type(e).__name__}: {e}") from e
 
