@@ -78,7 +78,7 @@ class ReplayConfig:
     image_motion: ImageMotionConfig = field(default_factory=ImageMotionConfig)
     spray: SprayConfig = field(default_factory=SprayConfig)
     output: OutputSettings = field(default_factory=OutputSettings)
-    read_ahead: int = 4  # frames decoded, and segmented, ahead in two more threads (0: all in the loop's thread)
+    read_ahead: int = 4  # frames decoded and segmented ahead in a second thread (0: in the loop's thread)
 
     def __post_init__(self) -> None:
         if self.motion not in MOTION_SOURCES:
@@ -278,10 +278,11 @@ def replay_drive(
 
 @contextmanager
 def _tracked_frames(drive, tracker, segmenter, masks, motion, topic: str, selection: Selection, read_ahead: int):
-    """The pipeline over the drive's frames: read and decoded ``read_ahead`` frames ahead in one thread,
-    segmented up to ``read_ahead`` frames ahead in another (cv2 releases the GIL: the three stages overlap on
-    several cores; the results are the same, in order); the generators are closed on the way out (so the
-    threads stop at once on an error or Ctrl-C)."""
+    """The pipeline over the drive's frames: read, decoded and segmented ``read_ahead`` frames ahead in a
+    second thread, while this one computes features and associates (cv2 releases the GIL, so they overlap on
+    two cores, and the split is near half the work each; the results are the same, in order). A third
+    thread for the segmenter alone measured no faster and cost more CPU. The generators are closed on the
+    way out (so the thread stops at once on an error or Ctrl-C)."""
     from replay.pipeline import InstancesAhead, masks_from, segmented, track_drive, track_frames
     from replay.prefetch import prefetched
 
@@ -296,10 +297,7 @@ def _tracked_frames(drive, tracker, segmenter, masks, motion, topic: str, select
             s = drive.stats
             return s.read_s, s.decode_s
 
-        def decoded():
-            return prefetched(lambda: drive.frames(topic, selection), depth=read_ahead)
-
-        frames = prefetched(lambda: source.frames(decoded()), depth=read_ahead)
+        frames = prefetched(lambda: source.frames(drive.frames(topic, selection)), depth=read_ahead)
         tracked = track_frames(frames, source, tracker, motion, stage_seconds=seconds)
     try:
         yield tracked
