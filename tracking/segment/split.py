@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from scipy import ndimage
 
 
 @dataclass(frozen=True)
@@ -35,8 +36,7 @@ def split_blobs(
     blob: np.ndarray, labels: np.ndarray, n: int, p: SplitParams, boxes: np.ndarray
 ) -> tuple[np.ndarray, int, np.ndarray]:
     """Split the components ``labels`` (1..n-1) of the uint8 mask ``blob``, whose boxes are ``boxes``
-    ((n, 4) int x0, y0, x1, y1, row 0 unused); returns new labels, count and boxes (a piece of a split
-    blob gets its blob's box: it holds the piece, not always tightly).
+    ((n, 4) int x0, y0, x1, y1, row 0 unused); returns new labels, count and boxes (of each piece).
 
     The bumps of all blobs are found at once, with one window sized by the median blob radius (a window
     smaller than a blob's radius never reaches past the blob), so single-plant blobs cost nothing more.
@@ -84,6 +84,7 @@ def split_blobs(
     if multi.size == 0:
         return labels, n, boxes
     out = labels.copy()
+    boxes = boxes.copy()
     next_id = n
     new_boxes = [boxes]
     for c in multi:
@@ -104,7 +105,13 @@ def split_blobs(
         view = out[sl]
         view[sub] = ids[piece[sub]]
         next_id += g - 1
-        new_boxes.append(np.repeat(boxes[c : c + 1], g - 1, axis=0))
+        # each piece's own box (a piece in its blob's box would make the crops of a long merged row huge)
+        tight = np.zeros((g, 4), np.int64)
+        for k, ps in enumerate(ndimage.find_objects(np.where(sub, piece + 1, 0), max_label=g)):
+            if ps is not None:
+                tight[k] = (x0 + ps[1].start, y0 + ps[0].start, x0 + ps[1].stop, y0 + ps[0].stop)
+        boxes[c] = tight[0]
+        new_boxes.append(tight[1:])
     return out, next_id, np.concatenate(new_boxes)
 
 
