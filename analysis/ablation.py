@@ -84,11 +84,11 @@ NOTES = (
     "from one frame to the next. "
     "The θ and Γ0 rows show how much these open choices move the result.",
     "- Gated pairs: the paper sets them to ∞ before the Hungarian step. Replacing ∞ by a large finite cost "
-    '(the usual implementation, row "matching = most") makes the solver match as many detections as it '
+    '(the usual implementation, and the paper preset here) makes the solver match as many detections as it '
     "can: when a new plant enters next to a row of look-alikes whose boxes touch (δp ≈ 0, so δ = δs < T_all), "
-    "it shifts the whole row by one ID to give the newcomer a track (heading: 48 ID switches). The preset "
-    'uses `matching = "gain"`: the least total cost where a match left unmade costs T_all, so a good '
-    "match is never traded for two poor ones.",
+    "it shifts the whole row by one ID to give the newcomer a track. The paper preset keeps this, as "
+    'published; `matching = "gain"` (row "gain matching", and the field preset\'s rule) takes the least '
+    "total cost where a match left unmade costs T_all, so a good match is never traded for two poor ones.",
 )
 
 
@@ -106,7 +106,7 @@ def variants() -> list[tuple[str, dict[str, Any]]]:
     out.append(("θ / 180°", {"features": {"angle_divisor_deg": 180.0}}))
     out.append(("θ in radians", {"features": {"angle_divisor_deg": 180.0 / np.pi}}))
     out.append(("FD normalised by Γ0, not Γ1 (fd_floor = 1)", {"features": {"fd_floor": 1.0}}))
-    out.append(("Hungarian with big-M gating (matching = most)", {"association": {"matching": "most"}}))
+    out.append(("gain matching (unmade match costs T_all)", {"association": {"matching": "gain"}}))
     return out
 
 

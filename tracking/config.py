@@ -60,10 +60,11 @@ class AssociationConfig:
     # An incomplete detection (touching the top/bottom edge) continues an active track when
     # δp < incomplete_t_p, by position alone; otherwise it stays untracked (ID 0) until complete.
     incomplete_t_p: float = 0.4
-    # How the Hungarian step treats gated pairs: "most" makes the most admissible matches, then the
-    # cheapest; "gain" the cheapest total where a match left unmade costs its gate (T_all, or
-    # incomplete_t_p), so no good match is traded for an extra poor one (see costs.assign).
-    matching: str = "gain"
+    # How the Hungarian step treats gated pairs: "most" (the paper: gated pairs cost ∞, i.e. a big M)
+    # makes the most admissible matches, then the cheapest; "gain" (the field preset) the cheapest total
+    # where a match left unmade costs its gate (T_all, or incomplete_t_p), so no good match is traded for
+    # an extra poor one (see costs.assign).
+    matching: str = "most"
 
     def __post_init__(self) -> None:
         if self.id_window < 0:
@@ -92,7 +93,7 @@ def preset(name: str) -> TrackerConfig:
     if name == "paper":
         return TrackerConfig()
     if name == "field":  # position from the field map and shape for active and returning tracks alike
-        return TrackerConfig(name="field", association=AssociationConfig(alpha_inactive=1.0))
+        return TrackerConfig(name="field", association=AssociationConfig(alpha_inactive=1.0, matching="gain"))
     raise ConfigError(f"unknown tracker preset {name!r} (known: {', '.join(PRESETS)})")
 
 

@@ -8,7 +8,8 @@ The paper tracker, per frame (Data Association section):
    frame with no match, the last such window); an inactive track's box is its last observed one.
 2. Complete detections are matched to candidates with δ = δs (1 + α δp), δs the cosine distance of
    [FD_1..I, R, θ], δp = −GIoU, α = 1 for active and 0 for stored tracks, gated by δ < T_all and
-   δp < T_p, by the Hungarian algorithm (``association.matching = "gain"``: a match left unmade costs
+   δp < T_p, by the Hungarian algorithm with gated pairs at a big M, as the paper's ∞
+   (``association.matching = "most"``; ``"gain"``, the field preset's, makes a match left unmade cost
    T_all, so the solver never trades a good match for two poor ones; see ``costs.assign``).
 3. Incomplete detections (touching the top or bottom edge) are matched to the remaining active tracks
    by position alone (cost δp, gate δp < ``incomplete_t_p``): their shape is neither used nor stored.
