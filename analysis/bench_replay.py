@@ -146,19 +146,25 @@ def markdown(res: dict[str, Any], command: str) -> str:
         "| " + " | ".join(f"{v:.2f}" for v in st.values()) + " |",
     ]
     dec_ms = res["modes"][MODES[0]]["wall_s"] / res["frames"] * 1e3
+    dec_cpu_ms = res["modes"][MODES[0]]["cpu_s"] / res["frames"] * 1e3
+    rep_cpu_ms = res["modes"][MODES[1]]["cpu_s"] / res["frames"] * 1e3
     work = st["segment"] + st["features"] + st["associate"]
     verdict = "met" if res["modes"][MODES[1]]["x_decode"] <= 2.0 else "not met"
     lines += [
         "",
-        f"The 2× aim is {verdict}. Decode-only is {dec_ms:.2f} ms/frame; the loop's own work, segment + features "
-        f"+ associate, takes {work:.2f} ms/frame ({work / dec_ms:.1f}× the decode) however the rest is arranged. "
-        "A read-ahead thread decodes the next frames and a background thread writes the outputs "
-        f"({st['write']:.2f} ms/frame without Rerun) alongside that work: in this run the one-thread replay took "
+        f"The 2× aim is {verdict}. Decode-only is {dec_ms:.2f} ms/frame; segment + features + associate take "
+        f"{work:.2f} ms/frame ({work / dec_ms:.1f}× the decode). A `--no-rrd` replay costs "
+        f"{rep_cpu_ms:.1f} ms of CPU per frame, {rep_cpu_ms / max(dec_cpu_ms, 1e-9):.1f}× the decode-only loop's "
+        f"{dec_cpu_ms:.1f} ms, so on {os.cpu_count()} free cores its wall time could at best be "
+        f"{rep_cpu_ms / max(os.cpu_count() or 1, 1) / max(dec_cpu_ms, 1e-9):.1f}× the decode's. "
+        "The stages overlap in threads: one reads, decodes and segments the next frames, the loop computes "
+        "features and associates, and a background thread writes the outputs "
+        f"({st['write']:.2f} ms/frame without Rerun); in this run the one-thread replay took "
         f"{res['modes'][MODES[3]]['wall_s'] / res['modes'][MODES[1]]['wall_s']:.2f}× the wall time of the "
         "threaded one (they gain only when the machine has a core to spare). "
         "`pass.rrd` adds the Rerun logging (JPEG bytes as EncodedImage, a SegmentationImage, boxes) to the writer "
-        "thread. `read`/`decode` are the reader thread's time, the others the loop's (including waits for the "
-        "GIL while the other threads run).",
+        "thread. `read`/`decode`/`segment` are the reader thread's time, the others the loop's (each including "
+        "waits for the GIL and for a core while the other threads run).",
     ]
     return "\n".join(lines) + "\n"
 
