@@ -75,8 +75,9 @@ NOTES = (
     "untracked until complete, so DetA with GT masks is ~86-95 %.",
     "- FD is the paper's |Γk|/|Γ1|. Centring on the centroid removes the first harmonic of the centroid distance "
     "to first order, so |Γ1| is tiny (|Γ1|/|Γ0| 0.002-0.04, 5-95 % over the three drives) and the FD part "
-    "usually dwarfs R and θ in the cosine distance: with and without the blob feature the results are within "
-    "a point of each other here, unlike the paper's, while blob alone is clearly worse on rosette and heading. "
+    "usually dwarfs R and θ in the cosine distance: on the seedling and rosette drives the results are the "
+    "same with and without the blob feature, unlike the paper's; on heading (round heads, weak harmonics) the "
+    "blob feature still counts, and blob alone is clearly worse there. "
     "`features.fd_floor` (default 1e-3 · |Γ0|) only guards Γ1 = 0; `fd_floor = 1` normalises by the mean "
     "radius instead, and then R and θ dominate.",
     "- θ is the ellipse's major-axis angle in degrees / 90 (so in [0, 2), like R ≥ 1); the paper only says it "
