@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from analysis.benchdoc import replace_section
 from analysis.evaluate import Rows, evaluate_rows, evaluate_tracks, read_rows
 from replay.config import override
 from replay.mots import MotsFrame, read_mots
@@ -312,20 +313,6 @@ def markdown(results: dict[str, Any], command: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def update_section(path: Path, section: str) -> None:
-    """Replace the ``## Tracking`` section of ``path`` (or append it), atomically."""
-    text = path.read_text(encoding="utf-8") if path.is_file() else "# Benchmarks\n"
-    lines = text.splitlines(keepends=True)
-    start = next((i for i, ln in enumerate(lines) if ln.rstrip() == "## Tracking"), None)
-    if start is None:
-        new = text.rstrip("\n") + "\n\n" + section
-    else:
-        end = next((j for j in range(start + 1, len(lines)) if lines[j].startswith("## ")), len(lines))
-        tail = "".join(lines[end:])
-        new = "".join(lines[:start]) + section + ("\n" + tail if tail else "")
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(new, encoding="utf-8")
-    tmp.replace(path)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -345,7 +332,7 @@ def main(argv: list[str] | None = None) -> int:
         )
         print(md)
         if args.update:
-            update_section(Path(args.update), md)
+            replace_section(Path(args.update), md)
         return 0
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
@@ -375,7 +362,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=1, default=str))
     if args.update:
-        update_section(Path(args.update), md)
+        replace_section(Path(args.update), md)
     return 0
 
 

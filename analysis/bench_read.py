@@ -18,7 +18,6 @@ import argparse
 import json
 import os
 import platform
-import re
 import resource
 import statistics
 import time
@@ -29,12 +28,12 @@ from typing import Any
 import cv2
 import numpy as np
 
+from analysis.benchdoc import DOCS, replace_section
 from replay.drive import open_drive
 from replay.errors import Warnings
 from replay.simulate import SimConfig, simulate
 
 FORMATS = ("mcap", "ros2bag", "ros1bag", "folder")
-DOCS = Path(__file__).resolve().parents[1] / "docs" / "BENCHMARKS.md"
 
 
 def _drive(work: Path, fmt: str, frames: int, seed: int) -> Path:
@@ -196,18 +195,6 @@ def markdown(res: dict[str, Any], command: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_section(section: str, path: Path = DOCS) -> None:
-    """Replace (or append) the ``## Readers`` section of the shared benchmarks file, atomically."""
-    text = path.read_text(encoding="utf-8") if path.exists() else "# Benchmarks\n"
-    pattern = re.compile(r"^## Readers\n.*?(?=^## |\Z)", re.S | re.M)
-    if pattern.search(text):
-        text = pattern.sub(lambda _m: section + "\n", text, count=1)
-    else:
-        text = text.rstrip("\n") + "\n\n" + section
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text.rstrip("\n") + "\n", encoding="utf-8")
-    os.replace(tmp, path)
 
 
 def main() -> int:
@@ -229,7 +216,7 @@ def main() -> int:
     if args.json:
         args.json.write_text(json.dumps(res, indent=2))
     if args.write_docs:
-        write_section(md)
+        replace_section(DOCS, md)
     return 0
 
 

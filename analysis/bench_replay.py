@@ -20,7 +20,6 @@ import dataclasses
 import json
 import os
 import platform
-import re
 import shutil
 import statistics
 import time
@@ -30,12 +29,12 @@ from typing import Any
 
 import cv2
 
+from analysis.benchdoc import DOCS, replace_section
 from replay.drive import open_drive
 from replay.errors import Warnings
 from replay.session import ReplayConfig, replay_drive
 from replay.simulate import SimConfig, simulate
 
-DOCS = Path(__file__).resolve().parents[1] / "docs" / "BENCHMARKS.md"
 MODES = ("decode only", "replay, no rrd", "replay + pass.rrd", "replay, no rrd, one thread (no read-ahead, no writer)")
 
 
@@ -169,17 +168,6 @@ def markdown(res: dict[str, Any], command: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_section(section: str, path: Path = DOCS) -> None:
-    """Replace (or append) the ``## Replay`` section of the shared benchmarks file, atomically."""
-    text = path.read_text(encoding="utf-8") if path.exists() else "# Benchmarks\n"
-    pattern = re.compile(r"^## Replay\n.*?(?=^## |\Z)", re.S | re.M)
-    if pattern.search(text):
-        text = pattern.sub(lambda _m: section + "\n", text, count=1)
-    else:
-        text = text.rstrip("\n") + "\n\n" + section
-    tmp = path.with_name(path.name + ".tmp-replay")
-    tmp.write_text(text.rstrip("\n") + "\n", encoding="utf-8")
-    os.replace(tmp, path)
 
 
 def main() -> int:
@@ -202,7 +190,7 @@ def main() -> int:
     if args.json:
         args.json.write_text(json.dumps(res, indent=2))
     if args.write_docs:
-        write_section(md)
+        replace_section(DOCS, md)
     return 0
 
 

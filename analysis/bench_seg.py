@@ -24,6 +24,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from analysis.benchdoc import replace_section
 from analysis.seg_eval import coco_ap
 from replay.drive import open_drive
 from replay.mots import read_mots
@@ -139,20 +140,6 @@ NOTES = """Notes on reading these numbers:
   instance on exactly one README box; 18 of 18 plants on `plantcv_brassica_tray.jpg`, no mat or label."""
 
 
-def update_section(path: Path, body: str) -> None:
-    """Replace (or append) the ``## Segmentation`` section of ``path``, leaving the others as they are."""
-    text = path.read_text(encoding="utf-8") if path.exists() else "# Benchmarks\n"
-    head = "## Segmentation"
-    start = text.find("\n" + head + "\n")
-    section = f"{head}\n\n{body}\n"
-    if start < 0:
-        new = text.rstrip("\n") + "\n\n" + section
-    else:
-        nxt = text.find("\n## ", start + 1)
-        new = text[: start + 1] + section + ("" if nxt < 0 else "\n" + text[nxt + 1 :])
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(new, encoding="utf-8")
-    os.replace(tmp, path)
 
 
 def markdown(res: dict[str, Any]) -> str:
@@ -209,7 +196,7 @@ def main(argv: list[str] | None = None) -> int:
     text = markdown(res)
     print(text)
     if args.update is not None:
-        update_section(args.update, text)
+        replace_section(args.update, f"## Segmentation\n\n{text}\n")
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(res, indent=2) + "\n", encoding="utf-8")

@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from analysis.bench_motion import MOTIONS, STAGES, sim_drive
+from analysis.benchdoc import replace_section
 from analysis.evaluate import evaluate_frames
 from replay.config import override
 from replay.drive import open_drive
@@ -331,18 +332,6 @@ def markdown(res: dict[str, Any], scale: dict[str, dict[int, float]], cmd: str, 
     return "\n".join(lines)
 
 
-def write_section(path: Path, text: str) -> None:
-    """Replace (or append) this section of a shared markdown file, leaving every other section as it is."""
-    old = path.read_text() if path.exists() else "# Benchmarks\n"
-    start = old.find(SECTION + "\n")
-    if start < 0:
-        new = old.rstrip("\n") + "\n\n" + text
-    else:
-        nxt = old.find("\n## ", start + len(SECTION))
-        new = old[:start] + text + ("" if nxt < 0 else old[nxt + 1 :])
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(new)
-    tmp.replace(path)
 
 
 def _run(args: argparse.Namespace) -> tuple[dict[str, Any], dict[str, dict[int, float]], str | None]:
@@ -401,7 +390,7 @@ def main() -> int:
     text = markdown(res, scale, cmd, motion_md)
     print(text)
     if args.docs:
-        write_section(args.docs, text)
+        replace_section(args.docs, text)
     return 0
 
 

@@ -1,11 +1,11 @@
-"""The peer benchmark's pieces: GT matching, the shared-docs section writer, and the peer adapters."""
+"""The peer benchmark's pieces: GT matching and the peer adapters."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from analysis.peers import SECTION, _gt_match, write_section
+from analysis.peers import _gt_match
 from tracking.config import preset
 from tracking.instances import Instances
 from tracking.tracker import features_for
@@ -23,17 +23,6 @@ def test_gt_match_needs_iou_half():
     pred = _boxes(100, 100, [(52, 50, 70, 70), (10, 10, 20, 20), (80, 80, 90, 90)])
     assert _gt_match(pred, gt).tolist() == [1, -1, -1]  # IoU 0.9, 0.25, 0
 
-
-def test_write_section_replaces_only_its_own(tmp_path):
-    doc = tmp_path / "B.md"
-    doc.write_text("# Benchmarks\n\n## Readers\nr1\n\n" + SECTION + "\nold\n\n## Zeta\nz\n")
-    write_section(doc, SECTION + "\n\nnew\n")
-    text = doc.read_text()
-    assert "old" not in text and "new" in text and "## Readers\nr1" in text and text.endswith("## Zeta\nz\n")
-    other = tmp_path / "C.md"
-    other.write_text("# Benchmarks\n\n## Readers\nr1\n")
-    write_section(other, SECTION + "\n\nnew\n")
-    assert other.read_text() == "# Benchmarks\n\n## Readers\nr1\n\n" + SECTION + "\n\nnew\n"
 
 
 @pytest.mark.parametrize("name", ["sort", "bytetrack", "ocsort", "norfair"])

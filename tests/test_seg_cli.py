@@ -123,19 +123,6 @@ def test_drive_segment_then_evaluate_seg(sim_drive, tmp_path, capsys):
     assert main(["evaluate-seg", "--gt", str(sim / "gt.txt"), "--pred", str(tmp_path / "empty")]) == 2
 
 
-def test_bench_update_replaces_only_its_section(tmp_path):
-    from analysis.bench_seg import update_section
-
-    doc = tmp_path / "B.md"
-    doc.write_text("# Benchmarks\n\n## Tracking\n\nkeep\n\n## Segmentation\n\nold\n\n## Field\n\nalso\n")
-    update_section(doc, "new table")
-    assert (
-        doc.read_text() == "# Benchmarks\n\n## Tracking\n\nkeep\n\n## Segmentation\n\nnew table\n\n## Field\n\nalso\n"
-    )
-    doc.write_text("# Benchmarks\n\n## Tracking\n\nkeep\n")
-    update_section(doc, "first")
-    assert doc.read_text().endswith("## Tracking\n\nkeep\n\n## Segmentation\n\nfirst\n")
-
 
 def test_segment_with_an_onnx_model(tmp_path, capsys):
     pytest.importorskip("onnx")
