@@ -25,7 +25,7 @@ install: $(VENV)/.installed
 install-test: $(VENV)/.installed-test
 
 demo: $(VENV)/.installed
-	$(BIN)/vegetrack simulate $(DEMO_DIR)/drive --stage rosette --motion back-forth --frames 245 --seed 7 --force
+	$(BIN)/vegetrack simulate $(DEMO_DIR)/drive --stage rosette --motion back-forth --frames 245 --seed 7 --sprayer-faults 0.1 --force
 	$(BIN)/vegetrack replay $(DEMO_DIR)/drive --out $(DEMO_DIR)/replay --force
 	$(BIN)/vegetrack audit $(DEMO_DIR)/replay --gt $(DEMO_DIR)/drive
 	@echo "demo: the simulated drive (with its ground truth gt.txt, gt_plants.parquet) is in $(DEMO_DIR)/drive"
