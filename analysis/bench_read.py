@@ -29,6 +29,7 @@ import cv2
 import numpy as np
 
 from analysis.benchdoc import DOCS, replace_section
+from replay.allocator import tune_malloc
 from replay.drive import open_drive
 from replay.errors import Warnings
 from replay.simulate import SimConfig, simulate
@@ -67,17 +68,6 @@ def _reader(path: Path) -> tuple[float, float, int, float, float, int]:
     return cpu, time.perf_counter() - w0, n, d.stats.read_s, d.stats.decode_s, faults
 
 
-def tune_malloc() -> bool:
-    """Fix glibc's mmap/trim thresholds (32/64 MB) so freed frame buffers are reused, not given back."""
-    import ctypes
-    import ctypes.util
-
-    name = ctypes.util.find_library("c")
-    if not name:
-        return False
-    libc = ctypes.CDLL(name)
-    m_trim_threshold, m_mmap_threshold = -1, -3
-    return bool(libc.mallopt(m_mmap_threshold, 32 << 20)) and bool(libc.mallopt(m_trim_threshold, 64 << 20))
 
 
 def _measure(drives: dict[str, Path], jpegs: list[bytes], repeats: int) -> dict[str, dict[str, float]]:

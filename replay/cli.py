@@ -73,11 +73,14 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def entry() -> None:
-    """The console script: :func:`main`, then exit.
+    """The console script: :func:`main` with the allocator tuned for frames, then exit.
 
     After Ctrl-C the outputs are already cleaned up; the process then leaves with ``os._exit`` so that
     native thread pools (OpenCV, Arrow) caught mid-call cannot abort the interpreter's shutdown.
     """
+    from replay.allocator import tune_malloc
+
+    tune_malloc()
     code = main()
     if code == 130:
         sys.stdout.flush()
