@@ -313,8 +313,6 @@ def markdown(results: dict[str, Any], command: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m analysis.ablation", description=__doc__.split("\n\n")[0])
     ap.add_argument("--work", default=".cache/ablation", help="where drives and tracks are kept")

@@ -68,8 +68,6 @@ def _reader(path: Path) -> tuple[float, float, int, float, float, int]:
     return cpu, time.perf_counter() - w0, n, d.stats.read_s, d.stats.decode_s, faults
 
 
-
-
 def _measure(drives: dict[str, Path], jpegs: list[bytes], repeats: int) -> dict[str, dict[str, float]]:
     bare: dict[str, list[tuple[float, int]]] = {fmt: [] for fmt in drives}
     read: dict[str, list[tuple[float, float, int, float, float, int]]] = {fmt: [] for fmt in drives}
@@ -183,8 +181,6 @@ def markdown(res: dict[str, Any], command: str) -> str:
                 f"{r['read_ms_per_frame']:.3f} | {r['decode_ms_per_frame']:.2f} | {r['whole_drive_fps']:.0f} |"
             )
     return "\n".join(lines) + "\n"
-
-
 
 
 def main() -> int:

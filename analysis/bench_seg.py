@@ -140,8 +140,6 @@ NOTES = """Notes on reading these numbers:
   instance on exactly one README box; 18 of 18 plants on `plantcv_brassica_tray.jpg`, no mat or label."""
 
 
-
-
 def markdown(res: dict[str, Any]) -> str:
     lines = [
         f"Command: `{res['command']}` ({res['date']}; {res['machine']}). Median of each frame's time; AP by "

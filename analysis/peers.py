@@ -332,8 +332,6 @@ def markdown(res: dict[str, Any], scale: dict[str, dict[int, float]], cmd: str, 
     return "\n".join(lines)
 
 
-
-
 def _run(args: argparse.Namespace) -> tuple[dict[str, Any], dict[str, dict[int, float]], str | None]:
     motion_md = None
     if not args.no_motion:
