@@ -86,7 +86,7 @@ NOTES = (
     "from one frame to the next. "
     "The θ and Γ0 rows show how much these open choices move the result.",
     "- Gated pairs: the paper sets them to ∞ before the Hungarian step. Replacing ∞ by a large finite cost "
-    '(the usual implementation, and the paper preset here) makes the solver match as many detections as it '
+    "(the usual implementation, and the paper preset here) makes the solver match as many detections as it "
     "can: when a new plant enters next to a row of look-alikes whose boxes touch (δp ≈ 0, so δ = δs < T_all), "
     "it shifts the whole row by one ID to give the newcomer a track. The paper preset keeps this, as "
     'published; `matching = "gain"` (row "gain matching", and the field preset\'s rule) takes the least '

@@ -24,7 +24,6 @@ def test_gt_match_needs_iou_half():
     assert _gt_match(pred, gt).tolist() == [1, -1, -1]  # IoU 0.9, 0.25, 0
 
 
-
 @pytest.mark.parametrize("name", ["sort", "bytetrack", "ocsort", "norfair"])
 def test_peer_adapters_keep_ids_of_a_steady_plant(name):
     pytest.importorskip("trackers")

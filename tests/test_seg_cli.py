@@ -123,7 +123,6 @@ def test_drive_segment_then_evaluate_seg(sim_drive, tmp_path, capsys):
     assert main(["evaluate-seg", "--gt", str(sim / "gt.txt"), "--pred", str(tmp_path / "empty")]) == 2
 
 
-
 def test_segment_with_an_onnx_model(tmp_path, capsys):
     pytest.importorskip("onnx")
     from test_seg_onnx import _model, _protos, _rows
