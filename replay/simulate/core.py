@@ -5,8 +5,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import shutil
-import tempfile
 import time
 from pathlib import Path
 
@@ -38,65 +36,18 @@ from replay.simulate.config import (
 from replay.simulate.field import Field, build_field
 from replay.simulate.motion import Trajectory, make_trajectory
 from replay.simulate.writers import WRITERS
+from replay.sinks.outdir import OutputDir
 from tracking.instances import Instances
 
 
-def is_sim_output(path: Path) -> bool:
-    """Whether ``path`` is a directory an earlier ``simulate`` wrote (its scene.json says so)."""
-    try:
-        scene = json.loads((path / "scene.json").read_text())
-    except (OSError, ValueError):
-        return False
-    return isinstance(scene, dict) and str(scene.get("generator_version", "")).startswith("vegetrack-sim")
-
-
-def check_outdir(outdir: Path, force: bool) -> None:
-    """Refuse an existing non-empty OUTDIR unless ``force``; even then, replace only an earlier simulation."""
-    if not outdir.exists() and not outdir.is_symlink():
-        return
-    if not outdir.is_dir() or outdir.is_symlink():
-        raise OutputError(f"{outdir}: exists and is not a directory; refusing to replace it")
-    if not any(outdir.iterdir()):
-        return
-    if not force:
-        raise OutputError(f"{outdir}: exists and is not empty (use --force to replace an earlier simulation)")
-    if not is_sim_output(outdir):
-        raise OutputError(f"{outdir}: not a vegetrack simulate output (no scene.json of ours); refusing to replace it")
-
-
-def _install(tmp: Path, outdir: Path, force: bool) -> None:
-    """Move the finished ``tmp`` into place; with ``force`` the old OUTDIR goes only once the new one is in."""
-    check_outdir(outdir, force)
-    if outdir.is_dir() and not any(outdir.iterdir()):
-        outdir.rmdir()
-    if not outdir.exists():
-        os.rename(tmp, outdir)
-        return
-    trash = Path(tempfile.mkdtemp(prefix=f".{outdir.name}.old-", dir=outdir.parent))
-    os.rename(outdir, trash / "old")
-    os.rename(tmp, outdir)
-    shutil.rmtree(trash, ignore_errors=True)
-
-
 def simulate(outdir: str | os.PathLike[str], cfg: SimConfig, force: bool = False) -> SimResult:
-    """Render ``cfg`` into ``outdir``: the drive, ``gt.txt``, ``gt_plants.parquet`` and ``scene.json``."""
+    """Render ``cfg`` into ``outdir``: the drive, ``gt.txt``, ``gt_plants.parquet`` and ``scene.json``.
+
+    ``outdir`` appears whole or not at all; with ``force`` it replaces only an earlier simulation.
+    """
     outdir = Path(outdir)
-    check_outdir(outdir, force)
-    try:
-        outdir.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{outdir.name}.tmp-", dir=outdir.parent))
-        umask = os.umask(0)
-        os.umask(umask)
-        tmp.chmod(0o777 & ~umask)
-    except OSError as e:
-        raise OutputError(f"{outdir}: cannot create the output directory: {e.strerror}") from e
-    try:
-        result = _render_into(tmp, outdir, cfg)
-        _install(tmp, outdir, force)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return result
+    with OutputDir(outdir, force, marker="scene.json") as tmp:
+        return _render_into(tmp, outdir, cfg)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
