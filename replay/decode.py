@@ -171,23 +171,14 @@ def decode_image(msg: Any, msgtype: str) -> DecodedImage:
             return decode_compressed(_bytes(msg))
         if t in ("sensor_msgs/CompressedImage", "foxglove.CompressedImage"):
             return decode_compressed(_bytes(field(msg, "data")))
-        if t == "sensor_msgs/Image":
+        if t in ("sensor_msgs/Image", "foxglove.RawImage"):
             bgr = decode_raw(
                 str(field(msg, "encoding")),
                 int(field(msg, "height")),
                 int(field(msg, "width")),
                 int(field(msg, "step")),
                 _bytes(field(msg, "data")),
-                bool(field(msg, "is_bigendian")),
-            )
-            return DecodedImage(bgr)
-        if t == "foxglove.RawImage":
-            bgr = decode_raw(
-                str(field(msg, "encoding")),
-                int(field(msg, "height")),
-                int(field(msg, "width")),
-                int(field(msg, "step")),
-                _bytes(field(msg, "data")),
+                t == "sensor_msgs/Image" and bool(field(msg, "is_bigendian")),  # foxglove has no such field
             )
             return DecodedImage(bgr)
     except cv2.error as e:
