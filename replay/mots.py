@@ -138,15 +138,12 @@ def read_mots(path: str | os.PathLike[str], class_ids: Iterable[int] | None = (P
             full = mask_utils.decode(rles)  # (H, W, N) Fortran order
         except Exception as e:  # pycocotools raises bare exceptions on bad strings
             raise InputError(f"{path}: frame {frame}: undecodable RLE: {e}") from e
-        masks, origins = [], []
-        for k in range(full.shape[2]):
-            m = full[:, :, k]
-            masks.append(m.astype(bool))
-            origins.append((0, 0))
-        inst = Instances.from_crops(masks, origins, (h, w), classes=np.asarray([o[1] for o in objs], np.int32))
-        ids = np.asarray([o[0] for o in objs], np.int64)
-        if len(inst) != len(ids):  # empty masks were dropped by from_crops
-            nonempty = [k for k in range(full.shape[2]) if full[:, :, k].any()]
-            ids = ids[nonempty]
+        keep_k = np.flatnonzero(mask_utils.area(rles) > 0)  # an empty mask is no object
+        boxes = np.rint(mask_utils.toBbox(rles)).astype(np.int64)  # x, y, w, h
+        masks = [full[y : y + bh, x : x + bw, k].astype(bool) for k in keep_k for x, y, bw, bh in [boxes[k]]]
+        origins = [(int(boxes[k, 0]), int(boxes[k, 1])) for k in keep_k]
+        classes = np.asarray([o[1] for o in objs], np.int32)[keep_k]
+        inst = Instances.from_crops(masks, origins, (h, w), classes=classes)
+        ids = np.asarray([o[0] for o in objs], np.int64)[keep_k]
         out[frame] = MotsFrame(frame, ids, inst)
     return out
