@@ -12,34 +12,22 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from replay.commands import add_tracking_arguments
 from replay.drive import add_selection_arguments, selection_from_args
 from replay.errors import Warnings
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("drive", metavar="DRIVE", help=".mcap, ROS 2 bag folder, ROS 1 .bag, image folder, KITTI seq")
-    parser.add_argument("--out", required=True, metavar="OUTDIR", help="output folder (refused if it exists)")
-    parser.add_argument("--segmenter", default=None, metavar="{exg,PATH.onnx}", help="segmenter (default exg)")
+    add_tracking_arguments(parser)
     parser.add_argument(
-        "--masks-from",
-        default=None,
-        metavar="GT.txt",
-        help="take the instance masks from a KITTI MOTS file (e.g. gt.txt) instead of segmenting",
+        "--out", required=True, metavar="OUTDIR", help="output folder (an existing, non-empty one needs --force)"
     )
-    parser.add_argument("--tracker", default=None, metavar="PRESET", help="tracker preset: field (default) or paper")
-    parser.add_argument("--config", default=None, metavar="FILE.toml", help="config file (CLI flags override it)")
     parser.add_argument(
         "--gsd-mm",
         type=float,
         default=None,
         metavar="MM",
         help="ground sampling in mm per pixel (default: the drive's scene.json)",
-    )
-    parser.add_argument(
-        "--motion",
-        default=None,
-        choices=("auto", "odometry", "image", "none"),
-        help="ego-motion source for trackers that use it (default auto)",
     )
     parser.add_argument(
         "--set",

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from replay.commands import add_tracking_arguments
 from replay.drive import add_selection_arguments, selection_from_args
 from replay.errors import OutputError, Warnings
 
@@ -24,26 +25,14 @@ STAGES = ("read", "decode", "segment", "features", "motion", "associate", "total
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("drive", metavar="DRIVE", help=".mcap, ROS 2 bag folder, ROS 1 .bag, image folder, KITTI seq")
+    add_tracking_arguments(parser)
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder; tracks go to DIR/tracks.txt")
-    parser.add_argument("--tracker", default=None, metavar="PRESET", help="tracker preset: field (default) or paper")
-    parser.add_argument("--config", default=None, metavar="FILE.toml", help="config file (flags override it)")
-    parser.add_argument("--segmenter", default=None, metavar="{exg,PATH.onnx}", help="segmenter (default exg)")
-    parser.add_argument(
-        "--masks-from", default=None, metavar="GT.txt", help="track a KITTI MOTS file's masks instead of segmenting"
-    )
     parser.add_argument(
         "--set",
         action="append",
         default=[],
         metavar="tracker.KEY=VALUE",
         help="override one tracker setting, e.g. tracker.features.n_fd=7 (repeatable)",
-    )
-    parser.add_argument(
-        "--motion",
-        default=None,
-        choices=("auto", "odometry", "image", "none"),
-        help="ego-motion source for trackers that use it (default auto: none for paper)",
     )
     parser.add_argument("--force", action="store_true", help="replace an existing DIR/tracks.txt")
     parser.add_argument("--quiet", action="store_true", help="print nothing on success")
