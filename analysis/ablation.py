@@ -31,9 +31,9 @@ import numpy as np
 
 from analysis.benchdoc import replace_section
 from analysis.evaluate import Rows, evaluate_rows, evaluate_tracks, read_rows
-from replay.config import override
 from replay.mots import MotsFrame, read_mots
 from tracking.config import TrackerConfig, preset
+from tracking.overlay import override
 from tracking.tracker import features_for, make_tracker
 
 

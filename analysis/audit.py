@@ -25,8 +25,8 @@ from typing import Any
 import numpy as np
 import polars as pl
 
-from replay.errors import InputError
 from replay.mots import MotsFrame, read_mots
+from tracking.errors import InputError
 from tracking.instances import Instances
 
 LISTED = 50  # at most this many IDs are listed per category
@@ -344,7 +344,7 @@ def gt_line_events(
 
 def _sprayer_commands(summary: dict[str, Any], topic: str | None, first_ns: int, last_ns: int, tol_ns: int):
     from replay.drive import open_drive
-    from replay.errors import Warnings
+    from tracking.errors import Warnings
 
     path = (summary.get("input") or {}).get("path")
     if not path or not Path(path).exists():

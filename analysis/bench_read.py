@@ -31,8 +31,8 @@ import numpy as np
 from analysis.benchdoc import DOCS, replace_section
 from replay.allocator import tune_malloc
 from replay.drive import open_drive
-from replay.errors import Warnings
 from replay.simulate import SimConfig, simulate
+from tracking.errors import Warnings
 
 FORMATS = ("mcap", "ros2bag", "ros1bag", "folder")
 

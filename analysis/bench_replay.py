@@ -31,9 +31,9 @@ import cv2
 
 from analysis.benchdoc import DOCS, replace_section
 from replay.drive import open_drive
-from replay.errors import Warnings
 from replay.session import ReplayConfig, replay_drive
 from replay.simulate import SimConfig, simulate
+from tracking.errors import Warnings
 
 MODES = ("decode only", "replay, no rrd", "replay + pass.rrd", "replay, no rrd, one thread (no read-ahead, no writer)")
 

@@ -26,8 +26,8 @@ import numpy as np
 from pycocotools import mask as mask_utils
 from scipy.optimize import linear_sum_assignment
 
-from replay.errors import InputError
-from replay.mots import PLANT_CLASS, _parse, encode_rles
+from replay.mots import PLANT_CLASS, encode_rles, parse_lines
+from tracking.errors import InputError
 from tracking.instances import Instances
 
 IGNORE_CLASS = 10
@@ -45,7 +45,7 @@ def read_rows(path: str | os.PathLike[str]) -> tuple[dict[int, Rows], tuple[int,
     size = None
     try:
         with open(path, encoding="ascii") as fh:
-            for frame, oid, cls, h, w, rle in _parse(path, fh):
+            for frame, oid, cls, h, w, rle in parse_lines(path, fh):
                 ids, classes, rles = frames.setdefault(frame, ([], [], []))
                 ids.append(oid)
                 classes.append(cls)

@@ -32,7 +32,6 @@ import numpy as np
 from analysis.bench_motion import MOTIONS, STAGES, sim_drive
 from analysis.benchdoc import replace_section
 from analysis.evaluate import evaluate_frames
-from replay.config import override
 from replay.drive import open_drive
 from replay.mots import read_mots
 from replay.records import Frame, TrackedFrame
@@ -41,6 +40,7 @@ from tracking.assignment import UNTRACKED_ID, Assignment
 from tracking.config import preset
 from tracking.instances import Instances
 from tracking.motion import ImageMotionEstimator, Motion, mount_from_scene, odometry_motion
+from tracking.overlay import override
 from tracking.shape import Shape
 from tracking.tracker import features_for, make_tracker
 

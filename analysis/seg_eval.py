@@ -25,8 +25,8 @@ from pycocotools import mask as mask_utils
 from pycocotools.coco import COCO
 from pycocotools.cocoeval import COCOeval
 
-from replay.errors import InputError
 from replay.mots import encode_rles, read_mots
+from tracking.errors import InputError
 from tracking.instances import Instances
 
 

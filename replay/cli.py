@@ -13,7 +13,7 @@ import os
 import sys
 from collections.abc import Sequence
 
-from replay.errors import VegetrackError
+from tracking.errors import VegetrackError
 
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {

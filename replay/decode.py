@@ -16,7 +16,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from replay.errors import DecodeError
+from tracking.errors import DecodeError
 
 FILE_IMAGE = "image/file"  # an image file of a folder drive: the message is its bytes
 IMAGE_TYPES = frozenset(

@@ -18,11 +18,11 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from replay import decode
-from replay.errors import ConfigError, DecodeError, DriveError, TopicError, Warnings
 from replay.readers import ChannelInfo, Reader
 from replay.readers.detect import find_reader
 from replay.readers.folder import kitti_ground_truth, read_instance_pngs
 from replay.records import Frame, OdomSample, Selection, SprayCommand
+from tracking.errors import ConfigError, DecodeError, DriveError, TopicError, Warnings
 
 if TYPE_CHECKING:
     from replay.mots import MotsFrame

@@ -16,7 +16,7 @@ from typing import TextIO
 import numpy as np
 from pycocotools import mask as mask_utils
 
-from replay.errors import InputError
+from tracking.errors import InputError
 from tracking.instances import Instances
 
 PLANT_CLASS = 1
@@ -96,7 +96,7 @@ class MotsWriter:
             self._tmp.unlink(missing_ok=True)
 
 
-def _parse(path: Path, fh: Iterable[str]) -> Iterator[tuple[int, int, int, int, int, str]]:
+def parse_lines(path: Path, fh: Iterable[str]) -> Iterator[tuple[int, int, int, int, int, str]]:
     for lineno, line in enumerate(fh, 1):
         line = line.strip()
         if not line:
@@ -122,7 +122,7 @@ def read_mots(path: str | os.PathLike[str], class_ids: Iterable[int] | None = (P
     rows: dict[int, list[tuple[int, int, int, int, str]]] = {}
     try:
         with open(path, encoding="ascii") as fh:
-            for frame, oid, cls, h, w, rle in _parse(path, fh):
+            for frame, oid, cls, h, w, rle in parse_lines(path, fh):
                 if keep is None or cls in keep:
                     rows.setdefault(frame, []).append((oid, cls, h, w, rle))
     except OSError as e:

@@ -22,10 +22,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from replay.errors import InputError
 from replay.mots import MotsFrame, read_mots
 from replay.records import Frame, Selection, TrackedFrame
 from tracking.assignment import UNTRACKED_ID
+from tracking.errors import InputError
 from tracking.instances import Instances
 from tracking.tracker import Tracker, features_for
 

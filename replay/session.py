@@ -26,8 +26,6 @@ from typing import Any
 
 import numpy as np
 
-from replay.config import load_toml, override, to_dict
-from replay.errors import ConfigError, DriveError, Warnings
 from replay.records import Selection
 from replay.sinks import (
     Background,
@@ -45,7 +43,9 @@ from replay.sinks import (
 from replay.sinks.outdir import check_target
 from replay.sinks.summary import plain, versions
 from tracking.config import DEFAULT_PRESET, TrackerConfig, preset
+from tracking.errors import ConfigError, DriveError, Warnings
 from tracking.motion import ImageMotionConfig
+from tracking.overlay import load_toml, override, to_dict
 from tracking.segment.exg import ExgConfig
 from tracking.segment.onnx_yolo import OnnxConfig
 

@@ -1,11 +1,11 @@
 import numpy as np
 import pytest
 
-from replay.config import override
-from replay.errors import ConfigError
 from replay.mots import MotsWriter, read_mots
 from replay.records import Frame, Selection
+from tracking.errors import ConfigError
 from tracking.instances import Instances
+from tracking.overlay import override
 
 
 def _labels() -> np.ndarray:

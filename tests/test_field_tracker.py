@@ -48,7 +48,7 @@ def _drive(plants: np.ndarray, keys: np.ndarray, poses: np.ndarray):
 def _track(name: str, frames, poses, with_motion: bool = True):
     cfg = preset(name)
     if name == "field":
-        from replay.config import override
+        from tracking.overlay import override
 
         cfg = override(cfg, {"fieldmap": {"gsd_mm": GSD_MM}})
     tr = make_tracker(cfg)

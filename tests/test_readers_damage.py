@@ -13,7 +13,7 @@ from mcap.reader import make_reader
 from readers_helpers import write_ros2_mcap
 
 from replay.drive import open_drive
-from replay.errors import VegetrackError, Warnings
+from tracking.errors import VegetrackError, Warnings
 
 FRAMES = 24
 T0 = 1_700_000_000_000_000_000

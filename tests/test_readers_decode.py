@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from replay import decode
-from replay.errors import DecodeError
+from tracking.errors import DecodeError
 
 H, W = 6, 8
 

@@ -9,7 +9,7 @@ import pytest
 
 from replay.cli import main
 from replay.drive import open_drive
-from replay.errors import DecodeError, DriveError, TopicError, Warnings
+from tracking.errors import DecodeError, DriveError, TopicError, Warnings
 
 FIXTURES = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "fixtures"
 pytestmark = pytest.mark.skipif(not FIXTURES.is_dir(), reason="../shared/data/fixtures is absent")

@@ -10,8 +10,8 @@ import pytest
 from readers_helpers import frame_image, jpeg
 
 from replay.drive import open_drive
-from replay.errors import DriveError, Warnings
 from replay.records import Selection
+from tracking.errors import DriveError, Warnings
 
 
 def quiet() -> Warnings:

@@ -14,7 +14,7 @@ from mcap_protobuf.writer import Writer as ProtoWriter
 from readers_helpers import frame_image, jpeg
 
 from replay.drive import open_drive
-from replay.errors import Warnings
+from tracking.errors import Warnings
 
 T0 = 1_600_000_000_000_000_000
 

@@ -15,8 +15,8 @@ from mcap_ros2.writer import Writer as Ros2Writer
 from readers_helpers import COMPRESSED_IMAGE, IMAGE_TOPIC, frame_image, jpeg, stamp, write_ros2_mcap
 
 from replay.drive import open_drive
-from replay.errors import DriveError, TopicError, Warnings
 from replay.records import Selection
+from tracking.errors import DriveError, TopicError, Warnings
 
 T0 = 1_700_000_000_000_000_000
 

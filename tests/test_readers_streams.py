@@ -12,8 +12,8 @@ from rosbags.rosbag1 import Writer as Bag1Writer
 from rosbags.typesys import Stores, get_typestore
 
 from replay.drive import open_drive
-from replay.errors import Warnings
 from replay.records import Selection
+from tracking.errors import Warnings
 
 FORMATS = ("mcap", "ros2bag", "ros1bag", "folder")
 
@@ -136,7 +136,7 @@ def test_truncated_ros1_bag_is_a_clear_error(sim_drive, tmp_path):
     data = (sim_drive(frames=12, fmt="ros1bag") / "drive.bag").read_bytes()
     bad = tmp_path / "cut.bag"
     bad.write_bytes(data[: len(data) // 2])
-    from replay.errors import DriveError
+    from tracking.errors import DriveError
 
     with pytest.raises(DriveError, match="cut.bag"):
         open_drive(bad, quiet())

@@ -7,11 +7,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from replay.errors import Warnings
 from replay.pipeline import InstancesAhead
 from replay.prefetch import prefetched
 from replay.records import Frame
 from replay.session import ReplayConfig, replay_drive
+from tracking.errors import Warnings
 from tracking.instances import Instances
 
 

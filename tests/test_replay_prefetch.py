@@ -6,8 +6,8 @@ import threading
 
 import pytest
 
-from replay.errors import DecodeError
 from replay.prefetch import prefetched
+from tracking.errors import DecodeError
 
 
 def test_items_in_order():

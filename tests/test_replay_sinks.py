@@ -9,7 +9,6 @@ import numpy as np
 import polars as pl
 import pytest
 
-from replay.errors import OutputError
 from replay.sinks import (
     Background,
     Fanout,
@@ -26,6 +25,7 @@ from replay.sinks import (
 from replay.sinks.plants import assign_rows
 from replay.sinks.spray import SprayPlanner
 from tests.replay_fakes import PLANTS, H, out_and_back, pass_frames
+from tracking.errors import OutputError
 
 GSD = 1.4
 

@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from replay.errors import ConfigError, ModelError
+from tracking.errors import ConfigError, ModelError
 from tracking.segment import make_segmenter
 from tracking.segment.exg import ExgConfig, ExgSegmenter, otsu_bin
 

@@ -10,7 +10,7 @@ import pytest
 onnx = pytest.importorskip("onnx")
 from onnx import TensorProto, helper, numpy_helper  # noqa: E402
 
-from replay.errors import ModelError  # noqa: E402
+from tracking.errors import ModelError  # noqa: E402
 from tracking.segment import make_segmenter  # noqa: E402
 from tracking.segment.onnx_yolo import OnnxConfig, OnnxSegmenter, detect_layout, letterbox  # noqa: E402
 

@@ -4,11 +4,11 @@ import cv2
 import numpy as np
 import pytest
 
-from replay.config import override
-from replay.errors import ConfigError
 from tracking.assignment import MATCH_NEW, MATCH_REID, MATCH_TRACKED, MATCH_UNTRACKED
 from tracking.config import parse_sets, preset, tracker_config
+from tracking.errors import ConfigError
 from tracking.instances import Instances
+from tracking.overlay import override
 from tracking.tracker import PaperTracker, features_for, make_tracker
 
 H, W = 800, 800

@@ -18,10 +18,10 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from replay.config import override
-from replay.errors import ConfigError
+from tracking.errors import ConfigError
 from tracking.fieldmap import FieldConfig
 from tracking.kalman import KalmanConfig
+from tracking.overlay import override
 from tracking.shape import ANGLE_DIVISOR_DEG, EDGE_MARGIN_PX, FD_FLOOR, N_FD
 
 

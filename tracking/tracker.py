@@ -26,10 +26,10 @@ from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
-from replay.errors import ConfigError
 from tracking.assignment import MATCH_NEW, MATCH_REID, MATCH_TRACKED, MATCH_UNTRACKED, UNTRACKED_ID, Assignment
 from tracking.config import AssociationConfig, FeatureConfig, TrackerConfig, preset
 from tracking.costs import assign, combined_cost, cosine_distance_matrix, gate, position_cost
+from tracking.errors import ConfigError
 from tracking.instances import Instances
 from tracking.shape import Shape, shape_features, shape_vectors
 from tracking.store import Track, TrackStore

@@ -12,7 +12,7 @@ from datetime import datetime, timezone
 from typing import Any
 
 from replay.drive import open_drive
-from replay.errors import Warnings
+from tracking.errors import Warnings
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

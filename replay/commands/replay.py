@@ -14,7 +14,7 @@ from typing import Any
 
 from replay.commands import add_tracking_arguments
 from replay.drive import add_selection_arguments, selection_from_args
-from replay.errors import Warnings
+from tracking.errors import Warnings
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -22,7 +22,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from replay.errors import ConfigError, DecodeError, InputError, OutputError
+from tracking.errors import ConfigError, DecodeError, InputError, OutputError
 
 IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp"}
 
@@ -43,7 +43,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def segmenter_from(spec: str | None, config_path: str | None) -> tuple[Any, dict[str, Any]]:
     """The segmenter of ``--segmenter``/``--config`` and its settings as plain data."""
-    from replay.config import load_toml, to_dict
+    from tracking.overlay import load_toml, to_dict
     from tracking.segment import make_segmenter
 
     table: dict[str, Any] = {}
@@ -76,7 +76,7 @@ def _frames(path: Path, args: argparse.Namespace) -> Iterator[tuple[str, int, in
         yield path.stem, 0, None, image
         return
     from replay.drive import open_drive, selection_from_args
-    from replay.errors import Warnings
+    from tracking.errors import Warnings
 
     drive = open_drive(path, Warnings())
     for frame in drive.frames(args.topic, selection_from_args(args)):

@@ -19,7 +19,7 @@ import numpy as np
 
 from replay.commands import add_tracking_arguments
 from replay.drive import add_selection_arguments, selection_from_args
-from replay.errors import OutputError, Warnings
+from tracking.errors import OutputError, Warnings
 
 STAGES = ("read", "decode", "segment", "features", "motion", "associate", "total")
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
-from replay.errors import Warnings
+from tracking.errors import Warnings
 
 
 @dataclass(frozen=True, slots=True)

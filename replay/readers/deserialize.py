@@ -11,7 +11,7 @@ import struct
 from collections.abc import Callable
 from typing import Any
 
-from replay.errors import DecodeError
+from tracking.errors import DecodeError
 
 SPRAY_EVENT_MSG = "builtin_interfaces/Time stamp\nint32 nozzle\nfloat64 dose_ml\n"
 SPRAY_EVENT_MSG_ROS1 = "time stamp\nint32 nozzle\nfloat64 dose_ml\n"

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from replay.errors import DriveError, Warnings
 from replay.readers import Reader
 from replay.readers.folder import ImageFolder, image_files, kitti_ground_truth, kitti_sequences
 from replay.readers.mcap_file import MAGIC, McapFile
+from tracking.errors import DriveError, Warnings
 
 ROS1_MAGIC = b"#ROSBAG V2.0"
 # What `vegetrack simulate OUTDIR` writes, in the order an OUTDIR is searched.

@@ -15,8 +15,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from replay.decode import FILE_IMAGE
-from replay.errors import DriveError, Warnings
 from replay.readers import ChannelInfo, Damage, RawMessage
+from tracking.errors import DriveError, Warnings
 
 if TYPE_CHECKING:
     from replay.mots import MotsFrame

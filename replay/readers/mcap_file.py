@@ -32,11 +32,11 @@ from mcap.reader import FOOTER_SIZE, SeekingReader
 from mcap.records import Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, Message, MessageIndex, Schema
 from mcap.stream_reader import StreamReader
 
-from replay.errors import DecodeError, DriveError, Warnings
 from replay.readers import ChannelInfo, Damage, RawMessage
 from replay.readers.chunkbuf import ChunkBuffers
 from replay.readers.deserialize import make_deserializer
 from replay.readers.mcap_resync import find_record
+from tracking.errors import DecodeError, DriveError, Warnings
 
 try:  # ISA-L's CRC-32 is ~7x zlib's on chunk-sized buffers; same polynomial
     from isal.isal_zlib import crc32

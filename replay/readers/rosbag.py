@@ -14,7 +14,6 @@ from collections.abc import Callable, Collection, Iterator
 from pathlib import Path
 from typing import Any
 
-from replay.errors import DecodeError, DriveError, Warnings
 from replay.readers import ChannelInfo, Damage, RawMessage, Reader
 from replay.readers.deserialize import (
     COMPRESSED_IMAGE_TYPES,
@@ -24,6 +23,7 @@ from replay.readers.deserialize import (
     rosbags_ros1,
 )
 from replay.readers.mcap_file import McapFile
+from tracking.errors import DecodeError, DriveError, Warnings
 
 
 class _Merged:

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from replay.errors import ConfigError
+from tracking.errors import ConfigError
 
 GENERATOR_VERSION = "vegetrack-sim 1.0"
 

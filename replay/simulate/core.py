@@ -13,7 +13,6 @@ import numpy as np
 import polars as pl
 from scipy import ndimage
 
-from replay.errors import OutputError
 from replay.mots import MotsWriter
 from replay.simulate import sprayer as spr
 from replay.simulate.camera import CX, CY, PROJECTION, Camera
@@ -37,6 +36,7 @@ from replay.simulate.field import Field, build_field
 from replay.simulate.motion import Trajectory, make_trajectory
 from replay.simulate.writers import WRITERS
 from replay.sinks.outdir import OutputDir
+from tracking.errors import OutputError
 from tracking.instances import Instances
 
 

@@ -14,7 +14,7 @@ import os
 import shutil
 from pathlib import Path
 
-from replay.errors import OutputError
+from tracking.errors import OutputError
 
 MARKER = "summary.json"
 

@@ -8,7 +8,9 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from tracking.errors import ConfigError, ModelError
 from tracking.instances import Instances
+from tracking.overlay import override
 
 
 class Segmenter(Protocol):
@@ -26,22 +28,19 @@ def make_segmenter(spec: str = "exg", config: Any = None) -> Segmenter:
     :class:`~tracking.segment.onnx_yolo.OnnxConfig`), a mapping of overrides onto its defaults (as
     read from a TOML table), or None for the defaults.
     """
-    from replay.config import override
-    from replay.errors import ConfigError, ModelError
-
     spec = str(spec)
     if spec.lower() == "exg":
         from tracking.segment.exg import ExgConfig, ExgSegmenter
 
-        return ExgSegmenter(_config(ExgConfig, config, "exg", override, ConfigError))
+        return ExgSegmenter(_config(ExgConfig, config, "exg"))
     if spec.lower().endswith(".onnx"):
         from tracking.segment.onnx_yolo import OnnxConfig, OnnxSegmenter
 
-        return OnnxSegmenter(Path(spec), _config(OnnxConfig, config, "onnx", override, ConfigError))
+        return OnnxSegmenter(Path(spec), _config(OnnxConfig, config, "onnx"))
     raise ModelError(f"unknown segmenter {spec!r}: use 'exg' or a path to a .onnx model")
 
 
-def _config(cls: type, config: Any, where: str, override: Any, error: type[Exception]) -> Any:
+def _config(cls: type, config: Any, where: str) -> Any:
     if config is None:
         return cls()
     if isinstance(config, cls):
@@ -50,5 +49,5 @@ def _config(cls: type, config: Any, where: str, override: Any, error: type[Excep
         try:
             return override(cls(), config, where)
         except ValueError as e:  # __post_init__ range checks
-            raise error(f"{where}: {e}") from e
-    raise error(f"{where}: expected a {cls.__name__} or a mapping, got {type(config).__name__}")
+            raise ConfigError(f"{where}: {e}") from e
+    raise ConfigError(f"{where}: expected a {cls.__name__} or a mapping, got {type(config).__name__}")

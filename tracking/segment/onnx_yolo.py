@@ -22,7 +22,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from replay.errors import ModelError
+from tracking.errors import ModelError
 from tracking.instances import Instances
 
 _MAX_WH = 7680.0  # class offset for class-aware NMS in one call

@@ -11,7 +11,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, TypeVar
 
-from replay.errors import ConfigError
+from tracking.errors import ConfigError
 
 if sys.version_info >= (3, 11):
     import tomllib
