@@ -85,5 +85,5 @@ def test_override_nested_and_unknown():
     assert cfg.inner.a == 2.0 and cfg.name == "y"
     with pytest.raises(ConfigError, match="unknown key 'b'"):
         override(Outer(), {"inner": {"b": 1}})
-    with pytest.raises(ConfigError, match="expected str"):
+    with pytest.raises(ConfigError, match=r"name: got 3, expected a string"):
         override(Outer(), {"name": 3})

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from tracking.assignment import MATCH_NEW, MATCH_REID, MATCH_TRACKED, MATCH_UNTRACKED
-from tracking.config import parse_sets, preset, tracker_config
+from tracking.config import parse_sets, preset
 from tracking.errors import ConfigError
 from tracking.instances import Instances
 from tracking.overlay import override
@@ -136,13 +136,14 @@ def test_two_trackers_do_not_interfere():
 
 
 def test_config_overlays():
-    cfg = tracker_config("paper", {"tracker": {"association": {"t_all": 0.2}}}, parse_sets(["tracker.features.n_fd=7"]))
+    cfg = override(preset("paper"), {"association": {"t_all": 0.2}}, "cfg.toml", "tracker")
+    cfg = override(cfg, parse_sets(["tracker.features.n_fd=7"]), "options", "tracker")
     assert cfg.association.t_all == 0.2 and cfg.features.n_fd == 7 and cfg.association.t_p == 0.4
     assert make_tracker(cfg).store.n_fd == 7
-    with pytest.raises(ConfigError):
-        tracker_config("paper", {"tracker": {"association": {"bogus": 1}}})
-    with pytest.raises(ConfigError):
-        tracker_config("paper", sets={"features": {"n_fd": 0}})
+    with pytest.raises(ConfigError, match=r"^cfg.toml: tracker.association.bogus: unknown key"):
+        override(cfg, {"association": {"bogus": 1}}, "cfg.toml", "tracker")
+    with pytest.raises(ConfigError, match=r"^options: tracker.features.n_fd: must be >= 1, got 0$"):
+        override(cfg, {"features": {"n_fd": 0}}, "options", "tracker")
     with pytest.raises(ConfigError):
         preset("nope")
     with pytest.raises(ConfigError):

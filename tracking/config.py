@@ -13,15 +13,14 @@ CLI flags ``--set tracker.association.t_all=0.15`` (see :func:`parse_sets`) are 
 from __future__ import annotations
 
 import ast
-import dataclasses
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal, get_args
 
 from tracking.errors import ConfigError
 from tracking.fieldmap import FieldConfig
 from tracking.kalman import KalmanConfig
-from tracking.overlay import override
+from tracking.overlay import check_choices
 from tracking.shape import ANGLE_DIVISOR_DEG, EDGE_MARGIN_PX, FD_FLOOR, N_FD
 
 
@@ -38,14 +37,18 @@ class FeatureConfig:
 
     def __post_init__(self) -> None:
         if self.n_fd < 1:
-            raise ValueError(f"features.n_fd must be >= 1, got {self.n_fd}")
+            raise ValueError(f"n_fd must be >= 1, got {self.n_fd}")
         if not (self.use_contour or self.use_blob):
-            raise ValueError("features: use_contour and use_blob cannot both be false")
-        if self.angle_divisor_deg <= 0 or self.fd_floor < 0 or self.edge_margin_px < 0:
-            raise ValueError("features: angle_divisor_deg must be > 0, fd_floor and edge_margin_px >= 0")
+            raise ValueError("use_contour and use_blob cannot both be false")
+        if self.angle_divisor_deg <= 0:
+            raise ValueError(f"angle_divisor_deg must be > 0, got {self.angle_divisor_deg}")
+        if self.fd_floor < 0 or self.edge_margin_px < 0:
+            raise ValueError(f"fd_floor and edge_margin_px must be >= 0, got {self.fd_floor}, {self.edge_margin_px}")
 
 
-MATCHINGS = ("most", "gain")
+Matching = Literal["most", "gain"]
+MATCHINGS: tuple[str, ...] = get_args(Matching)
+TrackerName = Literal["paper", "field"]
 
 
 @dataclass(frozen=True)
@@ -64,36 +67,51 @@ class AssociationConfig:
     # makes the most admissible matches, then the cheapest; "gain" (the field preset) the cheapest total
     # where a match left unmade costs its gate (T_all, or incomplete_t_p), so no good match is traded for
     # an extra poor one (see costs.assign).
-    matching: str = "most"
+    matching: Matching = "most"
 
     def __post_init__(self) -> None:
+        check_choices(self)
         if self.id_window < 0:
-            raise ValueError(f"association.id_window must be >= 0, got {self.id_window}")
-        if self.matching not in MATCHINGS:
-            raise ValueError(f"association.matching must be one of {MATCHINGS}, got {self.matching!r}")
+            raise ValueError(f"id_window must be >= 0, got {self.id_window}")
+        if self.alpha_active < 0 or self.alpha_inactive < 0:
+            raise ValueError(f"alphas must be >= 0, got {self.alpha_active}, {self.alpha_inactive}")
+        if self.t_p <= -1.0 or self.incomplete_t_p <= -1.0:  # δp = −GIoU >= -1: such a gate admits nothing
+            raise ValueError(f"t_p and incomplete_t_p must be > -1, got {self.t_p}, {self.incomplete_t_p}")
+
+
+def _field_association() -> AssociationConfig:
+    # position from the field map and shape for active and returning tracks alike
+    return AssociationConfig(alpha_inactive=1.0, matching="gain")
 
 
 @dataclass(frozen=True)
 class TrackerConfig:
-    """Every tracker parameter. ``name`` picks the tracker implementation (see ``make_tracker``)."""
+    """Every tracker parameter. ``name`` picks the tracker implementation (see ``make_tracker``).
 
-    name: str = "paper"
+    The defaults are the ``field`` preset (:data:`DEFAULT_PRESET`); ``preset("paper")`` gives the paper's.
+    """
+
+    name: TrackerName = "field"
     features: FeatureConfig = field(default_factory=FeatureConfig)
-    association: AssociationConfig = field(default_factory=AssociationConfig)
+    association: AssociationConfig = field(default_factory=_field_association)
     kalman: KalmanConfig = field(default_factory=KalmanConfig)
     fieldmap: FieldConfig = field(default_factory=FieldConfig)  # used by the field tracker only
 
+    def __post_init__(self) -> None:
+        check_choices(self)
 
-PRESETS: tuple[str, ...] = ("paper", "field")
-DEFAULT_PRESET = "field"
+
+PRESETS: tuple[str, ...] = get_args(TrackerName)
+DEFAULT_PRESET: TrackerName = "field"
 
 
 def preset(name: str) -> TrackerConfig:
-    """The named preset. ``paper``: the LettuceMOTS defaults (I = 5, T_all = 0.1, T_p = 0.4, s = 6)."""
+    """The named preset. ``paper``: the LettuceMOTS defaults (I = 5, T_all = 0.1, T_p = 0.4, s = 6);
+    ``field``: :class:`TrackerConfig`'s defaults."""
     if name == "paper":
+        return TrackerConfig(name="paper", association=AssociationConfig())
+    if name == "field":
         return TrackerConfig()
-    if name == "field":  # position from the field map and shape for active and returning tracks alike
-        return TrackerConfig(name="field", association=AssociationConfig(alpha_inactive=1.0, matching="gain"))
     raise ConfigError(f"unknown tracker preset {name!r} (known: {', '.join(PRESETS)})")
 
 
@@ -128,25 +146,3 @@ def parse_sets(items: Iterable[str], prefix: str = "tracker.") -> dict[str, Any]
                 raise ConfigError(f"--set {item!r}: {p!r} is both a value and a table")
         node[parts[-1]] = value
     return out
-
-
-def tracker_config(
-    name: str | TrackerConfig = "paper",
-    toml: Mapping[str, Any] | None = None,
-    sets: Mapping[str, Any] | None = None,
-) -> TrackerConfig:
-    """A preset (or config), overlaid with a TOML document's ``[tracker]`` table, then with CLI sets."""
-    cfg = preset(name) if isinstance(name, str) else name
-    if toml and "tracker" in toml:
-        table = toml["tracker"]
-        if not isinstance(table, Mapping):
-            raise ConfigError("config: [tracker] must be a table")
-        cfg = override(cfg, table, "tracker")
-    if sets:
-        cfg = override(cfg, sets, "tracker")
-    return cfg
-
-
-def describe(cfg: TrackerConfig) -> dict[str, Any]:
-    """The effective config as plain data (for summary.json)."""
-    return dataclasses.asdict(cfg)

@@ -64,12 +64,21 @@ class FieldConfig:
     track_partial: bool = True
 
     def __post_init__(self) -> None:
-        if self.gsd_mm <= 0 or self.cell_m <= 0 or self.view_margin_px < 0:
-            raise ValueError("FieldConfig: gsd_mm and cell_m must be > 0, view_margin_px >= 0")
+        for name in ("gsd_mm", "cell_m"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        for name in ("view_margin_px", "edge_tol_px", "birth_min_px"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        for name in ("min_motion_confidence", "birth_max_overlap"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
         if self.pose_min_matches < 1:
-            raise ValueError(f"FieldConfig.pose_min_matches must be >= 1, got {self.pose_min_matches}")
+            raise ValueError(f"pose_min_matches must be >= 1, got {self.pose_min_matches}")
         if not 0.0 < self.refine_min_weight <= 1.0:
-            raise ValueError(f"FieldConfig.refine_min_weight must be in (0, 1], got {self.refine_min_weight}")
+            raise ValueError(f"refine_min_weight must be in (0, 1], got {self.refine_min_weight}")
+        if self.position_only_t_p <= -1.0:  # δp = −GIoU >= -1: such a gate admits nothing
+            raise ValueError(f"position_only_t_p must be > -1, got {self.position_only_t_p}")
 
 
 # -- geometry --------------------------------------------------------------------------------------
@@ -311,12 +320,6 @@ class FieldMap:
         b = self.predicted_boxes(keys, np.ones(keys.size, bool), clip=False)
         inside = (b[:, 2] > -m) & (b[:, 0] < w + m) & (b[:, 3] > -m) & (b[:, 1] < h + m)
         return keys[inside]
-
-    def map_view(self) -> dict[str, np.ndarray]:
-        """What a viewer logs for ``field/map``: plant ids and positions, and the camera footprint (metres)."""
-        ids = np.arange(1, self.n + 1, dtype=np.int64)
-        ok = np.isfinite(self.xy[: self.n, 0])
-        return {"ids": ids[ok], "positions": self.xy[: self.n][ok].copy(), "footprint": self.footprint()}
 
 
 # -- what a viewer shows (Rerun ``field/map``) -------------------------------------------------------

@@ -25,8 +25,8 @@ class KalmanConfig:
 
     def __post_init__(self) -> None:
         for name in ("meas_std_px", "pos_std_px", "vel_std_px", "init_vel_std_px"):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"kalman.{name} must be > 0, got {getattr(self, name)}")
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
 
 
 def xyxy_to_z(boxes: np.ndarray) -> np.ndarray:

@@ -11,12 +11,14 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from typing import Any, Literal, get_args
 
 import cv2
 import numpy as np
 import scipy.fft
 
-SOURCES = ("odometry", "image", "none")
+MotionSource = Literal["odometry", "image", "none"]
+SOURCES: tuple[str, ...] = get_args(MotionSource)
 
 
 @dataclass(frozen=True, slots=True)
@@ -33,7 +35,7 @@ class Motion:
     dy_px: float
     dyaw_rad: float = 0.0
     confidence: float = 0.0
-    source: str = "none"
+    source: MotionSource = "none"
 
     def __post_init__(self) -> None:
         if self.source not in SOURCES:
@@ -86,13 +88,20 @@ class ImageMotionConfig:
 
     def __post_init__(self) -> None:
         if not 0.05 <= self.scale <= 1.0:
-            raise ValueError(f"ImageMotionConfig.scale must be in [0.05, 1], got {self.scale}")
+            raise ValueError(f"scale must be in [0.05, 1], got {self.scale}")
         for name in ("roi_x", "roi_y"):
             lo, hi = getattr(self, name)
             if not 0.0 <= lo < hi <= 1.0:
-                raise ValueError(f"ImageMotionConfig.{name} must be 0 <= lo < hi <= 1, got {(lo, hi)}")
-        if self.fps <= 0 or self.max_speed_px_s <= 0 or self.peak_good <= 0:
-            raise ValueError("ImageMotionConfig: fps, max_speed_px_s and peak_good must be > 0")
+                raise ValueError(f"{name} must be (lo, hi) with 0 <= lo < hi <= 1, got {(lo, hi)}")
+        for name in ("fps", "max_speed_px_s", "peak_good", "peak_sigma_px"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        if not 0.0 <= self.min_confidence <= 1.0:
+            raise ValueError(f"min_confidence must be in [0, 1], got {self.min_confidence}")
+        if not 0.0 <= self.keyframe_shift_frac < 1.0:
+            raise ValueError(f"keyframe_shift_frac must be in [0, 1), got {self.keyframe_shift_frac}")
+        if self.yaw_sign not in (-1.0, 1.0):
+            raise ValueError(f"yaw_sign must be -1 or 1, got {self.yaw_sign}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -277,8 +286,13 @@ class CameraMount:
     max_gap_s: float = 0.5
 
     def __post_init__(self) -> None:
-        if self.gsd_mm <= 0:
-            raise ValueError(f"CameraMount.gsd_mm must be > 0, got {self.gsd_mm}")
+        if not self.gsd_mm > 0:
+            raise ValueError(f"gsd_mm must be > 0, got {self.gsd_mm}")
+        if not self.max_gap_s > 0:
+            raise ValueError(f"max_gap_s must be > 0, got {self.max_gap_s}")
+        for name in ("lateral_sign", "yaw_sign"):
+            if getattr(self, name) not in (-1.0, 1.0):
+                raise ValueError(f"{name} must be -1 or 1, got {getattr(self, name)}")
 
 
 def mount_from_scene(scene: dict) -> CameraMount:
@@ -289,22 +303,21 @@ def mount_from_scene(scene: dict) -> CameraMount:
     return CameraMount(gsd_mm=float(scene["gsd_mm"]), offset_along_m=float(off[0]), offset_across_m=float(off[1]))
 
 
-def odometry_poses(samples: Sequence, frame_times_ns: Iterable[int], mount: CameraMount) -> np.ndarray:
-    """Camera poses (along_m, across_m, yaw_rad) in the odometry's frame at each frame time, (N, 3).
-
-    ``samples``: :class:`replay.records.OdomSample`-like objects (t_ns, x, y, yaw), any order.
-    Poses are linearly interpolated (yaw unwrapped); outside the samples' span they are held.
-    """
-    ft = np.asarray(list(frame_times_ns), dtype=np.float64)
+def _odometry_table(samples: Sequence[Any]) -> np.ndarray:
+    """Samples (t_ns, x, y, yaw) as a (N, 4) array sorted by time, yaw unwrapped."""
     if len(samples) == 0:
-        raise ValueError("odometry_poses: no odometry samples")
+        raise ValueError("odometry: no odometry samples")
     arr = np.array([(s.t_ns, s.x, s.y, s.yaw) for s in samples], dtype=np.float64)
     arr = arr[np.argsort(arr[:, 0], kind="stable")]
-    t = arr[:, 0]
-    yaw = np.unwrap(arr[:, 3])
-    bx = np.interp(ft, t, arr[:, 1])
-    by = np.interp(ft, t, arr[:, 2]) * mount.lateral_sign
-    byaw = np.interp(ft, t, yaw) * mount.yaw_sign
+    arr[:, 3] = np.unwrap(arr[:, 3])
+    return arr
+
+
+def _poses_from_table(table: np.ndarray, frame_times_ns: np.ndarray, mount: CameraMount) -> np.ndarray:
+    t = table[:, 0]
+    bx = np.interp(frame_times_ns, t, table[:, 1])
+    by = np.interp(frame_times_ns, t, table[:, 2]) * mount.lateral_sign
+    byaw = np.interp(frame_times_ns, t, table[:, 3]) * mount.yaw_sign
     cos, sin = np.cos(byaw), np.sin(byaw)
     # heading h = (cos, -sin) and right r = (sin, cos) in (along, across); yaw counter-clockwise from above
     along = bx + cos * mount.offset_along_m + sin * mount.offset_across_m
@@ -312,8 +325,18 @@ def odometry_poses(samples: Sequence, frame_times_ns: Iterable[int], mount: Came
     return np.stack([along, across, byaw], axis=1)
 
 
-def _odometry_confidence(samples: Sequence, frame_times_ns: np.ndarray, mount: CameraMount) -> np.ndarray:
-    t = np.sort(np.fromiter((s.t_ns for s in samples), dtype=np.float64))
+def odometry_poses(samples: Sequence[Any], frame_times_ns: Iterable[int], mount: CameraMount) -> np.ndarray:
+    """Camera poses (along_m, across_m, yaw_rad) in the odometry's frame at each frame time, (N, 3).
+
+    ``samples``: :class:`replay.records.OdomSample`-like objects (t_ns, x, y, yaw), any order.
+    Poses are linearly interpolated (yaw unwrapped); outside the samples' span they are held.
+    """
+    ft = np.asarray(list(frame_times_ns), dtype=np.float64)
+    return _poses_from_table(_odometry_table(samples), ft, mount)
+
+
+def _odometry_confidence(t: np.ndarray, frame_times_ns: np.ndarray, mount: CameraMount) -> np.ndarray:
+    """1 where a frame time lies within ``mount.max_gap_s`` of a sample time in sorted ``t``, else 0."""
     i = np.clip(np.searchsorted(t, frame_times_ns), 1, len(t) - 1) if len(t) > 1 else np.zeros(len(frame_times_ns))
     i = i.astype(np.int64)
     gap = np.minimum(np.abs(frame_times_ns - t[i - 1]), np.abs(frame_times_ns - t[i])) / 1e9
@@ -337,32 +360,38 @@ def motions_from_poses(poses: np.ndarray, gsd_mm: float, confidence: np.ndarray 
 
 
 def odometry_motion(
-    samples: Sequence, frame_times: Iterable[int], gsd_mm: float, mount: CameraMount | None = None
+    samples: Sequence[Any], frame_times: Iterable[int], gsd_mm: float, mount: CameraMount | None = None
 ) -> list[Motion]:
     """One :class:`Motion` per frame time from nav_msgs/Odometry samples, in pixels through ``gsd_mm``."""
     mount = CameraMount(gsd_mm=gsd_mm) if mount is None else mount
     ft = np.asarray(list(frame_times), dtype=np.float64)
-    poses = odometry_poses(samples, ft, mount)
-    return motions_from_poses(poses, gsd_mm, _odometry_confidence(samples, ft, mount))
+    table = _odometry_table(samples)
+    poses = _poses_from_table(table, ft, mount)
+    return motions_from_poses(poses, gsd_mm, _odometry_confidence(table[:, 0], ft, mount))
 
 
 class OdometryMotion:
-    """Streaming form of :func:`odometry_motion`: ``at(t_ns)`` gives the motion since the last call."""
+    """Streaming form of :func:`odometry_motion`: ``at(t_ns)`` gives the motion since the last call.
 
-    def __init__(self, samples: Sequence, mount: CameraMount) -> None:
+    The samples are sorted once here; each call interpolates in the sorted table.
+    """
+
+    def __init__(self, samples: Sequence[Any], mount: CameraMount) -> None:
         if len(samples) == 0:
             raise ValueError("OdometryMotion: no odometry samples")
-        self.samples = list(samples)
+        self._table = _odometry_table(samples)
         self.mount = mount
         self._prev: np.ndarray | None = None
         self._prev_conf = 0.0
 
     def pose(self, t_ns: int) -> np.ndarray:
-        return odometry_poses(self.samples, [t_ns], self.mount)[0]
+        """The camera pose (along_m, across_m, yaw_rad) at ``t_ns``."""
+        return _poses_from_table(self._table, np.array([float(t_ns)]), self.mount)[0]
 
     def at(self, t_ns: int) -> Motion:
+        """The motion since the previous call (``none`` on the first)."""
         pose = self.pose(t_ns)
-        conf = float(_odometry_confidence(self.samples, np.array([float(t_ns)]), self.mount)[0])
+        conf = float(_odometry_confidence(self._table[:, 0], np.array([float(t_ns)]), self.mount)[0])
         prev, prev_conf = self._prev, self._prev_conf
         self._prev, self._prev_conf = pose, conf
         if prev is None:

@@ -1,8 +1,19 @@
-"""Config is data: frozen dataclasses with defaults, overridden by TOML, overridden by CLI flags."""
+"""Config is data: frozen dataclasses with defaults, overridden by TOML, overridden by CLI flags.
+
+:func:`override` checks every value against its field's annotation before the dataclass is rebuilt:
+``Literal[...]`` and :class:`~enum.Enum` fields take one of their allowed values, ``int`` fields an
+integer (``float`` fields an integer or a float), ``tuple[...]`` fields a list of the right length and
+element type, nested dataclasses a table. Range checks live in each dataclass's ``__post_init__``; their
+``ValueError`` comes back as a :class:`ConfigError` naming the key. Every error is one line::
+
+    cfg.toml: tracker.association.matching: got 'best', expected one of 'most', 'gain'
+"""
 
 from __future__ import annotations
 
 import dataclasses
+import enum
+import functools
 import os
 import sys
 import types
@@ -21,7 +32,16 @@ else:  # pragma: no cover
 T = TypeVar("T")
 
 
+class _Mismatch(Exception):
+    """A value does not fit a type; ``expected`` says what would."""
+
+    def __init__(self, expected: str) -> None:
+        super().__init__(expected)
+        self.expected = expected
+
+
 def load_toml(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """The TOML document at ``path``; unreadable or invalid files are a one-line :class:`ConfigError`."""
     path = Path(path)
     try:
         with open(path, "rb") as fh:
@@ -32,48 +52,162 @@ def load_toml(path: str | os.PathLike[str]) -> dict[str, Any]:
         raise ConfigError(f"{path}: invalid TOML: {e}") from e
 
 
-def _coerce(value: Any, tp: Any, where: str) -> Any:
-    origin = typing.get_origin(tp)
-    if dataclasses.is_dataclass(tp) and isinstance(value, Mapping):
-        return override(tp(), value, where)  # type: ignore[operator]
+@functools.cache
+def _hints(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
+
+
+def _describe(tp: Any) -> str:
+    """What a value of type ``tp`` looks like, in words."""
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if origin is typing.Literal:
+        return "one of " + ", ".join(repr(a) for a in args)
+    if isinstance(tp, type) and issubclass(tp, enum.Enum):
+        return "one of " + ", ".join(repr(m.value) for m in tp)
     if origin in (typing.Union, types.UnionType):
-        args = [a for a in typing.get_args(tp) if a is not type(None)]
-        if value is None:
+        return " or ".join("none" if a is type(None) else _describe(a) for a in args)
+    if origin is tuple:
+        if len(args) == 2 and args[1] is Ellipsis:
+            return f"a list of {_describe(args[0])}"
+        parts = [_describe(a) for a in args]
+        if len(set(parts)) == 1:
+            return f"a list of {len(args)} (each {parts[0]})"
+        return f"a list of {len(args)}: " + ", ".join(parts)
+    if dataclasses.is_dataclass(tp):
+        return "a table"
+    names = {bool: "true or false", int: "an integer", float: "a number", str: "a string", Path: "a path"}
+    return names.get(tp, getattr(tp, "__name__", str(tp)))
+
+
+def _check(value: Any, tp: Any) -> Any:
+    """``value`` converted to ``tp`` (ints to floats, lists to tuples, strings to enums); :class:`_Mismatch`
+    when it does not fit."""
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if tp is Any:
+        return value
+    if origin is typing.Literal:
+        for a in args:  # True == 1 in Python: the type must agree too
+            if value == a and type(value) is type(a):
+                return a
+        raise _Mismatch(_describe(tp))
+    if isinstance(tp, type) and issubclass(tp, enum.Enum):
+        if isinstance(value, tp):
+            return value
+        for m in tp:
+            if value == m.value or (isinstance(value, str) and value == m.name):
+                return m
+        raise _Mismatch(_describe(tp))
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
             return None
-        return _coerce(value, args[0], where) if len(args) == 1 else value
-    if tp is float and isinstance(value, (int, float)) and not isinstance(value, bool):
-        return float(value)
+        for a in args:
+            if a is type(None):
+                continue
+            try:
+                return _check(value, a)
+            except _Mismatch:
+                pass
+        raise _Mismatch(_describe(tp))
+    if tp is bool or tp is str:
+        if isinstance(value, tp):
+            return value
+        raise _Mismatch(_describe(tp))
+    if tp is int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+        raise _Mismatch(_describe(tp))
     if tp is float:
-        raise ConfigError(f"{where}: expected a number, got {value!r}")
-    if tp in (int, str, bool) and not isinstance(value, tp):
-        raise ConfigError(f"{where}: expected {tp.__name__}, got {value!r}")
-    if origin is tuple and isinstance(value, list):
-        return tuple(value)
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return float(value)
+        raise _Mismatch(_describe(tp))
+    if tp is Path:
+        if isinstance(value, (str, os.PathLike)):
+            return Path(value)
+        raise _Mismatch(_describe(tp))
+    if origin is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise _Mismatch(_describe(tp))
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_check(v, args[0]) for v in value)
+        if args and len(value) != len(args):
+            raise _Mismatch(_describe(tp))
+        return tuple(_check(v, a) for v, a in zip(value, args, strict=True)) if args else tuple(value)
+    if dataclasses.is_dataclass(tp) and isinstance(tp, type):
+        if isinstance(value, tp):
+            return value
+        raise _Mismatch(_describe(tp))
+    if origin is not None:  # list[...], dict[...], ...: the container type only
+        if isinstance(value, origin):
+            return value
+        raise _Mismatch(_describe(origin))
+    if isinstance(tp, type) and not isinstance(value, tp):
+        raise _Mismatch(_describe(tp))
     return value
 
 
-def override(cfg: T, values: Mapping[str, Any], where: str = "config") -> T:
+def _join(path: str, key: str) -> str:
+    return f"{path}.{key}" if path else key
+
+
+def _replace(cfg: T, changes: dict[str, Any], where: str, path: str) -> T:
+    try:
+        return dataclasses.replace(cfg, **changes)  # type: ignore[type-var]
+    except (TypeError, ValueError) as e:  # __post_init__ range checks
+        culprit, message = path, str(e)
+        for key, value in changes.items():  # name the one key that fails on its own, if there is one
+            try:
+                dataclasses.replace(cfg, **{key: value})  # type: ignore[type-var]
+            except (TypeError, ValueError):
+                culprit = _join(path, key)
+                message = message.removeprefix(f"{key} ").removeprefix(f"{key}: ")
+                break
+        raise ConfigError(f"{where}: {culprit or type(cfg).__name__}: {message}") from e
+
+
+def override(cfg: T, values: Mapping[str, Any], where: str = "config", path: str = "") -> T:
     """A copy of dataclass ``cfg`` with ``values`` (nested mappings for nested dataclasses) applied.
 
-    Unknown keys and wrong types are a :class:`ConfigError` naming the key.
+    ``where`` names the source (a file, ``options``) and ``path`` the key path of ``cfg`` in it
+    (``tracker.association``). Unknown keys, values that do not fit their field's type, and values that fail
+    the dataclass's own checks are a one-line :class:`ConfigError` naming the key, the value and what is
+    allowed.
     """
-    if not dataclasses.is_dataclass(cfg):
+    if not dataclasses.is_dataclass(cfg) or isinstance(cfg, type):
         raise TypeError(f"override needs a dataclass instance, got {type(cfg).__name__}")
-    hints = typing.get_type_hints(type(cfg))
-    fields = {f.name for f in dataclasses.fields(cfg)}
+    if not isinstance(values, Mapping):
+        raise ConfigError(f"{where}: {path or type(cfg).__name__}: got {values!r}, expected a table")
+    hints = _hints(type(cfg))
+    fields = [f.name for f in dataclasses.fields(cfg) if f.init]
     changes: dict[str, Any] = {}
     for key, value in values.items():
+        key_path = _join(path, str(key))
         if key not in fields:
-            raise ConfigError(f"{where}: unknown key {key!r} (known: {', '.join(sorted(fields))})")
+            raise ConfigError(f"{where}: {key_path}: unknown key {key!r} (known: {', '.join(sorted(fields))})")
         current = getattr(cfg, key)
-        if dataclasses.is_dataclass(current) and isinstance(value, Mapping):
-            changes[key] = override(current, value, f"{where}.{key}")
-        else:
-            changes[key] = _coerce(value, hints[key], f"{where}.{key}")
-    try:
-        return dataclasses.replace(cfg, **changes)
-    except (TypeError, ValueError) as e:
-        raise ConfigError(f"{where}: {e}") from e
+        if dataclasses.is_dataclass(current) and not isinstance(current, type) and isinstance(value, Mapping):
+            changes[key] = override(current, value, where, key_path)
+            continue
+        try:
+            changes[key] = _check(value, hints[key])
+        except _Mismatch as m:
+            raise ConfigError(f"{where}: {key_path}: got {value!r}, expected {m.expected}") from None
+    return _replace(cfg, changes, where, path)
+
+
+def check_choices(cfg: Any) -> None:
+    """``ValueError`` unless every ``Literal``/``Enum`` field of dataclass ``cfg`` holds an allowed value.
+
+    For ``__post_init__``: a config built directly (not through :func:`override`) is checked too.
+    """
+    for name, tp in _hints(type(cfg)).items():
+        choice = typing.get_origin(tp) is typing.Literal or (isinstance(tp, type) and issubclass(tp, enum.Enum))
+        if not choice:
+            continue
+        value = getattr(cfg, name)
+        try:
+            _check(value, tp)
+        except _Mismatch as m:
+            raise ValueError(f"{name}: got {value!r}, expected {m.expected}") from None
 
 
 def to_dict(cfg: Any) -> dict[str, Any]:

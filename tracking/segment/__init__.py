@@ -4,13 +4,15 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, TypeVar
 
 import numpy as np
 
 from tracking.errors import ConfigError, ModelError
 from tracking.instances import Instances
 from tracking.overlay import override
+
+C = TypeVar("C")
 
 
 class Segmenter(Protocol):
@@ -40,14 +42,11 @@ def make_segmenter(spec: str = "exg", config: Any = None) -> Segmenter:
     raise ModelError(f"unknown segmenter {spec!r}: use 'exg' or a path to a .onnx model")
 
 
-def _config(cls: type, config: Any, where: str) -> Any:
+def _config(cls: type[C], config: C | Mapping[str, Any] | None, where: str) -> C:
     if config is None:
         return cls()
     if isinstance(config, cls):
         return config
     if isinstance(config, Mapping):
-        try:
-            return override(cls(), config, where)
-        except ValueError as e:  # __post_init__ range checks
-            raise ConfigError(f"{where}: {e}") from e
-    raise ConfigError(f"{where}: expected a {cls.__name__} or a mapping, got {type(config).__name__}")
+        return override(cls(), config, "config", f"segmenter.{where}")
+    raise ConfigError(f"segmenter.{where}: expected a {cls.__name__} or a mapping, got {type(config).__name__}")

@@ -43,12 +43,20 @@ class OnnxConfig:
     threads: int = 0  # onnxruntime intra-op threads (0 = its default)
 
     def __post_init__(self) -> None:
-        if not 0.0 <= self.conf_threshold <= 1.0 or not 0.0 < self.iou_threshold <= 1.0:
-            raise ValueError("conf_threshold must be in [0, 1] and iou_threshold in (0, 1]")
+        if not 0.0 <= self.conf_threshold <= 1.0:
+            raise ValueError(f"conf_threshold must be in [0, 1], got {self.conf_threshold}")
+        if not 0.0 < self.iou_threshold <= 1.0:
+            raise ValueError(f"iou_threshold must be in (0, 1], got {self.iou_threshold}")
         if not 0.0 < self.mask_threshold < 1.0:
             raise ValueError(f"mask_threshold must be in (0, 1), got {self.mask_threshold}")
         if len(self.input_size) != 2 or min(self.input_size) < 1:
-            raise ValueError(f"input_size must be (H, W), got {self.input_size}")
+            raise ValueError(f"input_size must be (H, W) with H, W >= 1, got {self.input_size}")
+        if self.max_det < 1:
+            raise ValueError(f"max_det must be >= 1, got {self.max_det}")
+        if self.threads < 0:
+            raise ValueError(f"threads must be >= 0 (0: onnxruntime's default), got {self.threads}")
+        if self.classes is not None and min(self.classes, default=0) < 0:
+            raise ValueError(f"classes must be model class indices >= 0, got {self.classes}")
 
 
 @dataclass(frozen=True)
