@@ -5,7 +5,7 @@ DEMO_DIR ?= demo-out
 TRACKEVAL := trackeval==1.3.0
 TRACKERS := trackers==2.6.1
 
-.PHONY: demo test install install-test bench clean
+.PHONY: demo test test-slow typecheck install install-test bench clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -33,10 +33,18 @@ demo: $(VENV)/.installed
 	@echo "      audit.json and pass.rrd are in $(DEMO_DIR)/replay"
 	@echo "demo: open the pass with: $(BIN)/rerun $(DEMO_DIR)/replay/pass.rrd   (or: rerun $(DEMO_DIR)/replay/pass.rrd)"
 
+# The fast suite (under 5 minutes on 2 cores); the long end-to-end checks are marked slow and run by test-slow.
 test: $(VENV)/.installed-test
 	$(BIN)/ruff check .
 	$(BIN)/lint-imports
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -m "not slow"
+
+test-slow: $(VENV)/.installed-test
+	$(BIN)/python -m pytest -m slow || [ $$? -eq 5 ]  # 5: no test is marked slow
+
+# mypy over tracking, replay and analysis (settings in pyproject.toml [tool.mypy])
+typecheck: $(VENV)/.installed-test
+	$(BIN)/mypy
 
 bench: $(VENV)/.installed-test
 	$(BIN)/pip install -q -e '.[bench]'

@@ -107,11 +107,19 @@ def run(work: Path, frames: int, repeats: int, seed: int, formats: tuple[str, ..
         from mcap.reader import make_reader
 
         with open(drives["mcap"] / "drive.mcap", "rb") as fh:
-            index = make_reader(fh).get_summary().chunk_indexes
+            summary = make_reader(fh).get_summary()
+        if summary is None:
+            raise RuntimeError(f"{drives['mcap']}: the MCAP file has no summary section")
+        index = summary.chunk_indexes
         kinds = sorted({c.compression or "uncompressed" for c in index})
         chunks = f"{'/'.join(kinds)}, {sum(c.uncompressed_size for c in index) / len(index) / 1e6:.1f} MB each"
-    jpegs = [f.data for f in open_drive(drives[formats[0]], Warnings(echo=False)).frames()]
-    assert all(jpegs), "the benchmark needs JPEG frames"
+    data = [f.data for f in open_drive(drives[formats[0]], Warnings(echo=False)).frames()]
+    jpegs = [d for d in data if d is not None]
+    if not jpegs or len(jpegs) != len(data):
+        raise RuntimeError("the benchmark needs JPEG frames")
+    first = cv2.imdecode(np.frombuffer(jpegs[0], np.uint8), cv2.IMREAD_COLOR)
+    if first is None:
+        raise RuntimeError("the benchmark's first frame does not decode")
     default = _measure(drives, jpegs, repeats)
     tuned = _measure(drives, jpegs, repeats) if tune_malloc() else {}
     load.append(os.getloadavg()[0])
@@ -121,7 +129,7 @@ def run(work: Path, frames: int, repeats: int, seed: int, formats: tuple[str, ..
         "load_avg": load,
         "frames": len(jpegs),
         "repeats": repeats,
-        "image": list(cv2.imdecode(np.frombuffer(jpegs[0], np.uint8), cv2.IMREAD_COLOR).shape[:2]),
+        "image": list(first.shape[:2]),
         "jpeg_kb": sum(map(len, jpegs)) / len(jpegs) / 1024,
         "formats": default,
         "formats_tuned_malloc": tuned,

@@ -100,8 +100,9 @@ def run(work: Path, frames: int, seed: int, repeat: int) -> dict[str, Any]:
     seg = make_segmenter("exg")
     drives = {stage: sim_drive(work, stage, frames, seed) for stage in STAGES}
     speed: dict[str, Any] = {}
-    if REAL_FRAME.exists():
-        speed["LettuceMOTS 0003 frame 0 (real)"] = time_frame(seg, cv2.imread(str(REAL_FRAME)), repeat)
+    real = cv2.imread(str(REAL_FRAME)) if REAL_FRAME.exists() else None
+    if real is not None:
+        speed["LettuceMOTS 0003 frame 0 (real)"] = time_frame(seg, real, repeat)
     for stage, d in drives.items():
         frame = next(f for f in open_drive(d).frames() if f.index >= frames // 2)
         speed[f"simulated {stage}, frame {frame.index}"] = time_frame(seg, frame.image, repeat)

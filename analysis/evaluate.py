@@ -119,14 +119,14 @@ def _mask_ious(a: list[dict], b: list[dict]) -> np.ndarray:
     return np.asarray(ious, np.float64).reshape(len(a), len(b))
 
 
-def _trackeval():
+def _trackeval() -> Any:
     """The trackeval package; its import prints notes about optional datasets to stdout, kept off ours."""
     with contextlib.redirect_stdout(io.StringIO()):
         import trackeval
     return trackeval
 
 
-def _kitti_mots_preprocessor():
+def _kitti_mots_preprocessor() -> Any:
     """TrackEval's KittiMOTS dataset object, without its file checks, for its preprocessing step."""
     KittiMOTS = _trackeval().datasets.kitti_mots.KittiMOTS  # noqa: N806
 

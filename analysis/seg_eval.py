@@ -62,7 +62,9 @@ def coco_ap(
     """
     frames = sorted(set(gt) | set(pred)) if frames is None else sorted(frames)
     shape = next((v.image_shape for v in (*gt.values(), *pred.values())), (1, 1))
-    images, anns, dets = [], [], []
+    images: list[dict[str, Any]] = []
+    anns: list[dict[str, Any]] = []
+    dets: list[dict[str, Any]] = []
     for f in frames:
         g = gt.get(f)
         h, w = g.image_shape if g is not None else pred[f].image_shape if f in pred else shape

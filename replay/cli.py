@@ -11,7 +11,9 @@ import argparse
 import importlib
 import os
 import sys
+import types
 from collections.abc import Sequence
+from typing import NoReturn
 
 from tracking.errors import VegetrackError
 
@@ -29,12 +31,12 @@ COMMANDS: dict[str, tuple[str, str]] = {
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, exit 2
+    def error(self, message: str) -> NoReturn:  # one line, exit 2
         sys.stderr.write(f"{self.prog}: error: {message}\n")
         raise SystemExit(2)
 
 
-def _build(argv: Sequence[str]) -> tuple[argparse.ArgumentParser, object | None]:
+def _build(argv: Sequence[str]) -> tuple[argparse.ArgumentParser, types.ModuleType | None]:
     parser = _Parser(prog="vegetrack", description="Replay, segment and track vegetable plants in robot drives.")
     parser.add_argument("--version", action="store_true", help="print the version and exit")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)

@@ -25,7 +25,7 @@ def quiet() -> Warnings:
 def test_simulated_drives_read_back_identically_in_every_format(sim_drive):
     read = {}
     for fmt in FORMATS:
-        out = sim_drive(frames=12, fmt=fmt)
+        out = sim_drive(frames=12, fmt=fmt, seed=4)
         d = open_drive(out, quiet())
         assert d.format == fmt and d.ground_truth() == out / "gt.txt"
         scene = d.scene()
@@ -120,7 +120,7 @@ def test_bag_folder_counts_are_checked_against_metadata(sim_drive, tmp_path):
     import shutil
 
     folder = tmp_path / "drive"
-    shutil.copytree(sim_drive(frames=12, fmt="ros2bag") / "drive", folder)
+    shutil.copytree(sim_drive(frames=12, fmt="ros2bag", seed=4) / "drive", folder)
     meta = folder / "metadata.yaml"
     text = meta.read_text()
     marker = "  - message_count: 12\n    topic_metadata:\n      name: /camera/down/image_raw/compressed"
@@ -133,7 +133,7 @@ def test_bag_folder_counts_are_checked_against_metadata(sim_drive, tmp_path):
 
 
 def test_truncated_ros1_bag_is_a_clear_error(sim_drive, tmp_path):
-    data = (sim_drive(frames=12, fmt="ros1bag") / "drive.bag").read_bytes()
+    data = (sim_drive(frames=12, fmt="ros1bag", seed=4) / "drive.bag").read_bytes()
     bad = tmp_path / "cut.bag"
     bad.write_bytes(data[: len(data) // 2])
     from tracking.errors import DriveError

@@ -111,7 +111,7 @@ def test_dropped_frame_is_a_double_time_gap(sim_drive):
 
 
 def test_back_forth_plants_leave_and_come_back(sim_drive):
-    out = sim_drive(motion="back-forth", frames=75, seed=3)
+    out = sim_drive(motion="back-forth", frames=60)  # the drive of test_track_e2e: rendered once
     gt = read_mots(out / "gt.txt")
     seen: dict[int, list[int]] = {}
     for k, fr in gt.items():

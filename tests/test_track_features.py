@@ -5,7 +5,6 @@ import numpy as np
 import pytest
 
 from tracking.costs import (
-    GATED_COST,
     assign,
     combined_cost,
     cosine_distance_matrix,
@@ -92,7 +91,8 @@ def test_shape_features_fields_and_completeness():
     assert s.complete.tolist() == [True, False]  # the second touches the top edge
     assert s.ratio[0] == pytest.approx(1.5, rel=0.03)
     assert s.area[0] == pytest.approx(np.pi * 60 * 40, rel=0.02)
-    assert s.perimeter[0] > 0
+    a, b = 60, 40  # Ramanujan's ellipse perimeter; the pixel contour runs ~5 % longer
+    assert s.perimeter[0] == pytest.approx(np.pi * (3 * (a + b) - np.sqrt((3 * a + b) * (a + 3 * b))), rel=0.08)
     assert np.allclose(s.centroid[0], (200, 200), atol=0.5)
     assert shape_vectors(s).shape == (2, 5)
     assert shape_vectors(s, use_contour=False).shape == (2, 2)
@@ -144,7 +144,8 @@ def test_assign_drops_gated_pairs():
     assert r.size == 1
     r, c = assign(np.zeros((0, 3)), np.zeros((0, 3), bool))
     assert r.size == 0
-    assert GATED_COST > 1e3
+    r, c = assign(np.array([[0.5]]), np.array([[False]]))  # the only pair is gated: chosen, then dropped
+    assert r.size == 0 and c.size == 0
 
 
 def test_kalman_learns_constant_velocity():

@@ -68,7 +68,7 @@ def _describe(tp: Any) -> str:
         return " or ".join("none" if a is type(None) else _describe(a) for a in args)
     if origin is tuple:
         if len(args) == 2 and args[1] is Ellipsis:
-            return f"a list of {_describe(args[0])}"
+            return f"a list (each {_describe(args[0])})"
         parts = [_describe(a) for a in args]
         if len(set(parts)) == 1:
             return f"a list of {len(args)} (each {parts[0]})"
@@ -128,10 +128,15 @@ def _check(value: Any, tp: Any) -> Any:
         if not isinstance(value, (list, tuple)):
             raise _Mismatch(_describe(tp))
         if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_check(v, args[0]) for v in value)
-        if args and len(value) != len(args):
+            args = (args[0],) * len(value)
+        elif not args:
+            return tuple(value)
+        if len(value) != len(args):
             raise _Mismatch(_describe(tp))
-        return tuple(_check(v, a) for v, a in zip(value, args, strict=True)) if args else tuple(value)
+        try:
+            return tuple(_check(v, a) for v, a in zip(value, args, strict=True))
+        except _Mismatch:
+            raise _Mismatch(_describe(tp)) from None
     if dataclasses.is_dataclass(tp) and isinstance(tp, type):
         if isinstance(value, tp):
             return value
@@ -199,7 +204,8 @@ def check_choices(cfg: Any) -> None:
 
     For ``__post_init__``: a config built directly (not through :func:`override`) is checked too.
     """
-    for name, tp in _hints(type(cfg)).items():
+    cls: type = type(cfg)
+    for name, tp in _hints(cls).items():
         choice = typing.get_origin(tp) is typing.Literal or (isinstance(tp, type) and issubclass(tp, enum.Enum))
         if not choice:
             continue

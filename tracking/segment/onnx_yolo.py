@@ -178,8 +178,8 @@ def _nms(xyxy: np.ndarray, scores: np.ndarray, cls: np.ndarray, cfg: OnnxConfig)
     shift = np.zeros((len(xyxy), 1)) if cfg.agnostic_nms else cls[:, None].astype(np.float64) * _MAX_WH
     b = xyxy + shift
     ltwh = np.concatenate([b[:, :2], b[:, 2:] - b[:, :2]], axis=1)
-    idx = cv2.dnn.NMSBoxes(ltwh.tolist(), scores.astype(float).tolist(), cfg.conf_threshold, cfg.iou_threshold)
-    idx = np.asarray(idx, np.int64).reshape(-1)
+    kept = cv2.dnn.NMSBoxes(ltwh.tolist(), scores.astype(float).tolist(), cfg.conf_threshold, cfg.iou_threshold)
+    idx = np.asarray(kept, np.int64).reshape(-1)
     return idx[np.argsort(-scores[idx], kind="stable")]
 
 
