@@ -160,3 +160,17 @@ def test_odometry_lever_arm_and_streaming() -> None:
     for t, m in zip(frames, batch, strict=True):
         s = stream.at(t)
         assert (s.dx_px, s.dy_px, s.dyaw_rad) == pytest.approx((m.dx_px, m.dy_px, m.dyaw_rad))
+
+
+def test_odometry_in_any_order_and_across_the_yaw_wrap() -> None:
+    mount = CameraMount(gsd_mm=1.4)
+    # turning left through +pi: the raw yaw wraps to -pi, the motion must not jump by 2 pi
+    turn = [OdomSample(int(k * 33_333_333), 0.01 * k, 0.0, math.remainder(3.1 + 0.01 * k, math.tau)) for k in range(20)]
+    shuffled = [turn[k] for k in np.random.default_rng(0).permutation(len(turn))]
+    frames = [k * 66_666_667 for k in range(9)]
+    stream = OdometryMotion(shuffled, mount)
+    got = [stream.at(t) for t in frames]
+    want = odometry_motion(turn, frames, 1.4, mount)
+    for s, m in zip(got[1:], want[1:], strict=True):
+        assert (s.dx_px, s.dy_px, s.dyaw_rad, s.confidence) == pytest.approx((m.dx_px, m.dy_px, m.dyaw_rad, 1.0))
+        assert s.dyaw_rad == pytest.approx(0.02)

@@ -22,6 +22,7 @@ def quiet() -> Warnings:
     return Warnings(echo=False)
 
 
+@pytest.mark.slow  # ~20 s on a loaded 2-core box; frames per format stay covered by test_sim_drive
 def test_simulated_drives_read_back_identically_in_every_format(sim_drive):
     read = {}
     for fmt in FORMATS:

@@ -18,6 +18,7 @@ from replay.simulate.core import build_scene
 FORMATS = ("mcap", "ros2bag", "ros1bag", "folder")
 
 
+@pytest.mark.slow  # ~13 s loaded; GT bytes of separate renders are compared in test_every_format_reads_back...
 def test_same_arguments_same_bytes(tmp_path):
     cfg = SimConfig(stage="seedling", frames=5, seed=11, format="folder", weeds=0.5, sprayer_faults=0.3)
     a, b = simulate(tmp_path / "a", cfg), simulate(tmp_path / "b", cfg)
