@@ -42,6 +42,7 @@ from replay.sinks import (
 )
 from replay.sinks.outdir import check_target
 from replay.sinks.summary import plain, versions
+from replay.sinks.thumbs import ThumbnailSink
 from tracking.config import DEFAULT_PRESET, TrackerConfig, preset
 from tracking.errors import ConfigError, DriveError, Warnings
 from tracking.motion import ImageMotionConfig
@@ -243,7 +244,7 @@ def replay_drive(
         plants = PlantTableSink(tmp, cfg.gsd_mm, cfg.output.plants, sprays=spray)
         obs = ObservationsSink(tmp / "observations.parquet", cfg.gsd_mm, cfg.output.plants.edge_margin_px)
         tracks = TracksSink(tmp / "tracks.txt")
-        sinks: list[Any] = [plants, obs, spray, tracks]
+        sinks: list[Any] = [plants, obs, spray, tracks, ThumbnailSink(tmp / "thumbs.parquet")]
         if cfg.output.rrd:
             from replay.sinks.rerun_sink import RerunSink
 
