@@ -63,7 +63,7 @@ class CompareReport:
 
     def page(self) -> Page:
         page = Page(f"vegetrack comparison report: {len(self.dates)} dates",
-                    f"output folder {self.d.folder.resolve()}")  # fmt: skip
+                    f"output folder {self.d.folder.name}")  # fmt: skip
         page.add("headline", "Headline", self.headline())
         page.add("growth", "Growth curves", self.curves(page))
         page.add("map", "Growth map", self.map(page))
@@ -169,7 +169,6 @@ class CompareReport:
             ))  # fmt: skip
         fig.update_layout(xaxis_title="along the row (m, first pass's frame)", yaxis_title="across (m)",
                           legend={"orientation": "h", "y": 1.12})  # fmt: skip
-        fig.update_yaxes(scaleanchor="x", scaleratio=1)
         return (
             '<p class="note">Colour: mean growth since the previous date (cm²/day) over the dates; crosses: '
             "plants missing on some date; diamonds: plants that appeared.</p>"

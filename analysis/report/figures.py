@@ -57,7 +57,8 @@ def field_map(plants: pl.DataFrame, weeds: pl.DataFrame | None, ax: Axes) -> go.
     fig = go.Figure()
     area = _num(plants[col])
     top = np.nanmax(area) if np.isfinite(area).any() else 1.0
-    size = 6 + 22 * np.sqrt(np.nan_to_num(area, nan=0.0) / max(top, 1e-9))
+    biggest = float(np.clip(28.0 * np.sqrt(60.0 / max(len(plants), 1)), 10.0, 28.0))  # crowded maps: smaller
+    size = 4 + (biggest - 4) * np.sqrt(np.nan_to_num(area, nan=0.0) / max(top, 1e-9))
     status = np.asarray(spray_status(plants["sprays"]))
     for r in sorted(set(plants["row"].to_list()) - {-1}):
         sel = plants.filter(pl.col("row") == r)
@@ -103,8 +104,6 @@ def field_map(plants: pl.DataFrame, weeds: pl.DataFrame | None, ax: Axes) -> go.
             hovertemplate="weed %{customdata[0]}<br>area %{customdata[1]:.1f} cm²<extra></extra>",
         ))  # fmt: skip
     fig.update_layout(xaxis_title=ax.x_title, yaxis_title=ax.y_title, legend={"orientation": "h", "y": 1.12})
-    if ax.field:
-        fig.update_yaxes(scaleanchor="x", scaleratio=1)
     return fig
 
 
@@ -124,7 +123,7 @@ def row_distributions(plants: pl.DataFrame) -> go.Figure:
                 box_visible=True, points="all", pointpos=0, jitter=0.4, marker={"size": 3},
                 line={"color": ROW_COLOURS[k % len(ROW_COLOURS)]},
             ), row=1, col=j)  # fmt: skip
-    fig.update_layout(violinmode="group", legend={"orientation": "h", "y": -0.12})
+    fig.update_layout(violinmode="overlay", legend={"orientation": "h", "y": -0.12})
     return fig
 
 

@@ -43,7 +43,7 @@ class PassReport:
         s = self.d.summary
         inp = s.get("input") or {}
         title = f"vegetrack pass report: {inp.get('path', self.d.folder.name)}"
-        sub = f"output folder {self.d.folder.resolve()}"
+        sub = f"output folder {self.d.folder.name}"
         page = Page(title, sub)
         page.add("headline", "Headline", self.headline())
         page.add("map", "Field map", self.field_map(page))
