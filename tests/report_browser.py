@@ -44,18 +44,35 @@ def _driver_present() -> bool:
     return Path(node).exists()
 
 
-def load(
-    html: Path, screenshot: Path, sort_table: str | None = None, width: int = 1300, full_page: bool = False
-) -> dict[str, Any]:
-    """Open ``html`` offline; returns console errors, page errors, requests that tried the network, and the plots."""
-    from playwright.sync_api import sync_playwright
+class Chromium:
+    """``with Chromium() as c: c.load(html, png)``: one headless browser for several pages."""
 
-    errors: list[str] = []
-    network: list[str] = []
-    with sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path=CHROMIUM, args=FLAGS, headless=True)
+    def __enter__(self) -> Chromium:
+        from playwright.sync_api import sync_playwright
+
+        self._pw = sync_playwright().start()
         try:
-            context = browser.new_context(offline=True, viewport={"width": width, "height": 900})
+            self._browser = self._pw.chromium.launch(executable_path=CHROMIUM, args=FLAGS, headless=True)
+        except BaseException:
+            self._pw.stop()
+            raise
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        try:
+            self._browser.close()
+        finally:
+            self._pw.stop()
+
+    def load(
+        self, html: Path, screenshot: Path, sort_table: str | None = None, width: int = 1300, full_page: bool = False
+    ) -> dict[str, Any]:
+        """Open ``html`` offline: console errors, page errors, requests that tried the network, the plots, and
+        (with ``sort_table``) that table's first column after clicking its header once and twice."""
+        errors: list[str] = []
+        network: list[str] = []
+        context = self._browser.new_context(offline=True, viewport={"width": width, "height": 900})
+        try:
             page = context.new_page()
             page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
             page.on("pageerror", lambda e: errors.append(f"page error: {e}"))
@@ -77,13 +94,12 @@ def load(
             )
             page.wait_for_timeout(300)
             plots = page.evaluate(PLOTS_JS)
-            sortable = page.evaluate("() => document.querySelectorAll('table.sortable').length")
             screenshot.parent.mkdir(parents=True, exist_ok=True)
             page.screenshot(path=str(screenshot), full_page=full_page)
-            first_cells = _sort_check(page, sort_table) if sort_table else None
+            order = _sort_check(page, sort_table) if sort_table else None
         finally:
-            browser.close()
-    return {"errors": errors, "network": network, "plots": plots, "sortable": sortable, "sorted": first_cells}
+            context.close()
+        return {"errors": errors, "network": network, "plots": plots, "sorted": order}
 
 
 def _sort_check(page: Any, tid: str) -> dict[str, list[str]]:
@@ -95,3 +111,11 @@ def _sort_check(page: Any, tid: str) -> dict[str, list[str]]:
     page.click(f"#{tid} thead th:nth-child(1)")
     out["desc"] = page.evaluate(read.format(tid, 0))
     return out
+
+
+if __name__ == "__main__":  # python tests/report_browser.py REPORT.html SHOT.png [WIDTH]: a screenshot by hand
+    import sys
+
+    with Chromium() as c:
+        res = c.load(Path(sys.argv[1]), Path(sys.argv[2]), width=int(sys.argv[3]) if len(sys.argv) > 3 else 1300)
+    print(res["errors"] or "no console errors", [(p["id"], p["drawn"]) for p in res["plots"]])
