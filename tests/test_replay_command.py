@@ -16,7 +16,7 @@ from replay.mots import encode_rles, read_mots
 from replay.sinks import fingerprint
 
 OUTPUTS = {"plants.parquet", "plants.csv", "observations.parquet", "spray_log.parquet", "spray_log.csv",
-           "tracks.txt", "pass.rrd", "summary.json"}  # fmt: skip
+           "tracks.txt", "pass.rrd", "summary.json", "thumbs.parquet"}  # fmt: skip
 
 
 @pytest.fixture(scope="module")
