@@ -34,10 +34,9 @@ def scale_pass(src: Path, dst: Path, n_plants: int) -> None:
     """A replay output folder with ``n_plants`` plants made of copies of ``src``'s, shifted along the rows."""
     plants = pl.read_parquet(src / "plants.parquet")
     k = -(-n_plants // max(len(plants), 1))
-    span = (
-        float(plants["along_m"].max() - plants["along_m"].min()) + 0.3 if plants["along_m"].is_not_null().all() else 0.0
-    )
-    top = int(plants["plant_id"].max())
+    along_m = plants["along_m"].cast(pl.Float64).fill_null(np.nan).to_numpy()
+    span = float(np.ptp(along_m)) + 0.3 if len(along_m) and np.isfinite(along_m).all() else 0.0
+    top = int(plants["plant_id"].to_numpy().max())
 
     def copies(df: pl.DataFrame, ids: tuple[str, ...], along: tuple[str, ...]) -> pl.DataFrame:
         parts = []
@@ -80,19 +79,19 @@ def synthetic_growth(folder: Path, n_plants: int = 500, dates: tuple[str, ...] =
     died[picked[half_k:]] = rng.integers(1, len(dates), len(picked) - half_k)
     days = [14 + 7 * i for i in range(len(dates))]  # days after sowing
     for p in range(n_plants):
-        prev_area = None
+        prev_area: float | None = None
         for j, d in enumerate(dates):
             if j < born[p]:
                 continue
             status = "missing" if j >= died[p] else ("new" if j == born[p] and j > 0 else "present")
             area = None if status == "missing" else float(20.0 + rate[p] * days[j] * rng.uniform(0.9, 1.1))
-            g = None if area is None or prev_area is None else (area - prev_area) / 7.0
+            g: float | None = None if area is None or prev_area is None else (area - prev_area) / 7.0
             rows.append({
                 "plant_key": f"k{p:04d}", "date": d, "run": f"runs/{d}", "plant_id": None if area is None else p + 1,
                 "along_m": float(along[p] + rng.normal(0, 0.003)), "across_m": float(across[p] + rng.normal(0, 0.003)),
                 "area_cm2": area, "ratio": None if area is None else float(rng.uniform(1.0, 1.3)),
                 "fd_1": None if area is None else float(rng.uniform(0.5, 6.0)),
-                "growth_cm2_per_day": g, "rel_growth_per_day": None if g is None else g / prev_area,
+                "growth_cm2_per_day": g, "rel_growth_per_day": None if g is None or not prev_area else g / prev_area,
                 "status": status,
             })  # fmt: skip
             prev_area = area if area is not None else prev_area

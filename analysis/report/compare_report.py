@@ -206,7 +206,11 @@ class CompareReport:
             med = fmt(float(np.median(v)) if v.size else None)
             fig.add_trace(go.Histogram(x=v, name=f"{d} ({v.size} plants, median {med} cm)", opacity=0.7,
                                        xbins={"size": 0.25}))  # fmt: skip
-        fig.update_layout(barmode="overlay", yaxis_title="plants", legend={"orientation": "h", "y": 1.12},
-                          xaxis_title="shift of a plant's registered position since its previous date (cm)")
+        fig.update_layout(
+            barmode="overlay",
+            yaxis_title="plants",
+            legend={"orientation": "h", "y": 1.12},
+            xaxis_title="shift of a plant's registered position since its previous date (cm)",
+        )
         out.append(page.figure(fig, "fig-residuals", 360))
         return "".join(out)

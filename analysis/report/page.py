@@ -104,7 +104,8 @@ def table(columns: Sequence[Column], rows: Sequence[dict[str, Any]], table_id: s
         cells = []
         for c in columns:
             v = r.get(c.key)
-            key = "" if is_missing(v) else (repr(float(v)) if c.numeric and not isinstance(v, str) else str(v))
+            numeric = c.numeric and isinstance(v, int | float)
+            key = "" if v is None or is_missing(v) else (repr(float(v)) if numeric else str(v))
             s = "" if c.numeric else " class=s"
             cells.append(f'<td data-v="{esc(key)}"{s}>{esc(fmt(v, c.digits))}</td>')
         out.append("<tr>" + "".join(cells) + "</tr>")
