@@ -14,9 +14,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import shutil
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -137,12 +140,24 @@ def time_build(folder: Path, out: Path, repeats: int) -> tuple[float, int]:
     return statistics.median(times), out.stat().st_size
 
 
+def time_cli(folder: Path, out: Path, repeats: int) -> float:
+    """Median wall time of the whole command in a fresh process (imports included)."""
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "replay.cli", "report", str(folder), "--out", str(out), "--force"],
+                       check=True, stdout=subprocess.DEVNULL)  # fmt: skip
+        times.append(time.perf_counter() - t)
+    return statistics.median(times)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m analysis.bench_report", description=__doc__.splitlines()[0])
     ap.add_argument("--plants", type=int, default=500)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--write-docs", action="store_true", help=f"rewrite '## Reports' in {DOCS}")
     args = ap.parse_args(argv)
+    load = os.getloadavg()[0]
     with tempfile.TemporaryDirectory(prefix="bench-report-") as tmp:
         root = Path(tmp)
         scale_pass(simulated_pass(root), root / "pass500", args.plants)
@@ -150,17 +165,21 @@ def main(argv: list[str] | None = None) -> int:
         rows = []
         for kind, folder in (("pass", root / "pass500"), ("comparison (3 dates)", root / "compare500")):
             med, size = time_build(folder, root / f"{folder.name}.html", args.repeats)
-            rows.append((kind, med, size))
-            print(f"{kind}: {args.plants} plants, build {med:.2f} s (median of {args.repeats}), {size / 1e6:.1f} MB")
+            cli = time_cli(folder, root / f"{folder.name}.html", args.repeats)
+            rows.append((kind, med, cli, size))
+            print(f"{kind}: {args.plants} plants, build {med:.2f} s, command {cli:.2f} s (medians of {args.repeats}), "
+                  f"{size / 1e6:.1f} MB")  # fmt: skip
     lines = [
         "## Reports", "",
-        f"`{COMMAND}` ({platform.machine()}, {platform.python_version()}; the machine was shared with other jobs). "
-        f"Median of {args.repeats} builds of `vegetrack report` (load, figures, HTML, write) for {args.plants} plants. "
-        "Pass: a 40-frame simulated rosette drive (seed 7) replayed and audited, scaled to "
+        f"`{COMMAND}` ({platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}; shared with "
+        f"other jobs, load average {load:.1f} at the start). "
+        f"Medians of {args.repeats} runs for {args.plants} plants: build = `build_report` in process (load, figures, "
+        "HTML, write); command = `vegetrack report` in a fresh process, imports included. "
+        "Pass: a 40-frame simulated rosette drive (seed 7, sprayer faults 0.1) replayed and audited, scaled to "
         f"{args.plants} plants with its real thumbnails (`analysis.bench_report.scale_pass`); comparison: a "
         "synthetic `growth.parquet` of three dates (`synthetic_growth`). Targets: < 15 MB, < 5 s.", "",
-        "| report | plants | build (s) | size (MB) |", "|---|---|---|---|",
-        *(f"| {k} | {args.plants} | {m:.2f} | {s / 1e6:.1f} |" for k, m, s in rows),
+        "| report | plants | build (s) | command (s) | size (MB) |", "|---|---|---|---|---|",
+        *(f"| {k} | {args.plants} | {m:.2f} | {c:.2f} | {s / 1e6:.1f} |" for k, m, c, s in rows),
     ]  # fmt: skip
     if args.write_docs:
         replace_section(DOCS, "\n".join(lines) + "\n")

@@ -65,7 +65,13 @@ class Chromium:
             self._pw.stop()
 
     def load(
-        self, html: Path, screenshot: Path, sort_table: str | None = None, width: int = 1300, full_page: bool = False
+        self,
+        html: Path,
+        screenshot: Path,
+        sort_table: str | None = None,
+        width: int = 1300,
+        full_page: bool = False,
+        element: str | None = None,
     ) -> dict[str, Any]:
         """Open ``html`` offline: console errors, page errors, requests that tried the network, the plots, and
         (with ``sort_table``) that table's first column after clicking its header once and twice."""
@@ -95,7 +101,10 @@ class Chromium:
             page.wait_for_timeout(300)
             plots = page.evaluate(PLOTS_JS)
             screenshot.parent.mkdir(parents=True, exist_ok=True)
-            page.screenshot(path=str(screenshot), full_page=full_page)
+            if element:  # just that element, e.g. "#map"
+                page.locator(element).screenshot(path=str(screenshot))
+            else:
+                page.screenshot(path=str(screenshot), full_page=full_page)
             order = _sort_check(page, sort_table) if sort_table else None
         finally:
             context.close()
@@ -113,9 +122,13 @@ def _sort_check(page: Any, tid: str) -> dict[str, list[str]]:
     return out
 
 
-if __name__ == "__main__":  # python tests/report_browser.py REPORT.html SHOT.png [WIDTH]: a screenshot by hand
+if __name__ == "__main__":  # python tests/report_browser.py REPORT.html SHOT.png [WIDTH [SELECTOR...]]
     import sys
 
+    a = sys.argv[1:]
+    width = int(a[2]) if len(a) > 2 else 1300
     with Chromium() as c:
-        res = c.load(Path(sys.argv[1]), Path(sys.argv[2]), width=int(sys.argv[3]) if len(sys.argv) > 3 else 1300)
+        for i, sel in enumerate(a[3:] or [None]):
+            shot = Path(a[1]) if i == 0 else Path(a[1]).with_stem(f"{Path(a[1]).stem}-{i}")
+            res = c.load(Path(a[0]), shot, width=width, element=sel)
     print(res["errors"] or "no console errors", [(p["id"], p["drawn"]) for p in res["plots"]])

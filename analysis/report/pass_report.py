@@ -103,6 +103,19 @@ class PassReport:
         elif a is None:
             out.append('<p class="note">No audit.json: run <code>vegetrack audit OUTDIR --gt SIMDIR</code> for '
                        "the ground-truth view.</p>")  # fmt: skip
+        spr = (a or {}).get("sprayer") or {}
+        if spr.get("available"):
+            out.append("<h3>The sprayer's own commands (audit.json)</h3>")
+            out.append(cards([
+                ("sprayer commands", spr.get("commands"), ""),
+                ("planned sprays fired once", spr.get("planned_sprays_fired_once"), ""),
+                ("fired more than once", spr.get("planned_sprays_fired_more_than_once"),
+                 "bad" if spr.get("planned_sprays_fired_more_than_once") else ""),
+                ("not fired", spr.get("planned_sprays_not_fired"),
+                 "bad" if spr.get("planned_sprays_not_fired") else ""),
+                ("commands matching no planned spray", spr.get("commands_matching_no_planned_spray"),
+                 "warn" if spr.get("commands_matching_no_planned_spray") else ""),
+            ]))  # fmt: skip
         ver = s.get("versions") or {}
         rows = [
             ("drive", inp.get("path")), ("format / topic", f"{inp.get('format', '')} {inp.get('topic', '')}"),
@@ -205,14 +218,13 @@ class PassReport:
                 f"never sprayed: {esc(', '.join(map(str, never)) or 'none')} "
                 f"({esc(gt.get('never_sprayed_crossing_nozzle_line'))} of them crossed the nozzle line).</p>"
             )
-        spr = (self.d.audit or {}).get("sprayer") or {}
-        if spr.get("available"):
+        cmd = ((self.d.audit or {}).get("sprayer") or {}).get("gt_commanded")
+        if cmd:
+            more = cmd.get("sprayed_more_than_once_ids") or []
+            never = cmd.get("never_sprayed_ids") or []
             out.append(
-                f"<p>Sprayer commands {esc(spr.get('commands'))}: planned sprays fired once "
-                f"{esc(spr.get('planned_sprays_fired_once'))}, more than once "
-                f"{esc(spr.get('planned_sprays_fired_more_than_once'))}, not fired "
-                f"{esc(spr.get('planned_sprays_not_fired'))}; commands matching no planned spray "
-                f"{esc(spr.get('commands_matching_no_planned_spray'))}.</p>"
+                "<p>By the sprayer's own commands, ground-truth plants sprayed more than once: "
+                f"{esc(', '.join(map(str, more)) or 'none')}; never: {esc(', '.join(map(str, never)) or 'none')}.</p>"
             )
         return "".join(out)
 
