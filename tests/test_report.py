@@ -277,3 +277,20 @@ def test_compare_report_renders_offline_in_chromium(chromium, report_compare: Pa
     r = chromium.load(html, shot, sort_table="changes-table")
     _rendered(r, ["fig-growth", "fig-rate", "fig-residuals"], shot)
     assert sorted(r["sorted"]["asc"]) == r["sorted"]["asc"]
+
+
+def test_an_empty_pass_still_gives_a_page(report_pass: Path, tmp_path: Path) -> None:  # noqa: F811
+    folder = tmp_path / "R"
+    shutil.copytree(report_pass, folder)
+    for name in ("plants", "observations", "spray_log", "thumbs"):
+        pl.read_parquet(folder / f"{name}.parquet").head(0).write_parquet(folder / f"{name}.parquet")
+    html = render_report(folder)[1]
+    assert "<b>0</b><span>plants</span>" in html and "No double sprays" in html
+
+
+def test_a_table_lacking_a_column_is_named(report_compare: Path, tmp_path: Path) -> None:  # noqa: F811
+    folder = tmp_path / "C"
+    shutil.copytree(report_compare, folder)
+    pl.read_parquet(folder / "growth.parquet").drop("status").write_parquet(folder / "growth.parquet")
+    with pytest.raises(InputError, match=r"growth\.parquet: lacks the column\(s\) status"):
+        render_report(folder)

@@ -16,7 +16,10 @@ import polars as pl
 from tracking.errors import InputError
 
 PASS_TABLES = ("plants.parquet", "observations.parquet", "spray_log.parquet")
-GROWTH_COLUMNS = ("plant_key", "date", "run", "plant_id", "along_m", "across_m", "area_cm2", "status")
+GROWTH_COLUMNS = ("plant_key", "date", "run", "plant_id", "along_m", "across_m", "area_cm2", "growth_cm2_per_day",
+                  "status")  # fmt: skip
+PLANT_COLUMNS = ("plant_id", "first_frame", "last_frame", "along_m", "across_m", "x_px", "row", "area_px", "ratio",
+                 "sprays", "quality")  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -81,9 +84,9 @@ def _optional(path: Path, need: tuple[str, ...] = ()) -> pl.DataFrame | None:
 
 
 def load_pass(folder: Path) -> PassInputs:
-    plants = read_table(folder / "plants.parquet", ("plant_id", "row", "sprays", "quality"))
+    plants = read_table(folder / "plants.parquet", PLANT_COLUMNS)
     obs = read_table(folder / "observations.parquet", ("frame", "plant_id"))
-    sprays = read_table(folder / "spray_log.parquet", ("frame", "plant_id", "suspected_double"))
+    sprays = read_table(folder / "spray_log.parquet", ("frame", "plant_id", "suspected_double", "double_of"))
     summary = read_json(folder / "summary.json") or {}
     return PassInputs(
         folder=folder,
