@@ -18,6 +18,7 @@ from tracking.errors import VegetrackError
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "simulate": ("replay.commands.simulate", "render a synthetic field pass with exact ground truth"),
+    "simulate-season": ("replay.commands.simulate_season", "simulate one field driven on several dates"),
     "info": ("replay.commands.info", "describe a drive: format, topics, counts, rates, damage"),
     "segment": ("replay.commands.segment", "segment plants in images or a drive; write overlays and RLE"),
     "track": ("replay.commands.track", "segment and track a drive; write KITTI MOTS tracks.txt"),

@@ -32,8 +32,8 @@ from replay.simulate.config import (
     SimConfig,
     SimResult,
 )
-from replay.simulate.field import Field, build_field
-from replay.simulate.motion import Trajectory, make_trajectory
+from replay.simulate.field import Field, Population, build_field
+from replay.simulate.motion import T0_NS, Trajectory, make_trajectory
 from replay.simulate.writers import WRITERS
 from replay.sinks.outdir import OutputDir
 from tracking.errors import OutputError
@@ -47,7 +47,7 @@ def simulate(outdir: str | os.PathLike[str], cfg: SimConfig, force: bool = False
     """
     outdir = Path(outdir)
     with OutputDir(outdir, force, marker="scene.json") as tmp:
-        return _render_into(tmp, outdir, cfg)
+        return render_into(tmp, outdir, cfg)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -68,13 +68,14 @@ class Scene:
         return self.camera.render(k, *self.pose(k))
 
 
-def build_scene(cfg: SimConfig) -> Scene:
+def build_scene(cfg: SimConfig, population: Population | None = None, t0_ns: int = T0_NS) -> Scene:
+    """The scene of ``cfg``; a season passes its field's ``population`` and the date's start time ``t0_ns``."""
     root = np.random.Generator(np.random.PCG64(cfg.seed))
     traj_rng, field_rng, cam_rng, spray_rng = (
         np.random.Generator(np.random.PCG64(s)) for s in root.integers(0, 2**63, 4)
     )
-    traj = make_trajectory(cfg, traj_rng)
-    field = build_field(cfg, field_rng, traj)
+    traj = make_trajectory(cfg, traj_rng, t0_ns)
+    field = build_field(cfg, field_rng, traj, population)
     camera = Camera(field, cfg.light, cam_rng)
     spray = spr.simulate_sprayer(
         spray_rng,
@@ -89,9 +90,12 @@ def build_scene(cfg: SimConfig) -> Scene:
     return Scene(cfg, traj, field, camera, spray)
 
 
-def _render_into(tmp: Path, outdir: Path, cfg: SimConfig) -> SimResult:
+def render_into(
+    tmp: Path, outdir: Path, cfg: SimConfig, scene: Scene | None = None, extra: dict | None = None
+) -> SimResult:
+    """Render ``scene`` (default ``build_scene(cfg)``) into ``tmp``; ``extra`` keys are added to scene.json."""
     t_start = time.perf_counter()
-    scene = build_scene(cfg)
+    scene = build_scene(cfg) if scene is None else scene
     traj, field, spray = scene.traj, scene.field, scene.spray
     mosaic_s = time.perf_counter() - t_start
 
@@ -136,7 +140,8 @@ def _render_into(tmp: Path, outdir: Path, cfg: SimConfig) -> SimResult:
 
     plants_path = tmp / "gt_plants.parquet"
     _plants_table(field, spray, seen, first, last).write_parquet(plants_path)
-    (tmp / "scene.json").write_text(json.dumps(_scene(cfg, traj, field, drive_name), indent=1) + "\n")
+    scene_doc = {**_scene(cfg, traj, field, drive_name), **(extra or {})}
+    (tmp / "scene.json").write_text(json.dumps(scene_doc, indent=1) + "\n")
     total = time.perf_counter() - t_start
     final = [outdir / drive_name, outdir / "gt.txt", outdir / "gt_plants.parquet", outdir / "scene.json"]
     return SimResult(
@@ -181,6 +186,7 @@ def _plants_table(field: Field, spray: spr.SprayLog, seen: np.ndarray, first: np
         rows.append(
             {
                 "plant_id": 1000 + p.number,
+                **({} if p.key is None else {"plant_key": p.key}),
                 "row": p.row,
                 "along_m": float(field.centroid[k, 0]),
                 "across_m": float(field.centroid[k, 1]),
@@ -202,7 +208,8 @@ def _plants_table(field: Field, spray: spr.SprayLog, seen: np.ndarray, first: np
                 "last_frame": int(last[p.number]),
             }
         )
-    return pl.DataFrame(rows, schema_overrides={"plant_id": pl.Int64, "row": pl.Int8})
+    keys = {"plant_key": pl.Int64} if rows and "plant_key" in rows[0] else {}
+    return pl.DataFrame(rows, schema_overrides={"plant_id": pl.Int64, "row": pl.Int8, **keys})
 
 
 def _scene(cfg: SimConfig, traj: Trajectory, field: Field, drive_name: str) -> dict:

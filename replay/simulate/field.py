@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
@@ -14,6 +15,10 @@ from replay.simulate.soil import render_soil, sun_vector, value_noise
 
 MARGIN_M = 0.30  # beyond the camera's reach along the pass: plants straddling the edge of the view
 ACROSS_MARGIN_M = 0.08  # across, only the yaw needs room (the rows are well inside the view)
+
+# a season's field for one date: (along_lo, along_hi) -> the plants there (numbered 1..n) and weed
+# positions (W, 2) as (along_m, across_m), both in this drive's frame
+Population = Callable[[float, float], tuple[list[Plant], np.ndarray]]
 
 
 @dataclass(frozen=True, eq=False)
@@ -33,7 +38,9 @@ class Field:
         return (np.asarray(across) - self.across0) / g, (self.along0 - np.asarray(along)) / g
 
 
-def build_field(cfg: SimConfig, rng: np.random.Generator, traj: Trajectory) -> Field:
+def build_field(
+    cfg: SimConfig, rng: np.random.Generator, traj: Trajectory, population: Population | None = None
+) -> Field:
     g = GSD_MM / 1000.0
     half_h, half_w = IMAGE_H * g / 2, IMAGE_W * g / 2
     along_lo = float(traj.along.min()) - half_h - MARGIN_M
@@ -56,10 +63,17 @@ def build_field(cfg: SimConfig, rng: np.random.Generator, traj: Trajectory) -> F
     sun_xy = -sun[:2] / sun[2]  # shadow offset on the ground per mm of height
 
     # plants whose stem lies inside the mosaic, leaving room for the largest leaves
-    spots = layout(plant_rng, cfg.stage, along_lo + 0.2, along_hi - 0.2)
-    plants = [make_plant(plant_rng, i + 1, row, a, c, cfg.stage) for i, (row, a, c) in enumerate(spots)]
-
-    n_weeds = int(round(cfg.weeds * len(plants)))
+    if population is not None:
+        plants, weeds_m = population(along_lo + 0.2, along_hi - 0.2)
+        wx, wy = (weeds_m[:, 1] - across0) / g, (along0 - weeds_m[:, 0]) / g
+        keep = (wx > 60) & (wx < wm - 60) & (wy > 60) & (wy < hm - 60)
+        for x, y in zip(wx[keep], wy[keep], strict=True):
+            draw_weed(weed_rng, colour, (float(x), float(y)))
+        n_weeds = 0
+    else:
+        spots = layout(plant_rng, cfg.stage, along_lo + 0.2, along_hi - 0.2)
+        plants = [make_plant(plant_rng, i + 1, row, a, c, cfg.stage) for i, (row, a, c) in enumerate(spots)]
+        n_weeds = int(round(cfg.weeds * len(plants)))
     if n_weeds:
         bed = (np.array([-0.38, 0.38]) - across0) / g  # weeds grow on the bed, a few in the furrows
         wx = np.where(

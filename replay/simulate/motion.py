@@ -67,7 +67,7 @@ def _profile(motion: str, t: np.ndarray, duration: float) -> np.ndarray:
     return np.cos(np.pi * x)
 
 
-def make_trajectory(cfg: SimConfig, rng: np.random.Generator) -> Trajectory:
+def make_trajectory(cfg: SimConfig, rng: np.random.Generator, t0_ns: int = T0_NS) -> Trajectory:
     sched = _schedule(rng, cfg.frames, cfg.drop_rate)
     n_sched = int(sched[-1]) + 1
     duration = n_sched / FPS
@@ -83,13 +83,13 @@ def make_trajectory(cfg: SimConfig, rng: np.random.Generator) -> Trajectory:
 
     fine_idx = sched * SUBSTEPS
     jitter = rng.integers(-300_000, 300_001, len(sched))  # +-0.3 ms of capture jitter
-    t_ns = T0_NS + np.round(sched * FRAME_NS).astype(np.int64) + jitter
-    t_ns[0] = T0_NS
+    t_ns = t0_ns + np.round(sched * FRAME_NS).astype(np.int64) + jitter
+    t_ns[0] = t0_ns
 
     # odometry: base pose = camera pose minus the camera's lever arm, with scale error, drift and jitter
     n_odom = (n_sched - 1) * ODOM_PER_FRAME + 1
     odom_fine = np.arange(n_odom) * (SUBSTEPS // ODOM_PER_FRAME)
-    odom_t_ns = T0_NS + np.round(np.arange(n_odom) * FRAME_NS / ODOM_PER_FRAME).astype(np.int64)
+    odom_t_ns = t0_ns + np.round(np.arange(n_odom) * FRAME_NS / ODOM_PER_FRAME).astype(np.int64)
     a, c, y = along[odom_fine], across[odom_fine], yaw[odom_fine]
     base_x = a - CAMERA_OFFSET_ALONG_M * np.cos(y)
     base_left = -c - CAMERA_OFFSET_ALONG_M * np.sin(y)

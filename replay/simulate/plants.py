@@ -46,6 +46,7 @@ class Plant:
     across_m: float
     orientation_deg: float
     leaves: tuple[Leaf, ...]
+    key: int | None = None  # field-wide plant key of a season (simulate-season), else None
 
     @property
     def reach_mm(self) -> float:
@@ -68,11 +69,21 @@ def layout(rng: np.random.Generator, stage: str, along_lo: float, along_hi: floa
     return out
 
 
-def make_plant(rng: np.random.Generator, number: int, row: int, along: float, across: float, stage: str) -> Plant:
+def make_plant(
+    rng: np.random.Generator,
+    number: int,
+    row: int,
+    along: float,
+    across: float,
+    stage: str,
+    size_scale: float = 1.0,
+    key: int | None = None,
+) -> Plant:
+    """A plant of ``stage``; ``size_scale`` scales its leaf lengths (a season's growth within a stage)."""
     p = STAGE_PARAMS[stage]
     n = int(rng.integers(p["leaves"][0], p["leaves"][1] + 1))
     orient = rng.uniform(0, 2 * np.pi)
-    size = rng.uniform(*p["length"])
+    size = rng.uniform(*p["length"]) * size_scale
     wratio = rng.uniform(*p["width"])
     curl_bias = rng.normal(0, 0.25)
     leaves = []
@@ -105,7 +116,7 @@ def make_plant(rng: np.random.Generator, number: int, row: int, along: float, ac
                 lift=float(5.0 + 60.0 * frac * (size / 140.0) + rng.uniform(0, 4)),
             )
         )
-    return Plant(number, row, float(along), float(across), float(np.rad2deg(orient) % 360), tuple(leaves))
+    return Plant(number, row, float(along), float(across), float(np.rad2deg(orient) % 360), tuple(leaves), key)
 
 
 def leaf_polygon(leaf: Leaf, centre: tuple[float, float], n: int = 64) -> np.ndarray:

@@ -1,0 +1,253 @@
+"""A season: one field layout driven on several dates, each plant growing at its own rate.
+
+``simulate_season(outdir, SeasonConfig(...))`` writes ``OUTDIR/day14/``, ``OUTDIR/day21/``, ... (each a
+drive folder as ``simulate`` writes one, its ``gt_plants.parquet`` with a field-wide ``plant_key``),
+``OUTDIR/season_plants.parquet`` (the truth per plant: stem position in the field frame, growth rate,
+the first date it is dead) and ``OUTDIR/season.json`` (dates, each drive's start pose in the field frame).
+
+Frames: the field frame is the season's; a date's drive frame has its origin where that drive's camera
+starts and is turned by its yaw: ``field = start + R(yaw) @ drive`` on (along, across) vectors.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime as dt
+import json
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+
+from replay.simulate.config import FPS, LIGHTS, SimConfig
+from replay.simulate.core import build_scene, render_into
+from replay.simulate.motion import T0_NS
+from replay.simulate.plants import Plant, layout, make_plant
+from replay.sinks.outdir import OutputDir
+from tracking.errors import ConfigError
+
+SEASON_VERSION = "vegetrack-season 1.0"
+DAY_NS = 86_400 * 1_000_000_000
+# effective age (days) where each stage begins; a stage lasts STAGE_DAYS
+STAGE_START = {"seedling": 10.5, "rosette": 17.5, "heading": 24.5}
+STAGE_DAYS = 7.0
+
+
+@dataclass(frozen=True)
+class SeasonConfig:
+    """Dates (days after planting, ascending) and the options of every date's drive."""
+
+    days: tuple[int, ...] = (14, 21, 28)
+    base: SimConfig = SimConfig()  # frames, motion, format, seed, ...; stage and light are set per date
+    light: str | None = None  # None: every date draws its own
+    weeds_per_date: float = 0.05  # new weeds per plant coming up before each date
+    death_rate: tuple[float, float] = (0.01, 0.03)  # share of living plants dying between two dates
+    shift_along_m: float = 0.5  # each date's start: uniform within +-shift along, +-shift across
+    shift_across_m: float = 0.05
+    yaw_deg: float = 3.0
+    rate_spread: float = 0.1  # a plant's growth rate: uniform within 1 +- spread
+
+    def __post_init__(self) -> None:
+        if not self.days or any(d < 1 or d > 120 for d in self.days):
+            raise ConfigError(f"--days must be days after planting between 1 and 120, got {list(self.days)}")
+        if list(self.days) != sorted(set(self.days)):
+            raise ConfigError(f"--days must be distinct and ascending, got {list(self.days)}")
+        if self.light is not None and self.light not in LIGHTS:
+            raise ConfigError(f"--light must be one of {', '.join(LIGHTS)}, got {self.light!r}")
+        if not 0.0 <= self.weeds_per_date <= 10.0:
+            raise ConfigError(f"--weeds must be between 0 and 10, got {self.weeds_per_date}")
+        if not 0.0 <= self.death_rate[0] <= self.death_rate[1] < 1.0:
+            raise ConfigError(f"death_rate must be 0 <= low <= high < 1, got {self.death_rate}")
+        if not 0.0 <= self.rate_spread < 0.5:
+            raise ConfigError(f"rate_spread must be in [0, 0.5), got {self.rate_spread}")
+
+
+def stage_at(age_days: float) -> tuple[str, float]:
+    """Growth stage at an effective age and the size scale within it (0.85 at its start, 1.15 at its end)."""
+    stage = "seedling"
+    for name, start in STAGE_START.items():
+        if age_days >= start:
+            stage = name
+    progress = float(np.clip((age_days - STAGE_START[stage]) / STAGE_DAYS, 0.0, 1.0))
+    return stage, 0.85 + 0.3 * progress
+
+
+@dataclass(frozen=True, eq=False)
+class SeasonField:
+    """The field's truth: plants (stem in the field frame), their growth rates and deaths, the weeds."""
+
+    key: np.ndarray  # (P,) int64, 1-based
+    row: np.ndarray  # (P,) int
+    stem: np.ndarray  # (P, 2) along, across (m)
+    rate: np.ndarray  # (P,) effective age = day * rate
+    died_day: np.ndarray  # (P,) the first date the plant is dead (0 = alive all season)
+    weeds: tuple[np.ndarray, ...]  # per date, (W, 2) all weeds up by then
+    starts: np.ndarray  # (D, 3) each date's start: along, across (m), yaw (rad)
+    t0_ns: np.ndarray  # (D,) int64
+    lights: tuple[str, ...]
+
+
+def pass_length_m(cfg: SimConfig) -> float:
+    """An upper bound of how far one drive gets along the row."""
+    return cfg.frames / FPS * cfg.speed_mps * 1.3 + 1.0
+
+
+def build_season_field(cfg: SeasonConfig) -> SeasonField:
+    root = np.random.Generator(np.random.PCG64([cfg.base.seed, 7919]))
+    lay_rng, life_rng, weed_rng, drive_rng = (
+        np.random.Generator(np.random.PCG64(s)) for s in root.integers(0, 2**63, 4)
+    )
+    reach = cfg.shift_along_m + 2.5
+    spots = layout(lay_rng, "rosette", -reach, pass_length_m(cfg.base) + reach)
+    n = len(spots)
+    rate = 1.0 + life_rng.uniform(-cfg.rate_spread, cfg.rate_spread, n)
+    died = np.zeros(n, np.int64)
+    for day in cfg.days[1:]:
+        share = life_rng.uniform(*cfg.death_rate)
+        dies = (died == 0) & (life_rng.random(n) < share)
+        died[dies] = day
+    lo, hi = -reach, pass_length_m(cfg.base) + reach
+    weeds, up = [], np.zeros((0, 2))
+    for _ in cfg.days:
+        w = int(round(cfg.weeds_per_date * n))
+        on_bed = weed_rng.random(w) < 0.85
+        across = np.where(on_bed, weed_rng.uniform(-0.38, 0.38, w), weed_rng.uniform(-0.55, 0.55, w))
+        up = np.concatenate([up, np.stack([weed_rng.uniform(lo, hi, w), across], 1)])
+        weeds.append(up.copy())
+    nd = len(cfg.days)
+    starts = np.stack(
+        [
+            drive_rng.uniform(-cfg.shift_along_m, cfg.shift_along_m, nd),
+            drive_rng.uniform(-cfg.shift_across_m, cfg.shift_across_m, nd),
+            np.deg2rad(drive_rng.uniform(-cfg.yaw_deg, cfg.yaw_deg, nd)),
+        ],
+        1,
+    )
+    hours = drive_rng.uniform(-2.0, 2.0, nd)  # time of day (T0 is 14:13 UTC)
+    t0 = np.array([T0_NS + d * DAY_NS + int(h * 3600e9) for d, h in zip(cfg.days, hours, strict=True)], np.int64)
+    lights = tuple(cfg.light or str(drive_rng.choice(LIGHTS)) for _ in cfg.days)
+    return SeasonField(
+        key=np.arange(1, n + 1, dtype=np.int64),
+        row=np.array([s[0] for s in spots], np.int64),
+        stem=np.array([(s[1], s[2]) for s in spots], np.float64),
+        rate=rate,
+        died_day=died,
+        weeds=tuple(weeds),
+        starts=starts,
+        t0_ns=t0,
+        lights=lights,
+    )
+
+
+def to_drive(points: np.ndarray, start: np.ndarray) -> np.ndarray:
+    """Field-frame (along, across) points in the frame of a drive that starts at ``start`` (along, across, yaw)."""
+    c, s = np.cos(start[2]), np.sin(start[2])
+    d = np.asarray(points, np.float64) - start[:2]
+    return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], 1)
+
+
+def to_field(points: np.ndarray, start: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`to_drive`."""
+    c, s = np.cos(start[2]), np.sin(start[2])
+    p = np.asarray(points, np.float64)
+    return np.stack([c * p[:, 0] - s * p[:, 1], s * p[:, 0] + c * p[:, 1]], 1) + start[:2]
+
+
+class DatePopulation:
+    """The plants alive and the weeds up on date ``i``, in that date's drive frame (a field Population)."""
+
+    def __init__(self, season: SeasonField, cfg: SeasonConfig, i: int) -> None:
+        self.season, self.cfg, self.i = season, cfg, i
+
+    def __call__(self, along_lo: float, along_hi: float) -> tuple[list[Plant], np.ndarray]:
+        s, day = self.season, self.cfg.days[self.i]
+        start = s.starts[self.i]
+        local = to_drive(s.stem, start)
+        alive = (s.died_day == 0) | (s.died_day > day)
+        idx = np.flatnonzero(alive & (local[:, 0] >= along_lo) & (local[:, 0] < along_hi))
+        idx = idx[np.argsort(local[idx, 0], kind="stable")]
+        plants = []
+        for number, k in enumerate(idx, start=1):
+            stage, scale = stage_at(day * float(s.rate[k]))
+            rng = np.random.Generator(np.random.PCG64([self.cfg.base.seed, int(s.key[k])]))
+            a, c = (float(v) for v in local[k])
+            plants.append(make_plant(rng, number, int(s.row[k]), a, c, stage, scale, int(s.key[k])))
+        return plants, to_drive(s.weeds[self.i], start)
+
+
+@dataclass(frozen=True)
+class SeasonResult:
+    outdir: Path
+    folders: tuple[Path, ...]
+    plants: int
+    dead: int
+    total_s: float
+
+
+def date_of(t_ns: int) -> str:
+    return dt.datetime.fromtimestamp(t_ns / 1e9, dt.UTC).date().isoformat()
+
+
+def simulate_season(outdir: str | os.PathLike[str], cfg: SeasonConfig, force: bool = False) -> SeasonResult:
+    """Render every date of ``cfg`` into ``outdir/day<N>/``; ``outdir`` appears whole or not at all."""
+    t_start = time.perf_counter()
+    outdir = Path(outdir)
+    season = build_season_field(cfg)
+    dates = []
+    with OutputDir(outdir, force, marker="season.json") as tmp:
+        for i, day in enumerate(cfg.days):
+            start = season.starts[i]
+            stage, _ = stage_at(float(day))
+            sim = dataclasses.replace(cfg.base, seed=cfg.base.seed * 1000 + day, stage=stage, light=season.lights[i])
+            folder = f"day{day}"
+            info = {
+                "day": day,
+                "folder": folder,
+                "date": date_of(int(season.t0_ns[i])),
+                "t0_ns": int(season.t0_ns[i]),
+                "light": season.lights[i],
+                "stage": stage,
+                "start": {
+                    "along_m": float(start[0]),
+                    "across_m": float(start[1]),
+                    "yaw_deg": float(np.rad2deg(start[2])),
+                },
+            }
+            scene = build_scene(sim, DatePopulation(season, cfg, i), int(season.t0_ns[i]))
+            (tmp / folder).mkdir()
+            render_into(tmp / folder, outdir / folder, sim, scene, {"season": {"seed": cfg.base.seed, **info}})
+            dates.append(info)
+        _truth_table(season).write_parquet(tmp / "season_plants.parquet")
+        doc = {
+            "generator_version": SEASON_VERSION,
+            "seed": cfg.base.seed,
+            "config": {**dataclasses.asdict(cfg), "base": dataclasses.asdict(cfg.base)},
+            "frames": "field = start + R(yaw) @ drive, on (along, across); R(yaw) = [[cos, -sin], [sin, cos]]",
+            "dates": dates,
+            "plants": len(season.key),
+            "dead": {str(d): int((season.died_day == d).sum()) for d in cfg.days[1:]},
+        }
+        (tmp / "season.json").write_text(json.dumps(doc, indent=1) + "\n")
+    return SeasonResult(
+        outdir=outdir,
+        folders=tuple(outdir / d["folder"] for d in dates),
+        plants=len(season.key),
+        dead=int((season.died_day > 0).sum()),
+        total_s=time.perf_counter() - t_start,
+    )
+
+
+def _truth_table(season: SeasonField) -> pl.DataFrame:
+    return pl.DataFrame(
+        {
+            "plant_key": season.key,
+            "row": season.row.astype(np.int8),
+            "along_m": season.stem[:, 0],
+            "across_m": season.stem[:, 1],
+            "growth_rate": season.rate,
+            "died_day": pl.Series(np.where(season.died_day > 0, season.died_day, 0), dtype=pl.Int32),
+        }
+    ).with_columns(pl.when(pl.col("died_day") > 0).then(pl.col("died_day")).otherwise(None).alias("died_day"))
