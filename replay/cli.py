@@ -25,6 +25,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "replay": ("replay.commands.replay", "replay a drive into plant tables, a spray log and a Rerun file"),
     "audit": ("replay.commands.audit", "audit a replay's spray log, optionally against ground truth"),
     "evaluate": ("replay.commands.evaluate", "HOTA/CLEAR/Identity and spray metrics of tracks vs ground truth"),
+    "compare": ("replay.commands.compare", "compare one field's passes across dates: plant by plant growth"),
     "evaluate-seg": ("replay.commands.evaluate_seg", "COCO AP/AP50/AP75 of predicted masks vs ground truth"),
 }
 

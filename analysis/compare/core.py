@@ -1,0 +1,125 @@
+"""``compare_runs``: passes of one field on several dates -> a common map, linked plants, growth."""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime as dt
+import json
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import polars as pl
+
+from analysis.compare.link import STATUSES, LinkConfig, link
+from analysis.compare.passes import Pass, load_pass
+from analysis.compare.register import IDENTITY, Registration, RegistrationConfig, register
+from replay.sinks.outdir import OutputDir
+from replay.sinks.summary import versions
+from tracking.errors import InputError
+
+COMPARE_VERSION = "vegetrack-compare 1.0"
+
+
+@dataclass(frozen=True)
+class CompareConfig:
+    registration: RegistrationConfig = field(default_factory=RegistrationConfig)
+    link: LinkConfig = field(default_factory=LinkConfig)
+
+
+@dataclass(frozen=True, eq=False)
+class CompareResult:
+    growth: pl.DataFrame
+    summary: dict[str, Any]
+    registrations: tuple[Registration | None, ...]  # None for the reference pass
+    positions: tuple[np.ndarray, ...]  # registered positions per pass (common frame)
+
+
+def compare_passes(passes: list[Pass], cfg: CompareConfig | None = None) -> CompareResult:
+    """Register every pass onto the first one's field frame, link plants across dates, measure growth."""
+    cfg = cfg or CompareConfig()
+    if len(passes) < 2:
+        raise InputError("compare needs at least two passes")
+    t0 = time.perf_counter()
+    ref = passes[0]
+    regs: list[Registration | None] = [None]
+    positions = [ref.xy]
+    for p in passes[1:]:
+        r = register(p.xy, ref.xy, cfg.registration)
+        share = min(r.inlier_share, 1.0)
+        if r.inliers < cfg.registration.min_inliers or share < cfg.registration.min_share:
+            raise InputError(
+                f"{p.run} and {ref.run}: too few common plants to register: {r.inliers} of {r.overlap} plants "
+                f"where both passes looked agree within {cfg.registration.gate_m * 100:g} cm "
+                f"({share:.0%}; need {cfg.registration.min_inliers} and {cfg.registration.min_share:.0%}) "
+                f"- passes of different fields?"
+            )
+        regs.append(r)
+        positions.append(r.transform.apply(p.xy))
+    t_reg = time.perf_counter() - t0
+    growth = link(passes, positions, cfg.link)
+    t_link = time.perf_counter() - t0 - t_reg
+    summary = _summary(passes, regs, growth, cfg, {"register": t_reg, "link": t_link})
+    return CompareResult(growth, summary, tuple(regs), tuple(positions))
+
+
+def _summary(
+    passes: list[Pass], regs: list[Registration | None], growth: pl.DataFrame, cfg: CompareConfig, times: dict
+) -> dict[str, Any]:
+    per_date = Counter(p.date for p in passes)
+    transforms = {}
+    for p, r in zip(passes, regs, strict=True):
+        if r is None:
+            transforms[p.run] = {**IDENTITY.as_dict(), "reference": True}
+            continue
+        transforms[p.run] = {
+            **r.transform.as_dict(),
+            "reference": False,
+            "inliers": r.inliers,
+            "overlap": r.overlap,
+            "inlier_share": min(r.inlier_share, 1.0),
+            "residual_m": r.residual_m,
+            "runner_up_inliers": r.runner_up,
+        }
+    counts = {s: int((growth["status"] == s).sum()) for s in STATUSES}
+    by_run = {
+        p.run: {s: int(((growth["run"] == p.run) & (growth["status"] == s)).sum()) for s in STATUSES} for p in passes
+    }
+    return {
+        "app": COMPARE_VERSION,
+        "reference": passes[0].run,
+        "frame": "the reference pass's field frame (along_m, across_m); dst = scale * R(angle) @ src + t",
+        "runs": [
+            {"run": p.run, "date": p.date.isoformat(), "plants": p.plants.height, "repeat": per_date[p.date] > 1}
+            for p in passes
+        ],
+        "repeats": sorted(d.isoformat() for d, n in per_date.items() if n > 1),
+        "transforms": transforms,
+        "residuals_m": {run: t.get("residual_m", 0.0) for run, t in transforms.items()},
+        "plants": int(growth["plant_key"].n_unique()),
+        "counts": counts,
+        "counts_by_run": by_run,
+        "config": dataclasses.asdict(cfg),
+        "versions": versions(),
+        "time_s": times,
+    }
+
+
+def compare_runs(
+    runs: list[str], dates: list[dt.date] | None = None, cfg: CompareConfig | None = None
+) -> CompareResult:
+    if dates is not None and len(dates) != len(runs):
+        raise InputError(f"--dates: {len(dates)} dates for {len(runs)} runs")
+    passes = [load_pass(r, None if dates is None else dates[i]) for i, r in enumerate(runs)]
+    return compare_passes(passes, cfg)
+
+
+def write_compare(result: CompareResult, out: Path, force: bool = False) -> Path:
+    """``out/growth.parquet`` and ``out/summary.json``, atomically."""
+    with OutputDir(out, force) as tmp:
+        result.growth.write_parquet(tmp / "growth.parquet")
+        (tmp / "summary.json").write_text(json.dumps(result.summary, indent=1, default=str) + "\n")
+    return out
