@@ -19,8 +19,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from analysis.compare import compare_runs, write_compare
-    from analysis.compare.passes import parse_date
+    from analysis.compare import compare_runs, parse_date, write_compare
     from tracking.errors import InputError
 
     if len(args.runs) < 2:
