@@ -20,9 +20,10 @@ class RegistrationConfig:
     gate_m: float = 0.025  # a plant is an inlier within this distance after registration
     pair_tol_m: float = 0.015  # a constellation edge matches one of the other map within this
     max_scale_dev: float = 0.05  # |scale - 1| allowed
-    seeds: int = 12  # source constellations tried
-    subset: int = 150  # source plants scoring each hypothesis
-    refine_top: int = 16  # best hypotheses refined by least squares
+    seeds: int = 12  # source plants whose edges to their nearest neighbours are matched
+    neighbours: int = 4
+    local_radius_m: float = 1.2  # a hypothesis is first scored on the source plants this near its seed
+    refine_top: int = 24  # best hypotheses refined by least squares
     min_inliers: int = 6
     min_share: float = 0.6  # inliers / plants of the overlap
     random_seed: int = 0
@@ -80,18 +81,16 @@ def fit_similarity(src: np.ndarray, dst: np.ndarray, similarity: bool = True) ->
     return Similarity(scale, float(np.arctan2(r[1, 0], r[0, 0])), (float(t[0]), float(t[1])))
 
 
-def _hypotheses(src: np.ndarray, dst: np.ndarray, cfg: RegistrationConfig, rng: np.random.Generator) -> np.ndarray:
-    """(H, 4) hypotheses scale, angle, tx, ty from matching short source edges to destination edges."""
-    k = min(3, len(src) - 1)
-    _, nn = cKDTree(src).query(src, k + 1)
-    seeds = rng.choice(len(src), size=min(cfg.seeds, len(src)), replace=False)
-    edges = np.array([(i, int(j)) for i in seeds for j in nn[i, 1:]])
+def _edge_hypotheses(
+    src: np.ndarray, dst: np.ndarray, edges: np.ndarray, cfg: RegistrationConfig
+) -> list[tuple[int, np.ndarray]]:
+    """Per source edge (i, j): (i, (H, 4) hypotheses scale, angle, tx, ty) from destination edges as long."""
     vb = src[edges[:, 1]] - src[edges[:, 0]]
     db = np.hypot(vb[:, 0], vb[:, 1])
     r_max = float(db.max() * (1 + cfg.max_scale_dev) + cfg.pair_tol_m)
     pairs = cKDTree(dst).query_pairs(r_max, output_type="ndarray")
     if len(pairs) == 0:
-        return np.zeros((0, 4))
+        return []
     pairs = np.concatenate([pairs, pairs[:, ::-1]])
     va = dst[pairs[:, 1]] - dst[pairs[:, 0]]
     da = np.hypot(va[:, 0], va[:, 1])
@@ -106,8 +105,8 @@ def _hypotheses(src: np.ndarray, dst: np.ndarray, cfg: RegistrationConfig, rng: 
         b = src[edges[e, 0]]
         a = dst[pairs[ok, 0]]
         t = a - np.stack([c * b[0] - s * b[1], s * b[0] + c * b[1]], 1)
-        out.append(np.column_stack([scale, angle, t]))
-    return np.concatenate(out) if out else np.zeros((0, 4))
+        out.append((int(edges[e, 0]), np.column_stack([scale, angle, t])))
+    return out
 
 
 def _count(tree: cKDTree, pts: np.ndarray, h: np.ndarray, gate: float) -> np.ndarray:
@@ -119,29 +118,34 @@ def _count(tree: cKDTree, pts: np.ndarray, h: np.ndarray, gate: float) -> np.nda
     return np.isfinite(d).reshape(len(h), len(pts)).sum(1)
 
 
+def _pairs(src_tree: cKDTree, src: np.ndarray, dst: np.ndarray, tree: cKDTree, tf: Similarity, gate: float):
+    """Mutual nearest neighbours (K, 2) within ``gate`` once ``src`` is moved by ``tf``."""
+    d, j = tree.query(tf.apply(src), distance_upper_bound=gate)
+    i = np.flatnonzero(np.isfinite(d))
+    if len(i) == 0:
+        return np.zeros((0, 2), np.int64)
+    _, back = src_tree.query(tf_inverse(tf).apply(dst[j[i]]))
+    i = i[back == i]
+    return np.stack([i, j[i]], 1)
+
+
 def _refine(src: np.ndarray, dst: np.ndarray, tree: cKDTree, tf: Similarity, cfg: RegistrationConfig):
-    """Iterated least squares on mutual nearest neighbours within shrinking gates."""
+    """Least squares on mutual nearest neighbours, growing out from where the hypothesis holds, then tightened."""
     src_tree = cKDTree(src)
-    pairs = np.zeros((0, 2), np.int64)
-    for gate in (3 * cfg.gate_m, 2 * cfg.gate_m, cfg.gate_m, cfg.gate_m):
-        moved = tf.apply(src)
-        d, j = tree.query(moved, distance_upper_bound=gate)
-        ok = np.isfinite(d)
-        if ok.sum() < 3:
+    n_prev = -1
+    for gate in [3 * cfg.gate_m] * 40 + [2 * cfg.gate_m, cfg.gate_m, cfg.gate_m]:
+        pairs = _pairs(src_tree, src, dst, tree, tf, gate)
+        if len(pairs) < 3:
             break
-        i = np.flatnonzero(ok)
-        # mutual: the destination plant's nearest registered source plant is this one
-        _, back = src_tree.query(tf_inverse(tf).apply(dst[j[i]]))
-        i = i[back == i]
-        if len(i) < 3:
-            break
-        pairs = np.stack([i, j[i]], 1)
-        tf = fit_similarity(src[i], dst[j[i]], cfg.similarity)
-    moved = tf.apply(src)
-    d, _ = tree.query(moved, distance_upper_bound=cfg.gate_m)
+        tf = fit_similarity(src[pairs[:, 0]], dst[pairs[:, 1]], cfg.similarity)
+        if gate > 2 * cfg.gate_m:
+            if len(pairs) == n_prev:
+                continue  # grown as far as it goes: go on to the tighter gates
+            n_prev = len(pairs)
+    d, _ = tree.query(tf.apply(src), distance_upper_bound=cfg.gate_m)
     ok = np.isfinite(d)
     rms = float(np.sqrt(np.mean(d[ok] ** 2))) if ok.any() else float("inf")
-    return tf, int(ok.sum()), rms, pairs
+    return tf, int(ok.sum()), rms
 
 
 def tf_inverse(tf: Similarity) -> Similarity:
@@ -174,25 +178,28 @@ def register(src: np.ndarray, dst: np.ndarray, cfg: RegistrationConfig | None = 
         return Registration(IDENTITY, 0, min(len(src), len(dst)), float("inf"), 0)
     rng = np.random.Generator(np.random.PCG64(cfg.random_seed))
     tree = cKDTree(dst)
-    hyp = _hypotheses(src, dst, cfg, rng)
-    if len(hyp) == 0:
+    k = min(cfg.neighbours, len(src) - 1)
+    src_tree = cKDTree(src)
+    _, nn = src_tree.query(src, k + 1)
+    seeds = rng.choice(len(src), size=min(cfg.seeds, len(src)), replace=False)
+    edges = np.array([(i, int(j)) for i in seeds for j in nn[i, 1:]])
+    # each hypothesis is scored where it was made: on the source plants near its seed
+    scored = []
+    for seed, hyp in _edge_hypotheses(src, dst, edges, cfg):
+        local = src[src_tree.query_ball_point(src[seed], cfg.local_radius_m)]
+        score = _count(tree, local, hyp, cfg.gate_m)
+        for i in np.argsort(-score, kind="stable")[:2]:
+            scored.append((int(score[i]), seed, hyp[i]))
+    if not scored:
         return Registration(IDENTITY, 0, min(len(src), len(dst)), float("inf"), 0)
-    sub = src[rng.choice(len(src), size=min(cfg.subset, len(src)), replace=False)]
-    score = np.concatenate([_count(tree, sub, hyp[i : i + 2000], cfg.gate_m) for i in range(0, len(hyp), 2000)])
-    order = np.argsort(-score, kind="stable")
-    results = []
+    scored.sort(key=lambda r: r[0], reverse=True)
+    results: list[tuple[int, float, Similarity]] = []
+    for _score, _seed, h in scored[: cfg.refine_top]:
+        tf, n, rms = _refine(src, dst, tree, Similarity(float(h[0]), float(h[1]), (float(h[2]), float(h[3]))), cfg)
+        results.append((n, -rms, tf))
     centre = src.mean(0)
-    for h in hyp[order[: cfg.refine_top * 4]]:
-        tf0 = Similarity(float(h[0]), float(h[1]), (float(h[2]), float(h[3])))
-        p0 = tf0.apply(centre[None])[0]
-        if any(np.hypot(*(p0 - r[4])) < cfg.gate_m for r in results):
-            continue  # the same alignment as one refined already
-        tf, n, rms, _pairs = _refine(src, dst, tree, tf0, cfg)
-        results.append((n, -rms, tf, _pairs, p0))
-        if len(results) >= cfg.refine_top:
-            break
     results.sort(key=lambda r: (r[0], r[1]), reverse=True)
-    n, neg_rms, tf, _pairs, _ = results[0]
+    n, neg_rms, tf = results[0]
     best_centre = tf.apply(centre[None])[0]
     runner = max(
         (r[0] for r in results[1:] if np.hypot(*(r[2].apply(centre[None])[0] - best_centre)) > 3 * cfg.gate_m),
