@@ -75,7 +75,7 @@ def synthetic_passes(n_plants: int = 500, n_passes: int = 3, seed: int = 0) -> t
         yaw = np.deg2rad(rng.uniform(-3, 3))
         # field -> pass frame: the inverse of the pass's pose, then 1 % odometry scale
         to_pass = Similarity(1.0, -yaw, (0.0, 0.0))
-        local = to_pass.apply(stems - start) * (1 + rng.normal(0, 0.01)) + rng.normal(0, 0.005, stems.shape)
+        local = to_pass.apply(stems - start) * (1 + rng.uniform(-0.01, 0.01)) + rng.normal(0, 0.005, stems.shape)
         keep = np.flatnonzero(alive & (local[:, 0] > 0.0) & (local[:, 0] < length))
         area = 20.0 * (1 + 0.5 * k) * rng.uniform(0.8, 1.2, len(keep))
         table = pl.DataFrame(

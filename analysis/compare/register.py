@@ -19,13 +19,13 @@ class RegistrationConfig:
     similarity: bool = True  # else rigid (scale 1)
     gate_m: float = 0.025  # a plant is an inlier within this distance after registration
     pair_tol_m: float = 0.015  # a constellation edge matches one of the other map within this
-    max_scale_dev: float = 0.05  # |scale - 1| allowed
+    max_scale_dev: float = 0.05  # |scale - 1| allowed (odometry scale errors are ~1 %)
     seeds: int = 12  # source plants whose edges to their nearest neighbours are matched
-    neighbours: int = 4
+    neighbours: int = 3
     local_radius_m: float = 1.2  # a hypothesis is first scored on the source plants this near its seed
     refine_top: int = 24  # best hypotheses refined by least squares
     min_inliers: int = 6
-    min_share: float = 0.6  # inliers / plants of the overlap
+    min_share: float = 0.75  # inliers / plants of the overlap
     random_seed: int = 0
 
 
@@ -132,16 +132,18 @@ def _pairs(src_tree: cKDTree, src: np.ndarray, dst: np.ndarray, tree: cKDTree, t
 def _refine(src: np.ndarray, dst: np.ndarray, tree: cKDTree, tf: Similarity, cfg: RegistrationConfig):
     """Least squares on mutual nearest neighbours, growing out from where the hypothesis holds, then tightened."""
     src_tree = cKDTree(src)
-    n_prev = -1
-    for gate in [3 * cfg.gate_m] * 40 + [2 * cfg.gate_m, cfg.gate_m, cfg.gate_m]:
+    prev = np.zeros((0, 2), np.int64)
+    for _ in range(60):  # grow at a loose gate until the inliers stay the same
+        pairs = _pairs(src_tree, src, dst, tree, tf, 3 * cfg.gate_m)
+        if len(pairs) < 3 or np.array_equal(pairs, prev):
+            break
+        prev = pairs
+        tf = fit_similarity(src[pairs[:, 0]], dst[pairs[:, 1]], cfg.similarity)
+    for gate in (2 * cfg.gate_m, cfg.gate_m, cfg.gate_m):
         pairs = _pairs(src_tree, src, dst, tree, tf, gate)
         if len(pairs) < 3:
             break
         tf = fit_similarity(src[pairs[:, 0]], dst[pairs[:, 1]], cfg.similarity)
-        if gate > 2 * cfg.gate_m:
-            if len(pairs) == n_prev:
-                continue  # grown as far as it goes: go on to the tighter gates
-            n_prev = len(pairs)
     d, _ = tree.query(tf.apply(src), distance_upper_bound=cfg.gate_m)
     ok = np.isfinite(d)
     rms = float(np.sqrt(np.mean(d[ok] ** 2))) if ok.any() else float("inf")
@@ -180,23 +182,37 @@ def register(src: np.ndarray, dst: np.ndarray, cfg: RegistrationConfig | None = 
     tree = cKDTree(dst)
     k = min(cfg.neighbours, len(src) - 1)
     src_tree = cKDTree(src)
-    _, nn = src_tree.query(src, k + 1)
+    _, nn = src_tree.query(src, min(6, len(src)))
     seeds = rng.choice(len(src), size=min(cfg.seeds, len(src)), replace=False)
-    edges = np.array([(i, int(j)) for i in seeds for j in nn[i, 1:]])
-    # each hypothesis is scored where it was made: on the source plants near its seed
-    scored = []
+    edges = np.array([(i, int(j)) for i in seeds for j in nn[i, 1 : k + 1]])
+    # each hypothesis is scored where it was made, on the source plants near its seed: first on the
+    # seed's nearest few (cheap), then on all near it after a local least-squares fit, at the tight gate
+    scored: list[tuple[int, int, Similarity]] = []
     for seed, hyp in _edge_hypotheses(src, dst, edges, cfg):
+        near = _count(tree, src[nn[seed]], hyp, 2 * cfg.gate_m)
+        hyp = hyp[near >= len(nn[seed]) - 1]
+        if len(hyp) == 0:
+            continue
         local = src[src_tree.query_ball_point(src[seed], cfg.local_radius_m)]
-        score = _count(tree, local, hyp, cfg.gate_m)
-        for i in np.argsort(-score, kind="stable")[:2]:
-            scored.append((int(score[i]), seed, hyp[i]))
+        score = _count(tree, local, hyp, 2 * cfg.gate_m)
+        for i in np.argsort(-score, kind="stable")[:3]:
+            tf = Similarity(float(hyp[i, 0]), float(hyp[i, 1]), (float(hyp[i, 2]), float(hyp[i, 3])))
+            d, j = tree.query(tf.apply(local), distance_upper_bound=2 * cfg.gate_m)
+            ok = np.isfinite(d)
+            if ok.sum() >= 3:
+                tf = fit_similarity(local[ok], dst[j[ok]], cfg.similarity)
+            d, _ = tree.query(tf.apply(local), distance_upper_bound=cfg.gate_m)
+            scored.append((int(np.isfinite(d).sum()), seed, tf))
     if not scored:
         return Registration(IDENTITY, 0, min(len(src), len(dst)), float("inf"), 0)
     scored.sort(key=lambda r: r[0], reverse=True)
     results: list[tuple[int, float, Similarity]] = []
-    for _score, _seed, h in scored[: cfg.refine_top]:
-        tf, n, rms = _refine(src, dst, tree, Similarity(float(h[0]), float(h[1]), (float(h[2]), float(h[3]))), cfg)
-        results.append((n, -rms, tf))
+    for _score, _seed, tf0 in scored[: cfg.refine_top]:
+        tf, n, rms = _refine(src, dst, tree, tf0, cfg)
+        if abs(tf.scale - 1.0) <= cfg.max_scale_dev:
+            results.append((n, -rms, tf))
+    if not results:
+        return Registration(IDENTITY, 0, min(len(src), len(dst)), float("inf"), 0)
     centre = src.mean(0)
     results.sort(key=lambda r: (r[0], r[1]), reverse=True)
     n, neg_rms, tf = results[0]
@@ -206,5 +222,5 @@ def register(src: np.ndarray, dst: np.ndarray, cfg: RegistrationConfig | None = 
         default=0,
     )
     moved = tf.apply(src)
-    overlap = min(int(covered(moved, dst).sum()), int(covered(dst, moved).sum()))
+    overlap = max(n, min(int(covered(moved, dst).sum()), int(covered(dst, moved).sum())))
     return Registration(tf, n, overlap, -neg_rms, runner)
