@@ -1,7 +1,7 @@
 """Across dates: simulated 3-date seasons replayed with the default segmenter and compared, scored against
 ``plant_key``; and compare's speed on synthetic plant tables of 500 plants per pass.
 
-    python -m analysis.bench_compare [--seeds 1,2,3] [--frames 120] [--work DIR] [--write-docs]
+    python -m analysis.bench_compare [--seeds 1,2,3] [--frames 240] [--work DIR] [--write-docs]
 """
 
 from __future__ import annotations
@@ -180,7 +180,7 @@ def markdown(rows: list[dict[str, Any]], synth: dict[str, Any], frames: int, cmd
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m analysis.bench_compare", description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", default="1,2,3")
-    ap.add_argument("--frames", type=int, default=120)
+    ap.add_argument("--frames", type=int, default=240)
     ap.add_argument("--work", type=Path, default=None, help="keep the seasons and replays here")
     ap.add_argument("--write-docs", action="store_true", help=f"rewrite '## Across dates' in {DOCS}")
     args = ap.parse_args(argv)
@@ -190,7 +190,7 @@ def main(argv: list[str] | None = None) -> int:
         rows = [run_season(work, s, args.frames) for s in seeds]
     synth = time_synthetic()
     cmd = "python -m analysis.bench_compare" + (f" --seeds {args.seeds}" if args.seeds != "1,2,3" else "")
-    cmd += f" --frames {args.frames}" if args.frames != 120 else ""
+    cmd += f" --frames {args.frames}" if args.frames != 240 else ""
     md = markdown(rows, synth, args.frames, cmd + " --write-docs")
     print(md)
     if args.write_docs:

@@ -142,6 +142,7 @@ def _positions(result: CompareResult, i: int, registered: bool = True) -> dict[i
     run = result.summary["runs"][i]["run"]
     plants = pl.read_parquet(Path(run) / "plants.parquet").filter(pl.col("along_m").is_not_null())
     xy = plants.select("along_m", "across_m").to_numpy().astype(np.float64)
-    if registered and result.registrations[i] is not None:
-        xy = result.registrations[i].transform.apply(xy)
+    reg = result.registrations[i]
+    if registered and reg is not None:
+        xy = reg.transform.apply(xy)
     return dict(zip(plants["plant_id"].to_list(), xy, strict=True))

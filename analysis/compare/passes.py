@@ -56,7 +56,7 @@ def load_pass(run: str, date: dt.date | None = None) -> Pass:
             f"{run}: no field positions (along_m is null for all {table.height} plants: replayed without motion); "
             "replay it with odometry or --motion image"
         )
-    t_ns = table["first_t_ns"].drop_nulls()
+    t_ns = table["first_t_ns"].drop_nulls().to_numpy()
     if date is None:
         if len(t_ns) == 0:
             raise InputError(f"{path}: no timestamps to date the pass by; give --dates")

@@ -18,6 +18,7 @@ import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import polars as pl
@@ -196,7 +197,7 @@ def simulate_season(outdir: str | os.PathLike[str], cfg: SeasonConfig, force: bo
     t_start = time.perf_counter()
     outdir = Path(outdir)
     season = build_season_field(cfg)
-    dates = []
+    dates: list[dict[str, Any]] = []
     with OutputDir(outdir, force, marker="season.json") as tmp:
         for i, day in enumerate(cfg.days):
             start = season.starts[i]
@@ -233,7 +234,7 @@ def simulate_season(outdir: str | os.PathLike[str], cfg: SeasonConfig, force: bo
         (tmp / "season.json").write_text(json.dumps(doc, indent=1) + "\n")
     return SeasonResult(
         outdir=outdir,
-        folders=tuple(outdir / d["folder"] for d in dates),
+        folders=tuple(outdir / str(d["folder"]) for d in dates),
         plants=len(season.key),
         dead=int((season.died_day > 0).sum()),
         total_s=time.perf_counter() - t_start,
