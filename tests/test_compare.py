@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import polars as pl
 import pytest
+import rerun as rr
 
 from analysis.compare import compare_passes
 from analysis.compare.passes import Pass
@@ -106,12 +107,18 @@ def test_growth_table_links_every_plant(three_dates, tmp_path):
     t = s["transforms"][runs[1]]
     assert t["inlier_share"] > 0.9 and t["residual_m"] < 0.01 and abs(t["angle_deg"] - 1.5) < 0.3
     assert "numpy" in s["versions"]
+    # the common map on a date timeline
+    chunks = rr.chunk.RrdReader(out / "compare.rrd").stream().to_chunks()
+    present = [c for c in chunks if c.entity_path == "/field/present"]
+    assert present and "date" in present[0].timeline_names
+    assert sum(c.num_rows for c in present) == 3
 
 
 def test_output_is_refused_without_force_and_replaced_with_it(three_dates, tmp_path, capsys):
     runs, _, _ = three_dates
     out = tmp_path / "cmp"
-    assert main(["compare", *runs[:2], "--out", str(out)]) == 0
+    assert main(["compare", *runs[:2], "--out", str(out), "--no-rrd"]) == 0
+    assert not (out / "compare.rrd").exists()
     assert main(["compare", *runs, "--out", str(out)]) == 2
     assert "--force" in capsys.readouterr().err
     assert main(["compare", *runs, "--out", str(out), "--force"]) == 0

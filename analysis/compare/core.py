@@ -117,9 +117,13 @@ def compare_runs(
     return compare_passes(passes, cfg)
 
 
-def write_compare(result: CompareResult, out: Path, force: bool = False) -> Path:
-    """``out/growth.parquet`` and ``out/summary.json``, atomically."""
+def write_compare(result: CompareResult, out: Path, force: bool = False, rrd: bool = True) -> Path:
+    """``out/growth.parquet``, ``out/summary.json`` and (with ``rrd``) ``out/compare.rrd``, atomically."""
     with OutputDir(out, force) as tmp:
         result.growth.write_parquet(tmp / "growth.parquet")
+        if rrd:
+            from analysis.compare.rrd import write_rrd
+
+            write_rrd(result.growth, tmp / "compare.rrd")
         (tmp / "summary.json").write_text(json.dumps(result.summary, indent=1, default=str) + "\n")
     return out

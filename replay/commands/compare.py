@@ -15,6 +15,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="D1,D2,...",
         help="the passes' dates (YYYY-MM-DD, one per RUN; default: from the drives' timestamps)",
     )
+    parser.add_argument("--no-rrd", action="store_true", help="do not write DIR/compare.rrd")
     parser.add_argument("--force", action="store_true", help="replace an existing DIR once the new one is done")
 
 
@@ -26,7 +27,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("compare needs at least two RUN folders")
     dates = None if args.dates is None else [parse_date(d) for d in args.dates.split(",") if d.strip()]
     result = compare_runs(list(args.runs), dates)
-    out = write_compare(result, Path(args.out), args.force)
+    out = write_compare(result, Path(args.out), args.force, rrd=not args.no_rrd)
     s = result.summary
     for r in s["runs"]:
         t = s["transforms"][r["run"]]
@@ -41,5 +42,5 @@ def run(args: argparse.Namespace) -> int:
         f"compared {len(s['runs'])} passes: {s['plants']} plants; present {c['present']}, missing {c['missing']}, "
         f"new {c['new']}"
     )
-    print(f"outputs in {out}/: growth.parquet, summary.json")
+    print(f"outputs in {out}/: {', '.join(sorted(p.name for p in out.iterdir()))}")
     return 0
