@@ -59,15 +59,18 @@ def run_season(work: Path, seed: int, frames: int) -> dict[str, Any]:
     }
 
 
-def synthetic_passes(n_plants: int = 500, n_passes: int = 3, seed: int = 0) -> tuple[list[Pass], list[np.ndarray]]:
+def synthetic_passes(
+    n_plants: int = 500, n_passes: int = 3, seed: int = 0
+) -> tuple[list[Pass], list[np.ndarray], list[np.ndarray]]:
     """``n_passes`` plant tables of one field (~``n_plants`` each): shifted, turned, scaled by 1 %, 5 mm of
-    position noise, 2 % dying between passes. Returns the passes and each pass's true field keys."""
+    position noise, 2 % dying between passes. Returns the passes, each pass's true field keys (its rows)
+    and which field plants lay in its window, dead or alive."""
     rng = np.random.Generator(np.random.PCG64(seed))
     length = n_plants / 2 * 0.21
     spots = layout(rng, "rosette", -1.0, length + 1.0)
     stems = np.array([(a, c) for _r, a, c in spots])
     alive = np.ones(len(stems), bool)
-    passes, keys = [], []
+    passes, keys, windows = [], [], []
     for k in range(n_passes):
         if k:
             alive &= rng.random(len(stems)) > 0.02
@@ -76,7 +79,8 @@ def synthetic_passes(n_plants: int = 500, n_passes: int = 3, seed: int = 0) -> t
         # field -> pass frame: the inverse of the pass's pose, then 1 % odometry scale
         to_pass = Similarity(1.0, -yaw, (0.0, 0.0))
         local = to_pass.apply(stems - start) * (1 + rng.uniform(-0.01, 0.01)) + rng.normal(0, 0.005, stems.shape)
-        keep = np.flatnonzero(alive & (local[:, 0] > 0.0) & (local[:, 0] < length))
+        window = (local[:, 0] > 0.0) & (local[:, 0] < length)
+        keep = np.flatnonzero(alive & window)
         area = 20.0 * (1 + 0.5 * k) * rng.uniform(0.8, 1.2, len(keep))
         table = pl.DataFrame(
             {
@@ -89,18 +93,19 @@ def synthetic_passes(n_plants: int = 500, n_passes: int = 3, seed: int = 0) -> t
         )
         passes.append(Pass(f"synthetic{k}", dt.date(2025, 6, 29) + dt.timedelta(days=7 * k), table, 0))
         keys.append(keep)
-    return passes, keys
+        windows.append(window)
+    return passes, keys, windows
 
 
 def time_synthetic(repeats: int = 3) -> dict[str, Any]:
-    passes, keys = synthetic_passes()
+    passes, keys, windows = synthetic_passes()
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
         res = compare_passes(passes)
         times.append(time.perf_counter() - t0)
     g = res.growth
-    correct = total = 0
+    correct = total = dead = dead_found = 0
     for k in range(1, len(passes)):
         prev = dict(zip(keys[k - 1].tolist(), range(1, len(keys[k - 1]) + 1), strict=True))
         cur = dict(zip(keys[k].tolist(), range(1, len(keys[k]) + 1), strict=True))
@@ -120,10 +125,19 @@ def time_synthetic(repeats: int = 3) -> dict[str, Any]:
         for key in set(prev) & set(cur):
             total += 1
             correct += int(ck[0].get(prev[key]) == ck[1].get(cur[key]))
+        # died since the pass before, inside this pass's window (and not at its very ends)
+        rows = g.filter(pl.col("run") == passes[k].run)
+        status = dict(zip(rows["plant_key"].to_list(), rows["status"].to_list(), strict=True))
+        for key in set(prev) - set(cur):
+            if windows[k][key] and windows[k - 1][key]:
+                dead += 1
+                dead_found += int(status.get(ck[0].get(prev[key])) == "missing")
     return {
         "plants_per_pass": [p.plants.height for p in passes],
         "median_s": float(np.median(times)),
         "linked_share": correct / total,
+        "dead": dead,
+        "dead_found": dead_found,
     }
 
 
@@ -172,7 +186,8 @@ def markdown(rows: list[dict[str, Any]], synth: dict[str, Any], frames: int, cmd
         "",
         f"Speed on synthetic plant tables ({'/'.join(map(str, synth['plants_per_pass']))} plants in 3 passes, "
         "shifted ±0.5 m, turned ±3°, 1 % scale, 5 mm noise, 2 % dying): `compare_passes` takes "
-        f"{synth['median_s']:.2f} s (median of 3), linking {100 * synth['linked_share']:.1f} % correctly.",
+        f"{synth['median_s']:.2f} s (median of 3), linking {100 * synth['linked_share']:.1f} % correctly and "
+        f"reporting {synth['dead_found']}/{synth['dead']} of the dead `missing`.",
     ]
     return "\n".join(lines) + "\n"
 
