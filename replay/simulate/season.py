@@ -218,6 +218,8 @@ def simulate_season(outdir: str | os.PathLike[str], cfg: SeasonConfig, force: bo
                 },
             }
             scene = build_scene(sim, DatePopulation(season, cfg, i), int(season.t0_ns[i]))
+            if any(p.key is None for p in scene.field.plants):  # a field builder that ignored the population
+                raise ConfigError(f"day {day}: the simulator did not draw the season's plants (no plant_key)")
             (tmp / folder).mkdir()
             render_into(tmp / folder, outdir / folder, sim, scene, {"season": {"seed": cfg.base.seed, **info}})
             dates.append(info)
