@@ -20,12 +20,14 @@ from tracking.errors import VegetrackError
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "simulate": ("replay.commands.simulate", "render a synthetic field pass with exact ground truth"),
+    "simulate-season": ("replay.commands.simulate_season", "simulate one field driven on several dates"),
     "info": ("replay.commands.info", "describe a drive: format, topics, counts, rates, damage"),
     "segment": ("replay.commands.segment", "segment plants in images or a drive; write overlays and RLE"),
     "track": ("replay.commands.track", "segment and track a drive; write KITTI MOTS tracks.txt"),
     "replay": ("replay.commands.replay", "replay a drive into plant tables, a spray log and a Rerun file"),
     "audit": ("replay.commands.audit", "audit a replay's spray log, optionally against ground truth"),
     "evaluate": ("replay.commands.evaluate", "HOTA/CLEAR/Identity and spray metrics of tracks vs ground truth"),
+    "compare": ("replay.commands.compare", "compare one field's passes across dates: plant by plant growth"),
     "evaluate-seg": ("replay.commands.evaluate_seg", "COCO AP/AP50/AP75 of predicted masks vs ground truth"),
     "report": ("replay.commands.report", "one self-contained HTML report of a replay or compare output folder"),
 }
