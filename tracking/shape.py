@@ -8,6 +8,7 @@ import cv2
 import numpy as np
 
 from tracking.instances import Instances
+from tracking.shape_batch import Packed, fourier_descriptors_packed
 
 
 @dataclass(frozen=True, eq=False)
@@ -128,6 +129,26 @@ def ellipse_features(contour: np.ndarray) -> tuple[float, float, float]:
     return ext, ext, 0.0
 
 
+def pixel_moments(masks: tuple[np.ndarray, ...] | list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """(area (N,), centroid (N, 2) x, y in crop coordinates) of bool masks: exact integer pixel sums.
+
+    The same numbers as ``cv2.moments(mask, binaryImage=True)`` (m00, m10 / m00, m01 / m00), from the row
+    and column counts (``cv2.reduce``), about 3x cheaper.
+    """
+    n = len(masks)
+    area = np.zeros(n, np.float64)
+    centroid = np.zeros((n, 2), np.float64)
+    for i, m in enumerate(masks):
+        u8 = np.ascontiguousarray(m).view(np.uint8)
+        cols = cv2.reduce(u8, 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel().astype(np.int64)
+        rows = cv2.reduce(u8, 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel().astype(np.int64)
+        a = int(cols.sum())
+        area[i] = a
+        if a > 0:
+            centroid[i] = (int(cols @ np.arange(cols.size)) / a, int(rows @ np.arange(rows.size)) / a)
+    return area, centroid
+
+
 def shape_features(
     instances: Instances,
     n_fd: int = N_FD,
@@ -145,18 +166,12 @@ def shape_features(
     minor = np.ones(n, np.float64)
     theta = np.zeros(n, np.float64)
     perim = np.zeros(n, np.float64)
-    area = np.zeros(n, np.float64)
-    centroid = np.zeros((n, 2), np.float64)
-    fd = np.zeros((n, n_fd), np.float64)
-    for i, m in enumerate(instances.masks):
-        c = outer_contour(m)
-        fd[i] = fourier_descriptors(c, n_fd, fd_floor)
+    contours = [outer_contour(m) for m in instances.masks]
+    for i, c in enumerate(contours):
         major[i], minor[i], theta[i] = ellipse_features(c)
         perim[i] = cv2.arcLength(c.reshape(-1, 1, 2), True) if len(c) > 1 else 0.0
-        mo = cv2.moments(np.ascontiguousarray(m).view(np.uint8), binaryImage=True)  # exact integer sums
-        area[i] = mo["m00"]
-        if area[i] > 0:
-            centroid[i] = (mo["m10"] / area[i], mo["m01"] / area[i])
+    fd = fourier_descriptors_packed(Packed.of(contours), n_fd, fd_floor)  # all plants in one pass
+    area, centroid = pixel_moments(instances.masks)
     if n:
         centroid += instances.origins.astype(np.float64)
     h = instances.image_shape[0]

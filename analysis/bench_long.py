@@ -1,0 +1,185 @@
+"""A two-hour drive in flat memory: the real tracker over an endless simulated field.
+
+python -m analysis.bench_long [--frames 108000] [--every 10000] [--tracker field] [--work .cache/bench_long]
+                              [--json OUT.json] [--update docs/BENCHMARKS.md]
+
+A short simulated drive (rendered once under ``--work``) gives a library of plant masks; an
+:class:`analysis.endless.EndlessField` places them along rows and drives past them, frame by frame,
+never holding the field or the drive. Each frame goes through ``features_for`` and the tracker's
+``update`` with the exact motion. Every ``--every`` frames: resident memory (VmRSS), plants stored,
+the tracker store's own arrays, and the thread CPU time per frame of features and of association over
+that window (median and mean).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from analysis.endless import EndlessConfig, EndlessField, mask_library
+from tracking.config import preset
+from tracking.tracker import features_for, make_tracker
+
+
+def rss_mb() -> float:
+    """This process's resident memory in MB (Linux /proc; ru_maxrss elsewhere)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def store_mb(tracker: Any) -> float:
+    """MB held by the tracker's per-plant arrays (store, filters, field map): what grows with plants."""
+    total = 0
+    for obj in (tracker.store, tracker.store.kf, getattr(tracker, "field", None)):
+        if obj is None:
+            continue
+        total += sum(v.nbytes for v in vars(obj).values() if isinstance(v, np.ndarray))
+    return total / 1e6
+
+
+def library_drive(work: Path, frames: int = 60, seed: int = 7) -> Path:
+    """A short rosette drive's gt.txt under ``work`` (simulated on first use)."""
+    from replay.simulate import SimConfig, simulate
+
+    out = work / f"rosette-forward-{frames}-seed{seed}"
+    if not (out / "scene.json").is_file():
+        simulate(out, SimConfig(stage="rosette", motion="forward", frames=frames, seed=seed, format="mcap"), force=True)
+    return out / "gt.txt"
+
+
+def run(frames: int, every: int, tracker_name: str, field: EndlessField) -> dict[str, Any]:
+    cfg = preset(tracker_name)
+    tracker = make_tracker(cfg)
+    cpu = time.thread_time
+    feat = np.zeros(every)
+    assoc = np.zeros(every)
+    in_view = 0
+    rows: list[dict[str, float]] = []
+    start_rss = rss_mb()
+    t_wall = time.perf_counter()
+    for t in range(frames):
+        ins, _gt, motion, _t_ns = field.frame(t)
+        c0 = cpu()
+        shape = features_for(ins, cfg.features)
+        c1 = cpu()
+        tracker.update(ins, shape, t, motion)
+        c2 = cpu()
+        w = t % every
+        feat[w], assoc[w] = c1 - c0, c2 - c1
+        in_view += len(ins)
+        if w == every - 1 or t == frames - 1:
+            k = w + 1
+            rows.append(
+                {
+                    "frame": t + 1,
+                    "rss_mb": rss_mb(),
+                    "plants_stored": len(tracker.store),
+                    "store_mb": store_mb(tracker),
+                    "features_ms_median": float(np.median(feat[:k]) * 1e3),
+                    "associate_ms_median": float(np.median(assoc[:k]) * 1e3),
+                    "associate_ms_mean": float(assoc[:k].mean() * 1e3),
+                    "plants_in_view": in_view / k,
+                }
+            )
+            in_view = 0
+            print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
+    return {
+        "frames": frames,
+        "every": every,
+        "tracker": tracker_name,
+        "field": vars(field.config),
+        "start_rss_mb": start_rss,
+        "wall_s": time.perf_counter() - t_wall,
+        "load_average": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
+        "rows": rows,
+    }
+
+
+def markdown(res: dict[str, Any], command: str) -> str:
+    c = res["field"]
+    rows = res["rows"]
+    first = next((r for r in rows if r["frame"] >= 10_000), rows[0])
+    last = rows[-1]
+    growth = last["rss_mb"] - first["rss_mb"]
+    store_growth = last["store_mb"] - first["store_mb"]
+    lines = [
+        "## Long drive",
+        "",
+        f"Command: `{command}` (machine: {os.cpu_count()} cores, shared and loaded: 1-minute load average "
+        f"{res['load_average']:.1f} at the end; wall time {res['wall_s']:.0f} s).",
+        "",
+        f"The `{res['tracker']}` tracker over {res['frames']:,} frames of an endless simulated field generated on "
+        f"the fly (`analysis/endless.py`: {c['rows']} rows {c['row_spacing_m']} m apart, plants every "
+        f"{c['spacing_m']} m, masks from a simulated rosette drive's ground truth, {c['speed_px']} px/frame at "
+        f"{c['fps']:g} FPS, exact motion). Per window of {res['every']:,} frames: resident memory, plants stored, "
+        "the tracker's per-plant arrays, and thread CPU time per frame.",
+        "",
+        "| frames | RSS MB | plants stored | tracker arrays MB | plants in view | features ms (median) "
+        "| association ms (median) | association ms (mean) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['frame']:,} | {r['rss_mb']:.1f} | {r['plants_stored']:,} | {r['store_mb']:.1f} | "
+            f"{r['plants_in_view']:.1f} | {r['features_ms_median']:.3f} | {r['associate_ms_median']:.3f} | "
+            f"{r['associate_ms_mean']:.3f} |"
+        )
+    lines += [
+        "",
+        f"Resident memory from frame {first['frame']:,} to the end: {growth:+.1f} MB, of which the tracker's "
+        f"per-plant arrays {store_growth:+.1f} MB (they grow by doubling). Association time per frame, first "
+        f"window against last: {rows[0]['associate_ms_median']:.3f} vs {last['associate_ms_median']:.3f} ms "
+        f"(median) with {last['plants_stored']:,} plants stored.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m analysis.bench_long", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--frames", type=int, default=108_000, help="frames to drive (108,000 = two hours at 15 FPS)")
+    ap.add_argument("--every", type=int, default=10_000, help="frames per measurement window")
+    ap.add_argument("--tracker", default="field", help="tracker preset (field or paper)")
+    ap.add_argument("--work", default=".cache/bench_long", help="where the library drive is kept")
+    ap.add_argument("--rows", type=int, default=EndlessConfig.rows)
+    ap.add_argument("--spacing-m", type=float, default=EndlessConfig.spacing_m)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--json", default=None, metavar="OUT.json")
+    ap.add_argument("--update", default=None, metavar="BENCHMARKS.md", help="replace its ## Long drive section")
+    a = ap.parse_args(argv)
+    if a.frames < 1 or a.every < 1:
+        print("bench_long: --frames and --every must be >= 1", file=sys.stderr)
+        return 2
+    cfg = EndlessConfig(rows=a.rows, spacing_m=a.spacing_m, seed=a.seed)
+    field = EndlessField(mask_library(library_drive(Path(a.work)), cfg.image_shape), cfg)
+    res = run(a.frames, a.every, a.tracker, field)
+    if a.json:
+        tmp = Path(a.json).with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(res, indent=1))
+        tmp.replace(a.json)
+    cmd = "python -m analysis.bench_long " + " ".join(argv if argv is not None else sys.argv[1:])
+    text = markdown(res, cmd.strip())
+    if a.update:
+        from analysis.benchdoc import replace_section
+
+        replace_section(Path(a.update), text)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
