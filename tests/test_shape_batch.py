@@ -27,13 +27,11 @@ def _blobs(seed: int = 0, n: int = 12) -> list[np.ndarray]:
 @pytest.mark.parametrize("n_fd,floor", [(5, 1e-3), (1, 0.0), (9, 1.0)])
 def test_packed_fd_equals_the_per_contour_reference(n_fd, floor):
     masks = _blobs()
-    if floor == 0.0:  # the paper's bare ratio: 0 / 0 on the centrally symmetric tiny ones, rounding noise
-        masks = masks[:12]
     contours = [outer_contour(m) for m in masks]
     got = fourier_descriptors_packed(Packed.of(contours), n_fd, floor)
     ref = np.array([fourier_descriptors(c, n_fd, floor) for c in contours])
     assert got.shape == ref.shape
-    np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-12)
+    assert np.array_equal(got, ref)  # bit for bit
     assert np.any(ref != 0)
 
 
@@ -57,7 +55,7 @@ def test_shape_features_equal_the_per_plant_reference():
     s = shape_features(inst)
     for i, m in enumerate(inst.masks):
         c = outer_contour(m)
-        np.testing.assert_allclose(s.fd[i], fourier_descriptors(c), rtol=1e-9, atol=1e-12)
+        assert np.array_equal(s.fd[i], fourier_descriptors(c))
         mo = cv2.moments(m.view(np.uint8), binaryImage=True)
         assert s.area[i] == mo["m00"]
         assert s.centroid[i, 0] == mo["m10"] / mo["m00"] + inst.origins[i, 0]

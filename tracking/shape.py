@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -119,7 +120,7 @@ def ellipse_features(contour: np.ndarray) -> tuple[float, float, float]:
     """
     if len(contour) >= 5:
         (_, _), (w, h), ang = cv2.fitEllipse(contour.reshape(-1, 1, 2))
-        if np.isfinite(w) and np.isfinite(h) and min(w, h) > 0:
+        if math.isfinite(w) and math.isfinite(h) and min(w, h) > 0:
             if h >= w:
                 return float(h), float(w), float((ang + 90.0) % 180.0)
             return float(w), float(h), float(ang % 180.0)

@@ -1,8 +1,8 @@
 """Shape kernels batched over all contours of a frame: one NumPy pass instead of a call per plant.
 
 Contours are packed end to end, ``points`` (P, 2) with ``starts`` (K,) and ``lengths`` (K,); every
-per-contour sum is an ``np.add.reduceat`` over that packing. The kernel reproduces its per-contour
-reference :func:`tracking.shape.fourier_descriptors` to floating-point rounding (tests compare them).
+per-contour sum is an ``np.add.reduceat`` over that packing. The kernel gives bit for bit the numbers of
+its per-contour reference :func:`tracking.shape.fourier_descriptors` (tests compare them).
 """
 
 from __future__ import annotations
@@ -49,30 +49,21 @@ class Packed:
 def fourier_descriptors_packed(packed: Packed, n_fd: int, floor: float) -> np.ndarray:
     """(K, n_fd) centroid-distance FD |Γk| / max(|Γ1|, floor |Γ0|), k = 2..n_fd + 1, as ``fourier_descriptors``.
 
-    Only the harmonics 0..n_fd + 1 are needed, so Γk = Σ r_n e^{-2πi kn/N} / N is summed directly
-    (powers of one unit phasor per point) instead of a full FFT per contour. Harmonics above N/2 (which
-    ``rfft`` does not return) and contours under 3 points give 0, as the reference.
+    Centroids and distances are computed for all points at once; each contour then takes one ``rfft``.
+    The centroid is an exact integer sum over n, so the numbers are bit for bit the reference's.
+    Contours under 3 points give zeros, as do the harmonics a short contour does not have.
     """
-    k_n = len(packed)
-    out = np.zeros((k_n, n_fd))
-    if k_n == 0 or packed.points.shape[0] == 0:
+    out = np.zeros((len(packed), n_fd))
+    if len(packed) == 0 or packed.points.shape[0] == 0:
         return out
     n = packed.lengths
-    own = packed.owner()
-    pts = packed.points.astype(np.float64)
-    cnt = np.maximum(n, 1).astype(np.float64)
-    mean = packed.sums(pts) / cnt[:, None]
-    r = np.hypot(*(pts - mean[own]).T)
-    idx = np.arange(pts.shape[0]) - packed.starts[own]
-    w = np.exp(-2j * np.pi * idx / cnt[own])
-    n_h = n_fd + 2
-    terms = np.empty((pts.shape[0], n_h), np.complex128)
-    terms[:, 0] = r
-    for k in range(1, n_h):
-        terms[:, k] = terms[:, k - 1] * w
-    spec = np.abs(packed.sums(terms)) / cnt[:, None]  # |Γk|, (K, n_fd + 2)
-    spec[np.arange(n_h)[None, :] > (n // 2)[:, None]] = 0.0  # beyond the rfft's last bin
-    den = np.maximum(np.maximum(spec[:, 1], floor * spec[:, 0]), 1e-12)
-    out[:] = spec[:, 2:] / den[:, None]
-    out[n < 3] = 0.0
+    mean = packed.sums(packed.points.astype(np.int64)) / np.maximum(n, 1)[:, None]
+    d = packed.points - mean[packed.owner()]
+    r = np.hypot(d[:, 0], d[:, 1])
+    k = n_fd + 2
+    for i, seg in enumerate(np.split(r, packed.starts[1:])):
+        if seg.size < 3:
+            continue
+        spec = np.abs(np.fft.rfft(seg)[:k]) / seg.size  # |Γk|, k = 0 .. min(n_fd + 1, N // 2)
+        out[i, : spec.size - 2] = spec[2:] / max(spec[1], floor * spec[0], 1e-12)
     return out

@@ -1,0 +1,101 @@
+"""Tracking speed alone: feature extraction and association per frame, ground-truth masks, both presets.
+
+python -m analysis.bench_track [--work .cache/bench_track] [--frames 80] [--runs 3] [--stages rosette,heading]
+                               [--json OUT.json]
+
+For each stage a back-and-forth drive is simulated once (cached under ``--work``); its ``gt.txt``
+masks are decoded up front, then every run tracks them with a fresh tracker (``paper`` and ``field``;
+``field`` gets the drive's odometry motion). Per frame this thread's CPU time of ``features_for`` and of
+``tracker.update`` is recorded; reported is the median over runs of each run's mean, and the median frame.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from replay.mots import read_mots
+from tracking.config import preset
+from tracking.motion import Motion
+from tracking.tracker import features_for, make_tracker
+
+SEEDS = {"seedling": 3, "rosette": 7, "heading": 11}
+
+
+def drive(work: Path, stage: str, frames: int) -> Path:
+    from replay.simulate import SimConfig, simulate
+
+    out = work / f"{stage}-back-forth-{frames}-seed{SEEDS.get(stage, 0)}"
+    if not (out / "scene.json").is_file():
+        cfg = SimConfig(stage=stage, motion="back-forth", frames=frames, seed=SEEDS.get(stage, 0), format="mcap")
+        simulate(out, cfg, force=True)
+    return out
+
+
+def motions(drive_dir: Path) -> list[Motion]:
+    """The drive's per-frame motion from its true camera trajectory (scene.json: t_ns, along, across, yaw)."""
+    from tracking.motion import motions_from_poses
+
+    scene = json.loads((drive_dir / "scene.json").read_text())
+    poses = np.asarray(scene["trajectory"], np.float64)[:, 1:4]
+    return motions_from_poses(poses, float(scene["gsd_mm"]))
+
+
+def time_tracking(frames: list[Any], moves: list[Motion] | None, name: str) -> np.ndarray:
+    """(frames, 2) thread CPU seconds of features and of association for one fresh tracker."""
+    cfg = preset(name)
+    tracker = make_tracker(cfg)
+    out = np.zeros((len(frames), 2))
+    cpu = time.thread_time
+    for t, ins in enumerate(frames):
+        c0 = cpu()
+        shape = features_for(ins, cfg.features)
+        c1 = cpu()
+        tracker.update(ins, shape, t, moves[t] if moves is not None else None)
+        out[t] = (c1 - c0, cpu() - c1)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m analysis.bench_track", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--work", default=".cache/bench_track")
+    ap.add_argument("--frames", type=int, default=80)
+    ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--stages", default="rosette,heading")
+    ap.add_argument("--json", default=None, metavar="OUT.json")
+    a = ap.parse_args(argv)
+    res: dict[str, Any] = {"load_average": None, "rows": []}
+    for stage in a.stages.split(","):
+        d = drive(Path(a.work), stage, a.frames)
+        mots = read_mots(d / "gt.txt")
+        frames = [mots[t].instances for t in sorted(mots)]
+        moves = motions(d)[: len(frames)]
+        for name in ("paper", "field"):
+            runs = [time_tracking(frames, moves if name == "field" else None, name) * 1e3 for _ in range(a.runs)]
+            row = {
+                "stage": stage,
+                "tracker": name,
+                "plants_in_view": float(np.mean([len(f) for f in frames])),
+                "features_ms": float(np.median([r[:, 0].mean() for r in runs])),
+                "associate_ms": float(np.median([r[:, 1].mean() for r in runs])),
+                "features_ms_frame_median": float(np.median(np.concatenate(runs)[:, 0])),
+                "associate_ms_frame_median": float(np.median(np.concatenate(runs)[:, 1])),
+            }
+            res["rows"].append(row)
+            print(json.dumps(row), flush=True)
+    res["load_average"] = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
+    print(f"load average {res['load_average']}", file=sys.stderr)
+    if a.json:
+        Path(a.json).write_text(json.dumps(res, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
