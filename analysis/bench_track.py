@@ -1,7 +1,7 @@
 """Tracking speed alone: feature extraction and association per frame, ground-truth masks, both presets.
 
 python -m analysis.bench_track [--work .cache/bench_track] [--frames 80] [--runs 3] [--stages rosette,heading]
-                               [--json OUT.json]
+                               [--json OUT.json] [--update docs/BENCHMARKS.md]
 
 For each stage a back-and-forth drive is simulated once (cached under ``--work``); its ``gt.txt``
 masks are decoded up front, then every run tracks them with a fresh tracker (``paper`` and ``field``;
@@ -63,6 +63,30 @@ def time_tracking(frames: list[Any], moves: list[Motion] | None, name: str) -> n
     return out
 
 
+def markdown(res: dict[str, Any], command: str) -> str:
+    lines = [
+        "## Tracking speed",
+        "",
+        f"Command: `{command}` (machine: {os.cpu_count()} cores, shared and loaded: 1-minute load average "
+        f"{res['load_average']:.1f} at the end).",
+        "",
+        "Ground-truth masks of simulated back-and-forth drives, thread CPU time per frame: the mean of a run "
+        "(median over runs) and the median frame. Features: contours, FD, ellipse, area, perimeter; association: "
+        "Kalman, candidates, costs, gating, Hungarian, store (and the field map for `field`).",
+        "",
+        "| drive | tracker | plants in view | features ms | association ms | total ms "
+        "| median frame: features / association ms |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in res["rows"]:
+        lines.append(
+            f"| {r['stage']} | {r['tracker']} | {r['plants_in_view']:.1f} | {r['features_ms']:.3f} | "
+            f"{r['associate_ms']:.3f} | {r['features_ms'] + r['associate_ms']:.3f} | "
+            f"{r['features_ms_frame_median']:.3f} / {r['associate_ms_frame_median']:.3f} |"
+        )
+    return "\n".join([*lines, ""])
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m analysis.bench_track", description=__doc__.split("\n\n")[0])
     ap.add_argument("--work", default=".cache/bench_track")
@@ -70,6 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--stages", default="rosette,heading")
     ap.add_argument("--json", default=None, metavar="OUT.json")
+    ap.add_argument("--update", default=None, metavar="BENCHMARKS.md", help="replace its ## Tracking speed section")
     a = ap.parse_args(argv)
     res: dict[str, Any] = {"load_average": None, "rows": []}
     for stage in a.stages.split(","):
@@ -94,6 +119,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"load average {res['load_average']}", file=sys.stderr)
     if a.json:
         Path(a.json).write_text(json.dumps(res, indent=1))
+    if a.update:
+        from analysis.benchdoc import replace_section
+
+        cmd = "python -m analysis.bench_track " + " ".join(argv if argv is not None else sys.argv[1:])
+        replace_section(Path(a.update), markdown(res, cmd.strip()))
     return 0
 
 

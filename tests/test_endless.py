@@ -40,3 +40,13 @@ def test_bench_long_runs_the_real_tracker():
     assert res["rows"][-1]["plants_stored"] >= res["rows"][0]["plants_stored"] > 0
     text = markdown(res, "python -m analysis.bench_long --frames 30 --every 10")
     assert text.startswith("## Long drive") and "| 30 |" in text
+
+
+def test_downscaled_mask_keeps_the_area():
+    from analysis.bench_scale import downscale
+
+    m = np.zeros((41, 37), bool)
+    m[4:36, 8:32] = True
+    for f in (2, 4):
+        small = downscale(m, f)
+        assert abs(int(small.sum()) * f * f - int(m.sum())) <= 0.1 * m.sum()
