@@ -178,15 +178,15 @@ def run_gt_ablation(gt: GroundTruth) -> dict[str, dict[str, Any]]:
 def run_segmenter(drive_dir: Path, work: Path, spec: str = "exg") -> dict[str, Any]:
     """The paper preset on the segmenter's masks, through the pipeline, evaluated from the written file."""
     from replay.drive import open_drive
-    from replay.mots import MotsWriter
-    from replay.pipeline import track_drive
-    from tracking.segment import make_segmenter
+    from replay.pipeline import build
+    from replay.session import build_config
+    from replay.sinks import TracksSink
 
     tracks = work / f"{drive_dir.name}-{spec}-tracks.txt"
     drive = open_drive(next(p for p in drive_dir.iterdir() if p.name.startswith("drive")))
-    with MotsWriter(tracks) as w:
-        for tf in track_drive(drive, make_tracker("paper"), segmenter=make_segmenter(spec)):
-            w.write(tf.frame.index, tf.plant_ids, tf.instances)
+    cfg = build_config(None, {"tracker_preset": "paper", "segmenter": {"spec": spec}})
+    with TracksSink(tracks) as sink:
+        build(drive, cfg).run(sink)
     n = int(json.loads((drive_dir / "scene.json").read_text())["frames"])
     return evaluate_tracks(drive_dir / "gt.txt", tracks, n)
 

@@ -39,6 +39,12 @@ class AuditConfig:
     dose_scale: float = 0.15  # a dose differing by this fraction (from the typical ratio) costs like one tolerance
     unmatched_cost: float = 1.25  # cost of leaving a command or a planned spray unmatched (one tolerance = 1)
 
+    def __post_init__(self) -> None:
+        for key in ("tolerance_s", "repeat_window_s", "dose_scale", "unmatched_cost"):
+            value = getattr(self, key)
+            if not value > 0:
+                raise ValueError(f"{key} must be > 0, got {value}")
+
 
 def _read_parquet(path: Path) -> pl.DataFrame:
     try:
@@ -324,22 +330,21 @@ def gt_line_events(
     gtv: GroundTruthView, observations: pl.DataFrame, summary: dict[str, Any]
 ) -> tuple[list[int], np.ndarray, np.ndarray] | None:
     """When and on which nozzle each GT plant first crossed the nozzle line (times interpolated from the
-    replayed frames' ``t_ns``; nozzles by the replay's own spray geometry)."""
-    from replay.sinks.spray import SprayConfig, SprayPlanner
+    replayed frames' ``t_ns``; nozzles by the spray geometry the replay recorded in summary.json)."""
+    from replay.stages.spray import nozzle_index
 
     if not gtv.crossings or len(observations) == 0:
         return None
-    ft = observations.select("frame", "t_ns").unique("frame").sort("frame")
-    config = summary.get("config") or {}
-    try:
-        planner = SprayPlanner(SprayConfig(**(config.get("spray") or {})), config.get("gsd_mm"))
-    except (TypeError, ValueError):
+    geo = (summary.get("outputs") or {}).get("spray_geometry") or {}
+    width, count = geo.get("nozzle_width_px"), geo.get("nozzle_count")
+    if not isinstance(width, (int, float)) or not isinstance(count, int) or width <= 0 or count < 1:
         return None
+    ft = observations.select("frame", "t_ns").unique("frame").sort("frame")
     ids = sorted(gtv.crossings)
     frames = np.asarray([gtv.crossings[g][0] for g in ids], np.float64)
     xs = np.asarray([gtv.crossings[g][1] for g in ids], np.float64)
     t = np.interp(frames, ft["frame"].to_numpy().astype(np.float64), ft["t_ns"].to_numpy().astype(np.float64))
-    return ids, t, planner.nozzle_of(xs - (gtv.image_width - 1) / 2.0)
+    return ids, t, nozzle_index(xs - (gtv.image_width - 1) / 2.0, float(width), count)
 
 
 def _sprayer_commands(summary: dict[str, Any], topic: str | None, first_ns: int, last_ns: int, tol_ns: int):

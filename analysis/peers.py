@@ -35,8 +35,8 @@ from analysis.evaluate import evaluate_frames
 from replay.drive import open_drive
 from replay.mots import read_mots
 from replay.records import Frame, TrackedFrame
-from replay.sinks.spray import SprayConfig, SprayPlanner
-from tracking.assignment import UNTRACKED_ID, Assignment
+from replay.stages.spray import SprayConfig, SprayPlanner
+from tracking.assignment import Assignment, MatchKind, Plants
 from tracking.config import preset
 from tracking.instances import Instances
 from tracking.motion import ImageMotionEstimator, Motion, mount_from_scene, odometry_motion
@@ -170,9 +170,8 @@ def _id_changes(tfs: list[TrackedFrame], gt: dict[int, tuple[np.ndarray, Instanc
 def _tracked(d: DriveData, dets: list[Instances], shapes: list[Shape], assign: list[Assignment]) -> list[TrackedFrame]:
     out = []
     for k, (inst, sh, a) in enumerate(zip(dets, shapes, assign, strict=True)):
-        keep = np.flatnonzero(a.plant_ids != UNTRACKED_ID)
         frame = Frame(index=d.index[k], t_ns=d.t_ns[k], image=_DUMMY, topic="", source=d.name)
-        out.append(TrackedFrame(frame, inst.select(keep), sh.select(keep), a.plant_ids[keep], a.kinds[keep]))
+        out.append(TrackedFrame(frame, Plants.of(inst, sh, a).tracked()))
     return out
 
 
@@ -183,8 +182,8 @@ def run_drive(d: DriveData, trackers: tuple[str, ...]) -> dict[str, Any]:
     for k, f in enumerate(d.index):
         ids, inst = d.gt.get(f, (np.zeros(0, np.int64), Instances.empty((1080, 810))))
         frame = Frame(index=f, t_ns=d.t_ns[k], image=_DUMMY, topic="", source=d.name)
-        kinds = np.ones(len(ids), np.int8)
-        gt_tfs.append(TrackedFrame(frame, inst, features_for(inst, fcfg), np.asarray(ids, np.int64), kinds))
+        kinds = np.full(len(ids), MatchKind.TRACKED, np.int8)
+        gt_tfs.append(TrackedFrame(frame, Plants(inst, features_for(inst, fcfg), np.asarray(ids, np.int64), kinds)))
     oracle = _spray_counts(gt_tfs, d.gt, d.nozzle_row_px)["per_plant"]
     due = sorted(oracle)
     for inp, dets in d.inputs.items():

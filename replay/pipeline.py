@@ -1,37 +1,46 @@
-"""The loop: frames → instances (segmenter or ground-truth masks) → shape features → motion → tracker.
+"""The one pipeline: frames → instances (segmenter or masks from a file) → shape features → motion →
+tracker → stages (field positions, spray planning, ...) → the caller's sinks.
 
-:func:`track_drive` (and :func:`track_frames` under it) yield one :class:`~replay.records.TrackedFrame`
-per frame with the time of each stage in ``timings_ms`` (``read``, ``decode``, ``segment``,
-``features``, ``motion``, ``associate``, ``total``). The pipeline writes nothing: whoever drives the
-loop hands the frames to its sinks.
+:func:`build` turns a drive and the effective :class:`~replay.session.ReplayConfig` into a
+:class:`Pipeline`: the resolved :class:`~replay.geometry.Geometry`, the instance source, the tracker, the
+motion source, the read-ahead and the stages. ``track``, ``replay`` and ``segment`` differ only in their
+sinks. ``Pipeline.frames()`` yields one :class:`~replay.records.TrackedFrame` per frame with the time of each
+stage in ``timings_ms`` (``read``, ``decode``, ``segment``, ``features``, ``motion``, ``associate``, then one
+per stage, and ``total``).
+
+With ``read_ahead`` > 0 frames are read, decoded and segmented that many frames ahead in a second thread
+while this one computes features, associates and runs the stages (cv2 releases the GIL, so they overlap on
+two cores; the split is near half the work each). The results are the same, in order. A third thread for
+the segmenter alone measured no faster and cost more CPU.
 
 Instances the tracker leaves untracked (incomplete plants at the image edge that continue no track,
-ID 0) are dropped from the TrackedFrame unless ``keep_untracked``; every instance a sink sees then has
-a plant ID >= 1 and a kind in :data:`tracking.assignment.MATCH_KINDS`.
+ID 0) are dropped unless ``keep_untracked``: every plant a stage or sink sees has an ID >= 1.
 """
 
 from __future__ import annotations
 
 import os
-import threading
 import time
-from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Mapping
+from contextlib import contextmanager
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
 
-import numpy as np
-
+from replay.geometry import Geometry
 from replay.mots import MotsFrame, read_mots
 from replay.records import Frame, Selection, TrackedFrame
-from tracking.assignment import UNTRACKED_ID
-from tracking.errors import InputError
+from replay.stages import FieldMapped, FieldPositions, Stage
+from replay.stages.spray import SprayStage
+from tracking.assignment import Plants
+from tracking.errors import ConfigError, DriveError, InputError
 from tracking.instances import Instances
-from tracking.tracker import Tracker, features_for
+from tracking.tracker import Tracker, features_for, make_tracker
 
 if TYPE_CHECKING:
     from replay.drive import Drive
-    from tracking.motion import Motion
+    from replay.session import ReplayConfig, SegmenterSettings
+    from tracking.motion import ImageMotionEstimator, Motion, OdometryMotion
     from tracking.segment import Segmenter
 
 # A motion source gives the ground's image shift from the previous frame, one call per frame in order.
@@ -40,12 +49,16 @@ MotionSource = Callable[[Frame], "Motion"]
 InstanceSource = Callable[[Frame], Instances]
 
 
-def image_motion(estimator) -> MotionSource:
+class Writer(Protocol):
+    def write(self, tf: TrackedFrame) -> None: ...
+
+
+def image_motion(estimator: ImageMotionEstimator) -> MotionSource:
     """A motion source from ``tracking.motion.ImageMotionEstimator`` (phase correlation of the images)."""
     return lambda frame: estimator.update(frame.image, frame.t_ns)
 
 
-def odometry_motion(odometry) -> MotionSource:
+def odometry_motion(odometry: OdometryMotion) -> MotionSource:
     """A motion source from ``tracking.motion.OdometryMotion`` (interpolated at each frame's time)."""
     return lambda frame: odometry.at(frame.t_ns)
 
@@ -55,10 +68,18 @@ def segmented(segmenter: Segmenter) -> InstanceSource:
     return lambda frame: segmenter(frame.image)
 
 
+def make_segmenter_from(settings: SegmenterSettings) -> Segmenter:
+    """The segmenter of a config's ``[segmenter]`` table (``spec``: exg or a .onnx path)."""
+    from tracking.segment import make_segmenter
+
+    onnx = settings.spec.lower().endswith(".onnx")
+    return make_segmenter(settings.spec, settings.onnx if onnx else settings.exg)
+
+
 def masks_from(path: str | os.PathLike[str]) -> InstanceSource:
     """Instances from a KITTI MOTS file (e.g. ground truth), by ``Frame.index``; frames it lacks are empty."""
     frames: Mapping[int, MotsFrame] = read_mots(path)
-    path = Path(path)
+    where = Path(path)
 
     def lookup(frame: Frame) -> Instances:
         mf = frames.get(frame.index)
@@ -66,51 +87,86 @@ def masks_from(path: str | os.PathLike[str]) -> InstanceSource:
             return Instances.empty(frame.shape)
         if tuple(mf.instances.image_shape) != frame.shape:
             raise InputError(
-                f"{path}: frame {frame.index} masks are {mf.instances.image_shape}, the image is {frame.shape}"
+                f"{where}: frame {frame.index} masks are {mf.instances.image_shape}, the image is {frame.shape}"
             )
         return mf.instances
 
     return lookup
 
 
-class InstancesAhead:
-    """Runs an instance source where the frames are produced (e.g. in the read-ahead thread), so that
-    segmenting the next frames overlaps the features and association of this one.
+class Prepared(NamedTuple):
+    """A frame with its instances, made where the frames are produced (the read-ahead thread), and the
+    frame source's running (read, decode) seconds snapshot taken there after this frame."""
 
-    ``frames(it)`` wraps the frame iterator: each frame is passed on after its instances are made. The
-    object is itself the instance source of the loop: called with the frames in the same order, it hands
-    back their instances (and ``last_ms``, the time they took). Results are those of the wrapped source.
-    """
+    frame: Frame
+    instances: Instances
+    segment_ms: float
+    read_s: float
+    decode_s: float
 
-    def __init__(self, source: InstanceSource) -> None:
-        self._source = source
-        self._ready: deque[tuple[Frame, Instances, float]] = deque()
-        self._lock = threading.Lock()
-        self.last_ms = 0.0
 
-    def frames(self, frames: Iterable[Frame]) -> Iterator[Frame]:
-        clock = time.perf_counter
-        it = iter(frames)
-        try:
-            for frame in it:
-                t0 = clock()
-                inst = self._source(frame)
-                ms = (clock() - t0) * 1e3
-                with self._lock:
-                    self._ready.append((frame, inst, ms))
-                yield frame
-        finally:
-            close = getattr(it, "close", None)
-            if close is not None:
-                close()
+def prepare(
+    frames: Iterable[Frame], instances: InstanceSource, stage_seconds: Callable[[], tuple[float, float]] | None = None
+) -> Iterator[Prepared]:
+    """Each frame with its instances. ``stage_seconds()`` (optional) returns the frame source's running (read,
+    decode) seconds; it is called here, in the thread that reads, so no other thread touches live counters.
+    Without it, the time of pulling a frame counts as reading."""
+    clock = time.perf_counter
+    it = iter(frames)
+    pulled = 0.0
+    try:
+        while True:
+            t0 = clock()
+            frame = next(it, None)
+            pulled += clock() - t0
+            if frame is None:
+                return
+            read_s, decode_s = stage_seconds() if stage_seconds else (pulled, 0.0)
+            t1 = clock()
+            inst = instances(frame)
+            yield Prepared(frame, inst, (clock() - t1) * 1e3, read_s, decode_s)
+    finally:
+        close = getattr(it, "close", None)
+        if close is not None:
+            close()
 
-    def __call__(self, frame: Frame) -> Instances:
-        with self._lock:
-            done, inst, ms = self._ready.popleft()
-        if done is not frame:
-            raise RuntimeError(f"InstancesAhead: frame {frame.index} out of order (expected {done.index})")
-        self.last_ms = ms
-        return inst
+
+def track_prepared(
+    prepared: Iterable[Prepared],
+    tracker: Tracker,
+    motion: MotionSource | None = None,
+    stages: Iterable[Stage] = (),
+    keep_untracked: bool = False,
+) -> Iterator[TrackedFrame]:
+    """Features, motion, association and the stages, frame by frame, in order."""
+    clock = time.perf_counter
+    fcfg = tracker.config.features
+    stages = list(stages)
+    prev = (0.0, 0.0)
+    for p in prepared:
+        t2 = clock()
+        shape = features_for(p.instances, fcfg)
+        t3 = clock()
+        mo = motion(p.frame) if motion is not None else None
+        t4 = clock()
+        plants = Plants.of(p.instances, shape, tracker.update(p.instances, shape, p.frame.index, mo))
+        t5 = clock()
+        timings = {
+            "read": (p.read_s - prev[0]) * 1e3,
+            "decode": (p.decode_s - prev[1]) * 1e3,
+            "segment": p.segment_ms,
+            "features": (t3 - t2) * 1e3,
+            "motion": (t4 - t3) * 1e3,
+            "associate": (t5 - t4) * 1e3,
+        }
+        prev = (p.read_s, p.decode_s)
+        tf = TrackedFrame(p.frame, plants if keep_untracked else plants.tracked(), timings_ms=timings)
+        for stage in stages:
+            t = clock()
+            stage(tf)
+            timings[stage.name] = (clock() - t) * 1e3
+        timings["total"] = sum(timings.values())
+        yield tf
 
 
 def track_frames(
@@ -118,79 +174,127 @@ def track_frames(
     instances: InstanceSource,
     tracker: Tracker,
     motion: MotionSource | None = None,
+    stages: Iterable[Stage] = (),
     keep_untracked: bool = False,
-    stage_seconds: Callable[[], tuple[float, float]] | None = None,
 ) -> Iterator[TrackedFrame]:
-    """Track a stream of frames. ``stage_seconds()`` (optional) returns the running (read, decode)
-    seconds of the frame source, so the time of pulling a frame can be split into those two stages.
-    With an :class:`InstancesAhead` source, ``segment`` is the time its frames' instances took there."""
-    it = iter(frames)
-    clock = time.perf_counter
-    fcfg = tracker.config.features
-    prev_rd = stage_seconds() if stage_seconds else (0.0, 0.0)
-    while True:
-        t0 = clock()
-        frame = next(it, None)
-        t1 = clock()
-        if frame is None:
-            return
-        if stage_seconds:
-            rd = stage_seconds()
-            read_ms, decode_ms = (rd[0] - prev_rd[0]) * 1e3, (rd[1] - prev_rd[1]) * 1e3
-            prev_rd = rd
-        else:
-            read_ms, decode_ms = (t1 - t0) * 1e3, 0.0
-        inst = instances(frame)
-        t2 = clock()
-        seg_ms = instances.last_ms if isinstance(instances, InstancesAhead) else (t2 - t1) * 1e3
-        shape = features_for(inst, fcfg)
-        t3 = clock()
-        mo = motion(frame) if motion is not None else None
-        t4 = clock()
-        a = tracker.update(inst, shape, frame.index, mo)
-        t5 = clock()
-        ids, kinds = a.plant_ids, a.kinds
-        if not keep_untracked and (ids == UNTRACKED_ID).any():
-            keep = np.flatnonzero(ids != UNTRACKED_ID)
-            inst, shape, ids, kinds = inst.select(keep), shape.select(keep), ids[keep], kinds[keep]
-        timings = {
-            "read": read_ms,
-            "decode": decode_ms,
-            "segment": seg_ms,
-            "features": (t3 - t2) * 1e3,
-            "motion": (t4 - t3) * 1e3,
-            "associate": (t5 - t4) * 1e3,
-        }
-        timings["total"] = sum(timings.values())
-        yield TrackedFrame(frame=frame, instances=inst, shape=shape, plant_ids=ids, kinds=kinds, timings_ms=timings)
+    """Track a stream of frames in this thread (no drive, no read-ahead): e.g. frames made in memory."""
+    return track_prepared(prepare(frames, instances), tracker, motion, stages, keep_untracked)
 
 
-def track_drive(
+@dataclass
+class Pipeline:
+    """A drive's frames through instances, tracker and stages (see the module doc); built by :func:`build`."""
+
+    drive: Drive
+    topic: str
+    selection: Selection
+    geometry: Geometry
+    tracker: Tracker
+    instances: InstanceSource
+    instances_from: str  # "segmenter exg", or the masks file
+    motion: MotionSource | None
+    motion_name: str  # odometry | image | none
+    read_ahead: int = 0
+    stages: list[Stage] = field(default_factory=list)
+    keep_untracked: bool = False
+
+    def _drive_seconds(self) -> tuple[float, float]:
+        s = self.drive.stats
+        return s.read_s, s.decode_s
+
+    @contextmanager
+    def frames(self) -> Iterator[Iterator[TrackedFrame]]:
+        """``with pipeline.frames() as frames: for tf in frames: ...``; the read-ahead thread (if any) is
+        stopped on the way out, at once on an error or Ctrl-C."""
+        from replay.prefetch import prefetched
+
+        def source() -> Iterator[Prepared]:
+            return prepare(self.drive.frames(self.topic, self.selection), self.instances, self._drive_seconds)
+
+        ahead = prefetched(source, depth=self.read_ahead) if self.read_ahead > 0 else source()
+        tracked = track_prepared(ahead, self.tracker, self.motion, self.stages, self.keep_untracked)
+        try:
+            yield tracked
+        finally:
+            tracked.close()
+            ahead.close()
+
+    def run(self, writer: Writer, step: Callable[[], None] | None = None) -> int:
+        """Hand every tracked frame to ``writer`` (a sink, a :class:`~replay.sinks.Fanout` of them, or a
+        :class:`~replay.sinks.Background`), calling ``step()`` after each; the number of frames."""
+        n = 0
+        with self.frames() as frames:
+            for tf in frames:
+                writer.write(tf)
+                n += 1
+                if step is not None:
+                    step()
+        return n
+
+    def summary(self) -> dict[str, Any]:
+        """What the stages report for summary.json's ``outputs``."""
+        out: dict[str, Any] = {}
+        for stage in self.stages:
+            out.update(stage.summary())
+        return out
+
+
+def build(
     drive: Drive,
-    tracker: Tracker,
-    segmenter: Segmenter | None = None,
-    masks: str | os.PathLike[str] | InstanceSource | None = None,
-    motion: MotionSource | None = None,
+    cfg: ReplayConfig,
+    masks: str | os.PathLike[str] | None = None,
     topic: str | None = None,
     selection: Selection | None = None,
     keep_untracked: bool = False,
-) -> Iterator[TrackedFrame]:
-    """Track a drive's image topic, with a segmenter or with masks from a KITTI MOTS file (``masks``).
-
-    Exactly one of ``segmenter`` and ``masks`` is given. Frame numbers of ``masks`` are ``Frame.index``
-    (the position in the topic before selection), so a ``--start``/``--every`` selection still lines up.
-    """
-    if (segmenter is None) == (masks is None):
-        raise ValueError("track_drive needs exactly one of segmenter and masks")
+) -> Pipeline:
+    """The pipeline of ``cfg`` over ``drive``: geometry from the config and the drive's scene.json, instances
+    from the segmenter (or the KITTI MOTS file ``masks``, by frame number before selection), the tracker in
+    that geometry, the motion source, and the stages."""
+    geometry = Geometry.resolve(cfg.gsd_mm, cfg.spray, drive.scene())
+    tracker = make_tracker(geometry.tracker_config(cfg.tracker))
     if masks is None:
-        source = segmented(segmenter)  # type: ignore[arg-type]
-    elif callable(masks):
-        source = masks
+        instances, instances_from = segmented(make_segmenter_from(cfg.segmenter)), f"segmenter {cfg.segmenter.spec}"
     else:
-        source = masks_from(masks)
+        instances, instances_from = masks_from(masks), str(Path(masks).resolve())
+    motion, motion_name = motion_source(cfg, drive, geometry)
+    stages: list[Stage] = []
+    if isinstance(tracker, FieldMapped):
+        stages.append(FieldPositions(tracker))
+    stages.append(SprayStage(geometry.spray, geometry.gsd_mm))
+    return Pipeline(
+        drive=drive,
+        topic=drive.image_topic(topic),
+        selection=selection or Selection(),
+        geometry=geometry,
+        tracker=tracker,
+        instances=instances,
+        instances_from=instances_from,
+        motion=motion,
+        motion_name=motion_name,
+        read_ahead=cfg.read_ahead,
+        stages=stages,
+        keep_untracked=keep_untracked,
+    )
 
-    def seconds() -> tuple[float, float]:
-        s = drive.stats
-        return s.read_s, s.decode_s
 
-    return track_frames(drive.frames(topic, selection), source, tracker, motion, keep_untracked, seconds)
+def motion_source(cfg: ReplayConfig, drive: Drive, geometry: Geometry) -> tuple[MotionSource | None, str]:
+    """The ego-motion source ``cfg.motion`` asks for, and its name. ``auto``: none for the paper tracker
+    (it ignores motion), else odometry when the drive has some, else the images."""
+    from tracking.motion import ImageMotionEstimator, OdometryMotion
+
+    choice = cfg.motion
+    if choice == "auto":
+        if cfg.tracker.name == "paper":
+            return None, "none"
+        has_odom = any(t.kind == "odometry" and t.count for t in drive.topics())
+        choice = "odometry" if has_odom else "image"
+    if choice == "none":
+        return None, "none"
+    if choice == "image":
+        return image_motion(ImageMotionEstimator(cfg.image_motion)), "image"
+    samples = list(drive.odometry())
+    if not samples:
+        raise DriveError(f"{drive.path}: motion = odometry, but the drive has no odometry messages")
+    if geometry.mount is None:
+        raise ConfigError("motion from odometry needs the ground sampling: give --gsd-mm")
+    return odometry_motion(OdometryMotion(samples, geometry.mount)), "odometry"

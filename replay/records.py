@@ -8,6 +8,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
+    from replay.spray import SprayEvent
+    from tracking.assignment import Plants
     from tracking.instances import Instances
     from tracking.shape import Shape
 
@@ -81,26 +83,35 @@ class Selection:
 
 @dataclass(eq=False)
 class TrackedFrame:
-    """A frame with its instances, their shape features and the tracker's verdict.
-
-    ``plant_ids[i]`` is the persistent ID of instance ``i``; ``kinds[i]`` is one of
-    :data:`tracking.assignment.MATCH_KINDS`. ``camera_xy`` is the camera's field position in metres when
-    motion is known.
+    """A frame with its plants (instances, shape features, IDs and match kinds: one
+    :class:`~tracking.assignment.Plants` record) and what the pipeline's stages added before any sink sees
+    it: ``camera_xy`` (the camera's field position in metres, when motion is known; the plants' field
+    positions are ``plants.field_xy``) and ``sprays`` (the sprays planned in this frame).
     """
 
     frame: Frame
-    instances: Instances
-    shape: Shape
-    plant_ids: np.ndarray
-    kinds: np.ndarray
+    plants: Plants
     camera_xy: tuple[float, float] | None = None
-    field_xy: np.ndarray | None = None
+    sprays: tuple[SprayEvent, ...] = ()
     timings_ms: dict[str, float] = field(default_factory=dict)
 
-    def __post_init__(self) -> None:
-        n = len(self.instances)
-        if self.plant_ids.shape != (n,) or self.kinds.shape != (n,):
-            raise ValueError(
-                f"frame {self.frame.index}: {n} instances but plant_ids {self.plant_ids.shape}, "
-                f"kinds {self.kinds.shape}"
-            )
+    # Read-only views of the plants' columns.
+    @property
+    def instances(self) -> Instances:
+        return self.plants.instances
+
+    @property
+    def shape(self) -> Shape:
+        return self.plants.shape
+
+    @property
+    def plant_ids(self) -> np.ndarray:
+        return self.plants.ids
+
+    @property
+    def kinds(self) -> np.ndarray:
+        return self.plants.kinds
+
+    @property
+    def field_xy(self) -> np.ndarray | None:
+        return self.plants.field_xy

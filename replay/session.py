@@ -1,4 +1,5 @@
-"""One replay: the effective config, the sinks, and the loop from a drive to an output folder.
+"""One replay: the effective config, the sinks, and the pipeline (:func:`replay.pipeline.build`) from a drive
+to an output folder.
 
 Config is data: :class:`ReplayConfig` defaults, overridden by a TOML file, overridden by CLI flags (see
 :func:`build_config`). A TOML file may hold any of these tables::
@@ -8,7 +9,7 @@ Config is data: :class:`ReplayConfig` defaults, overridden by a TOML file, overr
     motion = "auto"               # auto | odometry | image | none
     [segmenter]                   # spec = "exg" or a path to a .onnx model; [segmenter.exg], [segmenter.onnx]
     [tracker]                     # tracking.config.TrackerConfig fields, e.g. [tracker.association]
-    [spray]                       # replay.sinks.spray.SprayConfig
+    [spray]                       # replay.geometry.SprayConfig
     [output]                      # rrd, [output.plants] (replay.sinks.plants.PlantTableConfig)
     [image_motion]                # tracking.motion.ImageMotionConfig
 """
@@ -19,13 +20,11 @@ import dataclasses
 import sys
 import time
 from collections.abc import Mapping
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, Literal, get_args
 
-import numpy as np
-
+from replay.geometry import Geometry, SprayConfig
 from replay.records import Selection
 from replay.sinks import (
     Background,
@@ -34,22 +33,26 @@ from replay.sinks import (
     OutputDir,
     PlantTableConfig,
     PlantTableSink,
-    SprayConfig,
     SprayLogSink,
     SummarySink,
     TracksSink,
     fingerprint,
 )
+from replay.sinks.fanout import Sink
 from replay.sinks.outdir import check_target
 from replay.sinks.summary import plain, versions
-from tracking.config import DEFAULT_PRESET, TrackerConfig, preset
-from tracking.errors import ConfigError, DriveError, Warnings
+from tracking.config import DEFAULT_PRESET, PRESETS, TrackerConfig, TrackerName, preset
+from tracking.errors import ConfigError, Warnings
 from tracking.motion import ImageMotionConfig
 from tracking.overlay import load_toml, override, to_dict
 from tracking.segment.exg import ExgConfig
 from tracking.segment.onnx_yolo import OnnxConfig
 
-MOTION_SOURCES = ("auto", "odometry", "image", "none")
+if TYPE_CHECKING:
+    from replay.drive import Drive
+
+MotionChoice = Literal["auto", "odometry", "image", "none"]
+MOTION_SOURCES: tuple[str, ...] = get_args(MotionChoice)
 
 
 @dataclass(frozen=True)
@@ -71,9 +74,9 @@ class ReplayConfig:
     """Everything a replay depends on; written whole into summary.json."""
 
     gsd_mm: float | None = None  # None: the drive's scene.json
-    motion: str = "auto"  # auto: none for the paper tracker (it ignores motion), else odometry, else images
+    motion: MotionChoice = "auto"  # auto: none for the paper tracker (it ignores motion), else odometry, else images
     segmenter: SegmenterSettings = field(default_factory=SegmenterSettings)
-    tracker_preset: str = DEFAULT_PRESET
+    tracker_preset: TrackerName = DEFAULT_PRESET
     tracker: TrackerConfig = field(default_factory=lambda: preset(DEFAULT_PRESET))
     image_motion: ImageMotionConfig = field(default_factory=ImageMotionConfig)
     spray: SprayConfig = field(default_factory=SprayConfig)
@@ -83,6 +86,8 @@ class ReplayConfig:
     def __post_init__(self) -> None:
         if self.motion not in MOTION_SOURCES:
             raise ValueError(f"motion must be one of {', '.join(MOTION_SOURCES)}, got {self.motion!r}")
+        if self.tracker_preset not in PRESETS:
+            raise ValueError(f"tracker_preset must be one of {', '.join(PRESETS)}, got {self.tracker_preset!r}")
         if self.gsd_mm is not None and not self.gsd_mm > 0:
             raise ValueError(f"gsd_mm must be > 0, got {self.gsd_mm}")
         if self.read_ahead < 0:
@@ -102,50 +107,6 @@ def build_config(toml_path: str | Path | None = None, cli: Mapping[str, Any] | N
         return override(cfg, cli, "options")
     except ValueError as e:  # a __post_init__ range check
         raise ConfigError(f"{toml_path or 'config'}: {e}") from e
-
-
-def resolve_geometry(cfg: ReplayConfig, scene: dict | None) -> ReplayConfig:
-    """Fill what the config leaves open (GSD, nozzle line and boom) from the drive's scene.json; the tracker's
-    field map works in the drive's GSD."""
-    scene = scene or {}
-    gsd = cfg.gsd_mm if cfg.gsd_mm is not None else scene.get("gsd_mm")
-    tracker = cfg.tracker
-    if gsd is not None and tracker.fieldmap.gsd_mm != gsd:  # field positions in the drive's metres
-        tracker = dataclasses.replace(tracker, fieldmap=dataclasses.replace(tracker.fieldmap, gsd_mm=float(gsd)))
-    return dataclasses.replace(
-        cfg,
-        gsd_mm=None if gsd is None else float(gsd),
-        spray=cfg.spray.resolved(scene.get("spray")),
-        tracker=tracker,
-    )
-
-
-def _motion_source(cfg: ReplayConfig, drive, scene: dict | None, warnings: Warnings):
-    from replay.pipeline import image_motion, odometry_motion
-    from tracking.motion import CameraMount, ImageMotionEstimator, OdometryMotion, mount_from_scene
-
-    choice = cfg.motion
-    if choice == "auto":
-        if cfg.tracker.name == "paper":
-            return None, "none"
-        has_odom = any(t.kind == "odometry" and t.count for t in drive.topics())
-        choice = "odometry" if has_odom else "image"
-    if choice == "none":
-        return None, "none"
-    if choice == "image":
-        return image_motion(ImageMotionEstimator(cfg.image_motion)), "image"
-    samples = list(drive.odometry())
-    if not samples:
-        raise DriveError(f"{drive.path}: motion = odometry, but the drive has no odometry messages")
-    if scene and "gsd_mm" in scene:
-        mount = mount_from_scene(scene)
-    elif cfg.gsd_mm is not None:
-        mount = CameraMount(gsd_mm=cfg.gsd_mm)
-    else:
-        raise ConfigError("motion from odometry needs the ground sampling: give --gsd-mm")
-    if cfg.gsd_mm is not None and mount.gsd_mm != cfg.gsd_mm:
-        mount = dataclasses.replace(mount, gsd_mm=cfg.gsd_mm)
-    return odometry_motion(OdometryMotion(samples, mount)), "odometry"
 
 
 class Progress:
@@ -178,7 +139,7 @@ class Progress:
             sys.stderr.write("\n")
 
 
-def expected_frames(drive, topic: str, selection: Selection) -> int | None:
+def expected_frames(drive: Drive, topic: str, selection: Selection) -> int | None:
     count = next((t.count for t in drive.topics() if t.name == topic), None)
     if not count:
         return None
@@ -209,112 +170,62 @@ def replay_drive(
     ``masks``: a KITTI MOTS file (e.g. a simulated drive's ``gt.txt``) used instead of the segmenter.
     """
     from replay.drive import open_drive
-    from tracking.segment import make_segmenter
-    from tracking.tracker import make_tracker
+    from replay.pipeline import build
 
     warnings = warnings if warnings is not None else Warnings()
-    selection = selection or Selection()
     outdir = Path(outdir)
     check_target(outdir, force)  # before any work; checked again when the result moves into place
     drive = open_drive(drive_path, warnings)
-    topic = drive.image_topic(topic)
-    scene = drive.scene()
-    cfg = resolve_geometry(cfg, scene)
-    if cfg.gsd_mm is None:
+    pipe = build(drive, cfg, masks=masks, topic=topic, selection=selection)
+    geometry = pipe.geometry
+    if geometry.gsd_mm is None:
         warnings.warn("no_gsd", f"{drive.path}: ground sampling unknown (no scene.json, no --gsd-mm): areas in px only")
-    segmenter = None
-    if masks is None:
-        seg = cfg.segmenter
-        segmenter = make_segmenter(seg.spec, seg.onnx if seg.spec.lower().endswith(".onnx") else seg.exg)
-    tracker = make_tracker(cfg.tracker)
-    motion, motion_used = _motion_source(cfg, drive, scene, warnings)
     header = {
         "app": "vegetrack replay",
-        "input": {**fingerprint(drive.path), "format": drive.format, "topic": topic},
+        "input": {**fingerprint(drive.path), "format": drive.format, "topic": pipe.topic},
         "versions": versions(),
         "config": to_dict(cfg),
-        "selection": dataclasses.asdict(selection),
-        "instances_from": str(Path(masks).resolve()) if masks is not None else f"segmenter {cfg.segmenter.spec}",
-        "motion_source": motion_used,
+        "geometry": to_dict(geometry),
+        "selection": dataclasses.asdict(pipe.selection),
+        "instances_from": pipe.instances_from,
+        "motion_source": pipe.motion_name,
     }
-    bar = Progress(expected_frames(drive, topic, selection), progress)
+    bar = Progress(expected_frames(drive, pipe.topic, pipe.selection), progress)
     with OutputDir(outdir, force) as tmp:
-        spray = SprayLogSink(tmp, cfg.spray, cfg.gsd_mm)
-        plants = PlantTableSink(tmp, cfg.gsd_mm, cfg.output.plants, sprays=spray)
-        obs = ObservationsSink(tmp / "observations.parquet", cfg.gsd_mm, cfg.output.plants.edge_margin_px)
-        tracks = TracksSink(tmp / "tracks.txt")
-        sinks: list[Any] = [plants, obs, spray, tracks]
-        if cfg.output.rrd:
-            from replay.sinks.rerun_sink import RerunSink
-
-            sinks.append(RerunSink(tmp / "pass.rrd", spray, recording_name=drive.path.name, gsd_mm=cfg.gsd_mm))
-        fan: Fanout | None = None
+        sinks = replay_sinks(tmp, cfg, geometry, drive.path.name)
 
         def late() -> dict[str, Any]:
-            stats = drive.stats
-            write_s = dict(fan.write_s) if fan is not None else {}
+            stats = drive.stats  # the read-ahead thread has stopped
+            write_s = {k: v for k, v in fan.write_s.items() if k != "summary"}
             return {
                 "frames": {k: v for k, v in plain(stats).items() if k not in ("read_s", "decode_s")},
-                "stage_s": {"write": sum(v for k, v in write_s.items() if k != "summary")},
-                "write_s_by_output": {k: round(v, 4) for k, v in write_s.items() if k != "summary"},
+                "stage_s": {"write": sum(write_s.values())},
+                "write_s_by_output": {k: round(v, 4) for k, v in write_s.items()},
                 "warnings": dict(warnings.counts),
-                "tracks_made": len(tracker.store) if hasattr(tracker.store, "__len__") else None,
+                "tracks_made": len(pipe.tracker.store),
             }
 
-        summary = SummarySink(tmp / "summary.json", header, parts=sinks, late=late)
-        fan = Fanout([summary, *sinks])
-        with Background(fan) if cfg.output.background else fan as writer:
-            args = (drive, tracker, segmenter, masks, motion, topic, selection, cfg.read_ahead)
-            try:
-                with _tracked_frames(*args) as frames:
-                    for tf in frames:
-                        _fill_field_positions(tf, tracker)
-                        writer.write(tf)
-                        bar.step()
-            finally:
-                bar.close()
+        summary = SummarySink(tmp / "summary.json", header, parts=[pipe, *sinks], late=late)
+        fan = Fanout([summary, *sinks])  # the summary first: it is finalised last
+        try:
+            with Background(fan) if cfg.output.background else fan as writer:
+                pipe.run(writer, bar.step)
+        finally:
+            bar.close()
     return ReplayResult(outdir, summary.doc or {})
 
 
-@contextmanager
-def _tracked_frames(drive, tracker, segmenter, masks, motion, topic: str, selection: Selection, read_ahead: int):
-    """The pipeline over the drive's frames: read, decoded and segmented ``read_ahead`` frames ahead in a
-    second thread, while this one computes features and associates (cv2 releases the GIL, so they overlap on
-    two cores, and the split is near half the work each; the results are the same, in order). A third
-    thread for the segmenter alone measured no faster and cost more CPU. The generators are closed on the
-    way out (so the thread stops at once on an error or Ctrl-C)."""
-    from replay.pipeline import InstancesAhead, masks_from, segmented, track_drive, track_frames
-    from replay.prefetch import prefetched
+def replay_sinks(outdir: Path, cfg: ReplayConfig, geometry: Geometry, name: str) -> list[Sink]:
+    """The outputs of a replay, one line each; they are pure writers of the tracked frames, in any order."""
+    gsd, plants = geometry.gsd_mm, cfg.output.plants
+    sinks: list[Sink] = [
+        PlantTableSink(outdir, gsd, plants),
+        ObservationsSink(outdir / "observations.parquet", gsd, plants.edge_margin_px),
+        SprayLogSink(outdir),
+        TracksSink(outdir / "tracks.txt"),
+    ]
+    if cfg.output.rrd:
+        from replay.sinks.rerun_sink import RerunSink
 
-    if read_ahead == 0:
-        frames = None
-        tracked = track_drive(drive, tracker, segmenter=segmenter, masks=masks, motion=motion, topic=topic,
-                              selection=selection)  # fmt: skip
-    else:
-        source = InstancesAhead(segmented(segmenter) if masks is None else masks_from(masks))
-
-        def seconds() -> tuple[float, float]:
-            s = drive.stats
-            return s.read_s, s.decode_s
-
-        frames = prefetched(lambda: source.frames(drive.frames(topic, selection)), depth=read_ahead)
-        tracked = track_frames(frames, source, tracker, motion, stage_seconds=seconds)
-    try:
-        yield tracked
-    finally:
-        tracked.close()
-        if frames is not None:
-            frames.close()
-
-
-def _fill_field_positions(tf, tracker) -> None:
-    """Field positions from a tracker that keeps a field map (preset ``field``), when the pipeline gave none."""
-    if tf.camera_xy is not None:
-        return
-    cam = getattr(tracker, "camera_xy", None)
-    cam = cam() if callable(cam) else cam
-    where = getattr(tracker, "field_xy", None)
-    if cam is None or not callable(where):
-        return
-    tf.camera_xy = (float(cam[0]), float(cam[1]))
-    tf.field_xy = np.asarray(where(tf.plant_ids), np.float64).reshape(-1, 2)
+        sinks.append(RerunSink(outdir / "pass.rrd", recording_name=name, gsd_mm=gsd))
+    return sinks

@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 
 from replay.records import Frame, TrackedFrame
-from tracking.assignment import MATCH_NEW, MATCH_REID, MATCH_TRACKED
+from tracking.assignment import MATCH_NEW, MATCH_REID, MATCH_TRACKED, Plants
 from tracking.instances import Instances
 from tracking.shape import Shape
 
@@ -88,8 +88,8 @@ def pass_frames(
             field_xy = np.stack(
                 [(cy - (shape.centroid[:, 1] - H / 2)) * gsd_m, (shape.centroid[:, 0] - W / 2) * gsd_m], 1
             )
-        out.append(TrackedFrame(frame, inst, shape, np.asarray(ids, np.int64), np.asarray(kinds, np.int8),
-                                camera_xy=camera_xy, field_xy=field_xy,
+        record = Plants(inst, shape, np.asarray(ids, np.int64), np.asarray(kinds, np.int8), field_xy)
+        out.append(TrackedFrame(frame, record, camera_xy=camera_xy,
                                 timings_ms={"read": 1.0, "decode": 2.0, "segment": 3.0}))  # fmt: skip
     return out
 

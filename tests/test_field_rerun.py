@@ -9,6 +9,7 @@ import pytest
 
 from replay.records import Frame, TrackedFrame
 from replay.sinks.rerun_sink import RerunSink
+from tracking.assignment import Plants
 from tracking.config import preset
 from tracking.fieldmap import footprint_xy, map_xy
 from tracking.instances import Instances
@@ -36,7 +37,8 @@ def test_field_map_entities(tmp_path):
         for k in range(3):
             frame = Frame(index=k, t_ns=k * 66_666_667, image=np.zeros((h, w, 3), np.uint8), topic="/c", source="t")
             xy = np.array([[0.1 * k, -0.05], [0.1 * k - 0.2, 0.05]])
-            tf = TrackedFrame(frame, inst, shape, np.array([1, 2]), np.array([1, 1], np.int8), (0.1 * k, 0.0), xy)
+            plants = Plants(inst, shape, np.array([1, 2]), np.array([1, 1], np.int8), xy)
+            tf = TrackedFrame(frame, plants, camera_xy=(0.1 * k, 0.0))
             sink.write(tf)
     ents: dict[str, int] = defaultdict(int)
     for c in rr.chunk.RrdReader(path).stream().to_chunks():

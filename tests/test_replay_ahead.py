@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import dataclasses
+import threading
+import time
 
 import numpy as np
-import pytest
 
-from replay.pipeline import InstancesAhead
+from replay.pipeline import prepare
 from replay.prefetch import prefetched
 from replay.records import Frame
 from replay.session import ReplayConfig, replay_drive
@@ -25,23 +26,41 @@ def _inst(frame: Frame) -> Instances:
     return Instances.from_crops([m], [(0, 0)], (4, 4))
 
 
-def test_instances_ahead_in_order_through_a_thread():
-    ahead = InstancesAhead(_inst)
+def test_prepared_in_order_through_a_thread():
     frames = [_frame(i) for i in range(30)]
-    got = [(f.index, ahead(f)) for f in prefetched(lambda: ahead.frames(iter(frames)), depth=3)]
-    assert [i for i, _ in got] == list(range(30))
-    for i, inst in got:
-        assert int(inst.areas[0]) == 2 * (i % 4 + 1)
-    assert ahead.last_ms >= 0.0
+    threads = set()
+
+    def slow(frame: Frame) -> Instances:
+        time.sleep(0.002)
+        return _inst(frame)
+
+    def seconds() -> tuple[float, float]:
+        threads.add(threading.current_thread().name)
+        return 0.5, 0.25
+
+    got = list(prefetched(lambda: prepare(iter(frames), slow, seconds), depth=3))
+    assert [p.frame.index for p in got] == list(range(30))
+    for p in got:
+        assert int(p.instances.areas[0]) == 2 * (p.frame.index % 4 + 1)
+        assert p.segment_ms >= 2.0  # the source's own time, measured where it ran
+        assert (p.read_s, p.decode_s) == (0.5, 0.25)
+    assert threads == {"vegetrack-read-ahead"}  # the live counters are read in the reading thread only
 
 
-def test_instances_ahead_refuses_a_frame_out_of_order():
-    ahead = InstancesAhead(_inst)
-    it = ahead.frames(iter([_frame(0), _frame(1)]))
+def test_closing_the_loop_closes_the_frame_source():
+    closed = []
+
+    def frames():
+        try:
+            for i in range(100):
+                yield _frame(i)
+        finally:
+            closed.append(True)
+
+    it = prefetched(lambda: prepare(frames(), _inst), depth=2)
     next(it)
-    next(it)
-    with pytest.raises(RuntimeError, match="out of order"):
-        ahead(_frame(1))
+    it.close()
+    assert closed == [True]
 
 
 def test_threaded_replay_matches_one_thread(sim_drive, tmp_path):

@@ -59,11 +59,15 @@ def test_every_output_exists_and_agrees(forward):
     assert counts["len"].to_list() == plants.sort("plant_id")["n_obs"].to_list()
     assert summary["frames"]["processed"] == summary["frames"]["frames_read"] == 40
     assert summary["input"]["fingerprint"] == fingerprint(sim / "drive.mcap")["fingerprint"]
-    assert summary["config"]["spray"]["nozzle_row_px"] == pytest.approx(
+    assert summary["geometry"]["spray"]["nozzle_row_px"] == pytest.approx(
         json.loads((sim / "scene.json").read_text())["spray"]["nozzle_row_px"]
     )
-    for stage in ("read", "decode", "segment", "features", "motion", "associate", "write"):
-        assert summary["time_s"]["stages"][stage] >= 0
+    stages = summary["time_s"]["stages"]
+    for stage in ("read", "decode", "segment", "features", "motion", "associate", "field", "spray", "write"):
+        assert stages[stage] > 0, stage  # each did real work on 40 frames
+    # two threads (reading/segmenting, and the rest) share the frames: their stage times fit in twice the wall
+    per_frame = sum(stages[k] for k in ("read", "decode", "segment", "features", "motion", "associate"))
+    assert per_frame < 2 * summary["time_s"]["wall"]
     assert summary["versions"]["rerun-sdk"] == "0.41.0"
     # tracks.txt holds exactly the observations
     tracks = read_mots(out / "tracks.txt")
@@ -215,6 +219,55 @@ def test_bad_inputs_are_one_line_exit_2(tmp_path, capsys):
     assert main(["audit", str(tmp_path / "nothing")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 2 and "Traceback" not in err
+
+
+def _one_line_error(capsys, *words: str) -> None:
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    for w in words:
+        assert w in err, (w, err)
+
+
+@pytest.mark.parametrize("command", ["replay", "track"])
+def test_unwritable_out_is_one_line_exit_2(command, sim_drive, tmp_path, capsys):
+    sim = sim_drive(frames=40)
+    blocker = tmp_path / "a-file"
+    blocker.write_text("x")  # a folder cannot be made under a file (as root too)
+    out = blocker / "out"
+    args = [command, str(sim), "--out", str(out), "--masks-from", str(sim / "gt.txt"), "--end", "0.5", "--quiet"]
+    assert main(args) == 2
+    _one_line_error(capsys, str(out))
+    assert blocker.read_text() == "x"
+
+
+@pytest.mark.parametrize(
+    ("setting", "words"),
+    [
+        ("spray.nozzle_count=0", ("nozzle_count", "0", ">= 1")),
+        ("spray.nozzle_width_m=-0.1", ("nozzle_width_m", "-0.1", "> 0")),
+        ("motion=warp", ("motion", "warp", "auto, odometry, image, none")),
+        ("tracker_preset=nope", ("nope", "paper, field")),
+        ("tracker.association.matching=best", ("matching", "best", "most")),
+        ("spray.nozzle_count", ("KEY=VALUE",)),
+    ],
+)
+def test_invalid_set_is_one_line_exit_2(setting, words, sim_drive, tmp_path, capsys):
+    sim = sim_drive(frames=40)
+    assert main(["replay", str(sim), "--out", str(tmp_path / "o"), "--set", setting, "--quiet"]) == 2
+    _one_line_error(capsys, *words)
+    assert not (tmp_path / "o").exists()
+
+
+def test_audit_bad_gt_and_tolerance_are_one_line_exit_2(out_and_back, tmp_path, capsys):
+    _, out = out_and_back
+    assert main(["audit", str(out), "--gt", str(tmp_path / "missing")]) == 2
+    _one_line_error(capsys, "missing", "ground truth")
+    bad = tmp_path / "bad.txt"
+    bad.write_text("0 1 1 10 10\n")  # five fields
+    assert main(["audit", str(out), "--gt", str(bad)]) == 2
+    _one_line_error(capsys, "bad.txt:1", "6 fields")
+    assert main(["audit", str(out), "--tolerance-s", "-0.1"]) == 2
+    _one_line_error(capsys, "tolerance_s", "-0.1", "> 0")
 
 
 def test_progress_bar_only_on_a_terminal(capsys):

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
-import pyarrow as pa
 import rerun as rr
 
-from replay.sinks import SprayConfig, SprayLogSink
+from replay.geometry import SprayConfig
 from replay.sinks.rerun_sink import RerunSink
+from replay.stages.spray import SprayStage
 from tests.replay_fakes import PLANTS, out_and_back, pass_frames
 
 
@@ -33,9 +33,10 @@ def column(chunks, suffix):
 def test_rrd_reads_back_with_every_entity(tmp_path):
     frames = pass_frames(PLANTS, out_and_back(30))
     path = tmp_path / "pass.rrd"
-    with SprayLogSink(tmp_path, SprayConfig(nozzle_row_px=150.0), gsd_mm=1.4) as spray, RerunSink(path, spray) as rec:
+    spray = SprayStage(SprayConfig(nozzle_row_px=150.0), gsd_mm=1.4)
+    with RerunSink(path) as rec:
         for tf in frames:
-            spray.write(tf)
+            spray(tf)
             rec.write(tf)
     ents = read_rrd(path)
     for e in ("/camera/image", "/camera/image/plants", "/camera/image/boxes", "/camera/image/sprays", "/",
@@ -61,5 +62,15 @@ def test_rrd_reads_back_with_every_entity(tmp_path):
     assert unique[-1] == [float(len(ids_logged))]
     area_entities = [e for e in ents if e.startswith("/plants/")]
     assert sorted(int(e.split("/")[2]) for e in area_entities) == sorted(ids_logged)
-    assert isinstance(image_chunks[0].to_record_batch(), pa.RecordBatch)
+    # one spray point per planned spray, at the sprayed plant's centroid, in the frame it was planned
+    planned = {(e.frame, round(e.x_px, 3), round(e.y_px, 3)) for e in spray.planner.events}
+    logged = set()
+    for c in ents["/camera/image/sprays"]:
+        rb = c.to_record_batch()
+        frames_col = rb.column("frame").to_pylist()
+        for name in rb.schema.names:
+            if name.endswith("Points2D:positions"):
+                for f, pts in zip(frames_col, rb.column(name).to_pylist(), strict=True):
+                    logged |= {(f, round(p[0], 3), round(p[1], 3)) for p in pts or []}
+    assert logged == planned
     assert np.all(np.diff([tf.frame.index for tf in frames]) == 1)

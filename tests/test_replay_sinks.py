@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import json
+import random
 from dataclasses import replace
 
 import numpy as np
 import polars as pl
 import pytest
 
+from replay.geometry import SprayConfig
 from replay.sinks import (
     Background,
     Fanout,
@@ -16,32 +18,50 @@ from replay.sinks import (
     OutputDir,
     PlantTableConfig,
     PlantTableSink,
-    SprayConfig,
     SprayLogSink,
     SummarySink,
     TracksSink,
     fingerprint,
 )
 from replay.sinks.plants import assign_rows
-from replay.sinks.spray import SprayPlanner
+from replay.sinks.rerun_sink import RerunSink
+from replay.stages.spray import SprayPlanner, SprayStage
 from tests.replay_fakes import PLANTS, H, out_and_back, pass_frames
 from tracking.errors import OutputError
 
 GSD = 1.4
 
 
-def run_sinks(tmp_path, frames, cfg=None):
-    cfg = cfg or SprayConfig(nozzle_row_px=180.0)
-    with OutputDir(tmp_path / "out") as d:
-        spray = SprayLogSink(d, cfg, gsd_mm=GSD)
-        plants = PlantTableSink(d, gsd_mm=GSD, cfg=PlantTableConfig(row_gap_m=0.05), sprays=spray)
-        obs = ObservationsSink(d / "observations.parquet", gsd_mm=GSD)
-        tracks = TracksSink(d / "tracks.txt")
-        summary = SummarySink(d / "summary.json", {"input": {"path": "fake"}}, parts=[plants, obs, spray, tracks])
-        with Fanout([summary, plants, obs, spray, tracks]) as sinks:
+def run_sinks(tmp_path, frames, cfg=None, order=None, name="out", rrd=False):
+    """The spray stage over ``frames``, then the sinks (in ``order``, a permutation, if given)."""
+    stage = SprayStage(cfg or SprayConfig(nozzle_row_px=180.0), gsd_mm=GSD)
+    with OutputDir(tmp_path / name) as d:
+        sinks = [
+            SprayLogSink(d),
+            PlantTableSink(d, gsd_mm=GSD, cfg=PlantTableConfig(row_gap_m=0.05)),
+            ObservationsSink(d / "observations.parquet", gsd_mm=GSD),
+            TracksSink(d / "tracks.txt"),
+        ]
+        if rrd:
+            sinks.append(RerunSink(d / "pass.rrd", gsd_mm=GSD))
+        sinks = [sinks[k] for k in order] if order is not None else sinks
+        summary = SummarySink(d / "summary.json", {"input": {"path": "fake"}}, parts=[stage, *sinks])
+        with Fanout([summary, *sinks]) as fan:
             for tf in frames:
-                sinks.write(tf)
-    return tmp_path / "out"
+                stage(tf)
+                fan.write(tf)
+    return tmp_path / name
+
+
+def test_sinks_in_any_order_write_the_same(tmp_path):
+    frames = pass_frames(PLANTS, out_and_back(), with_motion=True, relabel_after=49)
+    orders = [list(range(5)), random.Random(3).sample(range(5), 5), [4, 3, 2, 1, 0]]
+    outs = [run_sinks(tmp_path, frames, order=o, name=f"out{k}", rrd=True) for k, o in enumerate(orders)]
+    for name in ("plants.parquet", "plants.csv", "observations.parquet", "spray_log.parquet", "tracks.txt"):
+        first = (outs[0] / name).read_bytes()
+        assert all((o / name).read_bytes() == first for o in outs[1:]), name
+    docs = [json.loads((o / "summary.json").read_text())["outputs"] for o in outs]
+    assert docs[0]["sprays"] > 0 and all(d == docs[0] for d in docs[1:])
 
 
 def test_out_and_back_is_one_row_and_one_spray_per_plant(tmp_path):
@@ -87,16 +107,14 @@ def test_plant_table_agrees_with_observations(tmp_path):
     counts = obs.group_by("plant_id").agg(pl.len().alias("n"), pl.col("complete").sum().alias("c")).sort("plant_id")
     assert counts["n"].to_list() == plants["n_obs"].to_list()
     assert counts["c"].to_list() == plants["n_complete"].to_list()
-    r = 12
     # a full disc of radius 12 has ~450 px; the median complete area is that, whatever the partial sightings
-    assert plants["area_px"].to_numpy() == pytest.approx(np.full(5, 441.0), abs=20)
+    assert plants["area_px"].to_numpy() == pytest.approx(np.full(5, np.pi * 12**2), abs=20)
     assert plants["area_cm2"].to_numpy() == pytest.approx(plants["area_px"].to_numpy() * 0.14**2)
     assert plants["fd_1"].to_list() == pytest.approx([0.1] * 5)
     assert set(obs["match"].unique().to_list()) == {"new", "tracked", "reidentified"}
     first = obs.filter(pl.col("complete")).sort("frame").group_by("plant_id").first().sort("plant_id")
     assert plants["x_px"].to_list() == pytest.approx(first["x_px"].to_list())
     assert plants["position_frame"].to_list() == first["frame"].to_list()
-    assert r > 0
 
 
 def test_failed_reid_sprays_again_and_is_flagged_double(tmp_path):

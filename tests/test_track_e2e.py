@@ -9,10 +9,10 @@ from analysis.evaluate import evaluate_tracks
 from replay.cli import main
 from replay.drive import open_drive
 from replay.mots import read_mots
-from replay.pipeline import track_drive
+from replay.pipeline import build
 from replay.records import Selection
+from replay.session import build_config
 from tracking.assignment import MATCH_KINDS, MATCH_REID
-from tracking.tracker import make_tracker
 
 STAGES = {"read", "decode", "segment", "features", "motion", "associate", "total"}
 
@@ -28,8 +28,10 @@ def _drive_file(d):
 
 def test_pipeline_on_gt_masks_reidentifies_returning_plants(back_forth):
     gt = read_mots(back_forth / "gt.txt")
-    tracker = make_tracker("paper")
-    frames = list(track_drive(open_drive(_drive_file(back_forth)), tracker, masks=back_forth / "gt.txt"))
+    pipe = build(open_drive(_drive_file(back_forth)), build_config(None, {"tracker_preset": "paper"}),
+                 masks=back_forth / "gt.txt")  # fmt: skip
+    with pipe.frames() as it:
+        frames = list(it)
     assert [tf.frame.index for tf in frames] == list(range(len(frames)))
     kinds = np.concatenate([tf.kinds for tf in frames])
     ids = np.concatenate([tf.plant_ids for tf in frames])
@@ -76,17 +78,10 @@ def test_track_and_evaluate_commands(back_forth, tmp_path, capsys):
 
 
 def test_pipeline_with_the_default_segmenter(sim_drive):
-    from tracking.segment import make_segmenter
-
     d = sim_drive()
-    frames = list(
-        track_drive(
-            open_drive(_drive_file(d)),
-            make_tracker("paper"),
-            segmenter=make_segmenter("exg"),
-            selection=Selection(end_s=1.5, every=2),
-        )
-    )
+    cfg = build_config(None, {"tracker_preset": "paper", "read_ahead": 0})
+    with build(open_drive(_drive_file(d)), cfg, selection=Selection(end_s=1.5, every=2)).frames() as it:
+        frames = list(it)
     assert [tf.frame.index for tf in frames][:3] == [0, 2, 4]  # GT frame numbers still line up
     assert sum(len(tf.plant_ids) for tf in frames) > 0
     ids = np.concatenate([tf.plant_ids for tf in frames])

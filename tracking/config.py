@@ -16,7 +16,7 @@ import ast
 import dataclasses
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal, get_args
 
 from tracking.errors import ConfigError
 from tracking.fieldmap import FieldConfig
@@ -45,7 +45,8 @@ class FeatureConfig:
             raise ValueError("features: angle_divisor_deg must be > 0, fd_floor and edge_margin_px >= 0")
 
 
-MATCHINGS = ("most", "gain")
+Matching = Literal["most", "gain"]
+MATCHINGS: tuple[str, ...] = get_args(Matching)
 
 
 @dataclass(frozen=True)
@@ -64,7 +65,7 @@ class AssociationConfig:
     # makes the most admissible matches, then the cheapest; "gain" (the field preset) the cheapest total
     # where a match left unmade costs its gate (T_all, or incomplete_t_p), so no good match is traded for
     # an extra poor one (see costs.assign).
-    matching: str = "most"
+    matching: Matching = "most"
 
     def __post_init__(self) -> None:
         if self.id_window < 0:
@@ -73,27 +74,37 @@ class AssociationConfig:
             raise ValueError(f"association.matching must be one of {MATCHINGS}, got {self.matching!r}")
 
 
+TrackerName = Literal["paper", "field"]
+PRESETS: tuple[str, ...] = get_args(TrackerName)
+DEFAULT_PRESET: TrackerName = "field"
+
+
+def _field_association() -> AssociationConfig:
+    return AssociationConfig(alpha_inactive=1.0, matching="gain")
+
+
 @dataclass(frozen=True)
 class TrackerConfig:
-    """Every tracker parameter. ``name`` picks the tracker implementation (see ``make_tracker``)."""
+    """Every tracker parameter. ``name`` picks the tracker implementation (see ``make_tracker``); the defaults
+    are the default preset's (``field``)."""
 
-    name: str = "paper"
+    name: TrackerName = DEFAULT_PRESET
     features: FeatureConfig = field(default_factory=FeatureConfig)
-    association: AssociationConfig = field(default_factory=AssociationConfig)
+    association: AssociationConfig = field(default_factory=_field_association)
     kalman: KalmanConfig = field(default_factory=KalmanConfig)
     fieldmap: FieldConfig = field(default_factory=FieldConfig)  # used by the field tracker only
 
-
-PRESETS: tuple[str, ...] = ("paper", "field")
-DEFAULT_PRESET = "field"
+    def __post_init__(self) -> None:
+        if self.name not in PRESETS:
+            raise ValueError(f"tracker.name must be one of {', '.join(PRESETS)}, got {self.name!r}")
 
 
 def preset(name: str) -> TrackerConfig:
     """The named preset. ``paper``: the LettuceMOTS defaults (I = 5, T_all = 0.1, T_p = 0.4, s = 6)."""
     if name == "paper":
-        return TrackerConfig()
+        return TrackerConfig(name="paper", association=AssociationConfig())
     if name == "field":  # position from the field map and shape for active and returning tracks alike
-        return TrackerConfig(name="field", association=AssociationConfig(alpha_inactive=1.0, matching="gain"))
+        return TrackerConfig(name="field", association=_field_association())
     raise ConfigError(f"unknown tracker preset {name!r} (known: {', '.join(PRESETS)})")
 
 

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 
 def add_tracking_arguments(parser: argparse.ArgumentParser) -> None:
-    """DRIVE and the options of every command that segments and tracks it (``track``, ``replay``)."""
+    """DRIVE and the options of every command that runs the pipeline on it (``track``, ``replay``): they
+    build the same :class:`~replay.session.ReplayConfig` (see :func:`cli_overrides`)."""
     parser.add_argument("drive", metavar="DRIVE", help=".mcap, ROS 2 bag folder, ROS 1 .bag, image folder, KITTI seq")
     parser.add_argument("--segmenter", default=None, metavar="{exg,PATH.onnx}", help="segmenter (default exg)")
     parser.add_argument(
@@ -23,3 +25,36 @@ def add_tracking_arguments(parser: argparse.ArgumentParser) -> None:
         choices=("auto", "odometry", "image", "none"),
         help="ego-motion source for trackers that use it (default auto: none for paper)",
     )
+    parser.add_argument(
+        "--gsd-mm",
+        type=float,
+        default=None,
+        metavar="MM",
+        help="ground sampling in mm per pixel (default: the drive's scene.json)",
+    )
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override one config setting, e.g. spray.ml_per_cm2=0.02 or tracker.features.n_fd=7 (repeatable)",
+    )
+
+
+def cli_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """The flags that were given, as a mapping onto :class:`replay.session.ReplayConfig` (``--set`` first, so
+    the named flags win)."""
+    from tracking.config import parse_sets
+
+    out: dict[str, Any] = parse_sets(args.set, prefix="")
+    if args.segmenter is not None:
+        out["segmenter"] = {**out.get("segmenter", {}), "spec": args.segmenter}
+    if args.tracker is not None:
+        out["tracker_preset"] = args.tracker
+    if args.gsd_mm is not None:
+        out["gsd_mm"] = args.gsd_mm
+    if args.motion is not None:
+        out["motion"] = args.motion
+    if getattr(args, "no_rrd", False):
+        out["output"] = {**out.get("output", {}), "rrd": False}
+    return out

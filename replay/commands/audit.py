@@ -38,8 +38,12 @@ def run(args: argparse.Namespace) -> int:
 
     from analysis.audit import AuditConfig, audit, format_audit
     from replay.sinks._files import write_json
+    from tracking.errors import ConfigError
 
-    cfg = AuditConfig() if args.tolerance_s is None else AuditConfig(tolerance_s=args.tolerance_s)
+    try:
+        cfg = AuditConfig() if args.tolerance_s is None else AuditConfig(tolerance_s=args.tolerance_s)
+    except ValueError as e:
+        raise ConfigError(f"--tolerance-s: {e}") from e
     outdir = Path(args.outdir)
     doc = audit(outdir, gt=args.gt, spray_topic=args.spray_topic, cfg=cfg)
     write_json(outdir / "audit.json", doc)

@@ -10,9 +10,8 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import Any
 
-from replay.commands import add_tracking_arguments
+from replay.commands import add_tracking_arguments, cli_overrides
 from replay.drive import add_selection_arguments, selection_from_args
 from tracking.errors import Warnings
 
@@ -22,43 +21,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--out", required=True, metavar="OUTDIR", help="output folder (an existing, non-empty one needs --force)"
     )
-    parser.add_argument(
-        "--gsd-mm",
-        type=float,
-        default=None,
-        metavar="MM",
-        help="ground sampling in mm per pixel (default: the drive's scene.json)",
-    )
-    parser.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override one config setting, e.g. spray.ml_per_cm2=0.02 or tracker.features.n_fd=7 (repeatable)",
-    )
     parser.add_argument("--no-rrd", action="store_true", help="do not write pass.rrd")
     parser.add_argument("--force", action="store_true", help="replace an existing OUTDIR once the new one is done")
     parser.add_argument("--quiet", action="store_true", help="no progress bar and no closing report")
     add_selection_arguments(parser)
-
-
-def cli_overrides(args: argparse.Namespace) -> dict[str, Any]:
-    """The flags that were given, as a mapping onto :class:`replay.session.ReplayConfig` (``--set`` first, so
-    the named flags win)."""
-    from tracking.config import parse_sets
-
-    out: dict[str, Any] = parse_sets(args.set, prefix="")
-    if args.segmenter is not None:
-        out["segmenter"] = {**out.get("segmenter", {}), "spec": args.segmenter}
-    if args.tracker is not None:
-        out["tracker_preset"] = args.tracker
-    if args.gsd_mm is not None:
-        out["gsd_mm"] = args.gsd_mm
-    if args.motion is not None:
-        out["motion"] = args.motion
-    if args.no_rrd:
-        out["output"] = {**out.get("output", {}), "rrd": False}
-    return out
 
 
 def run(args: argparse.Namespace) -> int:

@@ -42,28 +42,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def segmenter_from(spec: str | None, config_path: str | None) -> tuple[Any, dict[str, Any]]:
-    """The segmenter of ``--segmenter``/``--config`` and its settings as plain data."""
-    from tracking.overlay import load_toml, to_dict
-    from tracking.segment import make_segmenter
+    """The segmenter of ``--segmenter``/``--config`` (built as the pipeline builds it) and its settings."""
+    import dataclasses
 
-    table: dict[str, Any] = {}
+    from replay.pipeline import make_segmenter_from
+    from replay.session import SegmenterSettings
+    from tracking.overlay import load_toml, override, to_dict
+
+    settings = SegmenterSettings()
     if config_path is not None:
-        doc = load_toml(config_path)
-        table = doc.get("segmenter", {})
+        table = load_toml(config_path).get("segmenter", {})
         if not isinstance(table, dict):
             raise ConfigError(f"{config_path}: [segmenter] must be a table")
-        unknown = set(table) - {"spec", "exg", "onnx"}
-        if unknown:
-            raise ConfigError(f"{config_path}: [segmenter]: unknown key(s) {sorted(unknown)} (known: spec, exg, onnx)")
-    spec = spec or table.get("spec") or "exg"
-    if not isinstance(spec, str):
-        raise ConfigError(f"{config_path}: [segmenter] spec must be a string, got {spec!r}")
-    kind = "onnx" if spec.lower().endswith(".onnx") else "exg"
-    overrides = table.get(kind)
-    if overrides is not None and not isinstance(overrides, dict):
-        raise ConfigError(f"{config_path}: [segmenter.{kind}] must be a table")
-    seg = make_segmenter(spec, overrides)
-    return seg, {"spec": spec, "name": seg.name, "config": to_dict(seg.config)}
+        settings = override(settings, table, f"{config_path}: [segmenter]")
+    if spec:
+        settings = dataclasses.replace(settings, spec=spec)
+    seg = make_segmenter_from(settings)
+    return seg, {"spec": settings.spec, "name": seg.name, "config": to_dict(seg.config)}
 
 
 def _frames(path: Path, args: argparse.Namespace) -> Iterator[tuple[str, int, int | None, np.ndarray]]:

@@ -1,5 +1,7 @@
 """Outputs of a replay. Each sink is a context manager with ``write(tf: TrackedFrame)``, finalised on a
-clean ``__exit__`` (nothing to call by hand) and discarded on an exception.
+clean ``__exit__`` (nothing to call by hand) and discarded on an exception. Sinks are pure writers of what
+the frames carry (the pipeline's stages have added field positions and sprays): none reads another, and
+their order does not matter (the summary, which collects the others' ``summary()``, is finalised last).
 
 - :class:`PlantTableSink`: ``plants.parquet`` / ``plants.csv``
 - :class:`ObservationsSink`: ``observations.parquet``
@@ -16,7 +18,7 @@ from replay.sinks.fanout import Background, Fanout
 from replay.sinks.observations import ObservationsSink
 from replay.sinks.outdir import OutputDir
 from replay.sinks.plants import PlantTableConfig, PlantTableSink
-from replay.sinks.spray import SprayConfig, SprayEvent, SprayLogSink, SprayPlanner
+from replay.sinks.spray import SprayLogSink
 from replay.sinks.summary import SummarySink, fingerprint
 from replay.sinks.tracks import TracksSink
 
@@ -27,10 +29,7 @@ __all__ = [
     "OutputDir",
     "PlantTableConfig",
     "PlantTableSink",
-    "SprayConfig",
-    "SprayEvent",
     "SprayLogSink",
-    "SprayPlanner",
     "SummarySink",
     "TracksSink",
     "fingerprint",

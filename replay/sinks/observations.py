@@ -3,22 +3,16 @@
 from __future__ import annotations
 
 from pathlib import Path
-from types import MappingProxyType
+from types import TracebackType
 from typing import Any
 
 import numpy as np
 import polars as pl
 
+from replay.geometry import px_to_cm2
 from replay.records import TrackedFrame
 from replay.sinks._files import write_table
-from tracking.assignment import MATCH_KINDS, MATCH_UNTRACKED
-
-KIND_NAMES = MappingProxyType({**MATCH_KINDS, MATCH_UNTRACKED: "untracked"})
-
-
-def px_to_cm2(gsd_mm: float | None) -> float | None:
-    """Square centimetres per pixel at ground sampling ``gsd_mm`` (mm per pixel)."""
-    return None if gsd_mm is None else (gsd_mm / 10.0) ** 2
+from tracking.assignment import kind_labels
 
 
 def touches_side(boxes: np.ndarray, width: int, margin_px: int) -> np.ndarray:
@@ -38,7 +32,7 @@ def observation_columns(tf: TrackedFrame, gsd_mm: float | None = None, edge_marg
         "frame": np.full(n, tf.frame.index, np.int64),
         "t_ns": np.full(n, tf.frame.t_ns, np.int64),
         "plant_id": tf.plant_ids.astype(np.int64),
-        "match": np.array([KIND_NAMES.get(int(k), "unknown") for k in tf.kinds], dtype=object),
+        "match": kind_labels(tf.kinds),
         "score": inst.scores.astype(np.float32),
         "x0": inst.boxes[:, 0].astype(np.float32),
         "y0": inst.boxes[:, 1].astype(np.float32),
@@ -119,7 +113,9 @@ class ObservationsSink:
     def write(self, tf: TrackedFrame) -> None:
         self._cols.add(tf)
 
-    def __exit__(self, exc_type, exc, tb) -> None:
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
         if exc_type is None:
             write_table(self._cols.frame(), self.path)
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from types import TracebackType
 from typing import Any
 
 import numpy as np
@@ -12,7 +13,8 @@ import polars as pl
 from replay.records import TrackedFrame
 from replay.sinks._files import write_table
 from replay.sinks.observations import ObservationColumns
-from replay.sinks.spray import SprayLogSink, spray_table
+from replay.sinks.spray import spray_table
+from replay.stages.spray import SprayEvent
 
 _SHAPE_COLS = ("area_px", "area_cm2", "perimeter_px", "major_px", "minor_px", "ratio", "angle")
 
@@ -117,11 +119,8 @@ def with_sprays(table: pl.DataFrame, sprays: pl.DataFrame) -> pl.DataFrame:
 
 
 class PlantTableSink:
-    """``plants.parquet`` + ``plants.csv``: one row per plant ID (see :func:`plant_table`).
-
-    With ``sprays`` (the run's :class:`~replay.sinks.spray.SprayLogSink`) each row also says when the plant
-    was sprayed and with how much (:func:`with_sprays`).
-    """
+    """``plants.parquet`` + ``plants.csv``: one row per plant ID (see :func:`plant_table`), each also saying
+    when the plant was sprayed and with how much (:func:`with_sprays`, from the frames' ``sprays``)."""
 
     name = "plants"
 
@@ -130,12 +129,11 @@ class PlantTableSink:
         outdir: str | Path,
         gsd_mm: float | None = None,
         cfg: PlantTableConfig = PlantTableConfig(),
-        sprays: SprayLogSink | None = None,
-    ):
+    ) -> None:
         self.outdir = Path(outdir)
         self.cfg = cfg
         self.gsd_mm = gsd_mm
-        self.sprays = sprays
+        self._sprays: list[SprayEvent] = []
         self._cols = ObservationColumns(gsd_mm, cfg.edge_margin_px)
         self.table: pl.DataFrame | None = None
 
@@ -144,13 +142,14 @@ class PlantTableSink:
 
     def write(self, tf: TrackedFrame) -> None:
         self._cols.add(tf)
+        self._sprays.extend(tf.sprays)
 
-    def __exit__(self, exc_type, exc, tb) -> None:
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
         if exc_type is not None:
             return
-        self.table = plant_table(self._cols.frame(), self.cfg, self.gsd_mm)
-        if self.sprays is not None:
-            self.table = with_sprays(self.table, spray_table(self.sprays.planner.events))
+        self.table = with_sprays(plant_table(self._cols.frame(), self.cfg, self.gsd_mm), spray_table(self._sprays))
         write_table(self.table, self.outdir / "plants.parquet", self.outdir / "plants.csv")
 
     def summary(self) -> dict[str, Any]:

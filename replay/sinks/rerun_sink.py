@@ -21,9 +21,9 @@ from typing import Any
 import numpy as np
 import rerun as rr
 
+from replay.geometry import px_to_cm2
 from replay.records import TrackedFrame
 from replay.sinks._files import plant_colour
-from replay.sinks.spray import SprayLogSink
 
 APP_ID = "vegetrack"
 
@@ -36,14 +36,12 @@ class RerunSink:
     def __init__(
         self,
         path: str | Path,
-        sprays: SprayLogSink | None = None,
         recording_name: str | None = None,
         gsd_mm: float | None = None,
-    ):
+    ) -> None:
         self.path = Path(path)
         self.gsd_mm = gsd_mm
         self._field: dict[int, np.ndarray] = {}  # plant id -> last field position (along, across)
-        self.sprays = sprays
         self.recording_name = recording_name
         self._rec: rr.RecordingStream | None = None
         self._known: set[int] = set()
@@ -99,7 +97,7 @@ class RerunSink:
             )
         else:
             rec.log("camera/image/boxes", rr.Clear(recursive=False))
-        events = self.sprays.events_at(f.index) if self.sprays is not None else []
+        events = tf.sprays
         if events:
             rec.log(
                 "camera/image/sprays",
@@ -169,7 +167,8 @@ class RerunSink:
                 self._send_series("stats/plants_in_view", self._frames, self._times, self._in_view)
                 self._send_series("stats/unique_plants", self._frames, self._times, self._unique)
                 self._send_series("stats/sprays", self._frames, self._times, self._spray_count)
-                unit, scale = ("area_cm2", (self.gsd_mm / 10.0) ** 2) if self.gsd_mm else ("area_px", 1.0)
+                cm2 = px_to_cm2(self.gsd_mm)
+                unit, scale = ("area_cm2", cm2) if cm2 is not None else ("area_px", 1.0)
                 for pid in sorted(self._area):
                     fr, ts, ar = self._area[pid]
                     self._send_series(f"plants/{pid}/{unit}", fr, ts, [a * scale for a in ar])

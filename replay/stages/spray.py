@@ -1,0 +1,224 @@
+"""Spray planning, a pipeline stage: one spray per plant ID when its centroid first reaches the nozzle line.
+
+The nozzle line is an image row (``nozzle_row_px``), or — when motion is known (the frame has a camera field
+position) — a distance ``nozzle_behind_m`` behind the camera along the pass. A plant is sprayed the first
+time its centroid crosses the line, in either direction, between two of its sightings (driving forward it
+moves down across the line; driving back, up). A plant first seen already past the line and moving away
+never reaches it and is not sprayed, as a real boom behind the camera could not reach it either.
+
+The nozzle is the lateral bin of width ``nozzle_width_m``: ``nozzle_count`` bins side by side, centred on the
+image centre, numbered from the image's left. The dose is ``ml_per_cm2`` times the plant's canopy area (its
+latest complete sighting, else the current one).
+
+A plant ID is sprayed at most once, so a re-identified plant is never sprayed again. A plant whose ID
+changed would be: a spray within ``double_radius_m`` of an earlier spray's ground position is flagged
+``suspected_double``. Ground positions are the field positions when motion is known; otherwise they are
+dead-reckoned from the tracked plants themselves (median image shift of plants tracked from one frame to
+the next), in pixels.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from replay.geometry import SprayConfig, px_to_cm2
+from replay.records import TrackedFrame
+from tracking.assignment import MatchKind
+
+__all__ = ["SprayConfig", "SprayEvent", "SprayPlanner", "SprayStage", "nozzle_index"]
+
+
+@dataclass(frozen=True)
+class SprayEvent:
+    """One planned spray."""
+
+    frame: int
+    t_ns: int
+    plant_id: int
+    nozzle: int
+    dose_ml: float | None
+    area_cm2: float | None
+    area_px: float
+    x_px: float
+    y_px: float
+    along_m: float | None
+    across_m: float | None
+    ground_x: float  # the position used for double detection (field metres, or dead-reckoned pixels)
+    ground_y: float
+    suspected_double: bool
+    double_of: int | None  # the earlier-sprayed plant this spray is close to
+    line: str  # "field" or "image": how the nozzle line was tested
+
+
+@dataclass
+class _DeadReckoning:
+    """The camera's ground position in pixels, from the median shift of plants tracked between frames."""
+
+    along_px: float = 0.0
+    across_px: float = 0.0
+    last: dict[int, np.ndarray] = field(default_factory=dict)
+    step: np.ndarray = field(default_factory=lambda: np.zeros(2))
+
+    def update(self, ids: np.ndarray, kinds: np.ndarray, centroid: np.ndarray) -> None:
+        shifts = [
+            centroid[i] - self.last[int(p)]
+            for i, p in enumerate(ids)
+            if kinds[i] == MatchKind.TRACKED and int(p) in self.last
+        ]
+        if shifts:
+            self.step = np.median(np.asarray(shifts), axis=0)
+        # plants move +y when the camera drives forward and +x when it moves towards -x
+        self.along_px += float(self.step[1])
+        self.across_px -= float(self.step[0])
+        self.last = {int(p): centroid[i] for i, p in enumerate(ids)}
+
+    def ground(self, xy: np.ndarray, centre: tuple[float, float]) -> np.ndarray:
+        """Ground positions (along, across) in pixels of image points ``xy``."""
+        along = self.along_px - (xy[:, 1] - centre[1])
+        across = self.across_px + (xy[:, 0] - centre[0])
+        return np.stack([along, across], axis=1)
+
+
+def nozzle_index(x_from_centre_px: np.ndarray, width_px: float, count: int) -> np.ndarray:
+    """Nozzle index (0 at the image's left) of lateral image offsets from the image centre (px): ``count``
+    bins of ``width_px`` side by side, centred on the image centre; offsets beyond the boom clip to the end."""
+    k = np.floor(np.asarray(x_from_centre_px, np.float64) / width_px + count / 2)
+    return np.clip(k, 0, count - 1).astype(np.int64)
+
+
+class SprayPlanner:
+    """Decides, frame by frame, which plants get sprayed. Pure logic: :class:`SprayStage` runs it in the
+    pipeline and puts each frame's sprays on the frame (``TrackedFrame.sprays``) for the sinks."""
+
+    def __init__(self, cfg: SprayConfig | None = None, gsd_mm: float | None = None) -> None:
+        cfg = (cfg or SprayConfig()).resolved()
+        self.cfg = cfg
+        self.gsd_mm = gsd_mm
+        self.gsd_m = None if gsd_mm is None else gsd_mm / 1000.0
+        self.events: list[SprayEvent] = []
+        self.sprayed: set[int] = set()
+        self._positions = np.zeros((0, 2))
+        self._last_complete_area: dict[int, float] = {}
+        self._past_line: dict[int, bool] = {}  # each plant's side of the line at its latest sighting
+        self._dr = _DeadReckoning()
+        self.row_px: float | None = cfg.nozzle_row_px
+        self.behind_m: float | None = cfg.nozzle_behind_m
+        self.image_shape: tuple[int, int] | None = None
+
+    def _resolve(self, shape: tuple[int, int]) -> None:
+        h, w = shape
+        self.image_shape = shape
+        if self.row_px is None:
+            self.row_px = h * 5.0 / 6.0
+        if self.behind_m is None and self.gsd_m is not None:
+            self.behind_m = (self.row_px - (h - 1) / 2.0) * self.gsd_m  # pixel-centre coordinates
+
+    @property
+    def nozzle_width_px(self) -> float:
+        width_m = self.cfg.nozzle_width_m
+        return width_m / self.gsd_m if self.gsd_m and width_m else self.cfg.nozzle_width_px
+
+    def resolved(self) -> dict[str, Any]:
+        """The nozzle geometry actually used (for summary.json; :func:`nozzle_index` reads it back)."""
+        return {
+            "nozzle_row_px": self.row_px,
+            "nozzle_behind_m": self.behind_m,
+            "gsd_mm": None if self.gsd_m is None else self.gsd_m * 1000,
+            "nozzle_width_px": self.nozzle_width_px,
+            "nozzle_count": self.cfg.nozzle_count,
+        }
+
+    def nozzle_of(self, x_from_centre_px: np.ndarray) -> np.ndarray:
+        """Nozzle index of lateral image offsets from the image centre (px)."""
+        return nozzle_index(x_from_centre_px, self.nozzle_width_px, int(self.cfg.nozzle_count or 1))
+
+    def update(self, tf: TrackedFrame) -> list[SprayEvent]:
+        """The sprays triggered in this frame (also appended to :attr:`events`)."""
+        inst, shape = tf.instances, tf.shape
+        if self.image_shape is None:
+            self._resolve(inst.image_shape)
+        h, w = inst.image_shape
+        ids = tf.plant_ids.astype(np.int64)
+        cxy = shape.centroid.astype(np.float64)
+        self._dr.update(ids, tf.kinds, cxy)
+        for i in np.flatnonzero(shape.complete):
+            self._last_complete_area[int(ids[i])] = float(shape.area[i])
+        if len(ids) == 0:
+            return []
+        fxy = tf.field_xy
+        use_field = tf.camera_xy is not None and fxy is not None and self.behind_m is not None
+        if use_field:
+            assert tf.camera_xy is not None and fxy is not None and self.behind_m is not None and self.gsd_m
+            cam_along, cam_across = tf.camera_xy
+            past = (cam_along - fxy[:, 0]) >= self.behind_m
+            x_rel = (fxy[:, 1] - cam_across) / self.gsd_m
+            ground = fxy
+        else:
+            past = cxy[:, 1] >= self.row_px
+            x_rel = cxy[:, 0] - (w - 1) / 2.0
+            ground = self._dr.ground(cxy, ((w - 1) / 2.0, (h - 1) / 2.0))
+        before = [self._past_line.get(int(p)) for p in ids]
+        self._past_line.update(zip(ids.tolist(), past.tolist(), strict=True))
+        crossed = [i for i in range(len(ids)) if before[i] is not None and before[i] != bool(past[i])]
+        nozzles = self.nozzle_of(x_rel)
+        radius = self._radius(use_field)
+        out = []
+        for i in crossed:
+            pid = int(ids[i])
+            if pid in self.sprayed or pid <= 0:
+                continue
+            area_px = self._last_complete_area.get(pid, float(shape.area[i]))
+            cm2 = px_to_cm2(self.gsd_mm)
+            area_cm2 = None if cm2 is None else area_px * cm2
+            double_of = None
+            if len(self._positions):
+                d = np.hypot(*(self._positions - ground[i]).T)
+                j = int(np.argmin(d))
+                if d[j] < radius:
+                    double_of = self.events[j].plant_id
+            ev = SprayEvent(
+                frame=tf.frame.index,
+                t_ns=tf.frame.t_ns,
+                plant_id=pid,
+                nozzle=int(nozzles[i]),
+                dose_ml=None if area_cm2 is None else area_cm2 * self.cfg.ml_per_cm2,
+                area_cm2=area_cm2,
+                area_px=area_px,
+                x_px=float(cxy[i, 0]),
+                y_px=float(cxy[i, 1]),
+                along_m=float(fxy[i, 0]) if use_field else None,
+                across_m=float(fxy[i, 1]) if use_field else None,
+                ground_x=float(ground[i, 0]),
+                ground_y=float(ground[i, 1]),
+                suspected_double=double_of is not None,
+                double_of=double_of,
+                line="field" if use_field else "image",
+            )
+            self.sprayed.add(pid)
+            self.events.append(ev)
+            self._positions = np.vstack([self._positions, ground[i][None]])
+            out.append(ev)
+        return out
+
+    def _radius(self, use_field: bool) -> float:
+        if use_field:
+            return self.cfg.double_radius_m
+        return self.cfg.double_radius_m / self.gsd_m if self.gsd_m else self.cfg.double_radius_px
+
+
+class SprayStage:
+    """The pipeline stage: plans each frame's sprays and puts them on it (``tf.sprays``)."""
+
+    name = "spray"
+
+    def __init__(self, cfg: SprayConfig | None = None, gsd_mm: float | None = None) -> None:
+        self.planner = SprayPlanner(cfg, gsd_mm)
+
+    def __call__(self, tf: TrackedFrame) -> None:
+        tf.sprays = tuple(self.planner.update(tf))
+
+    def summary(self) -> dict[str, Any]:
+        return {"spray_geometry": self.planner.resolved()}
