@@ -191,7 +191,7 @@ def run_segmenter(drive_dir: Path, work: Path, spec: str = "exg") -> dict[str, A
     return evaluate_tracks(drive_dir / "gt.txt", tracks, n)
 
 
-def run_speed(gt: GroundTruth, runs: int) -> dict[str, float]:
+def run_speed(gt: GroundTruth, runs: int) -> dict[str, Any]:
     """ms/frame of feature extraction and of association: the median over runs of each run's mean (wall
     clock and thread CPU time), and the median frame over all runs. On a shared, loaded machine the CPU
     time and the median frame are the fair figures; the wall-clock mean includes time the thread waited."""

@@ -20,7 +20,7 @@ import json
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import polars as pl
@@ -28,6 +28,9 @@ import polars as pl
 from replay.mots import MotsFrame, read_mots
 from tracking.errors import InputError
 from tracking.instances import Instances
+
+if TYPE_CHECKING:
+    from replay.records import SprayCommand
 
 LISTED = 50  # at most this many IDs are listed per category
 
@@ -290,7 +293,7 @@ def audit_sprayer(
     dose = ev_dose[match[matched]]
     good = np.isfinite(dose) & (dose > 0)
     dose_ratio = (c_dose[matched][good] / dose[good]).tolist()
-    by_plant = Counter()
+    by_plant: Counter[int] = Counter()
     for k, pid in enumerate(ev_pid.tolist()):
         by_plant[int(pid)] += int(per_event[k])
     out: dict[str, Any] = {
@@ -347,7 +350,9 @@ def gt_line_events(
     return ids, t, nozzle_index(xs - (gtv.image_width - 1) / 2.0, float(width), count)
 
 
-def _sprayer_commands(summary: dict[str, Any], topic: str | None, first_ns: int, last_ns: int, tol_ns: int):
+def _sprayer_commands(
+    summary: dict[str, Any], topic: str | None, first_ns: int, last_ns: int, tol_ns: int
+) -> tuple[list[SprayCommand] | None, str | None]:
     from replay.drive import open_drive
     from tracking.errors import Warnings
 

@@ -95,7 +95,7 @@ class NorfairPeer:
         self._norfair = norfair
         self.features = features or FeatureConfig()
 
-        def reid(a, b) -> float:
+        def reid(a: Any, b: Any) -> float:
             ea, eb = a.last_detection.embedding, b.last_detection.embedding
             if ea is None or eb is None:
                 return 1.0
@@ -129,13 +129,15 @@ class NorfairPeer:
         ids = np.zeros(n, np.int64)
         mine = {id(d): i for i, d in enumerate(dets)}
         for o in objs:
-            i = mine.get(id(o.last_detection))
-            if i is not None and o.id is not None:
-                ids[i] = int(o.id)
+            j = mine.get(id(o.last_detection))
+            if j is not None and o.id is not None:
+                ids[j] = int(o.id)
         return Assignment(ids, _kinds(ids, self._seen))
 
 
-def make_peer(name: str, settings: PeerSettings | None = None, features: FeatureConfig | None = None):
+def make_peer(
+    name: str, settings: PeerSettings | None = None, features: FeatureConfig | None = None
+) -> NorfairPeer | TrackersPackagePeer:
     if name == "norfair":
         return NorfairPeer(settings, features)
     if name in ("sort", "bytetrack", "ocsort"):

@@ -38,6 +38,7 @@ from replay.records import Frame, TrackedFrame
 from replay.stages.spray import SprayConfig, SprayPlanner
 from tracking.assignment import Assignment, MatchKind, Plants
 from tracking.config import preset
+from tracking.field_tracker import FieldTracker
 from tracking.instances import Instances
 from tracking.motion import ImageMotionEstimator, Motion, mount_from_scene, odometry_motion
 from tracking.overlay import override
@@ -237,7 +238,7 @@ def scaling(stored: tuple[int, ...] = (100, 1000, 5000, 20000), frames: int = 30
         out[label] = {}
         for n in stored:
             cfg = override(preset("field"), {"fieldmap": {"gsd_mm": float(scene["gsd_mm"]), "cell_m": cell}})
-            tr = make_tracker(cfg)
+            tr = FieldTracker(cfg)
             _prefill(tr, n, insts[frames // 2], shapes[frames // 2])
             ms = []
             for k in range(len(insts)):
@@ -248,7 +249,7 @@ def scaling(stored: tuple[int, ...] = (100, 1000, 5000, 20000), frames: int = 30
     return out
 
 
-def _prefill(tr, n: int, inst: Instances, shape: Shape) -> None:
+def _prefill(tr: FieldTracker, n: int, inst: Instances, shape: Shape) -> None:
     """``n`` stored plants (copies of this frame's plants) along 20 m .. far ahead, none near the drive."""
     fm, store = tr.field, tr.store
     k = len(inst)

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Callable, Iterable, Iterator, Mapping
+from collections.abc import Callable, Generator, Iterable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -107,7 +107,7 @@ class Prepared(NamedTuple):
 
 def prepare(
     frames: Iterable[Frame], instances: InstanceSource, stage_seconds: Callable[[], tuple[float, float]] | None = None
-) -> Iterator[Prepared]:
+) -> Generator[Prepared, None, None]:
     """Each frame with its instances. ``stage_seconds()`` (optional) returns the frame source's running (read,
     decode) seconds; it is called here, in the thread that reads, so no other thread touches live counters.
     Without it, the time of pulling a frame counts as reading."""
@@ -137,7 +137,7 @@ def track_prepared(
     motion: MotionSource | None = None,
     stages: Iterable[Stage] = (),
     keep_untracked: bool = False,
-) -> Iterator[TrackedFrame]:
+) -> Generator[TrackedFrame, None, None]:
     """Features, motion, association and the stages, frame by frame, in order."""
     clock = time.perf_counter
     fcfg = tracker.config.features
@@ -176,7 +176,7 @@ def track_frames(
     motion: MotionSource | None = None,
     stages: Iterable[Stage] = (),
     keep_untracked: bool = False,
-) -> Iterator[TrackedFrame]:
+) -> Generator[TrackedFrame, None, None]:
     """Track a stream of frames in this thread (no drive, no read-ahead): e.g. frames made in memory."""
     return track_prepared(prepare(frames, instances), tracker, motion, stages, keep_untracked)
 
@@ -208,10 +208,12 @@ class Pipeline:
         stopped on the way out, at once on an error or Ctrl-C."""
         from replay.prefetch import prefetched
 
-        def source() -> Iterator[Prepared]:
+        def source() -> Generator[Prepared, None, None]:
             return prepare(self.drive.frames(self.topic, self.selection), self.instances, self._drive_seconds)
 
-        ahead = prefetched(source, depth=self.read_ahead) if self.read_ahead > 0 else source()
+        ahead: Generator[Prepared, None, None] = (
+            prefetched(source, depth=self.read_ahead) if self.read_ahead > 0 else source()
+        )
         tracked = track_prepared(ahead, self.tracker, self.motion, self.stages, self.keep_untracked)
         try:
             yield tracked

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import queue
 import threading
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Generator, Iterator
 from typing import TypeVar
 
 T = TypeVar("T")
@@ -18,7 +18,7 @@ class _Failed:
         self.error = error
 
 
-def prefetched(make_iter: Callable[[], Iterator[T]], depth: int = 4) -> Iterator[T]:
+def prefetched(make_iter: Callable[[], Iterator[T]], depth: int = 4) -> Generator[T, None, None]:
     """Items of ``make_iter()`` in order, produced up to ``depth`` ahead by a worker thread.
 
     The iterator is created, advanced and closed in the worker. Its exceptions are raised here, at the

@@ -22,7 +22,7 @@ import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal, get_args
+from typing import TYPE_CHECKING, Any, Literal, cast, get_args
 
 from replay.geometry import Geometry, SprayConfig
 from replay.records import Selection
@@ -102,7 +102,8 @@ def build_config(toml_path: str | Path | None = None, cli: Mapping[str, Any] | N
     if not isinstance(name, str):
         raise ConfigError(f"config: tracker_preset must be a preset name, got {name!r}")
     try:
-        cfg = ReplayConfig(tracker_preset=name, tracker=preset(name))
+        tracker = preset(name)  # an unknown name is a ConfigError naming the presets
+        cfg = ReplayConfig(tracker_preset=cast(TrackerName, name), tracker=tracker)
         cfg = override(cfg, doc, str(toml_path) if toml_path else "config")
         return override(cfg, cli, "options")
     except ValueError as e:  # a __post_init__ range check

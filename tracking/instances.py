@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy import ndimage
@@ -113,7 +114,7 @@ class Instances:
         return cls.from_crops(masks, origins, labels.shape[:2], scores=scores, classes=classes)
 
     @classmethod
-    def from_full_masks(cls, masks: np.ndarray | Sequence[np.ndarray], **kw) -> Instances:
+    def from_full_masks(cls, masks: np.ndarray | Sequence[np.ndarray], **kw: Any) -> Instances:
         """Instances from full-frame bool masks, (N, H, W) or a sequence of (H, W)."""
         masks = [np.asarray(m, bool) for m in masks]
         if not masks:
@@ -140,7 +141,7 @@ class Instances:
         Where masks overlap, the later instance wins.
         """
         vals = np.arange(1, len(self) + 1) if values is None else np.asarray(values)
-        out = np.zeros(self.image_shape, dtype=dtype)
+        out: np.ndarray = np.zeros(self.image_shape, dtype=dtype)
         for i, m in enumerate(self.masks):
             x0, y0 = self.origins[i]
             view = out[y0 : y0 + m.shape[0], x0 : x0 + m.shape[1]]

@@ -52,8 +52,13 @@ class TrackStore:
         self.has_shape = np.zeros(capacity, bool)
         self.fd = np.zeros((capacity, n_fd))
         self.centroid = np.zeros((capacity, 2))
-        for name in self._FLOAT_COLS:
-            setattr(self, name, np.zeros(capacity))
+        # the last complete shape's scalars (_FLOAT_COLS)
+        self.ratio = np.zeros(capacity)
+        self.angle = np.zeros(capacity)
+        self.area = np.zeros(capacity)
+        self.major = np.zeros(capacity)
+        self.minor = np.zeros(capacity)
+        self.perimeter = np.zeros(capacity)
         self.field_xy = np.full((capacity, 2), np.nan)
 
     # -- container -------------------------------------------------------------------------------------

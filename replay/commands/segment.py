@@ -58,7 +58,8 @@ def segmenter_from(spec: str | None, config_path: str | None) -> tuple[Any, dict
     if spec:
         settings = dataclasses.replace(settings, spec=spec)
     seg = make_segmenter_from(settings)
-    return seg, {"spec": settings.spec, "name": seg.name, "config": to_dict(seg.config)}
+    config = settings.onnx if settings.spec.lower().endswith(".onnx") else settings.exg
+    return seg, {"spec": settings.spec, "name": seg.name, "config": to_dict(config)}
 
 
 def _frames(path: Path, args: argparse.Namespace) -> Iterator[tuple[str, int, int | None, np.ndarray]]:

@@ -14,6 +14,7 @@ import os
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -98,3 +99,6 @@ class _Timings:
 
     def __exit__(self, *exc: object) -> None:
         return None
+
+    def summary(self) -> dict[str, Any]:
+        return {"frames": len(self.rows)}

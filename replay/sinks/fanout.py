@@ -6,28 +6,41 @@ from __future__ import annotations
 import queue
 import threading
 import time
+from collections.abc import Sequence
 from contextlib import ExitStack
+from types import TracebackType
 from typing import Any, Protocol
 
 from replay.records import TrackedFrame
 
 
-class Sink(Protocol):
+class FrameWriter(Protocol):
+    """Writes tracked frames: ``write`` each, finalise on a clean ``__exit__``."""
+
     name: str
 
     def __enter__(self) -> Any: ...
     def write(self, tf: TrackedFrame) -> None: ...
-    def __exit__(self, exc_type, exc, tb) -> Any: ...
+    def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> Any: ...
+
+
+class Sink(FrameWriter, Protocol):
+    """An output of a replay: a pure writer of tracked frames whose ``summary()`` is merged into summary.json's
+    ``outputs``."""
+
+    def summary(self) -> dict[str, Any]: ...
 
 
 class _Timed:
-    def __init__(self, sink: Sink, seconds: dict[str, float]) -> None:
+    def __init__(self, sink: FrameWriter, seconds: dict[str, float]) -> None:
         self.sink, self.seconds = sink, seconds
 
-    def __enter__(self) -> Sink:
+    def __enter__(self) -> FrameWriter:
         return self.sink.__enter__()
 
-    def __exit__(self, exc_type, exc, tb) -> bool:
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> bool:
         t = time.perf_counter()
         try:
             return bool(self.sink.__exit__(exc_type, exc, tb))
@@ -42,7 +55,7 @@ class Fanout:
     ``write_s`` holds each sink's time in ``write`` plus its finalisation (``__exit__``).
     """
 
-    def __init__(self, sinks: list[Sink]) -> None:
+    def __init__(self, sinks: Sequence[FrameWriter]) -> None:
         self.sinks = sinks
         self.write_s: dict[str, float] = {s.name: 0.0 for s in sinks}
         self._stack = ExitStack()
@@ -60,7 +73,9 @@ class Fanout:
             s.write(tf)
             self.write_s[s.name] += time.perf_counter() - t
 
-    def __exit__(self, exc_type, exc, tb) -> bool:
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> bool:
         return bool(self._stack.__exit__(exc_type, exc, tb))
 
 
@@ -104,7 +119,9 @@ class Background:
             raise self._error
         self._queue.put(tf)
 
-    def __exit__(self, exc_type, exc, tb) -> bool:
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> bool:
         if exc_type is not None:
             self._abort.set()
         self._queue.put(self._STOP)

@@ -15,7 +15,9 @@ as new plant IDs appear, so each ID keeps one colour and label for the whole pas
 from __future__ import annotations
 
 from collections import defaultdict
+from collections.abc import Sequence
 from pathlib import Path
+from types import TracebackType
 from typing import Any
 
 import numpy as np
@@ -62,6 +64,11 @@ class RerunSink:
         self._rec = rec
         return self
 
+    @property
+    def rec(self) -> rr.RecordingStream:
+        assert self._rec is not None, "RerunSink used outside its with-block"
+        return self._rec
+
     def _grow_context(self, ids: np.ndarray) -> None:
         new = {int(i) for i in ids} - self._known
         if not new:
@@ -69,11 +76,10 @@ class RerunSink:
         self._known |= new
         infos = [rr.AnnotationInfo(id=0, label="background", color=(0, 0, 0, 0))]
         infos += [rr.AnnotationInfo(id=i, label=f"plant {i}", color=plant_colour(i)) for i in sorted(self._known)]
-        self._rec.log("/", rr.AnnotationContext(infos), static=True)
+        self.rec.log("/", rr.AnnotationContext(infos), static=True)
 
     def write(self, tf: TrackedFrame) -> None:
-        rec = self._rec
-        assert rec is not None, "RerunSink used outside its with-block"
+        rec = self.rec
         f = tf.frame
         rec.set_time("frame", sequence=f.index)
         rec.set_time("sensor_time", timestamp=np.datetime64(int(f.t_ns), "ns"))
@@ -123,7 +129,7 @@ class RerunSink:
             rec.log("camera/image/sprays", rr.Clear(recursive=False))
         self._n_sprays += len(events)
         if tf.camera_xy is not None and tf.field_xy is not None:
-            self._log_field_map(tf, ids)
+            self._log_field_map(tf.camera_xy, tf.field_xy, tf.frame.shape, ids)
         # Series are sent as columns at the end: one call per entity instead of one per frame.
         self._frames.append(f.index)
         self._times.append(int(f.t_ns))
@@ -136,20 +142,22 @@ class RerunSink:
             ts.append(int(f.t_ns))
             ar.append(float(area))
 
-    def _log_field_map(self, tf: TrackedFrame, ids: np.ndarray) -> None:
+    def _log_field_map(
+        self, camera_xy: tuple[float, float], field_xy: np.ndarray, shape: tuple[int, int], ids: np.ndarray
+    ) -> None:
         from tracking.fieldmap import footprint_xy, map_xy
 
-        rec = self._rec
+        rec = self.rec
         if self.gsd_mm is not None:
-            rec.log("field/map/camera", rr.LineStrips2D([footprint_xy(tf.camera_xy, tf.frame.shape, self.gsd_mm)]))
-        xy = np.asarray(tf.field_xy, np.float64).reshape(-1, 2)
+            rec.log("field/map/camera", rr.LineStrips2D([footprint_xy(camera_xy, shape, self.gsd_mm)]))
+        xy = np.asarray(field_xy, np.float64).reshape(-1, 2)
         ok = np.isfinite(xy).all(axis=1)
         rec.log("field/map/in_view", rr.Points2D(map_xy(xy[ok]), radii=0.02, class_ids=ids[ok]))
         for pid, p in zip(ids[ok].tolist(), xy[ok], strict=True):
             self._field[pid] = p
 
-    def _send_series(self, entity: str, frames: list[int], times: list[int], values: list[float]) -> None:
-        self._rec.send_columns(
+    def _send_series(self, entity: str, frames: list[int], times: list[int], values: Sequence[float]) -> None:
+        self.rec.send_columns(
             entity,
             indexes=[
                 rr.TimeColumn("frame", sequence=np.asarray(frames, np.int64)),
@@ -158,7 +166,9 @@ class RerunSink:
             columns=rr.Scalars.columns(scalars=np.asarray(values, np.float64)),
         )
 
-    def __exit__(self, exc_type, exc, tb) -> None:
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
         rec = self._rec
         if rec is None:
             return

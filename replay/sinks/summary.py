@@ -16,6 +16,7 @@ from collections.abc import Callable, Iterable, Sequence
 from datetime import datetime, timezone
 from importlib import metadata
 from pathlib import Path
+from types import TracebackType
 from typing import Any, Protocol
 
 from replay.records import TrackedFrame
@@ -128,7 +129,9 @@ class SummarySink:
         for k, v in tf.timings_ms.items():
             self.stage_ms[k] = self.stage_ms.get(k, 0.0) + float(v)
 
-    def __exit__(self, exc_type, exc, tb) -> None:
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
         if exc_type is not None:
             return
         outputs: dict[str, Any] = {}

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from types import TracebackType
 from typing import Any
 
 from replay.mots import MotsWriter
@@ -27,7 +28,9 @@ class TracksSink:
         self._writer.write(tf.frame.index, tf.plant_ids, tf.instances)
         self.lines += len(tf.instances)
 
-    def __exit__(self, exc_type, exc, tb) -> None:
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
         self._writer.__exit__(exc_type, exc, tb)
 
     def summary(self) -> dict[str, Any]:

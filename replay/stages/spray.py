@@ -144,20 +144,20 @@ class SprayPlanner:
         ids = tf.plant_ids.astype(np.int64)
         cxy = shape.centroid.astype(np.float64)
         self._dr.update(ids, tf.kinds, cxy)
-        for i in np.flatnonzero(shape.complete):
-            self._last_complete_area[int(ids[i])] = float(shape.area[i])
+        for k in np.flatnonzero(shape.complete):
+            self._last_complete_area[int(ids[k])] = float(shape.area[k])
         if len(ids) == 0:
             return []
-        fxy = tf.field_xy
-        use_field = tf.camera_xy is not None and fxy is not None and self.behind_m is not None
-        if use_field:
-            assert tf.camera_xy is not None and fxy is not None and self.behind_m is not None and self.gsd_m
-            cam_along, cam_across = tf.camera_xy
-            past = (cam_along - fxy[:, 0]) >= self.behind_m
-            x_rel = (fxy[:, 1] - cam_across) / self.gsd_m
+        cam, fxy, behind, gsd_m, row = tf.camera_xy, tf.field_xy, self.behind_m, self.gsd_m, self.row_px
+        assert row is not None  # set by _resolve
+        use_field = cam is not None and fxy is not None and behind is not None and gsd_m is not None
+        if cam is not None and fxy is not None and behind is not None and gsd_m is not None:
+            past = (cam[0] - fxy[:, 0]) >= behind
+            x_rel = (fxy[:, 1] - cam[1]) / gsd_m
             ground = fxy
         else:
-            past = cxy[:, 1] >= self.row_px
+            fxy = np.full((len(ids), 2), np.nan)
+            past = cxy[:, 1] >= row
             x_rel = cxy[:, 0] - (w - 1) / 2.0
             ground = self._dr.ground(cxy, ((w - 1) / 2.0, (h - 1) / 2.0))
         before = [self._past_line.get(int(p)) for p in ids]
@@ -184,7 +184,7 @@ class SprayPlanner:
                 t_ns=tf.frame.t_ns,
                 plant_id=pid,
                 nozzle=int(nozzles[i]),
-                dose_ml=None if area_cm2 is None else area_cm2 * self.cfg.ml_per_cm2,
+                dose_ml=None if area_cm2 is None else area_cm2 * float(self.cfg.ml_per_cm2 or 0.0),
                 area_cm2=area_cm2,
                 area_px=area_px,
                 x_px=float(cxy[i, 0]),
