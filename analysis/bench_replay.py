@@ -107,7 +107,7 @@ def run(work: Path, frames: int, repeats: int, seed: int) -> dict[str, Any]:
         },
         "stage_ms_per_frame": {
             k: statistics.median(st.get(k, 0.0) for st in stages) / n * 1e3
-            for k in ("read", "decode", "segment", "features", "motion", "associate", "write")
+            for k in ("read", "decode", "segment", "features", "motion", "associate", "field", "spray", "write")
         },
     }
 

@@ -7,7 +7,7 @@ cached under ``--work``). Every tracker gets the same detections: the ground-tru
 segmenter's (``make_segmenter("exg")``); the same shape features. Trackers: presets ``paper`` and
 ``field`` (odometry motion, and image motion), SORT / ByteTrack / OC-SORT (``trackers``), norfair with a
 shape ReID (:mod:`analysis.peer_trackers`). Measures: HOTA, AssA, AssPr, IDF1 (:mod:`analysis.evaluate`),
-and sprays per ground-truth plant: the replay's own :class:`replay.sinks.spray.SprayPlanner` (one spray
+and sprays per ground-truth plant: the replay's own :class:`replay.stages.spray.SprayPlanner` (one spray
 per ID when its centroid crosses the nozzle row) run on each tracker's output, each spray credited to the
 ground-truth plant its instance overlaps (IoU >= 0.5); shares over the plants the planner sprays when fed
 the ground-truth tracks. Also the per-frame time of motion estimation and of association, and the field
