@@ -29,15 +29,15 @@ class SprayConfig:
 
     def __post_init__(self) -> None:
         if self.nozzle_count is not None and self.nozzle_count < 1:
-            raise ValueError(f"spray.nozzle_count must be >= 1, got {self.nozzle_count}")
+            raise ValueError(f"nozzle_count must be >= 1, got {self.nozzle_count}")
         for key in ("nozzle_width_m", "nozzle_width_px"):
             value = getattr(self, key)
             if value is not None and not value > 0:
-                raise ValueError(f"spray.{key} must be > 0, got {value}")
+                raise ValueError(f"{key} must be > 0, got {value}")
         for key in ("nozzle_row_px", "ml_per_cm2", "double_radius_m", "double_radius_px"):
             value = getattr(self, key)
             if value is not None and not value >= 0:
-                raise ValueError(f"spray.{key} must be >= 0, got {value}")
+                raise ValueError(f"{key} must be >= 0, got {value}")
 
     def resolved(self, scene_spray: dict | None = None) -> SprayConfig:
         """Unset values from a scene.json ``spray`` table, then the fallbacks (``nozzle_row_px`` may stay None)."""

@@ -28,6 +28,14 @@ class PlantTableConfig:
     row_gap_m: float = 0.15  # lateral gap that separates two crop rows (used when the ground sampling is known)
     row_gap_px: float = 100.0  # the same gap in image pixels, when it is not
 
+    def __post_init__(self) -> None:
+        if self.min_sightings < 1 or self.edge_margin_px < 0:
+            raise ValueError(
+                f"min_sightings must be >= 1 and edge_margin_px >= 0, got {self.min_sightings}, {self.edge_margin_px}"
+            )
+        if not (self.row_gap_m > 0 and self.row_gap_px > 0):
+            raise ValueError(f"row gaps must be > 0, got {self.row_gap_m} m, {self.row_gap_px} px")
+
 
 def assign_rows(lateral: np.ndarray, gap: float) -> np.ndarray:
     """Row index per plant from its lateral position: sorted positions split wherever they jump by > ``gap``.
