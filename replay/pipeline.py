@@ -137,12 +137,14 @@ def track_prepared(
     motion: MotionSource | None = None,
     stages: Iterable[Stage] = (),
     keep_untracked: bool = False,
+    start: tuple[float, float] = (0.0, 0.0),
 ) -> Generator[TrackedFrame, None, None]:
-    """Features, motion, association and the stages, frame by frame, in order."""
+    """Features, motion, association and the stages, frame by frame, in order. ``start``: the frame source's
+    (read, decode) seconds before the first frame."""
     clock = time.perf_counter
     fcfg = tracker.config.features
     stages = list(stages)
-    prev = (0.0, 0.0)
+    prev = start
     for p in prepared:
         t2 = clock()
         shape = features_for(p.instances, fcfg)
@@ -211,10 +213,11 @@ class Pipeline:
         def source() -> Generator[Prepared, None, None]:
             return prepare(self.drive.frames(self.topic, self.selection), self.instances, self._drive_seconds)
 
+        start = self._drive_seconds()  # before the reading thread starts
         ahead: Generator[Prepared, None, None] = (
             prefetched(source, depth=self.read_ahead) if self.read_ahead > 0 else source()
         )
-        tracked = track_prepared(ahead, self.tracker, self.motion, self.stages, self.keep_untracked)
+        tracked = track_prepared(ahead, self.tracker, self.motion, self.stages, self.keep_untracked, start)
         try:
             yield tracked
         finally:
