@@ -178,20 +178,20 @@ def run_gt_ablation(gt: GroundTruth) -> dict[str, dict[str, Any]]:
 def run_segmenter(drive_dir: Path, work: Path, spec: str = "exg") -> dict[str, Any]:
     """The paper preset on the segmenter's masks, through the pipeline, evaluated from the written file."""
     from replay.drive import open_drive
-    from replay.mots import MotsWriter
-    from replay.pipeline import track_drive
-    from tracking.segment import make_segmenter
+    from replay.pipeline import build
+    from replay.session import build_config
+    from replay.sinks import TracksSink
 
     tracks = work / f"{drive_dir.name}-{spec}-tracks.txt"
     drive = open_drive(next(p for p in drive_dir.iterdir() if p.name.startswith("drive")))
-    with MotsWriter(tracks) as w:
-        for tf in track_drive(drive, make_tracker("paper"), segmenter=make_segmenter(spec)):
-            w.write(tf.frame.index, tf.plant_ids, tf.instances)
+    cfg = build_config(None, {"tracker_preset": "paper", "segmenter": {"spec": spec}})
+    with TracksSink(tracks) as sink:
+        build(drive, cfg).run(sink)
     n = int(json.loads((drive_dir / "scene.json").read_text())["frames"])
     return evaluate_tracks(drive_dir / "gt.txt", tracks, n)
 
 
-def run_speed(gt: GroundTruth, runs: int) -> dict[str, float]:
+def run_speed(gt: GroundTruth, runs: int) -> dict[str, Any]:
     """ms/frame of feature extraction and of association: the median over runs of each run's mean (wall
     clock and thread CPU time), and the median frame over all runs. On a shared, loaded machine the CPU
     time and the median frame are the fair figures; the wall-clock mean includes time the thread waited."""

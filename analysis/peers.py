@@ -7,7 +7,7 @@ cached under ``--work``). Every tracker gets the same detections: the ground-tru
 segmenter's (``make_segmenter("exg")``); the same shape features. Trackers: presets ``paper`` and
 ``field`` (odometry motion, and image motion), SORT / ByteTrack / OC-SORT (``trackers``), norfair with a
 shape ReID (:mod:`analysis.peer_trackers`). Measures: HOTA, AssA, AssPr, IDF1 (:mod:`analysis.evaluate`),
-and sprays per ground-truth plant: the replay's own :class:`replay.sinks.spray.SprayPlanner` (one spray
+and sprays per ground-truth plant: the replay's own :class:`replay.stages.spray.SprayPlanner` (one spray
 per ID when its centroid crosses the nozzle row) run on each tracker's output, each spray credited to the
 ground-truth plant its instance overlaps (IoU >= 0.5); shares over the plants the planner sprays when fed
 the ground-truth tracks. Also the per-frame time of motion estimation and of association, and the field
@@ -35,9 +35,10 @@ from analysis.evaluate import evaluate_frames
 from replay.drive import open_drive
 from replay.mots import read_mots
 from replay.records import Frame, TrackedFrame
-from replay.sinks.spray import SprayConfig, SprayPlanner
-from tracking.assignment import UNTRACKED_ID, Assignment
+from replay.stages.spray import SprayConfig, SprayPlanner
+from tracking.assignment import Assignment, MatchKind, Plants
 from tracking.config import preset
+from tracking.field_tracker import FieldTracker
 from tracking.instances import Instances
 from tracking.motion import ImageMotionEstimator, Motion, mount_from_scene, odometry_motion
 from tracking.overlay import override
@@ -170,9 +171,8 @@ def _id_changes(tfs: list[TrackedFrame], gt: dict[int, tuple[np.ndarray, Instanc
 def _tracked(d: DriveData, dets: list[Instances], shapes: list[Shape], assign: list[Assignment]) -> list[TrackedFrame]:
     out = []
     for k, (inst, sh, a) in enumerate(zip(dets, shapes, assign, strict=True)):
-        keep = np.flatnonzero(a.plant_ids != UNTRACKED_ID)
         frame = Frame(index=d.index[k], t_ns=d.t_ns[k], image=_DUMMY, topic="", source=d.name)
-        out.append(TrackedFrame(frame, inst.select(keep), sh.select(keep), a.plant_ids[keep], a.kinds[keep]))
+        out.append(TrackedFrame(frame, Plants.of(inst, sh, a).tracked()))
     return out
 
 
@@ -183,8 +183,8 @@ def run_drive(d: DriveData, trackers: tuple[str, ...]) -> dict[str, Any]:
     for k, f in enumerate(d.index):
         ids, inst = d.gt.get(f, (np.zeros(0, np.int64), Instances.empty((1080, 810))))
         frame = Frame(index=f, t_ns=d.t_ns[k], image=_DUMMY, topic="", source=d.name)
-        kinds = np.ones(len(ids), np.int8)
-        gt_tfs.append(TrackedFrame(frame, inst, features_for(inst, fcfg), np.asarray(ids, np.int64), kinds))
+        kinds = np.full(len(ids), MatchKind.TRACKED, np.int8)
+        gt_tfs.append(TrackedFrame(frame, Plants(inst, features_for(inst, fcfg), np.asarray(ids, np.int64), kinds)))
     oracle = _spray_counts(gt_tfs, d.gt, d.nozzle_row_px)["per_plant"]
     due = sorted(oracle)
     for inp, dets in d.inputs.items():
@@ -238,7 +238,7 @@ def scaling(stored: tuple[int, ...] = (100, 1000, 5000, 20000), frames: int = 30
         out[label] = {}
         for n in stored:
             cfg = override(preset("field"), {"fieldmap": {"gsd_mm": float(scene["gsd_mm"]), "cell_m": cell}})
-            tr = make_tracker(cfg)
+            tr = FieldTracker(cfg)
             _prefill(tr, n, insts[frames // 2], shapes[frames // 2])
             ms = []
             for k in range(len(insts)):
@@ -249,7 +249,7 @@ def scaling(stored: tuple[int, ...] = (100, 1000, 5000, 20000), frames: int = 30
     return out
 
 
-def _prefill(tr, n: int, inst: Instances, shape: Shape) -> None:
+def _prefill(tr: FieldTracker, n: int, inst: Instances, shape: Shape) -> None:
     """``n`` stored plants (copies of this frame's plants) along 20 m .. far ahead, none near the drive."""
     fm, store = tr.field, tr.store
     k = len(inst)

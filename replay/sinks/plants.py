@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from types import TracebackType
 from typing import Any
 
 import numpy as np
@@ -12,7 +13,8 @@ import polars as pl
 from replay.records import TrackedFrame
 from replay.sinks._files import write_table
 from replay.sinks.observations import ObservationColumns
-from replay.sinks.spray import SprayLogSink, spray_table
+from replay.sinks.spray import spray_table
+from replay.stages.spray import SprayEvent
 
 _SHAPE_COLS = ("area_px", "area_cm2", "perimeter_px", "major_px", "minor_px", "ratio", "angle")
 
@@ -25,6 +27,14 @@ class PlantTableConfig:
     edge_margin_px: int = 1  # a box this close to the left/right image edge "touches the edge"
     row_gap_m: float = 0.15  # lateral gap that separates two crop rows (used when the ground sampling is known)
     row_gap_px: float = 100.0  # the same gap in image pixels, when it is not
+
+    def __post_init__(self) -> None:
+        if self.min_sightings < 1 or self.edge_margin_px < 0:
+            raise ValueError(
+                f"min_sightings must be >= 1 and edge_margin_px >= 0, got {self.min_sightings}, {self.edge_margin_px}"
+            )
+        if not (self.row_gap_m > 0 and self.row_gap_px > 0):
+            raise ValueError(f"row gaps must be > 0, got {self.row_gap_m} m, {self.row_gap_px} px")
 
 
 def assign_rows(lateral: np.ndarray, gap: float) -> np.ndarray:
@@ -117,11 +127,8 @@ def with_sprays(table: pl.DataFrame, sprays: pl.DataFrame) -> pl.DataFrame:
 
 
 class PlantTableSink:
-    """``plants.parquet`` + ``plants.csv``: one row per plant ID (see :func:`plant_table`).
-
-    With ``sprays`` (the run's :class:`~replay.sinks.spray.SprayLogSink`) each row also says when the plant
-    was sprayed and with how much (:func:`with_sprays`).
-    """
+    """``plants.parquet`` + ``plants.csv``: one row per plant ID (see :func:`plant_table`), each also saying
+    when the plant was sprayed and with how much (:func:`with_sprays`, from the frames' ``sprays``)."""
 
     name = "plants"
 
@@ -130,12 +137,11 @@ class PlantTableSink:
         outdir: str | Path,
         gsd_mm: float | None = None,
         cfg: PlantTableConfig = PlantTableConfig(),
-        sprays: SprayLogSink | None = None,
-    ):
+    ) -> None:
         self.outdir = Path(outdir)
         self.cfg = cfg
         self.gsd_mm = gsd_mm
-        self.sprays = sprays
+        self._sprays: list[SprayEvent] = []
         self._cols = ObservationColumns(gsd_mm, cfg.edge_margin_px)
         self.table: pl.DataFrame | None = None
 
@@ -144,13 +150,14 @@ class PlantTableSink:
 
     def write(self, tf: TrackedFrame) -> None:
         self._cols.add(tf)
+        self._sprays.extend(tf.sprays)
 
-    def __exit__(self, exc_type, exc, tb) -> None:
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
         if exc_type is not None:
             return
-        self.table = plant_table(self._cols.frame(), self.cfg, self.gsd_mm)
-        if self.sprays is not None:
-            self.table = with_sprays(self.table, spray_table(self.sprays.planner.events))
+        self.table = with_sprays(plant_table(self._cols.frame(), self.cfg, self.gsd_mm), spray_table(self._sprays))
         write_table(self.table, self.outdir / "plants.parquet", self.outdir / "plants.csv")
 
     def summary(self) -> dict[str, Any]:
