@@ -245,7 +245,7 @@ def test_unwritable_out_is_one_line_exit_2(command, sim_drive, tmp_path, capsys)
     [
         ("spray.nozzle_count=0", ("nozzle_count", "0", ">= 1")),
         ("spray.nozzle_width_m=-0.1", ("nozzle_width_m", "-0.1", "> 0")),
-        ("motion=warp", ("motion", "warp", "auto, odometry, image, none")),
+        ("motion=warp", ("motion", "warp", "'auto', 'odometry', 'image', 'none'")),
         ("tracker_preset=nope", ("nope", "paper, field")),
         ("tracker.association.matching=best", ("matching", "best", "most")),
         ("spray.nozzle_count", ("KEY=VALUE",)),
