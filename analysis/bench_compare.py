@@ -149,7 +149,8 @@ def markdown(rows: list[dict[str, Any]], synth: dict[str, Any], frames: int, cmd
     lines = [
         "## Across dates",
         "",
-        f"`{cmd}` — {dt.datetime.now(dt.UTC):%Y-%m-%d}, a 2-core machine shared with other jobs (times are loaded).",
+        f"`{cmd}` — {dt.datetime.now(dt.timezone.utc):%Y-%m-%d}, a 2-core machine shared with other jobs "
+        "(times are loaded).",
         "",
         f"Seasons of `vegetrack simulate-season --days {','.join(map(str, DAYS))} --frames {frames}` (today's "
         "simulator: no realistic profile in this tree), each date replayed with the default segmenter (`exg`) "

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
-    from replay.spray import SprayEvent
+    from replay.stages.spray import SprayEvent
     from tracking.assignment import Plants
     from tracking.instances import Instances
     from tracking.shape import Shape

@@ -84,12 +84,6 @@ def _field_association() -> AssociationConfig:
     return AssociationConfig(alpha_inactive=1.0, matching="gain")
 
 
-
-
-def _field_association() -> AssociationConfig:
-    return AssociationConfig(alpha_inactive=1.0, matching="gain")
-
-
 @dataclass(frozen=True)
 class TrackerConfig:
     """Every tracker parameter. ``name`` picks the tracker implementation (see ``make_tracker``).

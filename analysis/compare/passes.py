@@ -60,6 +60,6 @@ def load_pass(run: str, date: dt.date | None = None) -> Pass:
     if date is None:
         if len(t_ns) == 0:
             raise InputError(f"{path}: no timestamps to date the pass by; give --dates")
-        date = dt.datetime.fromtimestamp(int(t_ns.min()) / 1e9, dt.UTC).date()
+        date = dt.datetime.fromtimestamp(int(t_ns.min()) / 1e9, dt.timezone.utc).date()
     plants = located.select(*KEEP, *fds).with_columns(pl.col("plant_id").cast(pl.Int64))
     return Pass(run=run, date=date, plants=plants, t_ns=int(t_ns.min()) if len(t_ns) else 0)

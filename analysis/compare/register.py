@@ -118,7 +118,9 @@ def _count(tree: cKDTree, pts: np.ndarray, h: np.ndarray, gate: float) -> np.nda
     return np.isfinite(d).reshape(len(h), len(pts)).sum(1)
 
 
-def _pairs(src_tree: cKDTree, src: np.ndarray, dst: np.ndarray, tree: cKDTree, tf: Similarity, gate: float):
+def _pairs(
+    src_tree: cKDTree, src: np.ndarray, dst: np.ndarray, tree: cKDTree, tf: Similarity, gate: float
+) -> np.ndarray:
     """Mutual nearest neighbours (K, 2) within ``gate`` once ``src`` is moved by ``tf``."""
     d, j = tree.query(tf.apply(src), distance_upper_bound=gate)
     i = np.flatnonzero(np.isfinite(d))
@@ -129,7 +131,9 @@ def _pairs(src_tree: cKDTree, src: np.ndarray, dst: np.ndarray, tree: cKDTree, t
     return np.stack([i, j[i]], 1)
 
 
-def _refine(src: np.ndarray, dst: np.ndarray, tree: cKDTree, tf: Similarity, cfg: RegistrationConfig):
+def _refine(
+    src: np.ndarray, dst: np.ndarray, tree: cKDTree, tf: Similarity, cfg: RegistrationConfig
+) -> tuple[Similarity, int, float]:
     """Least squares on mutual nearest neighbours, growing out from where the hypothesis holds, then tightened."""
     src_tree = cKDTree(src)
     prev = np.zeros((0, 2), np.int64)

@@ -189,7 +189,7 @@ class SeasonResult:
 
 
 def date_of(t_ns: int) -> str:
-    return dt.datetime.fromtimestamp(t_ns / 1e9, dt.UTC).date().isoformat()
+    return dt.datetime.fromtimestamp(t_ns / 1e9, dt.timezone.utc).date().isoformat()
 
 
 def simulate_season(outdir: str | os.PathLike[str], cfg: SeasonConfig, force: bool = False) -> SeasonResult:

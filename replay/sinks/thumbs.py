@@ -137,7 +137,7 @@ class ThumbnailSink:
             "complete": col([r.complete for r in rows], pl.Boolean), "jpeg": col([r.jpeg for r in rows], pl.Binary),
         })  # fmt: skip
 
-    def __exit__(self, exc_type, exc, tb) -> None:
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: object) -> None:
         if exc_type is not None:
             return
         write_table(self.table(), self.path)
