@@ -4,6 +4,7 @@ BIN := $(VENV)/bin
 DEMO_DIR ?= demo-out
 TRACKEVAL := trackeval==1.3.0
 TRACKERS := trackers==2.6.1
+NORFAIR := norfair==2.1.1
 
 .PHONY: demo test test-slow typecheck install install-test bench clean
 
@@ -48,7 +49,7 @@ typecheck: $(VENV)/.installed-test
 
 bench: $(VENV)/.installed-test
 	$(BIN)/pip install -q -e '.[bench]'
-	$(BIN)/pip install -q --no-deps $(TRACKERS)
+	$(BIN)/pip install -q --no-deps $(TRACKERS) $(NORFAIR)
 	$(BIN)/python -m analysis.bench
 
 clean:
