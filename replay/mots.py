@@ -9,13 +9,16 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterable, Iterator
+from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TextIO
+from types import TracebackType
+from typing import IO
 
 import numpy as np
 from pycocotools import mask as mask_utils
 
+from replay.atomic import atomic_text
 from tracking.errors import InputError
 from tracking.instances import Instances
 
@@ -72,28 +75,26 @@ def format_lines(frame: int, ids: np.ndarray, instances: Instances, class_id: in
 
 
 class MotsWriter:
-    """Writes a KITTI MOTS file atomically: to ``path.tmp``, renamed on a clean exit."""
+    """Writes a KITTI MOTS file atomically (:func:`replay.atomic.atomic_text`): it appears on a clean exit."""
 
     def __init__(self, path: str | os.PathLike[str]) -> None:
         self.path = Path(path)
-        self._tmp = self.path.with_name(self.path.name + ".tmp")
-        self._fh: TextIO | None = None
+        self._stack = ExitStack()
+        self._fh: IO[str] | None = None
 
     def __enter__(self) -> MotsWriter:
-        self._fh = open(self._tmp, "w", encoding="ascii")
+        self._fh = self._stack.enter_context(atomic_text(self.path, encoding="ascii"))
         return self
 
     def write(self, frame: int, ids: np.ndarray, instances: Instances, class_id: int = PLANT_CLASS) -> None:
         assert self._fh is not None, "MotsWriter used outside its with-block"
         self._fh.writelines(format_lines(frame, ids, instances, class_id))
 
-    def __exit__(self, exc_type, exc, tb) -> None:
-        assert self._fh is not None
-        self._fh.close()
-        if exc_type is None:
-            os.replace(self._tmp, self.path)
-        else:
-            self._tmp.unlink(missing_ok=True)
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self._fh = None
+        self._stack.__exit__(exc_type, exc, tb)
 
 
 def parse_lines(path: Path, fh: Iterable[str]) -> Iterator[tuple[int, int, int, int, int, str]]:

@@ -1,25 +1,17 @@
-"""Small helpers the sinks share: atomic file writes and stable plant colours."""
+"""Small helpers the sinks share: tables and JSON written atomically (:mod:`replay.atomic`), plant colours."""
 
 from __future__ import annotations
 
 import colorsys
 import json
-import os
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import polars as pl
 
+from replay.atomic import write_atomic
 
-def write_atomic(path: Path, write: Callable[[Path], None]) -> None:
-    """Call ``write(tmp)`` and rename ``tmp`` onto ``path``; the temporary file is removed on failure."""
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+__all__ = ["plant_colour", "write_atomic", "write_json", "write_table"]
 
 
 def write_table(df: pl.DataFrame, parquet: Path | None, csv: Path | None = None) -> None:
