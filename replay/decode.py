@@ -15,8 +15,14 @@ from typing import Any
 
 import cv2
 import numpy as np
+import simplejpeg
 
+from replay.imagehead import ImageDamage, media_type_of, read_header
+from replay.limits import Limits
 from tracking.errors import DecodeError
+
+__all__ = ["DecodedImage", "ImageDamage", "decode_compressed", "decode_image", "decode_raw", "media_type_of"]
+_LIMITS = Limits.from_env()
 
 FILE_IMAGE = "image/file"  # an image file of a folder drive: the message is its bytes
 IMAGE_TYPES = frozenset(
@@ -106,24 +112,34 @@ def _bytes(value: Any) -> bytes:
     raise DecodeError(f"image data has unexpected type {type(value).__name__}")
 
 
-def media_type_of(data: bytes) -> str | None:
-    if data[:3] == b"\xff\xd8\xff":
-        return "image/jpeg"
-    if data[:8] == b"\x89PNG\r\n\x1a\n":
-        return "image/png"
-    if data[:4] == b"RIFF" and data[8:12] == b"WEBP":
-        return "image/webp"
-    return None
+def decode_compressed(data: bytes, limits: Limits | None = None) -> DecodedImage:
+    """JPEG/PNG/WebP bytes to BGR (16-bit PNGs are scaled to 8 bits, grey is expanded).
 
-
-def decode_compressed(data: bytes) -> DecodedImage:
-    """JPEG/PNG/WebP bytes to BGR (16-bit PNGs are scaled to 8 bits, grey is expanded)."""
+    The header's size is checked against ``limits`` before decoding; JPEGs are decoded strictly
+    (libjpeg-turbo through simplejpeg: a warning such as "Corrupt JPEG data" or a missing EOI is an error),
+    so damaged entropy data is :class:`ImageDamage` rather than a garbage frame.
+    """
     if not data:
-        raise DecodeError("compressed image is empty")
+        raise ImageDamage("compressed image is empty")
+    head = read_header(data)
+    lim = limits or _LIMITS
+    allowed = lim.pixels_allowed(len(data))
+    if head.width <= 0 or head.height <= 0 or head.width * head.height > allowed:
+        raise ImageDamage(
+            f"{head.media_type} header claims {head.width}x{head.height} pixels from {len(data)} bytes; "
+            f"the limit for that is {allowed} pixels (VEGETRACK_MAX_PIXELS, VEGETRACK_MAX_RATIO)",
+            "implausible_size",
+        )
+    if head.media_type == "image/jpeg" and head.colorspace not in ("CMYK", "YCCK"):
+        try:
+            img = simplejpeg.decode_jpeg(data, colorspace="BGR", strict=True)
+        except ValueError as e:
+            raise ImageDamage(f"corrupt JPEG data ({len(data)} bytes): {e}", "corrupt_jpeg") from e
+        return DecodedImage(img, data, head.media_type)
     img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
     if img is None:
-        raise DecodeError(f"cannot decode {len(data)} bytes of compressed image (starts {data[:4].hex()})")
-    return DecodedImage(img, data, media_type_of(data))
+        raise ImageDamage(f"cannot decode {len(data)} bytes of {head.media_type} (starts {data[:4].hex()})")
+    return DecodedImage(img, data, head.media_type)
 
 
 def decode_raw(encoding: str, height: int, width: int, step: int, data: bytes, big_endian: bool = False) -> np.ndarray:
@@ -131,7 +147,10 @@ def decode_raw(encoding: str, height: int, width: int, step: int, data: bytes, b
     enc = encoding.strip()
     low = enc.lower()
     if height <= 0 or width <= 0:
-        raise DecodeError(f"image of size {width}x{height}")
+        raise ImageDamage(f"image of size {width}x{height}", "implausible_size")
+    if width * height > _LIMITS.max_pixels:
+        why = f"image of {width}x{height} pixels is over the limit of {_LIMITS.max_pixels} (VEGETRACK_MAX_PIXELS)"
+        raise ImageDamage(why, "implausible_size")
     if low.startswith("bayer_"):
         pattern, bits = low[6:10], low[10:]
         if pattern not in _BAYER or bits not in ("8", "16"):
@@ -144,7 +163,10 @@ def decode_raw(encoding: str, height: int, width: int, step: int, data: bytes, b
     row = width * channels * depth
     step = step or row
     if step < row or len(data) < step * (height - 1) + row:
-        raise DecodeError(f"{encoding} image {width}x{height} step {step} needs more than the {len(data)} bytes given")
+        raise ImageDamage(
+            f"{encoding} image {width}x{height} step {step} needs more than the {len(data)} bytes given",
+            "implausible_size",
+        )
     buf = np.frombuffer(data, np.uint8)
     if len(buf) < step * height:  # last row may lack its padding
         buf = np.concatenate([buf, np.zeros(step * height - len(buf), np.uint8)])

@@ -222,7 +222,7 @@ class Drive:
 
     def _damaged_frame(self, topic: str, index: int, source: str, offset: int | None, e: Exception) -> None:
         self._n["frames_damaged"] += 1
-        self._reason("undecodable_image")
+        self._reason(getattr(e, "reason", "undecodable_image"))
         n = self._n["frames_damaged"]
         at = f" (chunk at offset {offset})" if offset is not None else ""
         why = str(e) if isinstance(e, DecodeError) else f"{type(e).__name__}: {e}"

@@ -90,7 +90,7 @@ def test_foxglove_raw_image():
 
 
 def test_bad_images_raise_decode_error():
-    with pytest.raises(DecodeError, match="cannot decode"):
+    with pytest.raises(DecodeError, match="not a JPEG, PNG or WebP"):
         decode.decode_image({"data": b"\x00\x01\x02"}, "sensor_msgs/msg/CompressedImage")
     with pytest.raises(DecodeError, match="empty"):
         decode.decode_image({"data": b""}, "sensor_msgs/msg/CompressedImage")

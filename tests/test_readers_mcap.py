@@ -132,7 +132,7 @@ def test_undecodable_image_is_skipped_and_counted(tmp_path):
     warns = quiet()
     d = open_drive(path, warns)
     assert [f.index for f in d.frames()] == [0, 1, 2, 4, 5]
-    assert d.stats.frames_damaged == 1 and d.stats.reasons == {"undecodable_image": 1}
+    assert d.stats.frames_damaged == 1 and d.stats.reasons == {"corrupt_jpeg": 1}
     assert "frame 3" in warns.messages[0] and IMAGE_TOPIC in warns.messages[0]
 
 

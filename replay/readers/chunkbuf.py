@@ -5,20 +5,28 @@ A fresh megabyte-sized ``bytes`` per chunk costs a page fault per 4 kB on first 
 decompressing into memory that is reused. So one pass keeps one buffer for the decompressed contents
 and overwrites it chunk after chunk. Views into it are valid until the next chunk is decompressed; the
 MCAP pass copies whatever it still holds before that.
+
+The chunk's uncompressed size is a claim: it is checked against :class:`replay.limits.Limits` (a ratio to
+the compressed bytes present) before anything is allocated, and the buffer is ``numpy.empty`` memory,
+so pages become resident only as decompressed bytes are actually written into them.
 """
 
 from __future__ import annotations
 
 import struct
 
+import numpy as np
+
+from replay.limits import ClaimError, Limits
+
 _LZ4_MAGIC = 0x184D2204
 _LZ4_BLOCK_MAX = {4: 1 << 16, 5: 1 << 18, 6: 1 << 20, 7: 1 << 22}
 _U32 = struct.Struct("<I")
 
 
-def _grown(buf: bytearray, n: int) -> bytearray:
+def _grown(buf: np.ndarray, n: int, cap: int) -> np.ndarray:
     """``buf`` if it holds ``n`` bytes, else a new, larger one (never resized: views may still exist)."""
-    return buf if len(buf) >= n else bytearray(max(n + n // 4, 2 * len(buf)))
+    return buf if len(buf) >= n else np.empty(min(cap, max(n + n // 4, 2 * len(buf))), np.uint8)
 
 
 def lz4_frame_into(src: memoryview, out: memoryview) -> int:
@@ -73,14 +81,22 @@ def zstd_into(src: memoryview, out: memoryview) -> int:
 class ChunkBuffers:
     """The decompression buffer of one pass."""
 
-    def __init__(self) -> None:
-        self._raw = bytearray()
+    def __init__(self, limits: Limits | None = None) -> None:
+        self.limits = limits or Limits()
+        self._raw = np.empty(0, np.uint8)
 
     def decompress(self, compression: str, data: memoryview, size: int) -> memoryview:
-        """The chunk's records: ``data`` itself when stored uncompressed."""
+        """The chunk's records: ``data`` itself when stored uncompressed. Raises :class:`ClaimError` when
+        ``size`` is more than the compressed bytes may stand for."""
         if compression == "":
             return data
-        self._raw = _grown(self._raw, size)
+        allowed = self.limits.chunk_allowed(len(data))
+        if size > allowed:
+            raise ClaimError(
+                f"claims {size} bytes uncompressed from {len(data)} compressed; the limit for that is {allowed} "
+                "(VEGETRACK_MAX_CHUNK_MB, VEGETRACK_MAX_RATIO)"
+            )
+        self._raw = _grown(self._raw, size, allowed)
         out = memoryview(self._raw)[:size]
         if compression == "lz4":
             n = lz4_frame_into(data, out)

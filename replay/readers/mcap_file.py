@@ -32,6 +32,7 @@ from mcap.reader import FOOTER_SIZE, SeekingReader
 from mcap.records import Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, Message, MessageIndex, Schema
 from mcap.stream_reader import StreamReader
 
+from replay.limits import ClaimError
 from replay.readers import ChannelInfo, Damage, RawMessage
 from replay.readers.chunkbuf import ChunkBuffers
 from replay.readers.deserialize import make_deserializer
@@ -264,6 +265,8 @@ class McapFile:
                 msg = f"fails its CRC (messages {chunk.message_start_time}..{chunk.message_end_time} ns)"
             else:
                 return _chunk_records(raw)
+        except ClaimError as e:
+            kind, msg = "implausible_size", str(e)
         except Exception as e:  # zstd/lz4 raise their own error types on garbage
             kind, msg = "chunk_damaged", f"cannot be read ({type(e).__name__}: {e})"
         self.damage.chunks_skipped += self._report(
