@@ -130,13 +130,3 @@ def test_bag_folder_counts_are_checked_against_metadata(sim_drive, tmp_path):
     d = open_drive(folder, w)
     assert len(list(d.frames())) == 12
     assert w.counts.get("count_mismatch") == 1 and "metadata says 15 messages, the storage holds 12" in w.messages[0]
-
-
-def test_truncated_ros1_bag_is_a_clear_error(sim_drive, tmp_path):
-    data = (sim_drive(frames=12, fmt="ros1bag") / "drive.bag").read_bytes()
-    bad = tmp_path / "cut.bag"
-    bad.write_bytes(data[: len(data) // 2])
-    from tracking.errors import DriveError
-
-    with pytest.raises(DriveError, match="cut.bag"):
-        open_drive(bad, quiet())

@@ -4,7 +4,8 @@ A ROS 2 bag folder is read through its storage files, not through the folder: ro
 folder's topics to the storage by QoS, and a metadata.yaml whose QoS differs from the file's yields
 0 messages. ``.mcap`` storage goes through :class:`McapFile` (so damage is handled the same way),
 ``.db3`` through rosbags' sqlite3 reader. metadata.yaml only serves to compare counts, with a warning
-where they disagree. ROS 1 bags (one or several files of one drive) go through ``rosbags.rosbag1``.
+where they disagree. ROS 1 bags (one or several files of one drive) go through
+:class:`replay.readers.ros1bag.Ros1File` (record by record, damage-tolerant).
 """
 
 from __future__ import annotations
@@ -237,7 +238,9 @@ class Ros1Bags(_Merged):
         self.path = paths[0] if len(paths) == 1 else paths[0].parent
         self.warnings = warnings
         self.damage = Damage()
+        from replay.readers.ros1bag import Ros1File
+
         for p in paths:
             if p.stat().st_size == 0:
                 raise DriveError(f"{p}: empty file (0 bytes)")
-        super().__init__([_open_rosbags(p, ros1=True) for p in paths])  # type: ignore[misc]
+        super().__init__([Ros1File(p, warnings, self.damage) for p in paths])
