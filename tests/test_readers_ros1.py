@@ -7,10 +7,10 @@ import struct
 import cv2
 import numpy as np
 import pytest
+from readers_helpers import IMAGE_TOPIC, frame_image, jpeg
 from rosbags.rosbag1 import Writer as Bag1Writer
 from rosbags.typesys import Stores, get_typestore
 
-from readers_helpers import IMAGE_TOPIC, frame_image, jpeg
 from replay.cli import main
 from replay.drive import open_drive
 from replay.readers.ros1bag import records
