@@ -17,11 +17,20 @@ import cv2
 import numpy as np
 import simplejpeg
 
-from replay.imagehead import ImageDamage, media_type_of, read_header
+from replay.imagehead import Header, ImageDamage, media_type_of, read_header
 from replay.limits import Limits
 from tracking.errors import DecodeError
 
-__all__ = ["DecodedImage", "ImageDamage", "decode_compressed", "decode_image", "decode_raw", "media_type_of"]
+__all__ = [
+    "DecodedImage",
+    "ImageDamage",
+    "check_image",
+    "checked_header",
+    "decode_compressed",
+    "decode_image",
+    "decode_raw",
+    "media_type_of",
+]
 _LIMITS = Limits.from_env()
 
 FILE_IMAGE = "image/file"  # an image file of a folder drive: the message is its bytes
@@ -112,6 +121,21 @@ def _bytes(value: Any) -> bytes:
     raise DecodeError(f"image data has unexpected type {type(value).__name__}")
 
 
+def checked_header(data: bytes, limits: Limits | None = None) -> Header:
+    """The header of a compressed image whose claimed size the bytes present can back; else ImageDamage."""
+    if not data:
+        raise ImageDamage("compressed image is empty")
+    head = read_header(data)
+    allowed = (limits or _LIMITS).pixels_allowed(len(data))
+    if head.width <= 0 or head.height <= 0 or head.width * head.height > allowed:
+        raise ImageDamage(
+            f"{head.media_type} header claims {head.width}x{head.height} pixels from {len(data)} bytes; "
+            f"the limit for that is {allowed} pixels (VEGETRACK_MAX_PIXELS, VEGETRACK_MAX_RATIO)",
+            "implausible_size",
+        )
+    return head
+
+
 def decode_compressed(data: bytes, limits: Limits | None = None) -> DecodedImage:
     """JPEG/PNG/WebP bytes to BGR (16-bit PNGs are scaled to 8 bits, grey is expanded).
 
@@ -119,17 +143,7 @@ def decode_compressed(data: bytes, limits: Limits | None = None) -> DecodedImage
     (libjpeg-turbo through simplejpeg: a warning such as "Corrupt JPEG data" or a missing EOI is an error),
     so damaged entropy data is :class:`ImageDamage` rather than a garbage frame.
     """
-    if not data:
-        raise ImageDamage("compressed image is empty")
-    head = read_header(data)
-    lim = limits or _LIMITS
-    allowed = lim.pixels_allowed(len(data))
-    if head.width <= 0 or head.height <= 0 or head.width * head.height > allowed:
-        raise ImageDamage(
-            f"{head.media_type} header claims {head.width}x{head.height} pixels from {len(data)} bytes; "
-            f"the limit for that is {allowed} pixels (VEGETRACK_MAX_PIXELS, VEGETRACK_MAX_RATIO)",
-            "implausible_size",
-        )
+    head = checked_header(data, limits)
     if head.media_type == "image/jpeg" and head.colorspace not in ("CMYK", "YCCK"):
         try:
             img = simplejpeg.decode_jpeg(data, colorspace="BGR", strict=True)
@@ -206,6 +220,23 @@ def decode_image(msg: Any, msgtype: str) -> DecodedImage:
     except cv2.error as e:
         raise DecodeError(f"OpenCV cannot convert the image: {e.err}") from e
     raise DecodeError(f"{msgtype} is not an image type")
+
+
+def check_image(msg: Any, msgtype: str) -> None:
+    """What :func:`decode_image` checks before decoding (sizes against the bytes present), without decoding:
+    microseconds a frame. Raises :class:`ImageDamage` (or DecodeError) where decode_image would."""
+    t = canonical_type(msgtype)
+    if t == FILE_IMAGE:
+        checked_header(_bytes(msg))
+    elif t in ("sensor_msgs/CompressedImage", "foxglove.CompressedImage"):
+        checked_header(_bytes(field(msg, "data")))
+    elif t in ("sensor_msgs/Image", "foxglove.RawImage"):
+        h, w, step = int(field(msg, "height")), int(field(msg, "width")), int(field(msg, "step"))
+        n = len(field(msg, "data"))
+        if h <= 0 or w <= 0 or w * h > _LIMITS.max_pixels or step * (h - 1) + w > n:
+            raise ImageDamage(f"raw image {w}x{h} step {step} does not fit its {n} bytes", "implausible_size")
+    else:
+        raise DecodeError(f"{msgtype} is not an image type")
 
 
 def yaw_of(q: Any) -> float:

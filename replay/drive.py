@@ -292,10 +292,32 @@ class Drive:
 
     # -- info ---------------------------------------------------------------------------------------
 
+    def _check_images(self) -> dict[str, int]:
+        """Reasons and counts of image messages whose claimed sizes the bytes cannot back (headers only)."""
+        reasons: dict[str, int] = {}
+        for t in self._of_kind("image"):
+            if not t.count:
+                continue
+            try:
+                msgtype, deser = self._reader.msgtype(t.name), self._reader.deserializer(t.name)
+            except DecodeError:
+                continue  # the schema problem is reported when frames are read
+            for m in self._reader.messages((t.name,)):
+                if m.lost:
+                    continue
+                try:
+                    decode.check_image(deser(m.data), msgtype)
+                except Exception as e:  # deserializers raise assorted types on bad bytes
+                    kind = getattr(e, "reason", "undecodable_image")
+                    reasons[kind] = reasons.get(kind, 0) + 1
+        return reasons
+
     def info(self) -> dict[str, Any]:
-        """What ``vegetrack info`` prints: a full validating pass, so counts are what can be read now."""
+        """What ``vegetrack info`` prints: a full validating pass, so counts are what can be read now, and a
+        check of every image header against the limits (corrupt entropy data shows only when decoding)."""
         indexed = {t.name: t.count for t in self.topics()}
         self._topics = _merge(self._reader.scan())
+        frames = self._check_images()
         d = self._reader.damage
         start, end = self.start_ns, self.end_ns
         return {
@@ -311,6 +333,8 @@ class Drive:
                 "truncated": d.truncated,
                 "chunks_skipped": d.chunks_skipped,
                 "messages_recovered": d.messages_recovered,
+                "frames_damaged": sum(frames.values()),
+                "frame_reasons": frames,
                 "problems": list(d.lost),
             },
             "scene": (self._base / "scene.json").is_file(),

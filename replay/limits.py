@@ -7,7 +7,8 @@ allocates anything: a compressed byte may stand for at most ``ratio`` decoded by
 fails the check is damage (counted and skipped), never an allocation.
 
 Defaults suit the LettuceMOTS camera (810x1080) with room to spare; ``VEGETRACK_MAX_PIXELS``,
-``VEGETRACK_MAX_CHUNK_MB`` and ``VEGETRACK_MAX_RATIO`` raise them for unusual drives.
+``VEGETRACK_MAX_CHUNK_MB`` and ``VEGETRACK_MAX_RATIO`` raise them for unusual drives. (A TOML config is
+capped at 1 MiB in ``tracking.overlay``.)
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ class Limits:
     max_chunk: int = 1 << 30  # a chunk's uncompressed size
     floor_chunk: int = 64 << 20  # bytes any chunk may decompress to, whatever its compressed size
     chunk_ratio: int = 1024  # above the floor: uncompressed bytes per compressed byte
-    max_config: int = 1 << 20  # a TOML config file
+    floor_mask_pixels: int = 32_000_000  # pixels the masks of any gt.txt may cover (columns they span)
 
     @classmethod
     def from_env(cls) -> Limits:
@@ -48,6 +49,10 @@ class Limits:
     def pixels_allowed(self, compressed_bytes: int) -> int:
         """The most pixels an image of ``compressed_bytes`` may decode to."""
         return min(self.max_pixels, max(self.floor_pixels, self.pixels_per_byte * compressed_bytes))
+
+    def mask_pixels_allowed(self, file_bytes: int) -> int:
+        """The most pixels the masks of a KITTI MOTS file of ``file_bytes`` may cover (their column spans)."""
+        return max(self.floor_mask_pixels, self.pixels_per_byte * file_bytes)
 
     def chunk_allowed(self, compressed_bytes: int) -> int:
         """The most bytes a chunk of ``compressed_bytes`` may decompress to."""

@@ -19,6 +19,8 @@ import numpy as np
 from pycocotools import mask as mask_utils
 
 from replay.atomic import atomic_text
+from replay.limits import Limits
+from replay.rle import crop_of
 from tracking.errors import InputError
 from tracking.instances import Instances
 
@@ -112,20 +114,31 @@ def parse_lines(path: Path, fh: Iterable[str]) -> Iterator[tuple[int, int, int, 
         yield frame, oid, cls, h, w, parts[5]
 
 
-def read_mots(path: str | os.PathLike[str], class_ids: Iterable[int] | None = (PLANT_CLASS,)) -> dict[int, MotsFrame]:
+def read_mots(
+    path: str | os.PathLike[str], class_ids: Iterable[int] | None = (PLANT_CLASS,), limits: Limits | None = None
+) -> dict[int, MotsFrame]:
     """All frames of a KITTI MOTS file, keyed by frame number.
 
     Objects whose class is not in ``class_ids`` (e.g. KITTI's ignore class 10) are
-    dropped; ``class_ids=None`` keeps all.
+    dropped; ``class_ids=None`` keeps all. Sizes are claims: ``h * w`` is capped (``limits.max_pixels``),
+    every RLE must cover exactly ``h * w``, and the masks together may span only as many pixels as the file's
+    size allows (:meth:`Limits.mask_pixels_allowed`); masks are decoded straight into their box crops.
     """
     path = Path(path)
+    lim = limits or Limits.from_env()
     keep = None if class_ids is None else set(class_ids)
-    rows: dict[int, list[tuple[int, int, int, int, str]]] = {}
+    rows: dict[int, list[tuple[int, int, int, int, str, int]]] = {}
     try:
+        budget = lim.mask_pixels_allowed(path.stat().st_size)
         with open(path, encoding="ascii") as fh:
-            for frame, oid, cls, h, w, rle in parse_lines(path, fh):
+            for lineno, (frame, oid, cls, h, w, rle) in enumerate(parse_lines(path, fh), 1):
+                if h <= 0 or w <= 0 or h * w > lim.max_pixels:
+                    raise InputError(
+                        f"{path}: frame {frame}: mask size {h}x{w} is not plausible (limit {lim.max_pixels} pixels, "
+                        "VEGETRACK_MAX_PIXELS)"
+                    )
                 if keep is None or cls in keep:
-                    rows.setdefault(frame, []).append((oid, cls, h, w, rle))
+                    rows.setdefault(frame, []).append((oid, cls, h, w, rle, lineno))
     except OSError as e:
         raise InputError(f"{path}: cannot read KITTI MOTS file: {e.strerror}") from e
     except UnicodeDecodeError as e:
@@ -134,17 +147,23 @@ def read_mots(path: str | os.PathLike[str], class_ids: Iterable[int] | None = (P
     for frame in sorted(rows):
         objs = rows[frame]
         h, w = objs[0][2], objs[0][3]
-        rles = [{"size": [h, w], "counts": o[4].encode("ascii")} for o in objs]
-        try:
-            full = mask_utils.decode(rles)  # (H, W, N) Fortran order
-        except Exception as e:  # pycocotools raises bare exceptions on bad strings
-            raise InputError(f"{path}: frame {frame}: undecodable RLE: {e}") from e
-        keep_k = np.flatnonzero(mask_utils.area(rles) > 0)  # an empty mask is no object
-        boxes = np.rint(mask_utils.toBbox(rles)).astype(np.int64)  # x, y, w, h
-        masks = [full[y : y + bh, x : x + bw, k].astype(bool) for k in keep_k for x, y, bw, bh in [boxes[k]]]
-        origins = [(int(boxes[k, 0]), int(boxes[k, 1])) for k in keep_k]
-        classes = np.asarray([o[1] for o in objs], np.int32)[keep_k]
+        masks, origins, kept = [], [], []
+        for k, (_oid, _cls, oh, ow, rle, _line) in enumerate(objs):
+            if (oh, ow) != (h, w):
+                raise InputError(f"{path}: frame {frame}: masks of sizes {h}x{w} and {oh}x{ow} in one frame")
+            try:
+                got = crop_of(rle.encode("ascii"), h, w, budget)
+            except ValueError as e:
+                raise InputError(f"{path}: frame {frame}: undecodable RLE: {e}") from e
+            if got is None:  # an empty mask is no object
+                continue
+            crop, x0, y0 = got
+            budget -= crop.shape[1] * h
+            masks.append(crop)
+            origins.append((x0, y0))
+            kept.append(k)
+        classes = np.asarray([objs[k][1] for k in kept], np.int32)
         inst = Instances.from_crops(masks, origins, (h, w), classes=classes)
-        ids = np.asarray([o[0] for o in objs], np.int64)[keep_k]
+        ids = np.asarray([objs[k][0] for k in kept], np.int64)
         out[frame] = MotsFrame(frame, ids, inst)
     return out

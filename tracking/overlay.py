@@ -19,13 +19,19 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 T = TypeVar("T")
+MAX_CONFIG_BYTES = 1 << 20  # a config is a few kB; more is not a config (and is never read whole)
 
 
 def load_toml(path: str | os.PathLike[str]) -> dict[str, Any]:
     path = Path(path)
     try:
         with open(path, "rb") as fh:
-            return tomllib.load(fh)
+            text = fh.read(MAX_CONFIG_BYTES + 1)
+        if len(text) > MAX_CONFIG_BYTES:
+            raise ConfigError(f"{path}: config file larger than {MAX_CONFIG_BYTES} bytes; not read")
+        return tomllib.loads(text.decode("utf-8"))
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"{path}: config is not UTF-8 text ({e.reason} at byte {e.start})") from e
     except OSError as e:
         raise ConfigError(f"{path}: cannot read config: {e.strerror}") from e
     except tomllib.TOMLDecodeError as e:

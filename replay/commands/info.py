@@ -54,14 +54,17 @@ def format_info(info: dict[str, Any]) -> str:
         head = f"  {t['name']:<{width}}  {t['msgtype']:<{twidth}}  {t['encoding']:<8}"
         lines.append(f"{head} {t['count']:>8} msgs {rate}{mark}{lost}")
     d = info["damage"]
-    if not d["problems"]:
+    if not d["problems"] and not d["frames_damaged"]:
         lines.append("damage:    none found")
     else:
         lines.append(
             f"damage:    truncated={'yes' if d['truncated'] else 'no'}, chunks skipped {d['chunks_skipped']}, "
-            f"messages recovered {d['messages_recovered']}"
+            f"messages recovered {d['messages_recovered']}, frames damaged {d['frames_damaged']}"
         )
         lines.extend(f"  - {p}" for p in d["problems"])
+        why = ", ".join(f"{k} {v}" for k, v in sorted(d["frame_reasons"].items()))
+        if why:
+            lines.append(f"  - image frames that will be skipped: {why}")
     return "\n".join(lines)
 
 
