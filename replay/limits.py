@@ -30,7 +30,7 @@ class Limits:
     floor_pixels: int = 4_000_000  # pixels any compressed image may claim, whatever its size
     pixels_per_byte: int = 1024  # above the floor: decoded pixels per compressed byte (flat PNGs ~350)
     max_chunk: int = 1 << 30  # a chunk's uncompressed size
-    floor_chunk: int = 64 << 20  # bytes any chunk may decompress to, whatever its compressed size
+    floor_chunk: int = 16 << 20  # bytes any chunk may decompress to, whatever its compressed size
     chunk_ratio: int = 1024  # above the floor: uncompressed bytes per compressed byte
     floor_mask_pixels: int = 32_000_000  # pixels the masks of any gt.txt may cover (columns they span)
 

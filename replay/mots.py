@@ -154,7 +154,7 @@ def read_mots(
             try:
                 got = crop_of(rle.encode("ascii"), h, w, budget)
             except ValueError as e:
-                raise InputError(f"{path}: frame {frame}: undecodable RLE: {e}") from e
+                raise InputError(f"{path}: frame {frame}: unusable RLE: {e}") from e
             if got is None:  # an empty mask is no object
                 continue
             crop, x0, y0 = got

@@ -243,7 +243,7 @@ class Ros1File:
             return out
         except ClaimError as e:
             kind, why = "implausible_size", str(e)
-        except (RecordError, ValueError, OSError, EOFError) as e:  # lz4/bz2 raise their own types on garbage
+        except Exception as e:  # lz4/bz2 raise their own types on garbage (LZ4BlockError is no ValueError)
             kind, why = "chunk_damaged", f"cannot be read ({type(e).__name__}: {e})"
         self.damage.chunks_skipped += self._report(kind, off, f"{self.path}: chunk at offset {off} {why}; skipped")
         return None
@@ -282,7 +282,10 @@ class Ros1File:
             if op == OP_CHUNK:
                 yield pos, h, data
             elif op == OP_CONN:
-                self._connection(h, data)
+                try:
+                    self._connection(h, data)
+                except RecordError as e:
+                    self._report("record_damaged", pos, f"{self.path}: connection record at offset {pos}: {e}; skipped")
             pos = end
 
     def _pass(self, wanted: Collection[str], seen: Callable[[int, int], None] | None = None) -> Iterator[RawMessage]:
