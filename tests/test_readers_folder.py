@@ -140,3 +140,37 @@ def test_instance_pngs_read_like_the_text_format(tmp_path):
     back = load_ground_truth(txt)
     for i in range(2):
         assert np.array_equal(back[3].instances.full_mask(i), gt[3].instances.full_mask(i))
+
+
+def test_a_corrupt_jpeg_in_a_folder_is_a_damaged_frame_in_info_and_the_summary(tmp_path):
+    """Bytes inverted inside the scan data: OpenCV would hand back a garbage frame; it is damage instead."""
+    from test_readers_ros1 import corrupt_in_scan
+
+    from replay.cli import main
+
+    folder = tmp_path / "images"
+    _folder(folder, n=5)
+    (folder / "000002.jpg").write_bytes(corrupt_in_scan((folder / "000002.jpg").read_bytes()))
+    w = quiet()
+    d = open_drive(folder, w)
+    assert [f.index for f in d.frames()] == [0, 1, 3, 4]
+    assert d.stats.frames_damaged == 1 and d.stats.reasons == {"corrupt_jpeg": 1}
+    out = tmp_path / "out"
+    assert main(["replay", str(folder), "--out", str(out), "--quiet", "--no-rrd", "--motion", "none"]) == 0
+    frames = json.loads((out / "summary.json").read_text())["frames"]
+    assert frames["frames_damaged"] == 1 and frames["reasons"] == {"corrupt_jpeg": 1} and frames["frames_read"] == 4
+
+
+def test_info_reports_frames_whose_headers_claim_too_much(tmp_path, capsys):
+    from replay.cli import main
+
+    folder = tmp_path / "images"
+    _folder(folder, n=3)
+    b = bytearray((folder / "000001.jpg").read_bytes())
+    sof = b.index(b"\xff\xc0")
+    b[sof + 5 : sof + 9] = (60000).to_bytes(2, "big") * 2
+    (folder / "000001.jpg").write_bytes(bytes(b))
+    info = open_drive(folder, quiet()).info()
+    assert info["damage"]["frames_damaged"] == 1 and info["damage"]["frame_reasons"] == {"implausible_size": 1}
+    assert main(["info", str(folder)]) == 0
+    assert "image frames that will be skipped: implausible_size 1" in capsys.readouterr().out

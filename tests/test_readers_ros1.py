@@ -7,6 +7,7 @@ import struct
 import cv2
 import numpy as np
 import pytest
+import simplejpeg
 from readers_helpers import IMAGE_TOPIC, frame_image, jpeg
 from rosbags.rosbag1 import Writer as Bag1Writer
 from rosbags.typesys import Stores, get_typestore
@@ -25,14 +26,19 @@ def quiet() -> Warnings:
 
 def corrupt_in_scan(data: bytes) -> bytes:
     """``data`` with 4 bytes of its entropy-coded scan inverted such that OpenCV still returns an image
-    (a garbage frame, no error): the case a strict decoder must catch."""
+    (a garbage frame, no error) while libjpeg warns: the case the strict decoder must catch. (Not every
+    corruption makes libjpeg warn: a flipped bit can still be valid entropy data; see README.)"""
     sos = data.index(b"\xff\xda")
     for at in range(sos + 40, len(data) - 8, 7):
         bad = bytearray(data)
         bad[at : at + 4] = bytes(b ^ 0xFF for b in bad[at : at + 4])
         if b"\xff" in bad[at - 1 : at + 5]:
             continue
-        if cv2.imdecode(np.frombuffer(bytes(bad), np.uint8), cv2.IMREAD_COLOR) is not None:
+        if cv2.imdecode(np.frombuffer(bytes(bad), np.uint8), cv2.IMREAD_COLOR) is None:
+            continue
+        try:
+            simplejpeg.decode_jpeg(bytes(bad), strict=True)
+        except ValueError:
             return bytes(bad)
     raise AssertionError("no silent corruption found")
 
