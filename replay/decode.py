@@ -171,7 +171,8 @@ def decode_raw(encoding: str, height: int, width: int, step: int, data: bytes, b
             raise DecodeError(f"unsupported bayer encoding {encoding!r}")
         channels, depth, code = 1, int(bits) // 8, _BAYER[pattern]
     elif enc in _RAW or low in _RAW:
-        channels, depth, code = _RAW.get(enc) or _RAW[low]
+        channels, depth, conv = _RAW.get(enc) or _RAW[low]
+        code = -1 if conv is None else conv
     else:
         raise DecodeError(f"unsupported image encoding {encoding!r}")
     row = width * channels * depth
@@ -187,16 +188,16 @@ def decode_raw(encoding: str, height: int, width: int, step: int, data: bytes, b
     rows = buf[: step * height].reshape(height, step)[:, :row]
     if depth == 2:
         dt = np.dtype(">u2" if big_endian else "<u2")
-        px = np.ascontiguousarray(rows).view(dt).reshape(height, width, channels).astype(np.uint16)
+        wide: np.ndarray = np.ascontiguousarray(rows).view(dt).reshape(height, width, channels).astype(np.uint16)
         if low.startswith("bayer_"):
-            px = cv2.cvtColor(px[:, :, 0], code)
-            return (px >> 8).astype(np.uint8)
-        px = (px >> 8).astype(np.uint8)
+            bayer: np.ndarray = np.asarray(cv2.cvtColor(wide[:, :, 0], code), np.uint16)
+            return (bayer >> 8).astype(np.uint8)
+        px: np.ndarray = (wide >> 8).astype(np.uint8)
     else:
         px = np.ascontiguousarray(rows).reshape(height, width, channels)
     if channels == 1:
         px = px[:, :, 0]
-    return px if code is None else cv2.cvtColor(px, code)
+    return px if code < 0 else cv2.cvtColor(px, code)
 
 
 def decode_image(msg: Any, msgtype: str) -> DecodedImage:

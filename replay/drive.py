@@ -68,7 +68,8 @@ def _merge(infos: list[ChannelInfo]) -> list[TopicInfo]:
         firsts = [c.first_ns for c in cs if c.first_ns is not None]
         lasts = [c.last_ns for c in cs if c.last_ns is not None]
         first, last = (min(firsts) if firsts else None), (max(lasts) if lasts else None)
-        rate = (count - 1) / ((last - first) / 1e9) if count > 1 and first is not None and last > first else None
+        span = last - first if first is not None and last is not None else 0
+        rate = (count - 1) / (span / 1e9) if count > 1 and span > 0 else None
         msgtype = cs[0].msgtype
         out.append(TopicInfo(name, msgtype, cs[0].encoding, count, rate, decode.topic_kind(msgtype), first, last))
     return sorted(out, key=lambda t: t.name)
@@ -200,7 +201,9 @@ class Drive:
                 start = m.t_ns
             rel = m.t_ns - start
             if hi is not None and rel >= hi:
-                stream.close()
+                close = getattr(stream, "close", None)
+                if close is not None:
+                    close()
                 return
             if lo is not None and rel < lo:
                 self._n["frames_skipped"] += 1

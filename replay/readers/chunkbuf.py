@@ -97,7 +97,7 @@ class ChunkBuffers:
                 "(VEGETRACK_MAX_CHUNK_MB, VEGETRACK_MAX_RATIO)"
             )
         self._raw = _grown(self._raw, size, allowed)
-        out = memoryview(self._raw)[:size]
+        out = self._raw.data[:size]
         if compression == "lz4":
             n = lz4_frame_into(data, out)
         elif compression == "zstd":

@@ -363,7 +363,7 @@ class Ros1File:
         """From the index (chunk-level times) where it is intact, else from a pass."""
         if self.index is None:
             return self._scanned if self._scanned is not None else self.scan()
-        counts, times = self._index_counts(), {}
+        counts, times = self._index_counts(), dict[int, tuple[int, int]]()
         for _pos, t0, t1, per in self.index.chunks:
             for cid in per:
                 lo, hi = times.get(cid, (t0, t1))
@@ -391,8 +391,9 @@ class Ros1File:
         if topic not in self._deser:
             c = self._conn_of(topic)
             name = _normal(c.msgtype)
+            fn: Callable[[bytes | memoryview], Any]
             try:
-                fn = compressed_image_ros1 if name in COMPRESSED_IMAGE_TYPES else rosbags_ros1(name, c.msgdef)
+                fn = compressed_image_ros1 if name in COMPRESSED_IMAGE_TYPES else rosbags_ros1(name, c.msgdef)  # type: ignore[assignment]
             except Exception as e:  # rosbags' parsers raise assorted types on bad definitions
                 raise DecodeError(f"{self.path}: topic {topic}: cannot parse the definition of {c.msgtype}: {e}") from e
             self._deser[topic] = fn

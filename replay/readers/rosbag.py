@@ -19,9 +19,7 @@ from replay.readers import ChannelInfo, Damage, RawMessage, Reader
 from replay.readers.deserialize import (
     COMPRESSED_IMAGE_TYPES,
     compressed_image_cdr,
-    compressed_image_ros1,
     rosbags_cdr,
-    rosbags_ros1,
 )
 from replay.readers.mcap_file import McapFile
 from tracking.errors import DecodeError, DriveError, Warnings
@@ -56,12 +54,11 @@ class _Merged:
 
 
 class _RosbagsFile:
-    """One file opened by a rosbags reader (ROS 2 .db3, ROS 1 .bag)."""
+    """One ROS 2 .db3 storage file opened by rosbags' reader."""
 
-    def __init__(self, path: Path, reader: Any, ros1: bool) -> None:
+    def __init__(self, path: Path, reader: Any) -> None:
         self.path = path
         self._reader = reader
-        self._ros1 = ros1
         self._deser: dict[str, Callable[[bytes | memoryview], Any]] = {}
 
     def _conns(self, topics: Collection[str] | None = None) -> list[Any]:
@@ -72,7 +69,7 @@ class _RosbagsFile:
         start, end = self._span()
         out = []
         for c in self._conns():
-            enc = "ros1" if self._ros1 else c.ext.serialization_format
+            enc = c.ext.serialization_format
             t0, t1 = (start, end) if c.msgcount else (None, None)
             out.append(ChannelInfo(c.topic, c.msgtype, enc, c.msgcount, t0, t1))
         return out
@@ -92,9 +89,11 @@ class _RosbagsFile:
             counts[conn.id] = counts.get(conn.id, 0) + 1
             lo, hi = times.get(conn.id, (t, t))
             times[conn.id] = (min(lo, t), max(hi, t))
-        enc = (lambda c: "ros1") if self._ros1 else (lambda c: c.ext.serialization_format)
         return [
-            ChannelInfo(c.topic, c.msgtype, enc(c), counts.get(c.id, 0), *times.get(c.id, (None, None))) for c in conns
+            ChannelInfo(
+                c.topic, c.msgtype, c.ext.serialization_format, counts.get(c.id, 0), *times.get(c.id, (None, None))
+            )
+            for c in conns
         ]
 
     def _iter(self, conns: list[Any]) -> Iterator[tuple[Any, int, bytes]]:
@@ -122,9 +121,7 @@ class _RosbagsFile:
             where = f"{self.path}: topic {topic}"
             try:
                 if conn.msgtype in COMPRESSED_IMAGE_TYPES:
-                    fn = compressed_image_ros1 if self._ros1 else compressed_image_cdr
-                elif self._ros1:
-                    fn = rosbags_ros1(conn.msgtype, conn.msgdef.data)
+                    fn = compressed_image_cdr
                 else:
                     fmt = conn.msgdef.format.name  # NONE, MSG, IDL
                     fn = rosbags_cdr(conn.msgtype, {"IDL": "ros2idl", "MSG": "ros2msg"}.get(fmt, ""), conn.msgdef.data)
@@ -134,20 +131,15 @@ class _RosbagsFile:
         return self._deser[topic]
 
 
-def _open_rosbags(path: Path, ros1: bool) -> _RosbagsFile:
+def _open_db3(path: Path) -> _RosbagsFile:
     try:
-        if ros1:
-            from rosbags.rosbag1 import Reader as R1
+        from rosbags.rosbag2 import Reader as R2
 
-            reader = R1(path)
-        else:
-            from rosbags.rosbag2 import Reader as R2
-
-            reader = R2(path)
+        reader = R2(path)
         reader.open()
     except Exception as e:  # rosbags raises ReaderError, and KeyError/struct errors on odd files
         raise DriveError(f"{path}: cannot open: {type(e).__name__}: {e}") from e
-    return _RosbagsFile(path, reader, ros1)
+    return _RosbagsFile(path, reader)
 
 
 class Ros2BagFolder(_Merged):
@@ -176,7 +168,7 @@ class Ros2BagFolder(_Merged):
             if f.suffix == ".mcap":
                 parts.append(McapFile(f, warnings, self.damage))
             elif f.suffix == ".db3":
-                parts.append(_open_rosbags(f, ros1=False))  # type: ignore[arg-type]
+                parts.append(_open_db3(f))  # type: ignore[arg-type]
             else:
                 raise DriveError(f"{f}: unsupported storage file in a bag folder")
         super().__init__(parts)
