@@ -302,7 +302,7 @@ def run_child(cases: int, seed: int, mem_mb: int, timeout_s: float = 3600) -> di
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
-def section(result: dict[str, Any], command: str, mem_mb: int) -> str:
+def section(result: dict[str, Any], command: str, mem_mb: int, claims: list[dict[str, Any]] | None = None) -> str:
     import platform
 
     lines = [
@@ -325,6 +325,25 @@ def section(result: dict[str, Any], command: str, mem_mb: int) -> str:
     ]
     for f in result["findings"][:10]:
         lines.append(f"  - case {f['case']} ({f['seed']}, {f['mutation']}): {f['error']}")
+    lines.append(
+        "- found and fixed by earlier campaigns (seeds 0-2, 300-6000 cases): an `LZ4BlockError` escaping the ROS 1 "
+        "reader (bit flips and garbage in lz4 chunks) and a damaged ROS 1 connection record in an unindexed bag"
+    )
+    if claims is not None:
+        from analysis.claims import failures
+
+        worst_mb = max(r["rss_over_clean_mb"] for r in claims)
+        worst_s = max(r["seconds"] for r in claims)
+        codes = Counter(str(r["exit"]) for r in claims)
+        lines += [
+            "",
+            "Crafted claims (`python -m analysis.claims`): "
+            f"{len({r['file'] for r in claims})} files of {min(r['bytes'] for r in claims)}-"
+            f"{max(r['bytes'] for r in claims)} bytes, each through info, segment, track and replay (gt.txt: replay "
+            f"--masks-from and evaluate): {len(claims)} runs, exits {dict(sorted(codes.items()))}, at most "
+            f"{worst_mb} MB resident over a clean run and {worst_s} s a run; {len(failures(claims))} outside the "
+            "acceptance (exit 0/2, < 2 s, < +100 MB).",
+        ]
     return "\n".join(lines) + "\n"
 
 
@@ -349,9 +368,10 @@ def main(argv: list[str] | None = None) -> int:
     print(json.dumps({k: v for k, v in result.items() if k != "outcomes"}, indent=2))
     if args.write_docs:
         from analysis.benchdoc import DOCS, replace_section
+        from analysis.claims import run_child as claims_child
 
         cmd = f"python -m analysis.fuzz --cases {args.cases} --seed {args.seed} --mem-mb {args.mem_mb} --write-docs"
-        replace_section(DOCS, section(result, cmd, args.mem_mb))
+        replace_section(DOCS, section(result, cmd, args.mem_mb, claims_child()))
     return 1 if result["findings"] else 0
 
 

@@ -132,3 +132,13 @@ def test_a_full_disk_is_one_line_exit_2_and_the_earlier_outdir_is_untouched(sim_
     assert len(err) == 1 and "no space left on device" in err[0] and str(tiny_disk) in err[0], err
     assert json.loads((out / "summary.json").read_text()) == {"earlier": True}
     assert sorted(p.name for p in tiny_disk.iterdir()) == ["filler", "out"]
+
+
+def test_a_full_disk_under_track_is_one_line_and_no_partial_file(sim_drive, tiny_disk, capfd):
+    sim = sim_drive(frames=40)
+    (tiny_disk / "filler").write_bytes(b"\0" * (1024 * 1024 - 32 * 1024))
+    code = main(["track", str(sim), "--out", str(tiny_disk / "t"), "--quiet"])
+    err = capfd.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "no space left on device" in err[0], err
+    assert "tracks.txt" in err[0]
+    assert list((tiny_disk / "t").glob("*")) == list((tiny_disk / "t").glob(".*")) == []  # no tracks.txt, no temp
