@@ -174,3 +174,18 @@ def test_info_reports_frames_whose_headers_claim_too_much(tmp_path, capsys):
     assert info["damage"]["frames_damaged"] == 1 and info["damage"]["frame_reasons"] == {"implausible_size": 1}
     assert main(["info", str(folder)]) == 0
     assert "image frames that will be skipped: implausible_size 1" in capsys.readouterr().out
+
+
+def test_an_instance_png_claiming_a_huge_size_is_refused_before_decoding(tmp_path):
+    from replay.readers.folder import read_instance_pngs
+
+    folder = tmp_path / "instances" / "0001"
+    folder.mkdir(parents=True)
+    label = np.zeros((24, 32), np.uint16)
+    label[4:10, 5:12] = 1001
+    ok, buf = cv2.imencode(".png", label)
+    b = bytearray(buf.tobytes())
+    b[16:24] = (30000).to_bytes(4, "big") * 2  # IHDR: 30000 x 30000 (1.8 GB as uint16)
+    (folder / "000000.png").write_bytes(bytes(b))
+    with pytest.raises(DriveError, match="000000.png: not a usable instance PNG: image/png header claims 30000x30000"):
+        read_instance_pngs(folder)

@@ -162,7 +162,9 @@ def read_instance_pngs(folder: Path, class_ids: tuple[int, ...] = (1,)) -> dict[
     import cv2
     import numpy as np
 
+    from replay.decode import checked_header
     from replay.mots import MotsFrame
+    from tracking.errors import DecodeError
     from tracking.instances import Instances
 
     out: dict[int, MotsFrame] = {}
@@ -170,7 +172,12 @@ def read_instance_pngs(folder: Path, class_ids: tuple[int, ...] = (1,)) -> dict[
     if not files:
         raise DriveError(f"{folder}: no numbered instance PNGs")
     for p in files:
-        img = cv2.imread(str(p), cv2.IMREAD_ANYDEPTH)
+        try:
+            data = p.read_bytes()
+            checked_header(data)  # the size it claims must fit its bytes before anything is decoded
+        except (OSError, DecodeError) as e:
+            raise DriveError(f"{p}: not a usable instance PNG: {e}") from e
+        img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_ANYDEPTH)
         if img is None or img.ndim != 2:
             raise DriveError(f"{p}: not a single-channel instance PNG")
         ids = np.unique(img)
