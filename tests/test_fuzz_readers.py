@@ -67,7 +67,7 @@ def _timeout(_sig, _frame):
 
 
 @pytest.mark.parametrize("name", NAMES)
-@settings(max_examples=30, deadline=None, database=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
+@settings(max_examples=50, deadline=None, database=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
           HealthCheck.too_slow, HealthCheck.data_too_large])  # fmt: skip
 @given(data=st.data())
 def test_mutated_files_never_escape(seeds, capped, name, data):

@@ -96,7 +96,7 @@ def test_kill_9_mid_replay_leaves_no_outdir_and_the_next_run_cleans_up(sim_drive
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait(timeout=30)
     assert not out.exists() and [p.name for p in tmp_path.glob("out.tmp-*")] == [f"out.tmp-{proc.pid}"]
-    done = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    done = subprocess.run([*cmd, "--end", "0.5"], capture_output=True, text=True, timeout=120)  # a short rerun
     assert done.returncode == 0, done.stderr
     assert f"out.tmp-{proc.pid}" in done.stderr and "interrupted run" in done.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"] and (out / "summary.json").is_file()
