@@ -24,6 +24,8 @@ from replay.readers.deserialize import (
 from replay.readers.mcap_file import McapFile
 from tracking.errors import DecodeError, DriveError, Warnings
 
+_MAX_METADATA = 4 << 20  # metadata.yaml of a bag with thousands of topics is well under this
+
 
 class _Merged:
     """Several storage files of one drive, merged in time order."""
@@ -184,12 +186,16 @@ class Ros2BagFolder(_Merged):
 
         p = self.path / "metadata.yaml"
         try:
-            doc = YAML(typ="safe").load(p.read_text(encoding="utf-8"))
+            with open(p, "rb") as fh:
+                raw = fh.read(_MAX_METADATA + 1)
+            if len(raw) > _MAX_METADATA:
+                raise DriveError(f"{p}: larger than {_MAX_METADATA} bytes; not a rosbag2 metadata file")
+            doc = YAML(typ="safe").load(raw.decode("utf-8"))
             meta = doc["rosbag2_bagfile_information"]
             if not isinstance(meta, dict):
                 raise TypeError("not a mapping")
             return meta
-        except (OSError, YAMLError, KeyError, TypeError) as e:
+        except (OSError, YAMLError, KeyError, TypeError, UnicodeDecodeError) as e:
             raise DriveError(f"{p}: not a rosbag2 metadata file: {type(e).__name__}: {e}") from e
 
     def _compare(self, infos: list[ChannelInfo]) -> None:
