@@ -57,7 +57,9 @@ def measure(path: Path, repeats: int = 80, corruptions: int = 200) -> dict[str, 
     lenient = _median_ms(lambda: cv2.imdecode(buf, cv2.IMREAD_COLOR), repeats)
     strict = _median_ms(lambda: simplejpeg.decode_jpeg(data, colorspace="BGR", strict=True), repeats)
     header = _median_ms(lambda: checked_header(data), repeats * 10)
-    same = np.array_equal(cv2.imdecode(buf, cv2.IMREAD_COLOR), simplejpeg.decode_jpeg(data, colorspace="BGR"))
+    ref = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+    assert ref is not None, f"{path}: not a decodable JPEG"
+    same = np.array_equal(ref, simplejpeg.decode_jpeg(data, colorspace="BGR"))
     bad = _corruptions(data, corruptions, 0)
     cv2_flags = sum(cv2.imdecode(np.frombuffer(b, np.uint8), cv2.IMREAD_COLOR) is None for b in bad)
     strict_flags = 0
@@ -66,7 +68,7 @@ def measure(path: Path, repeats: int = 80, corruptions: int = 200) -> dict[str, 
             simplejpeg.decode_jpeg(b, colorspace="BGR", strict=True)
         except ValueError:
             strict_flags += 1
-    h, w = cv2.imdecode(buf, cv2.IMREAD_COLOR).shape[:2]
+    h, w = ref.shape[:2]
     return {"image": str(path.name), "size": f"{w}x{h}", "bytes": len(data), "cv2_ms": round(lenient, 2),
             "strict_ms": round(strict, 2), "header_us": round(header * 1e3, 1), "identical_pixels": same,
             "corruptions": corruptions, "cv2_flagged": cv2_flags, "strict_flagged": strict_flags}  # fmt: skip

@@ -121,12 +121,13 @@ class _RosbagsFile:
         if topic not in self._deser:
             conn = self._conns((topic,))[0]
             where = f"{self.path}: topic {topic}"
+            fn: Callable[[bytes | memoryview], Any]
             try:
                 if conn.msgtype in COMPRESSED_IMAGE_TYPES:
                     fn = compressed_image_cdr
                 else:
                     fmt = conn.msgdef.format.name  # NONE, MSG, IDL
-                    fn = rosbags_cdr(conn.msgtype, {"IDL": "ros2idl", "MSG": "ros2msg"}.get(fmt, ""), conn.msgdef.data)
+                    fn = rosbags_cdr(conn.msgtype, {"IDL": "ros2idl", "MSG": "ros2msg"}.get(fmt, ""), conn.msgdef.data)  # type: ignore[assignment]
             except Exception as e:  # rosbags' parsers raise assorted types on bad definitions
                 raise DecodeError(f"{where}: cannot parse the definition of {conn.msgtype}: {e}") from e
             self._deser[topic] = fn
