@@ -1,10 +1,11 @@
-"""Read-plus-decode throughput of the drive readers against a bare ``cv2.imdecode`` loop, in one run.
+"""Read-plus-decode throughput of the drive readers against a bare JPEG decode loop, in one run.
 
 python -m analysis.bench_read [--work out/bench/read] [--frames 120] [--repeats 7] [--write-docs]
 
 For each format a simulated drive (810x1080 JPEG frames, odometry and sprayer topics alongside) is
 rendered once under ``--work``. Each repeat times, per format and in thread CPU time (a shared machine
-takes the CPU away from both alike), a bare ``cv2.imdecode`` loop over the drive's JPEG bytes held in
+takes the CPU away from both alike), a bare strict JPEG decode loop (``simplejpeg.decode_jpeg(strict=True)``,
+the decoder the readers use) over the drive's JPEG bytes held in
 memory and right after it a ``Drive.frames()`` loop over the drive. (Interleaving the two frame by
 frame was tried first: it defeats the allocator's reuse of the 2.6 MB image buffers and costs the
 reader ~370 page faults per frame, which a plain loop does not pay.) Reported: medians over the
@@ -27,6 +28,7 @@ from typing import Any
 
 import cv2
 import numpy as np
+import simplejpeg
 
 from analysis.benchdoc import DOCS, replace_section
 from replay.allocator import tune_malloc
@@ -49,10 +51,11 @@ def _faults() -> int:
 
 
 def _bare(jpegs: list[bytes]) -> tuple[float, int]:
-    """(thread CPU s, minor page faults) of a bare ``cv2.imdecode`` loop over JPEG bytes held in memory."""
+    """(thread CPU s, minor page faults) of a bare decode loop over JPEG bytes held in memory, with the
+    decoder the readers use (strict libjpeg-turbo through simplejpeg)."""
     f0, t0 = _faults(), time.thread_time()
     for b in jpegs:
-        img = cv2.imdecode(np.frombuffer(b, np.uint8), cv2.IMREAD_COLOR)
+        img = simplejpeg.decode_jpeg(b, colorspace="BGR", strict=True)
         assert img is not None
     return time.thread_time() - t0, _faults() - f0
 
@@ -142,9 +145,10 @@ def markdown(res: dict[str, Any], command: str) -> str:
         f"Read plus decode of a simulated drive ({res['frames']} frames of {w}x{h} JPEG, "
         f"~{res['jpeg_kb']:.0f} kB each, odometry and sprayer topics alongside; MCAP chunks "
         f"{res['mcap_chunks']}, as the simulator writes them), medians of {res['repeats']} repeats in one run. "
-        "Each repeat times, in thread CPU time, a bare `cv2.imdecode` loop over the drive's JPEG bytes held in "
-        "memory and right after it a `Drive.frames()` loop over the drive (read, CRC, deserialize, "
-        "`cv2.imdecode`, Frame), once per format; overhead = reader loop / the bare loop before it - 1. "
+        "Each repeat times, in thread CPU time, a bare decode loop (`simplejpeg.decode_jpeg(strict=True)`, the "
+        "readers' decoder) over the drive's JPEG bytes held in "
+        "memory and right after it a `Drive.frames()` loop over the drive (read, CRC, deserialize, header "
+        "check, strict decode, Frame), once per format; overhead = reader loop / the bare loop before it - 1. "
         "`read`/`decode` split the reader's wall time (from `Drive.stats`, so inflated by the machine's load; "
         "decode = deserialize + image decode). Whole-drive frames/s (wall) includes `open_drive`. "
         "Target: overhead <= 10 %.",
@@ -157,7 +161,8 @@ def markdown(res: dict[str, Any], command: str) -> str:
         "and what is left is the reader's own work: reading the chunk (records parsed by the `mcap` library), "
         "decompressing it into a buffer reused from chunk to chunk, its CRC (ISA-L), the CDR fields of the "
         "CompressedImage (parsed without copying the JPEG) and one copy of the JPEG bytes into `Frame.data` "
-        "(ROS 1 bags: read with `rosbags.rosbag1.Reader`). The best repeat is shown next to the median.",
+        "(ROS 1 bags: read record by record by `replay/readers/ros1bag.py`). The best repeat is shown next to "
+        "the median.",
     ]
     for title, table in (
         ("glibc malloc defaults", res["formats"]),
@@ -169,7 +174,7 @@ def markdown(res: dict[str, Any], command: str) -> str:
             "",
             f"{title}:",
             "",
-            "| reader | CPU ms/frame | bare imdecode CPU ms/frame | overhead (median) | overhead (best repeat) "
+            "| reader | CPU ms/frame | bare decode CPU ms/frame | overhead (median) | overhead (best repeat) "
             "| page faults/frame (reader, bare) | read ms/frame (wall) | decode ms/frame (wall) "
             "| whole drive frames/s (wall) |",
             "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
