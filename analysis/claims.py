@@ -5,9 +5,9 @@ run, under 2 s a command.
     python -m analysis.claims          # prints one line per file and command; exit 1 if any fails
 
 The files start from :func:`analysis.fuzz.build_seeds` and have one field rewritten: an MCAP chunk's
-uncompressed size (6 and 20 GiB), a JPEG SOF and a PNG IHDR of 60000x60000, a raw Image's width and height,
-a ROS 1 chunk's size (4 GiB, and a bz2 chunk that really inflates to 15 MB), a ``gt.txt`` frame of
-10000x10000 that is all object, and 300 such lines.
+uncompressed size (6 and 20 GiB), a JPEG SOF (in an MCAP, a folder and a single file) and a PNG IHDR of
+60000x60000, a raw Image's width and height, a ROS 1 chunk's size (4 GiB, and a bz2 chunk that really
+inflates to 15 MB), a ``gt.txt`` frame of 10000x10000 that is all object, and 300 such lines.
 """
 
 from __future__ import annotations
@@ -88,6 +88,9 @@ def craft(root: Path) -> dict[str, Path]:
     b = bytearray(p.read_bytes())
     _sof_dims(b, 0, 60000, 60000)
     p.write_bytes(bytes(b))
+    single = root / "single-jpeg-60000x60000.jpg"  # `vegetrack segment FILE.jpg` reads it itself
+    single.write_bytes(bytes(b))
+    out[single.stem] = single
     p = copy("folder-png", "folder-png-60000x60000")
     b = bytearray(p.read_bytes())
     struct.pack_into(">II", b, 16, 60000, 60000)

@@ -69,8 +69,17 @@ def segmenter_from(spec: str | None, config_path: str | None) -> tuple[Any, dict
 def _frames(path: Path, args: argparse.Namespace) -> Iterator[tuple[str, int, int | None, np.ndarray]]:
     """(name, frame index, t_ns, BGR image) of every selected frame of INPUT."""
     if path.is_file() and path.suffix.lower() in IMAGE_SUFFIXES:
-        data = np.fromfile(str(path), np.uint8)
-        image = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
+        from replay.decode import decode_compressed, media_type_of
+
+        raw = path.read_bytes()
+        if media_type_of(raw) is not None:  # JPEG/PNG/WebP: header checked, JPEG decoded strictly
+            try:
+                image = decode_compressed(raw).bgr
+            except DecodeError as e:
+                raise DecodeError(f"{path}: {e}") from e
+        else:
+            data = np.frombuffer(raw, np.uint8)
+            image = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
         if image is None:
             raise DecodeError(f"{path}: not a readable image")
         yield path.stem, 0, None, image
