@@ -50,11 +50,15 @@ def _sof_dims(data: bytearray, at: int, h: int, w: int) -> None:
     struct.pack_into(">HH", data, sof + 5, h, w)
 
 
-def _full_mask_rle(h: int, w: int) -> str:
+def mask_utils_counts(counts: list[int], h: int, w: int) -> str:
+    """A compressed RLE string of ``counts`` (not checked against ``h * w``: that is the point)."""
     from pycocotools import mask as mask_utils
 
-    rle = mask_utils.frPyObjects({"size": [h, w], "counts": [0, h * w]}, h, w)
-    return rle["counts"].decode("ascii")
+    return mask_utils.frPyObjects({"size": [h, w], "counts": counts}, h, w)["counts"].decode("ascii")
+
+
+def _full_mask_rle(h: int, w: int) -> str:
+    return mask_utils_counts([0, h * w], h, w)
 
 
 def craft(root: Path) -> dict[str, Path]:
@@ -118,6 +122,10 @@ def craft(root: Path) -> dict[str, Path]:
     rle = _full_mask_rle(10000, 10000)
     gt = root / "gt-10000x10000-full.txt"
     gt.write_text(f"0 1001 1 10000 10000 {rle}\n", encoding="ascii")
+    out[gt.stem] = gt
+    bad = mask_utils_counts([0, 100_000_000], 4, 4)
+    gt = root / "gt-runs-past-h-w.txt"  # runs of 10^8 pixels in a 4x4 mask (pycocotools' merge hangs on it)
+    gt.write_text(f"0 1001 1 4 4 {bad}\n0 1002 1 4 4 {_full_mask_rle(4, 4)}\n", encoding="ascii")
     out[gt.stem] = gt
     gt = root / "gt-300-full-frames.txt"
     gt.write_text("".join(f"{k} 1001 1 10000 10000 {rle}\n" for k in range(300)), encoding="ascii")

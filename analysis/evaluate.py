@@ -26,7 +26,9 @@ import numpy as np
 from pycocotools import mask as mask_utils
 from scipy.optimize import linear_sum_assignment
 
+from replay.limits import Limits
 from replay.mots import PLANT_CLASS, encode_rles, parse_lines
+from replay.rle import check as check_rle
 from tracking.errors import InputError
 from tracking.instances import Instances
 
@@ -43,9 +45,14 @@ def read_rows(path: str | os.PathLike[str]) -> tuple[dict[int, Rows], tuple[int,
     path = Path(path)
     frames: dict[int, Rows] = {}
     size = None
+    max_pixels = Limits.from_env().max_pixels
     try:
         with open(path, encoding="ascii") as fh:
             for frame, oid, cls, h, w, rle in parse_lines(path, fh):
+                try:
+                    check_rle(rle.encode("ascii"), h, w, max_pixels)
+                except ValueError as e:
+                    raise InputError(f"{path}: frame {frame}: object {oid}: unusable RLE: {e}") from e
                 ids, classes, rles = frames.setdefault(frame, ([], [], []))
                 ids.append(oid)
                 classes.append(cls)

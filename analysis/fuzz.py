@@ -209,7 +209,10 @@ def exercise(target: Path) -> str:
 
     try:
         if target.suffix == ".txt":
+            from analysis.evaluate import evaluate_tracks
+
             read_mots(target)
+            evaluate_tracks(target, target)  # pycocotools on the RLEs as they are: checked first
             return "ok"
         d = open_drive(target, Warnings(echo=False))
         d.info()

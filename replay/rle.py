@@ -42,6 +42,16 @@ def counts_of(rle: bytes) -> np.ndarray:
     return out
 
 
+def check(rle: bytes, h: int, w: int, max_pixels: int) -> None:
+    """ValueError unless ``rle`` is a compressed RLE of exactly ``h * w`` pixels, ``h * w <= max_pixels``
+    (pycocotools' C code trusts both: a string of other length can hang its merge)."""
+    if h <= 0 or w <= 0 or h * w > max_pixels:
+        raise ValueError(f"mask size {h}x{w} is not plausible (limit {max_pixels} pixels, VEGETRACK_MAX_PIXELS)")
+    total = int(counts_of(rle).sum())
+    if total != h * w:
+        raise ValueError(f"runs cover {total} pixels, not h*w = {h * w}")
+
+
 def crop_of(rle: bytes, h: int, w: int, max_span: int) -> tuple[np.ndarray, int, int] | None:
     """(bool crop, x0, y0) of the mask, or None when it is empty; ValueError on an inconsistent string or
     when the columns the object touches hold more than ``max_span`` pixels (nothing is allocated then)."""

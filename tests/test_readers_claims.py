@@ -11,7 +11,7 @@ COMMANDS = {"info", "segment", "track", "replay", "evaluate"}
 def test_every_command_survives_every_crafted_claim():
     rows = run_child(timeout_s=300)
     assert {r["command"] for r in rows} == COMMANDS
-    assert len({r["file"] for r in rows}) == 11
+    assert len({r["file"] for r in rows}) == 12
     assert failures(rows) == []
     # the claims are reported, not silently accepted
     warned = {r["file"] for r in rows if r["command"] == "replay" and r["stderr"]}
