@@ -330,7 +330,8 @@ def section(result: dict[str, Any], command: str, mem_mb: int, claims: list[dict
         lines.append(f"  - case {f['case']} ({f['seed']}, {f['mutation']}): {f['error']}")
     lines.append(
         "- found and fixed by earlier campaigns (seeds 0-2, 300-6000 cases): an `LZ4BlockError` escaping the ROS 1 "
-        "reader (bit flips and garbage in lz4 chunks) and a damaged ROS 1 connection record in an unindexed bag"
+        "reader (bit flips and garbage in lz4 chunks) and a damaged ROS 1 connection record in an unindexed bag; "
+        "the crafted claims found `evaluate` hanging in pycocotools on an RLE whose runs exceed h*w (now checked)"
     )
     if claims is not None:
         from analysis.claims import failures
