@@ -1,6 +1,6 @@
 """Every benchmark, one after the other, each rewriting its own section of docs/BENCHMARKS.md.
 
-    python -m analysis.bench [--only read,seg,tracking,peers,replay]
+    python -m analysis.bench [--only read,seg,tracking,peers,replay,strict,fuzz]
 
 The simulator's table (``python -m analysis.sim_bench``) is printed, not written: paste it by hand.
 The peer trackers need the ``bench`` extra (``make bench`` installs it).
@@ -20,6 +20,8 @@ STEPS: dict[str, list[str]] = {
     "tracking": ["analysis.ablation", "--update", str(DOCS)],
     "peers": ["analysis.peers", "--docs", str(DOCS)],
     "replay": ["analysis.bench_replay", "--write-docs"],
+    "strict": ["analysis.bench_strict", "--write-docs"],
+    "fuzz": ["analysis.fuzz", "--cases", "5000", "--seed", "0", "--mem-mb", "1024", "--write-docs"],
 }
 
 
