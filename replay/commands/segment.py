@@ -72,6 +72,7 @@ def _frames(path: Path, args: argparse.Namespace) -> Iterator[tuple[str, int, in
         from replay.decode import decode_compressed, media_type_of
 
         raw = path.read_bytes()
+        image: np.ndarray | None
         if media_type_of(raw) is not None:  # JPEG/PNG/WebP: header checked, JPEG decoded strictly
             try:
                 image = decode_compressed(raw).bgr
