@@ -1,6 +1,6 @@
 """Every benchmark, one after the other, each rewriting its own section of docs/BENCHMARKS.md.
 
-    python -m analysis.bench [--only read,seg,tracking,peers,replay,report,compare]
+    python -m analysis.bench [--only read,seg,tracking,peers,replay,report,compare,strict,fuzz]
 
 The simulator's table (``python -m analysis.sim_bench``) is printed, not written: paste it by hand.
 The peer trackers need the ``bench`` extra (``make bench`` installs it).
@@ -22,6 +22,8 @@ STEPS: dict[str, list[str]] = {
     "replay": ["analysis.bench_replay", "--write-docs"],
     "report": ["analysis.bench_report", "--write-docs"],
     "compare": ["analysis.bench_compare", "--write-docs"],
+    "strict": ["analysis.bench_strict", "--write-docs"],
+    "fuzz": ["analysis.fuzz", "--cases", "5000", "--seed", "0", "--mem-mb", "1024", "--write-docs"],
 }
 
 

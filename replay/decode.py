@@ -15,8 +15,23 @@ from typing import Any
 
 import cv2
 import numpy as np
+import simplejpeg
 
+from replay.imagehead import Header, ImageDamage, media_type_of, read_header
+from replay.limits import Limits
 from tracking.errors import DecodeError
+
+__all__ = [
+    "DecodedImage",
+    "ImageDamage",
+    "check_image",
+    "checked_header",
+    "decode_compressed",
+    "decode_image",
+    "decode_raw",
+    "media_type_of",
+]
+_LIMITS = Limits.from_env()
 
 FILE_IMAGE = "image/file"  # an image file of a folder drive: the message is its bytes
 IMAGE_TYPES = frozenset(
@@ -106,24 +121,39 @@ def _bytes(value: Any) -> bytes:
     raise DecodeError(f"image data has unexpected type {type(value).__name__}")
 
 
-def media_type_of(data: bytes) -> str | None:
-    if data[:3] == b"\xff\xd8\xff":
-        return "image/jpeg"
-    if data[:8] == b"\x89PNG\r\n\x1a\n":
-        return "image/png"
-    if data[:4] == b"RIFF" and data[8:12] == b"WEBP":
-        return "image/webp"
-    return None
-
-
-def decode_compressed(data: bytes) -> DecodedImage:
-    """JPEG/PNG/WebP bytes to BGR (16-bit PNGs are scaled to 8 bits, grey is expanded)."""
+def checked_header(data: bytes, limits: Limits | None = None) -> Header:
+    """The header of a compressed image whose claimed size the bytes present can back; else ImageDamage."""
     if not data:
-        raise DecodeError("compressed image is empty")
+        raise ImageDamage("compressed image is empty")
+    head = read_header(data)
+    allowed = (limits or _LIMITS).pixels_allowed(len(data))
+    if head.width <= 0 or head.height <= 0 or head.width * head.height > allowed:
+        raise ImageDamage(
+            f"{head.media_type} header claims {head.width}x{head.height} pixels from {len(data)} bytes; "
+            f"the limit for that is {allowed} pixels (VEGETRACK_MAX_PIXELS, VEGETRACK_MAX_RATIO)",
+            "implausible_size",
+        )
+    return head
+
+
+def decode_compressed(data: bytes, limits: Limits | None = None) -> DecodedImage:
+    """JPEG/PNG/WebP bytes to BGR (16-bit PNGs are scaled to 8 bits, grey is expanded).
+
+    The header's size is checked against ``limits`` before decoding; JPEGs are decoded strictly
+    (libjpeg-turbo through simplejpeg: a warning such as "Corrupt JPEG data" or a missing EOI is an error),
+    so damaged entropy data is :class:`ImageDamage` rather than a garbage frame.
+    """
+    head = checked_header(data, limits)
+    if head.media_type == "image/jpeg" and head.colorspace not in ("CMYK", "YCCK"):
+        try:
+            img = simplejpeg.decode_jpeg(data, colorspace="BGR", strict=True)
+        except ValueError as e:
+            raise ImageDamage(f"corrupt JPEG data ({len(data)} bytes): {e}", "corrupt_jpeg") from e
+        return DecodedImage(img, data, head.media_type)
     img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
     if img is None:
-        raise DecodeError(f"cannot decode {len(data)} bytes of compressed image (starts {data[:4].hex()})")
-    return DecodedImage(img, data, media_type_of(data))
+        raise ImageDamage(f"cannot decode {len(data)} bytes of {head.media_type} (starts {data[:4].hex()})")
+    return DecodedImage(img, data, head.media_type)
 
 
 def decode_raw(encoding: str, height: int, width: int, step: int, data: bytes, big_endian: bool = False) -> np.ndarray:
@@ -131,36 +161,43 @@ def decode_raw(encoding: str, height: int, width: int, step: int, data: bytes, b
     enc = encoding.strip()
     low = enc.lower()
     if height <= 0 or width <= 0:
-        raise DecodeError(f"image of size {width}x{height}")
+        raise ImageDamage(f"image of size {width}x{height}", "implausible_size")
+    if width * height > _LIMITS.max_pixels:
+        why = f"image of {width}x{height} pixels is over the limit of {_LIMITS.max_pixels} (VEGETRACK_MAX_PIXELS)"
+        raise ImageDamage(why, "implausible_size")
     if low.startswith("bayer_"):
         pattern, bits = low[6:10], low[10:]
         if pattern not in _BAYER or bits not in ("8", "16"):
             raise DecodeError(f"unsupported bayer encoding {encoding!r}")
         channels, depth, code = 1, int(bits) // 8, _BAYER[pattern]
     elif enc in _RAW or low in _RAW:
-        channels, depth, code = _RAW.get(enc) or _RAW[low]
+        channels, depth, conv = _RAW.get(enc) or _RAW[low]
+        code = -1 if conv is None else conv
     else:
         raise DecodeError(f"unsupported image encoding {encoding!r}")
     row = width * channels * depth
     step = step or row
     if step < row or len(data) < step * (height - 1) + row:
-        raise DecodeError(f"{encoding} image {width}x{height} step {step} needs more than the {len(data)} bytes given")
+        raise ImageDamage(
+            f"{encoding} image {width}x{height} step {step} needs more than the {len(data)} bytes given",
+            "implausible_size",
+        )
     buf = np.frombuffer(data, np.uint8)
     if len(buf) < step * height:  # last row may lack its padding
         buf = np.concatenate([buf, np.zeros(step * height - len(buf), np.uint8)])
     rows = buf[: step * height].reshape(height, step)[:, :row]
     if depth == 2:
         dt = np.dtype(">u2" if big_endian else "<u2")
-        px = np.ascontiguousarray(rows).view(dt).reshape(height, width, channels).astype(np.uint16)
+        wide: np.ndarray = np.ascontiguousarray(rows).view(dt).reshape(height, width, channels).astype(np.uint16)
         if low.startswith("bayer_"):
-            px = cv2.cvtColor(px[:, :, 0], code)
-            return (px >> 8).astype(np.uint8)
-        px = (px >> 8).astype(np.uint8)
+            bayer: np.ndarray = np.asarray(cv2.cvtColor(wide[:, :, 0], code), np.uint16)
+            return (bayer >> 8).astype(np.uint8)
+        px: np.ndarray = (wide >> 8).astype(np.uint8)
     else:
         px = np.ascontiguousarray(rows).reshape(height, width, channels)
     if channels == 1:
         px = px[:, :, 0]
-    return px if code is None else cv2.cvtColor(px, code)
+    return px if code < 0 else cv2.cvtColor(px, code)
 
 
 def decode_image(msg: Any, msgtype: str) -> DecodedImage:
@@ -184,6 +221,23 @@ def decode_image(msg: Any, msgtype: str) -> DecodedImage:
     except cv2.error as e:
         raise DecodeError(f"OpenCV cannot convert the image: {e.err}") from e
     raise DecodeError(f"{msgtype} is not an image type")
+
+
+def check_image(msg: Any, msgtype: str) -> None:
+    """What :func:`decode_image` checks before decoding (sizes against the bytes present), without decoding:
+    microseconds a frame. Raises :class:`ImageDamage` (or DecodeError) where decode_image would."""
+    t = canonical_type(msgtype)
+    if t == FILE_IMAGE:
+        checked_header(_bytes(msg))
+    elif t in ("sensor_msgs/CompressedImage", "foxglove.CompressedImage"):
+        checked_header(_bytes(field(msg, "data")))
+    elif t in ("sensor_msgs/Image", "foxglove.RawImage"):
+        h, w, step = int(field(msg, "height")), int(field(msg, "width")), int(field(msg, "step"))
+        n = len(field(msg, "data"))
+        if h <= 0 or w <= 0 or w * h > _LIMITS.max_pixels or step * (h - 1) + w > n:
+            raise ImageDamage(f"raw image {w}x{h} step {step} does not fit its {n} bytes", "implausible_size")
+    else:
+        raise DecodeError(f"{msgtype} is not an image type")
 
 
 def yaw_of(q: Any) -> float:

@@ -68,7 +68,8 @@ def _merge(infos: list[ChannelInfo]) -> list[TopicInfo]:
         firsts = [c.first_ns for c in cs if c.first_ns is not None]
         lasts = [c.last_ns for c in cs if c.last_ns is not None]
         first, last = (min(firsts) if firsts else None), (max(lasts) if lasts else None)
-        rate = (count - 1) / ((last - first) / 1e9) if count > 1 and first is not None and last > first else None
+        span = last - first if first is not None and last is not None else 0
+        rate = (count - 1) / (span / 1e9) if count > 1 and span > 0 else None
         msgtype = cs[0].msgtype
         out.append(TopicInfo(name, msgtype, cs[0].encoding, count, rate, decode.topic_kind(msgtype), first, last))
     return sorted(out, key=lambda t: t.name)
@@ -200,7 +201,9 @@ class Drive:
                 start = m.t_ns
             rel = m.t_ns - start
             if hi is not None and rel >= hi:
-                stream.close()
+                close = getattr(stream, "close", None)
+                if close is not None:
+                    close()
                 return
             if lo is not None and rel < lo:
                 self._n["frames_skipped"] += 1
@@ -222,7 +225,7 @@ class Drive:
 
     def _damaged_frame(self, topic: str, index: int, source: str, offset: int | None, e: Exception) -> None:
         self._n["frames_damaged"] += 1
-        self._reason("undecodable_image")
+        self._reason(getattr(e, "reason", "undecodable_image"))
         n = self._n["frames_damaged"]
         at = f" (chunk at offset {offset})" if offset is not None else ""
         why = str(e) if isinstance(e, DecodeError) else f"{type(e).__name__}: {e}"
@@ -292,10 +295,32 @@ class Drive:
 
     # -- info ---------------------------------------------------------------------------------------
 
+    def _check_images(self) -> dict[str, int]:
+        """Reasons and counts of image messages whose claimed sizes the bytes cannot back (headers only)."""
+        reasons: dict[str, int] = {}
+        for t in self._of_kind("image"):
+            if not t.count:
+                continue
+            try:
+                msgtype, deser = self._reader.msgtype(t.name), self._reader.deserializer(t.name)
+            except DecodeError:
+                continue  # the schema problem is reported when frames are read
+            for m in self._reader.messages((t.name,)):
+                if m.lost:
+                    continue
+                try:
+                    decode.check_image(deser(m.data), msgtype)
+                except Exception as e:  # deserializers raise assorted types on bad bytes
+                    kind = getattr(e, "reason", "undecodable_image")
+                    reasons[kind] = reasons.get(kind, 0) + 1
+        return reasons
+
     def info(self) -> dict[str, Any]:
-        """What ``vegetrack info`` prints: a full validating pass, so counts are what can be read now."""
+        """What ``vegetrack info`` prints: a full validating pass, so counts are what can be read now, and a
+        check of every image header against the limits (corrupt entropy data shows only when decoding)."""
         indexed = {t.name: t.count for t in self.topics()}
         self._topics = _merge(self._reader.scan())
+        frames = self._check_images()
         d = self._reader.damage
         start, end = self.start_ns, self.end_ns
         return {
@@ -311,6 +336,8 @@ class Drive:
                 "truncated": d.truncated,
                 "chunks_skipped": d.chunks_skipped,
                 "messages_recovered": d.messages_recovered,
+                "frames_damaged": sum(frames.values()),
+                "frame_reasons": frames,
                 "problems": list(d.lost),
             },
             "scene": (self._base / "scene.json").is_file(),

@@ -4,7 +4,8 @@ A ROS 2 bag folder is read through its storage files, not through the folder: ro
 folder's topics to the storage by QoS, and a metadata.yaml whose QoS differs from the file's yields
 0 messages. ``.mcap`` storage goes through :class:`McapFile` (so damage is handled the same way),
 ``.db3`` through rosbags' sqlite3 reader. metadata.yaml only serves to compare counts, with a warning
-where they disagree. ROS 1 bags (one or several files of one drive) go through ``rosbags.rosbag1``.
+where they disagree. ROS 1 bags (one or several files of one drive) go through
+:class:`replay.readers.ros1bag.Ros1File` (record by record, damage-tolerant).
 """
 
 from __future__ import annotations
@@ -18,12 +19,12 @@ from replay.readers import ChannelInfo, Damage, RawMessage, Reader
 from replay.readers.deserialize import (
     COMPRESSED_IMAGE_TYPES,
     compressed_image_cdr,
-    compressed_image_ros1,
     rosbags_cdr,
-    rosbags_ros1,
 )
 from replay.readers.mcap_file import McapFile
 from tracking.errors import DecodeError, DriveError, Warnings
+
+_MAX_METADATA = 4 << 20  # metadata.yaml of a bag with thousands of topics is well under this
 
 
 class _Merged:
@@ -55,12 +56,11 @@ class _Merged:
 
 
 class _RosbagsFile:
-    """One file opened by a rosbags reader (ROS 2 .db3, ROS 1 .bag)."""
+    """One ROS 2 .db3 storage file opened by rosbags' reader."""
 
-    def __init__(self, path: Path, reader: Any, ros1: bool) -> None:
+    def __init__(self, path: Path, reader: Any) -> None:
         self.path = path
         self._reader = reader
-        self._ros1 = ros1
         self._deser: dict[str, Callable[[bytes | memoryview], Any]] = {}
 
     def _conns(self, topics: Collection[str] | None = None) -> list[Any]:
@@ -71,7 +71,7 @@ class _RosbagsFile:
         start, end = self._span()
         out = []
         for c in self._conns():
-            enc = "ros1" if self._ros1 else c.ext.serialization_format
+            enc = c.ext.serialization_format
             t0, t1 = (start, end) if c.msgcount else (None, None)
             out.append(ChannelInfo(c.topic, c.msgtype, enc, c.msgcount, t0, t1))
         return out
@@ -91,9 +91,11 @@ class _RosbagsFile:
             counts[conn.id] = counts.get(conn.id, 0) + 1
             lo, hi = times.get(conn.id, (t, t))
             times[conn.id] = (min(lo, t), max(hi, t))
-        enc = (lambda c: "ros1") if self._ros1 else (lambda c: c.ext.serialization_format)
         return [
-            ChannelInfo(c.topic, c.msgtype, enc(c), counts.get(c.id, 0), *times.get(c.id, (None, None))) for c in conns
+            ChannelInfo(
+                c.topic, c.msgtype, c.ext.serialization_format, counts.get(c.id, 0), *times.get(c.id, (None, None))
+            )
+            for c in conns
         ]
 
     def _iter(self, conns: list[Any]) -> Iterator[tuple[Any, int, bytes]]:
@@ -119,34 +121,28 @@ class _RosbagsFile:
         if topic not in self._deser:
             conn = self._conns((topic,))[0]
             where = f"{self.path}: topic {topic}"
+            fn: Callable[[bytes | memoryview], Any]
             try:
                 if conn.msgtype in COMPRESSED_IMAGE_TYPES:
-                    fn = compressed_image_ros1 if self._ros1 else compressed_image_cdr
-                elif self._ros1:
-                    fn = rosbags_ros1(conn.msgtype, conn.msgdef.data)
+                    fn = compressed_image_cdr
                 else:
                     fmt = conn.msgdef.format.name  # NONE, MSG, IDL
-                    fn = rosbags_cdr(conn.msgtype, {"IDL": "ros2idl", "MSG": "ros2msg"}.get(fmt, ""), conn.msgdef.data)
+                    fn = rosbags_cdr(conn.msgtype, {"IDL": "ros2idl", "MSG": "ros2msg"}.get(fmt, ""), conn.msgdef.data)  # type: ignore[assignment]
             except Exception as e:  # rosbags' parsers raise assorted types on bad definitions
                 raise DecodeError(f"{where}: cannot parse the definition of {conn.msgtype}: {e}") from e
             self._deser[topic] = fn
         return self._deser[topic]
 
 
-def _open_rosbags(path: Path, ros1: bool) -> _RosbagsFile:
+def _open_db3(path: Path) -> _RosbagsFile:
     try:
-        if ros1:
-            from rosbags.rosbag1 import Reader as R1
+        from rosbags.rosbag2 import Reader as R2
 
-            reader = R1(path)
-        else:
-            from rosbags.rosbag2 import Reader as R2
-
-            reader = R2(path)
+        reader = R2(path)
         reader.open()
     except Exception as e:  # rosbags raises ReaderError, and KeyError/struct errors on odd files
         raise DriveError(f"{path}: cannot open: {type(e).__name__}: {e}") from e
-    return _RosbagsFile(path, reader, ros1)
+    return _RosbagsFile(path, reader)
 
 
 class Ros2BagFolder(_Merged):
@@ -175,7 +171,7 @@ class Ros2BagFolder(_Merged):
             if f.suffix == ".mcap":
                 parts.append(McapFile(f, warnings, self.damage))
             elif f.suffix == ".db3":
-                parts.append(_open_rosbags(f, ros1=False))  # type: ignore[arg-type]
+                parts.append(_open_db3(f))  # type: ignore[arg-type]
             else:
                 raise DriveError(f"{f}: unsupported storage file in a bag folder")
         super().__init__(parts)
@@ -191,12 +187,16 @@ class Ros2BagFolder(_Merged):
 
         p = self.path / "metadata.yaml"
         try:
-            doc = YAML(typ="safe").load(p.read_text(encoding="utf-8"))
+            with open(p, "rb") as fh:
+                raw = fh.read(_MAX_METADATA + 1)
+            if len(raw) > _MAX_METADATA:
+                raise DriveError(f"{p}: larger than {_MAX_METADATA} bytes; not a rosbag2 metadata file")
+            doc = YAML(typ="safe").load(raw.decode("utf-8"))
             meta = doc["rosbag2_bagfile_information"]
             if not isinstance(meta, dict):
                 raise TypeError("not a mapping")
             return meta
-        except (OSError, YAMLError, KeyError, TypeError) as e:
+        except (OSError, YAMLError, KeyError, TypeError, UnicodeDecodeError) as e:
             raise DriveError(f"{p}: not a rosbag2 metadata file: {type(e).__name__}: {e}") from e
 
     def _compare(self, infos: list[ChannelInfo]) -> None:
@@ -237,7 +237,9 @@ class Ros1Bags(_Merged):
         self.path = paths[0] if len(paths) == 1 else paths[0].parent
         self.warnings = warnings
         self.damage = Damage()
+        from replay.readers.ros1bag import Ros1File
+
         for p in paths:
             if p.stat().st_size == 0:
                 raise DriveError(f"{p}: empty file (0 bytes)")
-        super().__init__([_open_rosbags(p, ros1=True) for p in paths])  # type: ignore[misc]
+        super().__init__([Ros1File(p, warnings, self.damage) for p in paths])
