@@ -66,8 +66,8 @@ class OutputDir:
         check_target(self.path, self.force, self.marker)
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-        except OSError as e:
-            raise output_error(self.path.parent, e) from e
+        except OSError as e:  # e.g. a file where a parent folder should be
+            raise OutputError(f"{self.path}: cannot create its folder {self.path.parent}: {e.strerror}") from e
         self._acquire()
         try:
             remove_stale(self.path, (f"{self.path.name}.tmp-", f"{self.path.name}.old-"), self._notice)
