@@ -18,7 +18,7 @@ SPRAY_EVENT_MSG_ROS1 = "time stamp\nint32 nozzle\nfloat64 dose_ml\n"
 SPRAY_EVENT = "vegetrack_msgs/msg/SprayEvent"
 
 
-def _ros2_typestore(name: str, encoding: str, text: str):
+def _ros2_typestore(name: str, encoding: str, text: str) -> Any:
     from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
 
     store = get_typestore(Stores.ROS2_HUMBLE)

@@ -110,7 +110,12 @@ class McapFile:
     def _records(self, fh: BinaryIO, at: int, **kw: Any) -> Iterator[Any]:
         """The library's records from offset ``at`` on (no magic expected there)."""
         fh.seek(at)
-        return StreamReader(_Exact(fh, self.size), skip_magic=True, record_size_limit=self.size - at, **kw).records
+        return StreamReader(
+            _Exact(fh, self.size),  # type: ignore[arg-type]  # a duck-typed binary stream
+            skip_magic=True,
+            record_size_limit=self.size - at,
+            **kw,
+        ).records
 
     def _profile(self, fh: BinaryIO) -> str:
         try:
@@ -191,8 +196,10 @@ class McapFile:
         if self.summary is None:
             return []
         ci = next((c for c in self.summary.chunks if c.chunk_start_offset == off), None)
+        if ci is None:
+            return []
         out = []
-        for cid, at in ci.message_index_offsets.items() if ci else ():
+        for cid, at in ci.message_index_offsets.items():
             if cid not in wanted:
                 continue
             try:
@@ -438,7 +445,7 @@ def _chunk_records(raw: memoryview) -> list[Any]:
             cid, seq, t, pub = _MESSAGE_HEAD.unpack_from(raw, pos + 9)
             out.append(Message(cid, t, raw[pos + 9 + _MESSAGE_HEAD.size : end], pub, seq))  # type: ignore[arg-type]
         elif op in (Opcode.SCHEMA, Opcode.CHANNEL):
-            small = ReadDataStream(_Exact.over(raw[pos + 9 : end]))
+            small = ReadDataStream(_Exact.over(raw[pos + 9 : end]))  # type: ignore[arg-type]
             out.append(Schema.read(small) if op == Opcode.SCHEMA else Channel.read(small))
         pos = end
     return out
