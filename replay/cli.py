@@ -25,6 +25,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "audit": ("replay.commands.audit", "audit a replay's spray log, optionally against ground truth"),
     "evaluate": ("replay.commands.evaluate", "HOTA/CLEAR/Identity and spray metrics of tracks vs ground truth"),
     "evaluate-seg": ("replay.commands.evaluate_seg", "COCO AP/AP50/AP75 of predicted masks vs ground truth"),
+    "batch": ("replay.commands.batch", "replay many drives on a Dask cluster into one partitioned Parquet dataset"),
 }
 
 
