@@ -1,0 +1,108 @@
+"""The batch dataset without a cluster: layout, commit by renames, the sweep after a kill, the manifest."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import polars as pl
+import pytest
+
+from analysis.batch.dataset import (
+    PassKey,
+    check_dataset,
+    commit_pass,
+    is_complete,
+    present_passes,
+    safe_name,
+    stage_pass,
+    staging_dir,
+    sweep,
+)
+from analysis.batch.manifest import empty_row, read_manifest, write_manifest
+from analysis.batch.runner import config_hash, expand_inputs
+from replay.session import build_config
+from tracking.errors import InputError, OutputError
+
+KEY = PassKey("north", "2025-06-15", "drive-0123456789")
+
+
+def _replay_out(path: Path, rows: int, weeds: bool = False) -> Path:
+    path.mkdir(parents=True)
+    for table in ("plants", "observations", "spray_log", *(("weeds",) if weeds else ())):
+        pl.DataFrame({"plant_id": list(range(rows))}).write_parquet(path / f"{table}.parquet")
+    for name in ("summary.json", "audit.json", "tracks.txt"):
+        (path / name).write_text("{}\n")
+    return path
+
+
+def _commit(root: Path, key: PassKey, rows: int, weeds: bool = False) -> None:
+    staging = staging_dir(root, key.pass_id)
+    out = _replay_out(staging / "replay", rows, weeds)
+    assert stage_pass(out, staging, key) == ["plants", "observations", "spray_log", *(["weeds"] if weeds else [])]
+    commit_pass(staging, root, key)
+
+
+def test_safe_name_keeps_partition_values_plain():
+    assert safe_name("north/field 7") == "north_field_7"
+    assert safe_name("a=b") == "a_b" and safe_name("..") == "unnamed" and safe_name("Feld-3.b") == "Feld-3.b"
+
+
+def test_commit_lays_out_hive_partitions_and_a_rerun_replaces_them(tmp_path):
+    _commit(tmp_path, KEY, 3, weeds=True)
+    assert (tmp_path / "plants/field=north/date=2025-06-15/pass=drive-0123456789/part-0.parquet").is_file()
+    assert (tmp_path / "passes/north/2025-06-15/drive-0123456789/summary.json").is_file()
+    assert is_complete(tmp_path, KEY) and KEY.table_dir(tmp_path, "weeds").is_dir()
+    _commit(tmp_path, KEY, 5)  # redone without weeds: the old weeds partition goes too
+    df = pl.scan_parquet(tmp_path / "plants", hive_partitioning=True).collect()
+    assert df.height == 5 and df["field"].unique().to_list() == ["north"] and df["pass"][0] == KEY.pass_id
+    assert not KEY.table_dir(tmp_path, "weeds").exists()
+    assert not list(tmp_path.rglob(".*.old-*"))
+
+
+def test_sweep_removes_what_a_killed_batch_left_and_keeps_done_passes(tmp_path):
+    done = PassKey("north", "2025-06-15", "a-1")
+    half = PassKey("north", "2025-06-15", "b-2")
+    _commit(tmp_path, done, 2)
+    _commit(tmp_path, half, 2)
+    shutil.rmtree(half.pass_dir(tmp_path))  # killed after its tables moved, before its pass folder did
+    staging_dir(tmp_path, "c-3")  # killed while staging
+    assert not is_complete(tmp_path, half)
+    assert sweep(tmp_path, [done]) == [half]
+    assert present_passes(tmp_path) == {done} and not (tmp_path / "_staging").exists()
+    assert not (tmp_path / "plants/field=north/date=2025-06-15/pass=b-2").exists()
+
+
+def test_check_dataset_refuses_a_folder_that_is_not_a_dataset(tmp_path):
+    check_dataset(tmp_path / "new")
+    check_dataset(tmp_path)  # empty
+    (tmp_path / "thesis.tex").write_text("...")
+    with pytest.raises(OutputError, match="not a vegetrack batch dataset"):
+        check_dataset(tmp_path)
+    write_manifest(tmp_path, {})
+    check_dataset(tmp_path)
+
+
+def test_manifest_is_written_whole_and_read_back_by_path(tmp_path):
+    rows = {p: empty_row(p) | {"status": "ok", "frames": 15} for p in ("/b", "/a")}
+    write_manifest(tmp_path, rows)
+    back = read_manifest(tmp_path)
+    assert list(back) == ["/a", "/b"] and back["/a"]["frames"] == 15 and back["/a"]["error"] is None
+    assert [p.name for p in tmp_path.iterdir()] == ["manifest.parquet"]  # no temporary file left
+    pl.DataFrame({"x": [1]}).write_parquet(tmp_path / "manifest.parquet")
+    with pytest.raises(InputError, match="not a vegetrack batch manifest"):
+        read_manifest(tmp_path)
+
+
+def test_inputs_expand_globs_and_keep_missing_plain_paths(tmp_path):
+    for name in ("b.mcap", "a.mcap", "c.txt"):
+        (tmp_path / name).write_text("x")
+    paths, unmatched = expand_inputs([str(tmp_path / "*.mcap"), str(tmp_path / "a.mcap"), str(tmp_path / "z*.bag"),
+                                      str(tmp_path / "gone.mcap")])  # fmt: skip
+    assert [Path(p).name for p in paths] == ["a.mcap", "b.mcap", "gone.mcap"]
+    assert unmatched == [str(tmp_path / "z*.bag")]
+
+
+def test_config_hash_follows_the_effective_config():
+    assert config_hash(build_config(None, {})) == config_hash(build_config(None, {}))
+    assert config_hash(build_config(None, {})) != config_hash(build_config(None, {"spray": {"ml_per_cm2": 0.03}}))
