@@ -118,3 +118,21 @@ def test_worker_killed_mid_task_is_retried_on_another_worker(inputs, client, tmp
     assert row["attempts"] == 2 and row["worker"] != killed[0]
     assert rep.exit_code == 0
     client.wait_for_workers(2, timeout=60)  # the nanny restarts the killed worker
+
+
+def test_a_drive_that_fails_after_a_success_keeps_its_earlier_pass(inputs, client, tmp_path):
+    import shutil
+
+    drive = tmp_path / "north"
+    shutil.copytree(inputs["good"][2], drive)
+    ds, cfg = tmp_path / "ds", build_config(None, {"output": {"rrd": False}})
+    first = run_batch([str(drive)], ds, cfg, client).rows[0]
+    assert first["status"] == "ok"
+    mcap = drive / "drive.mcap"
+    mcap.write_bytes(mcap.read_bytes()[:3000])  # the file is damaged later
+    for _ in range(2):  # and stays damaged: the earlier pass is neither replaced nor swept
+        row = run_batch([str(drive)], ds, cfg, client).rows[0]
+        assert row["status"] == "failed" and "drive.mcap" in row["error"]
+        assert row["pass"] == first["pass"] and row["fingerprint"] != first["fingerprint"]
+        got = pl.scan_parquet(ds / "plants", hive_partitioning=True).select(pl.len()).collect().item()
+        assert got == first["plants"]

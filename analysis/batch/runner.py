@@ -168,8 +168,8 @@ def _plan(
         try:
             fp = str(fingerprint(p)["fingerprint"])
         except OSError as e:
-            rows[p] = _keep_earlier(base | {"status": "failed", "error": f"{p}: cannot read: {e.strerror or e}"},
-                                    previous.get(p))  # fmt: skip
+            failed = base | {"status": "failed", "error": f"{p}: cannot read: {e.strerror or e}"}
+            rows[p] = _keep_earlier(root, failed, previous.get(p))
             continue
         pass_id = f"{safe_name(drive_stem(p))}-{fp[:10]}"
         base |= {"fingerprint": fp, "pass": pass_id}
@@ -206,9 +206,11 @@ def _result(fut: Any, job: PassJob) -> dict[str, Any]:
     }
 
 
-def _keep_earlier(row: dict[str, Any], prev: Mapping[str, Any] | None) -> dict[str, Any]:
-    """A failed row of a drive that was done before points at the earlier pass, which stays in the dataset."""
-    if prev is not None and prev.get("status") in DONE and pass_key(prev) is not None:
+def _keep_earlier(root: Path, row: dict[str, Any], prev: Mapping[str, Any] | None) -> dict[str, Any]:
+    """A failed row of a drive whose earlier pass is complete in the dataset points at that pass, which stays
+    (until the drive succeeds again)."""
+    key = pass_key(prev) if prev is not None else None
+    if prev is not None and key is not None and is_complete(root, key):
         row |= {"field": prev["field"], "date": prev["date"], "pass": prev["pass"]}
     return row
 
@@ -217,7 +219,7 @@ def _settle(root: Path, prev: Mapping[str, Any] | None, row: dict[str, Any]) -> 
     """After a task: an ok pass replaces the drive's earlier pass (a changed file has a new pass id); a failed
     one keeps it."""
     if row["status"] != "ok":
-        _keep_earlier(row, prev)
+        _keep_earlier(root, row, prev)
         return
     old = pass_key(prev) if prev else None
     if old is not None and old != pass_key(row):
