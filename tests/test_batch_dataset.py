@@ -106,3 +106,21 @@ def test_inputs_expand_globs_and_keep_missing_plain_paths(tmp_path):
 def test_config_hash_follows_the_effective_config():
     assert config_hash(build_config(None, {})) == config_hash(build_config(None, {}))
     assert config_hash(build_config(None, {})) != config_hash(build_config(None, {"spray": {"ml_per_cm2": 0.03}}))
+
+
+def test_progress_line_counts_drives_and_frames():
+    import io
+
+    from analysis.batch.progress import BatchProgress
+
+    buf = io.StringIO()
+    bar = BatchProgress(3, True, buf)
+    bar.started("a", 15)
+    bar.finished({"status": "ok", "frames": 15, "pass": "a"})
+    bar.finished({"status": "failed", "pass": "b"})
+    assert bar.line().startswith("drives 2/3 (1 failed)  frames 15/15+") and "ETA" in bar.line()
+    bar.close()
+    assert buf.getvalue().startswith("\rdrives 0/3  frames 0/15+") and buf.getvalue().endswith("\n")
+    quiet = io.StringIO()
+    BatchProgress(1, False, quiet).finished({"status": "ok", "frames": 3})
+    assert quiet.getvalue() == ""
