@@ -16,6 +16,7 @@ import time
 import uuid
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -29,6 +30,8 @@ from replay.session import ReplayConfig
 from replay.sinks import fingerprint
 from tracking.errors import InputError
 from tracking.overlay import to_dict
+
+FINGERPRINT_THREADS = 8  # drives fingerprinted at once on the client (at most 2 MiB read per file)
 
 
 @dataclass
@@ -163,14 +166,16 @@ def _plan(
     """The jobs to run; rows of drives failed (unreadable) or skipped (done, or a duplicate) go to ``rows``."""
     jobs: list[PassJob] = []
     first_of: dict[str, str] = {}
-    for p in paths:
+    with ThreadPoolExecutor(FINGERPRINT_THREADS) as pool:  # file reads and hashing release the GIL
+        prints = list(pool.map(_fingerprint, paths))
+    for p, fp_or_error in zip(paths, prints, strict=True):
         base = empty_row(p) | {"config_hash": chash, "attempts": 0}
-        try:
-            fp = str(fingerprint(p)["fingerprint"])
-        except OSError as e:
+        if isinstance(fp_or_error, OSError):
+            e = fp_or_error
             failed = base | {"status": "failed", "error": f"{p}: cannot read: {e.strerror or e}"}
             rows[p] = _keep_earlier(root, failed, previous.get(p))
             continue
+        fp = fp_or_error
         pass_id = f"{safe_name(drive_stem(p))}-{fp[:10]}"
         base |= {"fingerprint": fp, "pass": pass_id}
         if pass_id in first_of:
@@ -180,11 +185,19 @@ def _plan(
         prev = previous.get(p)
         key = pass_key(prev) if prev else None
         same = prev is not None and prev.get("fingerprint") == fp and prev.get("config_hash") == chash
+        same = same and (field_name is None or prev is not None and prev.get("field") == safe_name(field_name))
         if not force and same and prev is not None and prev.get("status") in DONE and key and is_complete(root, key):
             rows[p] = {**prev, "status": "skipped", "error": None}
             continue
         jobs.append(PassJob(p, str(root), cfg, chash, fp, pass_id, field_name))
     return jobs
+
+
+def _fingerprint(path: str) -> str | OSError:
+    try:
+        return str(fingerprint(path)["fingerprint"])
+    except OSError as e:
+        return e
 
 
 def _result(fut: Any, job: PassJob) -> dict[str, Any]:
