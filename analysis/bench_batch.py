@@ -5,12 +5,13 @@ python -m analysis.bench_batch [--work out/bench/batch] [--drives 6] [--frames 4
 
 ``--drives`` simulated rosette drives (forward, seeds 1..N, ``--frames`` each) are rendered once under
 ``--work``. Each repeat runs, back to back: (1) a shell-style loop of ``vegetrack replay DRIVE --out ...
---quiet`` subprocesses, one per drive; (2) ``vegetrack batch DRIVES --out DATASET --workers 1`` into a new
-dataset; (3) the same with ``--workers 2``; (4) the batch of (3) run again, every drive skipped (what starting
-the cluster and planning cost). Wall clock of each command as a user sees it (interpreter start, imports,
-cluster start, writes), medians over the repeats; frames/s = all frames / wall. The batch also audits each
-pass and moves it into the dataset; the replay loop does neither. From the same run: bytes read per frame
-(the drives) and written per frame (the dataset), for the model of many workers on many machines.
+--quiet`` subprocesses, one per drive; (1b) the same loop with ``vegetrack audit OUT --gt DRIVE`` after
+each replay (what the batch does per drive, as two commands); (2) ``vegetrack batch DRIVES --out DATASET
+--workers 1`` into a new dataset; (3) the same with ``--workers 2``; (4) the batch of (3) run again, every
+drive skipped (what starting the cluster and planning cost). Wall clock of each command as a user sees it
+(interpreter start, imports, cluster start, writes), medians over the repeats; frames/s = all frames / wall.
+From the same run: bytes read per frame (the drives) and written per frame (the dataset), for the model of
+many workers on many machines.
 ``--write-docs`` replaces the ``## Batch`` section of docs/BENCHMARKS.md (only that section).
 """
 
@@ -35,7 +36,13 @@ from analysis.batch.cluster import local_size, machine_cores
 from analysis.benchdoc import DOCS, replace_section
 from replay.simulate import SimConfig, simulate
 
-MODES = ("replay loop (sequential)", "batch, 1 worker", "batch, 2 workers", "batch rerun, all skipped")
+MODES = (
+    "replay loop (sequential)",
+    "replay + audit --gt loop (sequential)",
+    "batch, 1 worker",
+    "batch, 2 workers",
+    "batch rerun, all skipped",
+)
 VEGETRACK = str(Path(sys.executable).with_name("vegetrack"))
 
 
@@ -85,13 +92,19 @@ def run(work: Path, n: int, frames: int, repeats: int) -> dict[str, Any]:
             _timed([VEGETRACK, "replay", str(d), "--out", str(seq / str(i)), "--quiet"])
         walls[MODES[0]].append(time.perf_counter() - t)
         rss_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024  # largest replay so far (kB on Linux)
-        for workers, mode in ((1, MODES[1]), (2, MODES[2])):
+        shutil.rmtree(seq, ignore_errors=True)
+        t = time.perf_counter()
+        for i, d in enumerate(drives):  # what the batch does per drive, as two commands
+            _timed([VEGETRACK, "replay", str(d), "--out", str(seq / str(i)), "--quiet"])
+            _timed([VEGETRACK, "audit", str(seq / str(i)), "--gt", str(d)])
+        walls[MODES[1]].append(time.perf_counter() - t)
+        for workers, mode in ((1, MODES[2]), (2, MODES[3])):
             ds = work / f"ds-{workers}"
             shutil.rmtree(ds, ignore_errors=True)
             walls[mode].append(
                 _timed([VEGETRACK, "batch", *map(str, drives), "--out", str(ds), "--workers", str(workers)])
             )
-        walls[MODES[3]].append(_timed([VEGETRACK, "batch", *map(str, drives), "--out", str(ds), "--workers", "2"]))
+        walls[MODES[4]].append(_timed([VEGETRACK, "batch", *map(str, drives), "--out", str(ds), "--workers", "2"]))
         man = pl.read_parquet(work / "ds-1" / "manifest.parquet")
         if set(man["status"]) != {"ok"}:
             raise RuntimeError(f"batch: not every drive ok: {man.select('path', 'status', 'error').rows()}")
@@ -108,7 +121,7 @@ def run(work: Path, n: int, frames: int, repeats: int) -> dict[str, Any]:
         "default_workers": local_size().workers,
         "load_avg": os.getloadavg()[0],
         "wall_s": {m: statistics.median(v) for m, v in walls.items()},
-        "fps": {m: total / statistics.median(v) for m, v in walls.items() if m != MODES[3]},
+        "fps": {m: total / statistics.median(v) for m, v in walls.items() if m != MODES[4]},
         "task_s_median": statistics.median(task_s),
         "read_bytes_per_frame": sum(_size(d) for d in drives) / total,
         "written_bytes_per_frame": _size(work / "ds-1") / total,
@@ -117,7 +130,7 @@ def run(work: Path, n: int, frames: int, repeats: int) -> dict[str, Any]:
 
 def markdown(res: dict[str, Any], command: str) -> str:
     w, f = res["wall_s"], res["fps"]
-    seq, one, two = f[MODES[0]], f[MODES[1]], f[MODES[2]]
+    seq, one, two = f[MODES[0]], f[MODES[2]], f[MODES[3]]
     task_fps = res["frames"] / res["task_s_median"]
     rb, wb = res["read_bytes_per_frame"] / 1e3, res["written_bytes_per_frame"] / 1e3
     lines = [
@@ -129,22 +142,24 @@ def markdown(res: dict[str, Any], command: str) -> str:
         f"{res['drives']} simulated rosette drives of {res['frames']} frames (forward, seeds 1-{res['drives']}), "
         f"{res['drives'] * res['frames']} frames in all; wall clock of each command as a user runs it (interpreter, "
         f"imports, cluster start, every output), median of {res['repeats']} run(s). The batch does more per drive "
-        "than the loop: it also audits each pass against the drive's ground truth and moves it into the dataset.",
+        "than `vegetrack replay`: it also audits each pass against the drive's ground truth and moves it into the "
+        "dataset, so the like-for-like loop is the second row.",
         "",
-        "| run | wall s | frames/s | vs the replay loop |",
-        "|---|---|---|---|",
+        "| run | wall s | frames/s | vs the replay loop | vs the replay + audit loop |",
+        "|---|---|---|---|---|",
     ]
+    both = f[MODES[1]]
     for m in MODES:
         fps = f.get(m)
-        rel = f"{fps / seq:.2f}x" if fps else "-"
-        lines.append(f"| {m} | {w[m]:.1f} | {fps:.1f} | {rel} |" if fps else f"| {m} | {w[m]:.1f} | - | - |")
+        rates = f"{fps:.1f} | {fps / seq:.2f}x | {fps / both:.2f}x |" if fps else "- | - | - |"
+        lines.append(f"| {m} | {w[m]:.1f} | {rates}")
     lines += [
         "",
         f"- Scaling from 1 to 2 workers: {two / one:.2f}x. On {res['cores']} cores one replay already keeps about two "
         "threads busy (tracking loop + read-ahead), so the default LocalCluster here is "
         f"{res['default_workers']} worker; a second worker can only fill the gaps the first leaves (imports, the "
         "audit, single-threaded stretches) and competes with the machine's other load.",
-        f"- Fixed cost of a batch: the rerun with every drive skipped takes {w[MODES[3]]:.1f} s (interpreter, "
+        f"- Fixed cost of a batch: the rerun with every drive skipped takes {w[MODES[4]]:.1f} s (interpreter, "
         "LocalCluster start, fingerprints, manifest). "
         "The loop pays its start-up (interpreter, imports) once per drive.",
         f"- One task (one drive, on its worker, imports included) took {res['task_s_median']:.1f} s median: "
