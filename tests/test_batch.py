@@ -47,7 +47,7 @@ def test_local_cluster_size_leaves_two_threads_per_replay():
     assert local_size(workers=3, cores=2).workers == 3
 
 
-def test_batch_cli_isolates_faults_then_skips_and_matches_per_drive_replays(inputs, tmp_path, capsys):
+def test_batch_cli_isolates_faults_then_skips_and_matches_per_drive_replays(inputs, client, tmp_path, capsys):
     ds = tmp_path / "ds"
     assert main(["batch", *_args(inputs), "--out", str(ds), "--workers", "2"]) == 3
     out = capsys.readouterr()
@@ -63,7 +63,7 @@ def test_batch_cli_isolates_faults_then_skips_and_matches_per_drive_replays(inpu
     assert set(ok["field"]) == {p.name for p in inputs["good"]}  # no scene.json field: the drive's stem
 
     # the dataset reads back with polars; row counts per pass equal a plain replay of each drive
-    cfg = build_config(None, {})
+    cfg = build_config(None, {"output": {"rrd": False}})  # the row counts do not depend on pass.rrd
     for table in TABLES:
         got = pl.scan_parquet(ds / table, hive_partitioning=True).group_by("pass").len().collect()
         counts = dict(zip(got["pass"], got["len"], strict=True))
@@ -77,9 +77,10 @@ def test_batch_cli_isolates_faults_then_skips_and_matches_per_drive_replays(inpu
         assert {"summary.json", "audit.json", "pass.rrd"} <= {p.name for p in pdir.iterdir()}
     assert not (ds / "_staging").exists()
 
-    # a second run skips the 3 that are done and tries the 2 failed ones again
-    assert main(["batch", *_args(inputs), "--out", str(ds), "--workers", "2"]) == 3
-    assert "0 ok, 2 failed, 3 skipped of 5 drives" in capsys.readouterr().out
+    # a second run (same config, on the already running cluster) skips the 3 that are done and tries the 2
+    # failed ones again
+    rep = run_batch(_args(inputs), ds, build_config(None, {}), client)
+    assert rep.exit_code == 3 and "0 ok, 2 failed, 3 skipped of 5 drives" in rep.line()
     man2 = pl.read_parquet(ds / "manifest.parquet")
     assert sorted(man2["status"]) == ["failed", "failed", "skipped", "skipped", "skipped"]
     assert man2.filter(pl.col("status") == "skipped")["pass"].sort().to_list() == ok["pass"].sort().to_list()

@@ -54,7 +54,7 @@ def test_separate_process_scheduler_and_workers_run_the_batch(inputs, tmp_path, 
         address = json.loads(sfile.read_text())["address"]
         assert address.startswith("tcp://127.0.0.1:")
         for _ in range(2):
-            procs.append(subprocess.Popen([DASK, "worker", address, *common, "--nthreads", "1"], env=env,
+            procs.append(subprocess.Popen([DASK, "worker", address, *common, "--nthreads", "1", "--no-nanny"], env=env,
                                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))  # fmt: skip
         with Client(address, timeout="30s") as c:
             c.wait_for_workers(2, timeout=90)
@@ -65,13 +65,9 @@ def test_separate_process_scheduler_and_workers_run_the_batch(inputs, tmp_path, 
         workers = set(man.filter(pl.col("status") == "ok")["worker"])
         assert workers and all(w.startswith("tcp://127.0.0.1:") for w in workers)
     finally:
-        for p in reversed(procs):
-            p.terminate()
-        for p in procs:
-            try:
-                p.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        for p in procs:  # our own processes, by handle; nothing of theirs is kept
+            p.kill()
+            p.wait()
 
 
 @pytest.mark.slow
