@@ -124,3 +124,21 @@ def test_progress_line_counts_drives_and_frames():
     quiet = io.StringIO()
     BatchProgress(1, False, quiet).finished({"status": "ok", "frames": 3})
     assert quiet.getvalue() == ""
+
+
+def test_cli_refuses_bad_arguments_with_one_line_before_starting_a_cluster(tmp_path, capsys):
+    from replay.cli import main
+
+    (tmp_path / "thesis.tex").write_text("...")
+    drive = tmp_path / "d.mcap"
+    drive.write_text("x")
+    cases = [
+        ([str(tmp_path / "nomatch*"), "--out", str(tmp_path / "ds")], "matched nothing"),
+        ([str(drive), "--out", str(tmp_path)], "not a vegetrack batch dataset"),
+        ([str(drive), "--out", str(tmp_path / "ds"), "--set", "bogus.key=1"], "unknown key 'bogus'"),
+        ([str(drive), "--out", str(tmp_path / "d2"), "--workers", "2", "--scheduler", "tcp://x:1"], "--workers"),
+    ]
+    for argv, message in cases:
+        assert main(["batch", *argv]) == 2
+        err = capsys.readouterr().err
+        assert message in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err

@@ -41,14 +41,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
     from analysis.batch import open_client, run_batch
+    from analysis.batch.dataset import check_dataset
+    from analysis.batch.runner import expand_inputs
     from replay.session import build_config
     from tracking.config import parse_sets
-    from tracking.errors import ConfigError
+    from tracking.errors import ConfigError, InputError
 
     if args.workers is not None and args.scheduler is not None:
         raise ConfigError("--workers sizes the LocalCluster; an existing cluster (--scheduler) has its own workers")
     cfg = build_config(args.config, parse_sets(args.set, prefix=""))
+    if not expand_inputs(args.drives)[0]:  # before starting a cluster for nothing
+        raise InputError(f"no drives: {', '.join(args.drives)} matched nothing")
+    check_dataset(Path(args.out).expanduser().resolve())
 
     def log(msg: str) -> None:
         sys.stderr.write(f"vegetrack batch: {msg}\n")
