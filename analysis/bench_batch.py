@@ -80,6 +80,20 @@ def _size(path: Path) -> int:
     return sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
 
 
+def _steady_fps(drive: Path, out: Path, frames: int) -> float:
+    """One replay's frames/s in this process once everything is imported (the second of two runs)."""
+    from replay.session import build_config, replay_drive
+    from tracking.errors import Warnings
+
+    cfg = build_config(None, {})
+    fps = 0.0
+    for _ in range(2):
+        t = time.perf_counter()
+        replay_drive(drive, out, cfg, force=True, warnings=Warnings(echo=False))
+        fps = frames / (time.perf_counter() - t)
+    return fps
+
+
 def run(work: Path, n: int, frames: int, repeats: int) -> dict[str, Any]:
     drives = _drives(work, n, frames)
     walls: dict[str, list[float]] = {m: [] for m in MODES}
@@ -125,6 +139,8 @@ def run(work: Path, n: int, frames: int, repeats: int) -> dict[str, Any]:
         "task_s_median": statistics.median(task_s),
         "read_bytes_per_frame": sum(_size(d) for d in drives) / total,
         "written_bytes_per_frame": _size(work / "ds-1") / total,
+        "rrd_share": sum(p.stat().st_size for p in (work / "ds-1" / "passes").rglob("pass.rrd")) / _size(work / "ds-1"),
+        "steady_fps": _steady_fps(drives[0], work / "steady", frames),
     }
 
 
@@ -132,6 +148,7 @@ def markdown(res: dict[str, Any], command: str) -> str:
     w, f = res["wall_s"], res["fps"]
     seq, one, two = f[MODES[0]], f[MODES[2]], f[MODES[3]]
     task_fps = res["frames"] / res["task_s_median"]
+    fs = res["steady_fps"]
     rb, wb = res["read_bytes_per_frame"] / 1e3, res["written_bytes_per_frame"] / 1e3
     lines = [
         "## Batch",
@@ -168,26 +185,26 @@ def markdown(res: dict[str, Any], command: str) -> str:
         "",
         "### On paper: N workers on M machines",
         "",
-        f"A drive is one task of seconds to minutes (a 245-frame drive is ~{245 / task_fps:.0f} s of work here), "
-        "so throughput is "
-        "`M x min(N, cores / 2) x f` with `f` one replay's frames/s (measured here about "
-        f"{task_fps:.0f}; `## Replay` has the steady rate without start-up), until one of these stops it:",
+        f"Per worker, `f` = one replay's frames/s: {task_fps:.1f} end to end per task here (imports and the audit "
+        f"included), {fs:.1f} for a warm replay in one process in the same run (both on this loaded machine; "
+        "`## Replay` has the rate on a quieter one). A drive is one task (a 245-frame drive is "
+        f"~{245 / fs:.0f}-{245 / task_fps:.0f} s of work here), so throughput is `M x min(N, cores / 2) x f`, "
+        "until one of these stops it:",
         "",
         "- **Drives, not frames, are the unit.** Fewer drives than workers leaves workers idle; one long drive is "
         "one task (the batch does not split a drive). Scaling stops at N x M = the number of drives.",
         f"- **Scheduler:** measured here, {res['scheduler_tasks_per_s']:.0f} trivial tasks/s through a LocalCluster "
-        f"(on this loaded machine); at one task per 245-frame drive (~{245 / task_fps:.0f} s) that keeps "
-        f"~{res['scheduler_tasks_per_s'] * 245 / task_fps:.0f} workers busy, far past any input storage. "
-        "Not the limit.",
-        f"- **Input storage:** every worker streams its drive: {rb:.0f} kB per frame, "
-        f"so N x M workers at {task_fps:.0f} "
-        f"frames/s read {rb * task_fps / 1e3:.1f} MB/s each. A 1 Gbit/s NFS share (~110 MB/s) saturates at about "
-        f"{110e3 / (rb * task_fps):.0f} workers; local disks or object storage next to each machine move this limit.",
-        f"- **Parquet writes:** {wb:.0f} kB per frame written (mostly pass.rrd; `--set output.rrd=false` drops it), "
-        "each pass into its own files and committed by renames (metadata operations only), so writers never "
-        f"contend on a file; the shared dataset's storage sees {wb * task_fps / 1e3:.1f} MB/s per worker. "
-        "The manifest is rewritten by the client after each task: O(drives) per write, "
-        "fine into the thousands of drives.",
+        f"(on this loaded machine); at one task per 245-frame drive (~{245 / fs:.0f} s) that keeps "
+        f"~{res['scheduler_tasks_per_s'] * 245 / fs:.0f} workers busy, far past any input storage. Not the limit.",
+        f"- **Input storage:** every worker streams its drive, {rb:.0f} kB per frame: {rb * fs / 1e3:.1f} MB/s per "
+        f"worker at {fs:.1f} frames/s. A 1 Gbit/s NFS share (~110 MB/s, an assumed figure) feeds at most "
+        f"~{110e3 / rb:.0f} frames/s in all, ~{110e3 / (rb * fs):.0f} workers at that rate; this is the first "
+        "limit for drives on one file server. Local disks or object storage next to each machine move it.",
+        f"- **Parquet writes:** {wb:.0f} kB per frame written, {100 * res['rrd_share']:.0f} % of it pass.rrd "
+        "(`--set output.rrd=false` drops it); each pass goes into its own files and is committed by renames "
+        "(metadata operations only), so writers never contend on a file; the dataset's storage takes "
+        f"{wb * fs / 1e3:.1f} MB/s per worker ({wb / rb:.1f}x what it reads). The manifest is rewritten by the "
+        "client after each task: O(drives) per write, fine into the thousands of drives.",
         f"- **Memory:** one worker holds one replay: {res['replay_max_rss_mb']:.0f} MB peak RSS "
         "for a `vegetrack replay` "
         "of these drives, so memory rarely limits before cores do.",
