@@ -94,8 +94,8 @@ def _replay_and_commit(job: PassJob, row: dict[str, Any], worker: Any) -> dict[s
     from replay.session import replay_drive
 
     root = Path(job.dataset)
-    warnings = Warnings(echo=False)
-    drive = open_drive(job.path, warnings)
+    warnings = Warnings(echo=False)  # the replay's (counted in the row); opening here only looks
+    drive = open_drive(job.path, Warnings(echo=False))
     if drive.start_ns is None:
         raise DriveError(f"{drive.path}: no message times, so no date for the pass")
     scene = drive.scene() or {}
