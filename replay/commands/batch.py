@@ -43,9 +43,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from analysis.batch import open_client, run_batch
-    from analysis.batch.dataset import check_dataset
-    from analysis.batch.runner import expand_inputs
+    from analysis.batch import check_dataset, expand_inputs, open_client, run_batch
     from replay.session import build_config
     from tracking.config import parse_sets
     from tracking.errors import ConfigError, InputError
