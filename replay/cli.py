@@ -30,6 +30,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "compare": ("replay.commands.compare", "compare one field's passes across dates: plant by plant growth"),
     "evaluate-seg": ("replay.commands.evaluate_seg", "COCO AP/AP50/AP75 of predicted masks vs ground truth"),
     "report": ("replay.commands.report", "one self-contained HTML report of a replay or compare output folder"),
+    "batch": ("replay.commands.batch", "replay many drives on a Dask cluster into one partitioned Parquet dataset"),
 }
 
 
