@@ -29,9 +29,11 @@ demo: $(VENV)/.installed
 	$(BIN)/vegetrack simulate $(DEMO_DIR)/drive --stage rosette --motion back-forth --frames 245 --seed 7 --sprayer-faults 0.1 --force
 	$(BIN)/vegetrack replay $(DEMO_DIR)/drive --out $(DEMO_DIR)/replay --force
 	$(BIN)/vegetrack audit $(DEMO_DIR)/replay --gt $(DEMO_DIR)/drive
+	$(BIN)/vegetrack report $(DEMO_DIR)/replay --force
 	@echo "demo: the simulated drive (with its ground truth gt.txt, gt_plants.parquet) is in $(DEMO_DIR)/drive"
-	@echo "demo: plants.parquet/.csv, observations.parquet, spray_log.parquet/.csv, tracks.txt, summary.json,"
-	@echo "      audit.json and pass.rrd are in $(DEMO_DIR)/replay"
+	@echo "demo: plants.parquet/.csv, observations.parquet, spray_log.parquet/.csv, thumbs.parquet, tracks.txt, summary.json,"
+	@echo "      audit.json, report.html and pass.rrd are in $(DEMO_DIR)/replay"
+	@echo "demo: read the report in a browser: $(DEMO_DIR)/replay/report.html"
 	@echo "demo: open the pass with: $(BIN)/rerun $(DEMO_DIR)/replay/pass.rrd   (or: rerun $(DEMO_DIR)/replay/pass.rrd)"
 
 # The fast suite (under 5 minutes on 2 cores); the long end-to-end checks are marked slow and run by test-slow.
