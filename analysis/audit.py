@@ -87,6 +87,22 @@ def audit_by_plant(plants: pl.DataFrame, sprays: pl.DataFrame) -> dict[str, Any]
     return out
 
 
+def audit_stitching(sprays: pl.DataFrame) -> dict[str, Any]:
+    """Double sprays found by stitching (no ground truth needed): a spray on a track that stitching merged into
+    a plant already sprayed, and sprays on off-row vegetation (not in ``plants.parquet``)."""
+    doubles = sprays.filter(pl.col("double_spray"))
+    tracks = sprays.filter(pl.col("plant_id").is_in(doubles["plant_id"].implode())).group_by("plant_id").agg(
+        pl.col("track_id").sort()
+    ).sort("plant_id")  # fmt: skip
+    return {
+        "double_sprays": len(doubles),
+        "double_sprayed_plants": [
+            {"plant_id": int(p), "track_ids": [int(t) for t in ts]} for p, ts in tracks.head(LISTED).iter_rows()
+        ],
+        "sprays_off_row": int((~sprays["crop"]).sum()) if "crop" in sprays.columns else 0,
+    }
+
+
 # -- ground truth -------------------------------------------------------------------------------------
 
 
@@ -124,7 +140,8 @@ def match_sprays_to_gt(
     """The ground-truth plant ID each spray hit (None: no plant), and how each match was made."""
     hits: list[int | None] = []
     how: Counter = Counter()
-    for frame, pid, x, y in sprays.select("frame", "plant_id", "x_px", "y_px").iter_rows():
+    online = "track_id" if "track_id" in sprays.columns else "plant_id"  # tracks.txt holds the online IDs
+    for frame, pid, x, y in sprays.select("frame", online, "x_px", "y_px").iter_rows():
         g = gt.get(int(frame))
         hit = None
         if g is not None and len(g.instances):
@@ -373,6 +390,8 @@ def audit(
     }
     by_plant = audit_by_plant(plants, sprays)
     doc["by_plant_id"] = by_plant
+    if "double_spray" in sprays.columns:  # the replay's offline stitching joined tracks into plants
+        doc["stitching"] = audit_stitching(sprays)
     gtv = None
     top = by_plant
     if gt is not None:
@@ -409,6 +428,12 @@ def format_audit(doc: dict[str, Any]) -> str:
         f"  by plant ID: exactly once {b['sprayed_exactly_once']}, more than once {b['sprayed_more_than_once']}, "
         f"never {b['never_sprayed']}"
     )
+    if "stitching" in doc:
+        st = doc["stitching"]
+        ids = ", ".join(f"{d['plant_id']} (tracks {'+'.join(map(str, d['track_ids']))})"
+                        for d in st["double_sprayed_plants"])  # fmt: skip
+        lines.append(f"  after stitching: {st['double_sprays']} double sprays" + (f" on plants {ids}" if ids else "")
+                     + f"; {st['sprays_off_row']} sprays on off-row vegetation")  # fmt: skip
     if "ground_truth" in doc:
         g = doc["ground_truth"]
         lines.append(

@@ -11,6 +11,7 @@ Config is data: :class:`ReplayConfig` defaults, overridden by a TOML file, overr
     [spray]                       # replay.sinks.spray.SprayConfig
     [output]                      # rrd, [output.plants] (replay.sinks.plants.PlantTableConfig)
     [image_motion]                # tracking.motion.ImageMotionConfig
+    [finalize]                    # replay.finalize.FinalizeConfig: stitching and crop rows after the last frame
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from replay.finalize import FinalizeConfig, finalize_outputs
 from replay.records import Selection
 from replay.sinks import (
     Background,
@@ -78,6 +80,7 @@ class ReplayConfig:
     image_motion: ImageMotionConfig = field(default_factory=ImageMotionConfig)
     spray: SprayConfig = field(default_factory=SprayConfig)
     output: OutputSettings = field(default_factory=OutputSettings)
+    finalize: FinalizeConfig = field(default_factory=FinalizeConfig)
     read_ahead: int = 4  # frames decoded and segmented ahead in a second thread (0: in the loop's thread)
 
     def __post_init__(self) -> None:
@@ -239,7 +242,7 @@ def replay_drive(
     }
     bar = Progress(expected_frames(drive, topic, selection), progress)
     with OutputDir(outdir, force) as tmp:
-        spray = SprayLogSink(tmp, cfg.spray, cfg.gsd_mm)
+        spray = SprayLogSink(tmp, cfg.spray, cfg.gsd_mm, rows=cfg.finalize.rows if cfg.finalize.enabled else None)
         plants = PlantTableSink(tmp, cfg.gsd_mm, cfg.output.plants, sprays=spray)
         obs = ObservationsSink(tmp / "observations.parquet", cfg.gsd_mm, cfg.output.plants.edge_margin_px)
         tracks = TracksSink(tmp / "tracks.txt")
@@ -273,7 +276,9 @@ def replay_drive(
                         bar.step()
             finally:
                 bar.close()
-    return ReplayResult(outdir, summary.doc or {})
+        fin = cfg.finalize, cfg.gsd_mm, cfg.tracker.fieldmap.gsd_mm, cfg.output.plants, warnings
+        doc = finalize_outputs(tmp, summary.doc, *fin)  # stitching and crop rows, before the rename
+    return ReplayResult(outdir, doc or {})
 
 
 @contextmanager

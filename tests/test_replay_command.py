@@ -16,7 +16,7 @@ from replay.mots import encode_rles, read_mots
 from replay.sinks import fingerprint
 
 OUTPUTS = {"plants.parquet", "plants.csv", "observations.parquet", "spray_log.parquet", "spray_log.csv",
-           "tracks.txt", "pass.rrd", "summary.json"}  # fmt: skip
+           "tracks.txt", "pass.rrd", "summary.json", "weeds.parquet"}  # fmt: skip
 
 
 @pytest.fixture(scope="module")
@@ -50,12 +50,13 @@ def test_every_output_exists_and_agrees(forward):
     assert plants["plant_id"].is_unique().all()
     assert set(sprays["plant_id"].to_list()) <= set(plants["plant_id"].to_list())
     assert sprays["plant_id"].is_unique().all()  # each plant ID at most once
-    assert set(obs["plant_id"].unique().to_list()) == set(plants["plant_id"].to_list())
+    weeds = pl.read_parquet(out / "weeds.parquet")
+    assert set(obs["plant_id"].unique().to_list()) == set(plants["plant_id"].to_list()) | set(weeds["weed_id"])
     o = summary["outputs"]
     assert o["plants"] == len(plants) and o["sprays"] == len(sprays) and o["observations"] == len(obs)
     assert o["suspected_doubles"] == int(sprays["suspected_double"].sum())
     assert int(plants["sprays"].sum()) == len(sprays)
-    counts = obs.group_by("plant_id").len().sort("plant_id")
+    counts = obs.filter(pl.col("crop")).group_by("plant_id").len().sort("plant_id")
     assert counts["len"].to_list() == plants.sort("plant_id")["n_obs"].to_list()
     assert summary["frames"]["processed"] == summary["frames"]["frames_read"] == 40
     assert summary["input"]["fingerprint"] == fingerprint(sim / "drive.mcap")["fingerprint"]
@@ -65,10 +66,10 @@ def test_every_output_exists_and_agrees(forward):
     for stage in ("read", "decode", "segment", "features", "motion", "associate", "write"):
         assert summary["time_s"]["stages"][stage] >= 0
     assert summary["versions"]["rerun-sdk"] == "0.41.0"
-    # tracks.txt holds exactly the observations
+    # tracks.txt holds exactly the observations, by their online track IDs
     tracks = read_mots(out / "tracks.txt")
     pairs = {(f, int(i)) for f, mf in tracks.items() for i in mf.ids}
-    assert pairs == set(zip(obs["frame"].to_list(), obs["plant_id"].to_list(), strict=True))
+    assert pairs == set(zip(obs["frame"].to_list(), obs["track_id"].to_list(), strict=True))
     # sprays happen where the centroid crosses the nozzle row, in the frame the observation table says
     row = summary["outputs"]["spray_geometry"]["nozzle_row_px"]
     at = sprays.join(obs, on=["frame", "plant_id"], suffix="_obs")

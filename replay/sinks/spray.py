@@ -10,6 +10,10 @@ The nozzle is the lateral bin of width ``nozzle_width_m``: ``nozzle_count`` bins
 image centre, numbered from the image's left. The dose is ``ml_per_cm2`` times the plant's canopy area (its
 latest complete sighting, else the current one).
 
+Only crop plants are sprayed: with ``rows`` (a :class:`~tracking.rows.RowConfig`) and a known ground sampling,
+the crop rows are refitted every few frames from the plants seen so far (:class:`~tracking.rows.OnlineRows`)
+and a plant off every row is not sprayed; until rows are found, every plant counts as crop.
+
 A plant ID is sprayed at most once, so a re-identified plant is never sprayed again. A plant whose ID
 changed would be: a spray within ``double_radius_m`` of an earlier spray's ground position is flagged
 ``suspected_double``. Ground positions are the field positions when motion is known; otherwise they are
@@ -29,6 +33,7 @@ import polars as pl
 from replay.records import TrackedFrame
 from replay.sinks._files import write_table
 from tracking.assignment import MATCH_TRACKED
+from tracking.rows import OnlineRows, RowConfig
 
 FALLBACKS = (("nozzle_width_m", 0.15), ("nozzle_count", 4), ("ml_per_cm2", 0.01))  # neither config nor scene says
 
@@ -121,8 +126,11 @@ class _DeadReckoning:
 class SprayPlanner:
     """Decides, frame by frame, which plants get sprayed. Pure logic; :class:`SprayLogSink` writes the log."""
 
-    def __init__(self, cfg: SprayConfig = SprayConfig(), gsd_mm: float | None = None) -> None:
+    def __init__(
+        self, cfg: SprayConfig = SprayConfig(), gsd_mm: float | None = None, rows: RowConfig | None = None
+    ) -> None:
         cfg = cfg.resolved()
+        self.rows = OnlineRows(rows) if rows is not None and gsd_mm is not None else None  # skip off-row plants
         self.cfg = cfg
         self.gsd_m = None if gsd_mm is None else gsd_mm / 1000.0
         self.events: list[SprayEvent] = []
@@ -185,11 +193,16 @@ class SprayPlanner:
         self._past_line.update(zip(ids.tolist(), past.tolist(), strict=True))
         crossed = [i for i in range(len(ids)) if before[i] is not None and before[i] != bool(past[i])]
         nozzles = self.nozzle_of(x_rel)
+        crop = np.ones(len(ids), bool)
+        if self.rows is not None:  # ground positions in metres (field, or dead-reckoned pixels)
+            ground_m = ground if use_field else ground * self.gsd_m
+            self.rows.update(ids, ground_m)
+            crop = self.rows.is_crop(ids, ground_m)
         radius = self._radius(use_field)
         out = []
         for i in crossed:
             pid = int(ids[i])
-            if pid in self.sprayed or pid <= 0:
+            if pid in self.sprayed or pid <= 0 or not crop[i]:
                 continue
             area_px = self._last_complete_area.get(pid, float(shape.area[i]))
             area_cm2 = None if self.gsd_m is None else area_px * (self.gsd_m * 100.0) ** 2
@@ -241,9 +254,12 @@ class SprayLogSink:
 
     name = "spray_log"
 
-    def __init__(self, outdir: str | Path, cfg: SprayConfig = SprayConfig(), gsd_mm: float | None = None) -> None:
+    def __init__(
+        self, outdir: str | Path, cfg: SprayConfig = SprayConfig(), gsd_mm: float | None = None,
+        rows: RowConfig | None = None,
+    ) -> None:  # fmt: skip
         self.outdir = Path(outdir)
-        self.planner = SprayPlanner(cfg, gsd_mm)
+        self.planner = SprayPlanner(cfg, gsd_mm, rows)
         self.last_frame: int | None = None
         self.last_events: list[SprayEvent] = []
 

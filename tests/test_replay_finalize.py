@@ -1,0 +1,115 @@
+"""The offline pass on hand-made replay tables: stitching, rows, weeds.parquet, double sprays found by audit."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import polars as pl
+
+from analysis.audit import audit, format_audit
+from replay.finalize import WEED_COLUMNS, FinalizeConfig, finalize_outputs
+from replay.sinks.observations import empty_observations
+from replay.sinks.spray import SPRAY_SCHEMA
+from tracking.errors import Warnings
+
+GSD = 1.4
+
+
+def _obs(tracks):
+    """tracks: (track id, frames, along, across, area_px) -> an observations table."""
+    rows = []
+    for tid, frames, along, across, area in tracks:
+        for f in frames:
+            rows.append({"frame": f, "t_ns": f * 66_666_667, "plant_id": tid, "match": "tracked", "score": 1.0,
+                         "x0": 0.0, "y0": 0.0, "x1": 10.0, "y1": 10.0, "x_px": 400.0, "y_px": 500.0,
+                         "along_m": along, "across_m": across, "area_px": area, "area_cm2": area * (GSD / 10) ** 2,
+                         "perimeter_px": 40.0, "major_px": 12.0, "minor_px": 10.0, "ratio": 1.2, "angle": 10.0,
+                         "complete": True, "touches_edge": False})  # fmt: skip
+    return pl.DataFrame(rows, schema=empty_observations().schema)
+
+
+def _sprays(events):
+    """events: (frame, track id) -> a spray log."""
+    rows = [{"frame": f, "t_ns": f * 66_666_667, "plant_id": p, "nozzle": 1, "dose_ml": 0.5, "area_cm2": 50.0,
+             "area_px": 2500.0, "x_px": 400.0, "y_px": 896.0, "along_m": None, "across_m": None, "ground_x": 0.0,
+             "ground_y": 0.0, "suspected_double": False, "double_of": None, "line": "field"}
+            for f, p in events]  # fmt: skip
+    return pl.DataFrame(rows, schema=SPRAY_SCHEMA)
+
+
+def _bed():
+    """Two rows of 6 plants 0.2 m apart; plant 3 leaves the view and comes back as track 20; two weeds."""
+    tracks = []
+    tid = 1
+    for across in (-0.135, 0.135):
+        for k in range(6):
+            tracks.append((tid, range(0, 30), 0.2 * k, across + 0.004 * (k % 2), 2500.0))
+            tid += 1
+    tracks.append((20, range(40, 60), 0.41, -0.133, 2450.0))  # plant 3 (along 0.4) after the turn
+    tracks.append((30, range(5, 15), 0.5, 0.0, 300.0))  # a weed between the rows
+    tracks.append((31, range(5, 9), 0.9, -0.35, 200.0))  # a weed in the furrow
+    return tracks
+
+
+def _write(out, tracks, sprays):
+    out.mkdir()
+    _obs(tracks).write_parquet(out / "observations.parquet")
+    _sprays(sprays).write_parquet(out / "spray_log.parquet")
+    pl.DataFrame({"plant_id": [t[0] for t in tracks]}).write_parquet(out / "plants.parquet")
+    (out / "summary.json").write_text(json.dumps({"outputs": {"plants": len(tracks)}, "frames": {}}))
+
+
+def test_finalize_stitches_splits_crop_and_weeds_and_audit_finds_the_double(tmp_path):
+    out = tmp_path / "r"
+    _write(out, _bed(), [(10, 3), (50, 20), (12, 30)])  # plant 3 sprayed twice (two tracks), the weed once
+    w = Warnings(echo=False)
+    doc = finalize_outputs(out, None, FinalizeConfig(), GSD, GSD, warnings=w)
+    assert doc is not None and not w.counts
+    fin = doc["finalize"]
+    assert fin["rows_found"] and fin["rows"] == 2 and fin["tracks_merged"] == 1
+    assert fin["crop_plants"] == 12 and fin["weeds"] == 2 and fin["double_sprays"] == 1
+    plants = pl.read_parquet(out / "plants.parquet")
+    assert len(plants) == 12 and set(plants["row"]) == {0, 1}
+    p3 = plants.filter(pl.col("plant_id") == 3).row(0, named=True)
+    assert p3["track_ids"] == "3;20" and p3["n_tracks"] == 2 and p3["sprays"] == 2 and p3["n_obs"] == 50
+    assert plants["row_offset_m"].abs().max() < 0.01
+    weeds = pl.read_parquet(out / "weeds.parquet")
+    assert tuple(weeds.columns[: len(WEED_COLUMNS)]) == WEED_COLUMNS
+    assert sorted(weeds["weed_id"]) == [30, 31] and weeds["area_cm2"].is_not_null().all()
+    obs = pl.read_parquet(out / "observations.parquet")
+    assert set(obs.filter(pl.col("track_id") == 20)["plant_id"]) == {3}
+    assert not obs.filter(pl.col("track_id") == 30)["crop"].any()
+    log = pl.read_parquet(out / "spray_log.parquet")
+    assert log.filter(pl.col("double_spray"))["track_id"].to_list() == [20]
+    assert json.loads((out / "summary.json").read_text())["outputs"]["plants"] == 12
+
+    res = audit(out)  # no ground truth
+    st = res["stitching"]
+    assert st["double_sprays"] == 1 and st["double_sprayed_plants"] == [{"plant_id": 3, "track_ids": [3, 20]}]
+    assert st["sprays_off_row"] == 1
+    assert res["by_plant_id"]["sprayed_more_than_once_ids"] == [3]
+    assert "1 double sprays on plants 3 (tracks 3+20)" in format_audit(res)
+
+
+def test_no_rows_warns_once_and_keeps_everything_crop(tmp_path):
+    out = tmp_path / "r"
+    rng = np.random.default_rng(0)
+    tracks = [(i + 1, range(i, i + 10), float(rng.uniform(0, 3)), float(rng.uniform(-0.4, 0.4)), 2000.0)
+              for i in range(3)]  # fmt: skip
+    _write(out, tracks, [])
+    w = Warnings(echo=False)
+    doc = finalize_outputs(out, None, FinalizeConfig(), GSD, GSD, warnings=w)
+    assert w.counts == {"no_rows": 1} and doc["warnings"] == {"no_rows": 1}
+    plants = pl.read_parquet(out / "plants.parquet")
+    assert len(plants) == 3 and (plants["row"] == -1).all() and plants["row_offset_m"].is_null().all()
+    assert pl.read_parquet(out / "weeds.parquet").is_empty()
+
+
+def test_without_field_positions_nothing_is_stitched(tmp_path):
+    out = tmp_path / "r"
+    tracks = [(1, range(0, 10), None, None, 2000.0), (2, range(20, 30), None, None, 2000.0)]
+    _write(out, tracks, [(5, 1)])
+    doc = finalize_outputs(out, None, FinalizeConfig(), None, GSD, warnings=Warnings(echo=False))
+    assert doc["finalize"]["tracks_merged"] == 0 and doc["finalize"]["crop_plants"] == 2
+    assert pl.read_parquet(out / "spray_log.parquet")["plant_id"].to_list() == [1]
