@@ -31,7 +31,8 @@ import numpy as np
 
 from tracking.assignment import MATCH_NEW, MATCH_REID, MATCH_TRACKED, MATCH_UNTRACKED, UNTRACKED_ID, Assignment
 from tracking.config import TrackerConfig, preset
-from tracking.costs import assign, giou_matrix, position_cost
+from tracking.costs import assign, giou_matrix
+from tracking.edge import edge_position_cost
 from tracking.fieldmap import FieldMap, advance_pose
 from tracking.instances import Instances
 from tracking.motion import Motion
@@ -162,7 +163,8 @@ class FieldTracker:
         rest = np.flatnonzero(ids == UNTRACKED_ID)
         free = np.flatnonzero(~taken)
         if rest.size and free.size:
-            pos = position_cost(boxes[free], det_boxes[rest])
+            # a plant cut by the image edge: its hidden part counted where the map predicts it (tracking.edge)
+            pos = edge_position_cost(raw[free], det_boxes[rest], instances.image_shape, fcfg.edge_margin_px)
             ok = pos < acfg.incomplete_t_p
             # a complete detection whose shape disagrees needs a close overlap with a track that has one
             shaped = shape.complete[rest][None, :] & has_shape[free][:, None]

@@ -18,7 +18,7 @@ from scipy.spatial import cKDTree
 
 @dataclass(frozen=True)
 class StitchConfig:
-    min_radius_m: float = 0.03  # tracks this close may be one plant, however small
+    min_radius_m: float = 0.04  # tracks this close may be one plant, however small (re-entries: 2-3 cm off)
     max_radius_m: float = 0.07  # never further apart than this (neighbours in a row are >= ~0.15 m apart)
     radius_scale: float = 0.5  # the radius is this times the larger plant's own radius, within the bounds
     max_area_ratio: float = 3.0  # sizes (median areas) differing more than this are two plants
