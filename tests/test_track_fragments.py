@@ -1,0 +1,56 @@
+"""One plant, one instance: fragments inside a stored plant's predicted box join; two predicted plants split."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from tracking.fragments import group_fragments, merge_groups, regroup, split_touching
+from tracking.instances import Instances
+
+SHAPE = (200, 300)
+
+
+def _disc(cx: int, cy: int, r: int) -> np.ndarray:
+    m = np.zeros(SHAPE, np.uint8)
+    cv2.circle(m, (cx, cy), r, 1, -1)
+    return m.astype(bool)
+
+
+def test_two_leaves_of_one_plant_join_and_a_neighbour_stays_apart():
+    leaves = [_disc(50, 50, 12), _disc(80, 55, 12), _disc(200, 60, 20)]  # two leaves of plant A; plant B
+    inst = Instances.from_full_masks(leaves)
+    pred = np.array([[35.0, 35.0, 95.0, 70.0], [178.0, 38.0, 222.0, 82.0]])
+    labels = group_fragments(inst.boxes, pred)
+    assert labels[0] == labels[1] != labels[2]
+    out = merge_groups(inst, labels)
+    assert len(out) == 2
+    assert out.areas.sum() == inst.areas.sum()
+    np.testing.assert_array_equal(out.full_mask(0), leaves[0] | leaves[1])
+
+
+def test_fragments_spanning_more_than_the_plant_or_without_a_prediction_stay_apart():
+    inst = Instances.from_full_masks([_disc(50, 50, 12), _disc(80, 55, 12)])
+    assert group_fragments(inst.boxes, np.zeros((0, 4))).tolist() == [0, 1]
+    small = np.array([[36.0, 36.0, 66.0, 66.0]])  # a plant predicted far smaller than the two together
+    assert group_fragments(inst.boxes, small).tolist() == [0, 1]
+
+
+def test_touching_plants_predicted_as_two_are_split():
+    both = _disc(100, 100, 30) | _disc(150, 100, 30)  # one connected blob
+    inst = Instances.from_full_masks([both])
+    pred = np.array([[70.0, 70.0, 130.0, 130.0], [120.0, 70.0, 180.0, 130.0]])
+    out = split_touching(inst, pred)
+    assert len(out) == 2
+    assert out.areas.sum() == inst.areas.sum()
+    cx = sorted(float(np.nonzero(out.full_mask(i))[1].mean()) for i in range(2))
+    assert abs(cx[0] - 100) < 6 and abs(cx[1] - 150) < 6
+    # one plant predicted: nothing to split; regroup keeps the two halves apart
+    assert len(split_touching(inst, pred[:1])) == 1
+    assert len(regroup(inst, pred)) == 2
+
+
+def test_a_sliver_of_a_second_plant_is_not_split_off():
+    inst = Instances.from_full_masks([_disc(100, 100, 30)])
+    pred = np.array([[70.0, 70.0, 130.0, 130.0], [115.0, 70.0, 175.0, 130.0]])  # the second barely overlaps
+    assert len(split_touching(inst, pred)) == 1

@@ -1,0 +1,145 @@
+"""One plant, one instance, before tracking: join a plant's fragments and split two touching plants.
+
+Both use the field map's prediction of where the stored plants are in this frame (their predicted boxes):
+
+- **fragments** (:func:`group_fragments`): detections lying mostly inside one plant's predicted box (and in
+  no other's as much), together spanning no more than that plant's extent, are pieces of it (leaves that a
+  vegetation threshold separated, a plant cut by a clod) and become one instance;
+- **touching plants** (:func:`split_touching`): a detection covering the predicted centres of two or more
+  plants, each with its share of the detection's pixels, is cut between them: each pixel goes to the
+  nearest predicted centre, scaled by the plant's predicted size (a weighted Voronoi split).
+
+:func:`regroup` applies both. Pure functions of arrays and :class:`~tracking.instances.Instances`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from tracking.instances import Instances
+
+
+@dataclass(frozen=True)
+class FragmentConfig:
+    inside: float = 0.7  # a fragment has at least this share of its box inside the plant's predicted box
+    max_extent: float = 1.25  # the joined box is at most this times the predicted box, each side
+    split_min_share: float = 0.2  # each plant of a split gets at least this share of the detection's pixels
+    centre_margin: float = 0.15  # a predicted centre counts as covered this far (share of box size) inside
+
+    def __post_init__(self) -> None:
+        if not (0 < self.inside <= 1 and self.max_extent >= 1 and 0 < self.split_min_share < 0.5):
+            raise ValueError("fragments: need 0 < inside <= 1, max_extent >= 1, 0 < split_min_share < 0.5")
+
+
+def _inside_share(boxes: np.ndarray, pred: np.ndarray) -> np.ndarray:
+    """(N, T): the share of each box's area inside each predicted box."""
+    iw = (np.minimum(boxes[:, None, 2], pred[None, :, 2]) - np.maximum(boxes[:, None, 0], pred[None, :, 0])).clip(0)
+    ih = (np.minimum(boxes[:, None, 3], pred[None, :, 3]) - np.maximum(boxes[:, None, 1], pred[None, :, 1])).clip(0)
+    area = ((boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])).clip(1e-9)
+    return iw * ih / area[:, None]
+
+
+def group_fragments(boxes: np.ndarray, pred: np.ndarray, cfg: FragmentConfig = FragmentConfig()) -> np.ndarray:
+    """Group label (0, 1, ...) per detection box (N, 4): detections sharing a label are one plant.
+
+    Detections inside the same predicted box (``pred`` (T, 4)) by :attr:`FragmentConfig.inside`, more than in
+    any other, share a label if their joined box stays within :attr:`FragmentConfig.max_extent` of it.
+    """
+    boxes = np.asarray(boxes, np.float64).reshape(-1, 4)
+    pred = np.asarray(pred, np.float64).reshape(-1, 4)
+    n = len(boxes)
+    labels = np.arange(n)
+    if n < 2 or len(pred) == 0:
+        return labels
+    share = _inside_share(boxes, pred)
+    best = share.argmax(axis=1)
+    owned = share[np.arange(n), best] >= cfg.inside
+    for t in np.unique(best[owned]):
+        members = np.flatnonzero(owned & (best == t))
+        if members.size < 2:
+            continue
+        joined = np.concatenate([boxes[members, :2].min(axis=0), boxes[members, 2:].max(axis=0)])
+        pw, ph = pred[t, 2] - pred[t, 0], pred[t, 3] - pred[t, 1]
+        if joined[2] - joined[0] <= cfg.max_extent * pw and joined[3] - joined[1] <= cfg.max_extent * ph:
+            labels[members] = members[0]
+    _, dense = np.unique(labels, return_inverse=True)
+    return dense
+
+
+def merge_groups(instances: Instances, labels: np.ndarray) -> Instances:
+    """One instance per label: the union of its members' masks (score: the largest member's)."""
+    labels = np.asarray(labels)
+    if len(instances) == 0 or np.unique(labels).size == len(instances):
+        return instances
+    masks, origins, scores, classes = [], [], [], []
+    for g in np.unique(labels):
+        mem = np.flatnonzero(labels == g)
+        if mem.size == 1:
+            i = int(mem[0])
+            masks.append(instances.masks[i])
+            origins.append(tuple(int(v) for v in instances.origins[i]))
+        else:
+            x0 = int(min(instances.origins[i][0] for i in mem))
+            y0 = int(min(instances.origins[i][1] for i in mem))
+            x1 = int(max(instances.origins[i][0] + instances.masks[i].shape[1] for i in mem))
+            y1 = int(max(instances.origins[i][1] + instances.masks[i].shape[0] for i in mem))
+            m = np.zeros((y1 - y0, x1 - x0), bool)
+            for i in mem:
+                ox, oy = int(instances.origins[i][0]) - x0, int(instances.origins[i][1]) - y0
+                h, w = instances.masks[i].shape
+                m[oy : oy + h, ox : ox + w] |= instances.masks[i]
+            masks.append(m)
+            origins.append((x0, y0))
+        big = mem[np.argmax(instances.areas[mem])]
+        scores.append(float(instances.scores[big]))
+        classes.append(int(instances.classes[big]))
+    return Instances.from_crops(masks, origins, instances.image_shape, np.asarray(scores), np.asarray(classes))
+
+
+def split_touching(instances: Instances, pred: np.ndarray, cfg: FragmentConfig = FragmentConfig()) -> Instances:
+    """Cut every detection that covers two or more predicted plants' centres (see the module doc)."""
+    pred = np.asarray(pred, np.float64).reshape(-1, 4)
+    if len(instances) == 0 or len(pred) < 2:
+        return instances
+    ctr = np.stack([(pred[:, 0] + pred[:, 2]) / 2, (pred[:, 1] + pred[:, 3]) / 2], axis=1)
+    size = np.maximum(np.hypot(pred[:, 2] - pred[:, 0], pred[:, 3] - pred[:, 1]) / 2, 1.0)
+    b = instances.boxes.astype(np.float64)
+    mx = cfg.centre_margin * (b[:, 2] - b[:, 0])[:, None]
+    my = cfg.centre_margin * (b[:, 3] - b[:, 1])[:, None]
+    covered = ((ctr[None, :, 0] > b[:, None, 0] + mx) & (ctr[None, :, 0] < b[:, None, 2] - mx)
+               & (ctr[None, :, 1] > b[:, None, 1] + my) & (ctr[None, :, 1] < b[:, None, 3] - my))  # fmt: skip
+    if not (covered.sum(axis=1) >= 2).any():
+        return instances
+    masks, origins, scores, classes = [], [], [], []
+    for i, m in enumerate(instances.masks):
+        x0, y0 = (int(v) for v in instances.origins[i])
+        parts = [(m, (x0, y0))]
+        plants = np.flatnonzero(covered[i])
+        if plants.size >= 2:
+            ys, xs = np.nonzero(m)
+            d = np.hypot(xs[:, None] + x0 - ctr[None, plants, 0], ys[:, None] + y0 - ctr[None, plants, 1])
+            owner = (d / size[None, plants]).argmin(axis=1)
+            counts = np.bincount(owner, minlength=plants.size)
+            if (counts >= cfg.split_min_share * xs.size).sum() >= 2:
+                parts = []
+                for k in range(plants.size):
+                    if counts[k] == 0:
+                        continue
+                    part = np.zeros_like(m)
+                    sel = owner == k
+                    part[ys[sel], xs[sel]] = True
+                    parts.append((part, (x0, y0)))
+        for part, org in parts:
+            masks.append(part)
+            origins.append(org)
+            scores.append(float(instances.scores[i]))
+            classes.append(int(instances.classes[i]))
+    return Instances.from_crops(masks, origins, instances.image_shape, np.asarray(scores), np.asarray(classes))
+
+
+def regroup(instances: Instances, pred: np.ndarray, cfg: FragmentConfig = FragmentConfig()) -> Instances:
+    """Split touching plants, then join fragments, by the stored plants' predicted boxes ``pred`` (T, 4)."""
+    split = split_touching(instances, pred, cfg)
+    return merge_groups(split, group_fragments(split.boxes, pred, cfg))
