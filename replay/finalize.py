@@ -6,7 +6,9 @@ back and rewritten:
 1. **Stitching** (:mod:`tracking.stitch`): online tracks that are one plant (close field positions, never
    in one frame, like sizes) get one final ``plant_id``; the online ID stays as ``track_id``.
 2. **Crop rows** (:mod:`tracking.rows`), fitted on the final plants: each is crop (``row``,
-   ``row_offset_m``) or off-row vegetation. A drive with no rows warns once and keeps everything crop.
+   ``row_offset_m``) or off-row vegetation; a plant on a row but far smaller than the row's plants
+   (``rows.min_area_share`` of their median area) is not crop either (an in-row weed, or a fragment
+   tracked beside its plant). A drive with no rows warns once and keeps everything crop.
 3. ``plants.parquet``/``.csv`` hold the crop plants; ``weeds.parquet`` the off-row ones;
    ``observations.parquet`` and ``spray_log.parquet``/``.csv`` gain ``track_id`` (and ``crop``). A spray
    whose final plant was already sprayed is a ``double_spray`` (two tracks of one plant, each sprayed once).
@@ -29,7 +31,7 @@ import polars as pl
 from replay.sinks._files import write_json, write_table
 from replay.sinks.plants import PlantTableConfig, plant_table, with_sprays
 from tracking.errors import Warnings
-from tracking.rows import RowConfig, fit_rows, label_rows
+from tracking.rows import RowConfig, fit_rows, label_rows, undersized
 from tracking.stitch import StitchConfig, stitch, track_summary
 
 WEED_COLUMNS = ("weed_id", "along_m", "across_m", "area_cm2", "area_px", "first_frame", "last_frame", "n_obs")
@@ -124,8 +126,10 @@ def finalize_outputs(
     lab = label_rows(fit, along, across, cfg.rows)
     table = table.with_columns(pl.Series("row", lab.row, pl.Int64))  # -1: off-row, or no rows found
     table = table.with_columns(pl.Series("row_offset_m", lab.row_offset_m, pl.Float64).fill_nan(None))
-    crop = table.filter(pl.Series(lab.crop))
-    weeds = _weeds(table.filter(~pl.Series(lab.crop)), obs)
+    small = undersized(table["area_px"].fill_null(np.nan).to_numpy(), lab.crop, cfg.rows.min_area_share)
+    is_crop = pl.Series(lab.crop & ~small) if fit.found else pl.Series(lab.crop)
+    crop = table.filter(is_crop)
+    weeds = _weeds(table.filter(~is_crop), obs)
     crop_ids = set(crop["plant_id"].to_list())
     sprays = _sprays(sprays0, obs, crop_ids)
     cols = [c for c in crop.columns if c not in ("row_offset_m", "n_tracks", "track_ids", "quality")]

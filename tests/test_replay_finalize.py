@@ -49,6 +49,7 @@ def _bed():
     tracks.append((20, range(40, 60), 0.41, -0.133, 2450.0))  # plant 3 (along 0.4) after the turn
     tracks.append((30, range(5, 15), 0.5, 0.0, 300.0))  # a weed between the rows
     tracks.append((31, range(5, 9), 0.9, -0.35, 200.0))  # a weed in the furrow
+    tracks.append((32, range(5, 20), 0.7, 0.136, 500.0))  # a small weed in the row, between two plants
     return tracks
 
 
@@ -68,7 +69,7 @@ def test_finalize_stitches_splits_crop_and_weeds_and_audit_finds_the_double(tmp_
     assert doc is not None and not w.counts
     fin = doc["finalize"]
     assert fin["rows_found"] and fin["rows"] == 2 and fin["tracks_merged"] == 1
-    assert fin["crop_plants"] == 12 and fin["weeds"] == 2 and fin["double_sprays"] == 1
+    assert fin["crop_plants"] == 12 and fin["weeds"] == 3 and fin["double_sprays"] == 1
     plants = pl.read_parquet(out / "plants.parquet")
     assert len(plants) == 12 and set(plants["row"]) == {0, 1}
     p3 = plants.filter(pl.col("plant_id") == 3).row(0, named=True)
@@ -76,7 +77,7 @@ def test_finalize_stitches_splits_crop_and_weeds_and_audit_finds_the_double(tmp_
     assert plants["row_offset_m"].abs().max() < 0.01
     weeds = pl.read_parquet(out / "weeds.parquet")
     assert tuple(weeds.columns[: len(WEED_COLUMNS)]) == WEED_COLUMNS
-    assert sorted(weeds["weed_id"]) == [30, 31] and weeds["area_cm2"].is_not_null().all()
+    assert sorted(weeds["weed_id"]) == [30, 31, 32] and weeds["area_cm2"].is_not_null().all()
     obs = pl.read_parquet(out / "observations.parquet")
     assert set(obs.filter(pl.col("track_id") == 20)["plant_id"]) == {3}
     assert not obs.filter(pl.col("track_id") == 30)["crop"].any()

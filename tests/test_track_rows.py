@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tracking.rows import OFF_ROW, OnlineRows, RowConfig, fit_rows, label_rows
+from tracking.rows import OFF_ROW, OnlineRows, RowConfig, fit_rows, label_rows, undersized
 
 
 def _bed(rng, slope=0.0, curve=0.0, n=15, gap=0.27, length=3.0):
@@ -72,3 +72,11 @@ def test_online_rows_crop_until_found_then_skip_off_row():
 def test_config_checks():
     with pytest.raises(ValueError):
         RowConfig(tolerance_m=0.2, min_row_gap_m=0.1)
+
+
+def test_undersized_on_row_against_the_row_plants_median():
+    area = np.array([30.0, 28.0, 33.0, 9.0, np.nan, 5.0])
+    crop = np.array([True, True, True, True, True, False])
+    assert undersized(area, crop, 0.4).tolist() == [False, False, False, True, False, True]
+    assert not undersized(area, crop, 0.0).any()
+    assert not undersized(np.full(3, np.nan), np.ones(3, bool), 0.4).any()

@@ -37,6 +37,7 @@ class RowConfig:
     min_contrast: float = 3.0  # a row holds this many times the weight of its flanks (tolerance..2 tolerance)
     min_sightings: int = 3  # tracks seen fewer times take no part in the fit (they are still labelled)
     curve_min_span_m: float = 1.0  # a row's quadratic correction needs plants over this much of the pass
+    min_area_share: float = 0.4  # on a row but smaller than this share of the row plants' median area: not crop
 
     def __post_init__(self) -> None:
         if not (self.tolerance_m > 0 and self.min_row_gap_m > self.tolerance_m and self.bin_m > 0):
@@ -195,6 +196,16 @@ def label_rows(fit: RowFit, along: np.ndarray, across: np.ndarray, cfg: RowConfi
         np.where(known, best, np.nan),
         on | ~known,
     )
+
+
+def undersized(area: np.ndarray, crop: np.ndarray, min_share: float) -> np.ndarray:
+    """Which plants are smaller than ``min_share`` of the median area of the ``crop`` ones (an unknown area
+    is never undersized): on a row, these are weeds or fragments, not crop plants of the same sowing."""
+    area = np.asarray(area, np.float64)
+    known = np.isfinite(area) & np.asarray(crop, bool)
+    if min_share <= 0 or not known.any():
+        return np.zeros(area.shape, bool)
+    return np.isfinite(area) & (area < min_share * float(np.median(area[known])))
 
 
 class OnlineRows:
