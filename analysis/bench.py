@@ -1,6 +1,6 @@
 """Every benchmark, one after the other, each rewriting its own section of docs/BENCHMARKS.md.
 
-    python -m analysis.bench [--only read,seg,tracking,peers,replay]
+    python -m analysis.bench [--only read,seg,tracking,peers,replay,fields]
 
 The simulator's table (``python -m analysis.sim_bench``) is printed, not written: paste it by hand.
 The peer trackers need the ``bench`` extra (``make bench`` installs it).
@@ -20,6 +20,7 @@ STEPS: dict[str, list[str]] = {
     "tracking": ["analysis.ablation", "--update", str(DOCS)],
     "peers": ["analysis.peers", "--docs", str(DOCS)],
     "replay": ["analysis.bench_replay", "--write-docs"],
+    "fields": ["analysis.bench_fields", "--write-docs"],
 }
 
 
