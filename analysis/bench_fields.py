@@ -226,8 +226,8 @@ def _verdict(cells: pl.DataFrame) -> list[str]:
     diff = (f["plants"] - f["truth"]).abs()
     ass = f.group_by("stage").agg(pl.col("AssA").mean()).sort("stage")
     ass_ok = all(a >= (90 if s == "heading" else 95) for s, a in ass.iter_rows())
-    once = float(f["sprayed_once"].min())
-    weed = float(f["crop_as_weed"].max())
+    once = float(f["sprayed_once"].to_numpy().min())
+    weed = float(f["crop_as_weed"].to_numpy().max())
 
     def say(ok: bool) -> str:
         return "met" if ok else "missed"

@@ -54,9 +54,8 @@ def stitched_observations(obs: pl.DataFrame, cfg: FinalizeConfig, gsd_mm: float)
         return obs.with_columns(pl.col("track_id").alias("plant_id")), 0
     cm2 = (gsd_mm / 10.0) ** 2  # the field map's metres use this ground sampling, so must its areas
     area = obs.select(pl.when(pl.col("complete")).then(pl.col("area_px") * cm2)).to_series().to_numpy()
-    cols = [obs[c].to_numpy() for c in ("track_id", "frame")]
-    ts = track_summary(*cols, *(obs[c].fill_null(np.nan).to_numpy() for c in ("along_m", "across_m")),
-                       np.asarray(area, np.float64))  # fmt: skip
+    along, across = (obs[c].fill_null(np.nan).to_numpy() for c in ("along_m", "across_m"))
+    ts = track_summary(obs["track_id"].to_numpy(), obs["frame"].to_numpy(), along, across, np.asarray(area, np.float64))
     mapping = stitch(ts, cfg.stitching)
     keys = pl.DataFrame({"track_id": list(mapping), "plant_id": list(mapping.values())},
                         schema={"track_id": pl.Int64, "plant_id": pl.Int64})  # fmt: skip

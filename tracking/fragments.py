@@ -77,9 +77,9 @@ def merge_groups(instances: Instances, labels: np.ndarray) -> Instances:
     for g in np.unique(labels):
         mem = np.flatnonzero(labels == g)
         if mem.size == 1:
-            i = int(mem[0])
-            masks.append(instances.masks[i])
-            origins.append(tuple(int(v) for v in instances.origins[i]))
+            one = int(mem[0])
+            masks.append(instances.masks[one])
+            origins.append((int(instances.origins[one][0]), int(instances.origins[one][1])))
         else:
             x0 = int(min(instances.origins[i][0] for i in mem))
             y0 = int(min(instances.origins[i][1] for i in mem))
