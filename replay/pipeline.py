@@ -26,6 +26,7 @@ from replay.mots import MotsFrame, read_mots
 from replay.records import Frame, Selection, TrackedFrame
 from tracking.assignment import UNTRACKED_ID
 from tracking.errors import InputError
+from tracking.fragments import regroup
 from tracking.instances import Instances
 from tracking.tracker import Tracker, features_for
 
@@ -143,9 +144,12 @@ def track_frames(
         inst = instances(frame)
         t2 = clock()
         seg_ms = instances.last_ms if isinstance(instances, InstancesAhead) else (t2 - t1) * 1e3
-        shape = features_for(inst, fcfg)
-        t3 = clock()
         mo = motion(frame) if motion is not None else None
+        t3 = clock()
+        view = getattr(tracker, "predicted_view", None)  # one plant, one instance (tracking.fragments)
+        if view is not None and len(inst):
+            inst = regroup(inst, view(mo))
+        shape = features_for(inst, fcfg)
         t4 = clock()
         a = tracker.update(inst, shape, frame.index, mo)
         t5 = clock()
@@ -157,8 +161,8 @@ def track_frames(
             "read": read_ms,
             "decode": decode_ms,
             "segment": seg_ms,
-            "features": (t3 - t2) * 1e3,
-            "motion": (t4 - t3) * 1e3,
+            "motion": (t3 - t2) * 1e3,
+            "features": (t4 - t3) * 1e3,
             "associate": (t5 - t4) * 1e3,
         }
         timings["total"] = sum(timings.values())

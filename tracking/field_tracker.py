@@ -88,6 +88,23 @@ class FieldTracker:
         """Field positions (K, 2) (along, across) in metres of these tracks."""
         return self.field.positions(ids)
 
+    def predicted_view(self, motion: Motion | None) -> np.ndarray:
+        """Predicted boxes (K, 4) in the coming frame of the stored plants seen complete (whole-plant boxes),
+        from the pose advanced by ``motion`` (none without a reliable motion); for :mod:`tracking.fragments`
+        before features are computed. Changes nothing."""
+        cfg, fm = self.config.fieldmap, self.field
+        if not len(self.store) or motion is None or not motion.known or motion.confidence < cfg.min_motion_confidence:
+            return np.zeros((0, 4))
+        pose = fm.pose.copy()
+        fm.set_pose(advance_pose(pose, motion, fm.gsd_m))
+        try:
+            cand = fm.candidates(0.0)
+            cand = cand[self.store.has_shape[self.store.rows(cand)]]
+            boxes = fm.predicted_boxes(cand, clip=False)
+        finally:
+            fm.set_pose(pose)
+        return boxes[fm.visible(boxes)]
+
     # -- steps -----------------------------------------------------------------------------------------
 
     def _advance(self, motion: Motion | None) -> np.ndarray:
