@@ -121,7 +121,8 @@ def finalize_outputs(
     fit_on = table["n_obs"].to_numpy() >= cfg.rows.min_sightings
     fit = fit_rows(along[fit_on], across[fit_on], table["n_obs"].to_numpy()[fit_on], cfg.rows)
     if not fit.found:
-        warnings.warn("no_rows", f"{outdir.name}: no crop rows found ({fit.reason}): every plant counts as crop")
+        name = outdir.name.split(".tmp-")[0]  # the output's own name, not its temporary sibling's
+        warnings.warn("no_rows", f"{name}: no crop rows found ({fit.reason}): every plant counts as crop")
     lab = label_rows(fit, along, across, cfg.rows)
     table = table.with_columns(pl.Series("row", lab.row, pl.Int64))  # -1: off-row, or no rows found
     table = table.with_columns(pl.Series("row_offset_m", lab.row_offset_m, pl.Float64).fill_nan(None))
