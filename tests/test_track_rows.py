@@ -80,3 +80,13 @@ def test_undersized_on_row_against_the_row_plants_median():
     assert undersized(area, crop, 0.4).tolist() == [False, False, False, True, False, True]
     assert not undersized(area, crop, 0.0).any()
     assert not undersized(np.full(3, np.nan), np.ones(3, bool), 0.4).any()
+
+
+def test_a_weed_in_many_pieces_makes_no_row():
+    rng = np.random.default_rng(4)
+    along, across, _ = _bed(rng, n=8, length=1.6)
+    # one weed midway between the rows, tracked as six pieces, each seen often, plus a second one
+    wa = np.r_[np.full(6, 0.8) + rng.normal(0, 0.004, 6), 1.2]
+    wc = np.r_[rng.normal(0.0, 0.004, 6), 0.01]
+    fit = fit_rows(np.r_[along, wa], np.r_[across, wc], np.r_[np.full(along.size, 9), np.full(7, 9)])
+    assert fit.found and fit.n_rows == 2

@@ -31,9 +31,10 @@ class RowConfig:
     max_slope: float = 0.15  # rows within atan(0.15) ≈ 8.5° of the drive's direction
     slope_steps: int = 61  # candidate slopes in [-max_slope, max_slope]
     bin_m: float = 0.01  # intercept histogram bin
-    min_plants: int = 4  # a row holds at least this many tracks
+    min_plants: int = 4  # a row holds plants at at least this many distinct places along it
+    place_m: float = 0.05  # tracks within this along a row are one place (one plant's tracks, a weed's pieces)
     min_share: float = 0.5  # the rows together hold at least this share of the weight
-    min_relative: float = 0.4  # a row holds at least this share of the strongest row's weight
+    min_relative: float = 0.4  # a row holds at least this share of the first row's places and weight
     min_contrast: float = 3.0  # a row holds this many times the weight of its flanks (tolerance..2 tolerance)
     min_sightings: int = 3  # tracks seen fewer times take no part in the fit (they are still labelled)
     curve_min_span_m: float = 1.0  # a row's quadratic correction needs plants over this much of the pass
@@ -125,17 +126,20 @@ def fit_rows(along: np.ndarray, across: np.ndarray, weight: np.ndarray | None = 
     c = inter[best]
     gap_bins = max(int(round(cfg.min_row_gap_m / cfg.bin_m)), 1)
     rows: list[float] = []
-    strongest = 0.0
+    strongest = (0.0, 0.0)  # the first row's places and weight
     total = float(w.sum())
     for b in _peaks(dens[best], gap_bins):
         centre = lo + (b + 0.5) * cfg.bin_m
         dist = np.abs(c - centre)
         near = dist <= cfg.tolerance_m
         flank = (dist > cfg.tolerance_m) & (dist <= 2 * cfg.tolerance_m)  # as wide as the row's band
+        places = np.unique(np.floor(da[near] / cfg.place_m)).size  # a weed in pieces is one place
         wn = float(w[near].sum())
-        if near.sum() < cfg.min_plants or wn < cfg.min_contrast * w[flank].sum() or wn < cfg.min_relative * strongest:
+        weak = places < cfg.min_relative * strongest[0] or wn < cfg.min_relative * strongest[1]
+        if places < cfg.min_plants or wn < cfg.min_contrast * w[flank].sum() or weak:
             continue
-        strongest = max(strongest, wn)
+        if not rows:
+            strongest = (float(places), wn)
         rows.append(float(np.average(c[near], weights=w[near])))  # refine to the weighted mean
     if not rows:
         return RowFit(False, reason="no line holds enough plants (no crop rows, e.g. broadcast sowing)")
