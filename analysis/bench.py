@@ -1,6 +1,6 @@
 """Every benchmark, one after the other, each rewriting its own section of docs/BENCHMARKS.md.
 
-    python -m analysis.bench [--only read,seg,tracking,peers,replay,report,compare,strict,fuzz,batch]
+    python -m analysis.bench [--only read,seg,tracking,peers,replay,report,compare,strict,fuzz,batch,fields]
 
 The simulator's table (``python -m analysis.sim_bench``) is printed, not written: paste it by hand.
 The peer trackers need the ``bench`` extra (``make bench`` installs it).
@@ -25,6 +25,7 @@ STEPS: dict[str, list[str]] = {
     "strict": ["analysis.bench_strict", "--write-docs"],
     "fuzz": ["analysis.fuzz", "--cases", "5000", "--seed", "0", "--mem-mb", "1024", "--write-docs"],
     "batch": ["analysis.bench_batch", "--write-docs"],
+    "fields": ["analysis.bench_fields", "--write-docs"],
 }
 
 

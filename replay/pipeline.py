@@ -34,6 +34,7 @@ from replay.stages import FieldMapped, FieldPositions, Stage
 from replay.stages.spray import SprayStage
 from tracking.assignment import Plants
 from tracking.errors import ConfigError, DriveError, InputError
+from tracking.fragments import regroup
 from tracking.instances import Instances
 from tracking.tracker import Tracker, features_for, make_tracker
 
@@ -147,18 +148,22 @@ def track_prepared(
     prev = start
     for p in prepared:
         t2 = clock()
-        shape = features_for(p.instances, fcfg)
-        t3 = clock()
         mo = motion(p.frame) if motion is not None else None
+        t3 = clock()
+        inst = p.instances
+        view = getattr(tracker, "predicted_view", None)  # one plant, one instance (tracking.fragments)
+        if view is not None and len(inst):
+            inst = regroup(inst, view(mo))
+        shape = features_for(inst, fcfg)
         t4 = clock()
-        plants = Plants.of(p.instances, shape, tracker.update(p.instances, shape, p.frame.index, mo))
+        plants = Plants.of(inst, shape, tracker.update(inst, shape, p.frame.index, mo))
         t5 = clock()
         timings = {
             "read": (p.read_s - prev[0]) * 1e3,
             "decode": (p.decode_s - prev[1]) * 1e3,
             "segment": p.segment_ms,
-            "features": (t3 - t2) * 1e3,
-            "motion": (t4 - t3) * 1e3,
+            "motion": (t3 - t2) * 1e3,
+            "features": (t4 - t3) * 1e3,  # fragments regrouped, then the shape features
             "associate": (t5 - t4) * 1e3,
         }
         prev = (p.read_s, p.decode_s)
@@ -265,7 +270,8 @@ def build(
     stages: list[Stage] = []
     if isinstance(tracker, FieldMapped):
         stages.append(FieldPositions(tracker))
-    stages.append(SprayStage(geometry.spray, geometry.gsd_mm))
+    rows = cfg.finalize.rows if cfg.finalize.enabled else None  # only crop plants are sprayed
+    stages.append(SprayStage(geometry.spray, geometry.gsd_mm, rows))
     return Pipeline(
         drive=drive,
         topic=drive.image_topic(topic),

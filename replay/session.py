@@ -12,6 +12,7 @@ Config is data: :class:`ReplayConfig` defaults, overridden by a TOML file, overr
     [spray]                       # replay.geometry.SprayConfig
     [output]                      # rrd, [output.plants] (replay.sinks.plants.PlantTableConfig)
     [image_motion]                # tracking.motion.ImageMotionConfig
+    [finalize]                    # replay.finalize.FinalizeConfig: stitching and crop rows after the last frame
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal, cast, get_args
 
+from replay.finalize import FinalizeConfig, finalize_outputs
 from replay.geometry import Geometry, SprayConfig
 from replay.records import Selection
 from replay.sinks import (
@@ -80,6 +82,7 @@ class ReplayConfig:
     tracker_preset: TrackerName = DEFAULT_PRESET
     tracker: TrackerConfig = field(default_factory=lambda: preset(DEFAULT_PRESET))
     image_motion: ImageMotionConfig = field(default_factory=ImageMotionConfig)
+    finalize: FinalizeConfig = field(default_factory=FinalizeConfig)
     spray: SprayConfig = field(default_factory=SprayConfig)
     output: OutputSettings = field(default_factory=OutputSettings)
     read_ahead: int = 4  # frames decoded and segmented ahead in a second thread (0: in the loop's thread)
@@ -214,7 +217,10 @@ def replay_drive(
                 pipe.run(writer, bar.step)
         finally:
             bar.close()
-    return ReplayResult(outdir, summary.doc or {})
+        field_gsd = pipe.tracker.config.fieldmap.gsd_mm
+        fin = cfg.finalize, geometry.gsd_mm, field_gsd, cfg.output.plants, warnings
+        doc = finalize_outputs(tmp, summary.doc, *fin)  # stitching and crop rows, before the rename
+    return ReplayResult(outdir, doc or {})
 
 
 def replay_sinks(outdir: Path, cfg: ReplayConfig, geometry: Geometry, name: str) -> list[Sink]:

@@ -32,4 +32,9 @@ def test_track_uses_the_drives_geometry(sim_drive, tmp_path):
         assert main(["replay", str(sim), "--out", str(tmp_path / f"r{gsd}"), "--no-rrd", "--gsd-mm", gsd, *flags]) == 0
         runs[gsd] = (tmp_path / f"t{gsd}" / "tracks.txt").read_bytes()
         assert runs[gsd] == (tmp_path / f"r{gsd}" / "tracks.txt").read_bytes()
-    assert runs["1.4"] != runs["3.0"]  # the wrong scale misplaces the predicted boxes: other IDs
+    import polars as pl
+
+    # the field map works in the given scale: the same plants' image offsets are 3.0/1.4 times the metres
+    spans = {g: pl.read_parquet(tmp_path / f"r{g}" / "observations.parquet")["across_m"] for g in runs}
+    span = {g: float(v.max() - v.min()) for g, v in spans.items()}
+    assert span["3.0"] / span["1.4"] == pytest.approx(3.0 / 1.4, rel=0.05)

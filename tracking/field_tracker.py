@@ -31,7 +31,8 @@ import numpy as np
 
 from tracking.assignment import MATCH_NEW, MATCH_REID, MATCH_TRACKED, MATCH_UNTRACKED, UNTRACKED_ID, Assignment
 from tracking.config import TrackerConfig, preset
-from tracking.costs import assign, giou_matrix, position_cost
+from tracking.costs import assign, giou_matrix
+from tracking.edge import edge_position_cost
 from tracking.fieldmap import FieldMap, advance_pose
 from tracking.instances import Instances
 from tracking.motion import Motion
@@ -86,6 +87,23 @@ class FieldTracker:
     def field_xy(self, ids: np.ndarray) -> np.ndarray:
         """Field positions (K, 2) (along, across) in metres of these tracks."""
         return self.field.positions(ids)
+
+    def predicted_view(self, motion: Motion | None) -> np.ndarray:
+        """Predicted boxes (K, 4) in the coming frame of the stored plants seen complete (whole-plant boxes),
+        from the pose advanced by ``motion`` (none without a reliable motion); for :mod:`tracking.fragments`
+        before features are computed. Changes nothing."""
+        cfg, fm = self.config.fieldmap, self.field
+        if not len(self.store) or motion is None or not motion.known or motion.confidence < cfg.min_motion_confidence:
+            return np.zeros((0, 4))
+        pose = fm.pose.copy()
+        fm.set_pose(advance_pose(pose, motion, fm.gsd_m))
+        try:
+            cand = fm.candidates(0.0)
+            cand = cand[self.store.has_shape[self.store.rows(cand)]]
+            boxes = fm.predicted_boxes(cand, clip=False)
+        finally:
+            fm.set_pose(pose)
+        return boxes[fm.visible(boxes)]
 
     # -- steps -----------------------------------------------------------------------------------------
 
@@ -162,7 +180,8 @@ class FieldTracker:
         rest = np.flatnonzero(ids == UNTRACKED_ID)
         free = np.flatnonzero(~taken)
         if rest.size and free.size:
-            pos = position_cost(boxes[free], det_boxes[rest])
+            # a plant cut by the image edge: its hidden part counted where the map predicts it (tracking.edge)
+            pos = edge_position_cost(raw[free], det_boxes[rest], instances.image_shape, fcfg.edge_margin_px)
             ok = pos < acfg.incomplete_t_p
             # a complete detection whose shape disagrees needs a close overlap with a track that has one
             shaped = shape.complete[rest][None, :] & has_shape[free][:, None]

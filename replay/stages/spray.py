@@ -10,6 +10,10 @@ The nozzle is the lateral bin of width ``nozzle_width_m``: ``nozzle_count`` bins
 image centre, numbered from the image's left. The dose is ``ml_per_cm2`` times the plant's canopy area (its
 latest complete sighting, else the current one).
 
+Only crop plants are sprayed: with ``rows`` (a :class:`~tracking.rows.RowConfig`) and a known ground sampling,
+the crop rows are refitted every few frames from the plants seen so far (:class:`~tracking.rows.OnlineRows`)
+and a plant off every row is not sprayed; until rows are found, every plant counts as crop.
+
 A plant ID is sprayed at most once, so a re-identified plant is never sprayed again. A plant whose ID
 changed would be: a spray within ``double_radius_m`` of an earlier spray's ground position is flagged
 ``suspected_double``. Ground positions are the field positions when motion is known; otherwise they are
@@ -27,6 +31,7 @@ import numpy as np
 from replay.geometry import SprayConfig, px_to_cm2
 from replay.records import TrackedFrame
 from tracking.assignment import MatchKind
+from tracking.rows import OnlineRows, RowConfig
 
 __all__ = ["SprayConfig", "SprayEvent", "SprayPlanner", "SprayStage", "nozzle_index"]
 
@@ -93,8 +98,11 @@ class SprayPlanner:
     """Decides, frame by frame, which plants get sprayed. Pure logic: :class:`SprayStage` runs it in the
     pipeline and puts each frame's sprays on the frame (``TrackedFrame.sprays``) for the sinks."""
 
-    def __init__(self, cfg: SprayConfig | None = None, gsd_mm: float | None = None) -> None:
+    def __init__(
+        self, cfg: SprayConfig | None = None, gsd_mm: float | None = None, rows: RowConfig | None = None
+    ) -> None:
         cfg = (cfg or SprayConfig()).resolved()
+        self.rows = OnlineRows(rows) if rows is not None and gsd_mm is not None else None  # skip off-row plants
         self.cfg = cfg
         self.gsd_mm = gsd_mm
         self.gsd_m = None if gsd_mm is None else gsd_mm / 1000.0
@@ -164,11 +172,16 @@ class SprayPlanner:
         self._past_line.update(zip(ids.tolist(), past.tolist(), strict=True))
         crossed = [i for i in range(len(ids)) if before[i] is not None and before[i] != bool(past[i])]
         nozzles = self.nozzle_of(x_rel)
+        crop = np.ones(len(ids), bool)
+        if self.rows is not None and gsd_m is not None:  # ground positions in metres (field, or dead-reckoned px)
+            ground_m = ground if use_field else ground * gsd_m
+            self.rows.update(ids, ground_m)
+            crop = self.rows.is_crop(ids, ground_m)
         radius = self._radius(use_field)
         out = []
         for i in crossed:
             pid = int(ids[i])
-            if pid in self.sprayed or pid <= 0:
+            if pid in self.sprayed or pid <= 0 or not crop[i]:
                 continue
             area_px = self._last_complete_area.get(pid, float(shape.area[i]))
             cm2 = px_to_cm2(self.gsd_mm)
@@ -214,8 +227,10 @@ class SprayStage:
 
     name = "spray"
 
-    def __init__(self, cfg: SprayConfig | None = None, gsd_mm: float | None = None) -> None:
-        self.planner = SprayPlanner(cfg, gsd_mm)
+    def __init__(
+        self, cfg: SprayConfig | None = None, gsd_mm: float | None = None, rows: RowConfig | None = None
+    ) -> None:
+        self.planner = SprayPlanner(cfg, gsd_mm, rows)
 
     def __call__(self, tf: TrackedFrame) -> None:
         tf.sprays = tuple(self.planner.update(tf))
