@@ -142,6 +142,7 @@ def finalize_outputs(
     write_table(sprays, outdir / "spray_log.parquet", outdir / "spray_log.csv")
     write_table(plants, outdir / "plants.parquet", outdir / "plants.csv")
     write_table(weeds, outdir / "weeds.parquet")
+    _rekey_thumbs(outdir / "thumbs.parquet", obs, crop_ids)
     info = {
         "tracks": int(obs0["plant_id"].n_unique()) if len(obs0) else 0,
         "tracks_merged": merged,
@@ -155,6 +156,17 @@ def finalize_outputs(
         "sprays_off_row": int((~sprays["crop"]).sum()),
     }
     return _patch_summary(outdir / "summary.json", summary, info, plants, warnings)
+
+
+def _rekey_thumbs(path: Path, obs: pl.DataFrame, crop_ids: set[int]) -> None:
+    """The gallery's crops under the final IDs: a stitched plant keeps its first track's crop; weeds have none."""
+    if not path.is_file():
+        return
+    ids = obs.select("track_id", "plant_id").unique()
+    thumbs = pl.read_parquet(path).rename({"plant_id": "track_id"}).join(ids, on="track_id", how="inner")
+    thumbs = thumbs.filter(pl.col("plant_id").is_in(list(crop_ids))).sort("plant_id", "track_id")
+    thumbs = thumbs.unique("plant_id", keep="first", maintain_order=True)
+    write_table(thumbs.select("plant_id", *(c for c in thumbs.columns if c != "plant_id")), path)
 
 
 def _patch_summary(path: Path, doc: dict[str, Any] | None, info: dict[str, Any], plants: pl.DataFrame,

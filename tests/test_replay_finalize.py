@@ -114,3 +114,15 @@ def test_without_field_positions_nothing_is_stitched(tmp_path):
     doc = finalize_outputs(out, None, FinalizeConfig(), None, GSD, warnings=Warnings(echo=False))
     assert doc["finalize"]["tracks_merged"] == 0 and doc["finalize"]["crop_plants"] == 2
     assert pl.read_parquet(out / "spray_log.parquet")["plant_id"].to_list() == [1]
+
+
+def test_thumbnails_follow_the_final_ids(tmp_path):
+    from replay.finalize import _rekey_thumbs
+
+    obs = pl.DataFrame({"track_id": [3, 7, 7, 9], "plant_id": [3, 3, 3, 9]})
+    thumbs = pl.DataFrame({"plant_id": [7, 3, 9], "frame": [20, 5, 8], "jpeg": [b"b", b"a", b"w"]})
+    thumbs.write_parquet(tmp_path / "thumbs.parquet")
+    _rekey_thumbs(tmp_path / "thumbs.parquet", obs, crop_ids={3})  # 7 stitched into 3; 9 is a weed
+    out = pl.read_parquet(tmp_path / "thumbs.parquet")
+    assert out.columns[:2] == ["plant_id", "track_id"]
+    assert out.select("plant_id", "track_id", "jpeg").rows() == [(3, 3, b"a")]
