@@ -174,3 +174,17 @@ def test_odometry_in_any_order_and_across_the_yaw_wrap() -> None:
     for s, m in zip(got[1:], want[1:], strict=True):
         assert (s.dx_px, s.dy_px, s.dyaw_rad, s.confidence) == pytest.approx((m.dx_px, m.dy_px, m.dyaw_rad, 1.0))
         assert s.dyaw_rad == pytest.approx(0.02)
+
+
+def test_frames_too_small_for_image_motion_are_one_line_exit_2(tmp_path, capsys):
+    from replay.cli import main
+
+    folder = tmp_path / "tiny"
+    folder.mkdir()
+    for i in range(3):
+        img = np.full((60, 80, 3), 60, np.uint8)
+        img[20:40, 30 + i : 50 + i] = (40, 160, 60)
+        cv2.imwrite(str(folder / f"{i:04d}.png"), img)
+    assert main(["track", str(folder), "--out", str(tmp_path / "t"), "--motion", "image", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err and "--motion none" in err, err

@@ -17,6 +17,8 @@ import cv2
 import numpy as np
 import scipy.fft
 
+from tracking.errors import InputError
+
 MotionSource = Literal["odometry", "image", "none"]
 SOURCES: tuple[str, ...] = get_args(MotionSource)
 
@@ -204,7 +206,10 @@ class ImageMotionEstimator:
         y0, x0 = y0 + (y1 - y0 - ph) // 2, x0 + (x1 - x0 - pw) // 2
         patch = small[y0 : y0 + ph, x0 : x0 + pw].astype(np.float32)
         if patch.shape[0] < 16 or patch.shape[1] < 16:
-            raise ValueError(f"ImageMotionEstimator: ROI {patch.shape} too small for image {h}x{w}")
+            raise InputError(
+                f"image motion needs larger frames: a {h}x{w} image leaves a {patch.shape[1]}x{patch.shape[0]} px "
+                "window at its scale (use --motion none or odometry)"
+            )
         if self._corr is None:
             self._corr = _Correlator(patch.shape, cfg.peak_sigma_px)
             self._halves = _Correlator((patch.shape[0] // 2, patch.shape[1]), cfg.peak_sigma_px)
