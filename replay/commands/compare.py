@@ -1,14 +1,27 @@
-"""``vegetrack compare RUN1 RUN2 [RUN...] --out DIR``: one field's passes on several dates, plant by plant."""
+"""``vegetrack compare RUN1 RUN2 [RUN...] --out DIR`` or ``vegetrack compare DATASET --field F --out DIR``:
+one field's passes on several dates, plant by plant."""
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("runs", nargs="+", metavar="RUN", help="replay output folders, one per pass (2 or more)")
+    parser.add_argument(
+        "runs",
+        nargs="+",
+        metavar="RUN",
+        help="replay output folders, one per pass (2 or more); or one `vegetrack batch` DATASET with --field",
+    )
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder (an existing one needs --force)")
+    parser.add_argument(
+        "--field",
+        default=None,
+        metavar="F",
+        help="compare field F's passes of the batch DATASET (each (date, pass) partition is one pass)",
+    )
     parser.add_argument(
         "--dates",
         default=None,
@@ -20,13 +33,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from analysis.compare import compare_runs, parse_date, write_compare
+    from analysis.compare import compare_passes, compare_runs, parse_date, write_compare
+    from analysis.compare.passes import load_dataset_passes
     from tracking.errors import InputError
 
-    if len(args.runs) < 2:
-        raise InputError("compare needs at least two RUN folders")
-    dates = None if args.dates is None else [parse_date(d) for d in args.dates.split(",") if d.strip()]
-    result = compare_runs(list(args.runs), dates)
+    if args.field is not None:
+        if len(args.runs) != 1:
+            raise InputError(f"--field reads one batch DATASET, not {len(args.runs)} folders")
+        if args.dates is not None:
+            raise InputError("--dates: a dataset's passes are dated by their date= partitions")
+        result = compare_passes(load_dataset_passes(args.runs[0], args.field))
+        source = {"dataset": args.runs[0], "field": args.field}
+        result = dataclasses.replace(result, summary={**result.summary, "source": source})
+    else:
+        if len(args.runs) < 2:
+            if (Path(args.runs[0]) / "manifest.parquet").is_file():
+                from analysis.compare.passes import field_list
+
+                raise InputError(f"{args.runs[0]}: a batch dataset: give --field ({field_list(Path(args.runs[0]))})")
+            raise InputError("compare needs at least two RUN folders")
+        dates = None if args.dates is None else [parse_date(d) for d in args.dates.split(",") if d.strip()]
+        result = compare_runs(list(args.runs), dates)
     out = write_compare(result, Path(args.out), args.force, rrd=not args.no_rrd)
     s = result.summary
     for r in s["runs"]:
