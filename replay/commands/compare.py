@@ -33,8 +33,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from analysis.compare import compare_passes, compare_runs, parse_date, write_compare
-    from analysis.compare.passes import load_dataset_passes
+    from analysis.compare import (
+        compare_passes,
+        compare_runs,
+        field_list,
+        load_dataset_passes,
+        parse_date,
+        write_compare,
+    )
     from tracking.errors import InputError
 
     if args.field is not None:
@@ -48,8 +54,6 @@ def run(args: argparse.Namespace) -> int:
     else:
         if len(args.runs) < 2:
             if (Path(args.runs[0]) / "manifest.parquet").is_file():
-                from analysis.compare.passes import field_list
-
                 raise InputError(f"{args.runs[0]}: a batch dataset: give --field ({field_list(Path(args.runs[0]))})")
             raise InputError("compare needs at least two RUN folders")
         dates = None if args.dates is None else [parse_date(d) for d in args.dates.split(",") if d.strip()]
