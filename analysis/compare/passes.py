@@ -122,8 +122,9 @@ def field_list(root: Path) -> str:
 def load_dataset_passes(dataset: str | Path, field: str) -> list[Pass]:
     """``field``'s passes in the batch dataset, in date order (then first sighting, then pass id).
 
-    Each pass's ``plants`` partition is scanned lazily (``pl.scan_parquet(..., hive_partitioning=True)``),
-    only the columns compare uses, and all are collected together.
+    The field's ``plants`` partitions are read by one lazy ``pl.scan_parquet(..., hive_partitioning=True)``
+    (the union of their compare columns; the ``pass`` partition column splits the rows), after each file's
+    footer was read on its own so that a damaged one is named.
     """
     root = Path(dataset)
     by_field = dataset_passes(root)
