@@ -1,7 +1,7 @@
 """Segmentation benchmark: speed of the default segmenter and its COCO mask AP on simulated drives.
 
 python -m analysis.bench_seg [--work out/bench/seg] [--frames 60] [--seed 0] [--repeat 100] [--json out.json]
-                             [--update docs/BENCHMARKS.md]
+                             [--update docs/BENCHMARKS.md] [--realism clean|field] [--exg KEY=VALUE ...]
 
 - Speed: ms per 810 x 1080 frame of ``make_segmenter("exg")`` on one core (the process is pinned to
   one CPU, OpenCV to one thread): median wall time and median thread CPU time over ``--repeat`` runs,
@@ -56,10 +56,21 @@ def one_core() -> str:
 WEEDY = ("seedling", "rosette")  # also measured with weeds=1.0 (about one weed per plant)
 
 
-def sim_drive(work: Path, stage: str, frames: int, seed: int, weeds: float = 0.0) -> Path:
-    out = work / (f"{stage}-{frames}-{seed}" + (f"-weeds{weeds:g}" if weeds else ""))
+def sim_drive(work: Path, stage: str, frames: int, seed: int, weeds: float = 0.0, realism: str = "clean") -> Path:
+    out = work / (f"{realism}-{stage}-{frames}-{seed}" + (f"-weeds{weeds:g}" if weeds else ""))
     if not (out / "scene.json").exists():
-        simulate(out, SimConfig(stage=stage, frames=frames, seed=seed, format="folder", weeds=weeds), force=True)
+        cfg = SimConfig(stage=stage, frames=frames, seed=seed, format="folder", weeds=weeds, realism=realism)
+        simulate(out, cfg, force=True)
+    return out
+
+
+def exg_overrides(items: list[str]) -> dict[str, Any]:
+    """``["dark_floor=1", "green_over_blue=false"]`` -> ExgConfig overrides."""
+    out: dict[str, Any] = {}
+    for item in items:
+        key, _, val = item.partition("=")
+        low = val.strip().lower()
+        out[key.strip()] = low == "true" if low in ("true", "false") else (float(val) if "." in val else int(val))
     return out
 
 
@@ -95,10 +106,12 @@ def quality(seg: Any, drive_dir: Path) -> dict[str, Any]:
     return res
 
 
-def run(work: Path, frames: int, seed: int, repeat: int) -> dict[str, Any]:
+def run(
+    work: Path, frames: int, seed: int, repeat: int, realism: str = "clean", exg: list[str] | None = None
+) -> dict[str, Any]:
     pinned = one_core()
-    seg = make_segmenter("exg")
-    drives = {stage: sim_drive(work, stage, frames, seed) for stage in STAGES}
+    seg = make_segmenter("exg", exg_overrides(exg or []))
+    drives = {stage: sim_drive(work, stage, frames, seed, realism=realism) for stage in STAGES}
     speed: dict[str, Any] = {}
     if REAL_FRAME.exists():
         speed["LettuceMOTS 0003 frame 0 (real)"] = time_frame(seg, cv2.imread(str(REAL_FRAME)), repeat)
@@ -106,10 +119,11 @@ def run(work: Path, frames: int, seed: int, repeat: int) -> dict[str, Any]:
         frame = next(f for f in open_drive(d).frames() if f.index >= frames // 2)
         speed[f"simulated {stage}, frame {frame.index}"] = time_frame(seg, frame.image, repeat)
     qual = {stage: quality(seg, d) for stage, d in drives.items()}
-    for stage in WEEDY:
+    for stage in WEEDY if realism == "clean" else ():  # the field profile has its weeds
         qual[f"{stage} + weeds"] = quality(seg, sim_drive(work, stage, frames, seed, weeds=1.0))
+    extra = f" --realism {realism}" + "".join(f" --exg {e}" for e in exg or [])
     return {
-        "command": f"python -m analysis.bench_seg --frames {frames} --seed {seed} --repeat {repeat}",
+        "command": f"python -m analysis.bench_seg --frames {frames} --seed {seed} --repeat {repeat}{extra}",
         "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
         "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, {pinned}; load average {os.getloadavg()[0]:.1f}",
         "segmenter": seg.name,
@@ -186,11 +200,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", type=Path, default=None, help="also write the results as JSON")
     ap.add_argument("--update", type=Path, default=None, help="replace the ## Segmentation section of this file")
     ap.add_argument("--from-json", type=Path, default=None, help="re-render the results of an earlier --json")
+    ap.add_argument("--realism", choices=("clean", "field"), default="clean", help="simulator profile of the drives")
+    ap.add_argument("--exg", action="append", default=[], metavar="KEY=VALUE", help="ExgConfig override (repeatable)")
     args = ap.parse_args(argv)
     if args.from_json is not None:
         res = json.loads(args.from_json.read_text(encoding="utf-8"))
     else:
-        res = run(args.work, args.frames, args.seed, args.repeat)
+        res = run(args.work, args.frames, args.seed, args.repeat, args.realism, args.exg)
     text = markdown(res)
     print(text)
     if args.update is not None:

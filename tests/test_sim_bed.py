@@ -12,7 +12,10 @@ from replay.simulate.core import build_scene
 
 @pytest.fixture(scope="module")
 def scenes():
-    return {st: build_scene(SimConfig(stage=st, frames=8, seed=2)) for st in ("seedling", "rosette", "heading")}
+    return {
+        st: build_scene(SimConfig(stage=st, frames=8, seed=2, realism="clean"))
+        for st in ("seedling", "rosette", "heading")
+    }
 
 
 def _touching(labels: np.ndarray) -> set[int]:
@@ -66,7 +69,7 @@ def test_wheels_cover_the_bottom_corners_and_hide_plants(scenes):
 
 def test_weeds_are_green_but_not_ground_truth(scenes):
     plain = scenes["rosette"]
-    weedy = build_scene(SimConfig(stage="rosette", frames=8, seed=2, weeds=2.0))
+    weedy = build_scene(SimConfig(stage="rosette", frames=8, seed=2, weeds=2.0, realism="clean"))
     assert np.array_equal(plain.field.labels, weedy.field.labels)
     f = weedy.field.colour.astype(np.int32)
     exg = 2 * f[..., 1] - f[..., 0] - f[..., 2]
@@ -78,5 +81,5 @@ def test_weeds_are_green_but_not_ground_truth(scenes):
 
 def test_cloudy_is_flatter_than_sunny(scenes):
     sunny = scenes["rosette"].render(0)[0]
-    cloudy = build_scene(SimConfig(stage="rosette", frames=8, seed=2, light="cloudy")).render(0)[0]
+    cloudy = build_scene(SimConfig(stage="rosette", frames=8, seed=2, light="cloudy", realism="clean")).render(0)[0]
     assert sunny[200:800, 250:560].std() > 1.3 * cloudy[200:800, 250:560].std()

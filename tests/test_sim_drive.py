@@ -19,7 +19,9 @@ FORMATS = ("mcap", "ros2bag", "ros1bag", "folder")
 
 
 def test_same_arguments_same_bytes(tmp_path):
-    cfg = SimConfig(stage="seedling", frames=5, seed=11, format="folder", weeds=0.5, sprayer_faults=0.3)
+    cfg = SimConfig(
+        stage="seedling", frames=5, seed=11, format="folder", weeds=0.5, sprayer_faults=0.3, realism="clean"
+    )
     a, b = simulate(tmp_path / "a", cfg), simulate(tmp_path / "b", cfg)
     assert a.gt.read_bytes() == b.gt.read_bytes()
     for k in range(5):
@@ -27,7 +29,7 @@ def test_same_arguments_same_bytes(tmp_path):
         assert (a.outdir / name).read_bytes() == (b.outdir / name).read_bytes()
     assert a.scene.read_bytes() == b.scene.read_bytes()
     assert pl.read_parquet(a.plants).equals(pl.read_parquet(b.plants))
-    other = build_scene(SimConfig(stage="seedling", frames=5, seed=12))
+    other = build_scene(SimConfig(stage="seedling", frames=5, seed=12, realism="clean"))
     assert not np.array_equal(other.render(0)[1], build_scene(cfg).render(0)[1])
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from replay.simulate.config import FORMATS, LIGHTS, MOTIONS, STAGES, SimConfig
+from replay.simulate.config import FORMATS, LIGHTS, MOTIONS, REALISMS, STAGES, SimConfig
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -25,6 +25,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="RATE",
         help="fraction of plants the sprayer misses or sprays twice (default 0)",
     )
+    parser.add_argument(
+        "--realism",
+        choices=REALISMS,
+        default=d.realism,
+        help="field: look-alike plants, fragments, dark furrows with debris, weeds (in the ground truth), "
+        "neighbouring beds, hard light and exposure changes; clean: the tidy drives of earlier versions "
+        "(default %(default)s)",
+    )
     parser.add_argument("--force", action="store_true", help="replace an existing OUTDIR (atomically)")
 
 
@@ -40,6 +48,7 @@ def run(args: argparse.Namespace) -> int:
         weeds=args.weeds,
         light=args.light,
         sprayer_faults=args.sprayer_faults,
+        realism=args.realism,
     )
     res = simulate(args.outdir, cfg, force=args.force)
     print(

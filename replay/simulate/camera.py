@@ -7,6 +7,7 @@ import numpy as np
 
 from replay.simulate.config import GSD_MM, IMAGE_H, IMAGE_W
 from replay.simulate.field import Field
+from replay.simulate.fieldlight import apply_light, make_field_light
 from replay.simulate.soil import value_noise
 
 CX = (IMAGE_W - 1) / 2.0
@@ -97,7 +98,7 @@ def _shade_map(rng: np.random.Generator, light: str) -> np.ndarray:
 class Camera:
     """Renders frame k from the field mosaic: colour (BGR uint8) and the plant label image."""
 
-    def __init__(self, field: Field, light: str, rng: np.random.Generator) -> None:
+    def __init__(self, field: Field, light: str, rng: np.random.Generator, realism: str = "clean") -> None:
         self.field = field
         # light as a uint8 multiplier (x/128), sensor noise split into its positive and negative parts,
         # so a frame is three saturating uint8 operations
@@ -108,6 +109,7 @@ class Camera:
         self.noise_up = np.clip(noise, 0, 255).astype(np.uint8)
         self.noise_down = np.clip(-noise, 0, 255).astype(np.uint8)
         self.seed = int(rng.integers(0, 2**63))
+        self.extra = make_field_light(rng, light) if realism == "field" else None
 
     def affine(self, along: float, across: float, yaw: float) -> np.ndarray:
         """2x3 matrix mapping mosaic pixels to image pixels for this camera pose."""
@@ -122,11 +124,18 @@ class Camera:
         rng = np.random.Generator(np.random.PCG64([self.seed, k]))
         m = self.affine(along, across, yaw)
         size = (IMAGE_W, IMAGE_H)
-        img = cv2.warpAffine(self.field.colour, m, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
-        labels = cv2.warpAffine(self.field.labels, m, size, flags=cv2.INTER_NEAREST, borderValue=0)
+        if self.extra is None:
+            img = cv2.warpAffine(self.field.colour, m, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+            labels = cv2.warpAffine(self.field.labels, m, size, flags=cv2.INTER_NEAREST, borderValue=0)
+        else:  # the field profile: the leaves move a little from frame to frame
+            mx, my = self.extra.maps(k, cv2.invertAffineTransform(m))
+            img = cv2.remap(self.field.colour, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+            labels = cv2.remap(self.field.labels, mx, my, cv2.INTER_NEAREST, borderValue=0)
         gain = float(1.0 + rng.normal(0.0, 0.02))
         ox, oy = (int(v) for v in rng.integers(0, 64, 2))
         out = cv2.multiply(img, self.shade, scale=gain / 128.0)
+        if self.extra is not None:
+            out = apply_light(self.extra, out, k, rng)
         cv2.add(out, self.noise_up[oy : oy + IMAGE_H, ox : ox + IMAGE_W], dst=out)
         cv2.subtract(out, self.noise_down[oy : oy + IMAGE_H, ox : ox + IMAGE_W], dst=out)
         phase = int(np.floor(along / TREAD_PITCH_M * TREAD_PHASES)) % TREAD_PHASES

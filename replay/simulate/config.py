@@ -13,6 +13,9 @@ STAGES = ("seedling", "rosette", "heading")
 MOTIONS = ("forward", "back-forth")
 FORMATS = ("mcap", "ros2bag", "ros1bag", "folder")
 LIGHTS = ("sunny", "cloudy")
+# field: look-alike plants, fragments, dark furrows with debris, weeds in the ground truth, neighbouring
+# beds, hard light and exposure changes; clean: the drives of generator 1.0, byte for byte
+REALISMS = ("field", "clean")
 
 # Camera: the LettuceMOTS set-up (810 x 1080 px portrait, 15 FPS, ~1.4 mm/px from ~1.4 m).
 IMAGE_W = 810
@@ -44,9 +47,16 @@ class SimConfig:
     nozzle_offset_m: float = 0.50  # nozzle line behind the image centre, on the ground
     speed_mps: float = 0.375
     drop_rate: float = 0.01  # chance that a camera frame is lost
+    realism: str = "field"  # "field" (realistic, see REALISMS) or "clean" (generator 1.0's drives)
 
     def __post_init__(self) -> None:
-        for name, allowed in (("stage", STAGES), ("motion", MOTIONS), ("format", FORMATS), ("light", LIGHTS)):
+        for name, allowed in (
+            ("stage", STAGES),
+            ("motion", MOTIONS),
+            ("format", FORMATS),
+            ("light", LIGHTS),
+            ("realism", REALISMS),
+        ):
             value = getattr(self, name)
             if value not in allowed:
                 raise ConfigError(f"--{name} must be one of {', '.join(allowed)}, got {value!r}")

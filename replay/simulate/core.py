@@ -39,6 +39,9 @@ from replay.sinks.outdir import OutputDir
 from tracking.errors import OutputError
 from tracking.instances import Instances
 
+WEED_CLASS = 2  # KITTI MOTS class of weeds in gt.txt (crops are class 1)
+WEED_ID0 = 2000  # weed k's id in gt.txt and gt_weeds.parquet is 2000 + k
+
 
 def simulate(outdir: str | os.PathLike[str], cfg: SimConfig, force: bool = False) -> SimResult:
     """Render ``cfg`` into ``outdir``: the drive, ``gt.txt``, ``gt_plants.parquet`` and ``scene.json``.
@@ -75,7 +78,7 @@ def build_scene(cfg: SimConfig) -> Scene:
     )
     traj = make_trajectory(cfg, traj_rng)
     field = build_field(cfg, field_rng, traj)
-    camera = Camera(field, cfg.light, cam_rng)
+    camera = Camera(field, cfg.light, cam_rng, cfg.realism)
     spray = spr.simulate_sprayer(
         spray_rng,
         traj.t_ns,
@@ -96,9 +99,10 @@ def _render_into(tmp: Path, outdir: Path, cfg: SimConfig) -> SimResult:
     mosaic_s = time.perf_counter() - t_start
 
     n_plants = len(field.plants)
-    seen = np.zeros(n_plants + 1, np.int64)
-    first = np.full(n_plants + 1, -1, np.int64)
-    last = np.full(n_plants + 1, -1, np.int64)
+    n_labels = n_plants + len(field.weeds)
+    seen = np.zeros(n_labels + 1, np.int64)
+    first = np.full(n_labels + 1, -1, np.int64)
+    last = np.full(n_labels + 1, -1, np.int64)
     stage_s: list[tuple[float, float, float, float]] = []
     drive_name, writer_cls = WRITERS[cfg.format]
     oi = si = 0
@@ -126,7 +130,12 @@ def _render_into(tmp: Path, outdir: Path, cfg: SimConfig) -> SimResult:
             seen[numbers] += 1
             first[numbers] = np.where(first[numbers] < 0, k, first[numbers])
             last[numbers] = k
-            gt.write(k, 1000 + numbers, inst)
+            if len(field.weeds) == 0:
+                gt.write(k, 1000 + numbers, inst)
+            else:  # crops class 1 (id 1000 + plant number), then weeds class 2 (id 2000 + weed number)
+                crop = numbers <= n_plants
+                gt.write(k, 1000 + numbers[crop], inst.select(crop))
+                gt.write(k, WEED_ID0 + numbers[~crop] - n_plants, inst.select(~crop), class_id=WEED_CLASS)
             stage_s.append((t1 - t0, t2 - t1, t3 - t2, time.perf_counter() - t3))
         for j in range(oi, n_odom):
             x, y, yaw = traj.odom_xyyaw[j]
@@ -136,9 +145,14 @@ def _render_into(tmp: Path, outdir: Path, cfg: SimConfig) -> SimResult:
 
     plants_path = tmp / "gt_plants.parquet"
     _plants_table(field, spray, seen, first, last).write_parquet(plants_path)
+    final_extra = []
+    if field.weeds:
+        weeds_table(field, seen, first, last).write_parquet(tmp / "gt_weeds.parquet")
+        final_extra.append(outdir / "gt_weeds.parquet")
     (tmp / "scene.json").write_text(json.dumps(_scene(cfg, traj, field, drive_name), indent=1) + "\n")
     total = time.perf_counter() - t_start
     final = [outdir / drive_name, outdir / "gt.txt", outdir / "gt_plants.parquet", outdir / "scene.json"]
+    final += final_extra
     return SimResult(
         outdir=outdir,
         drive=final[0],
@@ -147,7 +161,7 @@ def _render_into(tmp: Path, outdir: Path, cfg: SimConfig) -> SimResult:
         scene=final[3],
         frames=len(traj),
         dropped_frames=traj.dropped,
-        plant_count=int((seen[1:] > 0).sum()),
+        plant_count=int((seen[1 : n_plants + 1] > 0).sum()),
         spray_events=n_ev,
         render_s=mosaic_s + float(np.sum([r + j for r, j, _, _ in stage_s])),
         total_s=total,
@@ -205,6 +219,40 @@ def _plants_table(field: Field, spray: spr.SprayLog, seen: np.ndarray, first: np
     return pl.DataFrame(rows, schema_overrides={"plant_id": pl.Int64, "row": pl.Int8})
 
 
+def weeds_table(field: Field, seen: np.ndarray, first: np.ndarray, last: np.ndarray) -> pl.DataFrame:
+    """One row per weed, volunteer or neighbouring bed's plant seen (``gt_weeds.parquet``)."""
+    p = len(field.plants)
+    rows = []
+    for k, wd in enumerate(field.weeds):
+        if seen[wd.number] == 0:
+            continue
+        rows.append(
+            {
+                "weed_id": WEED_ID0 + wd.number - p,
+                "kind": wd.kind,
+                "zone": wd.zone,
+                "along_m": float(field.weed_centroid[k, 0]),
+                "across_m": float(field.weed_centroid[k, 1]),
+                "area_cm2": float(field.weed_area_cm2[k]),
+                "seen_frames": int(seen[wd.number]),
+                "first_frame": int(first[wd.number]),
+                "last_frame": int(last[wd.number]),
+            }
+        )
+    schema = {
+        "weed_id": pl.Int64,
+        "kind": pl.Utf8,
+        "zone": pl.Utf8,
+        "along_m": pl.Float64,
+        "across_m": pl.Float64,
+        "area_cm2": pl.Float64,
+        "seen_frames": pl.Int64,
+        "first_frame": pl.Int64,
+        "last_frame": pl.Int64,
+    }
+    return pl.DataFrame(rows, schema=schema)
+
+
 def _scene(cfg: SimConfig, traj: Trajectory, field: Field, drive_name: str) -> dict:
     g_m = GSD_MM / 1000.0
     f = CAMERA_HEIGHT_M / g_m
@@ -246,7 +294,8 @@ def _scene(cfg: SimConfig, traj: Trajectory, field: Field, drive_name: str) -> d
             "dropped_after_frames": [int(k) for k in gaps],
             "along_range_m": [float(traj.along.min()), float(traj.along.max())],
         },
-        "bed": {"plants": len(field.plants), "stage": cfg.stage, "light": cfg.light},
+        "bed": {"plants": len(field.plants), "stage": cfg.stage, "light": cfg.light}
+        | ({"weeds": len(field.weeds), "weeds_truth": "gt_weeds.parquet, gt.txt class 2"} if field.weeds else {}),
         "projection": PROJECTION,
         "trajectory": [
             [int(t), round(float(a), 6), round(float(c), 6), round(float(y), 7)]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import cv2
@@ -11,6 +12,7 @@ from replay.simulate.config import GSD_MM, IMAGE_H, IMAGE_W, SimConfig
 from replay.simulate.motion import Trajectory
 from replay.simulate.plants import Plant, draw_plant, draw_weed, layout, make_plant
 from replay.simulate.soil import render_soil, sun_vector, value_noise
+from replay.simulate.weeds import Weed
 
 MARGIN_M = 0.30  # beyond the camera's reach along the pass: plants straddling the edge of the view
 ACROSS_MARGIN_M = 0.08  # across, only the yaw needs room (the rows are well inside the view)
@@ -27,6 +29,10 @@ class Field:
     plants: tuple[Plant, ...]
     area_cm2: np.ndarray  # (P,) true (unoccluded) canopy area
     centroid: np.ndarray  # (P, 2) true canopy centroid (along_m, across_m)
+    # field profile: weeds, volunteers and neighbouring beds' plants, labels P+1..P+W (none when clean)
+    weeds: tuple[Weed, ...] = ()
+    weed_area_cm2: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
+    weed_centroid: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 2)))
 
     def to_px(self, along: np.ndarray | float, across: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
         g = GSD_MM / 1000.0
@@ -34,6 +40,10 @@ class Field:
 
 
 def build_field(cfg: SimConfig, rng: np.random.Generator, traj: Trajectory) -> Field:
+    if cfg.realism == "field":
+        from replay.simulate.fieldreal import build_field_real
+
+        return build_field_real(cfg, rng, traj)
     g = GSD_MM / 1000.0
     half_h, half_w = IMAGE_H * g / 2, IMAGE_W * g / 2
     along_lo = float(traj.along.min()) - half_h - MARGIN_M

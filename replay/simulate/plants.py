@@ -36,6 +36,7 @@ class Leaf:
     brightness: float
     youth: float  # 0 = old outer leaf, 1 = young inner leaf (lighter)
     lift: float  # height above ground (mm), for shadows and draw order
+    petiole_mm: float = 0.0  # a thin stalk from the stem to the blade (field profile); 0 = blade at the stem
 
 
 @dataclass(frozen=True)
@@ -117,6 +118,8 @@ def leaf_polygon(leaf: Leaf, centre: tuple[float, float], n: int = 64) -> np.nda
     step = length / (n - 1)
     d = np.stack([np.cos(ang), np.sin(ang)], 1)
     mid = np.asarray(centre, np.float64)[None, :] + np.cumsum(d * step, 0) - d[0] * step
+    if leaf.petiole_mm > 0:
+        mid += d[0] * (leaf.petiole_mm * px)
     normal = np.stack([-d[:, 1], d[:, 0]], 1)
     sp = s**0.75  # widest beyond the middle
     blade = np.clip(1.0 - np.abs(2 * sp - 1) ** 2.4, 0.0, None) ** (1 / 2.4)
@@ -188,14 +191,43 @@ def draw_plant(
         np.maximum(sm, sh * (1.0 - m), out=sm)
         ys, xs = np.nonzero(inside)
         pv = patch[view]
-        pv[inside] = _leaf_colour(leaf, xs + (rx0 - local[0]), ys + (ry0 - local[1]), ptex[view][inside], sunny)
+        bx, by = _blade_base(leaf, local)
+        pv[inside] = _leaf_colour(leaf, xs + (rx0 - bx), ys + (ry0 - by), ptex[view][inside], sunny)
         edge = inside & ~cv2.erode(m, kernel).astype(bool)
         pv[edge] *= 0.84  # the margin of an upper leaf shows against the one below
         canopy[view] |= m
     patch *= (1.0 - (0.5 if sunny else 0.2) * smap)[..., None]
+    stalks = [lf for lf in plant.leaves if lf.petiole_mm > 0]
+    if stalks:
+        _draw_petioles(stalks, patch, canopy, local)
     mask = canopy.astype(bool)
     labels[y0:y1, x0:x1][mask] = plant.number
     return mask, x0, y0
+
+
+PETIOLE = np.array([150.0, 178.0, 176.0], np.float32)  # BGR, a pale, barely green stalk
+
+
+def _blade_base(leaf: Leaf, stem: tuple[float, float]) -> tuple[float, float]:
+    """Where the blade starts (px): the stem, or the end of the leaf's petiole."""
+    if leaf.petiole_mm <= 0:
+        return stem
+    r = leaf.petiole_mm / GSD_MM
+    return stem[0] + r * float(np.cos(leaf.angle)), stem[1] + r * float(np.sin(leaf.angle))
+
+
+def _draw_petioles(leaves: list[Leaf], patch: np.ndarray, canopy: np.ndarray, stem: tuple[float, float]) -> None:
+    """Thin stalks (about 1.5 px) from the stem to each blade, pale enough that a vegetation threshold
+    loses them: the blades of one seedling come apart into fragments, but stay one plant in the truth."""
+    p0 = (int(round(stem[0] * 4)), int(round(stem[1] * 4)))
+    for leaf in leaves:
+        bx, by = _blade_base(leaf, stem)
+        p1 = (int(round(bx * 4)), int(round(by * 4)))
+        m = np.zeros(canopy.shape, np.uint8)
+        cv2.line(m, p0, p1, 1, 2, lineType=cv2.LINE_8, shift=2)
+        on = m.astype(bool) & ~canopy.astype(bool)
+        patch[on] = PETIOLE * float(0.9 + 0.2 * leaf.brightness - 0.2)
+        canopy |= m
 
 
 def _blur(lift_mm: float) -> float:

@@ -1,0 +1,115 @@
+"""The field profile's mosaic: look-alike crop plants on rows that need not follow the drive, weeds and
+volunteers with their own labels, the neighbouring beds' plants at the lateral edges, clods hiding
+parts of plants and soil splashed on leaves, between dark furrows with debris.
+
+Label numbers: crop plants 1..P (in along order, as in the clean profile), then every other plant
+(weeds, volunteers, neighbouring beds' plants) P+1..P+W, one per :class:`~replay.simulate.weeds.Weed`.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from replay.simulate.config import GSD_MM, IMAGE_H, IMAGE_W, SimConfig
+from replay.simulate.field import Field
+from replay.simulate.furrow import render_field_soil
+from replay.simulate.lookalike import field_spots, make_cultivar, make_layout, make_lookalike, neighbour_spots
+from replay.simulate.motion import Trajectory
+from replay.simulate.plants import draw_plant
+from replay.simulate.soil import sun_vector, value_noise
+from replay.simulate.weeds import Weed, draw_weed_gt, place_weeds
+
+MARGIN_M = 0.30
+ACROSS_MARGIN_M = 0.30  # room for the neighbouring beds' plants beyond the lateral edges
+WEEDS_PER_PLANT = 1.2  # the field profile's own weeds (``SimConfig.weeds`` adds to these)
+
+
+def build_field_real(cfg: SimConfig, rng: np.random.Generator, traj: Trajectory) -> Field:
+    g = GSD_MM / 1000.0
+    half_h, half_w = IMAGE_H * g / 2, IMAGE_W * g / 2
+    along_lo = float(traj.along.min()) - half_h - MARGIN_M
+    along_hi = float(traj.along.max()) + half_h + MARGIN_M
+    across_lim = half_w + float(np.abs(traj.across).max()) + ACROSS_MARGIN_M
+    hm = int(np.ceil((along_hi - along_lo) / g))
+    wm = int(np.ceil(2 * across_lim / g))
+    along0, across0 = along_hi, -across_lim
+    across_of_col = across0 + np.arange(wm) * g
+    soil_rng, plant_rng, weed_rng, clod_rng = (
+        np.random.Generator(np.random.PCG64(s)) for s in rng.integers(0, 2**63, 4)
+    )
+    bed = make_layout(plant_rng, cfg.stage)
+    bed_edge = float(max(abs(c) for c in bed.centres) + plant_rng.uniform(0.15, 0.19))
+    colour, _height, _furrow = render_field_soil(soil_rng, (hm, wm), across_of_col, cfg.light, bed_edge)
+    labels = np.zeros((hm, wm), np.uint16)
+    tex = 1.0 + 0.07 * value_noise(plant_rng, (hm, wm), 2.2) + 0.05 * value_noise(plant_rng, (hm, wm), 12.0)
+    sunny = cfg.light == "sunny"
+    if sunny:
+        tex += 0.6 * np.clip(value_noise(plant_rng, (hm, wm), 2.0) - 1.5, 0.0, None)
+    tex = tex.astype(np.float32)
+    sun = sun_vector(cfg.light)
+    sun_xy = -sun[:2] / sun[2]
+
+    def to_px(along: float, across: float) -> tuple[float, float]:
+        return (across - across0) / g, (along0 - along) / g
+
+    cv = make_cultivar(plant_rng, cfg.stage)
+    spots = field_spots(plant_rng, bed, along_lo + 0.2, along_hi - 0.2)
+    plants = [make_lookalike(plant_rng, cv, i + 1, row, a, c) for i, (row, a, c) in enumerate(spots)]
+    n_weeds = int(round((WEEDS_PER_PLANT + cfg.weeds) * len(plants)))
+    weeds = place_weeds(weed_rng, bed, n_weeds, along_lo + 0.1, along_hi - 0.1, bed_edge, len(plants) + 1)
+    reach = cv.size_mm * 1.15 / 1000.0
+    for a, c in neighbour_spots(weed_rng, bed, along_lo + 0.2, along_hi - 0.2, reach):
+        weeds.append(Weed(len(plants) + 1 + len(weeds), "neighbour", "neighbour_bed", a, c, 1.0))
+
+    w_area = np.zeros(len(weeds))
+    w_cent = np.full((len(weeds), 2), np.nan)
+    for k, wd in enumerate(weeds):  # the crop is drawn over the weeds
+        px = draw_weed_gt(weed_rng, wd, cv, colour, labels, tex, to_px(wd.along_m, wd.across_m), sun_xy, sunny)
+        if px is not None:
+            w_area[k] = px.shape[1] * (GSD_MM / 10.0) ** 2
+            w_cent[k] = (along0 - px[0].mean() * g, across0 + px[1].mean() * g)
+
+    areas = np.zeros(len(plants))
+    cents = np.zeros((len(plants), 2))
+    for k, p in enumerate(plants):
+        mask, x0, y0 = draw_plant(p, colour, labels, tex, to_px(p.along_m, p.across_m), sun_xy, sunny)
+        ys, xs = np.nonzero(mask)
+        areas[k] = len(xs) * (GSD_MM / 10.0) ** 2
+        cents[k] = (along0 - (y0 + ys.mean()) * g, across0 + (x0 + xs.mean()) * g)
+        _soil_on_leaves(clod_rng, colour, labels, p.number, ys + y0, xs + x0)
+    colour = cv2.GaussianBlur(colour, (0, 0), 0.6)
+    out = np.clip(colour, 0, 255).astype(np.uint8)
+    return Field(out, labels, along0, across0, tuple(plants), areas, cents, tuple(weeds), w_area, w_cent)
+
+
+SOIL = np.array([112.0, 114.0, 122.0], np.float32)  # BGR of a lit clod
+
+
+def _soil_on_leaves(
+    rng: np.random.Generator, colour: np.ndarray, labels: np.ndarray, number: int, ys: np.ndarray, xs: np.ndarray
+) -> None:
+    """Splashes of soil on the leaves (still leaf in the truth) and clods hiding parts (not plant)."""
+    if len(xs) == 0:
+        return
+    cy, cx = float(ys.mean()), float(xs.mean())
+    far = np.hypot(ys - cy, xs - cx)
+    for _ in range(int(rng.poisson(2.0))):  # splashes: a few px, anywhere on the plant
+        i = int(rng.integers(0, len(xs)))
+        r = int(rng.integers(1, 4))
+        cv2.circle(colour, (int(xs[i]), int(ys[i])), r, (SOIL * rng.uniform(0.7, 1.0)).tolist(), -1, cv2.LINE_AA)
+    for _ in range(int(rng.poisson(0.8))):  # a clod over a leaf's outer part
+        outer = np.flatnonzero(far > 0.55 * far.max())
+        i = int(outer[rng.integers(0, len(outer))]) if len(outer) else 0
+        n = 7
+        ang = np.sort(rng.uniform(0, 2 * np.pi, n))
+        rr = rng.uniform(3, 9, n)
+        pts = np.stack([xs[i] + rr * np.cos(ang), ys[i] + 0.8 * rr * np.sin(ang)], 1).astype(np.int32)
+        x0, y0 = max(int(pts[:, 0].min()) - 1, 0), max(int(pts[:, 1].min()) - 1, 0)
+        m = np.zeros((int(pts[:, 1].max()) + 2 - y0, int(pts[:, 0].max()) + 2 - x0), np.uint8)
+        cv2.fillPoly(m, [pts - np.array([x0, y0], np.int32)], 1)
+        hh, ww = min(m.shape[0], labels.shape[0] - y0), min(m.shape[1], labels.shape[1] - x0)
+        sub = m[:hh, :ww].astype(bool)
+        cv2.fillPoly(colour, [pts], (SOIL * rng.uniform(0.75, 1.05)).tolist(), lineType=cv2.LINE_AA)
+        view = labels[y0 : y0 + hh, x0 : x0 + ww]
+        view[sub & (view == number)] = 0
