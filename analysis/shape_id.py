@@ -138,10 +138,12 @@ def drive(work: Path, profile: str, stage: str, frames: int, seed: int) -> Path:
     return out
 
 
-def run(work: Path, frames: int, seeds: list[int]) -> dict[str, Any]:
+def run(
+    work: Path, frames: int, seeds: list[int], profiles: tuple[str, ...] = PROFILES, stages: tuple[str, ...] = STAGES
+) -> dict[str, Any]:
     res: dict[str, Any] = {}
-    for profile in PROFILES:
-        for stage in STAGES:
+    for profile in profiles:
+        for stage in stages:
             per_seed = []
             for seed in seeds:
                 ids, feats = sightings(drive(work, profile, stage, frames, seed))
@@ -187,10 +189,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--work", type=Path, default=Path("out/bench/shape_id"), help="where drives are cached")
     ap.add_argument("--frames", type=int, default=245)
     ap.add_argument("--seeds", default="0", help="comma-separated seeds (top-1 is their mean)")
+    ap.add_argument("--profiles", default=",".join(PROFILES), help="comma-separated simulator profiles")
+    ap.add_argument("--stages", default=",".join(STAGES), help="comma-separated growth stages")
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--update", type=Path, default=None, help="replace the ## Shape identity section of this file")
     args = ap.parse_args(argv)
-    res = run(args.work, args.frames, [int(s) for s in args.seeds.split(",")])
+    profiles, stages = tuple(args.profiles.split(",")), tuple(args.stages.split(","))
+    res = run(args.work, args.frames, [int(s) for s in args.seeds.split(",")], profiles, stages)
     text = markdown(res)
     print(text)
     if args.update is not None:

@@ -157,3 +157,29 @@ def test_tiny_and_uniform_images(shape, colour):
     assert len(inst) == expected
     if expected:
         assert int(inst.areas[0]) == shape[0] * shape[1]
+
+
+def _dark_furrow_scene(rng: np.random.Generator) -> tuple[np.ndarray, list[tuple[int, int]]]:
+    """Lit soil with three leaves (one in a shadow), a dark furrow whose noise is blotchy and greenish in
+    places, and a blue-green piece of plastic: the leaves' centres."""
+    img = np.full((400, 400, 3), (118, 124, 134), np.uint8)
+    img[:, :140] = (24, 25, 28)  # the furrow in the bed's shadow: R + G + B ~ 77
+    blotch = cv2.resize(rng.normal(0, 1.0, (40, 40, 3)).astype(np.float32), (140, 400), interpolation=cv2.INTER_CUBIC)
+    img[:, :140] = np.clip(img[:, :140] + blotch * 2.5 + np.float32([0, 2, 0]), 0, 255).astype(np.uint8)
+    cv2.fillPoly(img, [np.array([[60, 300], [95, 290], [110, 330], [70, 345]], np.int32)], (150, 130, 55))
+    leaves = [(220, 100), (300, 250), (210, 320)]
+    for x, y in leaves:
+        cv2.ellipse(img, (x, y), (28, 16), 30, 0, 360, (100, 152, 118), -1)
+    img[280:360, 170:260] = (img[280:360, 170:260] * 0.4).astype(np.uint8)  # the robot's shadow on a leaf
+    return img, leaves
+
+
+def test_dark_pixels_and_blue_plastic_are_not_plants():
+    img, leaves = _dark_furrow_scene(np.random.default_rng(0))
+    legacy = ExgSegmenter(ExgConfig(dark_floor=1, green_over_blue=False))(img)
+    assert len(legacy) > 3  # the plain chromaticity finds "plants" in the furrow and the plastic
+    inst = ExgSegmenter()(img)
+    assert len(inst) == 3
+    lab = inst.label_image()
+    assert sorted(int(lab[y, x]) for x, y in leaves) == [1, 2, 3]  # the shadowed leaf too
+    assert not lab[:, :140].any()

@@ -6,7 +6,8 @@ and blotchy sensor noise that swamps the chromaticity of dark pixels.
   through the same map, so the ground truth stays exact.
 - Exposure: the camera's auto-exposure drifts (+-10 %) and hunts in steps; the white balance drifts.
 - Shadow: the robot's frame casts a hard-edged, deep shadow band.
-- Noise: colour noise of a few levels at 2-4 px, the same in dark and bright pixels.
+- Noise: colour noise of a few levels at 2-4 px and in blotches of ~1 cm, the same in dark and bright
+  pixels (so a dark pixel's chromaticity is mostly noise).
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from replay.simulate.soil import value_noise
 WIND_PX = 2.5  # largest displacement
 WIND_SCALE_PX = 22.0
 WIND_FIELDS = 3
+CHROMA_BLOTCH = 1.3  # levels of the coarse colour noise
 GRID = 4  # the displacement is computed on a grid 4x coarser and interpolated
 
 
@@ -87,8 +89,10 @@ def make_field_light(rng: np.random.Generator, light: str) -> FieldLight:
         strut = (np.abs(yy - y_strut) < rng.uniform(10, 22)) & (side < rng.uniform(250, 400))
         shade *= 1.0 - 0.62 * np.clip(band + strut, 0.0, 1.0)
     shadow = np.clip(np.round(shade * 128.0), 0, 255).astype(np.uint8)[..., None].repeat(3, 2)
-    noise = np.stack([value_noise(rng, (IMAGE_H + 64, IMAGE_W + 64), s) for s in (2.5, 3.0, 3.5)], -1)
-    chroma = np.round(noise * 3.0).astype(np.int16)
+    shape = (IMAGE_H + 64, IMAGE_W + 64)
+    fine = np.stack([value_noise(rng, shape, s) for s in (2.5, 3.0, 3.5)], -1)
+    blotch = np.stack([value_noise(rng, shape, s) for s in (9.0, 11.0, 13.0)], -1)  # denoised, JPEG'd chroma
+    chroma = np.round(fine * 3.0 + blotch * CHROMA_BLOTCH).astype(np.int16)
     return FieldLight(
         wind,
         rng.uniform(0.05, 0.2, WIND_FIELDS),

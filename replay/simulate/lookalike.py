@@ -49,6 +49,9 @@ def make_lookalike(
     n = max(2, cv.leaves + int(rng.choice([-1, 0, 0, 0, 0, 1])) * (cv.stage != "seedling"))
     orient = rng.uniform(0, 2 * np.pi)
     size = cv.size_mm * scale * float(np.clip(1.0 + rng.normal(0, cv.size_sd), 0.8, 1.2))
+    # most seedlings hold their blades close (a threshold keeps them joined); one in three has one or two
+    # leaves on a long petiole, which a threshold cuts off into a fragment
+    long_stalks = set(rng.choice(n, int(rng.integers(1, 3)), replace=False)) if rng.random() < 0.33 else set()
     leaves = []
     for i in range(n):
         frac = i / max(n - 1, 1)
@@ -56,7 +59,7 @@ def make_lookalike(
             angle = orient + (i % 2) * np.pi + (np.pi / 2 if i >= 2 else 0.0) + rng.normal(0, cv.jitter_rad)
             length = size * (rng.uniform(0.5, 0.58) if i < 2 else rng.uniform(0.88, 1.0))
             width = length * (0.5 if i < 2 else cv.wratio) * rng.uniform(0.95, 1.05)
-            petiole = cv.petiole * length * rng.uniform(0.85, 1.15)
+            petiole = (cv.petiole if i in long_stalks else 0.06) * length * rng.uniform(0.85, 1.15)
         else:
             angle = orient + i * GOLDEN + rng.normal(0, cv.jitter_rad)
             shrink = 1.0 - (0.55 if cv.stage == "heading" else 0.45) * frac**1.3

@@ -6,8 +6,11 @@ Pipeline (``ExgSegmenter.__call__``):
 2. A vegetation index on chromatic coordinates (r, g, b) = (R, G, B) / (R + G + B):
    ExG = 2g - r - b, ExGR = ExG - (1.4r - g), or CIVE (negated, so plants are high).
    Dark pixels (R + G + B below ``min_brightness``) are never plants: their chromaticity is noise.
-3. Otsu's threshold on the index histogram, never below ``min_threshold`` (an image without plants
-   must not split its soil in two).
+   Below ``dark_floor`` the index is divided by the floor instead of R + G + B, so in dim pixels
+   (a shadowed furrow) it shrinks towards 0 with the light instead of amplifying sensor noise; and a
+   pixel bluer than it is green (blue plastic, sky reflections) is never a plant.
+3. Otsu's threshold on the index histogram of the lit pixels (R + G + B >= ``dark_floor``), never
+   below ``min_threshold`` (an image without plants must not split its soil in two).
 4. Opening removes specks; closing groups the leaves of one plant into one blob.
 5. Connected components, then touching plants are split (:mod:`tracking.segment.split`): plant
    centres are the bumps of the distance transform, bumps joined by a high ridge are merged, and each
@@ -55,6 +58,8 @@ class ExgConfig:
     threshold: float | None = None  # fixed index threshold; None = Otsu
     min_threshold: float = 0.03  # Otsu is never below this (ExG units; soil sits near 0)
     min_brightness: int = 60  # R + G + B below this is shadow/black, never a plant
+    dark_floor: int = 240  # the index's denominator is max(R + G + B, this): dim pixels' noise stays small
+    green_over_blue: bool = True  # a plant pixel has G > B
     open_px: int = 3  # opening diameter: removes specks and hair-thin structures
     close_px: int = 9  # closing diameter: bridges gaps between the leaves of one plant
     split: bool = True  # split touching plants
@@ -128,24 +133,34 @@ class ExgSegmenter:
 
     # -- pixel classification ------------------------------------------------------------------------
 
-    def index_image(self, bgr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(index float32, bright bool) of a BGR image (whole-image cv2 arithmetic)."""
+    def index_image(self, bgr: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(index float32, bright bool, lit bool) of a BGR image (whole-image cv2 arithmetic): ``bright``
+        pixels may be plants; ``lit`` ones (R + G + B >= ``dark_floor``) set the threshold."""
         wr, wg, wb = _INDEX_WEIGHTS[self.config.index]
         b, g, r = cv2.split(bgr)
         total = cv2.add(cv2.add(b, g, dtype=cv2.CV_16S), r, dtype=cv2.CV_16S)
         lin = cv2.addWeighted(b, wb, g, wg, 0.0, dtype=cv2.CV_32F)
         lin = cv2.addWeighted(lin, 1.0, r, wr, 0.0, dtype=cv2.CV_32F)
-        idx = cv2.divide(lin, np.maximum(total, 1).astype(np.float32))
-        return idx, total >= self.config.min_brightness
+        idx = cv2.divide(lin, np.maximum(total, max(self.config.dark_floor, 1)).astype(np.float32))
+        bright = total >= self.config.min_brightness
+        if self.config.green_over_blue:
+            bright &= g > b
+        lit = (
+            bright & (total >= self.config.dark_floor)
+            if self.config.dark_floor > self.config.min_brightness
+            else bright
+        )
+        return idx, bright, lit
 
-    def _threshold(self, idx: np.ndarray, bright: np.ndarray) -> float:
+    def _threshold(self, idx: np.ndarray, lit: np.ndarray) -> float:
+        """Otsu's threshold of the index over the ``lit`` pixels (dim ones would pull it into their noise)."""
         cfg = self.config
         if cfg.threshold is not None:
             return float(cfg.threshold)
         lo, hi = _INDEX_RANGE[cfg.index]
         scale = 255.0 / (hi - lo)
         q = cv2.convertScaleAbs(np.maximum(idx, np.float32(lo)), alpha=scale, beta=-lo * scale)  # bins 0..255
-        hist = cv2.calcHist([q], [0], bright.view(np.uint8), [256], [0, 256]).ravel()
+        hist = cv2.calcHist([q], [0], lit.view(np.uint8), [256], [0, 256]).ravel()
         t = otsu_bin(hist)
         if t is None:
             return float("inf")
@@ -154,8 +169,8 @@ class ExgSegmenter:
     def threshold_for(self, bgr: np.ndarray) -> float:
         """The index threshold this image gets (Otsu at work resolution, floored)."""
         small = self._downscale(bgr)
-        idx, bright = self.index_image(small)
-        return self._threshold(idx, bright)
+        idx, _, lit = self.index_image(small)
+        return self._threshold(idx, lit)
 
     def _downscale(self, bgr: np.ndarray) -> np.ndarray:
         s = self.config.scale
@@ -176,8 +191,8 @@ class ExgSegmenter:
         sh, sw = small.shape[:2]
         fx, fy = sw / w, sh / h  # work px per full px
         f = 0.5 * (fx + fy)
-        idx, bright = self.index_image(small)
-        t = self._threshold(idx, bright)
+        idx, bright, lit = self.index_image(small)
+        t = self._threshold(idx, lit)
         veg = ((idx > t) & bright).view(np.uint8)
         k = _disc(cfg.open_px * f)
         if k is not None:
@@ -256,12 +271,18 @@ class ExgSegmenter:
     def _plant_pixels(self, bgr: np.ndarray, t: float) -> np.ndarray:
         """Bool per pixel of an (N, 3) BGR array: index above ``t`` and bright enough.
 
-        index > t  <=>  (wB - t) B + (wG - t) G + (wR - t) R > 0: no division (and no BLAS call).
+        index > t  <=>  wB B + wG G + wR R > t max(B + G + R, dark_floor): no division (and no BLAS call).
         """
-        wr, wg, wb = (np.float32(v - t) for v in _INDEX_WEIGHTS[self.config.index])
+        cfg = self.config
+        wr, wg, wb = (np.float32(v) for v in _INDEX_WEIGHTS[cfg.index])
         f = bgr.astype(np.float32)
         b, g, r = f[:, 0], f[:, 1], f[:, 2]
-        return (b * wb + g * wg + r * wr > 0) & (b + g + r >= self.config.min_brightness)
+        total = b + g + r
+        out = b * wb + g * wg + r * wr > np.float32(t) * np.maximum(total, np.float32(cfg.dark_floor))
+        out &= total >= cfg.min_brightness
+        if cfg.green_over_blue:
+            out &= g > b
+        return out
 
     def _filter(self, labels: np.ndarray, n: int, min_area: float) -> np.ndarray:
         """Which pieces to keep (bool by label): not specks, not weeds (small next to the median piece)."""
