@@ -170,7 +170,7 @@ def _dark_furrow_scene(rng: np.random.Generator) -> tuple[np.ndarray, list[tuple
     leaves = [(220, 100), (300, 250), (210, 320)]
     for x, y in leaves:
         cv2.ellipse(img, (x, y), (28, 16), 30, 0, 360, (100, 152, 118), -1)
-    img[280:360, 170:260] = (img[280:360, 170:260] * 0.4).astype(np.uint8)  # the robot's shadow on a leaf
+    img[280:360, 170:260] = (img[280:360, 170:260] * 0.45).astype(np.uint8)  # the robot's shadow on a leaf
     return img, leaves
 
 

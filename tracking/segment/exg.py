@@ -143,13 +143,13 @@ class ExgSegmenter:
         lin = cv2.addWeighted(lin, 1.0, r, wr, 0.0, dtype=cv2.CV_32F)
         idx = cv2.divide(lin, np.maximum(total, max(self.config.dark_floor, 1)).astype(np.float32))
         bright = total >= self.config.min_brightness
-        if self.config.green_over_blue:
-            bright &= g > b
         lit = (
             bright & (total >= self.config.dark_floor)
             if self.config.dark_floor > self.config.min_brightness
             else bright
         )
+        if self.config.green_over_blue:  # after the threshold's pixels: a blue mat is still background
+            bright = bright & (g > b)
         return idx, bright, lit
 
     def _threshold(self, idx: np.ndarray, lit: np.ndarray) -> float:
