@@ -1,6 +1,6 @@
 """Simulator speed: field mosaic time, per-frame medians and wall time of 120-frame drives.
 
-    python -m analysis.sim_bench [--frames 120] [--repeat 3]
+    python -m analysis.sim_bench [--frames 120] [--repeat 3] [--realism field|clean]
 
 Prints a Markdown table for the ``## Simulator`` section of docs/BENCHMARKS.md.
 """
@@ -29,6 +29,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=120)
     ap.add_argument("--repeat", type=int, default=3, help="runs per case; medians are reported")
+    ap.add_argument("--realism", choices=("field", "clean"), default=SimConfig().realism, help="simulator profile")
     args = ap.parse_args()
     print(
         "| stage | motion | format | frames | field mosaic s | render ms/frame | JPEG ms/frame | "
@@ -39,7 +40,9 @@ def main() -> int:
         for stage, motion, fmt in CASES:
             runs, cpu = [], []
             for r in range(args.repeat):
-                cfg = SimConfig(stage=stage, motion=motion, frames=args.frames, seed=r, format=fmt)
+                cfg = SimConfig(
+                    stage=stage, motion=motion, frames=args.frames, seed=r, format=fmt, realism=args.realism
+                )
                 c0 = time.process_time()
                 runs.append(simulate(Path(tmp) / f"{stage}-{motion}-{fmt}-{r}", cfg))
                 cpu.append(time.process_time() - c0)
