@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 from pathlib import Path
@@ -113,3 +114,20 @@ def test_leaves_move_and_exposure_changes_between_frames(field_scene):
     assert a.sum() > 0 and b.sum() > 0
     means = [field_scene.render(k)[0].mean() for k in range(0, 30, 3)]
     assert max(means) / min(means) > 1.05
+
+
+def test_a_field_plan_is_shared_and_can_lose_and_grow_plants():
+    from replay.simulate.fieldreal import build_field_real, plan_field
+    from replay.simulate.motion import make_trajectory
+
+    cfg = SimConfig(stage="seedling", frames=3, seed=8)
+    traj = make_trajectory(cfg, np.random.default_rng(0))
+    plan = plan_field(np.random.default_rng(5), "seedling", -0.6, 0.7)
+    a = build_field_real(cfg, np.random.default_rng(1), traj, plan)
+    b = build_field_real(cfg, np.random.default_rng(2), traj, plan)  # another date: other soil, weeds, light
+    assert [(p.along_m, p.across_m) for p in a.plants] == [(p.along_m, p.across_m) for p in b.plants]
+    n = len(plan.spots)
+    grown = dataclasses.replace(plan, scales=(1.3,) * n, dead=frozenset({0, 3}))
+    c = build_field_real(cfg, np.random.default_rng(1), traj, grown)
+    assert len(c.plants) == n - 2
+    assert np.median(c.area_cm2) > 1.4 * np.median(a.area_cm2)

@@ -8,13 +8,23 @@ Label numbers: crop plants 1..P (in along order, as in the clean profile), then 
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import cv2
 import numpy as np
 
 from replay.simulate.config import GSD_MM, IMAGE_H, IMAGE_W, SimConfig
 from replay.simulate.field import Field
 from replay.simulate.furrow import render_field_soil
-from replay.simulate.lookalike import field_spots, make_cultivar, make_layout, make_lookalike, neighbour_spots
+from replay.simulate.lookalike import (
+    BedLayout,
+    Cultivar,
+    field_spots,
+    make_cultivar,
+    make_layout,
+    make_lookalike,
+    neighbour_spots,
+)
 from replay.simulate.motion import Trajectory
 from replay.simulate.plants import draw_plant
 from replay.simulate.soil import sun_vector, value_noise
@@ -25,7 +35,39 @@ ACROSS_MARGIN_M = 0.30  # room for the neighbouring beds' plants beyond the late
 WEEDS_PER_PLANT = 1.2  # the field profile's own weeds (``SimConfig.weeds`` adds to these)
 
 
-def build_field_real(cfg: SimConfig, rng: np.random.Generator, traj: Trajectory) -> Field:
+@dataclass(frozen=True)
+class FieldPlan:
+    """The layout of a field, apart from its rendering: what a season of drives over one field shares.
+
+    ``scales`` (per spot, relative to the cultivar; empty = all 1) give each plant its own size or
+    growth; ``dead`` spots are not drawn. Plant numbers run over the drawn spots, in spot order.
+    """
+
+    bed: BedLayout
+    bed_edge_m: float  # across (m) of the bed's edges (furrows beyond)
+    cultivar: Cultivar
+    spots: tuple[tuple[int, float, float], ...]  # (row, along_m, across_m) of each crop plant
+    scales: tuple[float, ...] = ()
+    dead: frozenset[int] = frozenset()
+
+
+def plan_field(rng: np.random.Generator, stage: str, along_lo: float, along_hi: float) -> FieldPlan:
+    """A random field plan: rows, bed edges, cultivar and crop spots between ``along_lo`` and ``along_hi``."""
+    bed = make_layout(rng, stage)
+    bed_edge = _edge(rng, bed)
+    cv = make_cultivar(rng, stage)
+    return FieldPlan(bed, bed_edge, cv, tuple(field_spots(rng, bed, along_lo, along_hi)))
+
+
+def _edge(rng: np.random.Generator, bed: BedLayout) -> float:
+    return float(max(abs(c) for c in bed.centres) + rng.uniform(0.15, 0.19))
+
+
+def build_field_real(
+    cfg: SimConfig, rng: np.random.Generator, traj: Trajectory, plan: FieldPlan | None = None
+) -> Field:
+    """The field profile's mosaic for ``cfg`` along ``traj``; ``plan`` (default: drawn from ``rng``) fixes
+    the layout, e.g. one field's across several dates."""
     g = GSD_MM / 1000.0
     half_h, half_w = IMAGE_H * g / 2, IMAGE_W * g / 2
     along_lo = float(traj.along.min()) - half_h - MARGIN_M
@@ -38,8 +80,9 @@ def build_field_real(cfg: SimConfig, rng: np.random.Generator, traj: Trajectory)
     soil_rng, plant_rng, weed_rng, clod_rng = (
         np.random.Generator(np.random.PCG64(s)) for s in rng.integers(0, 2**63, 4)
     )
-    bed = make_layout(plant_rng, cfg.stage)
-    bed_edge = float(max(abs(c) for c in bed.centres) + plant_rng.uniform(0.15, 0.19))
+    # without a plan, the same draws as plan_field, around the leaf texture's
+    bed = make_layout(plant_rng, cfg.stage) if plan is None else plan.bed
+    bed_edge = _edge(plant_rng, bed) if plan is None else plan.bed_edge_m
     colour, _height, _furrow = render_field_soil(soil_rng, (hm, wm), across_of_col, cfg.light, bed_edge)
     labels = np.zeros((hm, wm), np.uint16)
     tex = 1.0 + 0.07 * value_noise(plant_rng, (hm, wm), 2.2) + 0.05 * value_noise(plant_rng, (hm, wm), 12.0)
@@ -47,15 +90,22 @@ def build_field_real(cfg: SimConfig, rng: np.random.Generator, traj: Trajectory)
     if sunny:
         tex += 0.6 * np.clip(value_noise(plant_rng, (hm, wm), 2.0) - 1.5, 0.0, None)
     tex = tex.astype(np.float32)
+    if plan is None:
+        cv = make_cultivar(plant_rng, cfg.stage)
+        plan = FieldPlan(bed, bed_edge, cv, tuple(field_spots(plant_rng, bed, along_lo + 0.2, along_hi - 0.2)))
+    cv = plan.cultivar
     sun = sun_vector(cfg.light)
     sun_xy = -sun[:2] / sun[2]
 
     def to_px(along: float, across: float) -> tuple[float, float]:
         return (across - across0) / g, (along0 - along) / g
 
-    cv = make_cultivar(plant_rng, cfg.stage)
-    spots = field_spots(plant_rng, bed, along_lo + 0.2, along_hi - 0.2)
-    plants = [make_lookalike(plant_rng, cv, i + 1, row, a, c) for i, (row, a, c) in enumerate(spots)]
+    plants = []
+    for i, (row, a, c) in enumerate(plan.spots):
+        scale = plan.scales[i] if plan.scales else 1.0
+        p = make_lookalike(plant_rng, cv, len(plants) + 1, row, a, c, scale)  # drawn for dead ones too
+        if i not in plan.dead:
+            plants.append(p)
     n_weeds = int(round((WEEDS_PER_PLANT + cfg.weeds) * len(plants)))
     weeds = place_weeds(weed_rng, bed, n_weeds, along_lo + 0.1, along_hi - 0.1, bed_edge, len(plants) + 1)
     reach = cv.size_mm * 1.15 / 1000.0
