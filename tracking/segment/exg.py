@@ -136,20 +136,17 @@ class ExgSegmenter:
     def index_image(self, bgr: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(index float32, bright bool, lit bool) of a BGR image (whole-image cv2 arithmetic): ``bright``
         pixels may be plants; ``lit`` ones (R + G + B >= ``dark_floor``) set the threshold."""
-        wr, wg, wb = _INDEX_WEIGHTS[self.config.index]
+        cfg = self.config
+        wr, wg, wb = _INDEX_WEIGHTS[cfg.index]
         b, g, r = cv2.split(bgr)
-        total = cv2.add(cv2.add(b, g, dtype=cv2.CV_16S), r, dtype=cv2.CV_16S)
+        total = cv2.add(cv2.add(b, g, dtype=cv2.CV_32F), r, dtype=cv2.CV_32F)
         lin = cv2.addWeighted(b, wb, g, wg, 0.0, dtype=cv2.CV_32F)
         lin = cv2.addWeighted(lin, 1.0, r, wr, 0.0, dtype=cv2.CV_32F)
-        idx = cv2.divide(lin, np.maximum(total, max(self.config.dark_floor, 1)).astype(np.float32))
-        bright = total >= self.config.min_brightness
-        lit = (
-            bright & (total >= self.config.dark_floor)
-            if self.config.dark_floor > self.config.min_brightness
-            else bright
-        )
-        if self.config.green_over_blue:  # after the threshold's pixels: a blue mat is still background
-            bright = bright & (g > b)
+        idx = cv2.divide(lin, cv2.max(total, float(max(cfg.dark_floor, 1))))
+        bright = total >= cfg.min_brightness
+        lit = total >= max(cfg.dark_floor, cfg.min_brightness)
+        if cfg.green_over_blue:  # after the threshold's pixels: a blue mat is still background
+            bright &= g > b
         return idx, bright, lit
 
     def _threshold(self, idx: np.ndarray, lit: np.ndarray) -> float:
