@@ -142,7 +142,7 @@ class ExgSegmenter:
         total = cv2.add(cv2.add(b, g, dtype=cv2.CV_32F), r, dtype=cv2.CV_32F)
         lin = cv2.addWeighted(b, wb, g, wg, 0.0, dtype=cv2.CV_32F)
         lin = cv2.addWeighted(lin, 1.0, r, wr, 0.0, dtype=cv2.CV_32F)
-        idx = cv2.divide(lin, cv2.max(total, float(max(cfg.dark_floor, 1))))
+        idx = cv2.divide(lin, np.maximum(total, np.float32(max(cfg.dark_floor, 1))))
         bright = total >= cfg.min_brightness
         lit = total >= max(cfg.dark_floor, cfg.min_brightness)
         if cfg.green_over_blue:  # after the threshold's pixels: a blue mat is still background
