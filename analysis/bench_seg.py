@@ -102,8 +102,23 @@ def quality(seg: Any, drive_dir: Path) -> dict[str, Any]:
     res = coco_ap({f: gt[f] for f in frames if f in gt}, pred, frames)
     counts = np.array([len(pred[f]) - (len(gt[f]) if f in gt else 0) for f in frames])
     res["count_error_mean_abs"] = float(np.abs(counts).mean())
+    res["not_plant_per_frame"] = not_plants(drive_dir, pred)
     res["frame_wall_ms_median"] = 1000 * float(np.median(wall))
     return res
+
+
+def not_plants(drive_dir: Path, pred: dict[int, Any]) -> float:
+    """Predictions per frame lying mostly (>= 50 %) on no plant at all, crop or weed (class 1 or 2)."""
+    every = read_mots(drive_dir / "gt.txt", class_ids=None)
+    bad = 0
+    for f, inst in pred.items():
+        if len(inst) == 0:
+            continue
+        on = every[f].instances.label_image() > 0 if f in every else np.zeros(inst.image_shape, bool)
+        for m, (x0, y0) in zip(inst.masks, inst.origins, strict=True):
+            hit = on[y0 : y0 + m.shape[0], x0 : x0 + m.shape[1]][m]
+            bad += int(hit.mean() < 0.5) if hit.size else 0
+    return bad / max(len(pred), 1)
 
 
 def run(
@@ -166,8 +181,9 @@ def markdown(res: dict[str, Any]) -> str:
         lines.append(f"| {name} | {s['wall_ms']:.1f} | {s['cpu_ms']:.1f} | {s['cpu_min_ms']:.1f} |")
     lines += [
         "",
-        "| stage | frames | GT / predicted per frame | AP | AP50 | AP75 | paper YOLOv5 (seq) AP / AP50 / AP75 |",
-        "|---|---|---|---|---|---|---|",
+        "| stage | frames | GT / predicted per frame | on no plant per frame | AP | AP50 | AP75 | "
+        "paper YOLOv5 (seq) AP / AP50 / AP75 |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for stage, q in res["quality"].items():
         paper = "—"
@@ -175,7 +191,8 @@ def markdown(res: dict[str, Any]) -> str:
             seq, ap, ap50, ap75 = PAPER_YOLOV5[stage]
             paper = f"({seq}) {ap:.3f} / {ap50:.3f} / {ap75:.3f}"
         lines.append(
-            f"| {stage} | {q['frames']} | {q['gt_per_frame']:.1f} / {q['pred_per_frame']:.1f} | {q['AP']:.3f} | "
+            f"| {stage} | {q['frames']} | {q['gt_per_frame']:.1f} / {q['pred_per_frame']:.1f} | "
+            f"{q.get('not_plant_per_frame', float('nan')):.2f} | {q['AP']:.3f} | "
             f"{q['AP50']:.3f} | {q['AP75']:.3f} | {paper} |"
         )
     speed = res["speed"]
