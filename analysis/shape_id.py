@@ -53,8 +53,8 @@ def plain_exg_labels(bgr: np.ndarray) -> tuple[np.ndarray, int]:
     return labels, n
 
 
-def match_sightings(labels: np.ndarray, n: int, gt: Instances, gt_ids: np.ndarray) -> list[tuple[int, np.ndarray]]:
-    """(plant id, bool mask crop ...) of the complete components matched to a GT plant: as Instances rows."""
+def match_sightings(labels: np.ndarray, n: int, gt: Instances, gt_ids: np.ndarray) -> list[tuple[int, int]]:
+    """(plant id, component label) of the components matched to a GT plant (IoU >= 0.5, not specks)."""
     h, w = labels.shape
     gt_lab = np.zeros((h, w), np.int32)
     for j, (m, (x0, y0)) in enumerate(zip(gt.masks, gt.origins, strict=True)):
@@ -69,7 +69,7 @@ def match_sightings(labels: np.ndarray, n: int, gt: Instances, gt_ids: np.ndarra
     for p in np.flatnonzero(iou.max(1, initial=0.0) >= MIN_IOU) if len(gt) else []:
         if area_p[p + 1] < MIN_AREA_PX:
             continue
-        out.append((int(gt_ids[int(np.argmax(iou[p]))]), p + 1))
+        out.append((int(gt_ids[int(np.argmax(iou[p]))]), int(p) + 1))
     return out
 
 

@@ -26,7 +26,7 @@ from replay.simulate.lookalike import (
     neighbour_spots,
 )
 from replay.simulate.motion import Trajectory
-from replay.simulate.plants import draw_plant
+from replay.simulate.plants import Plant, draw_plant
 from replay.simulate.soil import sun_vector, value_noise
 from replay.simulate.weeds import Weed, draw_weed_gt, place_weeds
 
@@ -100,7 +100,7 @@ def build_field_real(
     def to_px(along: float, across: float) -> tuple[float, float]:
         return (across - across0) / g, (along0 - along) / g
 
-    plants = []
+    plants: list[Plant] = []
     for i, (row, a, c) in enumerate(plan.spots):
         scale = plan.scales[i] if plan.scales else 1.0
         p = make_lookalike(plant_rng, cv, len(plants) + 1, row, a, c, scale)  # drawn for dead ones too

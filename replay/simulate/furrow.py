@@ -46,12 +46,12 @@ def render_field_soil(
         shadow = cast_shadow(height, light, (1.5, 3, 5, 8, 12, 17, 24, 40, 70, 110, 150, 190))
         sky = np.clip(0.30 - 0.2 * occl - 0.1 * furrow, 0.04, None)  # deep, hard shadows
         sun_light = 1.3 * lambert * (1.0 - shadow)
-        sky_col, sun_col = np.float32([1.06, 1.0, 0.93]), np.float32([0.93, 0.99, 1.08])
+        sky_col, sun_col = np.array([1.06, 1.0, 0.93], np.float32), np.array([0.93, 0.99, 1.08], np.float32)
         base = np.array([130.0, 130.0, 138.0], np.float32)
     else:
         sky = np.clip(0.42 + 0.66 * lambert - 0.25 * occl - 0.15 * furrow, 0.05, None)
         sun_light = np.zeros_like(sky)
-        sky_col, sun_col = np.float32([1.0, 1.0, 1.0]), np.float32([1.0, 1.0, 1.0])
+        sky_col = sun_col = np.ones(3, np.float32)
         base = np.array([104.0, 110.0, 124.0], np.float32)
     albedo = 1.0 + 0.08 * value_noise(rng, shape, 120.0) + 0.05 * value_noise(rng, shape, 20.0)
     albedo += 0.04 * rng.standard_normal(shape).astype(np.float32)
@@ -93,8 +93,8 @@ def _debris(rng: np.random.Generator, img: np.ndarray, furrow: np.ndarray, light
     for _ in range(max(1, int(area / 400_000))):  # torn plastic: a crumpled polygon
         x, y = spot()
         n = 7
-        ang = np.sort(rng.uniform(0, 2 * np.pi, n))
+        angles = np.sort(rng.uniform(0, 2 * np.pi, n))
         rr = rng.uniform(5, 22, n)
-        pts = np.stack([x + rr * np.cos(ang), y + rr * np.sin(ang)], 1).astype(np.int32)
+        pts = np.stack([x + rr * np.cos(angles), y + rr * np.sin(angles)], 1).astype(np.int32)
         col = np.array(PLASTIC[int(rng.integers(0, len(PLASTIC)))]) * min(1.2, lit(x, y) + 0.1)
         cv2.fillPoly(img, [pts], col.tolist(), lineType=cv2.LINE_AA)

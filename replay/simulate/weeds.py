@@ -116,7 +116,7 @@ def draw_weed_gt(
     patch = colour[y0:y1, x0:x1]
     if sunny:  # a small hard shadow beside it
         off = sun_xy * 12.0 * weed.size / GSD_MM
-        sh = cv2.warpAffine(m, np.float32([[1, 0, off[0]], [0, 1, off[1]]]), (x1 - x0, y1 - y0)).astype(bool)
+        sh = cv2.warpAffine(m, np.array([[1, 0, off[0]], [0, 1, off[1]]], np.float32), (x1 - x0, y1 - y0)).astype(bool)
         patch[sh & ~inside] *= 0.55
     shade = rng.uniform(0.8, 1.1) * tex[y0:y1, x0:x1][inside]
     patch[inside] = base[None, :] * shade[:, None]
