@@ -53,6 +53,7 @@ def one_core() -> str:
     return where
 
 
+LEGACY_INDEX = {"dark_floor": 1, "green_over_blue": False}  # chromaticity as it was: no dark-pixel rules
 WEEDY = ("seedling", "rosette")  # also measured with weeds=1.0 (about one weed per plant)
 
 
@@ -134,6 +135,9 @@ def run(
         frame = next(f for f in open_drive(d).frames() if f.index >= frames // 2)
         speed[f"simulated {stage}, frame {frame.index}"] = time_frame(seg, frame.image, repeat)
     qual = {stage: quality(seg, d) for stage, d in drives.items()}
+    if realism == "field":  # the index as it was before the dark-pixel rules, for comparison
+        legacy = make_segmenter("exg", {**exg_overrides(exg or []), **LEGACY_INDEX})
+        qual |= {f"{stage}, legacy index": quality(legacy, d) for stage, d in drives.items()}
     for stage in WEEDY if realism == "clean" else ():  # the field profile has its weeds
         qual[f"{stage} + weeds"] = quality(seg, sim_drive(work, stage, frames, seed, weeds=1.0))
     extra = f" --realism {realism}" + "".join(f" --exg {e}" for e in exg or [])
@@ -144,6 +148,7 @@ def run(
         "segmenter": seg.name,
         "speed": speed,
         "quality": qual,
+        "realism": realism,
     }
 
 
@@ -167,6 +172,16 @@ NOTES = """Notes on reading these numbers:
   crop and mostly dropped. A trained model (`--segmenter model.onnx`) is the answer for weedy fields.
 - Real images (tests/test_seg_exg.py): 13 of 13 seedlings on `lettucemots_0003_000000.jpg`, each
   instance on exactly one README box; 18 of 18 plants on `plantcv_brassica_tray.jpg`, no mat or label."""
+
+
+FIELD_NOTES = """
+- Field profile (`--realism field`): the truth's class 1 is the crop only; weeds, volunteers and the
+  neighbouring beds' plants (class 2 in `gt.txt`) count as false positives here, so AP is low and about
+  twice as many instances are predicted as there are crop plants: telling crop from weed is the crop-row
+  step's job, not the segmenter's. Seedlings' leaves on long petioles come apart into fragments.
+- "on no plant per frame": predictions lying mostly on no plant at all, crop or weed (dark furrow noise,
+  blue plastic). The "legacy index" rows are the index as it was before the dark-pixel rules
+  (`--exg dark_floor=1 --exg green_over_blue=false`): ExG on chromatic coordinates over R + G + B."""
 
 
 def markdown(res: dict[str, Any]) -> str:
@@ -204,7 +219,7 @@ def markdown(res: dict[str, Any]) -> str:
         f"{', '.join(med) or 'no frame'}), and over it on {', '.join(slow) or 'no frame'}. Rosette and heading "
         "frames cost most: more and bigger plants lengthen the split pass and the full-resolution mask rims."
     )
-    lines += ["", NOTES.replace("{target}", target)]
+    lines += ["", NOTES.replace("{target}", target) + (FIELD_NOTES if res.get("realism") == "field" else "")]
     return "\n".join(lines)
 
 
@@ -227,7 +242,8 @@ def main(argv: list[str] | None = None) -> int:
     text = markdown(res)
     print(text)
     if args.update is not None:
-        replace_section(args.update, f"## Segmentation\n\n{text}\n")
+        heading = "## Segmentation" if res.get("realism", "clean") == "clean" else "## Segmentation, field profile"
+        replace_section(args.update, f"{heading}\n\n{text}\n")
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(res, indent=2) + "\n", encoding="utf-8")

@@ -1,7 +1,8 @@
 """Field-profile camera effects: leaves moving in the wind, hard shadows, exposure and colour changes,
 and blotchy sensor noise that swamps the chromaticity of dark pixels.
 
-- Wind: each frame's view of the mosaic is displaced by a smooth field (features ~3 cm, up to ~3 px)
+- Wind: each frame's view of the mosaic is displaced by a smooth field (features ~3 cm, up to 6 % of
+  the plants' reach: about 2.5 px for seedlings, 6 px for heads)
   that changes from frame to frame, so a plant's outline is never twice the same. The label image goes
   through the same map, so the ground truth stays exact.
 - Exposure: the camera's auto-exposure drifts (+-10 %) and hunts in steps; the white balance drifts.
@@ -20,7 +21,8 @@ import numpy as np
 from replay.simulate.config import IMAGE_H, IMAGE_W
 from replay.simulate.soil import value_noise
 
-WIND_PX = 2.5  # largest displacement
+WIND_PX = 2.5  # largest displacement (default)
+WIND_REL = 0.06  # ... as a fraction of the plants' reach: bigger leaves flutter further
 WIND_SCALE_PX = 22.0
 WIND_FIELDS = 3
 CHROMA_BLOTCH = 1.3  # levels of the coarse colour noise
@@ -69,16 +71,17 @@ class FieldLight:
         return mx, my
 
 
-def make_field_light(rng: np.random.Generator, light: str) -> FieldLight:
+def make_field_light(rng: np.random.Generator, light: str, wind_px: float = WIND_PX) -> FieldLight:
+    """The field profile's light and wind for one drive (``wind_px``: the largest leaf displacement)."""
     h, w = IMAGE_H // GRID + 1, IMAGE_W // GRID + 1
     wind = np.stack(
         [np.stack([value_noise(rng, (h, w), WIND_SCALE_PX / GRID) for _ in range(2)]) for _ in range(WIND_FIELDS)]
     )
-    wind *= np.float32(WIND_PX / (WIND_FIELDS**0.5 * max(float(np.abs(wind).max()), 1e-6) / 2.0))
-    wind = np.clip(wind, -WIND_PX, WIND_PX).astype(np.float32)
+    wind *= np.float32(wind_px / (WIND_FIELDS**0.5 * max(float(np.abs(wind).max()), 1e-6) / 2.0))
+    wind = np.clip(wind, -wind_px, wind_px).astype(np.float32)
     expo = np.stack([rng.uniform(0.02, 0.05, 3), rng.uniform(1 / 200, 1 / 30, 3), rng.uniform(0, 2 * np.pi, 3)], 1)
     step = (float(rng.uniform(0.03, 0.06)), float(rng.uniform(25, 70)), float(rng.uniform(0, 1)))
-    balance = np.stack([rng.uniform(0.01, 0.035, 3), rng.uniform(0, 2 * np.pi, 3)], 1)
+    balance = np.stack([rng.uniform(0.015, 0.05, 3), rng.uniform(0, 2 * np.pi, 3)], 1)
     yy, xx = np.mgrid[0:IMAGE_H, 0:IMAGE_W].astype(np.float32)
     shade = np.ones((IMAGE_H, IMAGE_W), np.float32)
     if light == "sunny":  # a hard shadow of the robot's frame, left or right, and a strut across

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from replay.simulate.plants import GOLDEN, STAGE_PARAMS, Leaf, Plant
+from replay.simulate.plants import STAGE_PARAMS, Leaf, Plant
 
 
 @dataclass(frozen=True)
@@ -26,7 +26,7 @@ class Cultivar:
     wratio: float
     curl: float
     petiole: float  # petiole length / leaf length (seedling cotyledons and leaves)
-    size_sd: float = 0.05  # relative plant-to-plant size spread
+    size_sd: float = 0.04  # relative plant-to-plant size spread
     jitter_rad: float = 0.10  # leaf angle noise around the regular phyllotaxis
 
 
@@ -47,7 +47,7 @@ def make_lookalike(
     rng: np.random.Generator, cv: Cultivar, number: int, row: int, along: float, across: float, scale: float = 1.0
 ) -> Plant:
     """One plant of cultivar ``cv`` (``scale``: its size relative to the cultivar, e.g. a volunteer's)."""
-    n = max(2, cv.leaves + int(rng.choice([-1, 0, 0, 0, 0, 1])) * (cv.stage != "seedling"))
+    n = cv.leaves
     orient = rng.uniform(0, 2 * np.pi)
     size = cv.size_mm * scale * float(np.clip(1.0 + rng.normal(0, cv.size_sd), 0.8, 1.2))
     # most seedlings hold their blades close (a threshold keeps them joined); one in three has one or two
@@ -62,9 +62,13 @@ def make_lookalike(
             width = length * (0.5 if i < 2 else cv.wratio) * rng.uniform(0.95, 1.05)
             petiole = (cv.petiole if i in long_stalks else 0.06) * length * rng.uniform(0.85, 1.15)
         else:
-            angle = orient + i * GOLDEN + rng.normal(0, cv.jitter_rad)
-            shrink = 1.0 - (0.55 if cv.stage == "heading" else 0.45) * frac**1.3
-            length = size * shrink * rng.uniform(0.95, 1.05)
+            # two even whorls, the inner one turned by half a step: a regular, nearly round rosette
+            m = (n + 1) // 2
+            ring, k = (0, i) if i < m else (1, i - m)
+            step = 2 * np.pi / (m if ring == 0 else n - m)
+            angle = orient + (k + 0.5 * ring) * step + rng.normal(0, cv.jitter_rad)
+            shrink = 1.0 - (0.55 if cv.stage == "heading" else 0.45) * (0.15 * k / max(m, 1) + 0.7 * ring)
+            length = size * shrink * rng.uniform(0.97, 1.03)
             width = length * cv.wratio * rng.uniform(0.95, 1.05)
             petiole = 0.0
         leaves.append(
