@@ -1,6 +1,6 @@
 """Every benchmark, one after the other, each rewriting its own section of docs/BENCHMARKS.md.
 
-    python -m analysis.bench [--only read,seg,tracking,peers,replay]
+    python -m analysis.bench [--only read,seg,seg-field,shape,tracking,peers,replay]
 
 The simulator's table (``python -m analysis.sim_bench``) is printed, not written: paste it by hand.
 The peer trackers need the ``bench`` extra (``make bench`` installs it).
@@ -17,6 +17,18 @@ from analysis.benchdoc import DOCS
 STEPS: dict[str, list[str]] = {
     "read": ["analysis.bench_read", "--write-docs"],
     "seg": ["analysis.bench_seg", "--update", str(DOCS)],
+    "seg-field": [
+        "analysis.bench_seg",
+        "--realism",
+        "field",
+        "--frames",
+        "30",
+        "--repeat",
+        "20",
+        "--update",
+        str(DOCS),
+    ],
+    "shape": ["analysis.shape_id", "--update", str(DOCS)],
     "tracking": ["analysis.ablation", "--update", str(DOCS)],
     "peers": ["analysis.peers", "--docs", str(DOCS)],
     "replay": ["analysis.bench_replay", "--write-docs"],
