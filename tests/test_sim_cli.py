@@ -39,14 +39,15 @@ def test_bad_argument_is_one_line_and_exit_2(tmp_path, capsys, extra):
 
 def test_existing_outdir_is_refused_then_replaced_with_force(tmp_path, capsys):
     out = tmp_path / "out"
-    assert main(["simulate", str(out), "--frames", "2", "--format", "folder"]) == 0
+    assert main(["simulate", str(out), "--frames", "2", "--format", "folder", "--realism", "clean"]) == 0
     first = (out / "scene.json").read_bytes()
-    assert main(["simulate", str(out), "--frames", "3", "--format", "mcap"]) == 2
+    assert main(["simulate", str(out), "--frames", "3", "--format", "mcap", "--realism", "clean"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "not empty" in err
     assert (out / "scene.json").read_bytes() == first
-    assert main(["simulate", str(out), "--frames", "3", "--format", "mcap", "--force"]) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["drive.mcap", "gt.txt", "gt_plants.parquet", "scene.json"]
+    assert main(["simulate", str(out), "--frames", "3", "--format", "mcap", "--force"]) == 0  # field, the default
+    names = ["drive.mcap", "gt.txt", "gt_plants.parquet", "gt_weeds.parquet", "scene.json"]
+    assert sorted(p.name for p in out.iterdir()) == names
     assert [p.name for p in tmp_path.iterdir()] == ["out"]  # no temporary leftovers
 
 
@@ -62,6 +63,6 @@ def test_force_never_replaces_what_is_not_a_simulation(tmp_path, capsys):
     assert (mine / "notes.txt").read_text() == "keep" and afile.read_text() == "keep"
     empty = tmp_path / "empty"
     empty.mkdir()
-    assert main(["simulate", str(empty), "--frames", "2", "--format", "folder"]) == 0
+    assert main(["simulate", str(empty), "--frames", "2", "--format", "folder", "--realism", "clean"]) == 0
     assert (empty / "images" / "timestamps.csv").exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["afile", "empty", "mine"]
