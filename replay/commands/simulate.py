@@ -16,7 +16,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--frames", type=int, default=d.frames, help="camera frames recorded (default %(default)s)")
     parser.add_argument("--seed", type=int, default=d.seed, help="random seed (default %(default)s)")
     parser.add_argument("--format", choices=FORMATS, default=d.format, help="drive format (default %(default)s)")
-    parser.add_argument("--weeds", type=float, default=d.weeds, metavar="DENSITY", help="weeds per plant (default 0)")
+    parser.add_argument(
+        "--weeds",
+        type=float,
+        default=d.weeds,
+        metavar="DENSITY",
+        help="extra weeds per plant (default 0; the field profile has 1.2 of its own)",
+    )
     parser.add_argument("--light", choices=LIGHTS, default=d.light, help="lighting (default %(default)s)")
     parser.add_argument(
         "--sprayer-faults",

@@ -40,6 +40,7 @@ def make_cultivar(rng: np.random.Generator, stage: str) -> Cultivar:
         wratio=float(rng.uniform(*p["width"])),
         curl=float(rng.normal(0, 0.1)),
         petiole=float(rng.uniform(0.28, 0.40)) if stage == "seedling" else 0.0,
+        jitter_rad=0.04 if stage == "heading" else 0.10,  # heads: the tightest whorls
     )
 
 
@@ -68,7 +69,7 @@ def make_lookalike(
             step = 2 * np.pi / (m if ring == 0 else n - m)
             angle = orient + (k + 0.5 * ring) * step + rng.normal(0, cv.jitter_rad)
             shrink = 1.0 - (0.55 if cv.stage == "heading" else 0.45) * (0.15 * k / max(m, 1) + 0.7 * ring)
-            length = size * shrink * rng.uniform(0.97, 1.03)
+            length = size * shrink * rng.uniform(*((0.99, 1.01) if cv.stage == "heading" else (0.97, 1.03)))
             width = length * cv.wratio * rng.uniform(0.95, 1.05)
             petiole = 0.0
         leaves.append(
