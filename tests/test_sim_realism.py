@@ -108,12 +108,23 @@ def test_dark_furrows_and_neighbour_plants_at_the_edges(field_scene):
 
 
 def test_leaves_move_and_exposure_changes_between_frames(field_scene):
-    masks = [field_scene.render(k)[1] for k in (4, 5)]
-    a, b = (np.asarray(m) > 0 for m in masks)
-    # the camera moves ~17 px/frame; plants also deform, so the masks differ beyond a shift
-    assert a.sum() > 0 and b.sum() > 0
+    import cv2
+
+    from replay.simulate.config import IMAGE_H, IMAGE_W
+
+    diffs = []
+    for k in (4, 5, 6):
+        _, labels = field_scene.render(k)
+        m = field_scene.camera.affine(*field_scene.pose(k))
+        rigid = cv2.warpAffine(field_scene.field.labels, m, (IMAGE_W, IMAGE_H), flags=cv2.INTER_NEAREST)
+        rigid[IMAGE_H - 340 :][field_scene.camera.wheel_mask] = 0
+        a, b = labels > 0, rigid > 0
+        iou = (a & b).sum() / (a | b).sum()
+        assert 0.6 < iou < 0.98  # the same plants where the pose puts them, but their leaves moved
+        diffs.append(int((labels != rigid).sum()))
+    assert len(set(diffs)) == 3  # and differently in every frame
     means = [field_scene.render(k)[0].mean() for k in range(0, 30, 3)]
-    assert max(means) / min(means) > 1.05
+    assert max(means) / min(means) > 1.05  # exposure changes
 
 
 def test_a_field_plan_is_shared_and_can_lose_and_grow_plants():

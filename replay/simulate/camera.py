@@ -7,7 +7,7 @@ import numpy as np
 
 from replay.simulate.config import GSD_MM, IMAGE_H, IMAGE_W
 from replay.simulate.field import Field
-from replay.simulate.fieldlight import WIND_REL, apply_light, make_field_light
+from replay.simulate.fieldlight import apply_light, make_field_light, wind_for
 from replay.simulate.soil import value_noise
 
 CX = (IMAGE_W - 1) / 2.0
@@ -112,7 +112,7 @@ class Camera:
         self.extra = None
         if realism == "field":
             reach = float(np.median([p.reach_mm for p in field.plants])) / GSD_MM if field.plants else 50.0
-            self.extra = make_field_light(rng, light, WIND_REL * reach)
+            self.extra = make_field_light(rng, light, *wind_for(reach))
 
     def affine(self, along: float, across: float, yaw: float) -> np.ndarray:
         """2x3 matrix mapping mosaic pixels to image pixels for this camera pose."""

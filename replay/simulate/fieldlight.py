@@ -24,6 +24,7 @@ from replay.simulate.soil import value_noise
 WIND_PX = 2.5  # largest displacement (default)
 WIND_REL = 0.06  # ... as a fraction of the plants' reach: bigger leaves flutter further
 WIND_SCALE_PX = 22.0
+BIG_LEAF_PX = 70.0  # plants reaching further than this (big rosettes, heads) flutter more
 WIND_FIELDS = 3
 CHROMA_BLOTCH = 1.3  # levels of the coarse colour noise
 GRID = 4  # the displacement is computed on a grid 4x coarser and interpolated
@@ -71,11 +72,20 @@ class FieldLight:
         return mx, my
 
 
-def make_field_light(rng: np.random.Generator, light: str, wind_px: float = WIND_PX) -> FieldLight:
+def wind_for(reach_px: float) -> tuple[float, float]:
+    """(largest displacement, feature size) in px of the wind on plants of this reach: a fixed share of
+    the reach, and beyond ``BIG_LEAF_PX`` (heads' long outer leaves) further and in bigger pieces."""
+    big = max(1.0, reach_px / BIG_LEAF_PX)
+    return WIND_REL * reach_px * big, WIND_SCALE_PX * big
+
+
+def make_field_light(
+    rng: np.random.Generator, light: str, wind_px: float = WIND_PX, wind_scale_px: float = WIND_SCALE_PX
+) -> FieldLight:
     """The field profile's light and wind for one drive (``wind_px``: the largest leaf displacement)."""
     h, w = IMAGE_H // GRID + 1, IMAGE_W // GRID + 1
     wind = np.stack(
-        [np.stack([value_noise(rng, (h, w), WIND_SCALE_PX / GRID) for _ in range(2)]) for _ in range(WIND_FIELDS)]
+        [np.stack([value_noise(rng, (h, w), wind_scale_px / GRID) for _ in range(2)]) for _ in range(WIND_FIELDS)]
     )
     wind *= np.float32(wind_px / (WIND_FIELDS**0.5 * max(float(np.abs(wind).max()), 1e-6) / 2.0))
     wind = np.clip(wind, -wind_px, wind_px).astype(np.float32)
