@@ -2,7 +2,8 @@
 and blotchy sensor noise that swamps the chromaticity of dark pixels.
 
 - Wind: each frame's view of the mosaic is displaced by a smooth field (features ~3 cm, up to 6 % of
-  the plants' reach: about 2.5 px for seedlings, 6 px for heads)
+  the plants' reach: about 3 px for seedlings, 4-6 px for rosettes; plants reaching beyond 70 px flutter
+  further and in bigger pieces, about 7-10 px for heads)
   that changes from frame to frame, so a plant's outline is never twice the same. The label image goes
   through the same map, so the ground truth stays exact.
 - Exposure: the camera's auto-exposure drifts (+-10 %) and hunts in steps; the white balance drifts.
