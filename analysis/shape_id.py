@@ -1,7 +1,7 @@
 """Shape identity: how often a plant's shape alone picks the plant out among its neighbours.
 
 python -m analysis.shape_id [--work out/bench/shape_id] [--frames 245] [--seeds 0] [--json out.json]
-                            [--update docs/BENCHMARKS.md]
+                            [--update docs/BENCHMARKS.md] [--profiles clean,field] [--stages ...] [--from-json F]
 
 For each profile (clean, field) and stage, a back-forth drive is simulated (cached under ``--work``).
 Every frame gets PLAIN excess-green masks: ExG = 2g - r - b on chromatic coordinates, Otsu's
@@ -181,6 +181,13 @@ def markdown(res: dict[str, Any]) -> str:
             f"| {profile} | {stage} | {r['plants']} | {r['sightings']} | {100 * r['top1']:.1f} % | "
             f"{100 * r['chance']:.1f} % |"
         )
+    lines += [
+        "",
+        "- Plain masks merge touching plants, so at heading stage (neighbours' leaves touch) few heads have "
+        "≥ 5 complete sightings: fewer plants, higher chance, and a noisier figure than at the other stages.",
+        "- The field profile's look-alike plants, fragments, wind and light are what bring top-1 down "
+        "(see data/README.md, Profiles); the clean profile's plants each keep their own shape.",
+    ]
     return "\n".join(lines)
 
 
@@ -192,10 +199,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--profiles", default=",".join(PROFILES), help="comma-separated simulator profiles")
     ap.add_argument("--stages", default=",".join(STAGES), help="comma-separated growth stages")
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--from-json", type=Path, default=None, help="re-render the results of an earlier --json")
     ap.add_argument("--update", type=Path, default=None, help="replace the ## Shape identity section of this file")
     args = ap.parse_args(argv)
     profiles, stages = tuple(args.profiles.split(",")), tuple(args.stages.split(","))
-    res = run(args.work, args.frames, [int(s) for s in args.seeds.split(",")], profiles, stages)
+    if args.from_json is not None:
+        res = json.loads(args.from_json.read_text(encoding="utf-8"))
+    else:
+        res = run(args.work, args.frames, [int(s) for s in args.seeds.split(",")], profiles, stages)
     text = markdown(res)
     print(text)
     if args.update is not None:
