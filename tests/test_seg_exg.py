@@ -171,6 +171,8 @@ def _dark_furrow_scene(rng: np.random.Generator) -> tuple[np.ndarray, list[tuple
     for x, y in leaves:
         cv2.ellipse(img, (x, y), (28, 16), 30, 0, 360, (100, 152, 118), -1)
     img[280:360, 170:260] = (img[280:360, 170:260] * 0.45).astype(np.uint8)  # the robot's shadow on a leaf
+    grain = rng.integers(-8, 9, img[:, 140:].shape)  # the bed's soil texture
+    img[:, 140:] = np.clip(img[:, 140:].astype(int) + grain, 0, 255).astype(np.uint8)
     return img, leaves
 
 

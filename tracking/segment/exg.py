@@ -58,7 +58,7 @@ class ExgConfig:
     threshold: float | None = None  # fixed index threshold; None = Otsu
     min_threshold: float = 0.03  # Otsu is never below this (ExG units; soil sits near 0)
     min_brightness: int = 60  # R + G + B below this is shadow/black, never a plant
-    dark_floor: int = 220  # the index's denominator is max(R + G + B, this): dim pixels' noise stays small
+    dark_floor: int = 150  # the index's denominator is max(R + G + B, this): dim pixels' noise stays small
     green_over_blue: bool = True  # a plant pixel has G > B
     open_px: int = 3  # opening diameter: removes specks and hair-thin structures
     close_px: int = 9  # closing diameter: bridges gaps between the leaves of one plant
