@@ -118,7 +118,9 @@ def ensure_drive(work: Path, case: Case, frames: int) -> Path:
 
     out = work / f"{case.stage}-back-forth-{frames}-seed{case.seed}"
     if not (out / "scene.json").is_file():
-        cfg = SimConfig(stage=case.stage, motion="back-forth", frames=frames, seed=case.seed, format="mcap")
+        cfg = SimConfig(
+            realism="clean", stage=case.stage, motion="back-forth", frames=frames, seed=case.seed, format="mcap"
+        )
         simulate(out, cfg, force=True)
     return out
 

@@ -51,7 +51,9 @@ def _drives(work: Path, n: int, frames: int) -> list[Path]:
     for seed in range(1, n + 1):
         d = work / "drives" / f"rosette-{frames}-{seed}"
         if not (d / "scene.json").exists():
-            simulate(d, SimConfig(stage="rosette", motion="forward", frames=frames, seed=seed), force=True)
+            simulate(
+                d, SimConfig(realism="clean", stage="rosette", motion="forward", frames=frames, seed=seed), force=True
+            )
         out.append(d)
     return out
 

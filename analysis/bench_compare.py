@@ -34,7 +34,8 @@ def run_season(work: Path, seed: int, frames: int) -> dict[str, Any]:
     """Simulate, replay (default segmenter, odometry) and compare one season; score it."""
     sdir = work / f"season{seed}"
     t0 = time.perf_counter()
-    simulate_season(sdir, SeasonConfig(days=DAYS, base=SimConfig(frames=frames, seed=seed)), force=True)
+    base = SimConfig(realism="clean", frames=frames, seed=seed)
+    simulate_season(sdir, SeasonConfig(days=DAYS, base=base), force=True)
     t_sim = time.perf_counter() - t0
     runs, t_replay = [], []
     for day in DAYS:

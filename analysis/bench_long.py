@@ -57,7 +57,11 @@ def library_drive(work: Path, frames: int = 60, seed: int = 7) -> Path:
 
     out = work / f"rosette-forward-{frames}-seed{seed}"
     if not (out / "scene.json").is_file():
-        simulate(out, SimConfig(stage="rosette", motion="forward", frames=frames, seed=seed, format="mcap"), force=True)
+        simulate(
+            out,
+            SimConfig(realism="clean", stage="rosette", motion="forward", frames=frames, seed=seed, format="mcap"),
+            force=True,
+        )
     return out / "gt.txt"
 
 

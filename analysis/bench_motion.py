@@ -41,7 +41,9 @@ def sim_drive(work: Path, stage: str, motion: str, frames: int, seed: int, **kw:
     tag = "-".join([stage, motion, str(frames), str(seed), *(f"{k}{v}" for k, v in sorted(kw.items()))])
     out = work / tag
     if not (out / "scene.json").exists():
-        simulate(out, SimConfig(stage=stage, motion=motion, frames=frames, seed=seed, **kw), force=True)
+        simulate(
+            out, SimConfig(realism="clean", stage=stage, motion=motion, frames=frames, seed=seed, **kw), force=True
+        )
     return out
 
 

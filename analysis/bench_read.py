@@ -42,7 +42,11 @@ FORMATS = ("mcap", "ros2bag", "ros1bag", "folder")
 def _drive(work: Path, fmt: str, frames: int, seed: int) -> Path:
     out = work / f"rosette-forward-{frames}-{seed}-{fmt}"
     if not (out / "scene.json").exists():
-        simulate(out, SimConfig(stage="rosette", motion="forward", frames=frames, seed=seed, format=fmt), force=True)
+        simulate(
+            out,
+            SimConfig(realism="clean", stage="rosette", motion="forward", frames=frames, seed=seed, format=fmt),
+            force=True,
+        )
     return out
 
 

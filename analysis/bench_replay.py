@@ -41,7 +41,9 @@ MODES = ("decode only", "replay, no rrd", "replay + pass.rrd", "replay, no rrd, 
 def _drive(work: Path, frames: int, seed: int) -> Path:
     out = work / f"rosette-forward-{frames}-{seed}"
     if not (out / "scene.json").exists():
-        simulate(out, SimConfig(stage="rosette", motion="forward", frames=frames, seed=seed), force=True)
+        simulate(
+            out, SimConfig(realism="clean", stage="rosette", motion="forward", frames=frames, seed=seed), force=True
+        )
     return out
 
 

@@ -1,7 +1,7 @@
 """Segmentation benchmark: speed of the default segmenter and its COCO mask AP on simulated drives.
 
 python -m analysis.bench_seg [--work out/bench/seg] [--frames 60] [--seed 0] [--repeat 100] [--json out.json]
-                             [--update docs/BENCHMARKS.md]
+                             [--update docs/BENCHMARKS.md] [--realism clean|field] [--exg KEY=VALUE ...]
 
 - Speed: ms per 810 x 1080 frame of ``make_segmenter("exg")`` on one core (the process is pinned to
   one CPU, OpenCV to one thread): median wall time and median thread CPU time over ``--repeat`` runs,
@@ -53,13 +53,25 @@ def one_core() -> str:
     return where
 
 
+LEGACY_INDEX = {"dark_floor": 1, "green_over_blue": False}  # chromaticity as it was: no dark-pixel rules
 WEEDY = ("seedling", "rosette")  # also measured with weeds=1.0 (about one weed per plant)
 
 
-def sim_drive(work: Path, stage: str, frames: int, seed: int, weeds: float = 0.0) -> Path:
-    out = work / (f"{stage}-{frames}-{seed}" + (f"-weeds{weeds:g}" if weeds else ""))
+def sim_drive(work: Path, stage: str, frames: int, seed: int, weeds: float = 0.0, realism: str = "clean") -> Path:
+    out = work / (f"{realism}-{stage}-{frames}-{seed}" + (f"-weeds{weeds:g}" if weeds else ""))
     if not (out / "scene.json").exists():
-        simulate(out, SimConfig(stage=stage, frames=frames, seed=seed, format="folder", weeds=weeds), force=True)
+        cfg = SimConfig(stage=stage, frames=frames, seed=seed, format="folder", weeds=weeds, realism=realism)
+        simulate(out, cfg, force=True)
+    return out
+
+
+def exg_overrides(items: list[str]) -> dict[str, Any]:
+    """``["dark_floor=1", "green_over_blue=false"]`` -> ExgConfig overrides."""
+    out: dict[str, Any] = {}
+    for item in items:
+        key, _, val = item.partition("=")
+        low = val.strip().lower()
+        out[key.strip()] = low == "true" if low in ("true", "false") else (float(val) if "." in val else int(val))
     return out
 
 
@@ -91,14 +103,31 @@ def quality(seg: Any, drive_dir: Path) -> dict[str, Any]:
     res = coco_ap({f: gt[f] for f in frames if f in gt}, pred, frames)
     counts = np.array([len(pred[f]) - (len(gt[f]) if f in gt else 0) for f in frames])
     res["count_error_mean_abs"] = float(np.abs(counts).mean())
+    res["not_plant_per_frame"] = not_plants(drive_dir, pred)
     res["frame_wall_ms_median"] = 1000 * float(np.median(wall))
     return res
 
 
-def run(work: Path, frames: int, seed: int, repeat: int) -> dict[str, Any]:
+def not_plants(drive_dir: Path, pred: dict[int, Any]) -> float:
+    """Predictions per frame lying mostly (>= 50 %) on no plant at all, crop or weed (class 1 or 2)."""
+    every = read_mots(drive_dir / "gt.txt", class_ids=None)
+    bad = 0
+    for f, inst in pred.items():
+        if len(inst) == 0:
+            continue
+        on = every[f].instances.label_image() > 0 if f in every else np.zeros(inst.image_shape, bool)
+        for m, (x0, y0) in zip(inst.masks, inst.origins, strict=True):
+            hit = on[y0 : y0 + m.shape[0], x0 : x0 + m.shape[1]][m]
+            bad += int(hit.mean() < 0.5) if hit.size else 0
+    return bad / max(len(pred), 1)
+
+
+def run(
+    work: Path, frames: int, seed: int, repeat: int, realism: str = "clean", exg: list[str] | None = None
+) -> dict[str, Any]:
     pinned = one_core()
-    seg = make_segmenter("exg")
-    drives = {stage: sim_drive(work, stage, frames, seed) for stage in STAGES}
+    seg = make_segmenter("exg", exg_overrides(exg or []))
+    drives = {stage: sim_drive(work, stage, frames, seed, realism=realism) for stage in STAGES}
     speed: dict[str, Any] = {}
     real = cv2.imread(str(REAL_FRAME)) if REAL_FRAME.exists() else None
     if real is not None:
@@ -107,15 +136,20 @@ def run(work: Path, frames: int, seed: int, repeat: int) -> dict[str, Any]:
         frame = next(f for f in open_drive(d).frames() if f.index >= frames // 2)
         speed[f"simulated {stage}, frame {frame.index}"] = time_frame(seg, frame.image, repeat)
     qual = {stage: quality(seg, d) for stage, d in drives.items()}
-    for stage in WEEDY:
+    if realism == "field":  # the index as it was before the dark-pixel rules, for comparison
+        legacy = make_segmenter("exg", {**exg_overrides(exg or []), **LEGACY_INDEX})
+        qual |= {f"{stage}, legacy index": quality(legacy, d) for stage, d in drives.items()}
+    for stage in WEEDY if realism == "clean" else ():  # the field profile has its weeds
         qual[f"{stage} + weeds"] = quality(seg, sim_drive(work, stage, frames, seed, weeds=1.0))
+    extra = f" --realism {realism}" + "".join(f" --exg {e}" for e in exg or [])
     return {
-        "command": f"python -m analysis.bench_seg --frames {frames} --seed {seed} --repeat {repeat}",
+        "command": f"python -m analysis.bench_seg --frames {frames} --seed {seed} --repeat {repeat}{extra}",
         "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
         "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, {pinned}; load average {os.getloadavg()[0]:.1f}",
         "segmenter": seg.name,
         "speed": speed,
         "quality": qual,
+        "realism": realism,
     }
 
 
@@ -141,6 +175,16 @@ NOTES = """Notes on reading these numbers:
   instance on exactly one README box; 18 of 18 plants on `plantcv_brassica_tray.jpg`, no mat or label."""
 
 
+FIELD_NOTES = """
+- Field profile (`--realism field`): the truth's class 1 is the crop only; weeds, volunteers and the
+  neighbouring beds' plants (class 2 in `gt.txt`) count as false positives here, so AP is low and about
+  twice as many instances are predicted as there are crop plants: telling crop from weed is the crop-row
+  step's job, not the segmenter's. Seedlings' leaves on long petioles come apart into fragments.
+- "on no plant per frame": predictions lying mostly on no plant at all, crop or weed (dark furrow noise,
+  blue plastic). The "legacy index" rows are the index as it was before the dark-pixel rules
+  (`--exg dark_floor=1 --exg green_over_blue=false`): ExG on chromatic coordinates over R + G + B."""
+
+
 def markdown(res: dict[str, Any]) -> str:
     lines = [
         f"Command: `{res['command']}` ({res['date']}; {res['machine']}). Median of each frame's time; AP by "
@@ -153,8 +197,9 @@ def markdown(res: dict[str, Any]) -> str:
         lines.append(f"| {name} | {s['wall_ms']:.1f} | {s['cpu_ms']:.1f} | {s['cpu_min_ms']:.1f} |")
     lines += [
         "",
-        "| stage | frames | GT / predicted per frame | AP | AP50 | AP75 | paper YOLOv5 (seq) AP / AP50 / AP75 |",
-        "|---|---|---|---|---|---|---|",
+        "| stage | frames | GT / predicted per frame | on no plant per frame | AP | AP50 | AP75 | "
+        "paper YOLOv5 (seq) AP / AP50 / AP75 |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for stage, q in res["quality"].items():
         paper = "—"
@@ -162,7 +207,8 @@ def markdown(res: dict[str, Any]) -> str:
             seq, ap, ap50, ap75 = PAPER_YOLOV5[stage]
             paper = f"({seq}) {ap:.3f} / {ap50:.3f} / {ap75:.3f}"
         lines.append(
-            f"| {stage} | {q['frames']} | {q['gt_per_frame']:.1f} / {q['pred_per_frame']:.1f} | {q['AP']:.3f} | "
+            f"| {stage} | {q['frames']} | {q['gt_per_frame']:.1f} / {q['pred_per_frame']:.1f} | "
+            f"{q.get('not_plant_per_frame', float('nan')):.2f} | {q['AP']:.3f} | "
             f"{q['AP50']:.3f} | {q['AP75']:.3f} | {paper} |"
         )
     speed = res["speed"]
@@ -174,7 +220,7 @@ def markdown(res: dict[str, Any]) -> str:
         f"{', '.join(med) or 'no frame'}), and over it on {', '.join(slow) or 'no frame'}. Rosette and heading "
         "frames cost most: more and bigger plants lengthen the split pass and the full-resolution mask rims."
     )
-    lines += ["", NOTES.replace("{target}", target)]
+    lines += ["", NOTES.replace("{target}", target) + (FIELD_NOTES if res.get("realism") == "field" else "")]
     return "\n".join(lines)
 
 
@@ -187,15 +233,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", type=Path, default=None, help="also write the results as JSON")
     ap.add_argument("--update", type=Path, default=None, help="replace the ## Segmentation section of this file")
     ap.add_argument("--from-json", type=Path, default=None, help="re-render the results of an earlier --json")
+    ap.add_argument("--realism", choices=("clean", "field"), default="clean", help="simulator profile of the drives")
+    ap.add_argument("--exg", action="append", default=[], metavar="KEY=VALUE", help="ExgConfig override (repeatable)")
     args = ap.parse_args(argv)
     if args.from_json is not None:
         res = json.loads(args.from_json.read_text(encoding="utf-8"))
     else:
-        res = run(args.work, args.frames, args.seed, args.repeat)
+        res = run(args.work, args.frames, args.seed, args.repeat, args.realism, args.exg)
     text = markdown(res)
     print(text)
     if args.update is not None:
-        replace_section(args.update, f"## Segmentation\n\n{text}\n")
+        heading = "## Segmentation" if res.get("realism", "clean") == "clean" else "## Segmentation, field profile"
+        replace_section(args.update, f"{heading}\n\n{text}\n")
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(res, indent=2) + "\n", encoding="utf-8")

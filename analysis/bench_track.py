@@ -34,7 +34,9 @@ def drive(work: Path, stage: str, frames: int) -> Path:
 
     out = work / f"{stage}-back-forth-{frames}-seed{SEEDS.get(stage, 0)}"
     if not (out / "scene.json").is_file():
-        cfg = SimConfig(stage=stage, motion="back-forth", frames=frames, seed=SEEDS.get(stage, 0), format="mcap")
+        cfg = SimConfig(
+            realism="clean", stage=stage, motion="back-forth", frames=frames, seed=SEEDS.get(stage, 0), format="mcap"
+        )
         simulate(out, cfg, force=True)
     return out
 

@@ -25,7 +25,7 @@ DAYS = (14, 21)
 def season(tmp_path_factory) -> dict[str, Path]:
     """A 2-date season (40 frames a date), batched into a dataset as field "plot 7", and replayed per date."""
     root = tmp_path_factory.mktemp("ds_season")
-    simulate_season(root / "season", SeasonConfig(days=DAYS, base=SimConfig(frames=40, seed=2)))
+    simulate_season(root / "season", SeasonConfig(days=DAYS, base=SimConfig(realism="clean", frames=40, seed=2)))
     drives = [str(root / "season" / f"day{d}") for d in DAYS]
     batch = ["batch", *drives, "--out", str(root / "ds"), "--field", "plot 7", "--workers", "1"]
     assert main([*batch, "--set", "output.rrd=false"]) == 0

@@ -14,7 +14,7 @@ from replay.simulate.season import SeasonConfig, simulate_season
 @pytest.mark.slow
 def test_season_replayed_and_compared(tmp_path):
     season = tmp_path / "season"
-    simulate_season(season, SeasonConfig(days=(14, 21), base=SimConfig(frames=20, seed=2)))
+    simulate_season(season, SeasonConfig(days=(14, 21), base=SimConfig(realism="clean", frames=20, seed=2)))
     runs = []
     for day in (14, 21):
         out = tmp_path / f"run{day}"

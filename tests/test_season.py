@@ -18,7 +18,7 @@ from tracking.errors import ConfigError
 @pytest.fixture(scope="module")
 def season(tmp_path_factory):
     out = tmp_path_factory.mktemp("season") / "s"
-    cfg = SeasonConfig(days=(14, 28), base=SimConfig(frames=20, seed=4), death_rate=(0.1, 0.1))
+    cfg = SeasonConfig(days=(14, 28), base=SimConfig(realism="clean", frames=20, seed=4), death_rate=(0.1, 0.1))
     simulate_season(out, cfg)
     return out
 
@@ -72,7 +72,7 @@ def test_timestamps_carry_the_dates(season):
 
 
 def test_deaths_and_weeds_accumulate():
-    f = build_season_field(SeasonConfig(days=(14, 21, 28), base=SimConfig(frames=20, seed=2)))
+    f = build_season_field(SeasonConfig(days=(14, 21, 28), base=SimConfig(realism="clean", frames=20, seed=2)))
     assert len(f.weeds[2]) > len(f.weeds[1]) > len(f.weeds[0]) > 0
     share = (f.died_day > 0).mean()
     assert 0.0 < share < 0.1

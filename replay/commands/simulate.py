@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from replay.simulate.config import FORMATS, LIGHTS, MOTIONS, STAGES, SimConfig
+from replay.simulate.config import FORMATS, LIGHTS, MOTIONS, REALISMS, STAGES, SimConfig
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -16,7 +16,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--frames", type=int, default=d.frames, help="camera frames recorded (default %(default)s)")
     parser.add_argument("--seed", type=int, default=d.seed, help="random seed (default %(default)s)")
     parser.add_argument("--format", choices=FORMATS, default=d.format, help="drive format (default %(default)s)")
-    parser.add_argument("--weeds", type=float, default=d.weeds, metavar="DENSITY", help="weeds per plant (default 0)")
+    parser.add_argument(
+        "--weeds",
+        type=float,
+        default=d.weeds,
+        metavar="DENSITY",
+        help="extra weeds per plant (default 0; the field profile has 1.2 of its own)",
+    )
     parser.add_argument("--light", choices=LIGHTS, default=d.light, help="lighting (default %(default)s)")
     parser.add_argument(
         "--sprayer-faults",
@@ -24,6 +30,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=d.sprayer_faults,
         metavar="RATE",
         help="fraction of plants the sprayer misses or sprays twice (default 0)",
+    )
+    parser.add_argument(
+        "--realism",
+        choices=REALISMS,
+        default=d.realism,
+        help="field: look-alike plants, fragments, dark furrows with debris, weeds (in the ground truth), "
+        "neighbouring beds, hard light and exposure changes; clean: the tidy drives of earlier versions "
+        "(default %(default)s)",
     )
     parser.add_argument("--force", action="store_true", help="replace an existing OUTDIR (atomically)")
 
@@ -40,6 +54,7 @@ def run(args: argparse.Namespace) -> int:
         weeds=args.weeds,
         light=args.light,
         sprayer_faults=args.sprayer_faults,
+        realism=args.realism,
     )
     res = simulate(args.outdir, cfg, force=args.force)
     print(

@@ -45,6 +45,7 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
         format=args.format,
         sprayer_faults=args.sprayer_faults,
+        realism="clean",
     )
     cfg = SeasonConfig(days=tuple(args.days), base=base, light=args.light, weeds_per_date=args.weeds)
     res = simulate_season(args.outdir, cfg, force=args.force)

@@ -42,7 +42,9 @@ class SeasonConfig:
     """Dates (days after planting, ascending) and the options of every date's drive."""
 
     days: tuple[int, ...] = (14, 21, 28)
-    base: SimConfig = SimConfig()  # frames, motion, format, seed, ...; stage and light are set per date
+    # frames, motion, format, seed, ...; stage and light are set per date. The layout is the clean profile's
+    # (the realistic profile's furrows, look-alikes and weeds are not yet drawn across dates).
+    base: SimConfig = SimConfig(realism="clean")
     light: str | None = None  # None: every date draws its own
     weeds_per_date: float = 0.05  # new weeds per plant coming up before each date
     death_rate: tuple[float, float] = (0.01, 0.03)  # share of living plants dying between two dates
@@ -52,6 +54,8 @@ class SeasonConfig:
     rate_spread: float = 0.1  # a plant's growth rate: uniform within 1 +- spread
 
     def __post_init__(self) -> None:
+        if self.base.realism != "clean":
+            raise ConfigError("simulate-season draws the clean profile only (realism = 'clean')")
         if not self.days or any(d < 1 or d > 120 for d in self.days):
             raise ConfigError(f"--days must be days after planting between 1 and 120, got {list(self.days)}")
         if list(self.days) != sorted(set(self.days)):
