@@ -55,7 +55,7 @@ def _wheel_templates(rng: np.random.Generator) -> tuple[list[np.ndarray], np.nda
         rim = np.zeros((h, w), np.float32)
         cv2.ellipse(rim, rc, ra, 0, 0, 360, 1.0, -1, lineType=cv2.LINE_AA)
         lit = np.clip(1.0 - 0.35 * np.abs(xx - rc[0]) / ra[0], 0.0, 1.0) * (212.0 + 4.0 * grain)
-        static += rim[..., None] * (lit[..., None] * np.float32([0.98, 1.0, 1.02]) - static)
+        static += rim[..., None] * (lit[..., None] * np.asarray([0.98, 1.0, 1.02], np.float32) - static)
         cv2.ellipse(static, rc, ra, 0, 0, 360, (140, 142, 146), 4, lineType=cv2.LINE_AA)
         hub = (rc[0] + sgn * 8, rc[1] - 90)
         cv2.ellipse(static, hub, (18, 60), 0, 0, 360, (160, 162, 166), -1, cv2.LINE_AA)

@@ -190,7 +190,9 @@ def label_instances(labels: np.ndarray) -> tuple[np.ndarray, Instances]:
     return numbers, Instances.from_crops(masks, origins, labels.shape)
 
 
-def _plants_table(field: Field, spray: spr.SprayLog, seen: np.ndarray, first: np.ndarray, last: np.ndarray):
+def _plants_table(
+    field: Field, spray: spr.SprayLog, seen: np.ndarray, first: np.ndarray, last: np.ndarray
+) -> pl.DataFrame:
     rows = []
     for k, p in enumerate(field.plants):
         if seen[p.number] == 0:

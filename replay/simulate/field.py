@@ -85,9 +85,11 @@ def build_field(
         plants = [make_plant(plant_rng, i + 1, row, a, c, cfg.stage) for i, (row, a, c) in enumerate(spots)]
         n_weeds = int(round(cfg.weeds * len(plants)))
     if n_weeds:
-        bed = (np.array([-0.38, 0.38]) - across0) / g  # weeds grow on the bed, a few in the furrows
+        bed_lo, bed_hi = (np.array([-0.38, 0.38]) - across0) / g  # weeds grow on the bed, a few in the furrows
         wx = np.where(
-            weed_rng.random(n_weeds) < 0.85, weed_rng.uniform(*bed, n_weeds), weed_rng.uniform(60, wm - 60, n_weeds)
+            weed_rng.random(n_weeds) < 0.85,
+            weed_rng.uniform(bed_lo, bed_hi, n_weeds),
+            weed_rng.uniform(60, wm - 60, n_weeds),
         )
         wy = weed_rng.uniform(60, hm - 60, n_weeds)
         for x, y in zip(wx, wy, strict=True):

@@ -9,7 +9,6 @@ to the drive, and the neighbouring beds' outer rows reach into the lateral edges
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
@@ -31,7 +30,7 @@ class Cultivar:
 
 
 def make_cultivar(rng: np.random.Generator, stage: str) -> Cultivar:
-    p: dict[str, Any] = STAGE_PARAMS[stage]
+    p = STAGE_PARAMS[stage]
     lo, hi = p["leaves"]
     return Cultivar(
         stage=stage,
@@ -103,7 +102,7 @@ class BedLayout:
 
 
 def make_layout(rng: np.random.Generator, stage: str) -> BedLayout:
-    p: dict[str, Any] = STAGE_PARAMS[stage]
+    p = STAGE_PARAMS[stage]
     gap = rng.uniform(0.24, 0.30)
     offset = rng.uniform(-0.04, 0.04)  # the rows are rarely centred under the camera
     slope = float(np.tan(np.deg2rad(rng.uniform(-0.8, 0.8))))

@@ -39,7 +39,9 @@ class Trajectory:
         return np.interp(np.asarray(t_ns, np.float64), self.t_ns.astype(np.float64), self.along)
 
 
-def _smooth_noise(rng: np.random.Generator, t: np.ndarray, amp: float, f_lo: float, f_hi: float, n: int = 4):
+def _smooth_noise(
+    rng: np.random.Generator, t: np.ndarray, amp: float, f_lo: float, f_hi: float, n: int = 4
+) -> np.ndarray:
     """A smooth zero-mean random signal: a few sinusoids of random frequency and phase."""
     freqs = rng.uniform(f_lo, f_hi, n)
     phases = rng.uniform(0, 2 * np.pi, n)

@@ -8,6 +8,7 @@ every time the camera sees it.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TypedDict
 
 import cv2
 import numpy as np
@@ -16,8 +17,16 @@ from replay.simulate.config import GSD_MM
 
 GOLDEN = np.deg2rad(137.5)
 
+
+class StageParams(TypedDict):
+    spacing: float  # in-row spacing (m, mean)
+    leaves: tuple[int, int]  # leaf count range
+    length: tuple[float, float]  # outer leaf length (mm)
+    width: tuple[float, float]  # width/length
+
+
 # per stage: in-row spacing (m, mean), leaf count range, outer leaf length (mm), width/length
-STAGE_PARAMS = {
+STAGE_PARAMS: dict[str, StageParams] = {
     "seedling": {"spacing": 0.23, "leaves": (3, 5), "length": (48.0, 70.0), "width": (0.38, 0.52)},
     "rosette": {"spacing": 0.21, "leaves": (8, 13), "length": (72.0, 100.0), "width": (0.75, 1.0)},
     "heading": {"spacing": 0.20, "leaves": (14, 20), "length": (108.0, 135.0), "width": (0.85, 1.05)},
@@ -193,7 +202,7 @@ def draw_plant(
         pts = np.round((poly - (rx0, ry0)) * 4).astype(np.int32)
         cv2.fillPoly(m, [pts], 1, lineType=cv2.LINE_8, shift=2)
         # soft shadow of this leaf on everything already there
-        sh = cv2.warpAffine(m.astype(np.float32), np.float32([[1, 0, off[0]], [0, 1, off[1]]]), size)
+        sh = cv2.warpAffine(m.astype(np.float32), np.asarray([[1, 0, off[0]], [0, 1, off[1]]], np.float32), size)
         sh = cv2.GaussianBlur(sh, (0, 0), sigma)
         inside = m.astype(bool)
         view = (slice(ry0, ry1), slice(rx0, rx1))

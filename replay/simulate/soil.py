@@ -59,7 +59,7 @@ def _clods(rng: np.random.Generator, shape: tuple[int, int]) -> np.ndarray:
     for i in range(n):
         cv2.ellipse(crumbs, (int(cx[i]), int(cy[i])), (int(ra[i]), int(rb[i])), float(ang[i]), 0, 360, float(z[i]), -1)
     height += cv2.GaussianBlur(crumbs, (0, 0), 0.9)
-    clods = np.zeros(shape, np.float32)
+    clods: np.ndarray = np.zeros(shape, np.float32)
     n = int(h * w * 0.0006)
     cx, cy = rng.integers(0, w, n), rng.integers(0, h, n)
     radius = 4.0 + 18.0 * rng.power(0.45, n)  # many small clods, a few big ones
@@ -83,7 +83,7 @@ def cast_shadow(height: np.ndarray, light: str, steps: tuple[float, ...]) -> np.
     h, w = height.shape
     shadow = np.zeros(height.shape, np.float32)
     for t in steps:
-        m = np.float32([[1, 0, -d[0] * t], [0, 1, -d[1] * t]])  # samples height at p + t * d
+        m = np.asarray([[1, 0, -d[0] * t], [0, 1, -d[1] * t]], np.float32)  # samples height at p + t * d
         ahead = cv2.warpAffine(height, m, (w, h), borderMode=cv2.BORDER_REFLECT)
         np.maximum(shadow, np.clip((ahead - height - t * GSD_MM * tan_el) / 1.5, 0.0, 1.0), out=shadow)
     return cv2.GaussianBlur(shadow, (0, 0), 0.8)
@@ -118,12 +118,12 @@ def render_soil(
         shadow = cast_shadow(height, light, (1.5, 3, 5, 8, 12, 17, 24, 40, 70, 110))
         sky = np.clip(0.40 - 0.25 * occl, 0.05, None)
         sun_light = 1.22 * lambert * (1.0 - shadow)
-        sky_col, sun_col = np.float32([1.04, 1.0, 0.95]), np.float32([0.94, 0.99, 1.07])
+        sky_col, sun_col = np.asarray([1.04, 1.0, 0.95], np.float32), np.asarray([0.94, 0.99, 1.07], np.float32)
         base = np.array([134.0, 132.0, 138.0], np.float32)  # dry, pale grey-brown soil (BGR)
     else:
         sky = np.clip(0.45 + 0.66 * lambert - 0.2 * occl, 0.05, None)
         sun_light = np.zeros_like(sky)
-        sky_col, sun_col = np.float32([1.0, 1.0, 1.0]), np.float32([1.0, 1.0, 1.0])
+        sky_col, sun_col = np.asarray([1.0, 1.0, 1.0], np.float32), np.asarray([1.0, 1.0, 1.0], np.float32)
         base = np.array([108.0, 114.0, 128.0], np.float32)  # duller and browner under cloud
 
     albedo = 1.0 + 0.08 * value_noise(rng, shape, 120.0) + 0.05 * value_noise(rng, shape, 20.0)
@@ -146,9 +146,9 @@ def _debris(rng: np.random.Generator, img: np.ndarray, shape: tuple[int, int]) -
         cv2.circle(img, (x, y), r, (v * 0.97, v * 0.98, v), -1, lineType=cv2.LINE_AA)
     n_straw = int(h * w / 120_000)
     for _ in range(n_straw):
-        x, y = rng.uniform(0, w), rng.uniform(0, h)
+        sx, sy = rng.uniform(0, w), rng.uniform(0, h)
         ang, length = rng.uniform(0, np.pi), rng.uniform(15, 60)
-        p0 = (int(x), int(y))
-        p1 = (int(x + length * np.cos(ang)), int(y + length * np.sin(ang)))
+        p0 = (int(sx), int(sy))
+        p1 = (int(sx + length * np.cos(ang)), int(sy + length * np.sin(ang)))
         v = float(rng.uniform(140, 190))
         cv2.line(img, p0, p1, (v * 0.75, v * 0.92, v), 1, lineType=cv2.LINE_AA)
