@@ -9,10 +9,12 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 from types import TracebackType
+from typing import ClassVar, Protocol
 
 import numpy as np
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
+from rosbags.interfaces import Connection
 from rosbags.rosbag1 import Writer as Bag1Writer
 from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Bag2Writer
@@ -27,6 +29,12 @@ SPRAY_TYPE = "vegetrack_msgs/msg/SprayEvent"
 SPRAY_MSG_ROS2 = "builtin_interfaces/Time stamp\nint32 nozzle\nfloat64 dose_ml\n"
 SPRAY_MSG_ROS1 = "time stamp\nint32 nozzle\nfloat64 dose_ml\n"
 CAMERA_FRAME = "camera_down"
+
+
+class RosMessage(Protocol):
+    """A message built from a typestore's classes (rosbags declares its ``Msg`` only for type checkers)."""
+
+    __msgtype__: ClassVar[str]
 
 
 def typestore(ros: int) -> Typestore:
@@ -46,20 +54,20 @@ class _Messages:
         self.Time, self.Header = t["builtin_interfaces/msg/Time"], t["std_msgs/msg/Header"]
         self._seq = {IMAGE_TOPIC: 0, ODOM_TOPIC: 0}
 
-    def _header(self, topic: str, t_ns: int, frame_id: str):
+    def _header(self, topic: str, t_ns: int, frame_id: str) -> RosMessage:
         stamp = self.Time(sec=int(t_ns // 1_000_000_000), nanosec=int(t_ns % 1_000_000_000))
         if self.ros == 1:
             self._seq[topic] += 1
             return self.Header(seq=self._seq[topic] - 1, stamp=stamp, frame_id=frame_id)
         return self.Header(stamp=stamp, frame_id=frame_id)
 
-    def image(self, t_ns: int, jpeg: bytes):
+    def image(self, t_ns: int, jpeg: bytes) -> RosMessage:
         cls = self.store.types[IMAGE_TYPE]
         return cls(
             header=self._header(IMAGE_TOPIC, t_ns, CAMERA_FRAME), format="jpeg", data=np.frombuffer(jpeg, np.uint8)
         )
 
-    def odom(self, t_ns: int, x: float, y: float, yaw: float, speed: float):
+    def odom(self, t_ns: int, x: float, y: float, yaw: float, speed: float) -> RosMessage:
         t = self.store.types
         pose = t["geometry_msgs/msg/Pose"](
             position=t["geometry_msgs/msg/Point"](x=float(x), y=float(y), z=0.0),
@@ -80,11 +88,11 @@ class _Messages:
             twist=t["geometry_msgs/msg/TwistWithCovariance"](twist=twist, covariance=cov.copy()),
         )
 
-    def spray(self, t_ns: int, nozzle: int, dose_ml: float):
+    def spray(self, t_ns: int, nozzle: int, dose_ml: float) -> RosMessage:
         stamp = self.Time(sec=int(t_ns // 1_000_000_000), nanosec=int(t_ns % 1_000_000_000))
         return self.store.types[SPRAY_TYPE](stamp=stamp, nozzle=int(nozzle), dose_ml=float(dose_ml))
 
-    def serialize(self, msg, msgtype: str) -> bytes:
+    def serialize(self, msg: RosMessage, msgtype: str) -> bytes:
         if self.ros == 2:
             return bytes(self.store.serialize_cdr(msg, msgtype))
         return bytes(self.store.serialize_ros1(msg, msgtype))
@@ -118,7 +126,7 @@ class DriveWriter:
     def _open(self) -> None:
         raise NotImplementedError
 
-    def _write(self, topic: str, msgtype: str, t_ns: int, msg) -> None:
+    def _write(self, topic: str, msgtype: str, t_ns: int, msg: RosMessage) -> None:
         raise NotImplementedError
 
     def _close(self) -> None:
@@ -143,7 +151,7 @@ class McapDriveWriter(DriveWriter):
             self._seq[topic] = 0
         return self._channels[topic]
 
-    def _write(self, topic: str, msgtype: str, t_ns: int, msg) -> None:
+    def _write(self, topic: str, msgtype: str, t_ns: int, msg: RosMessage) -> None:
         ch = self._channel(topic, msgtype)
         data = self.msgs.serialize(msg, msgtype)
         self._w.add_message(ch, log_time=int(t_ns), data=data, publish_time=int(t_ns), sequence=self._seq[topic])
@@ -158,12 +166,12 @@ class _RosbagsWriter(DriveWriter):
     def _open(self) -> None:
         self._bag = self._make()
         self._bag.open()
-        self._conns: dict[str, object] = {}
+        self._conns: dict[str, Connection] = {}
 
-    def _make(self):
+    def _make(self) -> Bag1Writer | Bag2Writer:
         raise NotImplementedError
 
-    def _write(self, topic: str, msgtype: str, t_ns: int, msg) -> None:
+    def _write(self, topic: str, msgtype: str, t_ns: int, msg: RosMessage) -> None:
         if topic not in self._conns:
             self._conns[topic] = self._bag.add_connection(topic, msgtype, typestore=self.msgs.store)
         self._bag.write(self._conns[topic], int(t_ns), self.msgs.serialize(msg, msgtype))
@@ -175,7 +183,7 @@ class _RosbagsWriter(DriveWriter):
 class Ros2BagDriveWriter(_RosbagsWriter):
     """``drive/``: a ROS 2 bag folder (metadata.yaml + drive.mcap), rosbag2 version 9."""
 
-    def _make(self):
+    def _make(self) -> Bag2Writer:
         return Bag2Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
 
 
@@ -184,7 +192,7 @@ class Ros1BagDriveWriter(_RosbagsWriter):
 
     ros = 1
 
-    def _make(self):
+    def _make(self) -> Bag1Writer:
         return Bag1Writer(self.path)
 
 
