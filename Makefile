@@ -36,10 +36,12 @@ demo: $(VENV)/.installed
 	@echo "demo: read the report in a browser: $(DEMO_DIR)/replay/report.html"
 	@echo "demo: open the pass with: $(BIN)/rerun $(DEMO_DIR)/replay/pass.rrd   (or: rerun $(DEMO_DIR)/replay/pass.rrd)"
 
-# The fast suite (under 5 minutes on 2 cores); the long end-to-end checks are marked slow and run by test-slow.
+# ruff, the import contract, mypy and the fast suite (under 5 minutes on 2 cores);
+# the long end-to-end checks are marked slow and run by test-slow.
 test: $(VENV)/.installed-test
 	$(BIN)/ruff check .
 	$(BIN)/lint-imports
+	$(BIN)/mypy
 	$(BIN)/python -m pytest -m "not slow"
 
 test-slow: $(VENV)/.installed-test
