@@ -11,7 +11,7 @@ import polars as pl
 
 from replay.geometry import px_to_cm2
 from replay.records import TrackedFrame
-from replay.sinks._files import write_table
+from replay.sinks.rowgroups import RowGroupWriter
 from tracking.assignment import kind_labels
 
 
@@ -58,25 +58,32 @@ def observation_columns(tf: TrackedFrame, gsd_mm: float | None = None, edge_marg
 
 
 class ObservationColumns:
-    """Accumulates observation columns frame by frame and turns them into one polars table."""
+    """Accumulates observation columns frame by frame and turns them into polars tables: all of them
+    (:meth:`frame`) or those pending since the last :meth:`drain`, for writing in row groups."""
 
     def __init__(self, gsd_mm: float | None = None, edge_margin_px: int = 1) -> None:
         self.gsd_mm = gsd_mm
         self.edge_margin_px = edge_margin_px
+        self._keys: set[str] = set()
         self._parts: dict[str, list[np.ndarray]] = {}
-        self.rows = 0
+        self.rows = 0  # rows added in all
+        self.pending = 0  # rows since the last drain
 
     def add(self, tf: TrackedFrame) -> None:
         cols = observation_columns(tf, self.gsd_mm, self.edge_margin_px)
+        if not self._keys:
+            self._keys = set(cols)
+        elif set(cols) != self._keys:
+            raise ValueError(f"frame {tf.frame.index}: feature columns changed mid-drive ({sorted(cols)})")
         if not self._parts:
             self._parts = {k: [] for k in cols}
-        elif set(cols) != set(self._parts):
-            raise ValueError(f"frame {tf.frame.index}: feature columns changed mid-drive ({sorted(cols)})")
         for k, v in cols.items():
             self._parts[k].append(np.asarray(v))
         self.rows += len(tf.instances)
+        self.pending += len(tf.instances)
 
     def frame(self) -> pl.DataFrame:
+        """The rows pending (all of them, without :meth:`drain`) as one table."""
         if not self._parts:
             return empty_observations()
         data = {k: np.concatenate(v) for k, v in self._parts.items()}
@@ -84,6 +91,12 @@ class ObservationColumns:
         df = pl.DataFrame(data)
         # NaN stands for "unknown" in the arrays; tables say null.
         return df.with_columns(pl.col(c).fill_nan(None) for c in ("along_m", "across_m", "area_cm2"))
+
+    def drain(self) -> pl.DataFrame:
+        """The pending rows as a table, forgetting them."""
+        df = self.frame()
+        self._parts, self.pending = {}, 0
+        return df
 
 
 def empty_observations() -> pl.DataFrame:
@@ -99,25 +112,36 @@ def empty_observations() -> pl.DataFrame:
 
 
 class ObservationsSink:
-    """``observations.parquet``: one row per (frame, plant) with time, box, area, features and match kind."""
+    """``observations.parquet``: one row per (frame, plant) with time, box, area, features and match kind.
+
+    Written as it goes, one row group per ``group_rows`` rows (:class:`~replay.sinks.rowgroups.RowGroupWriter`):
+    a two-hour drive's table is never held whole; the file appears only when the drive completes."""
 
     name = "observations"
 
-    def __init__(self, path: str | Path, gsd_mm: float | None = None, edge_margin_px: int = 1) -> None:
+    def __init__(
+        self, path: str | Path, gsd_mm: float | None = None, edge_margin_px: int = 1, group_rows: int = 65_536
+    ) -> None:
         self.path = Path(path)
         self._cols = ObservationColumns(gsd_mm, edge_margin_px)
+        self._out = RowGroupWriter(self.path, group_rows)
 
     def __enter__(self) -> ObservationsSink:
         return self
 
     def write(self, tf: TrackedFrame) -> None:
         self._cols.add(tf)
+        if self._cols.pending >= self._out.group_rows:
+            self._out.add(self._cols.drain())
 
     def __exit__(
         self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
     ) -> None:
-        if exc_type is None:
-            write_table(self._cols.frame(), self.path)
+        if exc_type is not None:
+            self._out.abort()
+            return
+        self._out.add(self._cols.drain())
+        self._out.commit(empty_observations())
 
     def summary(self) -> dict[str, Any]:
         return {"observations": self._cols.rows}

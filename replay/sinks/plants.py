@@ -12,7 +12,8 @@ import polars as pl
 
 from replay.records import TrackedFrame
 from replay.sinks._files import write_table
-from replay.sinks.observations import ObservationColumns
+from replay.sinks.observations import ObservationColumns, empty_observations
+from replay.sinks.rowgroups import RowGroupWriter
 from replay.sinks.spray import spray_table
 from replay.stages.spray import SprayEvent
 
@@ -55,7 +56,7 @@ def assign_rows(lateral: np.ndarray, gap: float) -> np.ndarray:
 
 
 def plant_table(
-    obs: pl.DataFrame, cfg: PlantTableConfig = PlantTableConfig(), gsd_mm: float | None = None
+    obs: pl.DataFrame | pl.LazyFrame, cfg: PlantTableConfig = PlantTableConfig(), gsd_mm: float | None = None
 ) -> pl.DataFrame:
     """One row per ``plant_id`` from the observation table (see :mod:`replay.sinks.observations`).
 
@@ -63,7 +64,8 @@ def plant_table(
     is the median field position (metres along/across) when motion is known, and always the image position
     of the first complete sighting (or of the first sighting, for a plant never complete).
     """
-    fd_cols = sorted((c for c in obs.columns if c.startswith("fd_")), key=lambda c: int(c[3:]))
+    lazy = obs.lazy()
+    fd_cols = sorted((c for c in lazy.collect_schema().names() if c.startswith("fd_")), key=lambda c: int(c[3:]))
     complete = pl.col("complete")
     first_pos = [
         pl.when(complete.any()).then(pl.col(c).filter(complete).first()).otherwise(pl.col(c).first()).alias(c)
@@ -74,7 +76,7 @@ def plant_table(
         for c in ("along_m", "across_m")
     ]
     df = (
-        obs.sort("frame")
+        lazy.sort("frame")
         .group_by("plant_id", maintain_order=False)
         .agg(
             pl.col("frame").min().alias("first_frame"),
@@ -91,6 +93,7 @@ def plant_table(
         )
         .rename({"frame": "position_frame"})
         .sort("plant_id")
+        .collect()
     )
     known = df["along_m"].is_not_null() & df["across_m"].is_not_null()
     if len(df) and bool(known.all()):
@@ -128,7 +131,10 @@ def with_sprays(table: pl.DataFrame, sprays: pl.DataFrame) -> pl.DataFrame:
 
 class PlantTableSink:
     """``plants.parquet`` + ``plants.csv``: one row per plant ID (see :func:`plant_table`), each also saying
-    when the plant was sprayed and with how much (:func:`with_sprays`, from the frames' ``sprays``)."""
+    when the plant was sprayed and with how much (:func:`with_sprays`, from the frames' ``sprays``).
+
+    The observations it summarises are spilled to a scratch Parquet file in ``outdir`` in row groups of
+    ``group_rows`` (read back lazily at the end and removed), so a long drive's rows are not held in memory."""
 
     name = "plants"
 
@@ -137,12 +143,14 @@ class PlantTableSink:
         outdir: str | Path,
         gsd_mm: float | None = None,
         cfg: PlantTableConfig = PlantTableConfig(),
+        group_rows: int = 65_536,
     ) -> None:
         self.outdir = Path(outdir)
         self.cfg = cfg
         self.gsd_mm = gsd_mm
         self._sprays: list[SprayEvent] = []
         self._cols = ObservationColumns(gsd_mm, cfg.edge_margin_px)
+        self._spill = RowGroupWriter(self.outdir / "plants-observations.parquet", group_rows)
         self.table: pl.DataFrame | None = None
 
     def __enter__(self) -> PlantTableSink:
@@ -151,13 +159,24 @@ class PlantTableSink:
     def write(self, tf: TrackedFrame) -> None:
         self._cols.add(tf)
         self._sprays.extend(tf.sprays)
+        if self._cols.pending >= self._spill.group_rows:
+            self._spill.add(self._cols.drain())
 
     def __exit__(
         self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
     ) -> None:
         if exc_type is not None:
+            self._spill.abort()
             return
-        self.table = with_sprays(plant_table(self._cols.frame(), self.cfg, self.gsd_mm), spray_table(self._sprays))
+        if self._spill.groups == 0:  # a short drive: all rows are still here
+            obs: pl.DataFrame | pl.LazyFrame = self._cols.drain()
+        else:
+            self._spill.add(self._cols.drain())
+            obs = pl.scan_parquet(self._spill.close(empty_observations()))
+        try:
+            self.table = with_sprays(plant_table(obs, self.cfg, self.gsd_mm), spray_table(self._sprays))
+        finally:
+            self._spill.abort()  # the scratch file, if any, is read: remove it
         write_table(self.table, self.outdir / "plants.parquet", self.outdir / "plants.csv")
 
     def summary(self) -> dict[str, Any]:

@@ -1,0 +1,74 @@
+"""Observations and the plant table written in row groups: one valid file, the same rows as held whole."""
+
+from __future__ import annotations
+
+import polars as pl
+import pyarrow.parquet as pq
+import pytest
+
+from replay.geometry import SprayConfig
+from replay.sinks import ObservationsSink, PlantTableConfig, PlantTableSink
+from replay.sinks.observations import ObservationColumns
+from replay.sinks.plants import plant_table
+from replay.sinks.rowgroups import RowGroupWriter
+from replay.stages.spray import SprayStage
+from tests.replay_fakes import PLANTS, out_and_back, pass_frames
+
+GSD = 1.4
+
+
+def _frames():
+    frames = pass_frames(PLANTS, out_and_back(), with_motion=True, relabel_after=49)
+    stage = SprayStage(SprayConfig(nozzle_row_px=180.0), gsd_mm=GSD)
+    for tf in frames:
+        stage(tf)
+    return frames
+
+
+def test_observations_in_row_groups_equal_the_whole_table(tmp_path):
+    frames = _frames()
+    whole = ObservationColumns(GSD)
+    for tf in frames:
+        whole.add(tf)
+    expected = whole.frame()
+    with ObservationsSink(tmp_path / "obs.parquet", gsd_mm=GSD, group_rows=7) as sink:
+        for tf in frames:
+            sink.write(tf)
+    got = pl.read_parquet(tmp_path / "obs.parquet")
+    assert pq.ParquetFile(tmp_path / "obs.parquet").num_row_groups >= expected.height // 20 > 1
+    assert got.schema == expected.schema and got.equals(expected)
+    assert [p.name for p in tmp_path.iterdir()] == ["obs.parquet"]  # no temporary left
+
+
+def test_plant_table_spilled_is_byte_identical(tmp_path):
+    frames = _frames()
+    cfg = PlantTableConfig(row_gap_m=0.05)
+    for name, rows in (("whole", 1 << 30), ("spilled", 5)):
+        (tmp_path / name).mkdir()
+        with PlantTableSink(tmp_path / name, gsd_mm=GSD, cfg=cfg, group_rows=rows) as sink:
+            for tf in frames:
+                sink.write(tf)
+    for f in ("plants.parquet", "plants.csv"):
+        assert (tmp_path / "whole" / f).read_bytes() == (tmp_path / "spilled" / f).read_bytes(), f
+    assert sorted(p.name for p in (tmp_path / "spilled").iterdir()) == ["plants.csv", "plants.parquet"]
+    obs = ObservationColumns(GSD)
+    for tf in frames:
+        obs.add(tf)
+    assert plant_table(obs.frame().lazy(), cfg, GSD).equals(plant_table(obs.frame(), cfg, GSD))
+
+
+def test_an_error_leaves_no_file(tmp_path):
+    frames = _frames()
+    with pytest.raises(RuntimeError), ObservationsSink(tmp_path / "obs.parquet", gsd_mm=GSD, group_rows=3) as sink:
+        for tf in frames[:20]:
+            sink.write(tf)
+        raise RuntimeError("interrupted")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_empty_drive_writes_the_empty_schema(tmp_path):
+    w = RowGroupWriter(tmp_path / "t.parquet", group_rows=4)
+    w.commit(pl.DataFrame(schema={"a": pl.Int64}))
+    assert pl.read_parquet(tmp_path / "t.parquet").schema == pl.Schema({"a": pl.Int64})
+    with pytest.raises(ValueError):
+        RowGroupWriter(tmp_path / "u.parquet", group_rows=0)
