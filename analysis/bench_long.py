@@ -1,7 +1,7 @@
 """A two-hour drive in flat memory: the real tracker over an endless simulated field.
 
 python -m analysis.bench_long [--frames 108000] [--every 10000] [--tracker field] [--work .cache/bench_long]
-                              [--json OUT.json] [--update docs/BENCHMARKS.md]
+                              [--pipeline] [--json OUT.json] [--update docs/BENCHMARKS.md]
 
 A short simulated drive (rendered once under ``--work``) gives a library of plant masks; an
 :class:`analysis.endless.EndlessField` places them along rows and drives past them, frame by frame,
@@ -9,6 +9,11 @@ never holding the field or the drive. Each frame goes through ``features_for`` a
 ``update`` with the exact motion. Every ``--every`` frames: resident memory (VmRSS), plants stored,
 the tracker store's own arrays, and the thread CPU time per frame of features and of association over
 that window (median and mean).
+
+With ``--pipeline`` the frames go through the replay pipeline itself (``replay.pipeline.track_frames`` with
+the stages ``build`` adds) and every sink of ``vegetrack replay --no-rrd`` (``replay_sinks``: plant table,
+observations, spray log, tracks, thumbnails) writing into ``--work``/long-out; the rows add the sinks' time
+per frame (wall) and, at the end, the size of each output and the time to finalise them.
 """
 
 from __future__ import annotations
@@ -23,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from analysis.endless import EndlessConfig, EndlessField, mask_library
+from analysis.endless import EndlessConfig, EndlessDrive, EndlessField, mask_library
 from tracking.config import preset
 from tracking.tracker import features_for, make_tracker
 
@@ -109,13 +114,100 @@ def run(frames: int, every: int, tracker_name: str, field: EndlessField) -> dict
     }
 
 
+def run_pipeline(frames: int, every: int, tracker_name: str, field: EndlessField, out: Path) -> dict[str, Any]:
+    """As :func:`run`, through the replay pipeline and the sinks of a ``--no-rrd`` replay into ``out``."""
+    from replay.geometry import Geometry
+    from replay.pipeline import track_frames
+    from replay.session import OutputSettings, ReplayConfig, replay_sinks
+    from replay.sinks import Fanout, OutputDir
+    from replay.sinks._files import write_json
+    from replay.stages import FieldMapped, FieldPositions, Stage
+    from replay.stages.spray import SprayStage
+
+    cfg = ReplayConfig(
+        gsd_mm=field.config.gsd_mm,
+        tracker_preset=tracker_name,  # type: ignore[arg-type]
+        tracker=preset(tracker_name),
+        output=OutputSettings(rrd=False, background=False),
+    )
+    geometry = Geometry.resolve(cfg.gsd_mm, cfg.spray, None)
+    tracker = make_tracker(geometry.tracker_config(cfg.tracker))
+    stages: list[Stage] = [FieldPositions(tracker)] if isinstance(tracker, FieldMapped) else []
+    stages.append(SprayStage(geometry.spray, geometry.gsd_mm))
+    drive = EndlessDrive(field)
+    clock = time.perf_counter
+    keys = ("features", "associate", "write")
+    win = {k: np.zeros(every) for k in keys}
+    in_view = 0
+    rows: list[dict[str, float]] = []
+    start_rss = rss_mb()
+    t_wall = clock()
+    with OutputDir(out, force=True) as tmp:
+        sinks = replay_sinks(tmp, cfg, geometry, "bench_long")
+        with Fanout(sinks) as fan:
+            tracked = track_frames(drive.frames(frames), drive.instances, tracker, drive.motion, stages)
+            for t, tf in enumerate(tracked):
+                c0 = clock()
+                fan.write(tf)
+                w = t % every
+                win["write"][w] = clock() - c0
+                win["features"][w] = tf.timings_ms["features"] / 1e3
+                win["associate"][w] = tf.timings_ms["associate"] / 1e3
+                in_view += len(tf.plant_ids)
+                if w == every - 1 or t == frames - 1:
+                    k = w + 1
+                    rows.append(
+                        {
+                            "frame": t + 1,
+                            "rss_mb": rss_mb(),
+                            "plants_stored": len(tracker.store),
+                            "store_mb": store_mb(tracker),
+                            "features_ms_median": float(np.median(win["features"][:k]) * 1e3),
+                            "associate_ms_median": float(np.median(win["associate"][:k]) * 1e3),
+                            "associate_ms_mean": float(win["associate"][:k].mean() * 1e3),
+                            "write_ms_median": float(np.median(win["write"][:k]) * 1e3),
+                            "plants_in_view": in_view / k,
+                        }
+                    )
+                    in_view = 0
+                    print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
+            t_loop = clock()
+        finalise_s = clock() - t_loop
+        end_rss = rss_mb()
+        write_json(tmp / "summary.json", {"bench_long": {"frames": frames, "tracker": tracker_name}})
+    outputs = {p.name: p.stat().st_size for p in sorted(out.iterdir()) if p.is_file()}
+    return {
+        "frames": frames,
+        "every": every,
+        "tracker": tracker_name,
+        "pipeline": True,
+        "field": vars(field.config),
+        "start_rss_mb": start_rss,
+        "end_rss_mb": end_rss,
+        "finalise_s": finalise_s,
+        "write_s_by_output": {k: round(v, 2) for k, v in fan.write_s.items()},
+        "outputs_bytes": outputs,
+        "wall_s": clock() - t_wall,
+        "load_average": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
+        "rows": rows,
+    }
+
+
 def markdown(res: dict[str, Any], command: str) -> str:
     c = res["field"]
     rows = res["rows"]
+    piped = bool(res.get("pipeline"))
     first = next((r for r in rows if r["frame"] >= 10_000), rows[0])
     last = rows[-1]
     growth = last["rss_mb"] - first["rss_mb"]
     store_growth = last["store_mb"] - first["store_mb"]
+    through = (
+        "through the replay pipeline (`replay.pipeline.track_frames`, the stages of `build`) and every sink of "
+        "`vegetrack replay --no-rrd` (`replay_sinks`)"
+        if piped
+        else "through `features_for` and the tracker's `update`"
+    )
+    clock = "wall time per frame (perf_counter)" if piped else "thread CPU time per frame"
     lines = [
         "## Long drive",
         "",
@@ -125,18 +217,18 @@ def markdown(res: dict[str, Any], command: str) -> str:
         f"The `{res['tracker']}` tracker over {res['frames']:,} frames of an endless simulated field generated on "
         f"the fly (`analysis/endless.py`: {c['rows']} rows {c['row_spacing_m']} m apart, plants every "
         f"{c['spacing_m']} m, masks from a simulated rosette drive's ground truth, {c['speed_px']} px/frame at "
-        f"{c['fps']:g} FPS, exact motion). Per window of {res['every']:,} frames: resident memory, plants stored, "
-        "the tracker's per-plant arrays, and thread CPU time per frame.",
+        f"{c['fps']:g} FPS, exact motion), {through}. Per window of {res['every']:,} frames: resident memory, "
+        f"plants stored, the tracker's per-plant arrays, and {clock}.",
         "",
         "| frames | RSS MB | plants stored | tracker arrays MB | plants in view | features ms (median) "
-        "| association ms (median) | association ms (mean) |",
-        "|---|---|---|---|---|---|---|---|",
+        "| association ms (median) | association ms (mean) |" + (" sinks ms (median) |" if piped else ""),
+        "|---|---|---|---|---|---|---|---|" + ("---|" if piped else ""),
     ]
     for r in rows:
         lines.append(
             f"| {r['frame']:,} | {r['rss_mb']:.1f} | {r['plants_stored']:,} | {r['store_mb']:.1f} | "
             f"{r['plants_in_view']:.1f} | {r['features_ms_median']:.3f} | {r['associate_ms_median']:.3f} | "
-            f"{r['associate_ms_mean']:.3f} |"
+            f"{r['associate_ms_mean']:.3f} |" + (f" {r['write_ms_median']:.3f} |" if piped else "")
         )
     lines += [
         "",
@@ -144,8 +236,17 @@ def markdown(res: dict[str, Any], command: str) -> str:
         f"per-plant arrays {store_growth:+.1f} MB (they grow by doubling). Association time per frame, first "
         f"window against last: {rows[0]['associate_ms_median']:.3f} vs {last['associate_ms_median']:.3f} ms "
         f"(median) with {last['plants_stored']:,} plants stored.",
-        "",
     ]
+    if piped:
+        sizes = ", ".join(f"`{k}` {v / 1e6:.1f} MB" for k, v in res["outputs_bytes"].items())
+        lines += [
+            "",
+            f"Finalising the outputs after the last frame took {res['finalise_s']:.1f} s; resident memory then "
+            f"{res['end_rss_mb']:.1f} MB. Outputs: {sizes}. `observations.parquet` is written in row groups as "
+            "the drive goes and the plant table spills its rows to a scratch Parquet file "
+            "(`replay/sinks/rowgroups.py`), so neither holds the drive's rows.",
+        ]
+    lines.append("")
     return "\n".join(lines)
 
 
@@ -158,6 +259,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rows", type=int, default=EndlessConfig.rows)
     ap.add_argument("--spacing-m", type=float, default=EndlessConfig.spacing_m)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--pipeline", action="store_true", help="through the replay pipeline and its sinks")
     ap.add_argument("--json", default=None, metavar="OUT.json")
     ap.add_argument("--update", default=None, metavar="BENCHMARKS.md", help="replace its ## Long drive section")
     a = ap.parse_args(argv)
@@ -166,7 +268,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     cfg = EndlessConfig(rows=a.rows, spacing_m=a.spacing_m, seed=a.seed)
     field = EndlessField(mask_library(library_drive(Path(a.work)), cfg.image_shape), cfg)
-    res = run(a.frames, a.every, a.tracker, field)
+    if a.pipeline:
+        res = run_pipeline(a.frames, a.every, a.tracker, field, Path(a.work) / "long-out")
+    else:
+        res = run(a.frames, a.every, a.tracker, field)
     if a.json:
         tmp = Path(a.json).with_suffix(".json.tmp")
         tmp.write_text(json.dumps(res, indent=1))

@@ -161,9 +161,33 @@ def markdown(res: dict[str, Any], command: str) -> str:
         f"({st['write']:.2f} ms/frame without Rerun); in this run the one-thread replay took "
         f"{res['modes'][MODES[3]]['wall_s'] / res['modes'][MODES[1]]['wall_s']:.2f}× the wall time of the "
         "threaded one (they gain only when the machine has a core to spare). "
-        "`pass.rrd` adds the Rerun logging (JPEG bytes as EncodedImage, a SegmentationImage, boxes) to the writer "
-        "thread. `read`/`decode`/`segment` are the reader thread's time, the others the loop's (each including "
-        "waits for the GIL and for a core while the other threads run).",
+        "`pass.rrd` adds the Rerun logging (JPEG bytes as EncodedImage, plant outlines as LineStrips2D, boxes) to "
+        "the writer thread. `read`/`decode`/`segment` are the reader thread's time, the others the loop's (each "
+        "including waits for the GIL and for a core while the other threads run).",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def rrd_cost_ms(res: dict[str, Any]) -> float:
+    """CPU ms per frame that ``pass.rrd`` adds to a ``--no-rrd`` replay."""
+    return (res["modes"][MODES[2]]["cpu_s"] - res["modes"][MODES[1]]["cpu_s"]) / res["frames"] * 1e3
+
+
+def before_after(before: dict[str, Any], after: dict[str, Any], what: str) -> str:
+    """A table of two runs' ratios and CPU (``before`` measured just before ``after``, same machine)."""
+    lines = [
+        "",
+        f"Before and after {what} (the run before this one, same machine and drive, back to back):",
+        "",
+        "| mode | × decode-only before | after | CPU s before | after |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    for m in MODES:
+        b, a = before["modes"][m], after["modes"][m]
+        lines.append(f"| {m} | {b['x_decode']:.2f} | {a['x_decode']:.2f} | {b['cpu_s']:.2f} | {a['cpu_s']:.2f} |")
+    lines += [
+        "",
+        f"`pass.rrd` adds {rrd_cost_ms(before):.2f} ms of CPU per frame before and {rrd_cost_ms(after):.2f} after.",
     ]
     return "\n".join(lines) + "\n"
 
@@ -177,6 +201,8 @@ def main() -> int:
     ap.add_argument("--json", type=Path, default=None, help="also write the raw numbers here")
     ap.add_argument("--from-json", type=Path, default=None, help="format numbers saved by --json (no run)")
     ap.add_argument("--write-docs", action="store_true", help="update the ## Replay section of docs/BENCHMARKS.md")
+    ap.add_argument("--before", type=Path, default=None, help="a --json of an earlier run to compare with")
+    ap.add_argument("--change", default="the change", help="what changed between --before and this run")
     args = ap.parse_args()
     if args.from_json:
         res = json.loads(args.from_json.read_text())
@@ -184,6 +210,8 @@ def main() -> int:
         res = run(args.work, args.frames, args.repeats, args.seed)
     cmd = f"python -m analysis.bench_replay --frames {res['frames']} --repeats {res['repeats']}"
     md = markdown(res, cmd + (" --write-docs" if args.write_docs else ""))
+    if args.before:
+        md += before_after(json.loads(args.before.read_text()), res, args.change)
     print(md)
     if args.json:
         args.json.write_text(json.dumps(res, indent=2))

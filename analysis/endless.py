@@ -7,6 +7,9 @@ seeded jitter. The camera moves ``speed_px`` image pixels per frame (the ground 
 so frame ``t`` shows the plants whose boxes reach into the view; those cut by the image edge are
 cropped. Nothing is held but the library and the plants in view: any number of frames in flat memory.
 Frame ``t``'s timestamp is ``t / fps``; its motion is the exact shift (odometry-like, confidence 1).
+
+:class:`EndlessDrive` offers the field as the replay pipeline takes a drive: :class:`~replay.records.Frame`
+records (all sharing one grey image: the masks are the instances), an instance source and a motion source.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from replay.mots import read_mots
+from replay.records import Frame
 from tracking.instances import Instances
 from tracking.motion import Motion
 
@@ -123,3 +127,36 @@ class EndlessField:
     def frames(self, n: int) -> Iterator[tuple[Instances, np.ndarray, Motion, int]]:
         for t in range(n):
             yield self.frame(t)
+
+
+class EndlessDrive:
+    """An endless field as pipeline input: ``frames(n)``, ``instances(frame)`` and ``motion(frame)``.
+
+    The frames share one grey image (no decode: the masks come from the field); the instance and motion
+    sources look up the field's frame by ``Frame.index``, computing it once (the last one is kept)."""
+
+    topic = "/endless/image"
+
+    def __init__(self, field: EndlessField) -> None:
+        self.field = field
+        h, w = field.config.image_shape
+        self._image = np.full((h, w, 3), 96, np.uint8)
+        self._last: tuple[int, tuple[Instances, np.ndarray, Motion, int] | None] = (-1, None)
+
+    def _at(self, t: int) -> tuple[Instances, np.ndarray, Motion, int]:
+        k, got = self._last
+        if k != t or got is None:
+            got = self.field.frame(t)
+            self._last = (t, got)
+        return got
+
+    def frames(self, n: int) -> Iterator[Frame]:
+        fps = self.field.config.fps
+        for t in range(n):
+            yield Frame(t, int(round(t * 1e9 / fps)), self._image, self.topic, "endless")
+
+    def instances(self, frame: Frame) -> Instances:
+        return self._at(frame.index)[0]
+
+    def motion(self, frame: Frame) -> Motion:
+        return self._at(frame.index)[2]

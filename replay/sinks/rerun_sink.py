@@ -1,8 +1,9 @@
 """``pass.rrd``: a Rerun recording of the pass (camera image, plant masks, boxes, sprays, per-plant series).
 
 Entities: ``camera/image`` (EncodedImage of the original bytes; an Image when the drive held raw pixels),
-``camera/image/plants`` (SegmentationImage of plant IDs), ``camera/image/boxes`` (Boxes2D labelled with
-IDs), ``camera/image/sprays`` (Points2D at sprayed centroids), ``sprayer`` (TextLog),
+``camera/image/plants`` (each plant's outline, LineStrips2D in image pixels coloured by plant ID: ~0.75 ms
+per frame against ~3.3 for a full-resolution SegmentationImage, and half the file), ``camera/image/boxes``
+(Boxes2D labelled with IDs), ``camera/image/sprays`` (Points2D at sprayed centroids), ``sprayer`` (TextLog),
 ``plants/<id>/area_cm2`` (Scalars; ``area_px`` when the GSD is unknown), ``stats/plants_in_view``,
 ``stats/unique_plants``, ``stats/sprays`` (Scalars). When the frames carry field positions:
 ``field/map/camera`` (the camera's footprint, LineStrips2D, when the GSD is known), ``field/map/in_view``
@@ -20,14 +21,30 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
+import cv2
 import numpy as np
 import rerun as rr
 
 from replay.geometry import px_to_cm2
 from replay.records import TrackedFrame
 from replay.sinks._files import plant_colour
+from tracking.instances import Instances
 
 APP_ID = "vegetrack"
+
+
+def mask_outlines(instances: Instances, ids: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
+    """The outer contours of every instance's mask as closed polylines in image pixels, and each one's
+    plant ID (a mask in several pieces gives several polylines)."""
+    strips: list[np.ndarray] = []
+    owner: list[int] = []
+    for m, (ox, oy), pid in zip(instances.masks, instances.origins.tolist(), ids.tolist(), strict=True):
+        found, _ = cv2.findContours(m.view(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE, offset=(ox, oy))
+        for c in found:
+            p = c.reshape(-1, 2).astype(np.float32)
+            strips.append(np.concatenate([p, p[:1]]))
+            owner.append(pid)
+    return strips, np.asarray(owner, np.int64)
 
 
 class RerunSink:
@@ -89,9 +106,9 @@ class RerunSink:
             rec.log("camera/image", rr.Image(f.image, color_model="BGR"))
         ids = tf.plant_ids.astype(np.int64)
         self._grow_context(ids)
-        dtype = np.uint16 if (len(ids) == 0 or ids.max() < 65536) else np.uint32
-        rec.log("camera/image/plants", rr.SegmentationImage(tf.instances.label_image(ids, dtype=dtype)))
         if len(ids):
+            strips, owner = mask_outlines(tf.instances, ids)
+            rec.log("camera/image/plants", rr.LineStrips2D(strips, class_ids=owner))
             rec.log(
                 "camera/image/boxes",
                 rr.Boxes2D(
@@ -102,6 +119,7 @@ class RerunSink:
                 ),
             )
         else:
+            rec.log("camera/image/plants", rr.Clear(recursive=False))
             rec.log("camera/image/boxes", rr.Clear(recursive=False))
         events = tf.sprays
         if events:
