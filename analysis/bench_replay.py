@@ -177,7 +177,8 @@ def before_after(before: dict[str, Any], after: dict[str, Any], what: str) -> st
     """A table of two runs' ratios and CPU (``before`` measured just before ``after``, same machine)."""
     lines = [
         "",
-        f"Before and after {what} (the run before this one, same machine and drive, back to back):",
+        f"Before and after {what}; the before run came just before this one, on the same machine and drive. "
+        "On a loaded machine the wall-clock ratios move by about 1× between runs; CPU is the steadier figure.",
         "",
         "| mode | × decode-only before | after | CPU s before | after |",
         "|---|---:|---:|---:|---:|",
