@@ -244,7 +244,9 @@ def markdown(res: dict[str, Any], command: str) -> str:
             f"Finalising the outputs after the last frame took {res['finalise_s']:.1f} s; resident memory then "
             f"{res['end_rss_mb']:.1f} MB. Outputs: {sizes}. `observations.parquet` is written in row groups as "
             "the drive goes and the plant table spills its rows to a scratch Parquet file "
-            "(`replay/sinks/rowgroups.py`), so neither holds the drive's rows.",
+            "(`replay/sinks/rowgroups.py`), so neither holds the drive's rows while it runs. The rise at the end is "
+            "the plant table's per-plant medians, aggregated in memory over the scratch file (polars' streaming "
+            "engine measured no lower peak).",
         ]
     lines.append("")
     return "\n".join(lines)
