@@ -14,7 +14,11 @@ Measures per drive:
   (mask IoU ≥ 0.5, per frame, one-to-one); precision = crop plants matching a true plant (each true plant
   counted once), recall = true plants (seen in ≥ 5 frames) that some crop plant matches. **crop as weed** = true
   plants whose only match is in ``weeds.parquet``. **weeds off crop** = ``weeds.parquet`` rows matching no
-  true plant (the simulator's weeds have no ground truth of their own yet, so weed recall is not measured).
+  true plant. Replayed tracks are matched to crop plants (class 1 of ``gt.txt``) and weeds (class 2, field
+  profile only) together, so a weed kept as a crop plant lowers crop precision.
+- **weed recall**: true weeds over 2 cm² (``gt_weeds.parquet`` ``area_cm2``) seen in ≥ 5 frames that some
+  ``weeds.parquet`` row matches (its online ``track_ids``, matched as above, most often that weed); ``-`` on
+  drives without weed ground truth (the clean profile).
 - **HOTA / AssA**: TrackEval on the crop plants under their final (stitched) IDs; ``online`` is ``tracks.txt``
   (online IDs, weeds included).
 - **sprayed once**: of the true plants whose centroid crosses the nozzle line, the share sprayed exactly once
@@ -53,6 +57,8 @@ from tracking.errors import Warnings
 PROFILES = ("field", "clean")
 FRAMES = {"forward": 120, "back-forth": 245}
 MIN_GT_FRAMES = 5
+MIN_WEED_CM2 = 2.0
+CROP_CLASS, WEED_CLASS = 1, 2
 
 
 def sim_config(profile: str, stage: str, motion: str, seed: int) -> SimConfig:
@@ -81,9 +87,41 @@ def match_tracks(gt: dict[int, Any], pred: dict[int, Any], min_iou: float = 0.5)
     return out
 
 
+def class_rows(rows: dict[int, Any], *cls: int) -> dict[int, Any]:
+    """The rows of the given KITTI MOTS classes, frames without any left out."""
+    out: dict[int, Any] = {}
+    for f, (ids, classes, rles) in rows.items():
+        keep = [k for k, c in enumerate(classes) if c in cls]
+        if keep:
+            out[f] = ([ids[k] for k in keep], [classes[k] for k in keep], [rles[k] for k in keep])
+    return out
+
+
+def weed_recall(gt_weeds: pl.DataFrame, weed_frames: Counter, weeds: pl.DataFrame,
+                per_track: dict[int, Counter]) -> tuple[float | None, int]:  # fmt: skip
+    """Share of true weeds over 2 cm² seen in ≥ 5 frames that a ``weeds.parquet`` row matches, and their count.
+
+    A row matches the true object its online tracks (``track_ids``) matched in the most frames; ``None`` where
+    there is no such weed to find.
+    """
+    big = set(gt_weeds.filter(pl.col("area_cm2") > MIN_WEED_CM2)["weed_id"].to_list())
+    wanted = {w for w in big if weed_frames.get(w, 0) >= MIN_GT_FRAMES}
+    found: set[int] = set()
+    for ids in weeds["track_ids"].to_list():
+        cnt: Counter = Counter()
+        for t in str(ids or "").split(";"):
+            if t:
+                cnt.update(per_track.get(int(t), Counter()))
+        if cnt:
+            found.add(cnt.most_common(1)[0][0])
+    return (len(found & wanted) / len(wanted) if wanted else None), len(wanted)
+
+
 def measure(drive_dir: Path, out: Path) -> dict[str, Any]:
     """The measures of one replayed drive (see the module doc)."""
-    gt, _ = read_rows(drive_dir / "gt.txt")
+    every, _ = read_rows(drive_dir / "gt.txt")
+    gt = class_rows(every, CROP_CLASS)
+    weed_gt = class_rows(every, WEED_CLASS)
     online, _ = read_rows(out / "tracks.txt")
     plants = pl.read_parquet(out / "plants.parquet")
     weeds = pl.read_parquet(out / "weeds.parquet")
@@ -96,12 +134,12 @@ def measure(drive_dir: Path, out: Path) -> dict[str, Any]:
     truth = len(frames_seen)
     seen = {g for g, n in frames_seen.items() if n >= MIN_GT_FRAMES}
 
-    per_track = match_tracks(gt, online)
+    per_track = match_tracks(class_rows(every, CROP_CLASS, WEED_CLASS), online)
     per_plant: dict[int, Counter] = {}
     for t, cnt in per_track.items():
         per_plant.setdefault(final.get(t, t), Counter()).update(cnt)
     owner = {p: c.most_common(1)[0][0] for p, c in per_plant.items()}
-    crop_hits = Counter(owner[p] for p in crop_ids if p in owner)
+    crop_hits = Counter(owner[p] for p in crop_ids if p in owner and owner[p] in frames_seen)
     weed_hits = {owner[p] for p in weed_ids if p in owner}
     crop_as_weed = {g for g in weed_hits if g not in crop_hits and g in seen}
 
@@ -112,6 +150,12 @@ def measure(drive_dir: Path, out: Path) -> dict[str, Any]:
     n = max([*gt, *online], default=-1) + 1
     m_final = evaluate_rows(gt, pred, n, str(out))
     m_online = evaluate_rows(gt, online, n, str(out))
+
+    gw_path = drive_dir / "gt_weeds.parquet"
+    recall, n_weeds = (None, 0)
+    if gw_path.is_file():
+        recall, n_weeds = weed_recall(pl.read_parquet(gw_path), Counter(i for g in weed_gt.values() for i in g[0]),
+                                      weeds, per_track)  # fmt: skip
 
     sprays = pl.read_parquet(out / "spray_log.parquet")
     gtv = audit_ground_truth(sprays, summary, drive_dir, out / "tracks.txt")
@@ -127,7 +171,9 @@ def measure(drive_dir: Path, out: Path) -> dict[str, Any]:
         "crop_recall": len(set(crop_hits) & seen) / max(len(seen), 1),
         "crop_as_weed": len(crop_as_weed) / max(len(seen), 1),
         "weeds": len(weeds),
-        "weeds_off_crop": sum(1 for p in weed_ids if p not in owner) / max(len(weed_ids), 1),
+        "weeds_off_crop": sum(1 for p in weed_ids if owner.get(p) not in frames_seen) / max(len(weed_ids), 1),
+        "weed_recall": recall,
+        "weeds_truth": n_weeds,
         "HOTA": m_final["HOTA"],
         "AssA": m_final["AssA"],
         "HOTA_online": m_online["HOTA"],
@@ -178,6 +224,7 @@ def markdown(res: dict[str, Any], command: str) -> str:
         if stand_in
         else "the realistic profile (`--realism field`)"
     )
+    plural = "s" if res["seeds"] != 1 else ""
     lines = [
         "## Real-field profile",
         "",
@@ -187,35 +234,43 @@ def markdown(res: dict[str, Any], command: str) -> str:
         f"Date: {datetime.now(timezone.utc).strftime('%Y-%m-%d %H:%M UTC')}",
         "",
         f"Every stage × forward ({FRAMES['forward']} frames) and back-forth ({FRAMES['back-forth']} frames) × "
-        f"{res['seeds']} seeds; profile `field`: {field_desc}; `clean`: today's drives without weeds. Default "
+        f"{res['seeds']} seed{plural} (seed{plural} {_seed_list(res['seeds'])}); "
+        f"profile `field`: {field_desc}; `clean`: today's drives without weeds. Default "
         "replay (exg, tracker `field`, offline stitching and crop rows). Means over the seeds; `plants − truth` "
         "lists each seed's difference between `plants.parquet` rows and the true plants seen in the replayed "
-        "frames. Crop precision/recall, crop labelled weed and weeds matching no crop plant as defined in "
+        "frames. Crop precision/recall, crop labelled weed, weeds matching no crop plant and weed recall (true weeds "
+        "over 2 cm² seen in ≥ 5 frames that a `weeds.parquet` row matches; `-`: no weed ground truth) as defined in "
         "`analysis/bench_fields.py`; HOTA/AssA of the crop plants under their final IDs (online: `tracks.txt`); "
         "sprayed once: share of the true plants crossing the nozzle line sprayed exactly once; twice: true plants "
         "sprayed more than once (all seeds); stitch doubles: double sprays `vegetrack audit` finds without "
         "ground truth.",
         "",
         "| profile | stage | motion | plants − truth | crop prec % | crop rec % | crop as weed % | weeds "
-        "| weeds off crop % | HOTA | AssA | HOTA online | AssA online | merged | sprayed once % | twice "
+        "| weeds off crop % | weed rec % | HOTA | AssA | HOTA online | AssA online | merged | sprayed once % | twice "
         "| stitch doubles |",
-        "|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     groups = cells.group_by("profile", "stage", "motion", maintain_order=True)
     for (profile, stage, motion), g in groups:
         diffs = ", ".join(f"{d:+d}" for d in (g["plants"] - g["truth"]).to_list())
 
         def m(c: str, scale: float = 1.0, gg: pl.DataFrame = g) -> str:
-            return f"{statistics.mean(gg[c].to_list()) * scale:.1f}"
+            vals = [v for v in gg[c].to_list() if v is not None] if c in gg.columns else []
+            return f"{statistics.mean(vals) * scale:.1f}" if vals else "-"
 
         lines.append(
             f"| {profile} | {stage} | {motion} | {diffs} | {m('crop_precision', 100)} | {m('crop_recall', 100)} "
-            f"| {m('crop_as_weed', 100)} | {m('weeds')} | {m('weeds_off_crop', 100)} | {m('HOTA')} | {m('AssA')} "
+            f"| {m('crop_as_weed', 100)} | {m('weeds')} | {m('weeds_off_crop', 100)} | {m('weed_recall', 100)} "
+            f"| {m('HOTA')} | {m('AssA')} "
             f"| {m('HOTA_online')} | {m('AssA_online')} | {m('merged')} | {m('sprayed_once', 100)} "
             f"| {int(g['sprayed_twice'].sum())} | {int(g['stitch_doubles'].sum())} |"
         )
     lines += ["", *_verdict(cells)]
     return "\n".join(lines) + "\n"
+
+
+def _seed_list(n: int) -> str:
+    return ", ".join(str(i) for i in range(n))
 
 
 def _verdict(cells: pl.DataFrame) -> list[str]:
@@ -228,6 +283,16 @@ def _verdict(cells: pl.DataFrame) -> list[str]:
     ass_ok = all(a >= (90 if s == "heading" else 95) for s, a in ass.iter_rows())
     once = float(f["sprayed_once"].to_numpy().min())
     weed = float(f["crop_as_weed"].to_numpy().max())
+    rec = f.filter(pl.col("weed_recall").is_not_null()) if "weed_recall" in f.columns else f.clear()
+    if rec.is_empty():
+        weed_line = "≥ 90 % of weeds over 2 cm² found: not measured (no weed ground truth in these drives)."
+    else:
+        w = rec.sort("weed_recall").row(0, named=True)
+        weed_line = (
+            f"≥ 90 % of weeds over 2 cm² found on every drive: {'met' if w['weed_recall'] >= 0.9 else 'missed'} "
+            f"(lowest {w['weed_recall']:.1%}, {w['stage']} seed {w['seed']}; "
+            f"{int((rec['weed_recall'] >= 0.9).sum())} of {len(rec)} drives)."
+        )
 
     def say(ok: bool) -> str:
         return "met" if ok else "missed"
@@ -240,8 +305,7 @@ def _verdict(cells: pl.DataFrame) -> list[str]:
         f"no plant sprayed twice: {say(int(f['sprayed_twice'].sum()) == 0)}; "
         f"AssA ≥ 95 (seedling, rosette) / 90 (heading): {say(ass_ok)} "
         f"({', '.join(f'{s} {a:.1f}' for s, a in ass.iter_rows())}); "
-        f"≤ 1 % of crop plants labelled weed: {say(weed <= 0.01)} (worst {weed:.1%}); "
-        "≥ 90 % of weeds over 2 cm² found: not measured (no weed ground truth in these drives).",
+        f"≤ 1 % of crop plants labelled weed: {say(weed <= 0.01)} (worst {weed:.1%}); " + weed_line,
     ]
 
 

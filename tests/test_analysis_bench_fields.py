@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
-import numpy as np
+from collections import Counter
 
-from analysis.bench_fields import markdown, match_tracks
+import numpy as np
+import polars as pl
+
+from analysis.bench_fields import class_rows, markdown, match_tracks, weed_recall
 from analysis.evaluate import _rows_from_instances
 from tracking.instances import Instances
 
@@ -34,9 +37,38 @@ def test_markdown_states_each_target():
     cells = [
         {"profile": "field", "stage": s, "motion": "back-forth", "seed": 0, **cell} for s in ("seedling", "heading")
     ]
-    cells[1] = {**cells[1], "AssA": 80.0, "sprayed_once": 0.9}
+    cells[0]["weed_recall"] = 0.95
+    cells[1] = {**cells[1], "AssA": 80.0, "sprayed_once": 0.9, "weed_recall": 0.8}
+    cells.append({**cells[0], "profile": "clean", "weed_recall": None})
     md = markdown({"cells": cells, "seeds": 1, "load_avg": 3.0, "stand_in": True}, "cmd")
     assert md.startswith("## Real-field profile\n") and "| field | seedling | back-forth | +1 |" in md
     assert "plants within ±1 of the truth on every drive: met" in md
     assert "sprayed once on every drive: missed (lowest 90.0%)" in md
     assert "AssA ≥ 95 (seedling, rosette) / 90 (heading): missed" in md
+    assert "| 100.0 | 95.0 | 90.0 |" in md and "| clean | seedling | back-forth | +1 |" in md
+    assert "| 100.0 | - | 90.0 |" in md  # no weed ground truth on the clean profile
+    assert "weeds over 2 cm² found on every drive: missed (lowest 80.0%, heading seed 0; 1 of 2 drives)" in md
+    assert "× 1 seed (seed 0);" in md
+
+
+def test_weed_recall_counts_big_weeds_seen_five_frames_found_by_a_weeds_row():
+    boxes = {1001: (0, 0, 20, 20), 2001: (40, 0, 60, 20), 2002: (40, 30, 60, 50), 2003: (0, 30, 4, 34)}
+    frames = {}
+    for f in range(6):
+        ids = [i for i in boxes if not (i == 2002 and f >= 4)]  # weed 2002 seen in 4 frames only
+        inst = _frame([boxes[i] for i in ids])
+        inst.classes[:] = [1 if i < 2000 else 2 for i in ids]
+        frames[f] = (np.array(ids), inst)
+    every = _rows_from_instances(frames)
+    assert class_rows(every, 2)[0][1] == [2, 2, 2]
+    # online track 7 follows the crop plant, 8 weed 2001, 9 weed 2003 (tiny), 5 weed 2002
+    pred = _rows_from_instances({f: (np.array([7, 8, 9, 5]), _frame([boxes[i] for i in (1001, 2001, 2003, 2002)]))
+                                 for f in range(4)})  # fmt: skip
+    per_track = match_tracks(class_rows(every, 1, 2), pred)
+    assert per_track[8] == {2001: 4} and per_track[7] == {1001: 4}
+    gt_weeds = pl.DataFrame({"weed_id": [2001, 2002, 2003, 2004], "area_cm2": [3.0, 50.0, 1.0, 9.0]})
+    weed_frames = Counter({2001: 6, 2002: 4, 2003: 6, 2004: 5})  # 2004: in view, never tracked
+    rows = pl.DataFrame({"weed_id": [20, 21, 22], "track_ids": ["9", "8", "5;7"]})
+    assert weed_recall(gt_weeds, weed_frames, rows, per_track) == (0.5, 2)  # 2001 found, 2004 not
+    assert weed_recall(gt_weeds, weed_frames, rows.head(1), per_track) == (0.0, 2)
+    assert weed_recall(gt_weeds.head(0), weed_frames, rows, per_track) == (None, 0)
