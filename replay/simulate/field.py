@@ -44,6 +44,21 @@ class Field:
         return (np.asarray(across) - self.across0) / g, (self.along0 - np.asarray(along)) / g
 
 
+def mosaic_grid(
+    traj: Trajectory, margin_m: float, across_margin_m: float
+) -> tuple[float, float, int, int, np.ndarray]:
+    """The field mosaic around ``traj``: along extent (lo, hi) in metres, its size (rows, cols) in pixels,
+    and each column's across position (column 0 at the left edge)."""
+    g = GSD_MM / 1000.0
+    half_h, half_w = IMAGE_H * g / 2, IMAGE_W * g / 2
+    along_lo = float(traj.along.min()) - half_h - margin_m
+    along_hi = float(traj.along.max()) + half_h + margin_m
+    across_lim = half_w + float(np.abs(traj.across).max()) + across_margin_m
+    hm = int(np.ceil((along_hi - along_lo) / g))
+    wm = int(np.ceil(2 * across_lim / g))
+    return along_lo, along_hi, hm, wm, -across_lim + np.arange(wm) * g
+
+
 def build_field(
     cfg: SimConfig, rng: np.random.Generator, traj: Trajectory, population: Population | None = None
 ) -> Field:
@@ -52,14 +67,8 @@ def build_field(
 
         return build_field_real(cfg, rng, traj)
     g = GSD_MM / 1000.0
-    half_h, half_w = IMAGE_H * g / 2, IMAGE_W * g / 2
-    along_lo = float(traj.along.min()) - half_h - MARGIN_M
-    along_hi = float(traj.along.max()) + half_h + MARGIN_M
-    across_lim = half_w + float(np.abs(traj.across).max()) + ACROSS_MARGIN_M
-    hm = int(np.ceil((along_hi - along_lo) / g))
-    wm = int(np.ceil(2 * across_lim / g))
-    along0, across0 = along_hi, -across_lim
-    across_of_col = across0 + np.arange(wm) * g
+    along_lo, along_hi, hm, wm, across_of_col = mosaic_grid(traj, MARGIN_M, ACROSS_MARGIN_M)
+    along0, across0 = along_hi, float(across_of_col[0])
     soil_rng, plant_rng, weed_rng = (np.random.Generator(np.random.PCG64(s)) for s in rng.integers(0, 2**63, 3))
 
     colour, _height = render_soil(soil_rng, (hm, wm), across_of_col, cfg.light)

@@ -13,8 +13,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from replay.simulate.config import GSD_MM, IMAGE_H, IMAGE_W, SimConfig
-from replay.simulate.field import Field
+from replay.simulate.config import GSD_MM, SimConfig
+from replay.simulate.field import Field, mosaic_grid
 from replay.simulate.furrow import render_field_soil
 from replay.simulate.lookalike import (
     BedLayout,
@@ -69,14 +69,8 @@ def build_field_real(
     """The field profile's mosaic for ``cfg`` along ``traj``; ``plan`` (default: drawn from ``rng``) fixes
     the layout, e.g. one field's across several dates."""
     g = GSD_MM / 1000.0
-    half_h, half_w = IMAGE_H * g / 2, IMAGE_W * g / 2
-    along_lo = float(traj.along.min()) - half_h - MARGIN_M
-    along_hi = float(traj.along.max()) + half_h + MARGIN_M
-    across_lim = half_w + float(np.abs(traj.across).max()) + ACROSS_MARGIN_M
-    hm = int(np.ceil((along_hi - along_lo) / g))
-    wm = int(np.ceil(2 * across_lim / g))
-    along0, across0 = along_hi, -across_lim
-    across_of_col = across0 + np.arange(wm) * g
+    along_lo, along_hi, hm, wm, across_of_col = mosaic_grid(traj, MARGIN_M, ACROSS_MARGIN_M)
+    along0, across0 = along_hi, float(across_of_col[0])
     soil_rng, plant_rng, weed_rng, clod_rng = (
         np.random.Generator(np.random.PCG64(s)) for s in rng.integers(0, 2**63, 4)
     )
