@@ -273,7 +273,8 @@ def markdown(res: dict[str, Any], scale: dict[str, dict[int, float]], cmd: str, 
         f"Command: `{cmd}`. Machine: {platform.machine()} CPU, 2 cores ({platform.python_implementation()} "
         f"{platform.python_version()}). Date: {dt.date.today().isoformat()}.",
         "",
-        "- Drives: `vegetrack simulate --realism clean` (SimConfig defaults otherwise: 0.375 m/s, 1 % dropped frames), 180 frames, seed 7, "
+        "- Drives: `vegetrack simulate --realism clean` (SimConfig defaults otherwise: 0.375 m/s, 1 % dropped "
+        "frames), 180 frames, seed 7, "
         "each stage forward and back-forth (forward 40 % of the time, then back past the start).",
         "- Same detections and shape features for every tracker. `field`: odometry motion from the drive; "
         "`field (image motion)`: phase correlation instead. Peers: `trackers` 2.6.1 SORT/ByteTrack/OC-SORT with "
