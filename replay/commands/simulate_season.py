@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from replay.simulate.config import FORMATS, LIGHTS, MOTIONS, SimConfig
+from replay.simulate.config import FORMATS, LIGHTS, MOTIONS, REALISMS, SimConfig
 from tracking.errors import ConfigError
 
 
@@ -27,6 +27,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--weeds", type=float, default=0.05, metavar="DENSITY", help="new weeds per plant before each date (0.05)"
     )
+    parser.add_argument(
+        "--realism", choices=REALISMS, default=d.realism, help="simulator profile (default %(default)s)"
+    )
     parser.add_argument("--light", choices=LIGHTS, default=None, help="lighting of every date (default: per date)")
     parser.add_argument(
         "--sprayer-faults", type=float, default=d.sprayer_faults, metavar="RATE", help="sprayer fault rate (0)"
@@ -45,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
         format=args.format,
         sprayer_faults=args.sprayer_faults,
-        realism="clean",
+        realism=args.realism,
     )
     cfg = SeasonConfig(days=tuple(args.days), base=base, light=args.light, weeds_per_date=args.weeds)
     res = simulate_season(args.outdir, cfg, force=args.force)

@@ -62,10 +62,10 @@ def mosaic_grid(
 def build_field(
     cfg: SimConfig, rng: np.random.Generator, traj: Trajectory, population: Population | None = None
 ) -> Field:
-    if population is None and cfg.realism == "field":  # a season's population is placed as given
+    if cfg.realism == "field":  # a season's date gives the field's plan (its ``plan`` method)
         from replay.simulate.fieldreal import build_field_real
 
-        return build_field_real(cfg, rng, traj)
+        return build_field_real(cfg, rng, traj, None if population is None else getattr(population, "plan", None))
     g = GSD_MM / 1000.0
     along_lo, along_hi, hm, wm, across_of_col = mosaic_grid(traj, MARGIN_M, ACROSS_MARGIN_M)
     along0, across0 = along_hi, float(across_of_col[0])

@@ -8,6 +8,8 @@ Label numbers: crop plants 1..P (in along order, as in the clean profile), then 
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
@@ -40,7 +42,8 @@ class FieldPlan:
     """The layout of a field, apart from its rendering: what a season of drives over one field shares.
 
     ``scales`` (per spot, relative to the cultivar; empty = all 1) give each plant its own size or
-    growth; ``dead`` spots are not drawn. Plant numbers run over the drawn spots, in spot order.
+    growth; ``dead`` spots are not drawn. Plant numbers run over the drawn spots, in spot order;
+    ``keys`` (per spot, empty = none) are a season's field-wide plant keys.
     """
 
     bed: BedLayout
@@ -49,6 +52,11 @@ class FieldPlan:
     spots: tuple[tuple[int, float, float], ...]  # (row, along_m, across_m) of each crop plant
     scales: tuple[float, ...] = ()
     dead: frozenset[int] = frozenset()
+    keys: tuple[int, ...] = ()
+
+
+# a season's date: the mosaic's along extent (lo, hi) of this drive -> the field's plan there
+PlanSource = Callable[[float, float], FieldPlan]
 
 
 def plan_field(rng: np.random.Generator, stage: str, along_lo: float, along_hi: float) -> FieldPlan:
@@ -64,12 +72,15 @@ def _edge(rng: np.random.Generator, bed: BedLayout) -> float:
 
 
 def build_field_real(
-    cfg: SimConfig, rng: np.random.Generator, traj: Trajectory, plan: FieldPlan | None = None
+    cfg: SimConfig, rng: np.random.Generator, traj: Trajectory, plan: FieldPlan | PlanSource | None = None
 ) -> Field:
     """The field profile's mosaic for ``cfg`` along ``traj``; ``plan`` (default: drawn from ``rng``) fixes
-    the layout, e.g. one field's across several dates."""
+    the layout, e.g. one field's across several dates; a :data:`PlanSource` gives it for the mosaic's
+    along extent (stems at least 0.2 m inside)."""
     g = GSD_MM / 1000.0
     along_lo, along_hi, hm, wm, across_of_col = mosaic_grid(traj, MARGIN_M, ACROSS_MARGIN_M)
+    if plan is not None and not isinstance(plan, FieldPlan):
+        plan = plan(along_lo + 0.2, along_hi - 0.2)
     along0, across0 = along_hi, float(across_of_col[0])
     soil_rng, plant_rng, weed_rng, clod_rng = (
         np.random.Generator(np.random.PCG64(s)) for s in rng.integers(0, 2**63, 4)
@@ -98,6 +109,8 @@ def build_field_real(
     for i, (row, a, c) in enumerate(plan.spots):
         scale = plan.scales[i] if plan.scales else 1.0
         p = make_lookalike(plant_rng, cv, len(plants) + 1, row, a, c, scale)  # drawn for dead ones too
+        if plan.keys:
+            p = dataclasses.replace(p, key=plan.keys[i])
         if i not in plan.dead:
             plants.append(p)
     n_weeds = int(round((WEEDS_PER_PLANT + cfg.weeds) * len(plants)))

@@ -5,6 +5,11 @@ drive folder as ``simulate`` writes one, its ``gt_plants.parquet`` with a field-
 ``OUTDIR/season_plants.parquet`` (the truth per plant: stem position in the field frame, growth rate,
 the first date it is dead) and ``OUTDIR/season.json`` (dates, each drive's start pose in the field frame).
 
+Profiles: ``realism="field"`` (the default) draws one :class:`~replay.simulate.fieldreal.FieldPlan` (bed,
+rows, spots) for the season and, per date, that date's stage's cultivar (shared by the dates of a stage),
+each plant's size from its own growth and the plants dead by then; that profile's weeds, look-alikes and
+neighbouring beds are drawn anew per drive. ``realism="clean"`` places the clean profile's plants and weeds.
+
 Frames: the field frame is the season's; a date's drive frame has its origin where that drive's camera
 starts and is turned by its yaw: ``field = start + R(yaw) @ drive`` on (along, across) vectors.
 """
@@ -25,6 +30,8 @@ import polars as pl
 
 from replay.simulate.config import FPS, LIGHTS, SimConfig
 from replay.simulate.core import build_scene, render_into
+from replay.simulate.fieldreal import FieldPlan, plan_field
+from replay.simulate.lookalike import BedLayout, make_cultivar
 from replay.simulate.motion import T0_NS
 from replay.simulate.plants import Plant, layout, make_plant
 from replay.sinks.outdir import OutputDir
@@ -42,9 +49,8 @@ class SeasonConfig:
     """Dates (days after planting, ascending) and the options of every date's drive."""
 
     days: tuple[int, ...] = (14, 21, 28)
-    # frames, motion, format, seed, ...; stage and light are set per date. The layout is the clean profile's
-    # (the realistic profile's furrows, look-alikes and weeds are not yet drawn across dates).
-    base: SimConfig = SimConfig(realism="clean")
+    # frames, motion, format, seed, realism, ...; stage and light are set per date
+    base: SimConfig = SimConfig()
     light: str | None = None  # None: every date draws its own
     weeds_per_date: float = 0.05  # new weeds per plant coming up before each date
     death_rate: tuple[float, float] = (0.01, 0.03)  # share of living plants dying between two dates
@@ -54,8 +60,8 @@ class SeasonConfig:
     rate_spread: float = 0.1  # a plant's growth rate: uniform within 1 +- spread
 
     def __post_init__(self) -> None:
-        if self.base.realism != "clean":
-            raise ConfigError("simulate-season draws the clean profile only (realism = 'clean')")
+        if self.base.realism not in ("clean", "field"):
+            raise ConfigError(f"--realism must be clean or field, got {self.base.realism!r}")
         if not self.days or any(d < 1 or d > 120 for d in self.days):
             raise ConfigError(f"--days must be days after planting between 1 and 120, got {list(self.days)}")
         if list(self.days) != sorted(set(self.days)):
@@ -93,6 +99,7 @@ class SeasonField:
     starts: np.ndarray  # (D, 3) each date's start: along, across (m), yaw (rad)
     t0_ns: np.ndarray  # (D,) int64
     lights: tuple[str, ...]
+    plan: FieldPlan | None = None  # the field profile's bed and spots in the field frame (None: clean)
 
 
 def pass_length_m(cfg: SimConfig) -> float:
@@ -106,7 +113,12 @@ def build_season_field(cfg: SeasonConfig) -> SeasonField:
         np.random.Generator(np.random.PCG64(s)) for s in root.integers(0, 2**63, 4)
     )
     reach = cfg.shift_along_m + 2.5
-    spots = layout(lay_rng, "rosette", -reach, pass_length_m(cfg.base) + reach)
+    plan = None
+    if cfg.base.realism == "field":
+        plan = plan_field(lay_rng, "rosette", -reach, pass_length_m(cfg.base) + reach)
+        spots = list(plan.spots)
+    else:
+        spots = layout(lay_rng, "rosette", -reach, pass_length_m(cfg.base) + reach)
     n = len(spots)
     rate = 1.0 + life_rng.uniform(-cfg.rate_spread, cfg.rate_spread, n)
     died = np.zeros(n, np.int64)
@@ -144,6 +156,7 @@ def build_season_field(cfg: SeasonConfig) -> SeasonField:
         starts=starts,
         t0_ns=t0,
         lights=lights,
+        plan=plan,
     )
 
 
@@ -181,6 +194,45 @@ class DatePopulation:
             a, c = (float(v) for v in local[k])
             plants.append(make_plant(rng, number, int(s.row[k]), a, c, stage, scale, int(s.key[k])))
         return plants, to_drive(s.weeds[self.i], start)
+
+    def plan(self, along_lo: float, along_hi: float) -> FieldPlan:
+        """The field profile's plan of date ``i`` between ``along_lo`` and ``along_hi`` (drive frame): the
+        season's spots there in along order with their keys, each plant's size from its own growth (within
+        the date's stage: 0.85-1.15, a plant a stage behind 0.8, ahead 1.2), the plants dead by then."""
+        s, day = self.season, self.cfg.days[self.i]
+        if s.plan is None:
+            raise ConfigError("the season was drawn with the clean profile; its dates have no field plan")
+        start = s.starts[self.i]
+        local = to_drive(s.stem, start)
+        idx = np.flatnonzero((local[:, 0] >= along_lo) & (local[:, 0] < along_hi))
+        idx = idx[np.argsort(local[idx, 0], kind="stable")]
+        stage, _ = stage_at(float(day))
+        ranks = list(STAGE_START)
+        scales = []
+        for k in idx:
+            own, scale = stage_at(day * float(s.rate[k]))
+            step = ranks.index(own) - ranks.index(stage)
+            scales.append(scale if step == 0 else (1.2 if step > 0 else 0.8))
+        dead = frozenset(j for j, k in enumerate(idx) if 0 < s.died_day[k] <= day)
+        cv_rng = np.random.Generator(np.random.PCG64([self.cfg.base.seed, 104729, ranks.index(stage)]))
+        return FieldPlan(
+            bed=_bed_in_drive(s.plan.bed, start),
+            bed_edge_m=s.plan.bed_edge_m,
+            cultivar=make_cultivar(cv_rng, stage),
+            spots=tuple((int(s.row[k]), float(local[k, 0]), float(local[k, 1])) for k in idx),
+            scales=tuple(scales),
+            dead=dead,
+            keys=tuple(int(s.key[k]) for k in idx),
+        )
+
+
+def _bed_in_drive(bed: BedLayout, start: np.ndarray) -> BedLayout:
+    """The field frame's rows (across = centre + slope * along) in the frame of a drive from ``start``."""
+    c, s = np.cos(start[2]), np.sin(start[2])
+    slope = (-s + c * bed.slope) / (c + s * bed.slope)
+    p0 = to_drive(np.array([[0.0, bed.centres[0]], [0.0, bed.centres[1]]]), start)
+    centres = p0[:, 1] - slope * p0[:, 0]
+    return BedLayout((float(centres[0]), float(centres[1])), float(slope), bed.spacing)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,64 @@
+"""``simulate-season --realism field``: one FieldPlan across dates, plant_key per drawn plant, deaths, bytes."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import polars as pl
+import pytest
+
+from replay.simulate.config import SimConfig
+from replay.simulate.season import SeasonConfig, build_season_field, simulate_season, to_field
+
+CFG = SeasonConfig(days=(14, 21), base=SimConfig(realism="field", frames=20, seed=5), death_rate=(0.4, 0.4))
+
+
+@pytest.fixture(scope="module")
+def season(tmp_path_factory):
+    out = tmp_path_factory.mktemp("season_field") / "s"
+    simulate_season(out, CFG)
+    return out
+
+
+def _start(d: dict) -> np.ndarray:
+    s = d["start"]
+    return np.array([s["along_m"], s["across_m"], np.deg2rad(s["yaw_deg"])])
+
+
+def test_keys_follow_positions_and_deaths(season):
+    doc = json.loads((season / "season.json").read_text())
+    truth = pl.read_parquet(season / "season_plants.parquet")
+    stems = dict(zip(truth["plant_key"], truth.select("along_m", "across_m").to_numpy(), strict=True))
+    died = dict(zip(truth["plant_key"], truth["died_day"].fill_null(0), strict=True))
+    keys, windows = [], []
+    for d in doc["dates"]:
+        g = pl.read_parquet(season / d["folder"] / "gt_plants.parquet")
+        assert g["plant_key"].null_count() == 0 and g["plant_key"].n_unique() == g.height
+        # same key -> the season's stem of that key, brought into this drive's frame by its start
+        back = to_field(g.select("stem_along_m", "stem_across_m").to_numpy(), _start(d))
+        assert np.allclose(back, np.array([stems[k] for k in g["plant_key"]]), atol=1e-9)
+        assert not any(0 < died[k] <= d["day"] for k in g["plant_key"])  # the dead are not drawn
+        assert d["stage"] == ("seedling" if d["day"] == 14 else "rosette")
+        keys.append(dict(zip(g["plant_key"], back[:, 0], strict=True)))
+        windows.append((back[:, 0].min() + 0.3, back[:, 0].max() - 0.3))
+    lo, hi = max(w[0] for w in windows), min(w[1] for w in windows)
+    inside = [{k for k, a in ks.items() if lo <= a <= hi} for ks in keys]
+    dead = {k for k in inside[0] if died[k] == 21}
+    assert len(inside[0]) >= 8 and dead, (len(inside[0]), dead)
+    assert inside[1] == inside[0] - dead  # the same plants on both dates, less the dead
+
+
+def test_plan_is_one_field():
+    f = build_season_field(CFG)
+    assert f.plan is not None and len(f.plan.spots) == len(f.key)
+    assert np.allclose(f.stem, np.array([(a, c) for _, a, c in f.plan.spots]))
+
+
+def test_same_args_same_bytes(season, tmp_path):
+    again = tmp_path / "s"
+    simulate_season(again, CFG)
+    files = sorted(p.relative_to(season) for p in season.rglob("*") if p.is_file())
+    assert files == sorted(p.relative_to(again) for p in again.rglob("*") if p.is_file())
+    for p in files:
+        assert (season / p).read_bytes() == (again / p).read_bytes(), p
