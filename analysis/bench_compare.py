@@ -1,7 +1,8 @@
 """Across dates: simulated 3-date seasons replayed with the default segmenter and compared, scored against
 ``plant_key``; and compare's speed on synthetic plant tables of 500 plants per pass.
 
-    python -m analysis.bench_compare [--seeds 1,2,3] [--frames 240] [--work DIR] [--write-docs]
+    python -m analysis.bench_compare [--seeds 1,2,3] [--frames 240] [--realism field|clean] [--work DIR]
+        [--write-docs]
 """
 
 from __future__ import annotations
@@ -30,11 +31,11 @@ from replay.simulate.season import SeasonConfig, simulate_season
 DAYS = (14, 21, 28)
 
 
-def run_season(work: Path, seed: int, frames: int) -> dict[str, Any]:
+def run_season(work: Path, seed: int, frames: int, realism: str = "field") -> dict[str, Any]:
     """Simulate, replay (default segmenter, odometry) and compare one season; score it."""
     sdir = work / f"season{seed}"
     t0 = time.perf_counter()
-    base = SimConfig(realism="clean", frames=frames, seed=seed)
+    base = SimConfig(realism=realism, frames=frames, seed=seed)
     simulate_season(sdir, SeasonConfig(days=DAYS, base=base), force=True)
     t_sim = time.perf_counter() - t0
     runs, t_replay = [], []
@@ -146,15 +147,18 @@ def _fmt(v: float | None, scale: float = 1.0, digits: int = 1) -> str:
     return "-" if v is None else f"{v * scale:.{digits}f}"
 
 
-def markdown(rows: list[dict[str, Any]], synth: dict[str, Any], frames: int, cmd: str) -> str:
+def markdown(
+    rows: list[dict[str, Any]], synth: dict[str, Any], frames: int, cmd: str, realism: str = "field"
+) -> str:
+    profile = "the realistic profile" if realism == "field" else "the clean profile"
     lines = [
         "## Across dates",
         "",
         f"`{cmd}` — {dt.datetime.now(dt.timezone.utc):%Y-%m-%d}, a 2-core machine shared with other jobs "
         "(times are loaded).",
         "",
-        f"Seasons of `vegetrack simulate-season --days {','.join(map(str, DAYS))} --frames {frames}` (today's "
-        "simulator: no realistic profile in this tree), each date replayed with the default segmenter (`exg`) "
+        f"Seasons of `vegetrack simulate-season --days {','.join(map(str, DAYS))} --frames {frames} "
+        f"--realism {realism}` ({profile}), each date replayed with the default segmenter (`exg`) "
         "and odometry, then `vegetrack compare`; scored against `plant_key`. Registration error: RMS distance, "
         "at the pass's plants, between the transform found and the one least squares fits to the true "
         "correspondences; residual: median distance of truly common plants after registration (growth moves "
@@ -198,17 +202,19 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m analysis.bench_compare", description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", default="1,2,3")
     ap.add_argument("--frames", type=int, default=240)
+    ap.add_argument("--realism", choices=("field", "clean"), default="field", help="simulator profile (field)")
     ap.add_argument("--work", type=Path, default=None, help="keep the seasons and replays here")
     ap.add_argument("--write-docs", action="store_true", help=f"rewrite '## Across dates' in {DOCS}")
     args = ap.parse_args(argv)
     seeds = [int(s) for s in args.seeds.split(",") if s]
     with tempfile.TemporaryDirectory(prefix="bench-compare-") as tmp:
         work = args.work or Path(tmp)
-        rows = [run_season(work, s, args.frames) for s in seeds]
+        rows = [run_season(work, s, args.frames, args.realism) for s in seeds]
     synth = time_synthetic()
     cmd = "python -m analysis.bench_compare" + (f" --seeds {args.seeds}" if args.seeds != "1,2,3" else "")
     cmd += f" --frames {args.frames}" if args.frames != 240 else ""
-    md = markdown(rows, synth, args.frames, cmd + " --write-docs")
+    cmd += f" --realism {args.realism}" if args.realism != "field" else ""
+    md = markdown(rows, synth, args.frames, cmd + " --write-docs", args.realism)
     print(md)
     if args.write_docs:
         replace_section(DOCS, md)
