@@ -62,3 +62,14 @@ def test_same_args_same_bytes(season, tmp_path):
     assert files == sorted(p.relative_to(again) for p in again.rglob("*") if p.is_file())
     for p in files:
         assert (season / p).read_bytes() == (again / p).read_bytes(), p
+
+
+def test_cli_defaults_to_the_field_profile():
+    import argparse
+
+    from replay.commands.simulate_season import add_arguments
+
+    ap = argparse.ArgumentParser()
+    add_arguments(ap)
+    assert ap.parse_args(["out"]).realism == "field"
+    assert ap.parse_args(["out", "--realism", "clean"]).realism == "clean"
