@@ -27,6 +27,7 @@ from analysis.compare.register import Similarity
 from replay.simulate.config import SimConfig
 from replay.simulate.plants import layout
 from replay.simulate.season import SeasonConfig, simulate_season
+from tracking.errors import InputError
 
 DAYS = (14, 21, 28)
 
@@ -170,6 +171,10 @@ def markdown(
         "new rows (crop seen before) | growth error median / p90 | replay s/pass | compare s |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
+    failed = [r for r in rows if "failed" in r]
+    rows = [r for r in rows if "failed" not in r]
+    for r in failed:
+        lines.append(f"| {r['seed']} | compare refused: {r['failed']} |" + " |" * 8)
     for r in rows:
         lines.append(
             f"| {r['seed']} | {'/'.join(map(str, r['plants_per_pass']))} | "
@@ -185,8 +190,10 @@ def markdown(
     errs = [e for r in rows for e in r["registration_error_m"]]
     lines += [
         "",
-        f"All seeds: linked {lk[0]}/{lk[1]} ({100 * lk[0] / max(lk[1], 1):.1f} %; target ≥ 99 %), registration "
-        f"error max {100 * max(errs):.2f} cm (target ≤ 1 cm), dead reported missing {dd[0]}/{dd[1]} (target ≥ 95 %), "
+        (f"Seeds compared ({len(rows)} of {len(rows) + len(failed)}): " if failed else "All seeds: ")
+        + f"linked {lk[0]}/{lk[1]} ({100 * lk[0] / max(lk[1], 1):.1f} %; target ≥ 99 %), registration "
+        f"error max {100 * max(errs, default=float('nan')):.2f} cm (target ≤ 1 cm), "
+        f"dead reported missing {dd[0]}/{dd[1]} (target ≥ 95 %), "
         f"growth error median per seed {', '.join(_fmt(r['growth_rel_error_median'], 100) + ' %' for r in rows)} "
         "(target ≤ 10 %).",
         "",
@@ -209,7 +216,12 @@ def main(argv: list[str] | None = None) -> int:
     seeds = [int(s) for s in args.seeds.split(",") if s]
     with tempfile.TemporaryDirectory(prefix="bench-compare-") as tmp:
         work = args.work or Path(tmp)
-        rows = [run_season(work, s, args.frames, args.realism) for s in seeds]
+        rows = []
+        for s in seeds:
+            try:
+                rows.append(run_season(work, s, args.frames, args.realism))
+            except InputError as e:  # compare refused the season's passes: a result to report, not to hide
+                rows.append({"seed": s, "failed": str(e).replace(str(work), "WORK")})
     synth = time_synthetic()
     cmd = "python -m analysis.bench_compare" + (f" --seeds {args.seeds}" if args.seeds != "1,2,3" else "")
     cmd += f" --frames {args.frames}" if args.frames != 240 else ""
