@@ -35,9 +35,6 @@ class Trajectory:
     def __len__(self) -> int:
         return len(self.t_ns)
 
-    def along_at(self, t_ns: np.ndarray) -> np.ndarray:
-        return np.interp(np.asarray(t_ns, np.float64), self.t_ns.astype(np.float64), self.along)
-
 
 def _smooth_noise(
     rng: np.random.Generator, t: np.ndarray, amp: float, f_lo: float, f_hi: float, n: int = 4

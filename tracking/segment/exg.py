@@ -163,12 +163,6 @@ class ExgSegmenter:
             return float("inf")
         return max(t / scale + lo, cfg.min_threshold)
 
-    def threshold_for(self, bgr: np.ndarray) -> float:
-        """The index threshold this image gets (Otsu at work resolution, floored)."""
-        small = self._downscale(bgr)
-        idx, _, lit = self.index_image(small)
-        return self._threshold(idx, lit)
-
     def _downscale(self, bgr: np.ndarray) -> np.ndarray:
         s = self.config.scale
         if s >= 1.0:
