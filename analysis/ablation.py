@@ -235,7 +235,8 @@ def markdown(results: dict[str, Any], command: str) -> str:
         "",
         f"Command: `{command}` (machine: {results['machine']}, {results['date']}).",
         "",
-        f"Simulated back-and-forth drives, {results['frames']} frames each, one per growth stage with a fixed seed "
+        f"Simulated back-and-forth drives (clean profile), {results['frames']} frames each, one per growth stage "
+        "with a fixed seed "
         f"({', '.join(f'{c.stage} seed {c.seed}' for c in cases)}), standing in for LettuceMOTS "
         f"{' / '.join(c.paper_seq for c in cases)}. Each cell: ours (the paper's number on its sequence). "
         "TrackEval 1.3.0 (KITTI MOTS), in percent.",
