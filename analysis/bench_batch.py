@@ -33,7 +33,7 @@ from typing import Any
 import polars as pl
 
 from analysis.batch.cluster import local_size, machine_cores
-from analysis.benchdoc import DOCS, replace_section
+from analysis.benchdoc import publish
 from replay.simulate import SimConfig, simulate
 
 MODES = (
@@ -228,9 +228,7 @@ def main() -> int:
         f" --repeats {args.repeats}" if args.repeats != 1 else ""
     )
     md = markdown(res, cmd + " --write-docs")
-    print(md)
-    if args.write_docs:
-        replace_section(DOCS, md)
+    publish(md, args.write_docs)
     return 0
 
 

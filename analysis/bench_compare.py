@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import polars as pl
 
-from analysis.benchdoc import DOCS, replace_section
+from analysis.benchdoc import DOCS, publish
 from analysis.compare import compare_passes, compare_runs
 from analysis.compare.evaluate import evaluate_season
 from analysis.compare.passes import Pass
@@ -227,9 +227,7 @@ def main(argv: list[str] | None = None) -> int:
     cmd += f" --frames {args.frames}" if args.frames != 240 else ""
     cmd += f" --realism {args.realism}" if args.realism != "field" else ""
     md = markdown(rows, synth, args.frames, cmd + " --write-docs", args.realism)
-    print(md)
-    if args.write_docs:
-        replace_section(DOCS, md)
+    publish(md, args.write_docs)
     return 0
 
 

@@ -47,7 +47,7 @@ from pycocotools import mask as mask_utils
 from scipy.optimize import linear_sum_assignment
 
 from analysis.audit import audit_ground_truth
-from analysis.benchdoc import DOCS, replace_section
+from analysis.benchdoc import publish
 from analysis.evaluate import evaluate_rows, read_rows
 from replay.session import ReplayConfig, replay_drive
 from replay.simulate import SimConfig, simulate
@@ -330,9 +330,7 @@ def main() -> int:
     md = markdown(
         res, f"python -m analysis.bench_fields --seeds {res['seeds']}" + (" --write-docs" if args.write_docs else "")
     )
-    print(md)
-    if args.write_docs:
-        replace_section(DOCS, md)
+    publish(md, args.write_docs)
     return 0
 
 

@@ -56,6 +56,25 @@ def store_mb(tracker: Any) -> float:
     return total / 1e6
 
 
+
+def window_row(
+    frame: int, tracker: Any, features_s: np.ndarray, associate_s: np.ndarray, in_view: float, **extra: float
+) -> dict[str, Any]:
+    """One window's line of the table (and of stderr): memory, plants stored, per-frame CPU medians."""
+    row: dict[str, Any] = {
+        "frame": frame,
+        "rss_mb": rss_mb(),
+        "plants_stored": len(tracker.store),
+        "store_mb": store_mb(tracker),
+        "features_ms_median": float(np.median(features_s) * 1e3),
+        "associate_ms_median": float(np.median(associate_s) * 1e3),
+        "associate_ms_mean": float(associate_s.mean() * 1e3),
+        **extra,
+        "plants_in_view": in_view,
+    }
+    print(json.dumps(row), file=sys.stderr, flush=True)
+    return row
+
 def library_drive(work: Path, frames: int = 60, seed: int = 7) -> Path:
     """A short rosette drive's gt.txt under ``work`` (simulated on first use)."""
     from replay.simulate import SimConfig, simulate
@@ -92,20 +111,8 @@ def run(frames: int, every: int, tracker_name: str, field: EndlessField) -> dict
         in_view += len(ins)
         if w == every - 1 or t == frames - 1:
             k = w + 1
-            rows.append(
-                {
-                    "frame": t + 1,
-                    "rss_mb": rss_mb(),
-                    "plants_stored": len(tracker.store),
-                    "store_mb": store_mb(tracker),
-                    "features_ms_median": float(np.median(feat[:k]) * 1e3),
-                    "associate_ms_median": float(np.median(assoc[:k]) * 1e3),
-                    "associate_ms_mean": float(assoc[:k].mean() * 1e3),
-                    "plants_in_view": in_view / k,
-                }
-            )
+            rows.append(window_row(t + 1, tracker, feat[:k], assoc[:k], in_view / k))
             in_view = 0
-            print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
     return {
         "frames": frames,
         "every": every,
@@ -160,21 +167,10 @@ def run_pipeline(frames: int, every: int, tracker_name: str, field: EndlessField
                 in_view += len(tf.plant_ids)
                 if w == every - 1 or t == frames - 1:
                     k = w + 1
-                    rows.append(
-                        {
-                            "frame": t + 1,
-                            "rss_mb": rss_mb(),
-                            "plants_stored": len(tracker.store),
-                            "store_mb": store_mb(tracker),
-                            "features_ms_median": float(np.median(win["features"][:k]) * 1e3),
-                            "associate_ms_median": float(np.median(win["associate"][:k]) * 1e3),
-                            "associate_ms_mean": float(win["associate"][:k].mean() * 1e3),
-                            "write_ms_median": float(np.median(win["write"][:k]) * 1e3),
-                            "plants_in_view": in_view / k,
-                        }
-                    )
+                    feats, assocs = win["features"][:k], win["associate"][:k]
+                    write_ms = float(np.median(win["write"][:k]) * 1e3)
+                    rows.append(window_row(t + 1, tracker, feats, assocs, in_view / k, write_ms_median=write_ms))
                     in_view = 0
-                    print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
             t_loop = clock()
         finalise_s = clock() - t_loop
         end_rss = rss_mb()

@@ -32,3 +32,10 @@ def replace_section(path: Path, section: str) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_text(path) as fh:
         fh.write(new)
+
+
+def publish(section: str, write: bool, path: Path = DOCS) -> None:
+    """Print a benchmark's section, and with ``write`` put it into ``path`` (see :func:`replace_section`)."""
+    print(section)
+    if write:
+        replace_section(path, section)
