@@ -210,21 +210,18 @@ class PassReport:
         )
         gt = (self.d.audit or {}).get("ground_truth")
         if gt:
-            more = gt.get("sprayed_more_than_once_ids") or []
-            never = gt.get("never_sprayed_ids") or []
+            more, never = _id_list(gt, "sprayed_more_than_once_ids"), _id_list(gt, "never_sprayed_ids")
             out.append(
                 "<h3>Ground truth (audit.json)</h3><p>Ground-truth plants sprayed more than once: "
-                f"{esc(', '.join(map(str, more)) or 'none')}; "
-                f"never sprayed: {esc(', '.join(map(str, never)) or 'none')} "
+                f"{more}; never sprayed: {never} "
                 f"({esc(gt.get('never_sprayed_crossing_nozzle_line'))} of them crossed the nozzle line).</p>"
             )
         cmd = ((self.d.audit or {}).get("sprayer") or {}).get("gt_commanded")
         if cmd:
-            more = cmd.get("sprayed_more_than_once_ids") or []
-            never = cmd.get("never_sprayed_ids") or []
+            more, never = _id_list(cmd, "sprayed_more_than_once_ids"), _id_list(cmd, "never_sprayed_ids")
             out.append(
                 "<p>By the sprayer's own commands, ground-truth plants sprayed more than once: "
-                f"{esc(', '.join(map(str, more)) or 'none')}; never: {esc(', '.join(map(str, never)) or 'none')}.</p>"
+                f"{more}; never: {never}.</p>"
             )
         return "".join(out)
 
@@ -271,3 +268,8 @@ class PassReport:
                 if k in r and isinstance(r[k], float) and not np.isfinite(r[k]):
                     r[k] = None
         return table(cols, rows, "plant-table") + '<p class="note">Click a column header to sort.</p>'
+
+
+def _id_list(section: dict[str, Any], key: str) -> str:
+    """The IDs an audit section lists under ``key``, comma-separated and escaped ("none" if empty)."""
+    return esc(", ".join(map(str, section.get(key) or [])) or "none")
