@@ -12,6 +12,7 @@ from analysis.batch.dataset import (
     PassKey,
     check_dataset,
     commit_pass,
+    dataset_lock,
     is_complete,
     present_passes,
     safe_name,
@@ -20,7 +21,7 @@ from analysis.batch.dataset import (
     sweep,
 )
 from analysis.batch.manifest import empty_row, read_manifest, write_manifest
-from analysis.batch.runner import config_hash, expand_inputs
+from analysis.batch.runner import config_hash, expand_inputs, run_batch
 from replay.session import build_config
 from tracking.errors import InputError, OutputError
 
@@ -81,6 +82,24 @@ def test_check_dataset_refuses_a_folder_that_is_not_a_dataset(tmp_path):
         check_dataset(tmp_path)
     write_manifest(tmp_path, {})
     check_dataset(tmp_path)
+
+
+def test_a_second_batch_on_a_dataset_being_written_is_refused_before_it_sweeps(tmp_path):
+    root = tmp_path / "ds"
+    root.mkdir()
+    write_manifest(root, {})
+    staged = staging_dir(root, "p1") / "part"
+    staged.write_text("the first batch's pass, not yet listed")
+    drive = tmp_path / "drive"
+    drive.mkdir()
+    with dataset_lock(root), pytest.raises(OutputError, match="another vegetrack batch is writing this dataset"):
+        run_batch([str(drive)], root, build_config(None, {}), client=None)
+    assert staged.is_file()  # nothing swept
+    with dataset_lock(root):  # released: the next batch gets it
+        pass
+    (root / "manifest.parquet").unlink()
+    (root / "_staging").rename(tmp_path / "moved")
+    check_dataset(root)  # only the lock file left: still ours to use
 
 
 def test_manifest_is_written_whole_and_read_back_by_path(tmp_path):

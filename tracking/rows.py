@@ -88,7 +88,8 @@ def _density(intercepts: np.ndarray, w: np.ndarray, lo: float, nbins: int, bin_m
     np.add.at(hist, (np.broadcast_to(s, idx.shape), idx), np.broadcast_to(w, idx.shape))
     k = np.array([0.25, 0.5, 1.0, 0.5, 0.25])
     pad = np.pad(hist, ((0, 0), (2, 2)))
-    return sum(k[i] * pad[:, i : i + nbins] for i in range(5))
+    out: np.ndarray = sum((k[i] * pad[:, i : i + nbins] for i in range(1, 5)), k[0] * pad[:, 0:nbins])
+    return out
 
 
 def _peaks(dens: np.ndarray, min_gap_bins: int) -> np.ndarray:

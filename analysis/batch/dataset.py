@@ -6,6 +6,7 @@ Layout (``F`` field, ``D`` date ``YYYY-MM-DD``, ``P`` pass id)::
     DATASET/passes/F/D/P/                                     summary.json, audit.json, pass.rrd, tracks.txt
     DATASET/manifest.parquet                                  one row per drive (analysis.batch.manifest)
     DATASET/_staging/                                         passes being written (removed at each start)
+    DATASET/.lock                                             held by the one batch writing the dataset
 
 A pass is built whole under ``_staging`` and then moved into place leaf by leaf, its ``passes/`` folder
 last, so a pass whose ``passes/`` folder exists is complete. Only the manifest says which passes are done;
@@ -14,11 +15,13 @@ last, so a pass whose ``passes/`` folder exists is complete. Only the manifest s
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import os
 import re
 import shutil
 import uuid
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,6 +32,7 @@ OPTIONAL_TABLES = ("weeds",)  # written only when the replay made it
 PASS_FILES = ("summary.json", "audit.json", "pass.rrd", "tracks.txt")
 STAGING = "_staging"
 MANIFEST = "manifest.parquet"
+LOCK = ".lock"
 
 
 def safe_name(text: str) -> str:
@@ -56,8 +60,31 @@ def check_dataset(root: Path) -> None:
     """Refuse a DATASET that exists but is not ours (a non-empty folder without a manifest)."""
     if root.exists() and not root.is_dir():
         raise OutputError(f"{root}: exists and is not a folder")
-    if root.is_dir() and any(root.iterdir()) and not (root / MANIFEST).is_file():
+    if root.is_dir() and any(p.name != LOCK for p in root.iterdir()) and not (root / MANIFEST).is_file():
         raise OutputError(f"{root}: not empty and holds no {MANIFEST}: not a vegetrack batch dataset")
+
+
+@contextlib.contextmanager
+def dataset_lock(root: Path) -> Iterator[None]:
+    """Hold ``DATASET/.lock`` while a batch writes the dataset; a second batch on it is refused, not run.
+
+    Without it, the second batch's sweep would remove the first one's staged and not yet listed passes.
+    The lock is the kernel's (``flock``), so a killed batch leaves no stale lock behind.
+    """
+    path = root / LOCK
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError as e:
+        raise OutputError(f"{path}: cannot open the dataset's lock file: {e.strerror}") from e
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError as e:
+            raise OutputError(f"{root}: another vegetrack batch is writing this dataset ({path} is held); "
+                              "wait for it to finish or use another dataset") from e  # fmt: skip
+        yield
+    finally:
+        os.close(fd)
 
 
 def staging_dir(root: Path, pass_id: str) -> Path:

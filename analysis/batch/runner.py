@@ -22,7 +22,15 @@ from pathlib import Path
 from typing import Any
 
 from analysis.batch.cluster import ALLOWED_FAILURES
-from analysis.batch.dataset import STAGING, check_dataset, is_complete, remove_pass, safe_name, sweep
+from analysis.batch.dataset import (
+    STAGING,
+    check_dataset,
+    dataset_lock,
+    is_complete,
+    remove_pass,
+    safe_name,
+    sweep,
+)
 from analysis.batch.manifest import DONE, empty_row, pass_key, read_manifest, write_manifest
 from analysis.batch.progress import BatchProgress
 from analysis.batch.task import EVENT_TOPIC, PassJob, drive_stem, run_pass
@@ -98,9 +106,8 @@ def run_batch(
     """Replay every drive of ``inputs`` on ``client``'s cluster into ``dataset`` (see the module doc).
 
     ``on_start`` is called (in the client's event thread) with each task start event: pass, worker, frames.
+    A second batch on a dataset that one is writing is refused (``OutputError``).
     """
-    from distributed import as_completed
-
     t0 = time.perf_counter()
     root = Path(dataset).expanduser().resolve()
     check_dataset(root)
@@ -108,6 +115,24 @@ def run_batch(
     if not paths:
         raise InputError(f"no drives: {', '.join(inputs)} matched nothing")
     root.mkdir(parents=True, exist_ok=True)
+    with dataset_lock(root):
+        rows = _run_locked(root, paths, cfg, client, field_name, force, progress, on_start)
+    return BatchReport(root, [rows[p] for p in paths], time.perf_counter() - t0, unmatched)
+
+
+def _run_locked(
+    root: Path,
+    paths: list[str],
+    cfg: ReplayConfig,
+    client: Any,
+    field_name: str | None,
+    force: bool,
+    progress: bool,
+    on_start: Callable[[Mapping[str, Any]], None] | None,
+) -> dict[str, dict[str, Any]]:
+    """The batch proper, under the dataset's lock: sweep, plan, run, settle; the rows by input path."""
+    from distributed import as_completed
+
     previous = read_manifest(root)
     referenced = [k for r in previous.values() if (k := pass_key(r)) is not None]
     sweep(root, [k for k in referenced if is_complete(root, k)])
@@ -150,7 +175,7 @@ def run_batch(
             client.unsubscribe_topic(EVENT_TOPIC)
         write_manifest(root, {**previous, **rows})
         _rmdir_if_empty(root / STAGING)
-    return BatchReport(root, [rows[p] for p in paths], time.perf_counter() - t0, unmatched)
+    return rows
 
 
 def _plan(
