@@ -45,6 +45,15 @@ def _centres(boxes: np.ndarray) -> np.ndarray:
     return np.stack([(boxes[:, 0] + boxes[:, 2]) / 2, (boxes[:, 1] + boxes[:, 3]) / 2], axis=1)
 
 
+def median_rows(x: np.ndarray) -> np.ndarray:
+    """``np.median(x, axis=0)`` of a (K, D) array, K >= 1, by one sort (the same numbers, less overhead)."""
+    if not np.isfinite(x).all():
+        return np.asarray(np.median(x, axis=0))
+    s = np.sort(x, axis=0)
+    k = len(s)
+    return s[k // 2] if k % 2 else (s[k // 2 - 1] + s[k // 2]) / 2.0
+
+
 def _fragments(new: np.ndarray, pred: np.ndarray, det: np.ndarray, max_overlap: float) -> np.ndarray:
     """Which unmatched boxes ``new`` (K, 4) are fragments of a plant matched this frame.
 
@@ -117,7 +126,7 @@ class FieldTracker:
             fm.advance(motion)
             self.last_pose_source = motion.source
         elif act.size:
-            shift = np.median(_centres(pred) - _centres(store.last_box[store.rows(act)]), axis=0)
+            shift = median_rows(_centres(pred) - _centres(store.last_box[store.rows(act)]))
             fm.advance(Motion(float(shift[0]), float(shift[1]), 0.0, 0.0, "image"))
             self.last_pose_source = "kalman"
         elif motion is not None and motion.known:
@@ -137,7 +146,7 @@ class FieldTracker:
         ok = np.isfinite(pos[:, 0])
         if ok.sum() < cfg.pose_min_matches:
             return
-        r = np.median(centroids[ok] - fm.to_image(pos[ok]), axis=0)
+        r = median_rows(centroids[ok] - fm.to_image(pos[ok]))
         fm.set_pose(advance_pose(fm.pose, Motion(float(r[0]), float(r[1]), 0.0, 1.0, "image"), fm.gsd_m))
 
     # -- the frame -------------------------------------------------------------------------------------
@@ -157,9 +166,10 @@ class FieldTracker:
         self._advance(motion)
         cand = np.union1d(self._active, fm.candidates()) if len(store) else np.zeros(0, np.int64)
         cand_rows = store.rows(cand)
-        is_active = np.isin(cand, self._active)
+        is_active = np.zeros(cand.size, bool)
+        is_active[np.searchsorted(cand, self._active)] = True  # cand is sorted and holds every active ID
         raw = fm.predicted_boxes(cand, is_active, clip=False)
-        boxes = fm.predicted_boxes(cand, is_active)
+        boxes = fm.clip(raw)
         alpha = np.full(cand.size, acfg.alpha_active)
         has_shape = store.has_shape[cand_rows]
         invisible = ~fm.visible(raw)

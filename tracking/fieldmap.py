@@ -89,9 +89,10 @@ def field_to_image(points: np.ndarray, pose: np.ndarray, gsd_m: float, centre: t
     p = np.asarray(points, np.float64).reshape(-1, 2)
     da, dc = p[:, 0] - pose[0], p[:, 1] - pose[1]
     c, s = math.cos(pose[2]), math.sin(pose[2])
-    ua = c * da - s * dc
-    uc = s * da + c * dc
-    return np.stack([centre[0] + uc / gsd_m, centre[1] - ua / gsd_m], axis=1)
+    out = np.empty_like(p)
+    out[:, 0] = centre[0] + (s * da + c * dc) / gsd_m  # u_c / g
+    out[:, 1] = centre[1] - (c * da - s * dc) / gsd_m  # u_a / g
+    return out
 
 
 def image_to_field(points: np.ndarray, pose: np.ndarray, gsd_m: float, centre: tuple[float, float]) -> np.ndarray:
@@ -100,7 +101,10 @@ def image_to_field(points: np.ndarray, pose: np.ndarray, gsd_m: float, centre: t
     uc = (p[:, 0] - centre[0]) * gsd_m
     ua = (centre[1] - p[:, 1]) * gsd_m
     c, s = math.cos(pose[2]), math.sin(pose[2])
-    return np.stack([pose[0] + c * ua + s * uc, pose[1] - s * ua + c * uc], axis=1)
+    out = np.empty_like(p)
+    out[:, 0] = pose[0] + c * ua + s * uc
+    out[:, 1] = pose[1] - s * ua + c * uc
+    return out
 
 
 def advance_pose(pose: np.ndarray, motion: Motion, gsd_m: float) -> np.ndarray:
@@ -137,6 +141,20 @@ class GridIndex:
             self._cells[old].discard(key)
         self._cells.setdefault(cell, set()).add(key)
         self._where[key] = cell
+
+    def put_many(self, keys: np.ndarray, points: np.ndarray) -> None:
+        """``put`` of each key at its point (K,) (K, 2), in order: the cells computed in one pass."""
+        cells = np.floor(np.asarray(points, np.float64).reshape(-1, 2) / self.cell).astype(np.int64).tolist()
+        where, table = self._where, self._cells
+        for key, (i, j) in zip(np.asarray(keys).tolist(), cells, strict=True):
+            cell = (i, j)
+            old = where.get(key)
+            if old == cell:
+                continue
+            if old is not None:
+                table[old].discard(key)
+            table.setdefault(cell, set()).add(key)
+            where[key] = cell
 
     def query(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """Keys in the cells that touch the rectangle [lo, hi] (a superset of the keys inside it)."""
@@ -254,8 +272,7 @@ class FieldMap:
         fresh_inc = fresh & ~complete
         self.box_off[r[fresh_inc]] = off[fresh_inc]
         self.n = max(self.n, int(ids.max()))
-        for k, i in enumerate(ids):
-            self.index.put(int(i), self.xy[r[k]])
+        self.index.put_many(ids, self.xy[r])
 
     def positions(self, ids: np.ndarray) -> np.ndarray:
         """Refined field positions (K, 2) of these tracks (NaN where never seen)."""
@@ -294,12 +311,16 @@ class FieldMap:
             b[:, 2] = np.where(cut[:, 2], np.maximum(b[:, 2], w), b[:, 2])
             b[:, 3] = np.where(cut[:, 3], np.maximum(b[:, 3], h), b[:, 3])
             boxes[carry] = b
-        if clip:
-            h, w = self.image_shape
-            t = self.config.edge_tol_px
-            boxes[:, 0::2] = boxes[:, 0::2].clip(-t, w + t)
-            boxes[:, 1::2] = boxes[:, 1::2].clip(-t, h + t)
-        return boxes
+        return self.clip(boxes) if clip else boxes
+
+    def clip(self, boxes: np.ndarray) -> np.ndarray:
+        """Predicted boxes (K, 4) clipped to the image grown by ``edge_tol_px`` (a new array)."""
+        h, w = self.image_shape
+        t = self.config.edge_tol_px
+        out = np.empty_like(boxes)
+        np.clip(boxes[:, 0::2], -t, w + t, out=out[:, 0::2])
+        np.clip(boxes[:, 1::2], -t, h + t, out=out[:, 1::2])
+        return out
 
     def visible(self, boxes: np.ndarray) -> np.ndarray:
         """Which predicted (unclipped) boxes reach into the image grown by ``edge_tol_px``."""

@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 
 from tracking.instances import Instances
-from tracking.shape_batch import Packed, fourier_descriptors_packed
+from tracking.shape_batch import Packed, ellipse_fit_packed, fourier_descriptors_packed, perimeter_packed
 
 
 @dataclass(frozen=True, eq=False)
@@ -150,6 +150,18 @@ def pixel_moments(masks: tuple[np.ndarray, ...] | list[np.ndarray]) -> tuple[np.
     return area, centroid
 
 
+def ellipses(packed: Packed, contours: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(major, minor, θ) of ``ellipse_features`` for every contour: batched, with cv2 where the batch is unsure."""
+    w, h, ang, ok = ellipse_fit_packed(packed)
+    ok &= w > 0
+    major = h.astype(np.float64)
+    minor = w.astype(np.float64)
+    theta = np.mod(ang.astype(np.float64) + 90.0, 180.0)
+    for i in np.flatnonzero(~ok):
+        major[i], minor[i], theta[i] = ellipse_features(contours[i])
+    return major, minor, theta
+
+
 def shape_features(
     instances: Instances,
     n_fd: int = N_FD,
@@ -162,18 +174,13 @@ def shape_features(
     ``angle`` is θ / ``angle_divisor_deg``; ``complete`` is False where the box comes within
     ``edge_margin_px`` of the top or bottom edge of the image.
     """
-    n = len(instances)
-    major = np.ones(n, np.float64)
-    minor = np.ones(n, np.float64)
-    theta = np.zeros(n, np.float64)
-    perim = np.zeros(n, np.float64)
     contours = [outer_contour(m) for m in instances.masks]
-    for i, c in enumerate(contours):
-        major[i], minor[i], theta[i] = ellipse_features(c)
-        perim[i] = cv2.arcLength(c.reshape(-1, 1, 2), True) if len(c) > 1 else 0.0
-    fd = fourier_descriptors_packed(Packed.of(contours), n_fd, fd_floor)  # all plants in one pass
+    packed = Packed.of(contours)
+    major, minor, theta = ellipses(packed, contours)
+    perim = perimeter_packed(packed)
+    fd = fourier_descriptors_packed(packed, n_fd, fd_floor)  # all plants in one pass
     area, centroid = pixel_moments(instances.masks)
-    if n:
+    if len(instances):
         centroid += instances.origins.astype(np.float64)
     h = instances.image_shape[0]
     boxes = instances.boxes

@@ -37,6 +37,10 @@ class Packed:
         """(P,) the contour index of each point."""
         return np.repeat(np.arange(len(self)), self.lengths)
 
+    def spread(self, values: np.ndarray) -> np.ndarray:
+        """Per-contour ``values`` (K, ...) repeated for each point -> (P, ...) (``values[owner()]``, cheaper)."""
+        return np.repeat(values, self.lengths, axis=0)
+
     def sums(self, values: np.ndarray) -> np.ndarray:
         """Per-contour sums of per-point ``values`` (P, ...) -> (K, ...); empty contours give 0."""
         out = np.zeros((len(self), *values.shape[1:]), values.dtype)
@@ -58,7 +62,7 @@ def fourier_descriptors_packed(packed: Packed, n_fd: int, floor: float) -> np.nd
         return out
     n = packed.lengths
     mean = packed.sums(packed.points.astype(np.int64)) / np.maximum(n, 1)[:, None]
-    d = packed.points - mean[packed.owner()]
+    d = packed.points - packed.spread(mean)
     r = np.hypot(d[:, 0], d[:, 1])
     k = n_fd + 2
     for i, seg in enumerate(np.split(r, packed.starts[1:])):
@@ -66,4 +70,159 @@ def fourier_descriptors_packed(packed: Packed, n_fd: int, floor: float) -> np.nd
             continue
         spec = np.abs(np.fft.rfft(seg)[:k]) / seg.size  # |Γk|, k = 0 .. min(n_fd + 1, N // 2)
         out[i, : spec.size - 2] = spec[2:] / max(spec[1], floor * spec[0], 1e-12)
+    return out
+
+
+# -- ellipse fit and perimeter ----------------------------------------------------------------------
+
+# OpenCV's fitEllipse accumulates the centroid in float32: exact while every coordinate sum stays below 2^24.
+_F32_EXACT_SUM = 2**24
+# A fitted value this close (relative) to a float32 rounding boundary may round otherwise in OpenCV's SVD
+# solve: such contours are left to cv2. The normal equations agree with an SVD solve to about cond · 1e-16.
+_ROUND_MARGIN = 1e-10
+_MAX_COND = 1e5
+# Near-circles: the axis direction is ill-conditioned, so the angle is left to cv2 as well.
+_MIN_ECCENTRIC = 1e-4
+_MIN_EPS = 1e-8  # OpenCV's min_eps
+
+
+def _certain_f32(v: np.ndarray) -> np.ndarray:
+    """Where ``v`` (double) rounds to the same float32 anywhere within ±_ROUND_MARGIN of it."""
+    lo = (v * (1.0 - _ROUND_MARGIN)).astype(np.float32)
+    hi = (v * (1.0 + _ROUND_MARGIN)).astype(np.float32)
+    return lo == hi
+
+
+def _solve_checked(mat: np.ndarray, rhs: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """Solutions of the SPD systems ``mat`` (K, D, D) · x = ``rhs`` (K, D); clears ``ok`` where ill-conditioned.
+
+    The condition number (1-norm, from the inverse the same solve gives) bounds how far the normal
+    equations' solution may lie from an SVD solve's.
+    """
+    k, dim = rhs.shape
+    mat[~ok] = np.eye(dim)  # keep the batched solve regular; those rows are dropped
+    both = np.empty((k, dim, dim + 1))
+    both[:, :, 0] = rhs
+    both[:, :, 1:] = np.eye(dim)
+    sol = np.linalg.solve(mat, both)
+    cond = np.abs(mat).sum(axis=1).max(axis=1) * np.abs(sol[:, :, 1:]).sum(axis=1).max(axis=1)
+    ok &= cond < _MAX_COND  # NaN compares False
+    return sol[:, :, 0]
+
+
+# Power sums, rows of _power_sums: 0 x², 1 xy, 2 y², 3 x⁴, 4 x²y², 5 x³y, 6 y⁴, 7 xy³, then 8 x³, 9 x²y,
+# 10 xy², 11 y³, 12 x, 13 y. The normal equations of the first fit (rows [-x², -y², -xy, x, y]) and of
+# the second (rows [u², v², uv]) as rows of them with signs:
+_G5_ROWS = np.array([[3, 4, 5, 8, 9], [4, 6, 7, 10, 11], [5, 7, 4, 9, 10], [8, 10, 9, 0, 1], [9, 11, 10, 1, 2]])
+_G5_SIGN = np.array([[1, 1, 1, -1, -1], [1, 1, 1, -1, -1], [1, 1, 1, -1, -1], [-1, -1, -1, 1, 1], [-1, -1, -1, 1, 1]])
+_G3_ROWS = np.array([[3, 4, 5], [4, 6, 7], [5, 7, 4]])
+
+
+def _power_sums(x: np.ndarray, y: np.ndarray, starts: np.ndarray, degree: int) -> np.ndarray:
+    """(8 or 14, K) per-contour sums of the monomials above (degree 4, or 3 with x, y too) of packed points."""
+    m = np.empty((8 if degree == 4 else 14, x.size))
+    xx, xy, yy = m[0], m[1], m[2]
+    np.multiply(x, x, out=xx)
+    np.multiply(x, y, out=xy)
+    np.multiply(y, y, out=yy)
+    pairs = [(xx, xx), (xx, yy), (xx, xy), (yy, yy), (xy, yy)]
+    if degree == 3:
+        pairs += [(xx, x), (xx, y), (xy, y), (yy, y)]
+        m[12], m[13] = x, y
+    for row, (a, b) in enumerate(pairs, start=3):
+        np.multiply(a, b, out=m[row])
+    return np.add.reduceat(m, starts, axis=1)
+
+
+def ellipse_fit_packed(packed: Packed) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``cv2.fitEllipse`` (OpenCV's fitEllipseNoDirect) of every contour at once: (width, height, angle, ok).
+
+    width <= height and angle are OpenCV's float32 RotatedRect numbers, bit for bit where ``ok``. The
+    algorithm is OpenCV's (centre and scale the points, least squares for the conic's A-E, its centre, a
+    second fit of A-C around that centre), with the least-squares problems solved by their normal
+    equations, whose power sums are one pass over all points. ``ok`` is False where that solve cannot
+    promise OpenCV's float32 rounding (ill-conditioned, straight or near-circular fits, values at a
+    rounding boundary, fewer than 6 points): callers fit those with cv2.
+    """
+    k = len(packed)
+    n = packed.lengths
+    width = np.zeros(k, np.float32)
+    height = np.zeros(k, np.float32)
+    angle = np.zeros(k, np.float32)
+    ok = n >= 6
+    if ok.any():
+        lo = np.minimum.reduceat(packed.points, packed.starts[ok], axis=0)
+        hi = np.maximum.reduceat(packed.points, packed.starts[ok], axis=0)
+        ok[ok] = ((hi - lo) >= 2).all(axis=1)  # a straight line has no ellipse (singular normal equations)
+    if not ok.any():
+        return width, height, angle, ok
+    if not ok.all():  # fit the others only
+        sel = np.flatnonzero(ok)
+        sub = Packed.of([packed.points[packed.starts[i] : packed.starts[i] + n[i]] for i in sel])
+        width[sel], height[sel], angle[sel], ok[sel] = ellipse_fit_packed(sub)
+        return width, height, angle, ok
+    starts = packed.starts
+    sums = packed.sums(packed.points.astype(np.int64))
+    ok &= (np.abs(sums) < _F32_EXACT_SUM).all(axis=1)
+    c = sums.astype(np.float32) / n.astype(np.float32)[:, None]  # OpenCV's float32 centroid
+    d = packed.points.astype(np.float32) - packed.spread(c)
+    ad = np.abs(d)
+    s = np.add.reduceat(ad[:, 0].astype(np.float64) + ad[:, 1], starts)
+    scale = 100.0 / np.maximum(s, np.finfo(np.float32).eps)
+    sc = packed.spread(scale)
+    x = d[:, 0] * sc
+    y = d[:, 1] * sc
+    m = _power_sums(x, y, starts, 3)
+    with np.errstate(all="ignore"):
+        # first fit: rows [-x², -y², -xy, x, y] · g = 10000, by its normal equations
+        g_mat = np.moveaxis(m[_G5_ROWS] * _G5_SIGN[:, :, None], 2, 0)
+        g = _solve_checked(g_mat, 10000.0 * (m[[0, 2, 1, 12, 13]] * np.array([[-1], [-1], [-1], [1], [1]])).T, ok)
+        # the conic's centre: [[2A, C], [C, 2B]] r = [D, E]
+        a2, cc, b2 = 2.0 * g[:, 0], g[:, 2], 2.0 * g[:, 1]
+        det = a2 * b2 - cc * cc
+        r0 = (g[:, 3] * b2 - cc * g[:, 4]) / det
+        r1 = (a2 * g[:, 4] - cc * g[:, 3]) / det
+        ok &= np.isfinite(r0) & np.isfinite(r1) & (np.abs(det) > 1e-12 * (a2 * a2 + b2 * b2 + cc * cc))
+        r0, r1 = np.where(ok, r0, 0.0), np.where(ok, r1, 0.0)
+        # second fit around that centre: rows [u², v², uv] · q = 1
+        t = _power_sums(x - packed.spread(r0), y - packed.spread(r1), starts, 4)
+        q = _solve_checked(np.moveaxis(t[_G3_ROWS], 2, 0), t[[0, 2, 1]].T, ok)
+        qa, qb, qc = q[:, 0], q[:, 1], q[:, 2]
+        ok &= np.hypot(qc, qb - qa) > _MIN_ECCENTRIC * (np.abs(qa) + np.abs(qb))
+        ok &= np.abs(np.abs(qc) - _MIN_EPS) > 1e-3 * _MIN_EPS  # which side of OpenCV's branch is clear
+        rp4 = -0.5 * np.arctan2(qc, qb - qa)
+        tt = np.where(np.abs(qc) > _MIN_EPS, qc / np.sin(-2.0 * rp4), qb - qa)
+        rp2 = np.abs(qa + qb - tt)
+        rp3 = np.abs(qa + qb + tt)
+        ok &= (rp2 > 2 * _MIN_EPS) & (rp3 > 2 * _MIN_EPS)
+        wd = np.sqrt(2.0 / rp2) * 2 / scale
+        hd = np.sqrt(2.0 / rp3) * 2 / scale
+        ad = 90 + rp4 * 180 / np.pi
+    ok &= np.isfinite(wd) & np.isfinite(hd) & _certain_f32(wd) & _certain_f32(hd) & _certain_f32(ad)
+    w32, h32 = wd.astype(np.float32), hd.astype(np.float32)
+    swap = w32 > h32
+    width[:] = np.where(swap, h32, w32)
+    height[:] = np.where(swap, w32, h32)
+    angle[:] = np.where(swap, ad.astype(np.float32), np.float32(0.0))  # OpenCV sets the angle only on a swap
+    return width, height, angle, ok
+
+
+def perimeter_packed(packed: Packed) -> np.ndarray:
+    """(K,) closed-curve length of each contour, as ``cv2.arcLength(c, True)`` (0 below 2 points).
+
+    OpenCV sums float32 step lengths in double; for pixel contours these are exact multiples of 1 and
+    float32 √2 whose sums are exact in double, so any summation order gives its numbers bit for bit.
+    """
+    out = np.zeros(len(packed))
+    if packed.points.shape[0] == 0:
+        return out
+    p = packed.points.astype(np.float32)
+    prev = np.empty_like(p)
+    prev[1:] = p[:-1]
+    nz = packed.lengths > 0
+    prev[packed.starts[nz]] = p[(packed.starts + packed.lengths - 1)[nz]]  # each contour closes on itself
+    step = p - prev
+    seg = np.sqrt(step[:, 0] * step[:, 0] + step[:, 1] * step[:, 1])
+    out[:] = packed.sums(seg.astype(np.float64))
+    out[packed.lengths < 2] = 0.0
     return out
