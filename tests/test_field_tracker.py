@@ -8,7 +8,8 @@ import pytest
 
 from tracking.assignment import MATCH_REID, UNTRACKED_ID
 from tracking.config import preset
-from tracking.fieldmap import FieldConfig, FieldMap, field_to_image
+from tracking.field_tracker import median_rows
+from tracking.fieldmap import FieldConfig, FieldMap, GridIndex, field_to_image
 from tracking.instances import Instances
 from tracking.motion import motions_from_poses
 from tracking.tracker import features_for, make_tracker
@@ -173,3 +174,38 @@ def test_candidates_come_from_the_index_and_match_brute_force():
         inside = (b[:, 2] > -m) & (b[:, 0] < 810 + m) & (b[:, 3] > -m) & (b[:, 1] < 1080 + m)
         assert got.tolist() == (np.flatnonzero(inside) + 1).tolist()
         assert 0 < got.size < 300
+
+
+def test_grid_put_many_is_put_one_by_one():
+    rng = np.random.default_rng(4)
+    one, many = GridIndex(0.25), GridIndex(0.25)
+    for _ in range(5):  # insert, then move some keys across cells and some within theirs
+        keys = rng.choice(np.arange(1, 400), 150, replace=False)
+        pts = rng.uniform(-3, 3, (150, 2))
+        for k, p in zip(keys, pts, strict=True):
+            one.put(int(k), p)
+        many.put_many(keys, pts)
+    assert one._where == many._where and one._cells == many._cells
+    lo, hi = np.array([-1.0, -1.0]), np.array([1.0, 0.5])
+    assert one.query(lo, hi).tolist() == many.query(lo, hi).tolist()
+
+
+def test_clip_is_predicted_boxes_clipped():
+    rng = np.random.default_rng(5)
+    fm = FieldMap(FieldConfig(gsd_mm=1.4), (1080, 810))
+    px = rng.uniform(-300, 1300, (50, 2))
+    fm.observe(np.arange(1, 51), np.concatenate([px - 30, px + 30], 1), px, rng.random(50) < 0.7)
+    fm.set_pose(np.array([0.05, -0.02, 0.01]))
+    ids, act = np.arange(1, 51), rng.random(50) < 0.5
+    raw = fm.predicted_boxes(ids, act, clip=False)
+    assert np.array_equal(fm.clip(raw), fm.predicted_boxes(ids, act))
+    assert not np.array_equal(fm.clip(raw), raw)
+
+
+def test_median_rows_is_np_median():
+    rng = np.random.default_rng(6)
+    for k in (1, 2, 3, 8, 15):
+        x = rng.normal(0, 30, (k, 2))
+        assert np.array_equal(median_rows(x), np.median(x, axis=0))
+    x = np.array([[1.0, np.nan], [2.0, 3.0]])
+    assert np.array_equal(median_rows(x), np.median(x, axis=0), equal_nan=True)

@@ -178,8 +178,8 @@ class FieldTracker:
 
         # complete detections: shape and position, active and stored tracks alike
         if complete.size and cand.size:
-            tv = shape_vectors(store.shape_of(cand), fcfg.use_contour, fcfg.use_blob)
-            dv = shape_vectors(shape.select(complete), fcfg.use_contour, fcfg.use_blob)
+            tv = store.shape_matrix(cand, fcfg.use_contour, fcfg.use_blob)
+            dv = shape_vectors(shape, fcfg.use_contour, fcfg.use_blob)[complete]
             m = associate(tv, boxes, alpha, dv, det_boxes[complete], acfg, has_shape & ~taken)
             r, c = m.rows, m.cols
             ids[complete[c]] = cand[r]

@@ -252,9 +252,15 @@ class FieldMap:
         r = ids - 1
         boxes = np.asarray(boxes, np.float64).reshape(-1, 4)
         complete = np.asarray(complete, bool)
-        ctr = self.to_field(np.asarray(centroids, np.float64).reshape(-1, 2))
-        box_c = np.stack([(boxes[:, 0] + boxes[:, 2]) / 2, (boxes[:, 1] + boxes[:, 3]) / 2], 1)
-        self.last_xy[r] = self.to_field(box_c)
+        cen = np.asarray(centroids, np.float64).reshape(-1, 2)
+        k = len(cen)
+        pts = np.empty((2 * k, 2))  # centroids and box centres, projected in one call
+        pts[:k] = cen
+        pts[k:, 0] = (boxes[:, 0] + boxes[:, 2]) / 2
+        pts[k:, 1] = (boxes[:, 1] + boxes[:, 3]) / 2
+        both = self.to_field(pts)
+        ctr = both[:k]
+        self.last_xy[r] = both[k:]
         self.last_wh[r] = boxes[:, 2:] - boxes[:, :2]
         self.last_complete[r] = complete
         h, w = self.image_shape
@@ -266,7 +272,6 @@ class FieldMap:
         w_new = np.where(fresh[upd], 1.0, w_new)
         self.xy[ru] = np.where(w_new[:, None] >= 1.0, ctr[upd], self.xy[ru] + w_new[:, None] * (ctr[upd] - self.xy[ru]))
         self.weight[ru] = np.where(complete[upd], self.weight[ru] + 1.0, self.weight[ru])
-        cen = np.asarray(centroids, np.float64).reshape(-1, 2)
         off = boxes - np.concatenate([cen, cen], axis=1)
         self.box_off[r[complete]] = off[complete]
         fresh_inc = fresh & ~complete
