@@ -65,11 +65,15 @@ def fourier_descriptors_packed(packed: Packed, n_fd: int, floor: float) -> np.nd
     d = packed.points - packed.spread(mean)
     r = np.hypot(d[:, 0], d[:, 1])
     k = n_fd + 2
-    for i, seg in enumerate(np.split(r, packed.starts[1:])):
-        if seg.size < 3:
-            continue
-        spec = np.abs(np.fft.rfft(seg)[:k]) / seg.size  # |Γk|, k = 0 .. min(n_fd + 1, N // 2)
-        out[i, : spec.size - 2] = spec[2:] / max(spec[1], floor * spec[0], 1e-12)
+    spec = np.zeros((len(packed), k), complex)  # Γk, k = 0 .. min(n_fd + 1, N // 2); zeros beyond
+    long = n >= 3
+    for i in np.flatnonzero(long).tolist():
+        a = int(packed.starts[i])
+        g = np.fft.rfft(r[a : a + int(n[i])])[:k]
+        spec[i, : g.size] = g
+    mag = np.abs(spec[long]) / n[long, None]  # |Γk|
+    denom = np.maximum(np.maximum(mag[:, 1], floor * mag[:, 0]), 1e-12)
+    out[long] = mag[:, 2:] / denom[:, None]
     return out
 
 
