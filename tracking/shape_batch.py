@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -32,6 +33,11 @@ class Packed:
 
     def __len__(self) -> int:
         return int(self.lengths.size)
+
+    @cached_property
+    def coord_sums(self) -> np.ndarray:
+        """(K, 2) int64 exact sums of each contour's x and y (0 for empty contours)."""
+        return self.sums(self.points.astype(np.int64))
 
     def owner(self) -> np.ndarray:
         """(P,) the contour index of each point."""
@@ -61,7 +67,7 @@ def fourier_descriptors_packed(packed: Packed, n_fd: int, floor: float) -> np.nd
     if len(packed) == 0 or packed.points.shape[0] == 0:
         return out
     n = packed.lengths
-    mean = packed.sums(packed.points.astype(np.int64)) / np.maximum(n, 1)[:, None]
+    mean = packed.coord_sums / np.maximum(n, 1)[:, None]
     d = packed.points - packed.spread(mean)
     r = np.hypot(d[:, 0], d[:, 1])
     k = n_fd + 2
@@ -153,20 +159,20 @@ def ellipse_fit_packed(packed: Packed) -> tuple[np.ndarray, np.ndarray, np.ndarr
     width = np.zeros(k, np.float32)
     height = np.zeros(k, np.float32)
     angle = np.zeros(k, np.float32)
-    ok = n >= 6
-    if ok.any():
-        lo = np.minimum.reduceat(packed.points, packed.starts[ok], axis=0)
-        hi = np.maximum.reduceat(packed.points, packed.starts[ok], axis=0)
-        ok[ok] = ((hi - lo) >= 2).all(axis=1)  # a straight line has no ellipse (singular normal equations)
-    if not ok.any():
-        return width, height, angle, ok
-    if not ok.all():  # fit the others only
-        sel = np.flatnonzero(ok)
+    if (n == 0).any():  # fit the non-empty ones only (reduceat needs no empty segment)
+        sel = np.flatnonzero(n > 0)
         sub = Packed.of([packed.points[packed.starts[i] : packed.starts[i] + n[i]] for i in sel])
+        ok = np.zeros(k, bool)
         width[sel], height[sel], angle[sel], ok[sel] = ellipse_fit_packed(sub)
         return width, height, angle, ok
+    if k == 0:
+        return width, height, angle, np.zeros(0, bool)
+    # fewer than 6 points, or a straight line (singular normal equations): left to cv2
+    lo = np.minimum.reduceat(packed.points, packed.starts, axis=0)
+    hi = np.maximum.reduceat(packed.points, packed.starts, axis=0)
+    ok = (n >= 6) & ((hi - lo) >= 2).all(axis=1)
     starts = packed.starts
-    sums = packed.sums(packed.points.astype(np.int64))
+    sums = packed.coord_sums
     ok &= (np.abs(sums) < _F32_EXACT_SUM).all(axis=1)
     c = sums.astype(np.float32) / n.astype(np.float32)[:, None]  # OpenCV's float32 centroid
     d = packed.points.astype(np.float32) - packed.spread(c)
