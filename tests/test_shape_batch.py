@@ -73,7 +73,7 @@ def _contours(seed: int, n: int) -> list[np.ndarray]:
     out = []
     for m in _blobs(seed, n):
         c = outer_contour(m)
-        out.append(c + rng.integers(0, 600, 2).astype(np.int32) if rng.random() < 0.5 else c)
+        out.append(c + rng.integers(-3000, 3000, 2).astype(np.int32) if rng.random() < 0.5 else c)  # any position
     return out
 
 

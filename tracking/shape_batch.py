@@ -1,8 +1,9 @@
 """Shape kernels batched over all contours of a frame: one NumPy pass instead of a call per plant.
 
 Contours are packed end to end, ``points`` (P, 2) with ``starts`` (K,) and ``lengths`` (K,); every
-per-contour sum is an ``np.add.reduceat`` over that packing. The kernel gives bit for bit the numbers of
-its per-contour reference :func:`tracking.shape.fourier_descriptors` (tests compare them).
+per-contour sum is an ``np.add.reduceat`` over that packing. The kernels give bit for bit the numbers of
+their per-contour references (tests compare them): :func:`tracking.shape.fourier_descriptors`,
+``cv2.fitEllipse`` (where the batch can promise it; the rest is left to cv2) and ``cv2.arcLength``.
 """
 
 from __future__ import annotations
@@ -85,7 +86,7 @@ def fourier_descriptors_packed(packed: Packed, n_fd: int, floor: float) -> np.nd
 
 # -- ellipse fit and perimeter ----------------------------------------------------------------------
 
-# OpenCV's fitEllipse accumulates the centroid in float32: exact while every coordinate sum stays below 2^24.
+# OpenCV's fitEllipse accumulates the centroid in float32: exact while every partial sum stays below 2^24.
 _F32_EXACT_SUM = 2**24
 # A fitted value this close (relative) to a float32 rounding boundary may round otherwise in OpenCV's SVD
 # solve: such contours are left to cv2. The normal equations agree with an SVD solve to about cond · 1e-16.
@@ -173,7 +174,7 @@ def ellipse_fit_packed(packed: Packed) -> tuple[np.ndarray, np.ndarray, np.ndarr
     ok = (n >= 6) & ((hi - lo) >= 2).all(axis=1)
     starts = packed.starts
     sums = packed.coord_sums
-    ok &= (np.abs(sums) < _F32_EXACT_SUM).all(axis=1)
+    ok &= np.maximum(np.abs(lo), np.abs(hi)).max(axis=1) * n < _F32_EXACT_SUM  # every partial sum exact
     c = sums.astype(np.float32) / n.astype(np.float32)[:, None]  # OpenCV's float32 centroid
     d = packed.points.astype(np.float32) - packed.spread(c)
     ad = np.abs(d)
