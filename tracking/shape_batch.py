@@ -127,17 +127,18 @@ def _solve_checked(mat: np.ndarray, rhs: np.ndarray, ok: np.ndarray) -> np.ndarr
 _G5_ROWS = np.array([[3, 4, 5, 8, 9], [4, 6, 7, 10, 11], [5, 7, 4, 9, 10], [8, 10, 9, 0, 1], [9, 11, 10, 1, 2]])
 _G5_SIGN = np.array([[1, 1, 1, -1, -1], [1, 1, 1, -1, -1], [1, 1, 1, -1, -1], [-1, -1, -1, 1, 1], [-1, -1, -1, 1, 1]])
 _G3_ROWS = np.array([[3, 4, 5], [4, 6, 7], [5, 7, 4]])
+_G5_ROWS.flags.writeable = _G5_SIGN.flags.writeable = _G3_ROWS.flags.writeable = False  # constants
 
 
-def _power_sums(x: np.ndarray, y: np.ndarray, starts: np.ndarray, degree: int) -> np.ndarray:
-    """(8 or 14, K) per-contour sums of the monomials above (degree 4, or 3 with x, y too) of packed points."""
-    m = np.empty((8 if degree == 4 else 14, x.size))
+def _power_sums(x: np.ndarray, y: np.ndarray, starts: np.ndarray, odd: bool) -> np.ndarray:
+    """(8, K) per-contour sums of the even monomials above (rows 0-7) of packed points, (14, K) with the odd ones."""
+    m = np.empty((14 if odd else 8, x.size))
     xx, xy, yy = m[0], m[1], m[2]
     np.multiply(x, x, out=xx)
     np.multiply(x, y, out=xy)
     np.multiply(y, y, out=yy)
     pairs = [(xx, xx), (xx, yy), (xx, xy), (yy, yy), (xy, yy)]
-    if degree == 3:
+    if odd:
         pairs += [(xx, x), (xx, y), (xy, y), (yy, y)]
         m[12], m[13] = x, y
     for row, (a, b) in enumerate(pairs, start=3):
@@ -183,7 +184,7 @@ def ellipse_fit_packed(packed: Packed) -> tuple[np.ndarray, np.ndarray, np.ndarr
     sc = packed.spread(scale)
     x = d[:, 0] * sc
     y = d[:, 1] * sc
-    m = _power_sums(x, y, starts, 3)
+    m = _power_sums(x, y, starts, odd=True)
     with np.errstate(all="ignore"):
         # first fit: rows [-x², -y², -xy, x, y] · g = 10000, by its normal equations
         g_mat = np.moveaxis(m[_G5_ROWS] * _G5_SIGN[:, :, None], 2, 0)
@@ -196,7 +197,7 @@ def ellipse_fit_packed(packed: Packed) -> tuple[np.ndarray, np.ndarray, np.ndarr
         ok &= np.isfinite(r0) & np.isfinite(r1) & (np.abs(det) > 1e-12 * (a2 * a2 + b2 * b2 + cc * cc))
         r0, r1 = np.where(ok, r0, 0.0), np.where(ok, r1, 0.0)
         # second fit around that centre: rows [u², v², uv] · q = 1
-        t = _power_sums(x - packed.spread(r0), y - packed.spread(r1), starts, 4)
+        t = _power_sums(x - packed.spread(r0), y - packed.spread(r1), starts, odd=False)
         q = _solve_checked(np.moveaxis(t[_G3_ROWS], 2, 0), t[[0, 2, 1]].T, ok)
         qa, qb, qc = q[:, 0], q[:, 1], q[:, 2]
         ok &= np.hypot(qc, qb - qa) > _MIN_ECCENTRIC * (np.abs(qa) + np.abs(qb))
