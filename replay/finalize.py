@@ -27,12 +27,15 @@ from typing import Any
 
 import numpy as np
 import polars as pl
+import pyarrow.parquet as pq
 
 from replay.sinks._files import write_json, write_table
-from replay.sinks.plants import PlantTableConfig, plant_table, with_sprays
+from replay.sinks.partitions import PARTITION_ROWS, groups, key_rows, part_labels, read_parts
+from replay.sinks.plants import PlantTableConfig, plant_aggregates, plant_rows, with_sprays
+from replay.sinks.rowgroups import RowGroupWriter
 from tracking.errors import Warnings
 from tracking.rows import RowConfig, fit_rows, label_rows, undersized
-from tracking.stitch import StitchConfig, stitch, track_summary
+from tracking.stitch import StitchConfig, TrackSummary, stitch, track_summary
 
 WEED_COLUMNS = ("weed_id", "along_m", "across_m", "area_cm2", "area_px", "first_frame", "last_frame", "n_obs")
 
@@ -47,28 +50,78 @@ class FinalizeConfig:
     stitching: StitchConfig = field(default_factory=StitchConfig)
 
 
-def stitched_observations(obs: pl.DataFrame, cfg: FinalizeConfig, gsd_mm: float) -> tuple[pl.DataFrame, int]:
-    """Observations with ``track_id`` (online) and ``plant_id`` (final); and how many tracks were merged away."""
-    obs = obs.rename({"plant_id": "track_id"})
-    if not cfg.stitch or obs.is_empty() or obs["along_m"].null_count() == len(obs):
-        return obs.with_columns(pl.col("track_id").alias("plant_id")), 0
+def stitched_observations(
+    path: Path, cfg: FinalizeConfig, gsd_mm: float, max_rows: int = PARTITION_ROWS
+) -> tuple[pl.DataFrame, int]:
+    """``track_id`` (online) -> ``plant_id`` (final) for every track of an observation file (its ``plant_id``
+    is the online ID); and how many tracks were merged away. Tracks are summarised in parts of whole tracks."""
+    rows = key_rows(path, "plant_id")
+    ids = rows["plant_id"].to_numpy()
+    identity = pl.DataFrame({"track_id": ids, "plant_id": ids}, schema={"track_id": pl.Int64, "plant_id": pl.Int64})
+    if not cfg.stitch or ids.size == 0:
+        return identity, 0
+    if not pl.scan_parquet(path).select(pl.col("along_m").is_not_null().any()).collect().item():
+        return identity, 0
     cm2 = (gsd_mm / 10.0) ** 2  # the field map's metres use this ground sampling, so must its areas
-    area = obs.select(pl.when(pl.col("complete")).then(pl.col("area_px") * cm2)).to_series().to_numpy()
-    along, across = (obs[c].fill_null(np.nan).to_numpy() for c in ("along_m", "across_m"))
-    ts = track_summary(obs["track_id"].to_numpy(), obs["frame"].to_numpy(), along, across, np.asarray(area, np.float64))
-    mapping = stitch(ts, cfg.stitching)
+    parts = groups(ids, part_labels(rows["rows"].to_numpy(), max_rows))
+    cols = ("plant_id", "frame", "along_m", "across_m", "area_px", "complete")
+    summaries = []
+    for obs in read_parts(path, "plant_id", parts, cols):
+        area = obs.select(pl.when(pl.col("complete")).then(pl.col("area_px") * cm2)).to_series().to_numpy()
+        along, across = (obs[c].fill_null(np.nan).to_numpy() for c in ("along_m", "across_m"))
+        tid, frame = obs["plant_id"].to_numpy(), obs["frame"].to_numpy()
+        summaries.append(track_summary(tid, frame, along, across, np.asarray(area, np.float64)))
+    mapping = stitch(_concat_summaries(summaries), cfg.stitching)
     keys = pl.DataFrame({"track_id": list(mapping), "plant_id": list(mapping.values())},
                         schema={"track_id": pl.Int64, "plant_id": pl.Int64})  # fmt: skip
-    out = obs.join(keys, on="track_id", how="left")
     merged = len(mapping) - len(set(mapping.values()))
-    return out, merged
+    return keys, merged
 
 
-def _weeds(table: pl.DataFrame, obs: pl.DataFrame) -> pl.DataFrame:
-    """``weeds.parquet`` rows from off-row plants; areas over all sightings where none was complete."""
-    any_area = obs.group_by("plant_id").agg(
-        pl.col("area_px").median().alias("_apx"), pl.col("area_cm2").median().alias("_acm2")
+def _concat_summaries(parts: list[TrackSummary]) -> TrackSummary:
+    """One summary of parts over disjoint, increasing track ranges (as :func:`track_summary` of them all)."""
+    if len(parts) == 1:
+        return parts[0]
+    return TrackSummary(
+        np.concatenate([p.track_id for p in parts]),
+        np.concatenate([p.xy for p in parts]),
+        np.concatenate([p.area_cm2 for p in parts]),
+        np.concatenate([p.n_obs for p in parts]),
+        tuple(f for p in parts for f in p.frames),
     )
+
+
+def _plant_parts(
+    path: Path, keys: pl.DataFrame, cfg: PlantTableConfig, gsd_mm: float | None, max_rows: int
+) -> tuple[pl.DataFrame, pl.DataFrame]:
+    """The plant table of the final IDs, and every plant's median areas over all its sightings (for weeds),
+    from the observation file read in parts of whole final plants."""
+    per_track = key_rows(path, "plant_id").rename({"plant_id": "track_id"}).join(keys, on="track_id")
+    per_plant = per_track.group_by("plant_id").agg(pl.col("rows").sum()).sort("plant_id")
+    label = pl.DataFrame({"plant_id": per_plant["plant_id"],
+                          "_part": part_labels(per_plant["rows"].to_numpy(), max_rows)})  # fmt: skip
+    tracks = per_track.join(label, on="plant_id")
+    parts = groups(tracks["track_id"].to_numpy(), tracks["_part"].to_numpy())
+    aggs, areas = [], []
+    for part in read_parts(path, "plant_id", parts):
+        obs = _final_ids(part, keys)
+        aggs.append(plant_aggregates(obs))
+        areas.append(obs.group_by("plant_id").agg(
+            pl.col("area_px").median().alias("_apx"), pl.col("area_cm2").median().alias("_acm2")
+        ))  # fmt: skip
+    return plant_rows(pl.concat(aggs), cfg, gsd_mm), pl.concat(areas)
+
+
+def _final_ids(obs: pl.DataFrame, keys: pl.DataFrame) -> pl.DataFrame:
+    """Observations as the sinks wrote them (online ``plant_id``) with ``track_id`` and the final ``plant_id``."""
+    obs = obs.rename({"plant_id": "track_id"})
+    final = pl.col("track_id").replace_strict(keys["track_id"], keys["plant_id"], return_dtype=pl.Int64)
+    return obs.with_columns(final.alias("plant_id"))
+
+
+def _weeds(table: pl.DataFrame, any_area: pl.DataFrame) -> pl.DataFrame:
+    """``weeds.parquet`` rows from off-row plants; areas over all sightings (``any_area``: ``_apx``, ``_acm2``
+    per plant) where none was complete."""
     return (
         table.join(any_area, on="plant_id", how="left")
         .with_columns(pl.col("area_px").fill_null(pl.col("_apx")), pl.col("area_cm2").fill_null(pl.col("_acm2")))
@@ -98,20 +151,22 @@ def finalize_outputs(
     field_gsd_mm: float,
     plants_cfg: PlantTableConfig | None = None,
     warnings: Warnings | None = None,
+    max_rows: int = PARTITION_ROWS,
 ) -> dict[str, Any] | None:
     """Rewrite the tables in ``outdir`` (see the module doc); returns the updated summary document.
 
     ``gsd_mm``: the drive's ground sampling (None: unknown, areas in pixels); ``field_gsd_mm``: the one
-    the tracker's field positions were computed with.
+    the tracker's field positions were computed with. ``observations.parquet`` is never held whole: it is
+    read in parts of whole tracks or plants of about ``max_rows`` rows, and rewritten row group by row group.
     """
     if not cfg.enabled:
         return summary
     warnings = warnings if warnings is not None else Warnings()
-    obs0 = pl.read_parquet(outdir / "observations.parquet")
+    obs_path = outdir / "observations.parquet"  # read in parts, never whole (replay.sinks.partitions)
     sprays0 = pl.read_parquet(outdir / "spray_log.parquet")
-    obs, merged = stitched_observations(obs0, cfg, field_gsd_mm)
-    table = plant_table(obs, plants_cfg or PlantTableConfig(), gsd_mm)
-    tracks = obs.group_by("plant_id").agg(pl.col("track_id").unique().sort().alias("_t"))
+    keys, merged = stitched_observations(obs_path, cfg, field_gsd_mm, max_rows)
+    table, any_area = _plant_parts(obs_path, keys, plants_cfg or PlantTableConfig(), gsd_mm, max_rows)
+    tracks = keys.group_by("plant_id").agg(pl.col("track_id").unique().sort().alias("_t"))
     table = table.join(tracks, on="plant_id", how="left").with_columns(
         pl.col("_t").list.len().cast(pl.Int64).alias("n_tracks"),
         pl.col("_t").cast(pl.List(pl.String)).list.join(";").alias("track_ids"),
@@ -129,22 +184,20 @@ def finalize_outputs(
     small = undersized(table["area_px"].fill_null(np.nan).to_numpy(), lab.crop, cfg.rows.min_area_share)
     is_crop = pl.Series(lab.crop & ~small) if fit.found else pl.Series(lab.crop)
     crop = table.filter(is_crop)
-    weeds = _weeds(table.filter(~is_crop), obs)
+    weeds = _weeds(table.filter(~is_crop), any_area)
     crop_ids = set(crop["plant_id"].to_list())
-    sprays = _sprays(sprays0, obs, crop_ids)
+    sprays = _sprays(sprays0, keys, crop_ids)
     cols = [c for c in crop.columns if c not in ("row_offset_m", "n_tracks", "track_ids", "quality")]
     at = cols.index("row") + 1
     cols[at:at] = ["row_offset_m"]
     plants = with_sprays(crop.select(*cols, "n_tracks", "track_ids", "quality"), sprays)
-    obs = obs.with_columns(pl.col("plant_id").is_in(list(crop_ids)).alias("crop"))
-    lead = ["frame", "t_ns", "plant_id", "track_id"]
-    write_table(obs.select(*lead, *(c for c in obs.columns if c not in lead)), outdir / "observations.parquet")
+    _rewrite_observations(obs_path, keys, crop_ids)
     write_table(sprays, outdir / "spray_log.parquet", outdir / "spray_log.csv")
     write_table(plants, outdir / "plants.parquet", outdir / "plants.csv")
     write_table(weeds, outdir / "weeds.parquet")
-    _rekey_thumbs(outdir / "thumbs.parquet", obs, crop_ids)
+    _rekey_thumbs(outdir / "thumbs.parquet", keys, crop_ids)
     info = {
-        "tracks": int(obs0["plant_id"].n_unique()) if len(obs0) else 0,
+        "tracks": len(keys),
         "tracks_merged": merged,
         "rows_found": fit.found,
         "rows": fit.n_rows,
@@ -158,12 +211,37 @@ def finalize_outputs(
     return _patch_summary(outdir / "summary.json", summary, info, plants, warnings)
 
 
+def _rewrite_observations(path: Path, keys: pl.DataFrame, crop_ids: set[int], group_rows: int = 65_536) -> None:
+    """``observations.parquet`` with ``track_id``, the final ``plant_id`` and ``crop``, row group by row group."""
+    crop = pl.Series(sorted(crop_ids), dtype=pl.Int64)
+    lead = ["frame", "t_ns", "plant_id", "track_id"]
+
+    def final(df: pl.DataFrame) -> pl.DataFrame:
+        df = _final_ids(df, keys).with_columns(pl.col("plant_id").is_in(crop.implode()).alias("crop"))
+        return df.select(*lead, *(c for c in df.columns if c not in lead))
+
+    out = RowGroupWriter(path, group_rows)
+    try:
+        src = pq.ParquetFile(path)
+        for batch in src.iter_batches(batch_size=group_rows):
+            out.add(final(pl.DataFrame(pl.from_arrow(batch))))
+        empty = final(pl.DataFrame(pl.from_arrow(src.schema_arrow.empty_table())))
+        src.close()
+        out.commit(empty)
+    except BaseException:
+        out.abort()
+        raise
+
+
 def _rekey_thumbs(path: Path, obs: pl.DataFrame, crop_ids: set[int]) -> None:
-    """The gallery's crops under the final IDs: a stitched plant keeps its first track's crop; weeds have none."""
+    """The gallery's crops under the final IDs: a stitched plant keeps its first track's crop; weeds have none.
+    ``obs``: the final IDs' keys (``track_id``, ``plant_id``); only the crop plants' crops are read."""
     if not path.is_file():
         return
     ids = obs.select("track_id", "plant_id").unique()
-    thumbs = pl.read_parquet(path).rename({"plant_id": "track_id"}).join(ids, on="track_id", how="inner")
+    wanted = ids.filter(pl.col("plant_id").is_in(list(crop_ids)))["track_id"]
+    thumbs = pl.scan_parquet(path).filter(pl.col("plant_id").is_in(wanted.implode())).collect()
+    thumbs = thumbs.rename({"plant_id": "track_id"}).join(ids, on="track_id", how="inner")
     thumbs = thumbs.filter(pl.col("plant_id").is_in(list(crop_ids))).sort("plant_id", "track_id")
     thumbs = thumbs.unique("plant_id", keep="first", maintain_order=True)
     write_table(thumbs.select("plant_id", *(c for c in thumbs.columns if c != "plant_id")), path)

@@ -13,6 +13,7 @@ import polars as pl
 from replay.records import TrackedFrame
 from replay.sinks._files import write_table
 from replay.sinks.observations import ObservationColumns, empty_observations
+from replay.sinks.partitions import PARTITION_ROWS, groups, key_rows, part_labels, read_parts
 from replay.sinks.rowgroups import RowGroupWriter
 from replay.sinks.spray import spray_table
 from replay.stages.spray import SprayEvent
@@ -64,8 +65,24 @@ def plant_table(
     is the median field position (metres along/across) when motion is known, and always the image position
     of the first complete sighting (or of the first sighting, for a plant never complete).
     """
+    return plant_rows(plant_aggregates(obs), cfg, gsd_mm)
+
+
+def plant_table_of_file(
+    path: Path, cfg: PlantTableConfig = PlantTableConfig(), gsd_mm: float | None = None,
+    max_rows: int = PARTITION_ROWS,
+) -> pl.DataFrame:  # fmt: skip
+    """:func:`plant_table` of an observation file, read in parts of whole plants (:mod:`replay.sinks.partitions`)."""
+    rows = key_rows(path, "plant_id")
+    parts = groups(rows["plant_id"].to_numpy(), part_labels(rows["rows"].to_numpy(), max_rows))
+    aggs = [plant_aggregates(part) for part in read_parts(path, "plant_id", parts)]
+    return plant_rows(pl.concat(aggs, how="vertical") if len(aggs) > 1 else aggs[0], cfg, gsd_mm)
+
+
+def plant_aggregates(obs: pl.DataFrame | pl.LazyFrame) -> pl.DataFrame:
+    """The per-plant part of :func:`plant_table`, sorted by ``plant_id``: exact over any set of whole plants."""
     lazy = obs.lazy()
-    fd_cols = sorted((c for c in lazy.collect_schema().names() if c.startswith("fd_")), key=lambda c: int(c[3:]))
+    fd_cols = _fd_columns(lazy.collect_schema().names())
     complete = pl.col("complete")
     first_pos = [
         pl.when(complete.any()).then(pl.col(c).filter(complete).first()).otherwise(pl.col(c).first()).alias(c)
@@ -75,7 +92,7 @@ def plant_table(
         pl.when(complete.any()).then(pl.col(c).filter(complete).median()).otherwise(pl.col(c).median()).alias(c)
         for c in ("along_m", "across_m")
     ]
-    df = (
+    return (
         lazy.sort("frame")
         .group_by("plant_id", maintain_order=False)
         .agg(
@@ -95,6 +112,13 @@ def plant_table(
         .sort("plant_id")
         .collect()
     )
+
+
+def plant_rows(
+    df: pl.DataFrame, cfg: PlantTableConfig = PlantTableConfig(), gsd_mm: float | None = None
+) -> pl.DataFrame:
+    """The whole-table part of :func:`plant_table` on :func:`plant_aggregates`: rows, position source, quality."""
+    fd_cols = _fd_columns(df.columns)
     known = df["along_m"].is_not_null() & df["across_m"].is_not_null()
     if len(df) and bool(known.all()):
         lateral, gap = df["across_m"].to_numpy(), cfg.row_gap_m
@@ -117,6 +141,10 @@ def plant_table(
     return df.select(*lead, *_SHAPE_COLS, *fd_cols, "touches_edge", "quality")
 
 
+def _fd_columns(names: list[str]) -> list[str]:
+    return sorted((c for c in names if c.startswith("fd_")), key=lambda c: int(c[3:]))
+
+
 def with_sprays(table: pl.DataFrame, sprays: pl.DataFrame) -> pl.DataFrame:
     """The plant table with each plant's spray: ``sprays`` (count), ``spray_frame``, ``spray_t_ns``, ``dose_ml``."""
     per = sprays.group_by("plant_id").agg(
@@ -134,7 +162,8 @@ class PlantTableSink:
     when the plant was sprayed and with how much (:func:`with_sprays`, from the frames' ``sprays``).
 
     The observations it summarises are spilled to a scratch Parquet file in ``outdir`` in row groups of
-    ``group_rows`` (read back lazily at the end and removed), so a long drive's rows are not held in memory."""
+    ``group_rows``, read back at the end in parts of whole plants of about ``partition_rows`` rows and removed,
+    so a long drive's rows are never held in memory, not even for the medians."""
 
     name = "plants"
 
@@ -144,8 +173,10 @@ class PlantTableSink:
         gsd_mm: float | None = None,
         cfg: PlantTableConfig = PlantTableConfig(),
         group_rows: int = 65_536,
+        partition_rows: int = PARTITION_ROWS,
     ) -> None:
         self.outdir = Path(outdir)
+        self.partition_rows = partition_rows
         self.cfg = cfg
         self.gsd_mm = gsd_mm
         self._sprays: list[SprayEvent] = []
@@ -168,13 +199,14 @@ class PlantTableSink:
         if exc_type is not None:
             self._spill.abort()
             return
-        if self._spill.groups == 0:  # a short drive: all rows are still here
-            obs: pl.DataFrame | pl.LazyFrame = self._cols.drain()
-        else:
-            self._spill.add(self._cols.drain())
-            obs = pl.scan_parquet(self._spill.close(empty_observations()))
         try:
-            self.table = with_sprays(plant_table(obs, self.cfg, self.gsd_mm), spray_table(self._sprays))
+            if self._spill.groups == 0:  # a short drive: all rows are still here
+                table = plant_table(self._cols.drain(), self.cfg, self.gsd_mm)
+            else:
+                self._spill.add(self._cols.drain())
+                spilled = self._spill.close(empty_observations())
+                table = plant_table_of_file(spilled, self.cfg, self.gsd_mm, self.partition_rows)
+            self.table = with_sprays(table, spray_table(self._sprays))
         finally:
             self._spill.abort()  # the scratch file, if any, is read: remove it
         write_table(self.table, self.outdir / "plants.parquet", self.outdir / "plants.csv")
