@@ -13,7 +13,8 @@ that window (median and mean).
 With ``--pipeline`` the frames go through the replay pipeline itself (``replay.pipeline.track_frames`` with
 the stages ``build`` adds) and every sink of ``vegetrack replay --no-rrd`` (``replay_sinks``: plant table,
 observations, spray log, tracks, thumbnails) writing into ``--work``/long-out; the rows add the sinks' time
-per frame (wall) and, at the end, the size of each output and the time to finalise them.
+per frame (wall) and, at the end, the time and peak resident memory of the sinks' close and of
+``replay.finalize.finalize_outputs`` (as a replay runs it), and the size of each output.
 """
 
 from __future__ import annotations
@@ -21,7 +22,9 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -41,9 +44,39 @@ def rss_mb() -> float:
                 return int(line.split()[1]) / 1024.0
     except OSError:
         pass
-    import resource
-
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+class PeakRss:
+    """Peak resident memory between :meth:`start` and :meth:`stop` (or in a ``with`` block), sampled every
+    ``period_s`` by a thread (native code, polars' and pyarrow's, releases the GIL); ``mb`` after."""
+
+    def __init__(self, period_s: float = 0.02) -> None:
+        self.period_s = period_s
+        self.mb = 0.0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._sample, name="peak-rss", daemon=True)
+
+    def _sample(self) -> None:
+        while not self._stop.wait(self.period_s):
+            self.mb = max(self.mb, rss_mb())
+
+    def start(self) -> PeakRss:
+        self.mb = rss_mb()
+        self._thread.start()
+        return self
+
+    def stop(self) -> float:
+        self._stop.set()
+        self._thread.join()
+        self.mb = max(self.mb, rss_mb())
+        return self.mb
+
+    def __enter__(self) -> PeakRss:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
 
 
 def store_mb(tracker: Any) -> float:
@@ -54,7 +87,6 @@ def store_mb(tracker: Any) -> float:
             continue
         total += sum(v.nbytes for v in vars(obj).values() if isinstance(v, np.ndarray))
     return total / 1e6
-
 
 
 def window_row(
@@ -74,6 +106,7 @@ def window_row(
     }
     print(json.dumps(row), file=sys.stderr, flush=True)
     return row
+
 
 def library_drive(work: Path, frames: int = 60, seed: int = 7) -> Path:
     """A short rosette drive's gt.txt under ``work`` (simulated on first use)."""
@@ -127,6 +160,7 @@ def run(frames: int, every: int, tracker_name: str, field: EndlessField) -> dict
 
 def run_pipeline(frames: int, every: int, tracker_name: str, field: EndlessField, out: Path) -> dict[str, Any]:
     """As :func:`run`, through the replay pipeline and the sinks of a ``--no-rrd`` replay into ``out``."""
+    from replay.finalize import finalize_outputs
     from replay.geometry import Geometry
     from replay.pipeline import track_frames
     from replay.session import OutputSettings, ReplayConfig, replay_sinks
@@ -155,6 +189,7 @@ def run_pipeline(frames: int, every: int, tracker_name: str, field: EndlessField
     t_wall = clock()
     with OutputDir(out, force=True) as tmp:
         sinks = replay_sinks(tmp, cfg, geometry, "bench_long")
+        peak = PeakRss()
         with Fanout(sinks) as fan:
             tracked = track_frames(drive.frames(frames), drive.instances, tracker, drive.motion, stages)
             for t, tf in enumerate(tracked):
@@ -171,10 +206,18 @@ def run_pipeline(frames: int, every: int, tracker_name: str, field: EndlessField
                     write_ms = float(np.median(win["write"][:k]) * 1e3)
                     rows.append(window_row(t + 1, tracker, feats, assocs, in_view / k, write_ms_median=write_ms))
                     in_view = 0
+            drive_rss = rss_mb()
+            peak.start()  # the sinks' exits: the plant table's medians, the files committed
             t_loop = clock()
-        finalise_s = clock() - t_loop
-        end_rss = rss_mb()
+        sinks_s = clock() - t_loop
+        sinks_peak = peak.stop()
         write_json(tmp / "summary.json", {"bench_long": {"frames": frames, "tracker": tracker_name}})
+        t_fin = clock()
+        with PeakRss() as fin_peak:  # stitching, crop rows and the final tables, as after a replay
+            doc = finalize_outputs(tmp, None, cfg.finalize, geometry.gsd_mm, tracker.config.fieldmap.gsd_mm,
+                                   cfg.output.plants)  # fmt: skip
+        finalize_s = clock() - t_fin
+        end_rss = rss_mb()
     outputs = {p.name: p.stat().st_size for p in sorted(out.iterdir()) if p.is_file()}
     return {
         "frames": frames,
@@ -183,8 +226,14 @@ def run_pipeline(frames: int, every: int, tracker_name: str, field: EndlessField
         "pipeline": True,
         "field": vars(field.config),
         "start_rss_mb": start_rss,
+        "drive_end_rss_mb": drive_rss,
+        "sinks_close_s": sinks_s,
+        "sinks_close_peak_rss_mb": sinks_peak,
+        "finalize_s": finalize_s,
+        "finalize_peak_rss_mb": fin_peak.mb,
         "end_rss_mb": end_rss,
-        "finalise_s": finalise_s,
+        "max_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+        "finalize": (doc or {}).get("finalize", {}),
         "write_s_by_output": {k: round(v, 2) for k, v in fan.write_s.items()},
         "outputs_bytes": outputs,
         "wall_s": clock() - t_wall,
@@ -239,14 +288,31 @@ def markdown(res: dict[str, Any], command: str) -> str:
     ]
     if piped:
         sizes = ", ".join(f"`{k}` {v / 1e6:.1f} MB" for k, v in res["outputs_bytes"].items())
+        fin = res["finalize"]
+        top = max(res["sinks_close_peak_rss_mb"], res["finalize_peak_rss_mb"])
         lines += [
             "",
-            f"Finalising the outputs after the last frame took {res['finalise_s']:.1f} s; resident memory then "
-            f"{res['end_rss_mb']:.1f} MB. Outputs: {sizes}. `observations.parquet` is written in row groups as "
-            "the drive goes and the plant table spills its rows to a scratch Parquet file "
-            "(`replay/sinks/rowgroups.py`), so neither holds the drive's rows while it runs. The rise at the end is "
-            "the plant table's per-plant medians, aggregated in memory over the scratch file (polars' streaming "
-            "engine measured no lower peak).",
+            "To the end, finalising included (peak resident memory sampled every 20 ms by a thread, `PeakRss`):",
+            "",
+            "| phase | time s | peak RSS MB |",
+            "|---|---|---|",
+            f"| end of the drive (frame {last['frame']:,}) | | {res['drive_end_rss_mb']:.1f} |",
+            f"| the sinks close (plant table medians, files committed) | {res['sinks_close_s']:.1f} | "
+            f"{res['sinks_close_peak_rss_mb']:.1f} |",
+            f"| `finalize_outputs` (stitching, crop rows, final tables) | {res['finalize_s']:.1f} | "
+            f"{res['finalize_peak_rss_mb']:.1f} |",
+            "",
+            f"Peak resident memory from frame {first['frame']:,} to the end of finalising: "
+            f"{top - first['rss_mb']:+.1f} MB (the process's `ru_maxrss`: {res['max_rss_mb']:.1f} MB). "
+            f"Finalising found {fin.get('tracks', 0):,} tracks, merged {fin.get('tracks_merged', 0):,}, "
+            f"{fin.get('rows', 0)} crop rows, {fin.get('crop_plants', 0):,} crop plants and "
+            f"{fin.get('weeds', 0):,} weeds. Outputs: {sizes}.",
+            "",
+            "`observations.parquet` is written in row groups as the drive goes, and the plant table spills its rows "
+            "to a scratch Parquet file (`replay/sinks/rowgroups.py`). Neither the plant table's medians nor "
+            "`finalize_outputs` holds the drive's rows: both read them in parts of whole plants (or tracks) of about "
+            "65,536 rows (`replay/sinks/partitions.py`), and `finalize_outputs` rewrites `observations.parquet` "
+            "one row group at a time.",
         ]
     lines.append("")
     return "\n".join(lines)

@@ -34,7 +34,7 @@ class EndlessConfig:
 
     rows: int = 3
     row_spacing_m: float = 0.3
-    spacing_m: float = 0.32
+    spacing_m: float = 0.26
     jitter_m: float = 0.02
     gsd_mm: float = 1.4
     speed_px: float = 17.5

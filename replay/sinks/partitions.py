@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import polars as pl
 
-PARTITION_ROWS = 131_072  # rows per part: ~45 MB of observation columns held at a time
+PARTITION_ROWS = 65_536  # rows per part (one row group of the sinks): ~22 MB of observation columns at a time
 
 
 def key_rows(source: Path, key: str) -> pl.DataFrame:
