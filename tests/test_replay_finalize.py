@@ -126,3 +126,28 @@ def test_thumbnails_follow_the_final_ids(tmp_path):
     out = pl.read_parquet(tmp_path / "thumbs.parquet")
     assert out.columns[:2] == ["plant_id", "track_id"]
     assert out.select("plant_id", "track_id", "jpeg").rows() == [(3, 3, b"a")]
+
+
+def test_finalize_in_small_parts_writes_the_same_tables(tmp_path):
+    """Stitching, the plant table and the weeds over parts of a few whole tracks/plants: identical outputs."""
+    tracks = _bed()
+    outs = {}
+    for name, max_rows in (("whole", 1 << 30), ("parts", 7)):
+        out = tmp_path / name
+        _write(out, tracks, [(10, 3), (50, 20), (12, 30)])
+        _obs(tracks).write_parquet(out / "observations.parquet", row_group_size=25)  # several row groups
+        ids = [t[0] for t in tracks]
+        pl.DataFrame({"plant_id": ids, "frame": ids, "jpeg": [bytes([i]) for i in ids]}).write_parquet(
+            out / "thumbs.parquet"
+        )
+        outs[name] = finalize_outputs(out, None, FinalizeConfig(), GSD, GSD, warnings=Warnings(echo=False),
+                                      max_rows=max_rows)  # fmt: skip
+    assert outs["whole"] == outs["parts"] and outs["parts"]["finalize"]["tracks_merged"] == 1
+    for f in ("observations", "plants", "weeds", "spray_log", "thumbs"):
+        a, b = (pl.read_parquet(tmp_path / n / f"{f}.parquet") for n in ("whole", "parts"))
+        assert a.schema == b.schema and a.equals(b), f
+    for f in ("plants.csv", "spray_log.csv"):
+        assert (tmp_path / "whole" / f).read_bytes() == (tmp_path / "parts" / f).read_bytes(), f
+    obs = pl.read_parquet(tmp_path / "parts" / "observations.parquet")
+    assert obs.columns[:4] == ["frame", "t_ns", "plant_id", "track_id"] and obs.columns[-1] == "crop"
+    assert obs.height == sum(len(t[1]) for t in tracks)

@@ -43,13 +43,14 @@ def test_observations_in_row_groups_equal_the_whole_table(tmp_path):
 def test_plant_table_spilled_is_byte_identical(tmp_path):
     frames = _frames()
     cfg = PlantTableConfig(row_gap_m=0.05)
-    for name, rows in (("whole", 1 << 30), ("spilled", 5)):
+    for name, rows, part in (("whole", 1 << 30, 1 << 30), ("spilled", 5, 1 << 30), ("parts", 5, 9)):
         (tmp_path / name).mkdir()
-        with PlantTableSink(tmp_path / name, gsd_mm=GSD, cfg=cfg, group_rows=rows) as sink:
+        with PlantTableSink(tmp_path / name, gsd_mm=GSD, cfg=cfg, group_rows=rows, partition_rows=part) as sink:
             for tf in frames:
                 sink.write(tf)
     for f in ("plants.parquet", "plants.csv"):
-        assert (tmp_path / "whole" / f).read_bytes() == (tmp_path / "spilled" / f).read_bytes(), f
+        for name in ("spilled", "parts"):  # the medians over parts of whole plants are the same
+            assert (tmp_path / "whole" / f).read_bytes() == (tmp_path / name / f).read_bytes(), (name, f)
     assert sorted(p.name for p in (tmp_path / "spilled").iterdir()) == ["plants.csv", "plants.parquet"]
     obs = ObservationColumns(GSD)
     for tf in frames:
