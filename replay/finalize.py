@@ -1,7 +1,8 @@
 """The offline pass after the last frame: stitching, crop rows, and the final tables.
 
 Replay is offline, so once every frame is tracked the tables in the (temporary) output folder are read
-back and rewritten:
+back and rewritten (``observations.parquet`` in parts of whole tracks or plants, :mod:`replay.sinks.partitions`,
+and row group by row group, so a long drive's observations are never held whole):
 
 1. **Stitching** (:mod:`tracking.stitch`): online tracks that are one plant (close field positions, never
    in one frame, like sizes) get one final ``plant_id``; the online ID stays as ``track_id``.
