@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 import polars as pl
+import pyarrow as pa
 import pyarrow.parquet as pq
 
 from replay.sinks._files import write_json, write_table
@@ -232,6 +233,8 @@ def _rewrite_observations(path: Path, keys: pl.DataFrame, crop_ids: set[int], gr
     except BaseException:
         out.abort()
         raise
+    finally:
+        pa.default_memory_pool().release_unused()  # the batches' buffers back to the OS, not kept for later phases
 
 
 def _rekey_thumbs(path: Path, obs: pl.DataFrame, crop_ids: set[int]) -> None:
