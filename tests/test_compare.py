@@ -182,3 +182,31 @@ def test_compare_passes_in_python_keeps_positions():
     assert np.allclose(res.positions[1], f, atol=1e-6)
     rates = res.growth.filter(pl.col("run") == "b")["growth_cm2_per_day"].drop_nulls().to_numpy()
     assert len(rates) == len(f) and np.allclose(rates, 10 / 7)
+
+
+def test_a_pass_beyond_the_first_registers_through_the_one_between():
+    """Windows 0-5 m, 2.5-7.5 m and 5-10 m of one field: the third shares no plant with the first."""
+    f = _field(seed=7, length=10.0)
+    rng = np.random.default_rng(3)
+    passes, truth = [], []
+    for k, (lo, tf) in enumerate(
+        [
+            (0.0, Similarity(1.0, 0.0, (0.0, 0.0))),
+            (2.5, Similarity(1.0, 0.02, (2.4, 0.01))),
+            (5.0, Similarity(1.0, -0.03, (5.1, -0.02))),
+        ]
+    ):
+        xy = f[(f[:, 0] >= lo) & (f[:, 0] < lo + 5.0)]
+        local = tf_inverse(tf).apply(xy) + rng.normal(0, 0.003, xy.shape)
+        t = T0 + 7 * k * DAY_NS
+        passes.append(
+            Pass(f"p{k}", dt.date(2025, 6, 29) + dt.timedelta(days=7 * k), _table(local, np.full(len(xy), 10.0), t), t)
+        )
+        truth.append(xy)
+    res = compare_passes(passes)
+    for k in (1, 2):  # away from the overlap, small errors of angle and scale grow
+        err = np.hypot(*(res.positions[k] - truth[k]).T)
+        assert np.median(err) < 0.01 and err.max() < 0.03  # 3 mm of noise in every pass
+    t2 = res.summary["transforms"]["p2"]
+    assert t2["registered_to"] == ["p0", "p1"] and t2["inliers"] > 20 and t2["lift"] >= 1.5
+    assert set(res.growth["status"].unique()) <= {"present", "new", "missing"}

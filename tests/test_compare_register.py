@@ -5,7 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from analysis.compare.register import RegistrationConfig, Similarity, covered, fit_similarity, register, tf_inverse
+from analysis.compare.register import (
+    RegistrationConfig,
+    Similarity,
+    covered,
+    fit_similarity,
+    register,
+    tf_inverse,
+    verdict,
+)
 from replay.simulate.plants import layout
 
 
@@ -47,10 +55,29 @@ def test_long_field_of_500_plants():
     assert r.inliers > 0.95 * len(field)
 
 
-def test_different_fields_agree_little():
-    a, b = _field(1, 5.0), _field(2, 5.0)
+@pytest.mark.parametrize("seeds", [(1, 2), (3, 4), (5, 6), (7, 8)])
+def test_different_fields_agree_no_better_than_chance(seeds):
+    a, b = _field(seeds[0], 5.0), _field(seeds[1], 5.0)
     r = register(b, a)
-    assert r.inlier_share < RegistrationConfig().min_share
+    why = verdict(r, RegistrationConfig())
+    assert why is not None and f"of {r.overlap} plants" in why
+    assert r.lift < RegistrationConfig().min_lift
+
+
+def test_a_weedy_pass_registers():
+    """Twice as many weeds and noise as crop plants in one pass: a small share agrees, far beyond chance."""
+    field = _field(3, 5.0)
+    rng = np.random.default_rng(4)
+    true = Similarity(1.0, np.deg2rad(1.5), (0.3, -0.02))
+    src = tf_inverse(true).apply(field) + rng.normal(0, 0.004, field.shape)
+    weeds = np.stack(
+        [rng.uniform(src[:, 0].min(), src[:, 0].max(), 2 * len(src)), rng.uniform(-0.4, 0.4, 2 * len(src))], 1
+    )
+    src = np.concatenate([src, weeds])
+    r = register(src, field)
+    assert verdict(r, RegistrationConfig()) is None, r
+    assert np.hypot(*(r.transform.apply(src) - true.apply(src)).T).max() < 0.01
+    assert r.inliers / len(src) < 0.5  # the old rule (75 % of the plants seen) refused such a pass
 
 
 def test_covered_is_the_span_along_the_rows():

@@ -73,3 +73,23 @@ def test_cli_defaults_to_the_field_profile():
     add_arguments(ap)
     assert ap.parse_args(["out"]).realism == "field"
     assert ap.parse_args(["out", "--realism", "clean"]).realism == "clean"
+
+
+def test_weeds_persist_grow_and_come_up(season):
+    """A weed of day 14 is there on day 21 (same key, same place, larger) unless gone; new ones come up."""
+    doc = json.loads((season / "season.json").read_text())
+    truth = pl.read_parquet(season / "season_weeds.parquet")
+    assert truth["weed_key"].n_unique() == truth.height and set(truth["up_day"].unique()) == {14, 21}
+    gone = {k for k, d in zip(truth["weed_key"], truth["gone_day"], strict=True) if d is not None}
+    seen = []
+    for d in doc["dates"]:
+        g = pl.read_parquet(season / d["folder"] / "gt_weeds.parquet").filter(pl.col("weed_key").is_not_null())
+        back = to_field(g.select("along_m", "across_m").to_numpy(), _start(d))
+        seen.append({k: (xy, a) for k, xy, a in zip(g["weed_key"], back, g["area_cm2"], strict=True)})
+    both = set(seen[0]) & set(seen[1])
+    assert len(both) >= 5 and not both & gone
+    moved = [np.hypot(*(seen[0][k][0] - seen[1][k][0])) for k in both]
+    assert np.median(moved) < 0.02  # the same weed where it was (centroids move a little as it grows)
+    assert np.median([seen[1][k][1] / seen[0][k][1] for k in both if seen[0][k][1] > 0]) > 1.2
+    new = set(truth.filter(pl.col("up_day") == 21)["weed_key"])
+    assert set(seen[1]) & new and not set(seen[0]) & new

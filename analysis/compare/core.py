@@ -14,14 +14,14 @@ from typing import Any
 import numpy as np
 import polars as pl
 
-from analysis.compare.link import STATUSES, LinkConfig, link
+from analysis.compare.link import STATUSES, FieldMap, LinkConfig, date_order, fd_columns
 from analysis.compare.passes import Pass, load_pass
-from analysis.compare.register import IDENTITY, Registration, RegistrationConfig, register
+from analysis.compare.register import IDENTITY, Registration, RegistrationConfig, register, verdict
 from replay.sinks.outdir import OutputDir
 from replay.sinks.summary import versions
 from tracking.errors import InputError
 
-COMPARE_VERSION = "vegetrack-compare 1.0"
+COMPARE_VERSION = "vegetrack-compare 1.1"
 
 
 @dataclass(frozen=True)
@@ -39,35 +39,54 @@ class CompareResult:
 
 
 def compare_passes(passes: list[Pass], cfg: CompareConfig | None = None) -> CompareResult:
-    """Register every pass onto the first one's field frame, link plants across dates, measure growth."""
+    """Bring every pass into the first date's field frame, linking plants across dates, and measure growth.
+
+    Passes go in date order (ties in the order given); each is registered to the field map of all passes
+    before it (every field plant where it was last seen), so a pass that overlaps the first date little
+    still registers through the dates between.
+    """
     cfg = cfg or CompareConfig()
     if len(passes) < 2:
         raise InputError("compare needs at least two passes")
     t0 = time.perf_counter()
-    ref = passes[0]
-    regs: list[Registration | None] = [None]
-    positions = [ref.xy]
-    for p in passes[1:]:
-        r = register(p.xy, ref.xy, cfg.registration)
-        share = min(r.inlier_share, 1.0)
-        if r.inliers < cfg.registration.min_inliers or share < cfg.registration.min_share:
-            raise InputError(
-                f"{p.run} and {ref.run}: too few common plants to register: {r.inliers} of {r.overlap} plants "
-                f"where both passes looked agree within {cfg.registration.gate_m * 100:g} cm "
-                f"({share:.0%}; need {cfg.registration.min_inliers} and {cfg.registration.min_share:.0%}) "
-                f"- passes of different fields?"
-            )
-        regs.append(r)
-        positions.append(r.transform.apply(p.xy))
-    t_reg = time.perf_counter() - t0
-    growth = link(passes, positions, cfg.link)
+    order = date_order(passes)
+    fmap = FieldMap(fd_columns(passes), cfg.link)
+    regs: list[Registration | None] = [None] * len(passes)
+    positions: list[np.ndarray] = [np.zeros((0, 2))] * len(passes)
+    targets: dict[str, list[str]] = {}
+    t_reg = 0.0
+    for rank, k in enumerate(order):
+        p = passes[k]
+        if rank:
+            t1 = time.perf_counter()
+            r = register(p.xy, fmap.last, cfg.registration)
+            t_reg += time.perf_counter() - t1
+            before = [passes[j].run for j in order[:rank]]
+            why = verdict(r, cfg.registration)
+            if why is not None:
+                raise InputError(
+                    f"{p.run} and {', '.join(before)}: too few common plants to register: {why} "
+                    f"- passes of different fields?"
+                )
+            regs[k], targets[p.run] = r, before
+            positions[k] = r.transform.apply(p.xy)
+        else:
+            positions[k] = p.xy
+        fmap.add(p, k, positions[k])
+    growth = fmap.table()
     t_link = time.perf_counter() - t0 - t_reg
-    summary = _summary(passes, regs, growth, cfg, {"register": t_reg, "link": t_link})
+    summary = _summary(passes, order, regs, targets, growth, cfg, {"register": t_reg, "link": t_link})
     return CompareResult(growth, summary, tuple(regs), tuple(positions))
 
 
 def _summary(
-    passes: list[Pass], regs: list[Registration | None], growth: pl.DataFrame, cfg: CompareConfig, times: dict
+    passes: list[Pass],
+    order: list[int],
+    regs: list[Registration | None],
+    targets: dict[str, list[str]],
+    growth: pl.DataFrame,
+    cfg: CompareConfig,
+    times: dict,
 ) -> dict[str, Any]:
     per_date = Counter(p.date for p in passes)
     transforms = {}
@@ -78,11 +97,8 @@ def _summary(
         transforms[p.run] = {
             **r.transform.as_dict(),
             "reference": False,
-            "inliers": r.inliers,
-            "overlap": r.overlap,
-            "inlier_share": min(r.inlier_share, 1.0),
-            "residual_m": r.residual_m,
-            "runner_up_inliers": r.runner_up,
+            "registered_to": targets[p.run],
+            **r.as_dict(),
         }
     counts = {s: int((growth["status"] == s).sum()) for s in STATUSES}
     by_run = {
@@ -90,7 +106,7 @@ def _summary(
     }
     return {
         "app": COMPARE_VERSION,
-        "reference": passes[0].run,
+        "reference": passes[order[0]].run,
         "frame": "the reference pass's field frame (along_m, across_m); dst = scale * R(angle) @ src + t",
         "runs": [
             {"run": p.run, "date": p.date.isoformat(), "plants": p.plants.height, "repeat": per_date[p.date] > 1}

@@ -1,7 +1,12 @@
-"""Plants linked across dates by registered position (Hungarian with a gate), and their growth."""
+"""Plants linked across dates by registered position (Hungarian with a gate), and their growth.
+
+:class:`FieldMap` grows pass by pass (in date order): it links a registered pass to the field plants
+seen so far, and gives the next pass its registration target (each field plant where it was last seen).
+"""
 
 from __future__ import annotations
 
+import datetime as dt
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,23 +37,34 @@ def assign(a: np.ndarray, b: np.ndarray, gate: float) -> np.ndarray:
     return np.stack([i[ok], j[ok]], 1).astype(np.int64)
 
 
-def link(passes: list[Pass], positions: list[np.ndarray], cfg: LinkConfig | None = None) -> pl.DataFrame:
-    """The growth table: one row per (plant, pass) where the pass covered the plant.
+def date_order(passes: list[Pass]) -> list[int]:
+    """Pass indices by date (ties in the order given)."""
+    return sorted(range(len(passes)), key=lambda k: (passes[k].date, k))
 
-    Passes are taken in date order (ties in the order given). A plant first seen where an earlier date's
-    pass had looked is ``new``; one not found where this pass looked, but seen before, is ``missing``.
-    ``plant_key`` numbers plants field-wide in order of first sighting.
-    """
-    cfg = cfg or LinkConfig()
-    order = sorted(range(len(passes)), key=lambda k: (passes[k].date, k))
-    fds = sorted({c for p in passes for c in p.fd_columns}, key=lambda c: int(c[3:]))
-    pos_sum = np.zeros((0, 2))
-    seen = np.zeros(0, np.int64)
-    rows: list[dict[str, object]] = []
-    for rank, k in enumerate(order):
-        p, pts = passes[k], positions[k]
-        field = pos_sum / np.maximum(seen, 1)[:, None]
-        pairs = assign(field, pts, cfg.gate_m)
+
+class FieldMap:
+    """The field plants seen so far (``plant_key`` = index + 1, in order of first sighting) and the growth
+    table's rows. A plant first seen where an earlier date's pass had looked is ``new``; one not found where
+    this pass looked, but seen before, is ``missing``."""
+
+    def __init__(self, fds: list[str], cfg: LinkConfig | None = None) -> None:
+        self.cfg = cfg or LinkConfig()
+        self.fds = fds
+        self.pos_sum = np.zeros((0, 2))
+        self.seen = np.zeros(0, np.int64)
+        self.last = np.zeros((0, 2))  # where each field plant was last seen (registered)
+        self.looked: list[tuple[dt.date, np.ndarray]] = []
+        self.rows: list[dict[str, object]] = []
+
+    @property
+    def positions(self) -> np.ndarray:
+        """Mean registered position of every field plant."""
+        return self.pos_sum / np.maximum(self.seen, 1)[:, None]
+
+    def add(self, p: Pass, k: int, pts: np.ndarray) -> None:
+        """Link pass ``p`` (index ``k`` as given), at registered positions ``pts``, to the map."""
+        field = self.positions
+        pairs = assign(field, pts, self.cfg.gate_m)
         found = np.zeros(len(field), bool)
         found[pairs[:, 0]] = True
         taken = np.zeros(len(pts), bool)
@@ -57,23 +73,39 @@ def link(passes: list[Pass], positions: list[np.ndarray], cfg: LinkConfig | None
         keys = np.full(len(pts), -1, np.int64)
         keys[pairs[:, 1]] = pairs[:, 0]
         keys[fresh] = len(field) + np.arange(len(fresh))
-        earlier = [positions[j] for j in order[:rank] if passes[j].date < p.date]
         looked = np.zeros(len(fresh), bool)
-        for e in earlier:
-            looked |= covered(pts[fresh], e)
+        for date, e in self.looked:
+            if date < p.date:
+                looked |= covered(pts[fresh], e)
         status = np.full(len(pts), "present", dtype=object)
         status[fresh[looked]] = "new"
-        pos_sum = np.concatenate([pos_sum, np.zeros((len(fresh), 2))])
-        seen = np.concatenate([seen, np.zeros(len(fresh), np.int64)])
-        np.add.at(pos_sum, keys, pts)
-        np.add.at(seen, keys, 1)
-        table = p.plants.to_dicts()
-        for i, rec in enumerate(table):
-            rows.append(_row(int(keys[i]) + 1, p, k, rec, pts[i], str(status[i]), fds))
-        gone = np.flatnonzero(~found & covered(field, pts))
-        for f in gone:
-            rows.append(_row(int(f) + 1, p, k, None, field[f], "missing", fds))
-    return _with_growth(pl.DataFrame(rows, schema=_schema(fds), orient="row"))
+        self.pos_sum = np.concatenate([self.pos_sum, np.zeros((len(fresh), 2))])
+        self.seen = np.concatenate([self.seen, np.zeros(len(fresh), np.int64)])
+        self.last = np.concatenate([self.last, np.zeros((len(fresh), 2))])
+        np.add.at(self.pos_sum, keys, pts)
+        np.add.at(self.seen, keys, 1)
+        self.last[keys] = pts
+        for i, rec in enumerate(p.plants.to_dicts()):
+            self.rows.append(_row(int(keys[i]) + 1, p, k, rec, pts[i], str(status[i]), self.fds))
+        for f in np.flatnonzero(~found & covered(field, pts)):
+            self.rows.append(_row(int(f) + 1, p, k, None, field[f], "missing", self.fds))
+        self.looked.append((p.date, pts))
+
+    def table(self) -> pl.DataFrame:
+        """The growth table: one row per (plant, pass) where the pass covered the plant."""
+        return _with_growth(pl.DataFrame(self.rows, schema=_schema(self.fds), orient="row"))
+
+
+def fd_columns(passes: list[Pass]) -> list[str]:
+    return sorted({c for p in passes for c in p.fd_columns}, key=lambda c: int(c[3:]))
+
+
+def link(passes: list[Pass], positions: list[np.ndarray], cfg: LinkConfig | None = None) -> pl.DataFrame:
+    """The growth table of passes already registered (``positions`` in the common frame), in date order."""
+    fmap = FieldMap(fd_columns(passes), cfg)
+    for k in date_order(passes):
+        fmap.add(passes[k], k, positions[k])
+    return fmap.table()
 
 
 def _row(key: int, p: Pass, k: int, rec: dict | None, xy: np.ndarray, status: str, fds: list[str]) -> dict:

@@ -4,6 +4,13 @@ Rows look periodic along their length, so a hypothesis is scored by how many pla
 tight gate of a plant of the other map (after refinement), not by nearest-neighbour distances: a shift
 by one plant spacing keeps the rows on top of each other but breaks the irregular parts (gaps, dead
 plants, uneven spacing, row ends), and so loses inliers.
+
+Whether two maps are of one field rests on how far the inliers lie beyond chance, not on their share of
+everything seen (a weedy or noisy pass has many plants the other lacks). Agreement is scored by a
+kernel, ``sum(1 - (d / gate)**2)`` over the inliers (a true match puts them close, a chance one anywhere
+within the gate); chance is the best score of any other offset along the rows: the transform found,
+shifted along the main axis by more than a plant's size, refined as the transform was. :func:`verdict`
+accepts a registration with at least ``min_inliers`` whose ``lift`` (score over chance) is ``min_lift``.
 """
 
 from __future__ import annotations
@@ -25,7 +32,8 @@ class RegistrationConfig:
     local_radius_m: float = 1.2  # a hypothesis is first scored on the source plants this near its seed
     refine_top: int = 24  # best hypotheses refined by least squares
     min_inliers: int = 6
-    min_share: float = 0.75  # inliers / plants of the overlap
+    min_lift: float = 1.5  # score / chance (the best score of any other offset along the rows)
+    chance_reach_m: float = 1.0  # offsets along the rows tried for the chance level: up to this far
     random_seed: int = 0
 
 
@@ -62,10 +70,42 @@ class Registration:
     overlap: int  # plants of the smaller map that lie where the other map has plants
     residual_m: float  # RMS distance of the inliers
     runner_up: int  # inliers of the best hypothesis that differs by more than a plant's size
+    score: float = 0.0  # kernel score of the inliers (see the module's doc)
+    chance: int = 0  # the most inliers at another offset along the rows
+    chance_score: float = 0.0  # the best score there
 
     @property
     def inlier_share(self) -> float:
-        return self.inliers / max(self.overlap, 1)
+        return min(self.inliers / max(self.overlap, 1), 1.0)
+
+    @property
+    def lift(self) -> float:
+        """The score over chance (at least 1)."""
+        return self.score / max(self.chance_score, 1.0)
+
+    def as_dict(self) -> dict[str, object]:
+        return {
+            "inliers": self.inliers,
+            "overlap": self.overlap,
+            "inlier_share": self.inlier_share,
+            "residual_m": self.residual_m,
+            "runner_up_inliers": self.runner_up,
+            "score": self.score,
+            "chance_inliers": self.chance,
+            "chance_score": self.chance_score,
+            "lift": self.lift,
+        }
+
+
+def verdict(r: Registration, cfg: RegistrationConfig) -> str | None:
+    """None if ``r`` is a match far beyond chance, else why not (one clause, with the overlap)."""
+    if r.inliers >= cfg.min_inliers and r.lift >= cfg.min_lift:
+        return None
+    return (
+        f"{r.inliers} of {r.overlap} plants where both passes looked agree within {cfg.gate_m * 100:g} cm, "
+        f"{r.chance} at another offset along the rows (score {r.score:.1f} vs {r.chance_score:.1f}: "
+        f"{r.lift:.1f}x; need {cfg.min_inliers} plants and {cfg.min_lift:g}x)"
+    )
 
 
 def fit_similarity(src: np.ndarray, dst: np.ndarray, similarity: bool = True) -> Similarity:
@@ -176,22 +216,62 @@ def covered(points: np.ndarray, ref: np.ndarray, margin_m: float = 0.0) -> np.nd
     )
 
 
-def register(src: np.ndarray, dst: np.ndarray, cfg: RegistrationConfig | None = None) -> Registration:
-    """The transform bringing plant positions ``src`` (N, 2) onto ``dst`` (M, 2), with its inliers."""
-    cfg = cfg or RegistrationConfig()
-    src, dst = np.asarray(src, np.float64), np.asarray(dst, np.float64)
-    if len(src) < 3 or len(dst) < 3:
-        return Registration(IDENTITY, 0, min(len(src), len(dst)), float("inf"), 0)
-    rng = np.random.Generator(np.random.PCG64(cfg.random_seed))
+def main_axis(points: np.ndarray) -> np.ndarray:
+    """Unit vector of the points' main axis (along the rows)."""
+    if len(points) < 2:
+        return np.array([1.0, 0.0])
+    _, _, vt = np.linalg.svd(points - points.mean(0), full_matrices=False)
+    return vt[0]
+
+
+def _agreement(tree: cKDTree, pts: np.ndarray, gate: float) -> tuple[int, float]:
+    """Inliers of ``pts`` within ``gate`` of the tree's points, and their kernel score."""
+    d, _ = tree.query(pts, distance_upper_bound=gate)
+    d = d[np.isfinite(d)]
+    return len(d), float(np.sum(1.0 - (d / gate) ** 2))
+
+
+def _chance(
+    src: np.ndarray, dst: np.ndarray, tree: cKDTree, tf: Similarity, cfg: RegistrationConfig
+) -> tuple[int, float]:
+    """The most inliers and the best score of ``tf`` shifted along the rows by more than a plant's size,
+    every shift refined at the tight gate (a few least-squares steps)."""
+    axis = main_axis(dst)
+    step = cfg.gate_m / 2
+    d = np.arange(-cfg.chance_reach_m, cfg.chance_reach_m + step / 2, step)
+    d = d[np.abs(d) >= 4 * cfg.gate_m]
+    src_tree = cKDTree(src)
+    centre = tf.apply(src.mean(0)[None])[0]
+    best, best_score = 0, 0.0
+    for shift in d:
+        t = Similarity(tf.scale, tf.angle, (tf.t[0] + shift * axis[0], tf.t[1] + shift * axis[1]))
+        for _ in range(3):
+            pairs = _pairs(src_tree, src, dst, tree, t, cfg.gate_m)
+            if len(pairs) < 3:
+                break
+            t = fit_similarity(src[pairs[:, 0]], dst[pairs[:, 1]], cfg.similarity)
+        if np.hypot(*(t.apply(src.mean(0)[None])[0] - centre)) < 3 * cfg.gate_m:
+            continue  # refined back onto the transform found
+        n, score = _agreement(tree, t.apply(src), cfg.gate_m)
+        best, best_score = max(best, n), max(best_score, score)
+    return best, best_score
+
+
+def _candidates(
+    src: np.ndarray, dst: np.ndarray, cfg: RegistrationConfig, rng: np.random.Generator
+) -> list[Similarity]:
+    """Hypotheses from constellations of ``src`` plants found in ``dst``, best first.
+
+    Each is scored where it was made, on the source plants near its seed: first on the seed's nearest
+    few (cheap), then on all near it after a local least-squares fit, at the tight gate.
+    """
     tree = cKDTree(dst)
     k = min(cfg.neighbours, len(src) - 1)
     src_tree = cKDTree(src)
     _, nn = src_tree.query(src, min(6, len(src)))
     seeds = rng.choice(len(src), size=min(cfg.seeds, len(src)), replace=False)
     edges = np.array([(i, int(j)) for i in seeds for j in nn[i, 1 : k + 1]])
-    # each hypothesis is scored where it was made, on the source plants near its seed: first on the
-    # seed's nearest few (cheap), then on all near it after a local least-squares fit, at the tight gate
-    scored: list[tuple[int, int, Similarity]] = []
+    scored: list[tuple[int, Similarity]] = []
     for seed, hyp in _edge_hypotheses(src, dst, edges, cfg):
         near = _count(tree, src[nn[seed]], hyp, 2 * cfg.gate_m)
         hyp = hyp[near >= len(nn[seed]) - 1]
@@ -206,25 +286,42 @@ def register(src: np.ndarray, dst: np.ndarray, cfg: RegistrationConfig | None = 
             if ok.sum() >= 3:
                 tf = fit_similarity(local[ok], dst[j[ok]], cfg.similarity)
             d, _ = tree.query(tf.apply(local), distance_upper_bound=cfg.gate_m)
-            scored.append((int(np.isfinite(d).sum()), seed, tf))
-    if not scored:
-        return Registration(IDENTITY, 0, min(len(src), len(dst)), float("inf"), 0)
+            scored.append((int(np.isfinite(d).sum()), tf))
     scored.sort(key=lambda r: r[0], reverse=True)
-    results: list[tuple[int, float, Similarity]] = []
-    for _score, _seed, tf0 in scored[: cfg.refine_top]:
+    return [tf for _, tf in scored]
+
+
+def register(src: np.ndarray, dst: np.ndarray, cfg: RegistrationConfig | None = None) -> Registration:
+    """The transform bringing plant positions ``src`` (N, 2) onto ``dst`` (M, 2), with its inliers."""
+    cfg = cfg or RegistrationConfig()
+    src, dst = np.asarray(src, np.float64), np.asarray(dst, np.float64)
+    if len(src) < 3 or len(dst) < 3:
+        return Registration(IDENTITY, 0, min(len(src), len(dst)), float("inf"), 0)
+    rng = np.random.Generator(np.random.PCG64(cfg.random_seed))
+    tree = cKDTree(dst)
+    # constellations seeded in both maps: a weedy map's seeds and their neighbours are mostly weeds, which
+    # the other map lacks, while the clean map's crop constellations are all in the weedy one
+    half = max(cfg.refine_top // 2, 1)
+    starts = _candidates(src, dst, cfg, rng)[:half]
+    starts += [tf_inverse(tf) for tf in _candidates(dst, src, cfg, rng)[:half]]
+    if not starts:
+        return Registration(IDENTITY, 0, min(len(src), len(dst)), float("inf"), 0)
+    results: list[tuple[float, int, float, Similarity]] = []
+    for tf0 in starts:  # ranked by score: a periodic alias may have as many inliers, but not as close
         tf, n, rms = _refine(src, dst, tree, tf0, cfg)
         if abs(tf.scale - 1.0) <= cfg.max_scale_dev:
-            results.append((n, -rms, tf))
+            results.append((_agreement(tree, tf.apply(src), cfg.gate_m)[1], n, rms, tf))
     if not results:
         return Registration(IDENTITY, 0, min(len(src), len(dst)), float("inf"), 0)
     centre = src.mean(0)
-    results.sort(key=lambda r: (r[0], r[1]), reverse=True)
-    n, neg_rms, tf = results[0]
+    results.sort(key=lambda r: (r[0], -r[2]), reverse=True)
+    score, n, rms, tf = results[0]
     best_centre = tf.apply(centre[None])[0]
     runner = max(
-        (r[0] for r in results[1:] if np.hypot(*(r[2].apply(centre[None])[0] - best_centre)) > 3 * cfg.gate_m),
+        (r[1] for r in results[1:] if np.hypot(*(r[3].apply(centre[None])[0] - best_centre)) > 3 * cfg.gate_m),
         default=0,
     )
     moved = tf.apply(src)
     overlap = max(n, min(int(covered(moved, dst).sum()), int(covered(dst, moved).sum())))
-    return Registration(tf, n, overlap, -neg_rms, runner)
+    chance, chance_score = _chance(src, dst, tree, tf, cfg)
+    return Registration(tf, n, overlap, rms, runner, score, chance, chance_score)

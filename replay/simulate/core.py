@@ -238,6 +238,7 @@ def weeds_table(field: Field, seen: np.ndarray, first: np.ndarray, last: np.ndar
         rows.append(
             {
                 "weed_id": WEED_ID0 + wd.number - p,
+                **({} if wd.key is None else {"weed_key": wd.key}),
                 "kind": wd.kind,
                 "zone": wd.zone,
                 "along_m": float(field.weed_centroid[k, 0]),
@@ -250,6 +251,7 @@ def weeds_table(field: Field, seen: np.ndarray, first: np.ndarray, last: np.ndar
         )
     schema = {
         "weed_id": pl.Int64,
+        **({"weed_key": pl.Int64} if rows and "weed_key" in rows[0] else {}),
         "kind": pl.Utf8,
         "zone": pl.Utf8,
         "along_m": pl.Float64,

@@ -43,7 +43,8 @@ class FieldPlan:
 
     ``scales`` (per spot, relative to the cultivar; empty = all 1) give each plant its own size or
     growth; ``dead`` spots are not drawn. Plant numbers run over the drawn spots, in spot order;
-    ``keys`` (per spot, empty = none) are a season's field-wide plant keys.
+    ``keys`` (per spot, empty = none) are a season's field-wide plant keys. ``weeds`` (None: drawn per
+    drive) are a season's weeds up on the date, each with its key and size (numbers are given here).
     """
 
     bed: BedLayout
@@ -53,6 +54,7 @@ class FieldPlan:
     scales: tuple[float, ...] = ()
     dead: frozenset[int] = frozenset()
     keys: tuple[int, ...] = ()
+    weeds: tuple[Weed, ...] | None = None
 
 
 # a season's date: the mosaic's along extent (lo, hi) of this drive -> the field's plan there
@@ -113,8 +115,11 @@ def build_field_real(
             p = dataclasses.replace(p, key=plan.keys[i])
         if i not in plan.dead:
             plants.append(p)
-    n_weeds = int(round((WEEDS_PER_PLANT + cfg.weeds) * len(plants)))
-    weeds = place_weeds(weed_rng, bed, n_weeds, along_lo + 0.1, along_hi - 0.1, bed_edge, len(plants) + 1)
+    if plan.weeds is None:
+        n_weeds = int(round((WEEDS_PER_PLANT + cfg.weeds) * len(plants)))
+        weeds = place_weeds(weed_rng, bed, n_weeds, along_lo + 0.1, along_hi - 0.1, bed_edge, len(plants) + 1)
+    else:
+        weeds = [dataclasses.replace(w, number=len(plants) + 1 + i) for i, w in enumerate(plan.weeds)]
     reach = cv.size_mm * 1.15 / 1000.0
     for a, c in neighbour_spots(weed_rng, bed, along_lo + 0.2, along_hi - 0.2, reach):
         weeds.append(Weed(len(plants) + 1 + len(weeds), "neighbour", "neighbour_bed", a, c, 1.0))

@@ -3,12 +3,15 @@
 ``simulate_season(outdir, SeasonConfig(...))`` writes ``OUTDIR/day14/``, ``OUTDIR/day21/``, ... (each a
 drive folder as ``simulate`` writes one, its ``gt_plants.parquet`` with a field-wide ``plant_key``),
 ``OUTDIR/season_plants.parquet`` (the truth per plant: stem position in the field frame, growth rate,
-the first date it is dead) and ``OUTDIR/season.json`` (dates, each drive's start pose in the field frame).
+the first date it is dead), with the field profile ``OUTDIR/season_weeds.parquet`` (the same per weed),
+and ``OUTDIR/season.json`` (dates, each drive's start pose in the field frame).
 
 Profiles: ``realism="field"`` (the default) draws one :class:`~replay.simulate.fieldreal.FieldPlan` (bed,
 rows, spots) for the season and, per date, that date's stage's cultivar (shared by the dates of a stage),
-each plant's size from its own growth and the plants dead by then; that profile's weeds, look-alikes and
-neighbouring beds are drawn anew per drive. ``realism="clean"`` places the clean profile's plants and weeds.
+each plant's size from its own growth and the plants dead by then. Its weeds (:class:`SeasonWeeds`) are
+the season's too: those of the first date stand, new ones come up small before every date, each grows
+at its own rate and a few are gone between dates, like the crop; only the neighbouring beds' plants are
+drawn anew per drive. ``realism="clean"`` places the clean profile's plants and weeds.
 
 Frames: the field frame is the season's; a date's drive frame has its origin where that drive's camera
 starts and is turned by its yaw: ``field = start + R(yaw) @ drive`` on (along, across) vectors.
@@ -30,10 +33,11 @@ import polars as pl
 
 from replay.simulate.config import FPS, LIGHTS, SimConfig
 from replay.simulate.core import build_scene, render_into
-from replay.simulate.fieldreal import FieldPlan, plan_field
-from replay.simulate.lookalike import BedLayout, make_cultivar
+from replay.simulate.fieldreal import WEEDS_PER_PLANT, FieldPlan, plan_field
+from replay.simulate.lookalike import BedLayout, Cultivar, make_cultivar
 from replay.simulate.motion import T0_NS
 from replay.simulate.plants import Plant, layout, make_plant
+from replay.simulate.weeds import Weed, place_weeds
 from replay.sinks.outdir import OutputDir
 from tracking.errors import ConfigError
 
@@ -42,6 +46,9 @@ DAY_NS = 86_400 * 1_000_000_000
 # effective age (days) where each stage begins; a stage lasts STAGE_DAYS
 STAGE_START = {"seedling": 10.5, "rosette": 17.5, "heading": 24.5}
 STAGE_DAYS = 7.0
+NEW_WEED_SIZE = 0.5  # a weed come up since the date before: this share of a standing weed's size
+WEED_GROWTH = (1.15, 1.6)  # a weed's outer leaf length grows by this factor per week
+MAX_WEED_SIZE = 1.3  # relative to the date's crop
 
 
 @dataclass(frozen=True)
@@ -100,6 +107,70 @@ class SeasonField:
     t0_ns: np.ndarray  # (D,) int64
     lights: tuple[str, ...]
     plan: FieldPlan | None = None  # the field profile's bed and spots in the field frame (None: clean)
+    field_weeds: SeasonWeeds | None = None  # the field profile's weeds (None: clean)
+
+
+@dataclass(frozen=True, eq=False)
+class SeasonWeeds:
+    """The field profile's weeds over a season, in the field frame: where, what, when up, how they grow."""
+
+    key: np.ndarray  # (W,) int64, 1-based
+    kind: tuple[str, ...]
+    zone: tuple[str, ...]
+    xy: np.ndarray  # (W, 2) along, across (m)
+    up_day: np.ndarray  # (W,) the first date it is up
+    gone_day: np.ndarray  # (W,) the first date it is gone (0 = there all season)
+    reach_mm: np.ndarray  # (W,) outer leaf length on the date it is first up
+    growth: np.ndarray  # (W,) factor per week on that length
+
+    def on(self, day: int, cultivar: Cultivar) -> list[Weed]:
+        """The weeds up on ``day`` (field frame; numbers 0), sized relative to that date's crop."""
+        there = (self.up_day <= day) & ((self.gone_day == 0) | (self.gone_day > day))
+        reach = self.reach_mm * self.growth ** ((day - self.up_day) / 7.0)
+        size = np.minimum(reach / cultivar.size_mm, MAX_WEED_SIZE)
+        return [
+            Weed(0, self.kind[k], self.zone[k], float(self.xy[k, 0]), float(self.xy[k, 1]), float(size[k]),
+                 int(self.key[k]))
+            for k in np.flatnonzero(there)
+        ]  # fmt: skip
+
+
+def date_cultivar(seed: int, stage: str) -> Cultivar:
+    """The cultivar every date of ``stage`` shares in a field-profile season of ``seed``."""
+    rng = np.random.Generator(np.random.PCG64([seed, 104729, list(STAGE_START).index(stage)]))
+    return make_cultivar(rng, stage)
+
+
+def _season_weeds(cfg: SeasonConfig, plan: FieldPlan, n_plants: int, lo: float, hi: float) -> SeasonWeeds:
+    """The field profile's standing weeds on the first date and those coming up before every date."""
+    rng = np.random.Generator(np.random.PCG64([cfg.base.seed, 7919, 5]))
+    weeds: list[Weed] = []
+    up, reach = [], []
+    for i, day in enumerate(cfg.days):
+        n = int(round(cfg.weeds_per_date * n_plants))
+        if i == 0:
+            n += int(round((WEEDS_PER_PLANT + cfg.base.weeds) * n_plants))
+        new = place_weeds(rng, plan.bed, n, lo, hi, plan.bed_edge_m, len(weeds) + 1)
+        crop_mm = date_cultivar(cfg.base.seed, stage_at(float(day))[0]).size_mm
+        weeds += new
+        up += [day] * len(new)
+        reach += [w.size * crop_mm * (1.0 if i == 0 else NEW_WEED_SIZE) for w in new]
+    w = len(weeds)
+    gone = np.zeros(w, np.int64)
+    for day in cfg.days[1:]:
+        share = rng.uniform(*cfg.death_rate)
+        goes = (gone == 0) & (np.array(up) < day) & (rng.random(w) < share)
+        gone[goes] = day
+    return SeasonWeeds(
+        key=np.arange(1, w + 1, dtype=np.int64),
+        kind=tuple(x.kind for x in weeds),
+        zone=tuple(x.zone for x in weeds),
+        xy=np.array([(x.along_m, x.across_m) for x in weeds], np.float64).reshape(w, 2),
+        up_day=np.array(up, np.int64),
+        gone_day=gone,
+        reach_mm=np.array(reach, np.float64),
+        growth=rng.uniform(*WEED_GROWTH, w),
+    )
 
 
 def pass_length_m(cfg: SimConfig) -> float:
@@ -147,6 +218,7 @@ def build_season_field(cfg: SeasonConfig) -> SeasonField:
     t0 = np.array([T0_NS + d * DAY_NS + int(h * 3600e9) for d, h in zip(cfg.days, hours, strict=True)], np.int64)
     lights = tuple(cfg.light or str(drive_rng.choice(LIGHTS)) for _ in cfg.days)
     return SeasonField(
+        field_weeds=None if plan is None else _season_weeds(cfg, plan, n, lo, hi),
         key=np.arange(1, n + 1, dtype=np.int64),
         row=np.array([s[0] for s in spots], np.int64),
         stem=np.array([(s[1], s[2]) for s in spots], np.float64),
@@ -214,15 +286,24 @@ class DatePopulation:
             step = ranks.index(own) - ranks.index(stage)
             scales.append(scale if step == 0 else (1.2 if step > 0 else 0.8))
         dead = frozenset(j for j, k in enumerate(idx) if 0 < s.died_day[k] <= day)
-        cv_rng = np.random.Generator(np.random.PCG64([self.cfg.base.seed, 104729, ranks.index(stage)]))
+        cultivar = date_cultivar(self.cfg.base.seed, stage)
+        weeds = None
+        if s.field_weeds is not None:  # the season's weeds up today, in this drive's frame and range
+            weeds = []
+            for w in s.field_weeds.on(day, cultivar):
+                a, c = to_drive(np.array([[w.along_m, w.across_m]]), start)[0]
+                if along_lo <= a < along_hi:
+                    weeds.append(dataclasses.replace(w, along_m=float(a), across_m=float(c)))
+            weeds.sort(key=lambda w: w.along_m)
         return FieldPlan(
             bed=_bed_in_drive(s.plan.bed, start),
             bed_edge_m=s.plan.bed_edge_m,
-            cultivar=make_cultivar(cv_rng, stage),
+            cultivar=cultivar,
             spots=tuple((int(s.row[k]), float(local[k, 0]), float(local[k, 1])) for k in idx),
             scales=tuple(scales),
             dead=dead,
             keys=tuple(int(s.key[k]) for k in idx),
+            weeds=None if weeds is None else tuple(weeds),
         )
 
 
@@ -280,6 +361,8 @@ def simulate_season(outdir: str | os.PathLike[str], cfg: SeasonConfig, force: bo
             render_into(tmp / folder, outdir / folder, sim, scene, {"season": {"seed": cfg.base.seed, **info}})
             dates.append(info)
         _truth_table(season).write_parquet(tmp / "season_plants.parquet")
+        if season.field_weeds is not None:
+            _weed_table(season.field_weeds).write_parquet(tmp / "season_weeds.parquet")
         doc = {
             "generator_version": SEASON_VERSION,
             "seed": cfg.base.seed,
@@ -310,3 +393,19 @@ def _truth_table(season: SeasonField) -> pl.DataFrame:
             "died_day": pl.Series(np.where(season.died_day > 0, season.died_day, 0), dtype=pl.Int32),
         }
     ).with_columns(pl.when(pl.col("died_day") > 0).then(pl.col("died_day")).otherwise(None).alias("died_day"))
+
+
+def _weed_table(w: SeasonWeeds) -> pl.DataFrame:
+    return pl.DataFrame(
+        {
+            "weed_key": w.key,
+            "kind": list(w.kind),
+            "zone": list(w.zone),
+            "along_m": w.xy[:, 0],
+            "across_m": w.xy[:, 1],
+            "up_day": pl.Series(w.up_day, dtype=pl.Int32),
+            "gone_day": pl.Series([int(d) if d > 0 else None for d in w.gone_day], dtype=pl.Int32),
+            "reach_mm": w.reach_mm,
+            "growth_per_week": w.growth,
+        }
+    )

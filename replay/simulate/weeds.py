@@ -30,6 +30,7 @@ class Weed:
     along_m: float  # where it was placed (its centroid is measured when drawn)
     across_m: float
     size: float  # relative to the crop's outer leaf length
+    key: int | None = None  # a season's field-wide weed key (equal on every date)
 
 
 def place_weeds(
