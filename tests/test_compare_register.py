@@ -64,20 +64,26 @@ def test_different_fields_agree_no_better_than_chance(seeds):
     assert r.lift < RegistrationConfig().min_lift
 
 
-def test_a_weedy_pass_registers():
-    """Twice as many weeds and noise as crop plants in one pass: a small share agrees, far beyond chance."""
+def _weeds(rng: np.random.Generator, pts: np.ndarray, share: float) -> np.ndarray:
+    n = int(share * len(pts))
+    return np.stack([rng.uniform(pts[:, 0].min(), pts[:, 0].max(), n), rng.uniform(-0.4, 0.4, n)], 1)
+
+
+@pytest.mark.parametrize("weeds", [(2.0, 0.0), (0.0, 2.0), (0.8, 0.8)])
+def test_weedy_passes_register(weeds):
+    """Weeds beside the crop in one pass or both (as many as ``weeds`` x the crop): a small share of the
+    plants agrees, but far beyond chance."""
     field = _field(3, 5.0)
     rng = np.random.default_rng(4)
     true = Similarity(1.0, np.deg2rad(1.5), (0.3, -0.02))
     src = tf_inverse(true).apply(field) + rng.normal(0, 0.004, field.shape)
-    weeds = np.stack(
-        [rng.uniform(src[:, 0].min(), src[:, 0].max(), 2 * len(src)), rng.uniform(-0.4, 0.4, 2 * len(src))], 1
-    )
-    src = np.concatenate([src, weeds])
-    r = register(src, field)
+    src = np.concatenate([src, _weeds(rng, src, weeds[0])])
+    dst = np.concatenate([field, _weeds(rng, field, weeds[1])])
+    r = register(src, dst)
     assert verdict(r, RegistrationConfig()) is None, r
     assert np.hypot(*(r.transform.apply(src) - true.apply(src)).T).max() < 0.01
-    assert r.inliers / len(src) < 0.5  # the old rule (75 % of the plants seen) refused such a pass
+    if min(weeds) > 0:
+        assert r.inlier_share < 0.75  # the old rule (75 % of the plants where both looked) refused these
 
 
 def test_covered_is_the_span_along_the_rows():

@@ -234,16 +234,21 @@ def _agreement(tree: cKDTree, pts: np.ndarray, gate: float) -> tuple[int, float]
 def _chance(
     src: np.ndarray, dst: np.ndarray, tree: cKDTree, tf: Similarity, cfg: RegistrationConfig
 ) -> tuple[int, float]:
-    """The most inliers and the best score of ``tf`` shifted along the rows by more than a plant's size,
-    every shift refined at the tight gate (a few least-squares steps)."""
+    """The most inliers and the best score of ``tf`` shifted along the rows by more than a plant's size:
+    every shift scored at once, the best few then refined at the tight gate (a few least-squares steps)."""
     axis = main_axis(dst)
     step = cfg.gate_m / 2
     d = np.arange(-cfg.chance_reach_m, cfg.chance_reach_m + step / 2, step)
     d = d[np.abs(d) >= 4 * cfg.gate_m]
+    moved = tf.apply(src)
+    dist, _ = tree.query((moved[None] + d[:, None, None] * axis).reshape(-1, 2), distance_upper_bound=cfg.gate_m)
+    dist = dist.reshape(len(d), len(src))
+    hit = np.isfinite(dist)
+    scores = np.where(hit, 1.0 - (np.where(hit, dist, 0.0) / cfg.gate_m) ** 2, 0.0).sum(1)
+    best, best_score = int(hit.sum(1).max(initial=0)), float(scores.max(initial=0.0))
     src_tree = cKDTree(src)
-    centre = tf.apply(src.mean(0)[None])[0]
-    best, best_score = 0, 0.0
-    for shift in d:
+    centre = moved.mean(0)
+    for shift in d[np.argsort(-scores, kind="stable")[:8]]:
         t = Similarity(tf.scale, tf.angle, (tf.t[0] + shift * axis[0], tf.t[1] + shift * axis[1]))
         for _ in range(3):
             pairs = _pairs(src_tree, src, dst, tree, t, cfg.gate_m)
@@ -292,30 +297,49 @@ def _candidates(
 
 
 def register(src: np.ndarray, dst: np.ndarray, cfg: RegistrationConfig | None = None) -> Registration:
-    """The transform bringing plant positions ``src`` (N, 2) onto ``dst`` (M, 2), with its inliers."""
+    """The transform bringing plant positions ``src`` (N, 2) onto ``dst`` (M, 2), with its inliers.
+
+    Constellations are seeded in ``src`` first; if the best is no match beyond chance, also in ``dst``:
+    a weedy map's seeds and their neighbours are mostly weeds, which the other map lacks, while the
+    clean map's crop constellations are all in the weedy one.
+    """
     cfg = cfg or RegistrationConfig()
     src, dst = np.asarray(src, np.float64), np.asarray(dst, np.float64)
+    none = Registration(IDENTITY, 0, min(len(src), len(dst)), float("inf"), 0)
     if len(src) < 3 or len(dst) < 3:
-        return Registration(IDENTITY, 0, min(len(src), len(dst)), float("inf"), 0)
+        return none
     rng = np.random.Generator(np.random.PCG64(cfg.random_seed))
     tree = cKDTree(dst)
-    # constellations seeded in both maps: a weedy map's seeds and their neighbours are mostly weeds, which
-    # the other map lacks, while the clean map's crop constellations are all in the weedy one
-    half = max(cfg.refine_top // 2, 1)
-    starts = _candidates(src, dst, cfg, rng)[:half]
-    starts += [tf_inverse(tf) for tf in _candidates(dst, src, cfg, rng)[:half]]
-    if not starts:
-        return Registration(IDENTITY, 0, min(len(src), len(dst)), float("inf"), 0)
-    results: list[tuple[float, int, float, Similarity]] = []
-    for tf0 in starts:  # ranked by score: a periodic alias may have as many inliers, but not as close
+    results = _refined(src, dst, tree, _candidates(src, dst, cfg, rng)[: cfg.refine_top], cfg)
+    best = _registration(src, dst, tree, results, cfg) if results else none
+    if verdict(best, cfg) is not None:
+        back = [tf_inverse(tf) for tf in _candidates(dst, src, cfg, rng)[: cfg.refine_top]]
+        results += _refined(src, dst, tree, back, cfg)
+        best = _registration(src, dst, tree, results, cfg) if results else none
+    return best
+
+
+Refined = tuple[float, int, float, Similarity]  # score, inliers, RMS distance of the inliers, transform
+
+
+def _refined(
+    src: np.ndarray, dst: np.ndarray, tree: cKDTree, starts: list[Similarity], cfg: RegistrationConfig
+) -> list[Refined]:
+    out = []
+    for tf0 in starts:
         tf, n, rms = _refine(src, dst, tree, tf0, cfg)
         if abs(tf.scale - 1.0) <= cfg.max_scale_dev:
-            results.append((_agreement(tree, tf.apply(src), cfg.gate_m)[1], n, rms, tf))
-    if not results:
-        return Registration(IDENTITY, 0, min(len(src), len(dst)), float("inf"), 0)
-    centre = src.mean(0)
-    results.sort(key=lambda r: (r[0], -r[2]), reverse=True)
+            out.append((_agreement(tree, tf.apply(src), cfg.gate_m)[1], n, rms, tf))
+    return out
+
+
+def _registration(
+    src: np.ndarray, dst: np.ndarray, tree: cKDTree, results: list[Refined], cfg: RegistrationConfig
+) -> Registration:
+    """The best refined hypothesis, by score (a periodic alias may have as many inliers, not as close)."""
+    results = sorted(results, key=lambda r: (r[0], -r[2]), reverse=True)
     score, n, rms, tf = results[0]
+    centre = src.mean(0)
     best_centre = tf.apply(centre[None])[0]
     runner = max(
         (r[1] for r in results[1:] if np.hypot(*(r[3].apply(centre[None])[0] - best_centre)) > 3 * cfg.gate_m),
