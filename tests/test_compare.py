@@ -210,3 +210,22 @@ def test_a_pass_beyond_the_first_registers_through_the_one_between():
     t2 = res.summary["transforms"]["p2"]
     assert t2["registered_to"] == ["p0", "p1"] and t2["inliers"] > 20 and t2["lift"] >= 1.5
     assert set(res.growth["status"].unique()) <= {"present", "new", "missing"}
+
+
+def test_registration_uses_the_plants_on_crop_rows():
+    """A pass whose table also holds off-row plants (``row`` -1): only its row plants register."""
+    f = _field()
+    rng = np.random.default_rng(5)
+    weeds = np.stack([rng.uniform(0, 4, 2 * len(f)), rng.uniform(-0.4, 0.4, 2 * len(f))], 1)
+    tf = Similarity(1.0, np.deg2rad(2.0), (0.25, 0.01))
+    local = tf_inverse(tf).apply(np.concatenate([f, weeds]))
+    table = _table(local, np.full(len(local), 10.0), T0 + 7 * DAY_NS).with_columns(
+        pl.Series("row", np.r_[(f[:, 1] > 0).astype(np.int64), np.full(len(weeds), -1)])
+    )
+    p0 = Pass("a", dt.date(2025, 6, 29), _table(f, np.full(len(f), 10.0), T0), T0)
+    p1 = Pass("b", dt.date(2025, 7, 6), table, T0 + 7 * DAY_NS)
+    assert p1.on_rows.sum() == len(f)
+    res = compare_passes([p0, p1])
+    t = res.summary["transforms"]["b"]
+    assert t["registered_plants"] == "on_rows" and t["inliers"] >= len(f) - 1
+    assert np.abs(res.positions[1][: len(f)] - f).max() < 1e-6

@@ -28,6 +28,12 @@ COMPARE_VERSION = "vegetrack-compare 1.1"
 class CompareConfig:
     registration: RegistrationConfig = field(default_factory=RegistrationConfig)
     link: LinkConfig = field(default_factory=LinkConfig)
+    min_on_rows: int = 10  # register on the plants on crop rows where a pass (or the map) has this many
+
+
+def on_rows(xy: np.ndarray, rows: np.ndarray, least: int) -> tuple[np.ndarray, str]:
+    """The points on crop rows if there are ``least`` of them (weeds do not register), else all."""
+    return (xy[rows], "on_rows") if int(rows.sum()) >= least else (xy, "all")
 
 
 @dataclass(frozen=True, eq=False)
@@ -54,12 +60,15 @@ def compare_passes(passes: list[Pass], cfg: CompareConfig | None = None) -> Comp
     regs: list[Registration | None] = [None] * len(passes)
     positions: list[np.ndarray] = [np.zeros((0, 2))] * len(passes)
     targets: dict[str, list[str]] = {}
+    used: dict[str, str] = {}
     t_reg = 0.0
     for rank, k in enumerate(order):
         p = passes[k]
         if rank:
             t1 = time.perf_counter()
-            r = register(p.xy, fmap.last, cfg.registration)
+            src, used[p.run] = on_rows(p.xy, p.on_rows, cfg.min_on_rows)
+            dst, _ = on_rows(fmap.last, fmap.on_rows, cfg.min_on_rows)
+            r = register(src, dst, cfg.registration)
             t_reg += time.perf_counter() - t1
             before = [passes[j].run for j in order[:rank]]
             why = verdict(r, cfg.registration)
@@ -75,7 +84,7 @@ def compare_passes(passes: list[Pass], cfg: CompareConfig | None = None) -> Comp
         fmap.add(p, k, positions[k])
     growth = fmap.table()
     t_link = time.perf_counter() - t0 - t_reg
-    summary = _summary(passes, order, regs, targets, growth, cfg, {"register": t_reg, "link": t_link})
+    summary = _summary(passes, order, regs, targets, used, growth, cfg, {"register": t_reg, "link": t_link})
     return CompareResult(growth, summary, tuple(regs), tuple(positions))
 
 
@@ -84,6 +93,7 @@ def _summary(
     order: list[int],
     regs: list[Registration | None],
     targets: dict[str, list[str]],
+    used: dict[str, str],
     growth: pl.DataFrame,
     cfg: CompareConfig,
     times: dict,
@@ -98,6 +108,7 @@ def _summary(
             **r.transform.as_dict(),
             "reference": False,
             "registered_to": targets[p.run],
+            "registered_plants": used[p.run],
             **r.as_dict(),
         }
     counts = {s: int((growth["status"] == s).sum()) for s in STATUSES}

@@ -23,6 +23,7 @@ from analysis.batch.manifest import pass_key, read_manifest
 from tracking.errors import InputError
 
 KEEP = ("plant_id", "along_m", "across_m", "area_cm2", "ratio")
+ROW = "row"  # the crop row a plant is on (-1: none found); older or foreign tables may lack it
 HIVE = {"field": pl.String, "date": pl.String, "pass": pl.String}  # a field named "3" stays text
 
 
@@ -30,12 +31,19 @@ HIVE = {"field": pl.String, "date": pl.String, "pass": pl.String}  # a field nam
 class Pass:
     run: str  # the folder as given, or the dataset's pass id
     date: dt.date
-    plants: pl.DataFrame  # plant_id, along_m, across_m, area_cm2, ratio, fd_*  (rows with a field position)
+    plants: pl.DataFrame  # plant_id, along_m, across_m, area_cm2, ratio, [row,] fd_*  (with a field position)
     t_ns: int  # first sighting
 
     @property
     def xy(self) -> np.ndarray:
         return self.plants.select("along_m", "across_m").to_numpy().astype(np.float64)
+
+    @property
+    def on_rows(self) -> np.ndarray:
+        """Which plants the replay put on a crop row (all, where the table has no ``row``)."""
+        if ROW not in self.plants.columns:
+            return np.ones(self.plants.height, bool)
+        return self.plants[ROW].fill_null(-1).to_numpy() >= 0
 
     @property
     def fd_columns(self) -> list[str]:
@@ -54,7 +62,8 @@ def _columns(names: list[str], where: Path) -> list[str]:
     missing = [c for c in (*KEEP, "first_t_ns") if c not in names]
     if missing:
         raise InputError(f"{where}: not a vegetrack plants table (no {', '.join(missing)})")
-    return [*KEEP, "first_t_ns", *sorted((c for c in names if c.startswith("fd_")), key=lambda c: int(c[3:]))]
+    fds = sorted((c for c in names if c.startswith("fd_")), key=lambda c: int(c[3:]))
+    return [*KEEP, "first_t_ns", *([ROW] if ROW in names else []), *fds]
 
 
 def _as_pass(run: str, table: pl.DataFrame, date: dt.date | None, where: str) -> Pass:
@@ -73,7 +82,8 @@ def _as_pass(run: str, table: pl.DataFrame, date: dt.date | None, where: str) ->
         if len(t_ns) == 0:
             raise InputError(f"{where}/plants.parquet: no timestamps to date the pass by; give --dates")
         date = dt.datetime.fromtimestamp(int(t_ns.min()) / 1e9, dt.timezone.utc).date()
-    plants = located.select(*KEEP, *fds).with_columns(pl.col("plant_id").cast(pl.Int64))
+    row = [pl.col(ROW).cast(pl.Int64)] if ROW in table.columns else []
+    plants = located.select(*KEEP, *row, *fds).with_columns(pl.col("plant_id").cast(pl.Int64))
     return Pass(run=run, date=date, plants=plants, t_ns=int(t_ns.min()) if len(t_ns) else 0)
 
 

@@ -10,7 +10,9 @@ everything seen (a weedy or noisy pass has many plants the other lacks). Agreeme
 kernel, ``sum(1 - (d / gate)**2)`` over the inliers (a true match puts them close, a chance one anywhere
 within the gate); chance is the best score of any other offset along the rows: the transform found,
 shifted along the main axis by more than a plant's size, refined as the transform was. :func:`verdict`
-accepts a registration with at least ``min_inliers`` whose ``lift`` (score over chance) is ``min_lift``.
+accepts a registration with at least ``min_inliers`` whose ``lift`` (score over chance) is ``min_lift``,
+or, where nearly all plants of the overlap agree (``full_share``; a short pass of regular rows), whose
+lift is at least ``full_lift``.
 """
 
 from __future__ import annotations
@@ -33,6 +35,8 @@ class RegistrationConfig:
     refine_top: int = 24  # best hypotheses refined by least squares
     min_inliers: int = 6
     min_lift: float = 1.5  # score / chance (the best score of any other offset along the rows)
+    full_share: float = 0.9  # inliers / plants where both passes looked, for ...
+    full_lift: float = 1.2  # ... the lift that then suffices
     chance_reach_m: float = 1.0  # offsets along the rows tried for the chance level: up to this far
     random_seed: int = 0
 
@@ -99,12 +103,14 @@ class Registration:
 
 def verdict(r: Registration, cfg: RegistrationConfig) -> str | None:
     """None if ``r`` is a match far beyond chance, else why not (one clause, with the overlap)."""
-    if r.inliers >= cfg.min_inliers and r.lift >= cfg.min_lift:
+    full = r.inlier_share >= cfg.full_share and r.lift >= cfg.full_lift
+    if r.inliers >= cfg.min_inliers and (r.lift >= cfg.min_lift or full):
         return None
     return (
-        f"{r.inliers} of {r.overlap} plants where both passes looked agree within {cfg.gate_m * 100:g} cm, "
-        f"{r.chance} at another offset along the rows (score {r.score:.1f} vs {r.chance_score:.1f}: "
-        f"{r.lift:.1f}x; need {cfg.min_inliers} plants and {cfg.min_lift:g}x)"
+        f"{r.inliers} of {r.overlap} plants where both passes looked agree within {cfg.gate_m * 100:g} cm "
+        f"({r.inlier_share:.0%}), {r.chance} at another offset along the rows (score {r.score:.1f} vs "
+        f"{r.chance_score:.1f}: {r.lift:.2f}x; need {cfg.min_inliers} plants and {cfg.min_lift:g}x, "
+        f"or {cfg.full_lift:g}x where {cfg.full_share:.0%} agree)"
     )
 
 
