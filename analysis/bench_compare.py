@@ -55,6 +55,8 @@ def run_season(work: Path, seed: int, frames: int, realism: str = "field") -> di
         "seed": seed,
         "plants_per_pass": [r["plants"] for r in result.summary["runs"]],
         "counts": result.summary["counts"],
+        "inliers": [t["inliers"] for t in result.summary["transforms"].values() if not t["reference"]],
+        "lift": [t["lift"] for t in result.summary["transforms"].values() if not t["reference"]],
         "sim_s": t_sim,
         "replay_s_per_pass": float(np.median(t_replay)),
         "compare_s": t_cmp,
@@ -148,9 +150,7 @@ def _fmt(v: float | None, scale: float = 1.0, digits: int = 1) -> str:
     return "-" if v is None else f"{v * scale:.{digits}f}"
 
 
-def markdown(
-    rows: list[dict[str, Any]], synth: dict[str, Any], frames: int, cmd: str, realism: str = "field"
-) -> str:
+def markdown(rows: list[dict[str, Any]], synth: dict[str, Any], frames: int, cmd: str, realism: str = "field") -> str:
     profile = "the realistic profile" if realism == "field" else "the clean profile"
     lines = [
         "## Across dates",
@@ -160,24 +160,29 @@ def markdown(
         "",
         f"Seasons of `vegetrack simulate-season --days {','.join(map(str, DAYS))} --frames {frames} "
         f"--realism {realism}` ({profile}), each date replayed with the default segmenter (`exg`) "
-        "and odometry, then `vegetrack compare`; scored against `plant_key`. Registration error: RMS distance, "
+        "and odometry, then `vegetrack compare` (each date registered to the field map of the dates before it); "
+        "scored against `plant_key`. The season's weeds persist and grow across its dates, new ones come up. "
+        "Inliers / lift: plants agreeing within 2.5 cm, and their kernel score over the best score of any other "
+        "offset along the rows (compare refuses under 1.5x, see `analysis/compare/register.py`). "
+        "Registration error: RMS distance, "
         "at the pass's plants, between the transform found and the one least squares fits to the true "
         "correspondences; residual: median distance of truly common plants after registration (growth moves "
         "canopy centroids). Linked: plants present on two consecutive dates given one `plant_key`. Dead: plants "
         "that died between two dates, in view, reported `missing`. Growth error: |measured - true| / true "
         "cm²/day of correctly linked plants (true = the simulator's unoccluded canopy area).",
         "",
-        "| seed | plants per pass | registration error (cm) | residual (cm) | linked | dead → missing | "
-        "new rows (crop seen before) | growth error median / p90 | replay s/pass | compare s |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| seed | plants per pass | inliers / lift | registration error (cm) | residual (cm) | linked | "
+        "dead → missing | new rows (crop seen before) | growth error median / p90 | replay s/pass | compare s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     failed = [r for r in rows if "failed" in r]
     rows = [r for r in rows if "failed" not in r]
     for r in failed:
-        lines.append(f"| {r['seed']} | compare refused: {r['failed']} |" + " |" * 8)
+        lines.append(f"| {r['seed']} | compare refused: {r['failed']} |" + " |" * 9)
     for r in rows:
         lines.append(
             f"| {r['seed']} | {'/'.join(map(str, r['plants_per_pass']))} | "
+            f"{', '.join(f'{n} / {x:.2f}x' for n, x in zip(r['inliers'], r['lift'], strict=True))} | "
             f"{' / '.join(_fmt(e, 100, 2) for e in r['registration_error_m'])} | "
             f"{' / '.join(_fmt(e, 100, 2) for e in r['common_plant_residual_m'])} | "
             f"{r['linked_correctly']}/{r['linked_pairs']} ({_fmt(r['linked_share'], 100)} %) | "
