@@ -48,8 +48,8 @@ def compare_passes(passes: list[Pass], cfg: CompareConfig | None = None) -> Comp
     """Bring every pass into the first date's field frame, linking plants across dates, and measure growth.
 
     Passes go in date order (ties in the order given); each is registered to the field map of all passes
-    before it (every field plant where it was last seen), so a pass that overlaps the first date little
-    still registers through the dates between.
+    before it (every field plant at its mean registered position; on the plants on crop rows where there
+    are enough), so a pass that overlaps the first date little still registers through the dates between.
     """
     cfg = cfg or CompareConfig()
     if len(passes) < 2:
@@ -67,7 +67,7 @@ def compare_passes(passes: list[Pass], cfg: CompareConfig | None = None) -> Comp
         if rank:
             t1 = time.perf_counter()
             src, used[p.run] = on_rows(p.xy, p.on_rows, cfg.min_on_rows)
-            dst, _ = on_rows(fmap.last, fmap.on_rows, cfg.min_on_rows)
+            dst, _ = on_rows(fmap.positions, fmap.on_rows, cfg.min_on_rows)
             r = register(src, dst, cfg.registration)
             t_reg += time.perf_counter() - t1
             before = [passes[j].run for j in order[:rank]]

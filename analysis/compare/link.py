@@ -1,7 +1,8 @@
 """Plants linked across dates by registered position (Hungarian with a gate), and their growth.
 
 :class:`FieldMap` grows pass by pass (in date order): it links a registered pass to the field plants
-seen so far, and gives the next pass its registration target (each field plant where it was last seen).
+seen so far, and gives the next pass its registration target (every field plant at its mean registered
+position: averaging the dates keeps a chain of registrations from drifting).
 """
 
 from __future__ import annotations
@@ -52,7 +53,6 @@ class FieldMap:
         self.fds = fds
         self.pos_sum = np.zeros((0, 2))
         self.seen = np.zeros(0, np.int64)
-        self.last = np.zeros((0, 2))  # where each field plant was last seen (registered)
         self.on_rows = np.zeros(0, bool)  # put on a crop row by a pass that saw it
         self.looked: list[tuple[dt.date, np.ndarray]] = []
         self.rows: list[dict[str, object]] = []
@@ -82,11 +82,9 @@ class FieldMap:
         status[fresh[looked]] = "new"
         self.pos_sum = np.concatenate([self.pos_sum, np.zeros((len(fresh), 2))])
         self.seen = np.concatenate([self.seen, np.zeros(len(fresh), np.int64)])
-        self.last = np.concatenate([self.last, np.zeros((len(fresh), 2))])
         self.on_rows = np.concatenate([self.on_rows, np.zeros(len(fresh), bool)])
         np.add.at(self.pos_sum, keys, pts)
         np.add.at(self.seen, keys, 1)
-        self.last[keys] = pts
         self.on_rows[keys[p.on_rows]] = True
         for i, rec in enumerate(p.plants.to_dicts()):
             self.rows.append(_row(int(keys[i]) + 1, p, k, rec, pts[i], str(status[i]), self.fds))
