@@ -150,6 +150,7 @@ def test_different_fields_are_one_line_with_the_overlap(tmp_path):
     )
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
     assert "too few common plants" in proc.stderr and " of " in proc.stderr
+    assert "another offset along the rows" in proc.stderr and "x; need" in proc.stderr  # the chance level, the lift
     assert not (tmp_path / "c").exists()
 
 

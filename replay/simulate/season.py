@@ -41,7 +41,7 @@ from replay.simulate.weeds import Weed, place_weeds
 from replay.sinks.outdir import OutputDir
 from tracking.errors import ConfigError
 
-SEASON_VERSION = "vegetrack-season 1.0"
+SEASON_VERSION = "vegetrack-season 1.1"
 DAY_NS = 86_400 * 1_000_000_000
 # effective age (days) where each stage begins; a stage lasts STAGE_DAYS
 STAGE_START = {"seedling": 10.5, "rosette": 17.5, "heading": 24.5}
