@@ -37,7 +37,7 @@ from replay.simulate.fieldreal import WEEDS_PER_PLANT, FieldPlan, plan_field
 from replay.simulate.lookalike import BedLayout, Cultivar, make_cultivar
 from replay.simulate.motion import T0_NS
 from replay.simulate.plants import Plant, layout, make_plant
-from replay.simulate.weeds import Weed, place_weeds
+from replay.simulate.seasonweeds import SeasonWeeds, draw_season_weeds, weed_table
 from replay.sinks.outdir import OutputDir
 from tracking.errors import ConfigError
 
@@ -46,9 +46,6 @@ DAY_NS = 86_400 * 1_000_000_000
 # effective age (days) where each stage begins; a stage lasts STAGE_DAYS
 STAGE_START = {"seedling": 10.5, "rosette": 17.5, "heading": 24.5}
 STAGE_DAYS = 7.0
-NEW_WEED_SIZE = 0.5  # a weed come up since the date before: this share of a standing weed's size
-WEED_GROWTH = (1.15, 1.6)  # a weed's outer leaf length grows by this factor per week
-MAX_WEED_SIZE = 1.3  # relative to the date's crop
 
 
 @dataclass(frozen=True)
@@ -110,31 +107,6 @@ class SeasonField:
     field_weeds: SeasonWeeds | None = None  # the field profile's weeds (None: clean)
 
 
-@dataclass(frozen=True, eq=False)
-class SeasonWeeds:
-    """The field profile's weeds over a season, in the field frame: where, what, when up, how they grow."""
-
-    key: np.ndarray  # (W,) int64, 1-based
-    kind: tuple[str, ...]
-    zone: tuple[str, ...]
-    xy: np.ndarray  # (W, 2) along, across (m)
-    up_day: np.ndarray  # (W,) the first date it is up
-    gone_day: np.ndarray  # (W,) the first date it is gone (0 = there all season)
-    reach_mm: np.ndarray  # (W,) outer leaf length on the date it is first up
-    growth: np.ndarray  # (W,) factor per week on that length
-
-    def on(self, day: int, cultivar: Cultivar) -> list[Weed]:
-        """The weeds up on ``day`` (field frame; numbers 0), sized relative to that date's crop."""
-        there = (self.up_day <= day) & ((self.gone_day == 0) | (self.gone_day > day))
-        reach = self.reach_mm * self.growth ** ((day - self.up_day) / 7.0)
-        size = np.minimum(reach / cultivar.size_mm, MAX_WEED_SIZE)
-        return [
-            Weed(0, self.kind[k], self.zone[k], float(self.xy[k, 0]), float(self.xy[k, 1]), float(size[k]),
-                 int(self.key[k]))
-            for k in np.flatnonzero(there)
-        ]  # fmt: skip
-
-
 def date_cultivar(seed: int, stage: str) -> Cultivar:
     """The cultivar every date of ``stage`` shares in a field-profile season of ``seed``."""
     rng = np.random.Generator(np.random.PCG64([seed, 104729, list(STAGE_START).index(stage)]))
@@ -142,34 +114,15 @@ def date_cultivar(seed: int, stage: str) -> Cultivar:
 
 
 def _season_weeds(cfg: SeasonConfig, plan: FieldPlan, n_plants: int, lo: float, hi: float) -> SeasonWeeds:
-    """The field profile's standing weeds on the first date and those coming up before every date."""
-    rng = np.random.Generator(np.random.PCG64([cfg.base.seed, 7919, 5]))
-    weeds: list[Weed] = []
-    up, reach = [], []
-    for i, day in enumerate(cfg.days):
-        n = int(round(cfg.weeds_per_date * n_plants))
-        if i == 0:
-            n += int(round((WEEDS_PER_PLANT + cfg.base.weeds) * n_plants))
-        new = place_weeds(rng, plan.bed, n, lo, hi, plan.bed_edge_m, len(weeds) + 1)
-        crop_mm = date_cultivar(cfg.base.seed, stage_at(float(day))[0]).size_mm
-        weeds += new
-        up += [day] * len(new)
-        reach += [w.size * crop_mm * (1.0 if i == 0 else NEW_WEED_SIZE) for w in new]
-    w = len(weeds)
-    gone = np.zeros(w, np.int64)
-    for day in cfg.days[1:]:
-        share = rng.uniform(*cfg.death_rate)
-        goes = (gone == 0) & (np.array(up) < day) & (rng.random(w) < share)
-        gone[goes] = day
-    return SeasonWeeds(
-        key=np.arange(1, w + 1, dtype=np.int64),
-        kind=tuple(x.kind for x in weeds),
-        zone=tuple(x.zone for x in weeds),
-        xy=np.array([(x.along_m, x.across_m) for x in weeds], np.float64).reshape(w, 2),
-        up_day=np.array(up, np.int64),
-        gone_day=gone,
-        reach_mm=np.array(reach, np.float64),
-        growth=rng.uniform(*WEED_GROWTH, w),
+    crop_mm = [date_cultivar(cfg.base.seed, stage_at(float(d))[0]).size_mm for d in cfg.days]
+    return draw_season_weeds(
+        np.random.Generator(np.random.PCG64([cfg.base.seed, 7919, 5])),
+        plan,
+        cfg.days,
+        crop_mm,
+        (cfg.weeds_per_date * n_plants, (WEEDS_PER_PLANT + cfg.base.weeds) * n_plants),
+        cfg.death_rate,
+        (lo, hi),
     )
 
 
@@ -362,7 +315,7 @@ def simulate_season(outdir: str | os.PathLike[str], cfg: SeasonConfig, force: bo
             dates.append(info)
         _truth_table(season).write_parquet(tmp / "season_plants.parquet")
         if season.field_weeds is not None:
-            _weed_table(season.field_weeds).write_parquet(tmp / "season_weeds.parquet")
+            weed_table(season.field_weeds).write_parquet(tmp / "season_weeds.parquet")
         doc = {
             "generator_version": SEASON_VERSION,
             "seed": cfg.base.seed,
@@ -393,19 +346,3 @@ def _truth_table(season: SeasonField) -> pl.DataFrame:
             "died_day": pl.Series(np.where(season.died_day > 0, season.died_day, 0), dtype=pl.Int32),
         }
     ).with_columns(pl.when(pl.col("died_day") > 0).then(pl.col("died_day")).otherwise(None).alias("died_day"))
-
-
-def _weed_table(w: SeasonWeeds) -> pl.DataFrame:
-    return pl.DataFrame(
-        {
-            "weed_key": w.key,
-            "kind": list(w.kind),
-            "zone": list(w.zone),
-            "along_m": w.xy[:, 0],
-            "across_m": w.xy[:, 1],
-            "up_day": pl.Series(w.up_day, dtype=pl.Int32),
-            "gone_day": pl.Series([int(d) if d > 0 else None for d in w.gone_day], dtype=pl.Int32),
-            "reach_mm": w.reach_mm,
-            "growth_per_week": w.growth,
-        }
-    )
