@@ -150,6 +150,7 @@ def test_different_fields_are_one_line_with_the_overlap(tmp_path):
     )
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
     assert "too few common plants" in proc.stderr and " of " in proc.stderr
+    assert "another offset along the rows" in proc.stderr and "x; need" in proc.stderr  # the chance level, the lift
     assert not (tmp_path / "c").exists()
 
 
@@ -182,3 +183,50 @@ def test_compare_passes_in_python_keeps_positions():
     assert np.allclose(res.positions[1], f, atol=1e-6)
     rates = res.growth.filter(pl.col("run") == "b")["growth_cm2_per_day"].drop_nulls().to_numpy()
     assert len(rates) == len(f) and np.allclose(rates, 10 / 7)
+
+
+def test_a_pass_beyond_the_first_registers_through_the_one_between():
+    """Windows 0-5 m, 2.5-7.5 m and 5-10 m of one field: the third shares no plant with the first."""
+    f = _field(seed=7, length=10.0)
+    rng = np.random.default_rng(3)
+    passes, truth = [], []
+    for k, (lo, tf) in enumerate(
+        [
+            (0.0, Similarity(1.0, 0.0, (0.0, 0.0))),
+            (2.5, Similarity(1.0, 0.02, (2.4, 0.01))),
+            (5.0, Similarity(1.0, -0.03, (5.1, -0.02))),
+        ]
+    ):
+        xy = f[(f[:, 0] >= lo) & (f[:, 0] < lo + 5.0)]
+        local = tf_inverse(tf).apply(xy) + rng.normal(0, 0.003, xy.shape)
+        t = T0 + 7 * k * DAY_NS
+        passes.append(
+            Pass(f"p{k}", dt.date(2025, 6, 29) + dt.timedelta(days=7 * k), _table(local, np.full(len(xy), 10.0), t), t)
+        )
+        truth.append(xy)
+    res = compare_passes(passes)
+    for k in (1, 2):  # away from the overlap, small errors of angle and scale grow
+        err = np.hypot(*(res.positions[k] - truth[k]).T)
+        assert np.median(err) < 0.01 and err.max() < 0.03  # 3 mm of noise in every pass
+    t2 = res.summary["transforms"]["p2"]
+    assert t2["registered_to"] == ["p0", "p1"] and t2["inliers"] > 20 and t2["lift"] >= 1.5
+    assert set(res.growth["status"].unique()) <= {"present", "new", "missing"}
+
+
+def test_registration_uses_the_plants_on_crop_rows():
+    """A pass whose table also holds off-row plants (``row`` -1): only its row plants register."""
+    f = _field()
+    rng = np.random.default_rng(5)
+    weeds = np.stack([rng.uniform(0, 4, 2 * len(f)), rng.uniform(-0.4, 0.4, 2 * len(f))], 1)
+    tf = Similarity(1.0, np.deg2rad(2.0), (0.25, 0.01))
+    local = tf_inverse(tf).apply(np.concatenate([f, weeds]))
+    table = _table(local, np.full(len(local), 10.0), T0 + 7 * DAY_NS).with_columns(
+        pl.Series("row", np.r_[(f[:, 1] > 0).astype(np.int64), np.full(len(weeds), -1)])
+    )
+    p0 = Pass("a", dt.date(2025, 6, 29), _table(f, np.full(len(f), 10.0), T0), T0)
+    p1 = Pass("b", dt.date(2025, 7, 6), table, T0 + 7 * DAY_NS)
+    assert p1.on_rows.sum() == len(f)
+    res = compare_passes([p0, p1])
+    t = res.summary["transforms"]["b"]
+    assert t["registered_plants"] == "on_rows" and t["inliers"] >= len(f) - 1
+    assert np.abs(res.positions[1][: len(f)] - f).max() < 1e-6

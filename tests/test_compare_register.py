@@ -5,7 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from analysis.compare.register import RegistrationConfig, Similarity, covered, fit_similarity, register, tf_inverse
+from analysis.compare.register import (
+    RegistrationConfig,
+    Similarity,
+    covered,
+    fit_similarity,
+    register,
+    tf_inverse,
+    verdict,
+)
 from replay.simulate.plants import layout
 
 
@@ -47,10 +55,35 @@ def test_long_field_of_500_plants():
     assert r.inliers > 0.95 * len(field)
 
 
-def test_different_fields_agree_little():
-    a, b = _field(1, 5.0), _field(2, 5.0)
+@pytest.mark.parametrize("seeds", [(1, 2), (3, 4), (5, 6), (7, 8)])
+def test_different_fields_agree_no_better_than_chance(seeds):
+    a, b = _field(seeds[0], 5.0), _field(seeds[1], 5.0)
     r = register(b, a)
-    assert r.inlier_share < RegistrationConfig().min_share
+    why = verdict(r, RegistrationConfig())
+    assert why is not None and f"of {r.overlap} plants" in why
+    assert r.lift < RegistrationConfig().min_lift
+
+
+def _weeds(rng: np.random.Generator, pts: np.ndarray, share: float) -> np.ndarray:
+    n = int(share * len(pts))
+    return np.stack([rng.uniform(pts[:, 0].min(), pts[:, 0].max(), n), rng.uniform(-0.4, 0.4, n)], 1)
+
+
+@pytest.mark.parametrize("weeds", [(2.0, 0.0), (0.0, 2.0), (0.8, 0.8)])
+def test_weedy_passes_register(weeds):
+    """Weeds beside the crop in one pass or both (as many as ``weeds`` x the crop): a small share of the
+    plants agrees, but far beyond chance."""
+    field = _field(3, 5.0)
+    rng = np.random.default_rng(4)
+    true = Similarity(1.0, np.deg2rad(1.5), (0.3, -0.02))
+    src = tf_inverse(true).apply(field) + rng.normal(0, 0.004, field.shape)
+    src = np.concatenate([src, _weeds(rng, src, weeds[0])])
+    dst = np.concatenate([field, _weeds(rng, field, weeds[1])])
+    r = register(src, dst)
+    assert verdict(r, RegistrationConfig()) is None, r
+    assert np.hypot(*(r.transform.apply(src) - true.apply(src)).T).max() < 0.01
+    if min(weeds) > 0:
+        assert r.inlier_share < 0.75  # the old rule (75 % of the plants where both looked) refused these
 
 
 def test_covered_is_the_span_along_the_rows():

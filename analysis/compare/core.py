@@ -14,20 +14,26 @@ from typing import Any
 import numpy as np
 import polars as pl
 
-from analysis.compare.link import STATUSES, LinkConfig, link
+from analysis.compare.link import STATUSES, FieldMap, LinkConfig, date_order, fd_columns
 from analysis.compare.passes import Pass, load_pass
-from analysis.compare.register import IDENTITY, Registration, RegistrationConfig, register
+from analysis.compare.register import IDENTITY, Registration, RegistrationConfig, register, verdict
 from replay.sinks.outdir import OutputDir
 from replay.sinks.summary import versions
 from tracking.errors import InputError
 
-COMPARE_VERSION = "vegetrack-compare 1.0"
+COMPARE_VERSION = "vegetrack-compare 1.1"
 
 
 @dataclass(frozen=True)
 class CompareConfig:
     registration: RegistrationConfig = field(default_factory=RegistrationConfig)
     link: LinkConfig = field(default_factory=LinkConfig)
+    min_on_rows: int = 10  # register on the plants on crop rows where a pass (or the map) has this many
+
+
+def on_rows(xy: np.ndarray, rows: np.ndarray, least: int) -> tuple[np.ndarray, str]:
+    """The points on crop rows if there are ``least`` of them (weeds do not register), else all."""
+    return (xy[rows], "on_rows") if int(rows.sum()) >= least else (xy, "all")
 
 
 @dataclass(frozen=True, eq=False)
@@ -39,35 +45,58 @@ class CompareResult:
 
 
 def compare_passes(passes: list[Pass], cfg: CompareConfig | None = None) -> CompareResult:
-    """Register every pass onto the first one's field frame, link plants across dates, measure growth."""
+    """Bring every pass into the first date's field frame, linking plants across dates, and measure growth.
+
+    Passes go in date order (ties in the order given); each is registered to the field map of all passes
+    before it (every field plant at its mean registered position; on the plants on crop rows where there
+    are enough), so a pass that overlaps the first date little still registers through the dates between.
+    """
     cfg = cfg or CompareConfig()
     if len(passes) < 2:
         raise InputError("compare needs at least two passes")
     t0 = time.perf_counter()
-    ref = passes[0]
-    regs: list[Registration | None] = [None]
-    positions = [ref.xy]
-    for p in passes[1:]:
-        r = register(p.xy, ref.xy, cfg.registration)
-        share = min(r.inlier_share, 1.0)
-        if r.inliers < cfg.registration.min_inliers or share < cfg.registration.min_share:
-            raise InputError(
-                f"{p.run} and {ref.run}: too few common plants to register: {r.inliers} of {r.overlap} plants "
-                f"where both passes looked agree within {cfg.registration.gate_m * 100:g} cm "
-                f"({share:.0%}; need {cfg.registration.min_inliers} and {cfg.registration.min_share:.0%}) "
-                f"- passes of different fields?"
-            )
-        regs.append(r)
-        positions.append(r.transform.apply(p.xy))
-    t_reg = time.perf_counter() - t0
-    growth = link(passes, positions, cfg.link)
+    order = date_order(passes)
+    fmap = FieldMap(fd_columns(passes), cfg.link)
+    regs: list[Registration | None] = [None] * len(passes)
+    positions: list[np.ndarray] = [np.zeros((0, 2))] * len(passes)
+    targets: dict[str, list[str]] = {}
+    used: dict[str, str] = {}
+    t_reg = 0.0
+    for rank, k in enumerate(order):
+        p = passes[k]
+        if rank:
+            t1 = time.perf_counter()
+            src, used[p.run] = on_rows(p.xy, p.on_rows, cfg.min_on_rows)
+            dst, _ = on_rows(fmap.positions, fmap.on_rows, cfg.min_on_rows)
+            r = register(src, dst, cfg.registration)
+            t_reg += time.perf_counter() - t1
+            before = [passes[j].run for j in order[:rank]]
+            why = verdict(r, cfg.registration)
+            if why is not None:
+                raise InputError(
+                    f"{p.run} and {', '.join(before)}: too few common plants to register: {why} "
+                    f"- passes of different fields?"
+                )
+            regs[k], targets[p.run] = r, before
+            positions[k] = r.transform.apply(p.xy)
+        else:
+            positions[k] = p.xy
+        fmap.add(p, k, positions[k])
+    growth = fmap.table()
     t_link = time.perf_counter() - t0 - t_reg
-    summary = _summary(passes, regs, growth, cfg, {"register": t_reg, "link": t_link})
+    summary = _summary(passes, order, regs, targets, used, growth, cfg, {"register": t_reg, "link": t_link})
     return CompareResult(growth, summary, tuple(regs), tuple(positions))
 
 
 def _summary(
-    passes: list[Pass], regs: list[Registration | None], growth: pl.DataFrame, cfg: CompareConfig, times: dict
+    passes: list[Pass],
+    order: list[int],
+    regs: list[Registration | None],
+    targets: dict[str, list[str]],
+    used: dict[str, str],
+    growth: pl.DataFrame,
+    cfg: CompareConfig,
+    times: dict,
 ) -> dict[str, Any]:
     per_date = Counter(p.date for p in passes)
     transforms = {}
@@ -78,11 +107,9 @@ def _summary(
         transforms[p.run] = {
             **r.transform.as_dict(),
             "reference": False,
-            "inliers": r.inliers,
-            "overlap": r.overlap,
-            "inlier_share": min(r.inlier_share, 1.0),
-            "residual_m": r.residual_m,
-            "runner_up_inliers": r.runner_up,
+            "registered_to": targets[p.run],
+            "registered_plants": used[p.run],
+            **r.as_dict(),
         }
     counts = {s: int((growth["status"] == s).sum()) for s in STATUSES}
     by_run = {
@@ -90,7 +117,7 @@ def _summary(
     }
     return {
         "app": COMPARE_VERSION,
-        "reference": passes[0].run,
+        "reference": passes[order[0]].run,
         "frame": "the reference pass's field frame (along_m, across_m); dst = scale * R(angle) @ src + t",
         "runs": [
             {"run": p.run, "date": p.date.isoformat(), "plants": p.plants.height, "repeat": per_date[p.date] > 1}

@@ -3,12 +3,15 @@
 ``simulate_season(outdir, SeasonConfig(...))`` writes ``OUTDIR/day14/``, ``OUTDIR/day21/``, ... (each a
 drive folder as ``simulate`` writes one, its ``gt_plants.parquet`` with a field-wide ``plant_key``),
 ``OUTDIR/season_plants.parquet`` (the truth per plant: stem position in the field frame, growth rate,
-the first date it is dead) and ``OUTDIR/season.json`` (dates, each drive's start pose in the field frame).
+the first date it is dead), with the field profile ``OUTDIR/season_weeds.parquet`` (the same per weed),
+and ``OUTDIR/season.json`` (dates, each drive's start pose in the field frame).
 
 Profiles: ``realism="field"`` (the default) draws one :class:`~replay.simulate.fieldreal.FieldPlan` (bed,
 rows, spots) for the season and, per date, that date's stage's cultivar (shared by the dates of a stage),
-each plant's size from its own growth and the plants dead by then; that profile's weeds, look-alikes and
-neighbouring beds are drawn anew per drive. ``realism="clean"`` places the clean profile's plants and weeds.
+each plant's size from its own growth and the plants dead by then. Its weeds (:class:`SeasonWeeds`) are
+the season's too: those of the first date stand, new ones come up small before every date, each grows
+at its own rate and a few are gone between dates, like the crop; only the neighbouring beds' plants are
+drawn anew per drive. ``realism="clean"`` places the clean profile's plants and weeds.
 
 Frames: the field frame is the season's; a date's drive frame has its origin where that drive's camera
 starts and is turned by its yaw: ``field = start + R(yaw) @ drive`` on (along, across) vectors.
@@ -30,14 +33,15 @@ import polars as pl
 
 from replay.simulate.config import FPS, LIGHTS, SimConfig
 from replay.simulate.core import build_scene, render_into
-from replay.simulate.fieldreal import FieldPlan, plan_field
-from replay.simulate.lookalike import BedLayout, make_cultivar
+from replay.simulate.fieldreal import WEEDS_PER_PLANT, FieldPlan, plan_field
+from replay.simulate.lookalike import BedLayout, Cultivar, make_cultivar
 from replay.simulate.motion import T0_NS
 from replay.simulate.plants import Plant, layout, make_plant
+from replay.simulate.seasonweeds import SeasonWeeds, draw_season_weeds, weed_table
 from replay.sinks.outdir import OutputDir
 from tracking.errors import ConfigError
 
-SEASON_VERSION = "vegetrack-season 1.0"
+SEASON_VERSION = "vegetrack-season 1.1"
 DAY_NS = 86_400 * 1_000_000_000
 # effective age (days) where each stage begins; a stage lasts STAGE_DAYS
 STAGE_START = {"seedling": 10.5, "rosette": 17.5, "heading": 24.5}
@@ -100,6 +104,26 @@ class SeasonField:
     t0_ns: np.ndarray  # (D,) int64
     lights: tuple[str, ...]
     plan: FieldPlan | None = None  # the field profile's bed and spots in the field frame (None: clean)
+    field_weeds: SeasonWeeds | None = None  # the field profile's weeds (None: clean)
+
+
+def date_cultivar(seed: int, stage: str) -> Cultivar:
+    """The cultivar every date of ``stage`` shares in a field-profile season of ``seed``."""
+    rng = np.random.Generator(np.random.PCG64([seed, 104729, list(STAGE_START).index(stage)]))
+    return make_cultivar(rng, stage)
+
+
+def _season_weeds(cfg: SeasonConfig, plan: FieldPlan, n_plants: int, lo: float, hi: float) -> SeasonWeeds:
+    crop_mm = [date_cultivar(cfg.base.seed, stage_at(float(d))[0]).size_mm for d in cfg.days]
+    return draw_season_weeds(
+        np.random.Generator(np.random.PCG64([cfg.base.seed, 7919, 5])),
+        plan,
+        cfg.days,
+        crop_mm,
+        (cfg.weeds_per_date * n_plants, (WEEDS_PER_PLANT + cfg.base.weeds) * n_plants),
+        cfg.death_rate,
+        (lo, hi),
+    )
 
 
 def pass_length_m(cfg: SimConfig) -> float:
@@ -147,6 +171,7 @@ def build_season_field(cfg: SeasonConfig) -> SeasonField:
     t0 = np.array([T0_NS + d * DAY_NS + int(h * 3600e9) for d, h in zip(cfg.days, hours, strict=True)], np.int64)
     lights = tuple(cfg.light or str(drive_rng.choice(LIGHTS)) for _ in cfg.days)
     return SeasonField(
+        field_weeds=None if plan is None else _season_weeds(cfg, plan, n, lo, hi),
         key=np.arange(1, n + 1, dtype=np.int64),
         row=np.array([s[0] for s in spots], np.int64),
         stem=np.array([(s[1], s[2]) for s in spots], np.float64),
@@ -214,15 +239,24 @@ class DatePopulation:
             step = ranks.index(own) - ranks.index(stage)
             scales.append(scale if step == 0 else (1.2 if step > 0 else 0.8))
         dead = frozenset(j for j, k in enumerate(idx) if 0 < s.died_day[k] <= day)
-        cv_rng = np.random.Generator(np.random.PCG64([self.cfg.base.seed, 104729, ranks.index(stage)]))
+        cultivar = date_cultivar(self.cfg.base.seed, stage)
+        weeds = None
+        if s.field_weeds is not None:  # the season's weeds up today, in this drive's frame and range
+            weeds = []
+            for w in s.field_weeds.on(day, cultivar):
+                a, c = to_drive(np.array([[w.along_m, w.across_m]]), start)[0]
+                if along_lo <= a < along_hi:
+                    weeds.append(dataclasses.replace(w, along_m=float(a), across_m=float(c)))
+            weeds.sort(key=lambda w: w.along_m)
         return FieldPlan(
             bed=_bed_in_drive(s.plan.bed, start),
             bed_edge_m=s.plan.bed_edge_m,
-            cultivar=make_cultivar(cv_rng, stage),
+            cultivar=cultivar,
             spots=tuple((int(s.row[k]), float(local[k, 0]), float(local[k, 1])) for k in idx),
             scales=tuple(scales),
             dead=dead,
             keys=tuple(int(s.key[k]) for k in idx),
+            weeds=None if weeds is None else tuple(weeds),
         )
 
 
@@ -280,6 +314,8 @@ def simulate_season(outdir: str | os.PathLike[str], cfg: SeasonConfig, force: bo
             render_into(tmp / folder, outdir / folder, sim, scene, {"season": {"seed": cfg.base.seed, **info}})
             dates.append(info)
         _truth_table(season).write_parquet(tmp / "season_plants.parquet")
+        if season.field_weeds is not None:
+            weed_table(season.field_weeds).write_parquet(tmp / "season_weeds.parquet")
         doc = {
             "generator_version": SEASON_VERSION,
             "seed": cfg.base.seed,
