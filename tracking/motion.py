@@ -114,7 +114,10 @@ class _Shift:
 
 
 class _Correlator:
-    """Phase correlation of fixed-size patches: window, spectrum, Gaussian low-pass, 3-point fit."""
+    """Phase correlation of fixed-size patches: window, spectrum, Gaussian low-pass, 3-point fit.
+
+    Both methods take a batch of patches (or spectra) on the leading axis: one FFT call for all of them.
+    """
 
     def __init__(self, shape: tuple[int, int], peak_sigma_px: float) -> None:
         h, w = shape
@@ -128,17 +131,34 @@ class _Correlator:
         full = np.exp(-(np.fft.fftfreq(w)[None, :] ** 2 + fy**2) / (2.0 * sigma_f**2))
         self.lowpass = (lowpass / full.mean()).astype(np.float32)
 
-    def spectrum(self, patch: np.ndarray) -> np.ndarray:
-        p = patch - patch.mean()
-        return scipy.fft.rfft2(p * self.window)
+    def spectra(self, patches: np.ndarray) -> np.ndarray:
+        """(n, h, w) patches -> (n, h, w // 2 + 1) phase-only spectra (magnitude 1) of the windowed,
+        mean-free patches. The cross-power spectrum of two frames is then a product: each frame's
+        spectrum is normalised once, not once per pair."""
+        p = patches - patches.mean(axis=(1, 2), keepdims=True)
+        p *= self.window
+        spec = scipy.fft.rfft2(p)
+        inv = np.abs(spec)
+        inv += np.float32(1e-12)
+        spec *= np.reciprocal(inv, out=inv)  # complex times real: 3x faster than a complex division
+        return spec
 
-    def shift(self, ref: np.ndarray, cur: np.ndarray) -> _Shift:
-        """Shift d such that ``cur(x) ~ ref(x - d)``, from the two spectra."""
-        cross = np.conj(ref) * cur
-        cross /= np.abs(cross) + 1e-12
-        surf = scipy.fft.irfft2(cross * self.lowpass, s=self.shape)
+    def reference(self, spectra: np.ndarray) -> np.ndarray:
+        """A keyframe's :meth:`spectra` made ready for :meth:`shifts`: conjugated and low-passed."""
+        ref = np.conj(spectra)
+        ref *= self.lowpass
+        return ref
+
+    def shifts(self, ref: np.ndarray, cur: np.ndarray) -> list[_Shift]:
+        """For each :meth:`reference` and :meth:`spectra`, the shift d such that ``cur(x) ~ ref(x - d)``."""
+        surf = scipy.fft.irfft2(ref * cur, s=self.shape)
+        w = self.shape[1]
+        peaks = surf.reshape(len(surf), -1).argmax(axis=1)
+        return [self._fitted(sk, *divmod(int(i), w)) for sk, i in zip(surf, peaks, strict=True)]
+
+    def _fitted(self, surf: np.ndarray, iy: int, ix: int) -> _Shift:
+        """The sub-pixel shift of the correlation peak at (iy, ix) from its 4 neighbours."""
         h, w = self.shape
-        iy, ix = np.unravel_index(int(np.argmax(surf)), surf.shape)
         peak = float(surf[iy, ix])
 
         def fit(m: float, c: float, p: float) -> float:
@@ -180,56 +200,84 @@ class ImageMotionEstimator:
         self._corr: _Correlator | None = None
         self._halves: _Correlator | None = None
         self._image_shape: tuple[int, int] | None = None
+        self._roi = (0, 0, 0, 0)  # patch y0, x0, height, width in downscaled px (see _window)
         self.reset()
 
     def reset(self) -> None:
-        self._key: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._key: tuple[np.ndarray, np.ndarray] | None = None  # spectra of the keyframe (see _spectra)
         self._since_key = (0.0, 0.0, 0.0)  # dx, dy (full px), image rotation (rad) since the keyframe
         self._t_prev: int | None = None
         self._velocity = (0.0, 0.0, 0.0)  # px/s, px/s, rad/s
         self._n = 0
 
+    def _window(self, h: int, w: int) -> tuple[int, int, int, int]:
+        """The patch (y0, x0, height, width) in downscaled px of an h x w frame: the ROI, cut to FFT-friendly
+        sizes (2, 3, 5 factors), with an even height so the two halves are equal and fast too."""
+        cfg = self.config
+        sh, sw = int(h * cfg.scale), int(w * cfg.scale)  # whole blocks only (see _patch)
+        y0, y1 = int(round(cfg.roi_y[0] * sh)), int(round(cfg.roi_y[1] * sh))
+        x0, x1 = int(round(cfg.roi_x[0] * sw)), int(round(cfg.roi_x[1] * sw))
+        ph, pw = _fast_len(y1 - y0, even=True), _fast_len(x1 - x0)
+        y0, x0 = y0 + (y1 - y0 - ph) // 2, x0 + (x1 - x0 - pw) // 2
+        return y0, x0, ph, pw
+
     def _patch(self, frame_bgr: np.ndarray) -> np.ndarray:
+        """The grey, downscaled patch of a frame (float32). With a scale of 1/2, 1/4, 1/8, ... the ROI is cut
+        from the colour frame first and halved with INTER_AREA (OpenCV's fast exact-2x path) until it is
+        small, then converted to grey: the same pixels as grey-then-resize, up to rounding, at a third of
+        the cost. Other scales resize the whole grey frame."""
         cfg = self.config
         h, w = frame_bgr.shape[:2]
         if self._image_shape != (h, w):
             self._image_shape = (h, w)
             self._key = None
             self._corr = None
-        grey = cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2GRAY) if frame_bgr.ndim == 3 else frame_bgr
-        small = cv2.resize(grey, None, fx=cfg.scale, fy=cfg.scale, interpolation=cv2.INTER_AREA)
-        sh, sw = small.shape
-        y0, y1 = int(round(cfg.roi_y[0] * sh)), int(round(cfg.roi_y[1] * sh))
-        x0, x1 = int(round(cfg.roi_x[0] * sw)), int(round(cfg.roi_x[1] * sw))
-        # FFT-friendly sizes (2, 3, 5 factors), even height so the two halves are equal and fast too
-        ph, pw = _fast_len(y1 - y0, even=True), _fast_len(x1 - x0)
-        y0, x0 = y0 + (y1 - y0 - ph) // 2, x0 + (x1 - x0 - pw) // 2
-        patch = small[y0 : y0 + ph, x0 : x0 + pw].astype(np.float32)
-        if patch.shape[0] < 16 or patch.shape[1] < 16:
+            self._roi = self._window(h, w)
+        y0, x0, ph, pw = self._roi
+        if ph < 16 or pw < 16:
             raise InputError(
-                f"image motion needs larger frames: a {h}x{w} image leaves a {patch.shape[1]}x{patch.shape[0]} px "
+                f"image motion needs larger frames: a {h}x{w} image leaves a {max(pw, 0)}x{max(ph, 0)} px "
                 "window at its scale (use --motion none or odometry)"
             )
+        halvings = math.log2(1.0 / cfg.scale)
+        if halvings == round(halvings):
+            k = 2 ** int(halvings)
+            small = frame_bgr[y0 * k : (y0 + ph) * k, x0 * k : (x0 + pw) * k]
+            for i in range(int(halvings), 0, -1):
+                small = cv2.resize(small, (pw << (i - 1), ph << (i - 1)), interpolation=cv2.INTER_AREA)
+            patch = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY) if small.ndim == 3 else small
+        else:
+            grey = cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2GRAY) if frame_bgr.ndim == 3 else frame_bgr
+            small = cv2.resize(grey, None, fx=cfg.scale, fy=cfg.scale, interpolation=cv2.INTER_AREA)
+            patch = small[y0 : y0 + ph, x0 : x0 + pw]
+        patch = patch.astype(np.float32)
         if self._corr is None:
             self._corr = _Correlator(patch.shape, cfg.peak_sigma_px)
             self._halves = _Correlator((patch.shape[0] // 2, patch.shape[1]), cfg.peak_sigma_px)
         return patch
 
-    def _spectra(self, patch: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _spectra(self, patch: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The whole patch's spectrum (1, h, w') and, for the yaw, its two halves' (2, h/2, w')."""
         assert self._corr is not None and self._halves is not None
+        whole = self._corr.spectra(patch[None])
+        if not self.config.estimate_yaw:
+            return whole, whole[:0]
         half = patch.shape[0] // 2
-        return self._corr.spectrum(patch), self._halves.spectrum(patch[:half]), self._halves.spectrum(patch[half:])
+        return whole, self._halves.spectra(patch[: 2 * half].reshape(2, half, patch.shape[1]))
 
-    def _measure(self, spectra: tuple[np.ndarray, np.ndarray, np.ndarray]) -> tuple[float, float, float, float]:
+    def _reference(self, spectra: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        assert self._corr is not None and self._halves is not None
+        return self._corr.reference(spectra[0]), self._halves.reference(spectra[1])
+
+    def _measure(self, spectra: tuple[np.ndarray, np.ndarray]) -> tuple[float, float, float, float]:
         """Shift (full px) and image rotation since the keyframe, and the correlation peak."""
         assert self._key is not None and self._corr is not None and self._halves is not None
         s = 1.0 / self.config.scale
-        full = self._corr.shift(self._key[0], spectra[0])
+        (full,) = self._corr.shifts(self._key[0], spectra[0])
         rot = 0.0
         peak = full.peak
         if self.config.estimate_yaw:
-            top = self._halves.shift(self._key[1], spectra[1])
-            bot = self._halves.shift(self._key[2], spectra[2])
+            top, bot = self._halves.shifts(self._key[1], spectra[1])
             # a rotation θ (from +x towards +y) about the centre moves the top half by +θh, the bottom by -θh
             baseline = self._corr.shape[0] / 2.0
             consistent = abs(top.dy - bot.dy) < 1.0 and abs(top.dx - bot.dx) < 0.1 * baseline
@@ -248,7 +296,7 @@ class ImageMotionEstimator:
             t_ns = int(round(self._n * 1e9 / cfg.fps))
         self._n += 1
         if self._key is None or self._t_prev is None:
-            self._key, self._t_prev, self._since_key = spectra, t_ns, (0.0, 0.0, 0.0)
+            self._key, self._t_prev, self._since_key = self._reference(spectra), t_ns, (0.0, 0.0, 0.0)
             return Motion.none()
         dt = max(t_ns - self._t_prev, 1) / 1e9
         self._t_prev = t_ns
@@ -266,7 +314,7 @@ class ImageMotionEstimator:
             self._since_key = (dx_k, dy_k, rot_k)
         roi_h = self._corr.shape[0] / cfg.scale if self._corr is not None else 1.0
         if math.hypot(*self._since_key[:2]) > cfg.keyframe_shift_frac * roi_h or conf < cfg.min_confidence:
-            self._key, self._since_key = spectra, (0.0, 0.0, 0.0)
+            self._key, self._since_key = self._reference(spectra), (0.0, 0.0, 0.0)
         return Motion(float(dx), float(dy), float(cfg.yaw_sign * rot), float(conf), "image")
 
 
