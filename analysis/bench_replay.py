@@ -1,7 +1,7 @@
 """End-to-end ``vegetrack replay`` throughput, with and without the Rerun output, next to a bare
 read-and-decode loop over the same drive, in one run.
 
-python -m analysis.bench_replay [--work out/bench/replay] [--frames 150] [--repeats 3] [--write-docs]
+python -m analysis.bench_replay [--work out/bench/replay] [--frames 150] [--repeats 3] [--motion image] [--write-docs]
 
 A simulated rosette drive (810x1080 JPEG, forward) is rendered once under ``--work``. Each repeat runs,
 back to back on the same drive: (1) ``Drive.frames()`` alone (read + JPEG decode, nothing else); (2) a replay
@@ -9,7 +9,8 @@ with the default config (segmenter, tracker preset, motion) and every output but
 ``pass.rrd``; (4) as (2) in one thread: no read-ahead thread decoding the next frames, no background writer.
 Wall clock per mode (a replay includes opening the drive, the setup and writing every file), medians over
 the repeats, and the ratio to the decode-only time of the same repeat. The per-stage split is the median
-over the ``--no-rrd`` replays' summary.json. ``--write-docs`` replaces the ``## Replay`` section of
+over the ``--no-rrd`` replays' summary.json. ``--motion`` overrides the config's motion source (``image``: the
+drive's odometry is ignored, as on a drive without any). ``--write-docs`` replaces the ``## Replay`` section of
 docs/BENCHMARKS.md (only that section).
 """
 
@@ -25,13 +26,13 @@ import statistics
 import time
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import cv2
 
 from analysis.benchdoc import DOCS, replace_section
 from replay.drive import open_drive
-from replay.session import ReplayConfig, replay_drive
+from replay.session import MotionChoice, ReplayConfig, replay_drive
 from replay.simulate import SimConfig, simulate
 from tracking.errors import Warnings
 
@@ -60,10 +61,10 @@ def _replay(path: Path, out: Path, cfg: ReplayConfig) -> tuple[float, float, dic
     return time.perf_counter() - t, time.process_time() - c, res.summary
 
 
-def run(work: Path, frames: int, repeats: int, seed: int) -> dict[str, Any]:
+def run(work: Path, frames: int, repeats: int, seed: int, motion: MotionChoice | None = None) -> dict[str, Any]:
     work.mkdir(parents=True, exist_ok=True)
     drive = _drive(work, frames, seed)
-    base = ReplayConfig()
+    base = ReplayConfig() if motion is None else dataclasses.replace(ReplayConfig(), motion=motion)
     cfgs = {
         MODES[1]: dataclasses.replace(base, output=dataclasses.replace(base.output, rrd=False)),
         MODES[2]: base,
@@ -94,6 +95,7 @@ def run(work: Path, frames: int, repeats: int, seed: int) -> dict[str, Any]:
     return {
         "frames": n,
         "repeats": repeats,
+        "motion_arg": motion,
         "jpeg_kb": jpeg / 1024,
         "load_avg": os.getloadavg()[0],
         "tracker": base.tracker_preset,
@@ -201,6 +203,7 @@ def main() -> int:
     ap.add_argument("--frames", type=int, default=150)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--seed", type=int, default=5)
+    ap.add_argument("--motion", choices=("auto", "odometry", "image", "none"), default=None, help="motion source")
     ap.add_argument("--json", type=Path, default=None, help="also write the raw numbers here")
     ap.add_argument("--from-json", type=Path, default=None, help="format numbers saved by --json (no run)")
     ap.add_argument("--write-docs", action="store_true", help="update the ## Replay section of docs/BENCHMARKS.md")
@@ -210,8 +213,10 @@ def main() -> int:
     if args.from_json:
         res = json.loads(args.from_json.read_text())
     else:
-        res = run(args.work, args.frames, args.repeats, args.seed)
+        res = run(args.work, args.frames, args.repeats, args.seed, cast("MotionChoice | None", args.motion))
     cmd = f"python -m analysis.bench_replay --frames {res['frames']} --repeats {res['repeats']}"
+    if res.get("motion_arg"):
+        cmd += f" --motion {res['motion_arg']}"
     md = markdown(res, cmd + (" --write-docs" if args.write_docs else ""))
     if args.before:
         md += before_after(json.loads(args.before.read_text()), res, args.change)

@@ -108,6 +108,28 @@ def test_image_motion_forward_stop_reverse_and_drop(tex: np.ndarray, keyframe: f
     assert res[5][1].dy_px == pytest.approx(18.0, abs=0.3)  # the double shift over the dropped frame
 
 
+@pytest.mark.parametrize("scale", [0.25, 0.3])
+def test_image_motion_patch_is_the_grey_frame_downscaled(tex: np.ndarray, scale: float) -> None:
+    """Power-of-two scales halve the colour ROI and convert it to grey; other scales resize the grey frame.
+    Both give the same patch as cutting the ROI from the downscaled grey frame, up to rounding."""
+    img = view(tex, np.array([0.0, 0.0, 0.0]))
+    img[..., 0] //= 2  # not grey: the conversion's weights matter
+    est = ImageMotionEstimator(ImageMotionConfig(scale=scale))
+    patch = est._patch(img)
+    y0, x0, ph, pw = est._roi
+    small = cv2.resize(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+    want = small[y0 : y0 + ph, x0 : x0 + pw].astype(np.float32)
+    assert patch.shape == want.shape and patch.shape[0] % 2 == 0
+    assert np.abs(patch - want).max() <= 1.0
+
+
+@pytest.mark.parametrize("scale", [0.25, 0.3])
+def test_image_motion_other_scales_measure_the_shift(tex: np.ndarray, scale: float) -> None:
+    res = _drive(tex, [(9.0, 0.3, 0.0)] * 6, ImageMotionEstimator(ImageMotionConfig(scale=scale)))
+    err = np.array([(m.dx_px - t.dx_px, m.dy_px - t.dy_px) for t, m in res])
+    assert np.abs(err).max() < 1.0, err
+
+
 def test_image_motion_small_yaw(tex: np.ndarray) -> None:
     steps = [(9.0, 0.0, 0.004)] * 10
     res = _drive(tex, steps, ImageMotionEstimator(ImageMotionConfig(scale=0.5)))
