@@ -123,9 +123,10 @@ def test_image_motion_patch_is_the_grey_frame_downscaled(tex: np.ndarray, scale:
     assert np.abs(patch - want).max() <= 1.0
 
 
-@pytest.mark.parametrize("scale", [0.25, 0.3])
-def test_image_motion_other_scales_measure_the_shift(tex: np.ndarray, scale: float) -> None:
-    res = _drive(tex, [(9.0, 0.3, 0.0)] * 6, ImageMotionEstimator(ImageMotionConfig(scale=scale)))
+@pytest.mark.parametrize(("scale", "yaw"), [(0.25, True), (0.3, True), (0.5, False)])
+def test_image_motion_other_scales_measure_the_shift(tex: np.ndarray, scale: float, yaw: bool) -> None:
+    est = ImageMotionEstimator(ImageMotionConfig(scale=scale, estimate_yaw=yaw))
+    res = _drive(tex, [(9.0, 0.3, 0.0)] * 6, est)
     err = np.array([(m.dx_px - t.dx_px, m.dy_px - t.dy_px) for t, m in res])
     assert np.abs(err).max() < 1.0, err
 

@@ -267,7 +267,8 @@ class ImageMotionEstimator:
 
     def _reference(self, spectra: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         assert self._corr is not None and self._halves is not None
-        return self._corr.reference(spectra[0]), self._halves.reference(spectra[1])
+        halves = self._halves.reference(spectra[1]) if len(spectra[1]) else spectra[1]  # none without yaw
+        return self._corr.reference(spectra[0]), halves
 
     def _measure(self, spectra: tuple[np.ndarray, np.ndarray]) -> tuple[float, float, float, float]:
         """Shift (full px) and image rotation since the keyframe, and the correlation peak."""
