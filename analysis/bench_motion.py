@@ -131,8 +131,11 @@ def markdown(res: dict[str, Any]) -> str:
         cells = [f"{rows[s]['end_mm_per_m']:.1f} / {rows[s]['max_mm_per_m']:.1f}" for s in sources]
         lines.append(f"| {drive} | {rows[sources[0]]['path_m']:.2f} | " + " | ".join(cells) + " |")
     med = {s: float(np.median([r[s]["ms_per_frame"] for r in res.values()])) for s in sources}
+    cpu = {s: float(np.median([r[s].get("cpu_ms_per_frame", np.nan) for r in res.values()])) for s in sources}
     lines.append("")
-    lines.append("Median time per frame: " + ", ".join(f"{s} {v:.2f} ms" for s, v in med.items()) + ".")
+    lines.append(
+        "Median time per frame, wall / CPU: " + ", ".join(f"{s} {med[s]:.2f} / {cpu[s]:.2f} ms" for s in sources) + "."
+    )
     return "\n".join(lines)
 
 
@@ -147,7 +150,7 @@ def section(res: dict[str, Any], cmd: str, before: dict[str, Any] | None = None)
         "",
         f"Command: `{cmd}`  ",
         f"Machine: {platform.machine()} {os.cpu_count()}-core CPU (shared; 1-min load average "
-        f"{os.getloadavg()[0]:.1f} at the end)  ",
+        f"{os.getloadavg()[0]:.1f} when this section was written)  ",
         f"Date: {datetime.now(timezone.utc).strftime('%Y-%m-%d %H:%M UTC')}",
         "",
         "Drift of each motion source integrated over a simulated drive (clean profile), per metre driven. "
