@@ -204,7 +204,7 @@ class ImageMotionEstimator:
         self.reset()
 
     def reset(self) -> None:
-        self._key: tuple[np.ndarray, np.ndarray] | None = None  # spectra of the keyframe (see _spectra)
+        self._key: tuple[np.ndarray, np.ndarray] | None = None  # the keyframe's spectra (see _reference)
         self._since_key = (0.0, 0.0, 0.0)  # dx, dy (full px), image rotation (rad) since the keyframe
         self._t_prev: int | None = None
         self._velocity = (0.0, 0.0, 0.0)  # px/s, px/s, rad/s
@@ -224,8 +224,8 @@ class ImageMotionEstimator:
     def _patch(self, frame_bgr: np.ndarray) -> np.ndarray:
         """The grey, downscaled patch of a frame (float32). With a scale of 1/2, 1/4, 1/8, ... the ROI is cut
         from the colour frame first and halved with INTER_AREA (OpenCV's fast exact-2x path) until it is
-        small, then converted to grey: the same pixels as grey-then-resize, up to rounding, at a third of
-        the cost. Other scales resize the whole grey frame."""
+        small, then converted to grey: the same pixels as grey-then-resize, up to rounding, at half the
+        cost. Other scales resize the whole grey frame."""
         cfg = self.config
         h, w = frame_bgr.shape[:2]
         if self._image_shape != (h, w):
@@ -266,6 +266,7 @@ class ImageMotionEstimator:
         return whole, self._halves.spectra(patch[: 2 * half].reshape(2, half, patch.shape[1]))
 
     def _reference(self, spectra: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        """A frame's :meth:`_spectra` as the keyframe's (see :meth:`_Correlator.reference`)."""
         assert self._corr is not None and self._halves is not None
         halves = self._halves.reference(spectra[1]) if len(spectra[1]) else spectra[1]  # none without yaw
         return self._corr.reference(spectra[0]), halves
