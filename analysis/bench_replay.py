@@ -131,7 +131,7 @@ def markdown(res: dict[str, Any], command: str) -> str:
         "next to a bare `Drive.frames()` read-and-decode loop over the same drive; wall clock, medians of "
         f"{res['repeats']} repeats in one run, each mode run back to back within a repeat; × decode = median of "
         "the per-repeat ratios; CPU = process time of all threads (less sensitive to the machine's other load). "
-        "Aim: a replay without Rerun at most 2× the decode-only time.",
+        "Aim (issue 14): a replay without Rerun at most 1.5× the decode-only time, with `pass.rrd` at most 2×.",
         "",
         "| mode | wall s | frames/s | × decode-only | CPU s (all threads) |",
         "|---|---:|---:|---:|---:|",
@@ -152,10 +152,11 @@ def markdown(res: dict[str, Any], command: str) -> str:
     dec_cpu_ms = res["modes"][MODES[0]]["cpu_s"] / res["frames"] * 1e3
     rep_cpu_ms = res["modes"][MODES[1]]["cpu_s"] / res["frames"] * 1e3
     work = st["segment"] + st["features"] + st["associate"]
-    verdict = "met" if res["modes"][MODES[1]]["x_decode"] <= 2.0 else "not met"
+    met = res["modes"][MODES[1]]["x_decode"] <= 1.5 and res["modes"][MODES[2]]["x_decode"] <= 2.0
+    verdict = "met" if met else "not met"
     lines += [
         "",
-        f"The 2× aim is {verdict}. Decode-only is {dec_ms:.2f} ms/frame; segment + features + associate take "
+        f"The aim is {verdict}. Decode-only is {dec_ms:.2f} ms/frame; segment + features + associate take "
         f"{work:.2f} ms/frame ({work / dec_ms:.1f}× the decode). A `--no-rrd` replay costs "
         f"{rep_cpu_ms:.1f} ms of CPU per frame, {rep_cpu_ms / max(dec_cpu_ms, 1e-9):.1f}× the decode-only loop's "
         f"{dec_cpu_ms:.1f} ms, so on {os.cpu_count()} free cores its wall time could at best be "
@@ -181,7 +182,7 @@ def before_after(before: dict[str, Any], after: dict[str, Any], what: str) -> st
     """A table of two runs' ratios and CPU (``before`` measured just before ``after``, same machine)."""
     lines = [
         "",
-        f"Before and after {what}; the before run came just before this one, on the same machine and drive. "
+        f"Before and after {what}; the two runs came back to back, on the same machine and drive. "
         "On a loaded machine the wall-clock ratios move by about 1× between runs; CPU is the steadier figure.",
         "",
         "| mode | × decode-only before | after | CPU s before | after |",
