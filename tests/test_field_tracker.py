@@ -173,3 +173,15 @@ def test_candidates_come_from_the_index_and_match_brute_force():
         inside = (b[:, 2] > -m) & (b[:, 0] < 810 + m) & (b[:, 3] > -m) & (b[:, 1] < 1080 + m)
         assert got.tolist() == (np.flatnonzero(inside) + 1).tolist()
         assert 0 < got.size < 300
+
+
+def test_touching_look_alike_plants_in_a_column_keep_their_ids():
+    """Heading stage: a column of alike plants whose boxes touch. A plant leaving at the bottom edge must not
+    take its neighbour's complete detection: boxes that only touch (GIoU <= 0) are not the same plant."""
+    along = np.arange(0.0, 3.0, 0.19)  # 0.19 m apart, 0.19-0.21 m wide: neighbours' boxes touch
+    plants = np.stack([along, np.zeros_like(along)], 1)
+    keys = np.array([5 + 12 * (k % 2) for k in range(len(plants))])  # two near-identical shapes, alternating
+    poses = np.stack([np.arange(40) * 0.05, np.zeros(40), np.zeros(40)], 1)
+    frames = _drive(plants, keys, poses)
+    tr, res = _track("field", frames, poses)
+    assert _consistent(frames, res) == (0, 0)

@@ -80,8 +80,9 @@ class AssociationConfig:
 
 
 def _field_association() -> AssociationConfig:
-    # position from the field map and shape for active and returning tracks alike
-    return AssociationConfig(alpha_inactive=1.0, matching="gain")
+    # position from the field map and shape for active and returning tracks alike. T_p = 0 (GIoU > 0): the
+    # paper's 0.4 admits a neighbour whose box only touches, and alike touching heads then swap tracks
+    return AssociationConfig(alpha_inactive=1.0, matching="gain", t_p=0.0)
 
 
 @dataclass(frozen=True)

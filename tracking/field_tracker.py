@@ -8,7 +8,8 @@ Per frame:
    lies in or near the view, found through the field map's grid index, plus the active tracks. No ID
    window: a plant is found again wherever its ID lies.
 3. Complete detections: δ = δs (1 + α δp) with the same α for active and returning tracks (position and
-   shape for both), gated by T_all and T_p, Hungarian (:func:`tracking.tracker.associate`; with the
+   shape for both), gated by T_all and T_p (the preset's T_p = 0: the boxes must overlap, since plants
+   that touch and look alike would otherwise trade tracks), Hungarian (:func:`tracking.tracker.associate`; with the
    default "gain" matching a match left unmade costs its gate, so no chain of poor pairs, each plant
    taking its neighbour's track, is preferred to leaving one detection out).
 4. The detections left: position only, against any candidate left: incomplete ones and complete ones
