@@ -157,4 +157,4 @@ def _assign(sub: np.ndarray, centres: np.ndarray, radii: np.ndarray, groups: np.
     # DIST_LABEL_PIXEL numbers the zero pixels 1, 2, ... in raster order
     lut = np.zeros(int(inside.sum()) + 1, np.int32)
     lut[1:] = np.asarray(groups, np.int32)[owner[inside] - 1]
-    return lut[lab]
+    return lut[np.asarray(lab)]
