@@ -29,7 +29,8 @@ from analysis.benchdoc import publish
 from replay.drive import open_drive
 from replay.simulate import SimConfig, simulate
 from tracking.fieldmap import advance_pose
-from tracking.motion import ImageMotionConfig, ImageMotionEstimator, Motion, mount_from_scene, odometry_motion
+from tracking.image_motion import ImageMotionConfig, ImageMotionEstimator
+from tracking.motion import Motion, mount_from_scene, odometry_motion
 
 STAGES = ("seedling", "rosette", "heading")
 MOTIONS = ("forward", "back-forth")

@@ -39,8 +39,9 @@ from replay.stages.spray import SprayConfig, SprayPlanner
 from tracking.assignment import Assignment, MatchKind, Plants
 from tracking.config import preset
 from tracking.field_tracker import FieldTracker
+from tracking.image_motion import ImageMotionEstimator
 from tracking.instances import Instances
-from tracking.motion import ImageMotionEstimator, Motion, mount_from_scene, odometry_motion
+from tracking.motion import Motion, mount_from_scene, odometry_motion
 from tracking.overlay import override
 from tracking.shape import Shape
 from tracking.tracker import features_for, make_tracker

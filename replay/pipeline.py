@@ -41,7 +41,8 @@ from tracking.tracker import Tracker, features_for, make_tracker
 if TYPE_CHECKING:
     from replay.drive import Drive
     from replay.session import ReplayConfig, SegmenterSettings
-    from tracking.motion import ImageMotionEstimator, Motion, OdometryMotion
+    from tracking.image_motion import ImageMotionEstimator
+    from tracking.motion import Motion, OdometryMotion
     from tracking.segment import Segmenter
 
 # A motion source gives the ground's image shift from the previous frame, one call per frame in order.
@@ -55,7 +56,7 @@ class Writer(Protocol):
 
 
 def image_motion(estimator: ImageMotionEstimator) -> MotionSource:
-    """A motion source from ``tracking.motion.ImageMotionEstimator`` (phase correlation of the images)."""
+    """A motion source from ``tracking.image_motion.ImageMotionEstimator`` (phase correlation of the images)."""
     return lambda frame: estimator.update(frame.image, frame.t_ns)
 
 
@@ -291,7 +292,8 @@ def build(
 def motion_source(cfg: ReplayConfig, drive: Drive, geometry: Geometry) -> tuple[MotionSource | None, str]:
     """The ego-motion source ``cfg.motion`` asks for, and its name. ``auto``: none for the paper tracker
     (it ignores motion), else odometry when the drive has some, else the images."""
-    from tracking.motion import ImageMotionEstimator, OdometryMotion
+    from tracking.image_motion import ImageMotionEstimator
+    from tracking.motion import OdometryMotion
 
     choice = cfg.motion
     if choice == "auto":

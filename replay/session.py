@@ -11,7 +11,7 @@ Config is data: :class:`ReplayConfig` defaults, overridden by a TOML file, overr
     [tracker]                     # tracking.config.TrackerConfig fields, e.g. [tracker.association]
     [spray]                       # replay.geometry.SprayConfig
     [output]                      # rrd, [output.plants] (replay.sinks.plants.PlantTableConfig)
-    [image_motion]                # tracking.motion.ImageMotionConfig
+    [image_motion]                # tracking.image_motion.ImageMotionConfig
     [finalize]                    # replay.finalize.FinalizeConfig: stitching and crop rows after the last frame
 """
 
@@ -46,7 +46,7 @@ from replay.sinks.summary import plain, versions
 from replay.sinks.thumbs import ThumbnailSink
 from tracking.config import DEFAULT_PRESET, PRESETS, TrackerConfig, TrackerName, preset
 from tracking.errors import ConfigError, Warnings
-from tracking.motion import ImageMotionConfig
+from tracking.image_motion import ImageMotionConfig
 from tracking.overlay import load_toml, override, to_dict
 from tracking.segment.exg import ExgConfig
 from tracking.segment.onnx_yolo import OnnxConfig

@@ -15,7 +15,8 @@ from replay.cli import main
 from tracking.config import AssociationConfig, TrackerConfig, preset
 from tracking.errors import ConfigError
 from tracking.fieldmap import FieldConfig
-from tracking.motion import CameraMount, ImageMotionConfig
+from tracking.image_motion import ImageMotionConfig
+from tracking.motion import CameraMount
 from tracking.overlay import check_choices, override
 from tracking.segment.onnx_yolo import OnnxConfig
 

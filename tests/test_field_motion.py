@@ -10,10 +10,9 @@ import pytest
 
 from replay.records import OdomSample
 from tracking.fieldmap import advance_pose, field_to_image, image_to_field
+from tracking.image_motion import ImageMotionConfig, ImageMotionEstimator
 from tracking.motion import (
     CameraMount,
-    ImageMotionConfig,
-    ImageMotionEstimator,
     Motion,
     OdometryMotion,
     motions_from_poses,
