@@ -26,6 +26,9 @@ class SprayConfig:
     ml_per_cm2: float | None = None  # dose per cm² of canopy (fallback 0.01)
     double_radius_m: float = 0.04  # a second spray this close to an earlier one is a suspected double
     double_radius_px: float = 30.0  # the same in pixels, used when the ground sampling is unknown
+    guard: bool = True  # never fire within a plant radius of a plant already sprayed (logged as suppressed)
+    guard_scale: float = 1.5  # the guard radius: this times the larger plant's equivalent radius, ...
+    guard_max_m: float = 0.075  # ... at least double_radius_m, at most this (half the closest in-row spacing)
 
     def __post_init__(self) -> None:
         if self.nozzle_count is not None and self.nozzle_count < 1:
@@ -34,7 +37,7 @@ class SprayConfig:
             value = getattr(self, key)
             if value is not None and not value > 0:
                 raise ValueError(f"{key} must be > 0, got {value}")
-        for key in ("nozzle_row_px", "ml_per_cm2", "double_radius_m", "double_radius_px"):
+        for key in ("nozzle_row_px", "ml_per_cm2", "double_radius_m", "double_radius_px", "guard_scale", "guard_max_m"):
             value = getattr(self, key)
             if value is not None and not value >= 0:
                 raise ValueError(f"{key} must be >= 0, got {value}")

@@ -117,9 +117,26 @@ def test_plant_table_agrees_with_observations(tmp_path):
     assert plants["position_frame"].to_list() == first["frame"].to_list()
 
 
-def test_failed_reid_sprays_again_and_is_flagged_double(tmp_path):
+def test_failed_reid_is_held_by_the_guard_and_logged(tmp_path):
     frames = pass_frames(PLANTS, out_and_back(), relabel_after=49)
     out = run_sinks(tmp_path, frames, SprayConfig(nozzle_row_px=100.0))
+    sprays = pl.read_parquet(out / "spray_log.parquet")
+    plants = pl.read_parquet(out / "plants.parquet")
+    new_ids = set(plants["plant_id"].to_list()) - {1, 2, 3, 4, 5}
+    assert new_ids
+    # every plant sprayed once, under its first ID; its second ID crossing the line again did not fire
+    assert sorted(sprays["plant_id"].to_list()) == [1, 2, 3, 4, 5]
+    assert not sprays["suspected_double"].any()
+    o = json.loads((out / "summary.json").read_text())["outputs"]
+    held = o["suppressed_sprays"]
+    assert o["sprays_suppressed"] == len(held) > 0
+    assert {h["plant_id"] for h in held} <= new_ids
+    assert all(1 <= h["near"] <= 5 and h["distance"] < h["radius"] for h in held)
+
+
+def test_failed_reid_sprays_again_and_is_flagged_double_without_the_guard(tmp_path):
+    frames = pass_frames(PLANTS, out_and_back(), relabel_after=49)
+    out = run_sinks(tmp_path, frames, SprayConfig(nozzle_row_px=100.0, guard=False))
     sprays = pl.read_parquet(out / "spray_log.parquet").sort("frame")
     plants = pl.read_parquet(out / "plants.parquet")
     # plants that came back under a new ID are new rows and get a second spray, flagged as doubles
@@ -134,7 +151,8 @@ def test_failed_reid_sprays_again_and_is_flagged_double(tmp_path):
 
 def test_field_positions_used_when_motion_known(tmp_path):
     frames = pass_frames(PLANTS, out_and_back(), with_motion=True, relabel_after=49)
-    out = run_sinks(tmp_path, frames, SprayConfig(nozzle_row_px=100.0, nozzle_behind_m=(180 - H / 2) * 0.0014))
+    out = run_sinks(tmp_path, frames, SprayConfig(nozzle_row_px=100.0, nozzle_behind_m=(180 - H / 2) * 0.0014,
+                                                  guard=False))  # fmt: skip
     sprays = pl.read_parquet(out / "spray_log.parquet")
     plants = pl.read_parquet(out / "plants.parquet")
     assert (sprays["line"] == "field").all()
@@ -261,3 +279,18 @@ def test_background_writes_in_order_and_raises_worker_errors(tmp_path):
             bg.write(tf)
     assert failing.closed_with is ValueError and not (tmp_path / "bad").exists()
     assert failing.n == 5  # frames queued after the error are dropped
+
+
+@pytest.mark.parametrize("dy", [0.0, 14.0])
+def test_a_fragment_beside_its_plant_is_held_whatever_it_crosses_first(dy):
+    # plant 1 and a fragment of it tracked as 2, 22 px (3 cm) beside it, crossing in the same frame (dy 0) or
+    # a few frames later; plant 3 is a neighbour 16 cm along the row, sprayed as usual
+    plants = np.array([[60.0, 0.0], [82.0, -dy], [60.0, -115.0]])
+    planner = SprayPlanner(SprayConfig(nozzle_row_px=100.0), gsd_mm=GSD)
+    events = [e for tf in pass_frames(plants, np.arange(-40, 60) * 4.0, radius=8) for e in planner.update(tf)]
+    fired = sorted(e.plant_id for e in events)
+    assert fired in ([1, 3], [2, 3])  # dy 0: the larger-or-first of the two; dy 14: the fragment, first over
+    assert [(h.plant_id, h.near) for h in planner.suppressed] == [(3 - fired[0], fired[0])]
+    unguarded = SprayPlanner(SprayConfig(nozzle_row_px=100.0, guard=False), gsd_mm=GSD)
+    again = [e for tf in pass_frames(plants, np.arange(-40, 60) * 4.0, radius=8) for e in unguarded.update(tf)]
+    assert sorted(e.plant_id for e in again) == [1, 2, 3] and unguarded.suppressed == []

@@ -15,10 +15,14 @@ the crop rows are refitted every few frames from the plants seen so far (:class:
 and a plant off every row is not sprayed; until rows are found, every plant counts as crop.
 
 A plant ID is sprayed at most once, so a re-identified plant is never sprayed again. A plant whose ID
-changed would be: a spray within ``double_radius_m`` of an earlier spray's ground position is flagged
-``suspected_double``. Ground positions are the field positions when motion is known; otherwise they are
-dead-reckoned from the tracked plants themselves (median image shift of plants tracked from one frame to
-the next), in pixels.
+changed, or a fragment of a plant tracked beside it, would be: with ``guard`` (the default) a crossing
+within a plant radius of a plant already sprayed in this pass (or earlier in this frame; the largest
+crossing plant goes first) does not fire and is logged in :attr:`SprayPlanner.suppressed` (summary.json
+``outputs.sprays_suppressed`` and ``suppressed_sprays``). The radius is ``guard_scale`` times the larger
+plant's equivalent radius (√(area/π)), between ``double_radius_m`` and ``guard_max_m``. A spray that still
+fires within ``double_radius_m`` of an earlier one (guard off) is flagged ``suspected_double``. Ground
+positions are the field positions when motion is known; otherwise they are dead-reckoned from the tracked
+plants themselves (median image shift of plants tracked from one frame to the next), in pixels.
 """
 
 from __future__ import annotations
@@ -33,7 +37,7 @@ from replay.records import TrackedFrame
 from tracking.assignment import MatchKind
 from tracking.rows import OnlineRows, RowConfig
 
-__all__ = ["SprayConfig", "SprayEvent", "SprayPlanner", "SprayStage", "nozzle_index"]
+__all__ = ["SprayConfig", "SprayEvent", "SprayPlanner", "SprayStage", "Suppressed", "nozzle_index"]
 
 
 @dataclass(frozen=True)
@@ -56,6 +60,21 @@ class SprayEvent:
     suspected_double: bool
     double_of: int | None  # the earlier-sprayed plant this spray is close to
     line: str  # "field" or "image": how the nozzle line was tested
+
+
+@dataclass(frozen=True)
+class Suppressed:
+    """A crossing that did not fire: within a plant radius of a plant already sprayed."""
+
+    frame: int
+    plant_id: int  # the track that crossed
+    near: int  # the plant already sprayed
+    distance: float  # between their ground positions (metres, or dead-reckoned pixels)
+    radius: float  # the guard radius it was within (same unit)
+
+    def row(self) -> dict[str, Any]:
+        return {"frame": self.frame, "plant_id": self.plant_id, "near": self.near,
+                "distance": round(self.distance, 4), "radius": round(self.radius, 4)}  # fmt: skip
 
 
 @dataclass
@@ -108,6 +127,8 @@ class SprayPlanner:
         self.gsd_m = None if gsd_mm is None else gsd_mm / 1000.0
         self.events: list[SprayEvent] = []
         self.sprayed: set[int] = set()
+        self.suppressed: list[Suppressed] = []
+        self._held: set[int] = set()  # IDs whose crossing was suppressed: never sprayed later either
         self._positions = np.zeros((0, 2))
         self._last_complete_area: dict[int, float] = {}
         self._past_line: dict[int, bool] = {}  # each plant's side of the line at its latest sighting
@@ -178,18 +199,24 @@ class SprayPlanner:
             self.rows.update(ids, ground_m)
             crop = self.rows.is_crop(ids, ground_m)
         radius = self._radius(use_field)
+        areas = {i: self._last_complete_area.get(int(ids[i]), float(shape.area[i])) for i in crossed}
         out = []
-        for i in crossed:
+        for i in sorted(crossed, key=lambda k: -areas[k]):  # the largest first: a fragment beside it is held
             pid = int(ids[i])
-            if pid in self.sprayed or pid <= 0 or not crop[i]:
+            if pid in self.sprayed or pid in self._held or pid <= 0 or not crop[i]:
                 continue
-            area_px = self._last_complete_area.get(pid, float(shape.area[i]))
+            area_px = areas[i]
             cm2 = px_to_cm2(self.gsd_mm)
             area_cm2 = None if cm2 is None else area_px * cm2
             double_of = None
             if len(self._positions):
                 d = np.hypot(*(self._positions - ground[i]).T)
                 j = int(np.argmin(d))
+                guard = self._guard_radius(area_px, self.events[j].area_px, use_field)
+                if self.cfg.guard and d[j] < guard:
+                    self._held.add(pid)
+                    self.suppressed.append(Suppressed(tf.frame.index, pid, self.events[j].plant_id, float(d[j]), guard))
+                    continue
                 if d[j] < radius:
                     double_of = self.events[j].plant_id
             ev = SprayEvent(
@@ -221,6 +248,15 @@ class SprayPlanner:
             return self.cfg.double_radius_m
         return self.cfg.double_radius_m / self.gsd_m if self.gsd_m else self.cfg.double_radius_px
 
+    def _guard_radius(self, area_a_px: float, area_b_px: float, use_field: bool) -> float:
+        """A plant radius around a sprayed plant, in ground units (metres with field positions, else pixels)."""
+        lo = self._radius(use_field)
+        hi = lo * self.cfg.guard_max_m / self.cfg.double_radius_m if self.cfg.double_radius_m > 0 else lo
+        own = self.cfg.guard_scale * float(np.sqrt(max(area_a_px, area_b_px, 0.0) / np.pi))  # pixels
+        if use_field and self.gsd_m:
+            own *= self.gsd_m
+        return float(np.clip(own, lo, max(lo, hi)))
+
 
 class SprayStage:
     """The pipeline stage: plans each frame's sprays and puts them on it (``tf.sprays``)."""
@@ -236,4 +272,6 @@ class SprayStage:
         tf.sprays = tuple(self.planner.update(tf))
 
     def summary(self) -> dict[str, Any]:
-        return {"spray_geometry": self.planner.resolved()}
+        held = self.planner.suppressed
+        return {"spray_geometry": self.planner.resolved(), "sprays_suppressed": len(held),
+                "suppressed_sprays": [h.row() for h in held]}  # fmt: skip
