@@ -397,6 +397,8 @@ def audit(
         "plants": len(plants),
         "sprays": len(sprays),
         "suspected_doubles": int(sprays["suspected_double"].sum()) if len(sprays) else 0,
+        # crossings the spray stage's guard held (within a plant radius of a plant already sprayed)
+        "sprays_suppressed": int(summary.get("outputs", {}).get("sprays_suppressed", 0)),
     }
     by_plant = audit_by_plant(plants, sprays)
     doc["by_plant_id"] = by_plant
@@ -431,7 +433,8 @@ def format_audit(doc: dict[str, Any]) -> str:
     """The audit as a few human lines."""
     lines = [
         f"audit of {doc['outdir']}",
-        f"  plants {doc['plants']}, sprays {doc['sprays']}, suspected doubles {doc['suspected_doubles']}",
+        f"  plants {doc['plants']}, sprays {doc['sprays']}, suspected doubles {doc['suspected_doubles']}, "
+        f"held by the guard {doc.get('sprays_suppressed', 0)}",
     ]
     b = doc["by_plant_id"]
     lines.append(

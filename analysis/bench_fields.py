@@ -145,8 +145,12 @@ def measure(drive_dir: Path, out: Path) -> dict[str, Any]:
 
     pred: dict[int, Any] = {}
     for f, (ids, cls, rles) in online.items():
-        keep = [k for k, i in enumerate(ids) if final.get(i, i) in crop_ids]
-        pred[f] = ([final.get(ids[k], ids[k]) for k in keep], [cls[k] for k in keep], [rles[k] for k in keep])
+        by_id: dict[int, list[int]] = {}  # a plant stitched from co-visible tracks: one mask, their union
+        for k, i in enumerate(ids):
+            if final.get(i, i) in crop_ids:
+                by_id.setdefault(final.get(i, i), []).append(k)
+        pred[f] = (list(by_id), [cls[ks[0]] for ks in by_id.values()],
+                   [rles[ks[0]] if len(ks) == 1 else mask_utils.merge([rles[k] for k in ks]) for ks in by_id.values()])
     n = max([*gt, *online], default=-1) + 1
     m_final = evaluate_rows(gt, pred, n, str(out))
     m_online = evaluate_rows(gt, online, n, str(out))

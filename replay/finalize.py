@@ -4,7 +4,9 @@ Replay is offline, so once every frame is tracked the tables in the (temporary) 
 back and rewritten:
 
 1. **Stitching** (:mod:`tracking.stitch`): online tracks that are one plant (close field positions, never
-   in one frame, like sizes) get one final ``plant_id``; the online ID stays as ``track_id``.
+   in one frame, like sizes; or a fragment tracked beside its plant) get one final ``plant_id``; the online
+   ID stays as ``track_id``. The plant table counts one sighting per frame (the areas of co-visible tracks
+   of one plant summed).
 2. **Crop rows** (:mod:`tracking.rows`), fitted on the final plants: each is crop (``row``,
    ``row_offset_m``) or off-row vegetation; a plant on a row but far smaller than the row's plants
    (``rows.min_area_share`` of their median area) is not crop either (an in-row weed, or a fragment
@@ -55,13 +57,27 @@ def stitched_observations(obs: pl.DataFrame, cfg: FinalizeConfig, gsd_mm: float)
     cm2 = (gsd_mm / 10.0) ** 2  # the field map's metres use this ground sampling, so must its areas
     area = obs.select(pl.when(pl.col("complete")).then(pl.col("area_px") * cm2)).to_series().to_numpy()
     along, across = (obs[c].fill_null(np.nan).to_numpy() for c in ("along_m", "across_m"))
-    ts = track_summary(obs["track_id"].to_numpy(), obs["frame"].to_numpy(), along, across, np.asarray(area, np.float64))
+    ts = track_summary(obs["track_id"].to_numpy(), obs["frame"].to_numpy(), along, across, np.asarray(area, np.float64),
+                       cfg.stitching.rider_max_m)  # fmt: skip
     mapping = stitch(ts, cfg.stitching)
     keys = pl.DataFrame({"track_id": list(mapping), "plant_id": list(mapping.values())},
                         schema={"track_id": pl.Int64, "plant_id": pl.Int64})  # fmt: skip
     out = obs.join(keys, on="track_id", how="left")
     merged = len(mapping) - len(set(mapping.values()))
     return out, merged
+
+
+def one_row_per_frame(obs: pl.DataFrame) -> pl.DataFrame:
+    """One sighting per (frame, plant): a plant stitched from co-visible tracks (a fragment riding beside it)
+    keeps its largest track's row, with the areas of all of them summed."""
+    if obs.is_empty() or not obs.select(pl.struct("frame", "plant_id").is_duplicated().any()).item():
+        return obs
+    areas = obs.group_by("frame", "plant_id").agg(
+        pl.col("area_px").sum(),
+        pl.when(pl.col("area_cm2").is_null().all()).then(None).otherwise(pl.col("area_cm2").sum()).alias("area_cm2"),
+    )
+    main = obs.sort("area_px", descending=True).unique(["frame", "plant_id"], keep="first", maintain_order=True)
+    return main.drop("area_px", "area_cm2").join(areas, on=["frame", "plant_id"]).select(obs.columns).sort("frame")
 
 
 def _weeds(table: pl.DataFrame, obs: pl.DataFrame) -> pl.DataFrame:
@@ -110,7 +126,7 @@ def finalize_outputs(
     obs0 = pl.read_parquet(outdir / "observations.parquet")
     sprays0 = pl.read_parquet(outdir / "spray_log.parquet")
     obs, merged = stitched_observations(obs0, cfg, field_gsd_mm)
-    table = plant_table(obs, plants_cfg or PlantTableConfig(), gsd_mm)
+    table = plant_table(one_row_per_frame(obs), plants_cfg or PlantTableConfig(), gsd_mm)
     tracks = obs.group_by("plant_id").agg(pl.col("track_id").unique().sort().alias("_t"))
     table = table.join(tracks, on="plant_id", how="left").with_columns(
         pl.col("_t").list.len().cast(pl.Int64).alias("n_tracks"),

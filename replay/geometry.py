@@ -27,8 +27,8 @@ class SprayConfig:
     double_radius_m: float = 0.04  # a second spray this close to an earlier one is a suspected double
     double_radius_px: float = 30.0  # the same in pixels, used when the ground sampling is unknown
     guard: bool = True  # never fire within a plant radius of a plant already sprayed (logged as suppressed)
-    guard_scale: float = 1.5  # the guard radius: this times the larger plant's equivalent radius, ...
-    guard_max_m: float = 0.075  # ... at least double_radius_m, at most this (half the closest in-row spacing)
+    guard_scale: float = 2.5  # the guard radius: this times the two plants' joint equivalent radius, ...
+    guard_max_m: float = 0.09  # ... at least double_radius_m, at most this (in-row neighbours are >= 0.15 m apart)
 
     def __post_init__(self) -> None:
         if self.nozzle_count is not None and self.nozzle_count < 1:

@@ -93,6 +93,28 @@ def test_finalize_stitches_splits_crop_and_weeds_and_audit_finds_the_double(tmp_
     assert "1 double sprays on plants 3 (tracks 3+20)" in format_audit(res)
 
 
+def test_a_fragment_tracked_beside_its_plant_is_that_plant_and_its_spray_a_double(tmp_path):
+    out = tmp_path / "r"
+    tracks = [t for t in _bed() if t[0] < 30]
+    tracks.append((40, range(3, 27), 0.2 * 4 + 0.05, -0.135 + 0.03, 900.0))  # a leaf of plant 5, 6 cm off
+    _write(out, tracks, [(10, 5), (11, 40)])
+    doc = finalize_outputs(out, None, FinalizeConfig(), GSD, GSD, warnings=Warnings(echo=False))
+    assert doc is not None and doc["finalize"]["double_sprays"] == 1 and doc["finalize"]["crop_plants"] == 12
+    plants = pl.read_parquet(out / "plants.parquet")
+    p5 = plants.filter(pl.col("plant_id") == 5).row(0, named=True)
+    # one sighting per frame, the leaf's area added where both were seen
+    assert p5["track_ids"] == "5;40" and p5["n_obs"] == 30 and p5["area_px"] == 2500.0 + 900.0
+    sprays = pl.read_parquet(out / "spray_log.parquet").sort("frame")
+    assert sprays["plant_id"].to_list() == [5, 5] and sprays["double_spray"].to_list() == [False, True]
+    obs = pl.read_parquet(out / "observations.parquet")
+    assert len(obs.filter(pl.col("plant_id") == 5)) == 30 + 24  # observations keep every track's sighting
+    summary = json.loads((out / "summary.json").read_text())
+    summary["outputs"]["sprays_suppressed"] = 2  # as the spray stage's guard reports them
+    (out / "summary.json").write_text(json.dumps(summary))
+    doc = audit(out)
+    assert doc["sprays_suppressed"] == 2 and "held by the guard 2" in format_audit(doc)
+
+
 def test_no_rows_warns_once_and_keeps_everything_crop(tmp_path):
     out = tmp_path / "r"
     rng = np.random.default_rng(0)

@@ -54,3 +54,28 @@ def test_distance_and_size_gates(dist, area2, merged):
 def test_unknown_positions_are_left_alone():
     cols = _obs([(1, 0, 10, np.nan, np.nan, 30.0), (2, 20, 30, np.nan, np.nan, 30.0)])
     assert stitch(track_summary(*cols)) == {1: 1, 2: 2}
+
+
+def test_a_fragment_riding_beside_its_plant_joins_it():
+    cols = _obs([
+        (1, 0, 30, 1.00, 0.13, 30.0),  # the plant
+        (2, 5, 25, 1.03, 0.14, 6.0),  # a leaf tracked on its own beside it, 3 cm off, in the same frames
+        (3, 0, 30, 1.18, 0.13, 30.0),  # the neighbour in the row, co-visible with both
+        (5, 50, 70, 1.01, 0.13, 29.0),  # the plant again after the turn
+    ])  # fmt: skip
+    ts = track_summary(*cols)
+    assert stitch(ts) == {1: 1, 2: 1, 3: 3, 5: 1}
+    assert stitch(ts, StitchConfig(riders=False)) == {1: 1, 2: 2, 3: 3, 5: 1}
+
+
+@pytest.mark.parametrize(
+    ("rider", "why"),
+    [
+        ((2, 5, 25, 1.03, 0.14, 25.0), "as large as the plant: two plants"),
+        ((2, 5, 25, 1.10, 0.13, 6.0), "10 cm off: beyond the plant's extent"),
+        ((2, 0, 60, 1.03, 0.14, 6.0), "seen alone for most of its life: a plant of its own"),
+    ],
+)
+def test_what_is_not_a_rider(rider, why):
+    cols = _obs([(1, 0, 30, 1.00, 0.13, 30.0), rider])
+    assert stitch(track_summary(*cols)) == {1: 1, 2: 2}, why

@@ -5,6 +5,11 @@ other, they were never seen in the same frame, and their sizes are compatible. P
 closest first (union-find), each merge re-checking the whole groups: a group never holds two tracks seen in
 one frame, and its mean position must stay within the radius of the other's.
 
+Before that, a **rider** joins its plant: a smaller track seen beside a larger one (in at least
+``rider_min_shared`` frames and most of its own), within the larger plant's extent of it in nearly every
+frame both were seen (``rider_share``): a fragment of the plant (a leaf the threshold cut off) tracked as a
+track of its own. Such groups hold co-visible tracks; the re-entry merge treats them as one plant.
+
 The final plant ID of a group is its smallest track ID, so a plant tracked once keeps its ID.
 """
 
@@ -22,12 +27,20 @@ class StitchConfig:
     max_radius_m: float = 0.07  # never further apart than this (neighbours in a row are >= ~0.15 m apart)
     radius_scale: float = 0.5  # the radius is this times the larger plant's own radius, within the bounds
     max_area_ratio: float = 3.0  # sizes (median areas) differing more than this are two plants
+    riders: bool = True  # join fragments tracked beside their plant (see the module doc)
+    rider_extent_scale: float = 2.5  # a plant's extent: this times the joint equivalent radius of the two, ...
+    rider_max_m: float = 0.09  # ... at most this (in-row neighbours are >= 0.15 m apart)
+    rider_max_area_share: float = 0.7  # a rider is at most this share of its plant's area (seedlings split ~1:2)
+    rider_min_shared: int = 3  # seen beside it in at least this many frames ...
+    rider_share: float = 0.9  # ... and within its extent in this share of them, and this share of its own frames
 
     def __post_init__(self) -> None:
         if not 0 < self.min_radius_m <= self.max_radius_m:
             raise ValueError("stitch: need 0 < min_radius_m <= max_radius_m")
         if self.max_area_ratio < 1 or self.radius_scale < 0:
             raise ValueError("stitch: need max_area_ratio >= 1 and radius_scale >= 0")
+        if not (0 < self.rider_share <= 1 and 0 < self.rider_max_area_share < 1 and self.rider_max_m > 0):
+            raise ValueError("stitch: need 0 < rider_share <= 1, 0 < rider_max_area_share < 1, rider_max_m > 0")
 
 
 @dataclass(frozen=True)
@@ -39,11 +52,14 @@ class TrackSummary:
     area_cm2: np.ndarray  # (T,) median area (NaN unknown: size not compared)
     n_obs: np.ndarray  # (T,) sightings
     frames: tuple[np.ndarray, ...]  # per track, the frames it was seen in (sorted)
+    beside: np.ndarray | None = None  # (P, 3) int64: track rows a, b and frames they were seen within
+    # rider_max_m of each other (a < b); None: not computed
 
 
 def track_summary(track_id: np.ndarray, frame: np.ndarray, along: np.ndarray, across: np.ndarray,
-                  area_cm2: np.ndarray) -> TrackSummary:  # fmt: skip
-    """Per-track summary from per-observation columns (one entry per (frame, track) sighting)."""
+                  area_cm2: np.ndarray, rider_max_m: float = StitchConfig.rider_max_m) -> TrackSummary:  # fmt: skip
+    """Per-track summary from per-observation columns (one entry per (frame, track) sighting); ``rider_max_m``:
+    sightings in one frame this close are counted as seen beside each other (:attr:`TrackSummary.beside`)."""
     track_id = np.asarray(track_id, np.int64)
     order = np.lexsort((np.asarray(frame), track_id))
     tid, fr = track_id[order], np.asarray(frame, np.int64)[order]
@@ -59,7 +75,26 @@ def track_summary(track_id: np.ndarray, frame: np.ndarray, along: np.ndarray, ac
             if col.size:
                 med[k, j] = np.median(col)
     frames = tuple(np.unique(fr[s : s + n]) for s, n in zip(starts, counts, strict=True))
-    return TrackSummary(ids, med[:, :2], med[:, 2], counts.astype(np.int64), frames)
+    beside = _beside(np.searchsorted(ids, tid), fr, vals[:, :2], rider_max_m)
+    return TrackSummary(ids, med[:, :2], med[:, 2], counts.astype(np.int64), frames, beside)
+
+
+def _beside(row: np.ndarray, frame: np.ndarray, xy: np.ndarray, radius: float) -> np.ndarray:
+    """(P, 3): track rows a < b and the number of frames their sightings lay within ``radius`` (metres)."""
+    ok = np.isfinite(xy).all(axis=1)
+    if ok.sum() < 2:
+        return np.zeros((0, 3), np.int64)
+    row, frame, xy = row[ok], frame[ok], xy[ok]
+    # one frame apart is far further than the radius: pairs found are pairs within one frame
+    pts = np.column_stack([frame * (10.0 * radius + 1.0), xy])
+    pairs = cKDTree(pts).query_pairs(radius, output_type="ndarray")
+    if not len(pairs):
+        return np.zeros((0, 3), np.int64)
+    a, b = row[pairs[:, 0]], row[pairs[:, 1]]
+    keep = a != b
+    lo, hi = np.minimum(a, b)[keep], np.maximum(a, b)[keep]
+    key, n = np.unique(np.stack([lo, hi], axis=1), axis=0, return_counts=True)
+    return np.column_stack([key, n]).astype(np.int64)
 
 
 def _radius(area_a: float, area_b: float, cfg: StitchConfig) -> float:
@@ -73,6 +108,9 @@ def stitch(tracks: TrackSummary, cfg: StitchConfig = StitchConfig()) -> dict[int
     ids = tracks.track_id
     n = ids.size
     parent = np.arange(n)
+    if cfg.riders and tracks.beside is not None:
+        for rider, host in riders(tracks, cfg).items():
+            parent[rider] = host
     known = np.flatnonzero(np.isfinite(tracks.xy).all(axis=1))
     if known.size >= 2:
         tree = cKDTree(tracks.xy[known])
@@ -87,6 +125,35 @@ def stitch(tracks: TrackSummary, cfg: StitchConfig = StitchConfig()) -> dict[int
     return {int(ids[i]): final[int(roots[i])] for i in range(n)}
 
 
+def _extent(area_cm2: float, cfg: StitchConfig) -> float:
+    """A plant's extent (metres) from its area."""
+    own = cfg.rider_extent_scale * np.sqrt(max(area_cm2, 0.0) / np.pi) / 100.0
+    return float(min(own, cfg.rider_max_m))
+
+
+def riders(tracks: TrackSummary, cfg: StitchConfig = StitchConfig()) -> dict[int, int]:
+    """Rider track row -> its plant's track row (see the module doc); a plant is never itself a rider."""
+    beside = tracks.beside if tracks.beside is not None else np.zeros((0, 3), np.int64)
+    area = np.nan_to_num(tracks.area_cm2, nan=0.0)
+    best: dict[int, tuple[int, int]] = {}  # rider -> (close frames, host)
+    for a, b, close in beside.tolist():
+        small, big = (a, b) if area[a] < area[b] else (b, a)
+        if not area[small] <= cfg.rider_max_area_share * area[big] or close < cfg.rider_min_shared:
+            continue
+        shared = np.intersect1d(tracks.frames[small], tracks.frames[big], assume_unique=True).size
+        if close < cfg.rider_share * shared or close < cfg.rider_share * tracks.frames[small].size:
+            continue  # not beside it all along
+        if _within_extent(tracks, small, big, cfg) and close > best.get(small, (0, -1))[0]:
+            best[small] = (close, big)
+    hosts = {h for _, h in best.values()}
+    return {r: h for r, (_, h) in best.items() if r not in hosts}
+
+
+def _within_extent(tracks: TrackSummary, small: int, big: int, cfg: StitchConfig) -> bool:
+    d = float(np.hypot(*(tracks.xy[small] - tracks.xy[big])))
+    return d <= _extent(float(np.nansum(tracks.area_cm2[[small, big]])), cfg)
+
+
 def _find(parent: np.ndarray, i: int) -> int:
     while parent[i] != i:
         parent[i] = parent[parent[i]]
@@ -97,10 +164,13 @@ def _find(parent: np.ndarray, i: int) -> int:
 def _merge_pairs(tracks: TrackSummary, a: np.ndarray, b: np.ndarray, parent: np.ndarray, cfg: StitchConfig) -> None:
     w = tracks.n_obs.astype(np.float64)
     groups: dict[int, dict] = {}
+    joined = {int(i): int(p) for i, p in enumerate(parent.tolist()) if i != p}  # riders -> their plant
 
     def group(r: int) -> dict:
-        if r not in groups:
-            groups[r] = {"frames": set(tracks.frames[r].tolist()), "xy": tracks.xy[r] * w[r], "w": w[r],
+        if r not in groups:  # a plant with its riders: their frames, its own position and size
+            frames = set(tracks.frames[r].tolist()).union(*(tracks.frames[i].tolist() for i, p in joined.items()
+                                                             if p == r))  # fmt: skip
+            groups[r] = {"frames": frames, "xy": tracks.xy[r] * w[r], "w": w[r],
                          "area": [tracks.area_cm2[r]] if np.isfinite(tracks.area_cm2[r]) else []}  # fmt: skip
         return groups[r]
 

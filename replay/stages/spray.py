@@ -18,8 +18,9 @@ A plant ID is sprayed at most once, so a re-identified plant is never sprayed ag
 changed, or a fragment of a plant tracked beside it, would be: with ``guard`` (the default) a crossing
 within a plant radius of a plant already sprayed in this pass (or earlier in this frame; the largest
 crossing plant goes first) does not fire and is logged in :attr:`SprayPlanner.suppressed` (summary.json
-``outputs.sprays_suppressed`` and ``suppressed_sprays``). The radius is ``guard_scale`` times the larger
-plant's equivalent radius (√(area/π)), between ``double_radius_m`` and ``guard_max_m``. A spray that still
+``outputs.sprays_suppressed`` and ``suppressed_sprays``). The radius is ``guard_scale`` times the equivalent
+radius (√(area/π)) of the two together (a seedling split in two: its halves' centroids lie ~2 equivalent
+radii apart), between ``double_radius_m`` and ``guard_max_m``. A spray that still
 fires within ``double_radius_m`` of an earlier one (guard off) is flagged ``suspected_double``. Ground
 positions are the field positions when motion is known; otherwise they are dead-reckoned from the tracked
 plants themselves (median image shift of plants tracked from one frame to the next), in pixels.
@@ -252,7 +253,7 @@ class SprayPlanner:
         """A plant radius around a sprayed plant, in ground units (metres with field positions, else pixels)."""
         lo = self._radius(use_field)
         hi = lo * self.cfg.guard_max_m / self.cfg.double_radius_m if self.cfg.double_radius_m > 0 else lo
-        own = self.cfg.guard_scale * float(np.sqrt(max(area_a_px, area_b_px, 0.0) / np.pi))  # pixels
+        own = self.cfg.guard_scale * float(np.sqrt(max(area_a_px + area_b_px, 0.0) / np.pi))  # pixels
         if use_field and self.gsd_m:
             own *= self.gsd_m
         return float(np.clip(own, lo, max(lo, hi)))
