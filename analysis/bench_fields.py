@@ -149,8 +149,11 @@ def measure(drive_dir: Path, out: Path) -> dict[str, Any]:
         for k, i in enumerate(ids):
             if final.get(i, i) in crop_ids:
                 by_id.setdefault(final.get(i, i), []).append(k)
-        pred[f] = (list(by_id), [cls[ks[0]] for ks in by_id.values()],
-                   [rles[ks[0]] if len(ks) == 1 else mask_utils.merge([rles[k] for k in ks]) for ks in by_id.values()])
+        pred[f] = (
+            list(by_id),
+            [cls[ks[0]] for ks in by_id.values()],
+            [rles[ks[0]] if len(ks) == 1 else mask_utils.merge([rles[k] for k in ks]) for ks in by_id.values()],
+        )
     n = max([*gt, *online], default=-1) + 1
     m_final = evaluate_rows(gt, pred, n, str(out))
     m_online = evaluate_rows(gt, online, n, str(out))
