@@ -134,8 +134,12 @@ def finalize_outputs(
     ).drop("_t")  # fmt: skip
     along = table["along_m"].fill_null(np.nan).to_numpy()
     across = table["across_m"].fill_null(np.nan).to_numpy()
+    # rows weigh every track's sightings (a plant's fragment tracked beside it too, as before stitching)
+    seen = table.select("plant_id").join(obs.group_by("plant_id").len(), on="plant_id", how="left",
+                                         maintain_order="left")["len"]  # fmt: skip
+    weight = seen.fill_null(0).to_numpy()
     fit_on = table["n_obs"].to_numpy() >= cfg.rows.min_sightings
-    fit = fit_rows(along[fit_on], across[fit_on], table["n_obs"].to_numpy()[fit_on], cfg.rows)
+    fit = fit_rows(along[fit_on], across[fit_on], weight[fit_on], cfg.rows)
     if not fit.found:
         name = outdir.name.split(".tmp-")[0]  # the output's own name, not its temporary sibling's
         warnings.warn("no_rows", f"{name}: no crop rows found ({fit.reason}): every plant counts as crop")

@@ -34,7 +34,7 @@ from replay.stages import FieldMapped, FieldPositions, Stage
 from replay.stages.spray import SprayStage
 from tracking.assignment import Plants
 from tracking.errors import ConfigError, DriveError, InputError
-from tracking.fragments import regroup
+from tracking.fragments import Riders, regroup
 from tracking.instances import Instances
 from tracking.tracker import Tracker, features_for, make_tracker
 
@@ -146,17 +146,20 @@ def track_prepared(
     fcfg = tracker.config.features
     stages = list(stages)
     prev = start
+    view = getattr(tracker, "predicted_tracks", None)  # one plant, one instance (tracking.fragments)
+    riders = Riders(tracker.config.fieldmap.gsd_mm) if view is not None else None
     for p in prepared:
         t2 = clock()
         mo = motion(p.frame) if motion is not None else None
         t3 = clock()
         inst = p.instances
-        view = getattr(tracker, "predicted_view", None)  # one plant, one instance (tracking.fragments)
-        if view is not None and len(inst):
-            inst = regroup(inst, view(mo))
+        if view is not None and riders is not None and len(inst):
+            inst = regroup(inst, riders.union(*view(mo)))
         shape = features_for(inst, fcfg)
         t4 = clock()
         plants = Plants.of(inst, shape, tracker.update(inst, shape, p.frame.index, mo))
+        if riders is not None:
+            riders.observe(plants.ids, shape.centroid, shape.area, shape.complete)
         t5 = clock()
         timings = {
             "read": (p.read_s - prev[0]) * 1e3,

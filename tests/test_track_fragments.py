@@ -76,3 +76,37 @@ def test_field_tracker_predicted_view_finds_stored_plants_and_changes_nothing():
     d = np.hypot(*(centres[:, None] - got[None]).transpose(2, 0, 1)).min(axis=1)
     assert d.max() < 3.0  # pixels
     assert tr.predicted_view(None).shape == (0, 4)
+
+
+def test_riders_join_a_piece_that_stays_beside_its_plant():
+    from tracking.fragments import FragmentConfig, Riders
+
+    riders = Riders(gsd_mm=1.4, cfg=FragmentConfig(rider_frames=3))
+    ids = np.array([1, 2, 3])
+    # plant 1 (600 px), its cut-off leaf 2 (250 px) 40 px beside it, neighbour 3 (600 px) 150 px along the row
+    centroid = np.array([[100.0, 100.0], [140.0, 100.0], [250.0, 100.0]])
+    area, complete = np.array([600.0, 250.0, 600.0]), np.ones(3, bool)
+    boxes = np.array([[86.0, 86.0, 114.0, 114.0], [131.0, 91.0, 149.0, 109.0], [236.0, 86.0, 264.0, 114.0]])
+    for _ in range(3):
+        assert len(riders.union(ids, boxes)) == 3  # not yet: beside it fewer than 3 frames
+        riders.observe(ids, centroid, area, complete)
+    assert riders.plant_of == {2: 1}
+    joined = riders.union(ids, boxes)
+    np.testing.assert_array_equal(joined, [[86.0, 86.0, 149.0, 114.0], boxes[2]])
+    # the two pieces of this frame are now one instance; the neighbour stays apart
+    inst = Instances.from_full_masks([_disc(100, 100, 14), _disc(140, 100, 9), _disc(250, 100, 14)])
+    assert len(regroup(inst, joined)) == 2
+
+
+def test_riders_need_a_smaller_piece_seen_beside_it_frame_after_frame():
+    from tracking.fragments import FragmentConfig, Riders
+
+    riders = Riders(gsd_mm=1.4, cfg=FragmentConfig(rider_frames=3))
+    ids, complete = np.array([1, 2]), np.ones(2, bool)
+    near, far = np.array([[100.0, 100.0], [140.0, 100.0]]), np.array([[100.0, 100.0], [180.0, 100.0]])
+    for c in (near, near, far, near, near):  # a frame apart breaks the run
+        riders.observe(ids, c, np.array([600.0, 250.0]), complete)
+    assert riders.plant_of == {}
+    for _ in range(3):  # as large as each other: two plants
+        riders.observe(ids, near, np.array([600.0, 550.0]), complete)
+    assert riders.plant_of == {}

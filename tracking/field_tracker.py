@@ -92,9 +92,13 @@ class FieldTracker:
         """Predicted boxes (K, 4) in the coming frame of the stored plants seen complete (whole-plant boxes),
         from the pose advanced by ``motion`` (none without a reliable motion); for :mod:`tracking.fragments`
         before features are computed. Changes nothing."""
+        return self.predicted_tracks(motion)[1]
+
+    def predicted_tracks(self, motion: Motion | None) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`predicted_view` with the track IDs (K,) of its boxes (K, 4)."""
         cfg, fm = self.config.fieldmap, self.field
         if not len(self.store) or motion is None or not motion.known or motion.confidence < cfg.min_motion_confidence:
-            return np.zeros((0, 4))
+            return np.zeros(0, np.int64), np.zeros((0, 4))
         pose = fm.pose.copy()
         fm.set_pose(advance_pose(pose, motion, fm.gsd_m))
         try:
@@ -103,7 +107,8 @@ class FieldTracker:
             boxes = fm.predicted_boxes(cand, clip=False)
         finally:
             fm.set_pose(pose)
-        return boxes[fm.visible(boxes)]
+        seen = fm.visible(boxes)
+        return cand[seen], boxes[seen]
 
     # -- steps -----------------------------------------------------------------------------------------
 

@@ -10,6 +10,12 @@ Both use the field map's prediction of where the stored plants are in this frame
   nearest predicted centre, scaled by the plant's predicted size (a weighted Voronoi split).
 
 :func:`regroup` applies both. Pure functions of arrays and :class:`~tracking.instances.Instances`.
+
+A plant first seen in pieces (a seedling whose leaf on a long petiole the threshold cuts off) has no
+prediction that covers both: each piece becomes a track. :class:`Riders` remembers, frame by frame, a
+smaller track whose sightings stay within the plant's extent of a larger one (``rider_frames`` frames in a
+row, both seen complete) and from then on gives the pair one predicted box, their union, so the two pieces
+are joined as above and the plant goes on as one instance.
 """
 
 from __future__ import annotations
@@ -27,6 +33,10 @@ class FragmentConfig:
     max_extent: float = 1.25  # the joined box is at most this times the predicted box, each side
     split_min_share: float = 0.2  # each plant of a split gets at least this share of the detection's pixels
     centre_margin: float = 0.15  # a predicted centre counts as covered this far (share of box size) inside
+    rider_frames: int = 5  # a piece beside a larger one this many frames in a row is a fragment of it
+    rider_extent_scale: float = 2.5  # beside: centroids within this times the two's joint equivalent radius, ...
+    rider_max_m: float = 0.09  # ... and never further than this (in-row neighbours are >= 0.15 m apart)
+    rider_max_area_share: float = 0.7  # a fragment is at most this share of its plant's area
 
     def __post_init__(self) -> None:
         if not (0 < self.inside <= 1 and self.max_extent >= 1 and 0 < self.split_min_share < 0.5):
@@ -143,3 +153,49 @@ def regroup(instances: Instances, pred: np.ndarray, cfg: FragmentConfig = Fragme
     """Split touching plants, then join fragments, by the stored plants' predicted boxes ``pred`` (T, 4)."""
     split = split_touching(instances, pred, cfg)
     return merge_groups(split, group_fragments(split.boxes, pred, cfg))
+
+
+class Riders:
+    """Online memory of fragments tracked beside their plant (see the module doc); one per pass."""
+
+    def __init__(self, gsd_mm: float, cfg: FragmentConfig = FragmentConfig()) -> None:
+        self.cfg = cfg
+        self.max_px = cfg.rider_max_m * 1000.0 / gsd_mm
+        self._run: dict[tuple[int, int], int] = {}  # (fragment, plant) -> frames in a row beside it
+        self.plant_of: dict[int, int] = {}  # fragment track -> its plant's track
+
+    def observe(self, ids: np.ndarray, centroid: np.ndarray, area: np.ndarray, complete: np.ndarray) -> None:
+        """This frame's tracked sightings: IDs (K,), image centroids (K, 2), areas (K,) px, complete (K,)."""
+        ok = np.flatnonzero((np.asarray(ids) > 0) & np.asarray(complete, bool))
+        run: dict[tuple[int, int], int] = {}
+        if ok.size >= 2:
+            c, a, tid = np.asarray(centroid, np.float64)[ok], np.asarray(area, np.float64)[ok], np.asarray(ids)[ok]
+            d = np.hypot(c[:, None, 0] - c[None, :, 0], c[:, None, 1] - c[None, :, 1])
+            reach = np.minimum(self.cfg.rider_extent_scale * np.sqrt((a[:, None] + a[None, :]) / np.pi), self.max_px)
+            small = a[:, None] <= self.cfg.rider_max_area_share * a[None, :]
+            for i, j in zip(*np.nonzero((d <= reach) & small), strict=True):
+                key = (int(tid[i]), int(tid[j]))
+                run[key] = self._run.get(key, 0) + 1
+        self._run = run  # a pair not beside each other this frame starts again
+        plants = set(self.plant_of.values())
+        for (frag, plant), n in sorted(run.items()):
+            free = frag not in self.plant_of and frag not in plants and plant not in self.plant_of
+            if n >= self.cfg.rider_frames and free:
+                self.plant_of[frag] = plant
+                plants.add(plant)
+
+    def union(self, ids: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+        """Predicted boxes with each known fragment's box joined into its plant's (and dropped)."""
+        boxes = np.array(boxes, np.float64).reshape(-1, 4)
+        if not self.plant_of or len(boxes) < 2:
+            return boxes
+        at = {int(t): k for k, t in enumerate(np.asarray(ids).tolist())}
+        keep = np.ones(len(boxes), bool)
+        for frag, plant in self.plant_of.items():
+            f, p = at.get(frag), at.get(plant)
+            if f is None or p is None:
+                continue
+            boxes[p, :2] = np.minimum(boxes[p, :2], boxes[f, :2])
+            boxes[p, 2:] = np.maximum(boxes[p, 2:], boxes[f, 2:])
+            keep[f] = False
+        return boxes[keep]
