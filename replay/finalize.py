@@ -134,10 +134,11 @@ def finalize_outputs(
     ).drop("_t")  # fmt: skip
     along = table["along_m"].fill_null(np.nan).to_numpy()
     across = table["across_m"].fill_null(np.nan).to_numpy()
-    # rows weigh every track's sightings (a plant's fragment tracked beside it too, as before stitching)
-    seen = table.select("plant_id").join(obs.group_by("plant_id").len(), on="plant_id", how="left",
-                                         maintain_order="left")["len"]  # fmt: skip
-    weight = seen.fill_null(0).to_numpy()
+    # rows weigh the vegetation seen (area over all sightings of all tracks): a plant seen in one piece or two,
+    # tracked as one track or as two, weighs the same
+    seen = obs.group_by("plant_id").agg(pl.col("area_px").fill_null(0.0).sum().alias("_w"))
+    weight = table.select("plant_id").join(seen, on="plant_id", how="left", maintain_order="left")["_w"]
+    weight = weight.fill_null(0.0).to_numpy()
     fit_on = table["n_obs"].to_numpy() >= cfg.rows.min_sightings
     fit = fit_rows(along[fit_on], across[fit_on], weight[fit_on], cfg.rows)
     if not fit.found:
