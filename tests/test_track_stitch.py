@@ -32,13 +32,13 @@ def test_re_entered_track_joins_its_plant_and_keeps_smallest_id():
 
 
 def test_never_merges_co_visible_tracks():
-    cols = _obs([(1, 0, 20, 1.00, 0.10, 30.0), (2, 15, 30, 1.01, 0.10, 30.0)])  # one frame in common is enough
+    cols = _obs([(1, 0, 20, 1.00, 0.10, 30.0), (2, 20, 30, 1.01, 0.10, 30.0)])  # one frame in common is enough
     assert stitch(track_summary(*cols)) == {1: 1, 2: 2}
 
 
 def test_group_stays_free_of_co_visible_members():
     # 1 and 3 are each mergeable with 2, but 1 and 3 were seen together: only one of them joins 2
-    cols = _obs([(1, 0, 10, 1.00, 0.10, 30.0), (2, 20, 30, 1.01, 0.10, 30.0), (3, 5, 12, 1.02, 0.10, 30.0)])
+    cols = _obs([(1, 0, 10, 1.00, 0.10, 30.0), (2, 20, 30, 1.01, 0.10, 30.0), (3, 4, 10, 1.02, 0.10, 30.0)])
     m = stitch(track_summary(*cols))
     assert m[1] != m[3]
     assert len(set(m.values())) == 2
@@ -79,3 +79,12 @@ def test_a_fragment_riding_beside_its_plant_joins_it():
 def test_what_is_not_a_rider(rider, why):
     cols = _obs([(1, 0, 30, 1.00, 0.13, 30.0), rider])
     assert stitch(track_summary(*cols)) == {1: 1, 2: 2}, why
+
+
+def test_two_tracks_taking_turns_at_one_place_are_one_plant():
+    # a plant's pieces joined online: its two tracks, seen side by side for a few frames, then taking turns
+    rows = [(1, 0, 4, 1.00, 0.13, 20.0), (2, 0, 4, 1.005, 0.13, 21.0)]  # seen together in frames 0-4
+    rows += [(1 + k % 2, f, f, 1.0, 0.13, 20.0) for k, f in enumerate(range(5, 40))]  # then in turns
+    rows.append((3, 0, 40, 1.18, 0.13, 20.0))  # the neighbour, seen with both all along
+    m = stitch(track_summary(*_obs(rows)))
+    assert m == {1: 1, 2: 1, 3: 3}

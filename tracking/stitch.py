@@ -5,10 +5,12 @@ other, they were never seen in the same frame, and their sizes are compatible. P
 closest first (union-find), each merge re-checking the whole groups: a group never holds two tracks seen in
 one frame, and its mean position must stay within the radius of the other's.
 
-Before that, a **rider** joins its plant: a smaller track seen beside a larger one (in at least
-``rider_min_shared`` frames and most of its own), within the larger plant's extent of it in nearly every
-frame both were seen (``rider_share``): a fragment of the plant (a leaf the threshold cut off) tracked as a
-track of its own. Such groups hold co-visible tracks; the re-entry merge treats them as one plant.
+Before that, a **rider** joins its plant: a track seen beside another (in at least ``rider_min_shared``
+frames), within the plant's extent of it in nearly every frame both were seen (``rider_share``), that is
+either smaller (at most ``rider_max_area_share`` of its area) and seen beside it for most of its own life
+(a fragment of the plant, a leaf the threshold cut off, tracked as a track of its own), or at the same
+place (median positions within ``min_radius_m``) and seen together in at most ``rider_turns`` of their
+frames (the plant's two tracks taking turns after its pieces were joined online). Such groups hold co-visible tracks; the re-entry merge treats them as one plant.
 
 The final plant ID of a group is its smallest track ID, so a plant tracked once keeps its ID.
 """
@@ -33,6 +35,7 @@ class StitchConfig:
     rider_max_area_share: float = 0.7  # a rider is at most this share of its plant's area (seedlings split ~1:2)
     rider_min_shared: int = 3  # seen beside it in at least this many frames ...
     rider_share: float = 0.9  # ... and within its extent in this share of them, and this share of its own frames
+    rider_turns: float = 0.75  # two tracks at one place seen together in at most this share of their frames
 
     def __post_init__(self) -> None:
         if not 0 < self.min_radius_m <= self.max_radius_m:
@@ -138,20 +141,20 @@ def riders(tracks: TrackSummary, cfg: StitchConfig = StitchConfig()) -> dict[int
     best: dict[int, tuple[int, int]] = {}  # rider -> (close frames, host)
     for a, b, close in beside.tolist():
         small, big = (a, b) if area[a] < area[b] else (b, a)
-        if not area[small] <= cfg.rider_max_area_share * area[big] or close < cfg.rider_min_shared:
+        if close < cfg.rider_min_shared:
             continue
         shared = np.intersect1d(tracks.frames[small], tracks.frames[big], assume_unique=True).size
-        if close < cfg.rider_share * shared or close < cfg.rider_share * tracks.frames[small].size:
-            continue  # not beside it all along
-        if _within_extent(tracks, small, big, cfg) and close > best.get(small, (0, -1))[0]:
+        if close < cfg.rider_share * shared:
+            continue  # not beside it whenever both were seen
+        d = float(np.hypot(*(tracks.xy[small] - tracks.xy[big])))
+        fragment = area[small] <= cfg.rider_max_area_share * area[big] and (
+            close >= cfg.rider_share * tracks.frames[small].size and d <= _extent(area[small] + area[big], cfg))
+        turns = d <= cfg.min_radius_m and shared <= cfg.rider_turns * min(tracks.frames[small].size,
+                                                                          tracks.frames[big].size)  # fmt: skip
+        if (fragment or turns) and close > best.get(small, (0, -1))[0]:
             best[small] = (close, big)
     hosts = {h for _, h in best.values()}
     return {r: h for r, (_, h) in best.items() if r not in hosts}
-
-
-def _within_extent(tracks: TrackSummary, small: int, big: int, cfg: StitchConfig) -> bool:
-    d = float(np.hypot(*(tracks.xy[small] - tracks.xy[big])))
-    return d <= _extent(float(np.nansum(tracks.area_cm2[[small, big]])), cfg)
 
 
 def _find(parent: np.ndarray, i: int) -> int:
