@@ -3,14 +3,16 @@
 Two tracks (or groups of tracks) are one plant when their field positions lie within a plant radius of each
 other, they were never seen in the same frame, and their sizes are compatible. Pairs are merged greedily,
 closest first (union-find), each merge re-checking the whole groups: a group never holds two tracks seen in
-one frame, and its mean position must stay within the radius of the other's.
+one frame (riders aside), and its mean position must stay within the radius of the other's.
 
 Before that, a **rider** joins its plant: a track seen beside another (in at least ``rider_min_shared``
 frames), within the plant's extent of it in nearly every frame both were seen (``rider_share``), that is
 either smaller (at most ``rider_max_area_share`` of its area) and seen beside it for most of its own life
 (a fragment of the plant, a leaf the threshold cut off, tracked as a track of its own), or at the same
 place (median positions within ``min_radius_m``) and seen together in at most ``rider_turns`` of their
-frames (the plant's two tracks taking turns after its pieces were joined online). Such groups hold co-visible tracks; the re-entry merge treats them as one plant.
+frames (the plant's two tracks taking turns after its pieces were joined online). Such groups hold
+co-visible tracks; the re-entry merge treats them as one plant (a group of other tracks stays free of
+co-visible members).
 
 The final plant ID of a group is its smallest track ID, so a plant tracked once keeps its ID.
 """
@@ -148,7 +150,8 @@ def riders(tracks: TrackSummary, cfg: StitchConfig = StitchConfig()) -> dict[int
             continue  # not beside it whenever both were seen
         d = float(np.hypot(*(tracks.xy[small] - tracks.xy[big])))
         fragment = area[small] <= cfg.rider_max_area_share * area[big] and (
-            close >= cfg.rider_share * tracks.frames[small].size and d <= _extent(area[small] + area[big], cfg))
+            close >= cfg.rider_share * tracks.frames[small].size and d <= _extent(area[small] + area[big], cfg)
+        )
         turns = d <= cfg.min_radius_m and shared <= cfg.rider_turns * min(tracks.frames[small].size,
                                                                           tracks.frames[big].size)  # fmt: skip
         if (fragment or turns) and close > best.get(small, (0, -1))[0]:
