@@ -8,11 +8,11 @@ one frame (riders aside), and its mean position must stay within the radius of t
 Before that, a **rider** joins its plant: a track seen beside another (in at least ``rider_min_shared``
 frames), within the plant's extent of it in nearly every frame both were seen (``rider_share``), that is
 either smaller (at most ``rider_max_area_share`` of its area) and seen beside it for most of its own life
-(a fragment of the plant, a leaf the threshold cut off, tracked as a track of its own), or at the same
-place (median positions within ``min_radius_m``) and seen together in at most ``rider_turns`` of their
-frames (the plant's two tracks taking turns after its pieces were joined online). Such groups hold
-co-visible tracks; the re-entry merge treats them as one plant (a group of other tracks stays free of
-co-visible members).
+(``rider_own_share``; a fragment of the plant, a leaf the threshold cut off, tracked as a track of its
+own), or at the same place (median positions within ``min_radius_m``) and seen together in at most
+``rider_turns`` of their frames (the plant's two tracks taking turns after its pieces were joined online).
+Such groups hold co-visible tracks; the re-entry merge treats them as one plant (a group of other tracks
+stays free of co-visible members).
 
 The final plant ID of a group is its smallest track ID, so a plant tracked once keeps its ID.
 """
@@ -36,7 +36,8 @@ class StitchConfig:
     rider_max_m: float = 0.09  # ... at most this (in-row neighbours are >= 0.15 m apart)
     rider_max_area_share: float = 0.7  # a rider is at most this share of its plant's area (seedlings split ~1:2)
     rider_min_shared: int = 3  # seen beside it in at least this many frames ...
-    rider_share: float = 0.9  # ... and within its extent in this share of them, and this share of its own frames
+    rider_share: float = 0.9  # ... and within its extent in this share of them, ...
+    rider_own_share: float = 0.6  # ... and in this share of its own (a fragment; the rest: pieces at an edge)
     rider_turns: float = 0.75  # two tracks at one place seen together in at most this share of their frames
 
     def __post_init__(self) -> None:
@@ -44,8 +45,9 @@ class StitchConfig:
             raise ValueError("stitch: need 0 < min_radius_m <= max_radius_m")
         if self.max_area_ratio < 1 or self.radius_scale < 0:
             raise ValueError("stitch: need max_area_ratio >= 1 and radius_scale >= 0")
-        if not (0 < self.rider_share <= 1 and 0 < self.rider_max_area_share < 1 and self.rider_max_m > 0):
-            raise ValueError("stitch: need 0 < rider_share <= 1, 0 < rider_max_area_share < 1, rider_max_m > 0")
+        shares = (self.rider_share, self.rider_own_share, self.rider_turns)
+        if not (all(0 < v <= 1 for v in shares) and 0 < self.rider_max_area_share < 1 and self.rider_max_m > 0):
+            raise ValueError("stitch: need rider shares in (0, 1], 0 < rider_max_area_share < 1, rider_max_m > 0")
 
 
 @dataclass(frozen=True)
@@ -150,7 +152,7 @@ def riders(tracks: TrackSummary, cfg: StitchConfig = StitchConfig()) -> dict[int
             continue  # not beside it whenever both were seen
         d = float(np.hypot(*(tracks.xy[small] - tracks.xy[big])))
         fragment = area[small] <= cfg.rider_max_area_share * area[big] and (
-            close >= cfg.rider_share * tracks.frames[small].size and d <= _extent(area[small] + area[big], cfg)
+            close >= cfg.rider_own_share * tracks.frames[small].size and d <= _extent(area[small] + area[big], cfg)
         )
         turns = d <= cfg.min_radius_m and shared <= cfg.rider_turns * min(tracks.frames[small].size,
                                                                           tracks.frames[big].size)  # fmt: skip
