@@ -142,6 +142,7 @@ def riders(tracks: TrackSummary, cfg: StitchConfig = StitchConfig()) -> dict[int
     """Rider track row -> its plant's track row (see the module doc); a plant is never itself a rider."""
     beside = tracks.beside if tracks.beside is not None else np.zeros((0, 3), np.int64)
     area = np.nan_to_num(tracks.area_cm2, nan=0.0)
+    known = np.isfinite(tracks.area_cm2)  # seen complete: a sliver at the image edge is not a fragment
     best: dict[int, tuple[int, int]] = {}  # rider -> (close frames, host)
     for a, b, close in beside.tolist():
         small, big = (a, b) if area[a] < area[b] else (b, a)
@@ -151,8 +152,12 @@ def riders(tracks: TrackSummary, cfg: StitchConfig = StitchConfig()) -> dict[int
         if close < cfg.rider_share * shared:
             continue  # not beside it whenever both were seen
         d = float(np.hypot(*(tracks.xy[small] - tracks.xy[big])))
-        fragment = area[small] <= cfg.rider_max_area_share * area[big] and (
-            close >= cfg.rider_own_share * tracks.frames[small].size and d <= _extent(area[small] + area[big], cfg)
+        fragment = (
+            known[small]
+            and area[small] <= cfg.rider_max_area_share * area[big]
+            and (
+                close >= cfg.rider_own_share * tracks.frames[small].size and d <= _extent(area[small] + area[big], cfg)
+            )
         )
         turns = d <= cfg.min_radius_m and shared <= cfg.rider_turns * min(tracks.frames[small].size,
                                                                           tracks.frames[big].size)  # fmt: skip
