@@ -137,8 +137,8 @@ def finalize_outputs(
     # rows weigh the vegetation seen (area over all sightings of all tracks): a plant seen in one piece or two,
     # tracked as one track or as two, weighs the same
     seen = obs.group_by("plant_id").agg(pl.col("area_px").fill_null(0.0).sum().alias("_w"))
-    weight = table.select("plant_id").join(seen, on="plant_id", how="left", maintain_order="left")["_w"]
-    weight = weight.fill_null(0.0).to_numpy()
+    joined = table.select("plant_id").join(seen, on="plant_id", how="left", maintain_order="left")
+    weight = joined["_w"].fill_null(0.0).to_numpy()
     fit_on = table["n_obs"].to_numpy() >= cfg.rows.min_sightings
     fit = fit_rows(along[fit_on], across[fit_on], weight[fit_on], cfg.rows)
     if not fit.found:
