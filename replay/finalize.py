@@ -5,7 +5,9 @@ back and rewritten (``observations.parquet`` in parts of whole tracks or plants,
 and row group by row group, so a long drive's observations are never held whole):
 
 1. **Stitching** (:mod:`tracking.stitch`): online tracks that are one plant (close field positions, never
-   in one frame, like sizes) get one final ``plant_id``; the online ID stays as ``track_id``.
+   in one frame, like sizes; or a fragment tracked beside its plant) get one final ``plant_id``; the online
+   ID stays as ``track_id``. The plant table counts one sighting per frame (the areas of co-visible tracks
+   of one plant summed).
 2. **Crop rows** (:mod:`tracking.rows`), fitted on the final plants: each is crop (``row``,
    ``row_offset_m``) or off-row vegetation; a plant on a row but far smaller than the row's plants
    (``rows.min_area_share`` of their median area) is not crop either (an in-row weed, or a fragment
@@ -32,12 +34,12 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from replay.sinks._files import write_json, write_table
-from replay.sinks.partitions import PARTITION_ROWS, groups, key_rows, part_labels, read_parts
+from replay.sinks.partitions import PARTITION_ROWS, frame_parts, groups, key_rows, part_labels, read_parts
 from replay.sinks.plants import PlantTableConfig, plant_aggregates, plant_rows, with_sprays
 from replay.sinks.rowgroups import RowGroupWriter
 from tracking.errors import Warnings
 from tracking.rows import RowConfig, fit_rows, label_rows, undersized
-from tracking.stitch import StitchConfig, TrackSummary, stitch, track_summary
+from tracking.stitch import StitchConfig, TrackSummary, beside_counts, stitch, sum_beside, track_summary, with_beside
 
 WEED_COLUMNS = ("weed_id", "along_m", "across_m", "area_cm2", "area_px", "first_frame", "last_frame", "n_obs")
 
@@ -68,12 +70,20 @@ def stitched_observations(
     parts = groups(ids, part_labels(rows["rows"].to_numpy(), max_rows))
     cols = ("plant_id", "frame", "along_m", "across_m", "area_px", "complete")
     summaries = []
+    radius = cfg.stitching.rider_max_m
     for obs in read_parts(path, "plant_id", parts, cols):
         area = obs.select(pl.when(pl.col("complete")).then(pl.col("area_px") * cm2)).to_series().to_numpy()
         along, across = (obs[c].fill_null(np.nan).to_numpy() for c in ("along_m", "across_m"))
         tid, frame = obs["plant_id"].to_numpy(), obs["frame"].to_numpy()
-        summaries.append(track_summary(tid, frame, along, across, np.asarray(area, np.float64)))
-    mapping = stitch(_concat_summaries(summaries), cfg.stitching)
+        summaries.append(track_summary(tid, frame, along, across, np.asarray(area, np.float64), radius))
+    ts = _concat_summaries(summaries)
+    if len(summaries) > 1 and cfg.stitching.riders:  # tracks seen beside each other: counted frame by frame
+        ts = with_beside(ts, sum_beside([
+            beside_counts(f["plant_id"].to_numpy(), f["frame"].to_numpy(),
+                          f.select("along_m", "across_m").fill_null(np.nan).to_numpy(), radius)
+            for f in frame_parts(path, ("plant_id", "along_m", "across_m"), max_rows)
+        ]))  # fmt: skip
+    mapping = stitch(ts, cfg.stitching)
     keys = pl.DataFrame({"track_id": list(mapping), "plant_id": list(mapping.values())},
                         schema={"track_id": pl.Int64, "plant_id": pl.Int64})  # fmt: skip
     merged = len(mapping) - len(set(mapping.values()))
@@ -93,11 +103,24 @@ def _concat_summaries(parts: list[TrackSummary]) -> TrackSummary:
     )
 
 
+def one_row_per_frame(obs: pl.DataFrame) -> pl.DataFrame:
+    """One sighting per (frame, plant): a plant stitched from co-visible tracks (a fragment riding beside it)
+    keeps its largest track's row, with the areas of all of them summed."""
+    if obs.is_empty() or not obs.select(pl.struct("frame", "plant_id").is_duplicated().any()).item():
+        return obs
+    areas = obs.group_by("frame", "plant_id").agg(
+        pl.col("area_px").sum(),
+        pl.when(pl.col("area_cm2").is_null().all()).then(None).otherwise(pl.col("area_cm2").sum()).alias("area_cm2"),
+    )
+    main = obs.sort("area_px", descending=True).unique(["frame", "plant_id"], keep="first", maintain_order=True)
+    return main.drop("area_px", "area_cm2").join(areas, on=["frame", "plant_id"]).select(obs.columns).sort("frame")
+
+
 def _plant_parts(
     path: Path, keys: pl.DataFrame, cfg: PlantTableConfig, gsd_mm: float | None, max_rows: int
 ) -> tuple[pl.DataFrame, pl.DataFrame]:
-    """The plant table of the final IDs, and every plant's median areas over all its sightings (for weeds),
-    from the observation file read in parts of whole final plants."""
+    """The plant table of the final IDs, and every plant's median areas (for weeds) and summed area (``_w``,
+    the row fit's weight) over all its sightings, from the observation file read in parts of whole plants."""
     per_track = key_rows(path, "plant_id").rename({"plant_id": "track_id"}).join(keys, on="track_id")
     per_plant = per_track.group_by("plant_id").agg(pl.col("rows").sum()).sort("plant_id")
     label = pl.DataFrame({"plant_id": per_plant["plant_id"],
@@ -107,9 +130,10 @@ def _plant_parts(
     aggs, areas = [], []
     for part in read_parts(path, "plant_id", parts):
         obs = _final_ids(part, keys)
-        aggs.append(plant_aggregates(obs))
+        aggs.append(plant_aggregates(one_row_per_frame(obs)))
         areas.append(obs.group_by("plant_id").agg(
-            pl.col("area_px").median().alias("_apx"), pl.col("area_cm2").median().alias("_acm2")
+            pl.col("area_px").median().alias("_apx"), pl.col("area_cm2").median().alias("_acm2"),
+            pl.col("area_px").fill_null(0.0).sum().alias("_w"),
         ))  # fmt: skip
     return plant_rows(pl.concat(aggs), cfg, gsd_mm), pl.concat(areas)
 
@@ -175,8 +199,13 @@ def finalize_outputs(
     ).drop("_t")  # fmt: skip
     along = table["along_m"].fill_null(np.nan).to_numpy()
     across = table["across_m"].fill_null(np.nan).to_numpy()
+    # rows weigh the vegetation seen (area over all sightings of all tracks): a plant seen in one piece or two,
+    # tracked as one track or as two, weighs the same
+    joined = table.select("plant_id").join(any_area.select("plant_id", "_w"), on="plant_id", how="left",
+                                           maintain_order="left")  # fmt: skip
+    weight = joined["_w"].fill_null(0.0).to_numpy()
     fit_on = table["n_obs"].to_numpy() >= cfg.rows.min_sightings
-    fit = fit_rows(along[fit_on], across[fit_on], table["n_obs"].to_numpy()[fit_on], cfg.rows)
+    fit = fit_rows(along[fit_on], across[fit_on], weight[fit_on], cfg.rows)
     if not fit.found:
         name = outdir.name.split(".tmp-")[0]  # the output's own name, not its temporary sibling's
         warnings.warn("no_rows", f"{name}: no crop rows found ({fit.reason}): every plant counts as crop")

@@ -6,7 +6,7 @@ import numpy as np
 import polars as pl
 import pytest
 
-from replay.sinks.partitions import groups, key_rows, part_labels, read_parts
+from replay.sinks.partitions import frame_parts, groups, key_rows, part_labels, read_parts
 
 
 def test_parts_hold_whole_keys_and_at_most_max_rows_plus_one_key():
@@ -46,3 +46,15 @@ def test_read_parts_gives_each_keys_rows_in_file_order(tmp_path):
     sparse = [keys[::3]]  # a part with gaps between its keys: the filter is exact, not a range
     assert set(next(read_parts(path, "key", [*sparse, keys[1::3]]))["key"].to_list()) == set(keys[::3].tolist())
     assert next(read_parts(path, "key", parts[:1])).equals(df)  # one part: the whole table
+
+
+def test_frame_parts_never_cut_a_frame_and_read_an_unordered_table_whole(tmp_path):
+    frames = np.repeat(np.arange(10), [3, 1, 4, 2, 2, 5, 1, 1, 3, 2])
+    df = pl.DataFrame({"frame": frames, "plant_id": np.arange(frames.size)})
+    df.write_parquet(tmp_path / "o.parquet", row_group_size=4)
+    parts = list(frame_parts(tmp_path / "o.parquet", ("plant_id",), max_rows=4))
+    assert len(parts) > 1 and pl.concat(parts).equals(df)
+    assert all(set(a["frame"]).isdisjoint(b["frame"]) for a, b in zip(parts, parts[1:], strict=False))
+    df.reverse().write_parquet(tmp_path / "r.parquet", row_group_size=4)
+    (whole,) = frame_parts(tmp_path / "r.parquet", ("plant_id",), max_rows=4)
+    assert whole.equals(df.reverse())

@@ -58,3 +58,28 @@ def read_parts(
             keep = keep & pl.col(key).is_in(pl.Series(ids, dtype=pl.Int64).implode())
         q = scan.filter(keep)
         yield (q.select(columns) if columns is not None else q).collect()
+
+
+def frame_parts(source: Path, columns: Sequence[str], max_rows: int = PARTITION_ROWS) -> Iterator[pl.DataFrame]:
+    """The table in parts of about ``max_rows`` rows that never cut a frame: for per-frame work, such as which
+    tracks were seen beside each other. The sinks write frame after frame; a table that is not in frame order
+    is read whole (its ``columns`` only)."""
+    import pyarrow.parquet as pq
+
+    cols = list(dict.fromkeys(["frame", *columns]))
+    if pl.scan_parquet(source).select((pl.col("frame").diff() < 0).any()).collect().item():
+        yield pl.read_parquet(source, columns=cols)
+        return
+    carry: pl.DataFrame | None = None
+    with pq.ParquetFile(source) as f:
+        for batch in f.iter_batches(batch_size=max_rows, columns=cols):
+            part = pl.DataFrame(pl.from_arrow(batch))
+            if carry is not None:
+                part = pl.concat([carry, part])
+            last = part["frame"][-1]
+            cut = part["frame"].search_sorted(last, side="left")
+            if cut:
+                yield part[:cut]
+            carry = part[cut:]
+    if carry is not None and len(carry):
+        yield carry
