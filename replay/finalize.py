@@ -31,7 +31,7 @@ import polars as pl
 from replay.sinks._files import write_json, write_table
 from replay.sinks.plants import PlantTableConfig, plant_table, with_sprays
 from tracking.errors import Warnings
-from tracking.rows import RowConfig, fit_rows, label_rows, undersized
+from tracking.rows import RowConfig, RowCues, fit_rows, label_rows, undersized
 from tracking.stitch import StitchConfig, stitch, track_summary
 
 WEED_COLUMNS = ("weed_id", "along_m", "across_m", "area_cm2", "area_px", "first_frame", "last_frame", "n_obs")
@@ -62,6 +62,23 @@ def stitched_observations(obs: pl.DataFrame, cfg: FinalizeConfig, gsd_mm: float)
     out = obs.join(keys, on="track_id", how="left")
     merged = len(mapping) - len(set(mapping.values()))
     return out, merged
+
+
+def row_cues(obs: pl.DataFrame | pl.LazyFrame, table: pl.DataFrame, image_width: int | None) -> RowCues:
+    """Per plant of ``table``: share of its sightings at the lateral image edge, median lateral image position
+    (-1..1; unknown without ``image_width``) and median area: the :class:`~tracking.rows.RowCues`."""
+    half = (image_width - 1) / 2.0 if image_width else np.nan  # pixel-centre coordinates
+    per = (
+        obs.lazy()
+        .group_by("plant_id")
+        .agg(
+            pl.col("touches_edge").cast(pl.Float64).mean().alias("_edge"),
+            ((pl.col("x_px") - half) / half).median().alias("_lateral"),
+        )
+    )
+    cues = table.select("plant_id").join(per.collect(), on="plant_id", how="left", maintain_order="left")
+    edge, lateral = (cues[c].fill_null(np.nan).fill_nan(np.nan).to_numpy() for c in ("_edge", "_lateral"))
+    return RowCues(edge, lateral, table["area_px"].fill_null(np.nan).to_numpy())
 
 
 def _weeds(table: pl.DataFrame, obs: pl.DataFrame) -> pl.DataFrame:
@@ -98,11 +115,13 @@ def finalize_outputs(
     field_gsd_mm: float,
     plants_cfg: PlantTableConfig | None = None,
     warnings: Warnings | None = None,
+    image_width: int | None = None,
 ) -> dict[str, Any] | None:
     """Rewrite the tables in ``outdir`` (see the module doc); returns the updated summary document.
 
     ``gsd_mm``: the drive's ground sampling (None: unknown, areas in pixels); ``field_gsd_mm``: the one
-    the tracker's field positions were computed with.
+    the tracker's field positions were computed with; ``image_width`` (px) places each plant in the image
+    for the crop rows (None: the rows are found without it).
     """
     if not cfg.enabled:
         return summary
@@ -119,7 +138,8 @@ def finalize_outputs(
     along = table["along_m"].fill_null(np.nan).to_numpy()
     across = table["across_m"].fill_null(np.nan).to_numpy()
     fit_on = table["n_obs"].to_numpy() >= cfg.rows.min_sightings
-    fit = fit_rows(along[fit_on], across[fit_on], table["n_obs"].to_numpy()[fit_on], cfg.rows)
+    cues = row_cues(obs, table, image_width).take(fit_on)
+    fit = fit_rows(along[fit_on], across[fit_on], table["n_obs"].to_numpy()[fit_on], cfg.rows, cues)
     if not fit.found:
         name = outdir.name.split(".tmp-")[0]  # the output's own name, not its temporary sibling's
         warnings.warn("no_rows", f"{name}: no crop rows found ({fit.reason}): every plant counts as crop")

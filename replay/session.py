@@ -46,6 +46,7 @@ from replay.sinks.summary import plain, versions
 from replay.sinks.thumbs import ThumbnailSink
 from tracking.config import DEFAULT_PRESET, PRESETS, TrackerConfig, TrackerName, preset
 from tracking.errors import ConfigError, Warnings
+from tracking.fieldmap import FieldMap
 from tracking.motion import ImageMotionConfig
 from tracking.overlay import load_toml, override, to_dict
 from tracking.segment.exg import ExgConfig
@@ -218,7 +219,9 @@ def replay_drive(
         finally:
             bar.close()
         field_gsd = pipe.tracker.config.fieldmap.gsd_mm
-        fin = cfg.finalize, geometry.gsd_mm, field_gsd, cfg.output.plants, warnings
+        fmap = getattr(pipe.tracker, "field", None)
+        width = fmap.image_shape[1] if isinstance(fmap, FieldMap) else None  # where plants are in the image
+        fin = cfg.finalize, geometry.gsd_mm, field_gsd, cfg.output.plants, warnings, width
         doc = finalize_outputs(tmp, summary.doc, *fin)  # stitching and crop rows, before the rename
     return ReplayResult(outdir, doc or {})
 

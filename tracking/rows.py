@@ -6,6 +6,12 @@ candidate slope, how concentrated the intercepts ``across − s * along`` are), 
 the sighting-weighted intercept density, and each row then gets its own robust quadratic correction,
 which absorbs the slow curve that a yaw drift or image-only motion bends into the map.
 
+The rows are those of the one bed the robot drives along (:class:`RowCues` says what the camera saw of
+each plant): a plant seen only at the lateral image edge (a neighbouring bed's plant reaching into view)
+is no evidence of a row; a candidate row centred near the lateral image edge, or whose plants are far
+smaller than the strongest row's, is not one of the bed's; and of the rest, the bed is the set of rows
+at regular spacing, with the strongest row, that covers the image centre (the drive's centre line).
+
 A drive with no rows (too few plants, or positions spread evenly, as in broadcast sowing) has
 ``found = False``: every track is crop, and the caller warns once.
 
@@ -36,15 +42,47 @@ class RowConfig:
     min_share: float = 0.5  # the rows together hold at least this share of the weight
     min_relative: float = 0.4  # a row holds at least this share of the first row's places and weight
     min_contrast: float = 3.0  # a row holds this many times the weight of its flanks (tolerance..2 tolerance)
+    min_contrast_alike: float = 1.5  # ... or this many, where it is alike the strongest row (weeds beside it)
+    alike_share: float = 0.75  # alike: at least this share of the strongest row's places and median area
     min_sightings: int = 3  # tracks seen fewer times take no part in the fit (they are still labelled)
     curve_min_span_m: float = 1.0  # a row's quadratic correction needs plants over this much of the pass
     min_area_share: float = 0.4  # on a row but smaller than this share of the row plants' median area: not crop
+    # the one bed driven along (used where :class:`RowCues` are given)
+    max_lateral: float = 0.7  # a row centred farther out in the image (0 centre, 1 lateral edge) is not the bed's
+    min_row_area_share: float = 0.4  # a row whose plants' median area is under this share of the strongest row's
+    spacing_tolerance: float = 0.25  # the bed's row gaps differ by at most this share of their mean
+    centre_margin: float = 0.1  # the bed's rows reach to within this of the image centre (lateral units)
+    max_candidates: int = 10  # the strongest candidate rows considered for the bed
 
     def __post_init__(self) -> None:
         if not (self.tolerance_m > 0 and self.min_row_gap_m > self.tolerance_m and self.bin_m > 0):
             raise ValueError("rows: need tolerance_m > 0, min_row_gap_m > tolerance_m, bin_m > 0")
         if self.slope_steps < 1 or self.max_slope < 0 or self.min_plants < 2:
             raise ValueError("rows: need slope_steps >= 1, max_slope >= 0, min_plants >= 2")
+        if not (self.max_lateral > 0 and self.spacing_tolerance >= 0 and 1 <= self.max_candidates <= 16):
+            raise ValueError("rows: need max_lateral > 0, spacing_tolerance >= 0, 1 <= max_candidates <= 16")
+
+
+@dataclass(frozen=True)
+class RowCues:
+    """What the camera saw of each plant, to tell the driven bed's rows from the rest (NaN: unknown).
+
+    ``edge``: share of its sightings touching the lateral (left/right) image edge; ``lateral``: its median
+    lateral image position, -1 at the left edge, 0 at the centre, +1 at the right edge; ``area``: its median
+    area (any unit, the same for all plants).
+    """
+
+    edge: np.ndarray
+    lateral: np.ndarray
+    area: np.ndarray
+
+    @classmethod
+    def unknown(cls, n: int) -> RowCues:
+        nan = np.full(n, np.nan)
+        return cls(nan, nan, nan)
+
+    def take(self, keep: np.ndarray) -> RowCues:
+        return RowCues(*(np.asarray(a, np.float64).ravel()[keep] for a in (self.edge, self.lateral, self.area)))
 
 
 @dataclass(frozen=True)
@@ -88,32 +126,38 @@ def _density(intercepts: np.ndarray, w: np.ndarray, lo: float, nbins: int, bin_m
     np.add.at(hist, (np.broadcast_to(s, idx.shape), idx), np.broadcast_to(w, idx.shape))
     k = np.array([0.25, 0.5, 1.0, 0.5, 0.25])
     pad = np.pad(hist, ((0, 0), (2, 2)))
-    return sum(k[i] * pad[:, i : i + nbins] for i in range(5))
+    out = np.zeros_like(hist)
+    for i in range(5):
+        out += k[i] * pad[:, i : i + nbins]
+    return out
 
 
-def _peaks(dens: np.ndarray, min_gap_bins: int) -> np.ndarray:
-    """Bins of local maxima, strongest first, each at least ``min_gap_bins`` from a stronger one."""
-    order = np.argsort(-dens, kind="stable")
-    chosen: list[int] = []
-    for b in order:
-        if dens[b] <= 0:
-            break
-        if all(abs(int(b) - c) >= min_gap_bins for c in chosen):
-            chosen.append(int(b))
-    return np.asarray(chosen, np.int64)
+@dataclass(frozen=True)
+class _Candidate:
+    """A peak of the intercept density that holds enough plants to be a row."""
+
+    centre: float  # intercept at the positions' median along
+    places: int
+    weight: float
+    lateral: float  # its plants' median lateral image position (NaN: unknown)
+    area: float  # its plants' median area (NaN: unknown)
+    contrast: float  # its weight over its flanks'
 
 
 def fit_rows(along: np.ndarray, across: np.ndarray, weight: np.ndarray | None = None,
-             cfg: RowConfig = RowConfig()) -> RowFit:  # fmt: skip
+             cfg: RowConfig = RowConfig(), cues: RowCues | None = None) -> RowFit:  # fmt: skip
     """The rows through these positions (one per track, ``weight`` e.g. its sightings); see the module doc."""
     along = np.asarray(along, np.float64).ravel()
     across = np.asarray(across, np.float64).ravel()
     w = np.ones_like(along) if weight is None else np.asarray(weight, np.float64).ravel()
+    cues = cues if cues is not None else RowCues.unknown(along.size)
     ok = np.isfinite(along) & np.isfinite(across) & (w > 0)
-    along, across, w = along[ok], across[ok], w[ok]
+    # many sightings count more, but no single track rules; a plant seen only at the lateral edge not at all
+    w = np.sqrt(np.where(ok, w, 0.0)) * (1.0 - np.clip(np.nan_to_num(cues.edge, nan=0.0), 0.0, 1.0))
+    ok &= w > 0
+    along, across, w, cues = along[ok], across[ok], w[ok], cues.take(ok)
     if along.size < cfg.min_plants:
-        return RowFit(False, reason=f"{along.size} plant positions, fewer than {cfg.min_plants}")
-    w = np.sqrt(w)  # many sightings count more, but no single track rules
+        return RowFit(False, reason=f"{along.size} plant positions inside the view, fewer than {cfg.min_plants}")
     a0 = float(np.median(along))
     da = along - a0
     slopes = np.linspace(-cfg.max_slope, cfg.max_slope, cfg.slope_steps)
@@ -124,29 +168,13 @@ def fit_rows(along: np.ndarray, across: np.ndarray, weight: np.ndarray | None = 
     best = int(np.argmax((dens**2).sum(axis=1)))  # the most concentrated intercepts
     slope = float(slopes[best])
     c = inter[best]
-    gap_bins = max(int(round(cfg.min_row_gap_m / cfg.bin_m)), 1)
-    rows: list[float] = []
-    strongest = (0.0, 0.0)  # the first row's places and weight
-    total = float(w.sum())
-    for b in _peaks(dens[best], gap_bins):
-        centre = lo + (b + 0.5) * cfg.bin_m
-        dist = np.abs(c - centre)
-        near = dist <= cfg.tolerance_m
-        flank = (dist > cfg.tolerance_m) & (dist <= 2 * cfg.tolerance_m)  # as wide as the row's band
-        places = np.unique(np.floor(da[near] / cfg.place_m)).size  # a weed in pieces is one place
-        wn = float(w[near].sum())
-        weak = places < cfg.min_relative * strongest[0] or wn < cfg.min_relative * strongest[1]
-        if places < cfg.min_plants or wn < cfg.min_contrast * w[flank].sum() or weak:
-            continue
-        if not rows:
-            strongest = (float(places), wn)
-        rows.append(float(np.average(c[near], weights=w[near])))  # refine to the weighted mean
-    if not rows:
+    cands = _bed(_candidates(c, da, w, cues, lo + (_peaks(dens[best], cfg) + 0.5) * cfg.bin_m, cfg), cfg)
+    if not cands:
         return RowFit(False, reason="no line holds enough plants (no crop rows, e.g. broadcast sowing)")
-    ints = np.sort(np.asarray(rows))
+    ints = np.sort(np.asarray([k.centre for k in cands]))
     dist = np.abs(c[:, None] - ints[None, :])
     on = dist.min(axis=1) <= cfg.tolerance_m
-    share = float(w[on].sum() / total)
+    share = float(w[on].sum() / w.sum())
     if share < cfg.min_share:
         return RowFit(False, reason=f"rows hold {share:.0%} of the plants, under {cfg.min_share:.0%}")
     curves = np.zeros((ints.size, 3))
@@ -159,6 +187,84 @@ def fit_rows(along: np.ndarray, across: np.ndarray, weight: np.ndarray | None = 
     abs_curves = np.stack([_shift_poly(q, a0) for q in curves])
     ints_abs = ints - slope * a0
     return RowFit(True, slope, ints_abs, abs_curves)
+
+
+def _peaks(dens: np.ndarray, cfg: RowConfig) -> np.ndarray:
+    """Bins of local maxima, strongest first, each at least ``min_row_gap_m`` from a stronger one."""
+    gap_bins = max(int(round(cfg.min_row_gap_m / cfg.bin_m)), 1)
+    order = np.argsort(-dens, kind="stable")
+    chosen: list[int] = []
+    for b in order:
+        if dens[b] <= 0:
+            break
+        if all(abs(int(b) - c) >= gap_bins for c in chosen):
+            chosen.append(int(b))
+    return np.asarray(chosen, np.int64)
+
+
+def _candidates(c: np.ndarray, da: np.ndarray, w: np.ndarray, cues: RowCues, centres: np.ndarray,
+                cfg: RowConfig) -> list[_Candidate]:  # fmt: skip
+    """The peaks at ``centres`` (strongest first) holding enough distinct places, above their flanks."""
+    out: list[_Candidate] = []
+    for centre in centres:
+        dist = np.abs(c - centre)
+        near = dist <= cfg.tolerance_m
+        flank = (dist > cfg.tolerance_m) & (dist <= 2 * cfg.tolerance_m)  # as wide as the row's band
+        places = np.unique(np.floor(da[near] / cfg.place_m)).size  # a weed in pieces is one place
+        wn, wf = float(w[near].sum()), float(w[flank].sum())
+        if places < cfg.min_plants or wn < min(cfg.min_contrast, cfg.min_contrast_alike) * wf:
+            continue
+        mean = float(np.average(c[near], weights=w[near]))  # refine to the weighted mean
+        lateral, area = _wmedian(cues.lateral[near], w[near]), _wmedian(cues.area[near], w[near])
+        out.append(_Candidate(mean, places, wn, lateral, area, wn / wf if wf > 0 else np.inf))
+        if len(out) >= cfg.max_candidates:
+            break
+    return out
+
+
+def _bed(cands: list[_Candidate], cfg: RowConfig) -> list[_Candidate]:
+    """The rows of the driven bed among the candidates (strongest first); see the module doc."""
+    cands = [k for k in cands if not abs(k.lateral) > cfg.max_lateral]  # unknown (NaN) lateral passes
+    strong = [k for k in cands if k.contrast >= cfg.min_contrast]
+    if not strong:
+        return []
+    ref = strong[0]
+
+    def keep(k: _Candidate) -> bool:
+        if k.places < cfg.min_relative * ref.places or k.weight < cfg.min_relative * ref.weight:
+            return False
+        if k.area < cfg.min_row_area_share * ref.area:  # False where unknown
+            return False
+        alike = k.places >= cfg.alike_share * ref.places and not k.area < cfg.alike_share * ref.area
+        return k.contrast >= cfg.min_contrast or (alike and k.contrast >= cfg.min_contrast_alike)
+
+    cands = [ref, *(k for k in cands if k is not ref and keep(k))]
+    centre = np.array([k.centre for k in cands])
+    lateral = np.array([k.lateral for k in cands])
+    weight = np.array([k.weight for k in cands])
+    best: tuple[bool, float] = (False, -1.0)
+    chosen = [0]
+    for mask in range(1, 1 << len(cands), 2):  # every set with the strongest row (index 0)
+        idx = [k for k in range(len(cands)) if mask >> k & 1]
+        gaps = np.diff(np.sort(centre[idx]))
+        if gaps.size > 1 and np.ptp(gaps) > cfg.spacing_tolerance * gaps.mean():
+            continue  # not at regular spacing
+        lat = lateral[idx][np.isfinite(lateral[idx])]
+        covers = not lat.size or bool(lat.min() - cfg.centre_margin <= 0.0 <= lat.max() + cfg.centre_margin)
+        key = (covers, float(weight[idx].sum()))
+        if key > best:
+            best, chosen = key, idx
+    return [cands[k] for k in chosen]
+
+
+def _wmedian(v: np.ndarray, w: np.ndarray) -> float:
+    """The weighted median of the finite values (NaN: none)."""
+    ok = np.isfinite(v) & (w > 0)
+    if not ok.any():
+        return float("nan")
+    order = np.argsort(v[ok])
+    cw = np.cumsum(w[ok][order])
+    return float(v[ok][order][np.searchsorted(cw, 0.5 * cw[-1])])
 
 
 def _robust_quadratic(x: np.ndarray, y: np.ndarray, w: np.ndarray, tol: float) -> np.ndarray:
@@ -215,41 +321,61 @@ def undersized(area: np.ndarray, crop: np.ndarray, min_share: float) -> np.ndarr
 class OnlineRows:
     """Rows refitted every ``refit_every`` frames from the tracks seen so far (for stages running per frame).
 
-    :meth:`update` takes a frame's track IDs and positions (metres); :meth:`is_crop` says, per ID, whether
-    it is on a row of the latest fit (or everything, while no rows are found).
+    :meth:`update` takes a frame's track IDs and positions (metres), and optionally per sighting whether it
+    touches the lateral image edge, its lateral image position (-1..1) and its area (NaN: incomplete), the
+    sightings' :class:`RowCues`; :meth:`is_crop` says, per ID, whether it is on a row of the latest fit (or
+    everything, while no rows are found).
     """
 
     def __init__(self, cfg: RowConfig = RowConfig(), refit_every: int = 10) -> None:
         self.cfg = cfg
         self.refit_every = max(int(refit_every), 1)
         self.fit = RowFit(False, reason="not fitted yet")
-        self._sum: dict[int, np.ndarray] = {}  # id -> (sum along, sum across, sightings)
+        # id -> sums of along, across, sightings, edge, lateral, lateral count, area, area count
+        self._sum: dict[int, np.ndarray] = {}
         self._frames = 0
 
-    def update(self, ids: np.ndarray, xy: np.ndarray) -> None:
+    def update(self, ids: np.ndarray, xy: np.ndarray, edge: np.ndarray | None = None,
+               lateral: np.ndarray | None = None, area: np.ndarray | None = None) -> None:  # fmt: skip
         xy = np.asarray(xy, np.float64).reshape(-1, 2)
-        for pid, p in zip(np.asarray(ids).tolist(), xy, strict=True):
-            if pid <= 0 or not np.isfinite(p).all():
+        n = xy.shape[0]
+        seen = np.zeros((n, 8))
+        seen[:, :2], seen[:, 2] = xy, 1.0
+        for col, v in ((3, edge), (4, lateral), (6, area)):
+            v = np.full(n, np.nan) if v is None else np.asarray(v, np.float64).ravel()
+            known = np.isfinite(v)
+            seen[:, col] = np.where(known, v, 0.0)
+            if col > 3:
+                seen[:, col + 1] = known
+        for pid, row in zip(np.asarray(ids).tolist(), seen, strict=True):
+            if pid <= 0 or not np.isfinite(row[:2]).all():
                 continue
-            acc = self._sum.setdefault(int(pid), np.zeros(3))
-            acc[:2] += p
-            acc[2] += 1
+            acc = self._sum.setdefault(int(pid), np.zeros(8))
+            acc += row
         self._frames += 1
         if self._frames % self.refit_every == 0:
             self.refit()
 
     def positions(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(ids, mean positions (K, 2), sightings) of the tracks seen so far."""
-        if not self._sum:
-            return np.zeros(0, np.int64), np.zeros((0, 2)), np.zeros(0)
-        ids = np.fromiter(self._sum, np.int64, len(self._sum))
-        acc = np.stack(list(self._sum.values()))
+        ids, acc = self._table()
         return ids, acc[:, :2] / acc[:, 2:3], acc[:, 2]
 
+    def cues(self) -> RowCues:
+        """The :class:`RowCues` of the tracks seen so far (means over their sightings), in :meth:`positions` order."""
+        _, acc = self._table()
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return RowCues(acc[:, 3] / acc[:, 2], acc[:, 4] / acc[:, 5], acc[:, 6] / acc[:, 7])
+
+    def _table(self) -> tuple[np.ndarray, np.ndarray]:
+        if not self._sum:
+            return np.zeros(0, np.int64), np.zeros((0, 8))
+        return np.fromiter(self._sum, np.int64, len(self._sum)), np.stack(list(self._sum.values()))
+
     def refit(self) -> RowFit:
-        ids, xy, n = self.positions()
+        _, xy, n = self.positions()
         use = n >= self.cfg.min_sightings
-        self.fit = fit_rows(xy[use, 0], xy[use, 1], n[use], self.cfg)
+        self.fit = fit_rows(xy[use, 0], xy[use, 1], n[use], self.cfg, self.cues().take(use))
         return self.fit
 
     def is_crop(self, ids: np.ndarray, xy: np.ndarray) -> np.ndarray:
