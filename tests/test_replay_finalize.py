@@ -126,3 +126,28 @@ def test_thumbnails_follow_the_final_ids(tmp_path):
     out = pl.read_parquet(tmp_path / "thumbs.parquet")
     assert out.columns[:2] == ["plant_id", "track_id"]
     assert out.select("plant_id", "track_id", "jpeg").rows() == [(3, 3, b"a")]
+
+
+def test_the_neighbouring_beds_plants_at_the_image_edges_are_weeds(tmp_path):
+    out = tmp_path / "r"
+    tracks = _bed()
+    width = 810
+    edge_ids = []
+    for k in range(8):  # the next beds' outer rows, reaching into the view at both lateral edges
+        for side in (-1, 1):
+            tid = 100 + len(edge_ids)
+            edge_ids.append(tid)
+            tracks.append((tid, range(0, 30), 0.2 * k + 0.1, side * 0.55, 1500.0))
+    out.mkdir()
+    obs = _obs(tracks)
+    x = pl.col("across_m") / (GSD / 1000) + (width - 1) / 2  # a camera centred over the bed
+    edge = pl.col("plant_id").is_in(edge_ids)
+    obs = obs.with_columns(
+        x.alias("x_px"), edge.alias("touches_edge"), pl.when(edge).then(False).otherwise(True).alias("complete")
+    )
+    obs.write_parquet(out / "observations.parquet")
+    _sprays([]).write_parquet(out / "spray_log.parquet")
+    (out / "summary.json").write_text(json.dumps({"outputs": {}, "frames": {}}))
+    doc = finalize_outputs(out, None, FinalizeConfig(), GSD, GSD, warnings=Warnings(echo=False), image_width=width)
+    assert doc["finalize"]["rows"] == 2 and doc["finalize"]["crop_plants"] == 12
+    assert set(edge_ids) <= set(pl.read_parquet(out / "weeds.parquet")["weed_id"])

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tracking.rows import OFF_ROW, OnlineRows, RowConfig, fit_rows, label_rows, undersized
+from tracking.rows import OFF_ROW, OnlineRows, RowConfig, RowCues, fit_rows, label_rows, undersized
 
 
 def _bed(rng, slope=0.0, curve=0.0, n=15, gap=0.27, length=3.0):
@@ -90,3 +90,117 @@ def test_a_weed_in_many_pieces_makes_no_row():
     wc = np.r_[rng.normal(0.0, 0.004, 6), 0.01]
     fit = fit_rows(np.r_[along, wa], np.r_[across, wc], np.r_[np.full(along.size, 9), np.full(7, 9)])
     assert fit.found and fit.n_rows == 2
+
+
+HALF_VIEW_M = 0.567  # half the image width on the ground (810 px at 1.4 mm)
+
+
+def _cues(across, area=None, camera=0.0):
+    """What a camera centred over ``camera`` sees: at the lateral edge beyond 0.5 m, lateral -1..1, area."""
+    lateral = (np.asarray(across) - camera) / HALF_VIEW_M
+    area = np.full(lateral.size, 2000.0) if area is None else np.asarray(area, np.float64)
+    return RowCues((np.abs(lateral) > 0.5 / HALF_VIEW_M).astype(float), lateral, area)
+
+
+def _neighbours(rng, slope=0.0, curve=0.0, length=3.0, across=0.56):
+    """The next beds' outer rows, at both lateral edges of the view: (along, across)."""
+    a = np.r_[np.arange(0.1, length, 0.2), np.arange(0.05, length, 0.2)] + rng.normal(0, 0.01, 30)
+    side = np.r_[np.full(15, -1.0), np.full(15, 1.0)]
+    return a, side * across + slope * a + curve * a**2 + rng.normal(0, 0.008, 30)
+
+
+@pytest.mark.parametrize(("slope", "curve"), [(0.0, 0.0), (0.06, 0.0), (0.0, 0.012)])
+def test_neighbouring_beds_at_the_edges_are_no_rows(slope, curve):
+    rng = np.random.default_rng(7)
+    along, across, row = _bed(rng, slope, curve)
+    na, nc = _neighbours(rng, slope, curve)
+    a, c = np.r_[along, na], np.r_[across, nc]
+    w = np.r_[np.full(along.size, 20), np.full(na.size, 25)]  # seen as often as the bed's plants
+    fit = fit_rows(a, c, w, cues=_cues(c))
+    assert fit.found and fit.n_rows == 2
+    np.testing.assert_array_equal(label_rows(fit, along, across).row, row)
+    assert not label_rows(fit, na, nc).crop.any()
+    # without the edge flags, the lateral position alone rules them out
+    cues = _cues(c)
+    fit = fit_rows(a, c, w, cues=RowCues(np.zeros(c.size), cues.lateral, cues.area))
+    assert fit.n_rows == 2 and not label_rows(fit, na, nc).crop.any()
+
+
+def test_without_cues_the_regularly_spaced_pair_is_the_bed():
+    rng = np.random.default_rng(8)
+    along, across, _ = _bed(rng)
+    na, nc = _neighbours(rng, across=0.50)  # a row gap of 0.365 m to the bed's rows, not 0.27 m
+    fit = fit_rows(np.r_[along, na], np.r_[across, nc], np.r_[np.full(along.size, 20), np.full(na.size, 8)])
+    assert fit.n_rows == 2 and np.allclose(np.sort(fit.intercepts), [-0.135, 0.135], atol=0.01)
+
+
+def test_a_row_of_small_plants_or_off_centre_is_not_the_beds():
+    rng = np.random.default_rng(9)
+    along, across, _ = _bed(rng)
+    # a line of small weeds in the furrow, at the bed's own row spacing beyond row 1 (0.405 m)
+    wa = np.sort(rng.uniform(0, 3, 12))
+    wc = 0.405 + rng.normal(0, 0.006, 12)
+    a, c = np.r_[along, wa], np.r_[across, wc]
+    area = np.r_[np.full(along.size, 2000.0), np.full(wa.size, 300.0)]
+    w = np.full(a.size, 20)
+    fit = fit_rows(a, c, w, cues=_cues(c, area))
+    assert fit.n_rows == 2 and not label_rows(fit, wa, wc).crop.any()
+    # as big as the crop and nearly at the bed's row spacing, but near the image's lateral edge
+    wc = 0.45 + rng.normal(0, 0.006, 12)
+    c = np.r_[across, wc]
+    fit = fit_rows(a, c, w, cues=_cues(c))
+    assert fit.n_rows == 2 and not label_rows(fit, wa, wc).crop.any()
+    assert fit_rows(a, c, w).n_rows == 3  # without cues it would pass for a third row
+
+
+def test_three_row_bed_and_the_set_covering_the_centre():
+    rng = np.random.default_rng(10)
+    along, across = [], []
+    for c in (-0.25, 0.0, 0.25):
+        a = np.sort(rng.uniform(0, 3, 14))
+        along.append(a)
+        across.append(c + rng.normal(0, 0.008, 14))
+    a, c = np.concatenate(along), np.concatenate(across)
+    fit = fit_rows(a, c, np.full(a.size, 20), cues=_cues(c))
+    assert fit.n_rows == 3
+    # a lone row off to one side (a bed's row, the others unseen) is still a row
+    one = np.abs(c - 0.25) < 0.05
+    fit = fit_rows(a[one], c[one], np.full(one.sum(), 20), cues=_cues(c[one]))
+    assert fit.n_rows == 1
+
+
+def test_weeds_crowding_a_row_beside_it_do_not_hide_it():
+    rng = np.random.default_rng(11)
+    along, across, row = _bed(rng, n=30, length=6.0)
+    # dense weeds 5-10 cm beside row 1, as many sightings: its flank contrast is under min_contrast
+    wa = rng.uniform(0, 6.0, 16)
+    wc = 0.135 + np.where(rng.random(16) < 0.5, -1, 1) * rng.uniform(0.055, 0.095, 16)
+    a, c = np.r_[along, wa], np.r_[across, wc]
+    area = np.r_[np.full(along.size, 2000.0), np.full(wa.size, 500.0)]
+    fit = fit_rows(a, c, np.full(a.size, 20), cues=_cues(c, area))
+    assert fit.found and fit.n_rows == 2
+    np.testing.assert_array_equal(label_rows(fit, along, across).row, row)
+
+
+def test_edge_only_sightings_and_broadcast_with_cues_find_no_rows():
+    rng = np.random.default_rng(12)
+    na, nc = _neighbours(rng)
+    fit = fit_rows(na, nc, np.full(na.size, 20), cues=_cues(nc))
+    assert not fit.found and "inside the view" in fit.reason
+    a, c = rng.uniform(0, 3, 80), rng.uniform(-0.4, 0.4, 80)
+    assert not fit_rows(a, c, cues=_cues(c)).found
+
+
+def test_online_rows_skip_the_neighbouring_beds():
+    rng = np.random.default_rng(13)
+    along, across, _ = _bed(rng)
+    na, nc = _neighbours(rng)
+    a, c = np.r_[along, na], np.r_[across, nc]
+    ids = np.arange(1, a.size + 1)
+    cues = _cues(c)
+    online = OnlineRows(RowConfig(), refit_every=5)
+    for _ in range(5):
+        online.update(ids, np.stack([a, c], axis=1), cues.edge > 0, cues.lateral, cues.area)
+    assert online.fit.found and online.fit.n_rows == 2
+    crop = online.is_crop(ids, np.zeros((ids.size, 2)))
+    assert crop[: along.size].all() and not crop[along.size :].any()

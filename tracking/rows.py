@@ -39,7 +39,7 @@ class RowConfig:
     bin_m: float = 0.01  # intercept histogram bin
     min_plants: int = 4  # a row holds plants at at least this many distinct places along it
     place_m: float = 0.05  # tracks within this along a row are one place (one plant's tracks, a weed's pieces)
-    min_share: float = 0.5  # the rows together hold at least this share of the weight
+    min_share: float = 0.5  # the rows together hold at least this share of the weight (within max_lateral)
     min_relative: float = 0.4  # a row holds at least this share of the first row's places and weight
     min_contrast: float = 3.0  # a row holds this many times the weight of its flanks (tolerance..2 tolerance)
     min_contrast_alike: float = 1.5  # ... or this many, where it is alike the strongest row (weeds beside it)
@@ -174,7 +174,8 @@ def fit_rows(along: np.ndarray, across: np.ndarray, weight: np.ndarray | None = 
     ints = np.sort(np.asarray([k.centre for k in cands]))
     dist = np.abs(c[:, None] - ints[None, :])
     on = dist.min(axis=1) <= cfg.tolerance_m
-    share = float(w[on].sum() / w.sum())
+    inside = ~(np.abs(cues.lateral) > cfg.max_lateral)  # the part of the view the bed's rows may lie in
+    share = float(w[on & inside].sum() / w[inside].sum())
     if share < cfg.min_share:
         return RowFit(False, reason=f"rows hold {share:.0%} of the plants, under {cfg.min_share:.0%}")
     curves = np.zeros((ints.size, 3))

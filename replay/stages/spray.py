@@ -175,7 +175,10 @@ class SprayPlanner:
         crop = np.ones(len(ids), bool)
         if self.rows is not None and gsd_m is not None:  # ground positions in metres (field, or dead-reckoned px)
             ground_m = ground if use_field else ground * gsd_m
-            self.rows.update(ids, ground_m)
+            half = (w - 1) / 2.0  # what the camera saw of each plant: at the lateral edge, where, how big
+            edge = (inst.boxes[:, 0] <= 1) | (inst.boxes[:, 2] >= w - 1)
+            area = np.where(shape.complete, shape.area, np.nan)
+            self.rows.update(ids, ground_m, edge, (cxy[:, 0] - half) / half, area)
             crop = self.rows.is_crop(ids, ground_m)
         radius = self._radius(use_field)
         out = []
