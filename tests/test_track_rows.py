@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tracking.rows import OFF_ROW, OnlineRows, RowConfig, RowCues, fit_rows, label_rows, undersized
+from tracking.rows import OFF_ROW, OnlineRows, RowConfig, RowCues, crowded, fit_rows, label_rows, undersized
 
 
 def _bed(rng, slope=0.0, curve=0.0, n=15, gap=0.27, length=3.0):
@@ -204,3 +204,12 @@ def test_online_rows_skip_the_neighbouring_beds():
     assert online.fit.found and online.fit.n_rows == 2
     crop = online.is_crop(ids, np.zeros((ids.size, 2)))
     assert crop[: along.size].all() and not crop[along.size :].any()
+
+
+def test_crowded_keeps_the_biggest_plant_of_a_place():
+    along = np.array([0.0, 0.2, 0.23, 0.4, 0.6, 0.61, 0.62, 0.8, 0.1, 0.12])
+    row = np.array([0, 0, 0, 0, 0, 0, 0, 0, 1, -1])
+    size = np.array([10.0, 5.0, 9.0, 10.0, 3.0, np.nan, 8.0, 10.0, 10.0, 10.0])
+    out = crowded(along, row, size, 0.4, 0.05)
+    assert out.tolist() == [False, True, False, False, True, True, False, False, False, False]
+    assert not crowded(along, row, size, 0.0, 0.05).any()

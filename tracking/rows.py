@@ -47,6 +47,7 @@ class RowConfig:
     min_sightings: int = 3  # tracks seen fewer times take no part in the fit (they are still labelled)
     curve_min_span_m: float = 1.0  # a row's quadratic correction needs plants over this much of the pass
     min_area_share: float = 0.4  # on a row but smaller than this share of the row plants' median area: not crop
+    same_place_share: float = 0.4  # crop plants closer along their row than this share of its spacing: one place
     # the one bed driven along (used where :class:`RowCues` are given)
     max_lateral: float = 0.7  # a row centred farther out in the image (0 centre, 1 lateral edge) is not the bed's
     min_row_area_share: float = 0.4  # a row whose plants' median area is under this share of the strongest row's
@@ -317,6 +318,34 @@ def undersized(area: np.ndarray, crop: np.ndarray, min_share: float) -> np.ndarr
     if min_share <= 0 or not known.any():
         return np.zeros(area.shape, bool)
     return np.isfinite(area) & (area < min_share * float(np.median(area[known])))
+
+
+def crowded(along: np.ndarray, row: np.ndarray, size: np.ndarray, share: float, place_m: float) -> np.ndarray:
+    """Which plants share their place along their row (``row`` >= 0) with a bigger one: closer along the row
+    than ``share`` of the row's spacing (the median gap between its places, ``place_m`` apart at least). A
+    row's crop plants stand at regular spacing, so the smaller is a fragment or a weed beside a plant."""
+    along, row, size = (np.asarray(v, np.float64).ravel() for v in (along, row, size))
+    out = np.zeros(along.size, bool)
+    if share <= 0:
+        return out
+    for r in np.unique(row[(row >= 0) & np.isfinite(along)]):
+        idx = np.flatnonzero((row == r) & np.isfinite(along))
+        idx = idx[np.argsort(along[idx], kind="stable")]
+        gaps = np.diff(along[idx])
+        if (gaps > place_m).sum() < 2:
+            continue
+        near = gaps < share * float(np.median(gaps[gaps > place_m]))
+        k = 0
+        while k < idx.size:  # runs of plants each near the next: one place, the biggest is its plant
+            j = k
+            while j < gaps.size and near[j]:
+                j += 1
+            run = idx[k : j + 1]
+            if run.size > 1:
+                out[run] = True
+                out[run[np.argmax(np.nan_to_num(size[run], nan=-1.0))]] = False
+            k = j + 1
+    return out
 
 
 class OnlineRows:
