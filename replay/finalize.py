@@ -5,10 +5,12 @@ back and rewritten:
 
 1. **Stitching** (:mod:`tracking.stitch`): online tracks that are one plant (close field positions, never
    in one frame, like sizes) get one final ``plant_id``; the online ID stays as ``track_id``.
-2. **Crop rows** (:mod:`tracking.rows`), fitted on the final plants: each is crop (``row``,
+2. **Crop rows** (:mod:`tracking.rows`), fitted on the final plants with what the camera saw of each
+   (:func:`row_cues`: at the lateral image edge, where in the image, how big): each is crop (``row``,
    ``row_offset_m``) or off-row vegetation; a plant on a row but far smaller than the row's plants
-   (``rows.min_area_share`` of their median area) is not crop either (an in-row weed, or a fragment
-   tracked beside its plant). A drive with no rows warns once and keeps everything crop.
+   (``rows.min_area_share`` of their median area), or at one place of its row with a bigger plant
+   (:mod:`tracking.rowplants`), is not crop either (an in-row weed, or a fragment tracked beside its
+   plant). A drive with no rows warns once and keeps everything crop.
 3. ``plants.parquet``/``.csv`` hold the crop plants; ``weeds.parquet`` the off-row ones;
    ``observations.parquet`` and ``spray_log.parquet``/``.csv`` gain ``track_id`` (and ``crop``). A spray
    whose final plant was already sprayed is a ``double_spray`` (two tracks of one plant, each sprayed once).
@@ -31,7 +33,8 @@ import polars as pl
 from replay.sinks._files import write_json, write_table
 from replay.sinks.plants import PlantTableConfig, plant_table, with_sprays
 from tracking.errors import Warnings
-from tracking.rows import OFF_ROW, RowConfig, RowCues, crowded, fit_rows, label_rows, undersized
+from tracking.rowplants import crowded, undersized
+from tracking.rows import OFF_ROW, RowConfig, RowCues, fit_rows, label_rows
 from tracking.stitch import StitchConfig, stitch, track_summary
 
 WEED_COLUMNS = ("weed_id", "along_m", "across_m", "area_cm2", "area_px", "first_frame", "last_frame", "n_obs")

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tracking.rows import OFF_ROW, OnlineRows, RowConfig, RowCues, crowded, fit_rows, label_rows, undersized
+from tracking.rowplants import crowded, undersized
+from tracking.rows import OFF_ROW, OnlineRows, RowConfig, RowCues, fit_rows, label_rows
 
 
 def _bed(rng, slope=0.0, curve=0.0, n=15, gap=0.27, length=3.0):

@@ -152,6 +152,8 @@ def fit_rows(along: np.ndarray, across: np.ndarray, weight: np.ndarray | None = 
     across = np.asarray(across, np.float64).ravel()
     w = np.ones_like(along) if weight is None else np.asarray(weight, np.float64).ravel()
     cues = cues if cues is not None else RowCues.unknown(along.size)
+    if not all(np.size(v) == along.size for v in (across, w, cues.edge, cues.lateral, cues.area)):
+        raise ValueError("rows: positions, weights and cues differ in length")
     ok = np.isfinite(along) & np.isfinite(across) & (w > 0)
     # many sightings count more, but no single track rules; a plant seen only at the lateral edge not at all
     w = np.sqrt(np.where(ok, w, 0.0)) * (1.0 - np.clip(np.nan_to_num(cues.edge, nan=0.0), 0.0, 1.0))
@@ -308,44 +310,6 @@ def label_rows(fit: RowFit, along: np.ndarray, across: np.ndarray, cfg: RowConfi
         np.where(known, best, np.nan),
         on | ~known,
     )
-
-
-def undersized(area: np.ndarray, crop: np.ndarray, min_share: float) -> np.ndarray:
-    """Which plants are smaller than ``min_share`` of the median area of the ``crop`` ones (an unknown area
-    is never undersized): on a row, these are weeds or fragments, not crop plants of the same sowing."""
-    area = np.asarray(area, np.float64)
-    known = np.isfinite(area) & np.asarray(crop, bool)
-    if min_share <= 0 or not known.any():
-        return np.zeros(area.shape, bool)
-    return np.isfinite(area) & (area < min_share * float(np.median(area[known])))
-
-
-def crowded(along: np.ndarray, row: np.ndarray, size: np.ndarray, share: float, place_m: float) -> np.ndarray:
-    """Which plants share their place along their row (``row`` >= 0) with a bigger one: closer along the row
-    than ``share`` of the row's spacing (the median gap between its places, ``place_m`` apart at least). A
-    row's crop plants stand at regular spacing, so the smaller is a fragment or a weed beside a plant."""
-    along, row, size = (np.asarray(v, np.float64).ravel() for v in (along, row, size))
-    out = np.zeros(along.size, bool)
-    if share <= 0:
-        return out
-    for r in np.unique(row[(row >= 0) & np.isfinite(along)]):
-        idx = np.flatnonzero((row == r) & np.isfinite(along))
-        idx = idx[np.argsort(along[idx], kind="stable")]
-        gaps = np.diff(along[idx])
-        if (gaps > place_m).sum() < 2:
-            continue
-        near = gaps < share * float(np.median(gaps[gaps > place_m]))
-        k = 0
-        while k < idx.size:  # runs of plants each near the next: one place, the biggest is its plant
-            j = k
-            while j < gaps.size and near[j]:
-                j += 1
-            run = idx[k : j + 1]
-            if run.size > 1:
-                out[run] = True
-                out[run[np.argmax(np.nan_to_num(size[run], nan=-1.0))]] = False
-            k = j + 1
-    return out
 
 
 class OnlineRows:

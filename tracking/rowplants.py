@@ -1,0 +1,48 @@
+"""Which plants on a crop row are crop plants: a row's plants are of one sowing, at regular spacing.
+
+:func:`undersized`: far smaller than the row plants (an in-row weed, or a fragment tracked beside its
+plant); :func:`crowded`: sharing its place along the row with a bigger plant (a fragment, or a weed
+beside a plant). The offline pass (``replay/finalize.py``) labels both not crop.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def undersized(area: np.ndarray, crop: np.ndarray, min_share: float) -> np.ndarray:
+    """Which plants are smaller than ``min_share`` of the median area of the ``crop`` ones (an unknown area
+    is never undersized): on a row, these are weeds or fragments, not crop plants of the same sowing."""
+    area = np.asarray(area, np.float64)
+    known = np.isfinite(area) & np.asarray(crop, bool)
+    if min_share <= 0 or not known.any():
+        return np.zeros(area.shape, bool)
+    return np.isfinite(area) & (area < min_share * float(np.median(area[known])))
+
+
+def crowded(along: np.ndarray, row: np.ndarray, size: np.ndarray, share: float, place_m: float) -> np.ndarray:
+    """Which plants share their place along their row (``row`` >= 0) with a bigger one: closer along the row
+    than ``share`` of the row's spacing (the median gap between its places, ``place_m`` apart at least). A
+    row's crop plants stand at regular spacing, so the smaller is a fragment or a weed beside a plant."""
+    along, row, size = (np.asarray(v, np.float64).ravel() for v in (along, row, size))
+    out = np.zeros(along.size, bool)
+    if share <= 0:
+        return out
+    for r in np.unique(row[(row >= 0) & np.isfinite(along)]):
+        idx = np.flatnonzero((row == r) & np.isfinite(along))
+        idx = idx[np.argsort(along[idx], kind="stable")]
+        gaps = np.diff(along[idx])
+        if (gaps > place_m).sum() < 2:
+            continue
+        near = gaps < share * float(np.median(gaps[gaps > place_m]))
+        k = 0
+        while k < idx.size:  # runs of plants each near the next: one place, the biggest is its plant
+            j = k
+            while j < gaps.size and near[j]:
+                j += 1
+            run = idx[k : j + 1]
+            if run.size > 1:
+                out[run] = True
+                out[run[np.argmax(np.nan_to_num(size[run], nan=-1.0))]] = False
+            k = j + 1
+    return out
