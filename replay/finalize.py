@@ -33,7 +33,7 @@ import polars as pl
 from replay.sinks._files import write_json, write_table
 from replay.sinks.plants import PlantTableConfig, plant_table, with_sprays
 from tracking.errors import Warnings
-from tracking.rowplants import crowded, undersized
+from tracking.rowplants import crowded, lonely, undersized
 from tracking.rows import OFF_ROW, RowConfig, RowCues, fit_rows, label_rows
 from tracking.stitch import StitchConfig, stitch, track_summary
 
@@ -149,10 +149,10 @@ def finalize_outputs(
     lab = label_rows(fit, along, across, cfg.rows)
     table = table.with_columns(pl.Series("row", lab.row, pl.Int64))  # -1: off-row, or no rows found
     table = table.with_columns(pl.Series("row_offset_m", lab.row_offset_m, pl.Float64).fill_nan(None))
-    area_px = table["area_px"].fill_null(np.nan).to_numpy()
+    area_px, share, place = table["area_px"].fill_null(np.nan).to_numpy(), cfg.rows.same_place_share, cfg.rows.place_m
     small = undersized(area_px, lab.crop, cfg.rows.min_area_share)
-    row = np.where(lab.crop & ~small, lab.row, OFF_ROW)
-    small |= crowded(along, row, area_px, cfg.rows.same_place_share, cfg.rows.place_m)
+    small &= ~lonely(along, lab.row, lab.crop & ~small, share, place)  # seen small where a crop plant belongs
+    small |= crowded(along, np.where(lab.crop & ~small, lab.row, OFF_ROW), area_px, share, place)
     is_crop = pl.Series(lab.crop & ~small) if fit.found else pl.Series(lab.crop)
     crop = table.filter(is_crop)
     weeds = _weeds(table.filter(~is_crop), obs)

@@ -46,3 +46,25 @@ def crowded(along: np.ndarray, row: np.ndarray, size: np.ndarray, share: float, 
                 out[run[np.argmax(np.nan_to_num(size[run], nan=-1.0))]] = False
             k = j + 1
     return out
+
+
+def lonely(along: np.ndarray, row: np.ndarray, crop: np.ndarray, share: float, place_m: float) -> np.ndarray:
+    """Which plants on a row (``row`` >= 0) stand in an empty place of it: farther along the row than
+    ``1 - share`` of its spacing from each of its ``crop`` plants (spacing: the median gap between those,
+    ``place_m`` apart at least). A small plant there is where the sowing puts one: a crop plant seen small."""
+    along, row = np.asarray(along, np.float64).ravel(), np.asarray(row).ravel()
+    crop = np.asarray(crop, bool).ravel()
+    out = np.zeros(along.size, bool)
+    if share <= 0:
+        return out
+    for r in np.unique(row[(row >= 0) & np.isfinite(along)]):
+        mine = (row == r) & np.isfinite(along)
+        ref = np.sort(along[mine & crop])
+        gaps = np.diff(ref)
+        if (gaps > place_m).sum() < 2:
+            continue
+        spacing = float(np.median(gaps[gaps > place_m]))
+        idx = np.flatnonzero(mine & ~crop)
+        d = np.abs(along[idx, None] - ref[None, :]).min(axis=1)
+        out[idx] = d > (1.0 - share) * spacing
+    return out
