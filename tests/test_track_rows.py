@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tracking.rowplants import crowded, undersized
+from tracking.rowplants import crowded, lonely, undersized
 from tracking.rows import OFF_ROW, OnlineRows, RowConfig, RowCues, fit_rows, label_rows
 
 
@@ -214,3 +214,13 @@ def test_crowded_keeps_the_biggest_plant_of_a_place():
     out = crowded(along, row, size, 0.4, 0.05)
     assert out.tolist() == [False, True, False, False, True, True, False, False, False, False]
     assert not crowded(along, row, size, 0.0, 0.05).any()
+
+
+def test_lonely_is_a_small_plant_in_an_empty_place_of_its_row():
+    along = np.array([0.0, 0.2, 0.4, 0.6, 0.8, 1.0, 0.45, 0.1])
+    row = np.array([0, 0, 0, 0, 0, 0, 0, 1])
+    crop = np.array([True, True, True, False, True, True, False, False])
+    out = lonely(along, row, crop, 0.4, 0.05)
+    # 0.6 fills the row's gap (0.4 -> 0.8); 0.45 stands beside a crop plant; row 1 has no spacing to go by
+    assert out.tolist() == [False, False, False, True, False, False, False, False]
+    assert not lonely(along, row, crop, 0.0, 0.05).any()

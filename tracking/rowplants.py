@@ -1,8 +1,9 @@
 """Which plants on a crop row are crop plants: a row's plants are of one sowing, at regular spacing.
 
 :func:`undersized`: far smaller than the row plants (an in-row weed, or a fragment tracked beside its
-plant); :func:`crowded`: sharing its place along the row with a bigger plant (a fragment, or a weed
-beside a plant). The offline pass (``replay/finalize.py``) labels both not crop.
+plant), unless :func:`lonely` (alone in an empty place of the row: a crop plant seen small);
+:func:`crowded`: sharing its place along the row with a bigger plant (a fragment, or a weed beside a
+plant). The offline pass (``replay/finalize.py``) labels undersized and crowded plants not crop.
 """
 
 from __future__ import annotations
