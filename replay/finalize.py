@@ -8,10 +8,12 @@ and row group by row group, so a long drive's observations are never held whole)
    in one frame, like sizes; or a fragment tracked beside its plant) get one final ``plant_id``; the online
    ID stays as ``track_id``. The plant table counts one sighting per frame (the areas of co-visible tracks
    of one plant summed).
-2. **Crop rows** (:mod:`tracking.rows`), fitted on the final plants: each is crop (``row``,
+2. **Crop rows** (:mod:`tracking.rows`), fitted on the final plants with what the camera saw of each
+   (:func:`row_cues`: at the lateral image edge, where in the image, how big): each is crop (``row``,
    ``row_offset_m``) or off-row vegetation; a plant on a row but far smaller than the row's plants
-   (``rows.min_area_share`` of their median area) is not crop either (an in-row weed, or a fragment
-   tracked beside its plant). A drive with no rows warns once and keeps everything crop.
+   (``rows.min_area_share`` of their median area), or at one place of its row with a bigger plant
+   (:mod:`tracking.rowplants`), is not crop either (an in-row weed, or a fragment tracked beside its
+   plant). A drive with no rows warns once and keeps everything crop.
 3. ``plants.parquet``/``.csv`` hold the crop plants; ``weeds.parquet`` the off-row ones;
    ``observations.parquet`` and ``spray_log.parquet``/``.csv`` gain ``track_id`` (and ``crop``). A spray
    whose final plant was already sprayed is a ``double_spray`` (two tracks of one plant, each sprayed once).
@@ -38,7 +40,8 @@ from replay.sinks.partitions import PARTITION_ROWS, frame_parts, groups, key_row
 from replay.sinks.plants import PlantTableConfig, plant_aggregates, plant_rows, with_sprays
 from replay.sinks.rowgroups import RowGroupWriter
 from tracking.errors import Warnings
-from tracking.rows import RowConfig, fit_rows, label_rows, undersized
+from tracking.rowplants import crowded, lonely, undersized
+from tracking.rows import OFF_ROW, RowConfig, RowCues, fit_rows, label_rows
 from tracking.stitch import StitchConfig, TrackSummary, beside_counts, stitch, sum_beside, track_summary, with_beside
 
 WEED_COLUMNS = ("weed_id", "along_m", "across_m", "area_cm2", "area_px", "first_frame", "last_frame", "n_obs")
@@ -103,6 +106,15 @@ def _concat_summaries(parts: list[TrackSummary]) -> TrackSummary:
     )
 
 
+def row_cues(per_plant: pl.DataFrame, table: pl.DataFrame) -> RowCues:
+    """Per plant of ``table``: share of its sightings at the lateral image edge (``_edge``), median lateral
+    image position (``_lateral``, -1..1; NaN without the image width) from ``per_plant`` (one row a plant),
+    and median area: the :class:`~tracking.rows.RowCues`."""
+    cues = table.select("plant_id").join(per_plant, on="plant_id", how="left", maintain_order="left")
+    edge, lateral = (cues[c].fill_null(np.nan).fill_nan(np.nan).to_numpy() for c in ("_edge", "_lateral"))
+    return RowCues(edge, lateral, table["area_px"].fill_null(np.nan).to_numpy())
+
+
 def one_row_per_frame(obs: pl.DataFrame) -> pl.DataFrame:
     """One sighting per (frame, plant): a plant stitched from co-visible tracks (a fragment riding beside it)
     keeps its largest track's row, with the areas of all of them summed."""
@@ -117,10 +129,13 @@ def one_row_per_frame(obs: pl.DataFrame) -> pl.DataFrame:
 
 
 def _plant_parts(
-    path: Path, keys: pl.DataFrame, cfg: PlantTableConfig, gsd_mm: float | None, max_rows: int
-) -> tuple[pl.DataFrame, pl.DataFrame]:
-    """The plant table of the final IDs, and every plant's median areas (for weeds) and summed area (``_w``,
-    the row fit's weight) over all its sightings, from the observation file read in parts of whole plants."""
+    path: Path, keys: pl.DataFrame, cfg: PlantTableConfig, gsd_mm: float | None, max_rows: int,
+    image_width: int | None = None,
+) -> tuple[pl.DataFrame, pl.DataFrame]:  # fmt: skip
+    """The plant table of the final IDs, and per plant over all its sightings (the observation file read in
+    parts of whole plants): median areas (``_apx``, ``_acm2``, for weeds), summed area (``_w``, the row fit's
+    weight), and the row cues ``_edge``/``_lateral`` (:func:`row_cues`)."""
+    half = (image_width - 1) / 2.0 if image_width else np.nan  # pixel-centre coordinates
     per_track = key_rows(path, "plant_id").rename({"plant_id": "track_id"}).join(keys, on="track_id")
     per_plant = per_track.group_by("plant_id").agg(pl.col("rows").sum()).sort("plant_id")
     label = pl.DataFrame({"plant_id": per_plant["plant_id"],
@@ -134,6 +149,8 @@ def _plant_parts(
         areas.append(obs.group_by("plant_id").agg(
             pl.col("area_px").median().alias("_apx"), pl.col("area_cm2").median().alias("_acm2"),
             pl.col("area_px").fill_null(0.0).sum().alias("_w"),
+            pl.col("touches_edge").cast(pl.Float64).mean().alias("_edge"),
+            ((pl.col("x_px") - half) / half).median().alias("_lateral"),
         ))  # fmt: skip
     return plant_rows(pl.concat(aggs), cfg, gsd_mm), pl.concat(areas)
 
@@ -178,12 +195,14 @@ def finalize_outputs(
     plants_cfg: PlantTableConfig | None = None,
     warnings: Warnings | None = None,
     max_rows: int = PARTITION_ROWS,
+    image_width: int | None = None,
 ) -> dict[str, Any] | None:
     """Rewrite the tables in ``outdir`` (see the module doc); returns the updated summary document.
 
     ``gsd_mm``: the drive's ground sampling (None: unknown, areas in pixels); ``field_gsd_mm``: the one
-    the tracker's field positions were computed with. ``observations.parquet`` is never held whole: it is
-    read in parts of whole tracks or plants of about ``max_rows`` rows, and rewritten row group by row group.
+    the tracker's field positions were computed with; ``image_width`` (px) places each plant in the image
+    for the crop rows (None: the rows are found without it). ``observations.parquet`` is never held whole: it
+    is read in parts of whole tracks or plants of about ``max_rows`` rows, and rewritten row group by row group.
     """
     if not cfg.enabled:
         return summary
@@ -191,7 +210,7 @@ def finalize_outputs(
     obs_path = outdir / "observations.parquet"  # read in parts, never whole (replay.sinks.partitions)
     sprays0 = pl.read_parquet(outdir / "spray_log.parquet")
     keys, merged = stitched_observations(obs_path, cfg, field_gsd_mm, max_rows)
-    table, any_area = _plant_parts(obs_path, keys, plants_cfg or PlantTableConfig(), gsd_mm, max_rows)
+    table, per_plant = _plant_parts(obs_path, keys, plants_cfg or PlantTableConfig(), gsd_mm, max_rows, image_width)
     tracks = keys.group_by("plant_id").agg(pl.col("track_id").unique().sort().alias("_t"))
     table = table.join(tracks, on="plant_id", how="left").with_columns(
         pl.col("_t").list.len().cast(pl.Int64).alias("n_tracks"),
@@ -201,21 +220,25 @@ def finalize_outputs(
     across = table["across_m"].fill_null(np.nan).to_numpy()
     # rows weigh the vegetation seen (area over all sightings of all tracks): a plant seen in one piece or two,
     # tracked as one track or as two, weighs the same
-    joined = table.select("plant_id").join(any_area.select("plant_id", "_w"), on="plant_id", how="left",
+    joined = table.select("plant_id").join(per_plant.select("plant_id", "_w"), on="plant_id", how="left",
                                            maintain_order="left")  # fmt: skip
     weight = joined["_w"].fill_null(0.0).to_numpy()
     fit_on = table["n_obs"].to_numpy() >= cfg.rows.min_sightings
-    fit = fit_rows(along[fit_on], across[fit_on], weight[fit_on], cfg.rows)
+    cues = row_cues(per_plant, table).take(fit_on)
+    fit = fit_rows(along[fit_on], across[fit_on], weight[fit_on], cfg.rows, cues)
     if not fit.found:
         name = outdir.name.split(".tmp-")[0]  # the output's own name, not its temporary sibling's
         warnings.warn("no_rows", f"{name}: no crop rows found ({fit.reason}): every plant counts as crop")
     lab = label_rows(fit, along, across, cfg.rows)
     table = table.with_columns(pl.Series("row", lab.row, pl.Int64))  # -1: off-row, or no rows found
     table = table.with_columns(pl.Series("row_offset_m", lab.row_offset_m, pl.Float64).fill_nan(None))
-    small = undersized(table["area_px"].fill_null(np.nan).to_numpy(), lab.crop, cfg.rows.min_area_share)
+    area_px, share, place = table["area_px"].fill_null(np.nan).to_numpy(), cfg.rows.same_place_share, cfg.rows.place_m
+    small = undersized(area_px, lab.crop, cfg.rows.min_area_share)
+    small &= ~lonely(along, lab.row, lab.crop & ~small, share, place)  # seen small where a crop plant belongs
+    small |= crowded(along, np.where(lab.crop & ~small, lab.row, OFF_ROW), area_px, share, place)
     is_crop = pl.Series(lab.crop & ~small) if fit.found else pl.Series(lab.crop)
     crop = table.filter(is_crop)
-    weeds = _weeds(table.filter(~is_crop), any_area)
+    weeds = _weeds(table.filter(~is_crop), per_plant)
     crop_ids = set(crop["plant_id"].to_list())
     sprays = _sprays(sprays0, keys, crop_ids)
     cols = [c for c in crop.columns if c not in ("row_offset_m", "n_tracks", "track_ids", "quality")]
