@@ -16,9 +16,12 @@ Measures per drive:
   plants whose only match is in ``weeds.parquet``. **weeds off crop** = ``weeds.parquet`` rows matching no
   true plant. Replayed tracks are matched to crop plants (class 1 of ``gt.txt``) and weeds (class 2, field
   profile only) together, so a weed kept as a crop plant lowers crop precision.
-- **weed recall**: true weeds over 2 cm² (``gt_weeds.parquet`` ``area_cm2``) seen in ≥ 5 frames that some
-  ``weeds.parquet`` row matches (its online ``track_ids``, matched as above, most often that weed); ``-`` on
-  drives without weed ground truth (the clean profile).
+- **weed recall**: true weeds and volunteers of the bed (``gt_weeds.parquet`` ``kind`` grass, broadleaf,
+  volunteer) over 2 cm² (``area_cm2``) seen in ≥ 5 frames that some ``weeds.parquet`` row matches (its online
+  ``track_ids``, matched as above, most often that weed); ``-`` on drives without weed ground truth (the clean
+  profile). **next-bed recall**: the same for the neighbouring beds' crop plants partly in view at the lateral
+  edges (``kind`` neighbour): off-row vegetation a user finds in ``weeds.parquet`` too, but no weeding target, so
+  scored apart from the weeds.
 - **HOTA / AssA**: TrackEval on the crop plants under their final (stitched) IDs; ``online`` is ``tracks.txt``
   (online IDs, weeds included).
 - **sprayed once**: of the true plants whose centroid crosses the nozzle line, the share sprayed exactly once
@@ -58,6 +61,7 @@ PROFILES = ("field", "clean")
 FRAMES = {"forward": 120, "back-forth": 245}
 MIN_GT_FRAMES = 5
 MIN_WEED_CM2 = 2.0
+NEIGHBOUR = "neighbour"  # gt_weeds.parquet kind of the neighbouring beds' plants (scored apart from weeds)
 CROP_CLASS, WEED_CLASS = 1, 2
 
 
@@ -97,14 +101,17 @@ def class_rows(rows: dict[int, Any], *cls: int) -> dict[int, Any]:
     return out
 
 
-def weed_recall(gt_weeds: pl.DataFrame, weed_frames: Counter, weeds: pl.DataFrame,
-                per_track: dict[int, Counter]) -> tuple[float | None, int]:  # fmt: skip
+def weed_recall(gt_weeds: pl.DataFrame, weed_frames: Counter, weeds: pl.DataFrame, per_track: dict[int, Counter],
+                neighbours: bool = False) -> tuple[float | None, int]:  # fmt: skip
     """Share of true weeds over 2 cm² seen in ≥ 5 frames that a ``weeds.parquet`` row matches, and their count.
 
-    A row matches the true object its online tracks (``track_ids``) matched in the most frames; ``None`` where
-    there is no such weed to find.
+    ``neighbours``: score the neighbouring beds' plants (``kind`` neighbour) instead of the bed's weeds and
+    volunteers (every other kind; every row where there is no ``kind``). A row matches the true object its online
+    tracks (``track_ids``) matched in the most frames; ``None`` where there is no such object to find.
     """
-    big = set(gt_weeds.filter(pl.col("area_cm2") > MIN_WEED_CM2)["weed_id"].to_list())
+    kind = pl.col("kind") == NEIGHBOUR if "kind" in gt_weeds.columns else pl.lit(False)
+    big_rows = gt_weeds.filter((pl.col("area_cm2") > MIN_WEED_CM2) & (kind if neighbours else ~kind))
+    big = set(big_rows["weed_id"].to_list())
     wanted = {w for w in big if weed_frames.get(w, 0) >= MIN_GT_FRAMES}
     found: set[int] = set()
     for ids in weeds["track_ids"].to_list():
@@ -152,10 +159,11 @@ def measure(drive_dir: Path, out: Path) -> dict[str, Any]:
     m_online = evaluate_rows(gt, online, n, str(out))
 
     gw_path = drive_dir / "gt_weeds.parquet"
-    recall, n_weeds = (None, 0)
+    (recall, n_weeds), (next_recall, n_next) = (None, 0), (None, 0)
     if gw_path.is_file():
-        recall, n_weeds = weed_recall(pl.read_parquet(gw_path), Counter(i for g in weed_gt.values() for i in g[0]),
-                                      weeds, per_track)  # fmt: skip
+        gw, weed_frames = pl.read_parquet(gw_path), Counter(i for g in weed_gt.values() for i in g[0])
+        recall, n_weeds = weed_recall(gw, weed_frames, weeds, per_track)
+        next_recall, n_next = weed_recall(gw, weed_frames, weeds, per_track, neighbours=True)
 
     sprays = pl.read_parquet(out / "spray_log.parquet")
     gtv = audit_ground_truth(sprays, summary, drive_dir, out / "tracks.txt")
@@ -174,6 +182,8 @@ def measure(drive_dir: Path, out: Path) -> dict[str, Any]:
         "weeds_off_crop": sum(1 for p in weed_ids if owner.get(p) not in frames_seen) / max(len(weed_ids), 1),
         "weed_recall": recall,
         "weeds_truth": n_weeds,
+        "next_bed_recall": next_recall,
+        "next_bed_truth": n_next,
         "HOTA": m_final["HOTA"],
         "AssA": m_final["AssA"],
         "HOTA_online": m_online["HOTA"],
@@ -238,17 +248,18 @@ def markdown(res: dict[str, Any], command: str) -> str:
         f"profile `field`: {field_desc}; `clean`: today's drives without weeds. Default "
         "replay (exg, tracker `field`, offline stitching and crop rows). Means over the seeds; `plants − truth` "
         "lists each seed's difference between `plants.parquet` rows and the true plants seen in the replayed "
-        "frames. Crop precision/recall, crop labelled weed, weeds matching no crop plant and weed recall (true weeds "
-        "over 2 cm² seen in ≥ 5 frames that a `weeds.parquet` row matches; `-`: no weed ground truth) as defined in "
-        "`analysis/bench_fields.py`; HOTA/AssA of the crop plants under their final IDs (online: `tracks.txt`); "
+        "frames. Crop precision/recall, crop labelled weed, weeds matching no crop plant, weed recall (the bed's "
+        "weeds and volunteers over 2 cm² seen in ≥ 5 frames that a `weeds.parquet` row matches; `-`: no weed ground "
+        "truth) and next-bed recall (the same for the neighbouring beds' plants at the lateral edges: off-row "
+        "vegetation, no weeding target, so scored apart) as defined in `analysis/bench_fields.py`; HOTA/AssA of the crop plants under their final IDs (online: `tracks.txt`); "
         "sprayed once: share of the true plants crossing the nozzle line sprayed exactly once; twice: true plants "
         "sprayed more than once (all seeds); stitch doubles: double sprays `vegetrack audit` finds without "
         "ground truth.",
         "",
         "| profile | stage | motion | plants − truth | crop prec % | crop rec % | crop as weed % | weeds "
-        "| weeds off crop % | weed rec % | HOTA | AssA | HOTA online | AssA online | merged | sprayed once % | twice "
+        "| weeds off crop % | weed rec % | next-bed rec % | HOTA | AssA | HOTA online | AssA online | merged | sprayed once % | twice "
         "| stitch doubles |",
-        "|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     groups = cells.group_by("profile", "stage", "motion", maintain_order=True)
     for (profile, stage, motion), g in groups:
@@ -261,7 +272,7 @@ def markdown(res: dict[str, Any], command: str) -> str:
         lines.append(
             f"| {profile} | {stage} | {motion} | {diffs} | {m('crop_precision', 100)} | {m('crop_recall', 100)} "
             f"| {m('crop_as_weed', 100)} | {m('weeds')} | {m('weeds_off_crop', 100)} | {m('weed_recall', 100)} "
-            f"| {m('HOTA')} | {m('AssA')} "
+            f"| {m('next_bed_recall', 100)} | {m('HOTA')} | {m('AssA')} "
             f"| {m('HOTA_online')} | {m('AssA_online')} | {m('merged')} | {m('sprayed_once', 100)} "
             f"| {int(g['sprayed_twice'].sum())} | {int(g['stitch_doubles'].sum())} |"
         )
@@ -289,7 +300,7 @@ def _verdict(cells: pl.DataFrame) -> list[str]:
     else:
         w = rec.sort("weed_recall").row(0, named=True)
         weed_line = (
-            f"≥ 90 % of weeds over 2 cm² found on every drive: {'met' if w['weed_recall'] >= 0.9 else 'missed'} "
+            f"≥ 90 % of weeds over 2 cm² (the bed's weeds and volunteers) found on every drive: {'met' if w['weed_recall'] >= 0.9 else 'missed'} "
             f"(lowest {w['weed_recall']:.1%}, {w['stage']} seed {w['seed']}; "
             f"{int((rec['weed_recall'] >= 0.9).sum())} of {len(rec)} drives)."
         )

@@ -37,17 +37,17 @@ def test_markdown_states_each_target():
     cells = [
         {"profile": "field", "stage": s, "motion": "back-forth", "seed": 0, **cell} for s in ("seedling", "heading")
     ]
-    cells[0]["weed_recall"] = 0.95
+    cells[0].update(weed_recall=0.95, next_bed_recall=0.5)
     cells[1] = {**cells[1], "AssA": 80.0, "sprayed_once": 0.9, "weed_recall": 0.8}
-    cells.append({**cells[0], "profile": "clean", "weed_recall": None})
+    cells.append({**cells[0], "profile": "clean", "weed_recall": None, "next_bed_recall": None})
     md = markdown({"cells": cells, "seeds": 1, "load_avg": 3.0, "stand_in": True}, "cmd")
     assert md.startswith("## Real-field profile\n") and "| field | seedling | back-forth | +1 |" in md
     assert "plants within ±1 of the truth on every drive: met" in md
     assert "sprayed once on every drive: missed (lowest 90.0%)" in md
     assert "AssA ≥ 95 (seedling, rosette) / 90 (heading): missed" in md
-    assert "| 100.0 | 95.0 | 90.0 |" in md and "| clean | seedling | back-forth | +1 |" in md
-    assert "| 100.0 | - | 90.0 |" in md  # no weed ground truth on the clean profile
-    assert "weeds over 2 cm² found on every drive: missed (lowest 80.0%, heading seed 0; 1 of 2 drives)" in md
+    assert "| 100.0 | 95.0 | 50.0 | 90.0 |" in md and "| clean | seedling | back-forth | +1 |" in md
+    assert "| 100.0 | - | - | 90.0 |" in md  # no weed ground truth on the clean profile
+    assert "weeds over 2 cm² (the bed's weeds and volunteers) found on every drive: missed (lowest 80.0%, heading seed 0; 1 of 2 drives)" in md
     assert "× 1 seed (seed 0);" in md
 
 
@@ -72,3 +72,7 @@ def test_weed_recall_counts_big_weeds_seen_five_frames_found_by_a_weeds_row():
     assert weed_recall(gt_weeds, weed_frames, rows, per_track) == (0.5, 2)  # 2001 found, 2004 not
     assert weed_recall(gt_weeds, weed_frames, rows.head(1), per_track) == (0.0, 2)
     assert weed_recall(gt_weeds.head(0), weed_frames, rows, per_track) == (None, 0)
+    # the neighbouring beds' plants are scored apart from the bed's weeds
+    kinds = gt_weeds.with_columns(pl.Series("kind", ["grass", "volunteer", "broadleaf", "neighbour"]))
+    assert weed_recall(kinds, weed_frames, rows, per_track) == (1.0, 1)  # 2001 found
+    assert weed_recall(kinds, weed_frames, rows, per_track, neighbours=True) == (0.0, 1)  # 2004 not
