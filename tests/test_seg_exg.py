@@ -84,18 +84,21 @@ def test_touching_discs_are_split_one_per_plant():
     assert total == int((inst.label_image() > 0).sum())
 
 
-def test_two_leaf_seedling_is_not_split_and_specks_and_weeds_drop():
+def test_two_leaf_seedling_is_not_split_specks_drop_and_weeds_over_2cm2_stay():
     img = _scene([])
     # a seedling: two thin leaves meeting at the stem
     cv2.ellipse(img, (200, 200), (40, 8), 30, 0, 360, LEAF, -1)
     cv2.ellipse(img, (200, 200), (40, 8), 150, 0, 360, LEAF, -1)
     cv2.circle(img, (100, 420), 30, LEAF, -1)
     cv2.circle(img, (300, 420), 30, LEAF, -1)
-    cv2.circle(img, (300, 100), 6, LEAF, -1)  # weed: ~4 % of a plant
+    cv2.circle(img, (300, 100), 7, LEAF, -1)  # weed: ~150 px (≈ 3 cm² at 1.4 mm/px), ~5 % of a plant: kept
+    cv2.circle(img, (60, 300), 5, LEAF, -1)  # ~80 px: over min_area_px, but small next to the plants
     img[50:52, 50:52] = LEAF  # speck
     inst = ExgSegmenter()(img)
-    assert len(inst) == 3
-    assert sorted(int(b[1]) for b in inst.boxes)[0] > 150  # neither the weed nor the speck
+    assert len(inst) == 4
+    tops = sorted(int(b[1]) for b in inst.boxes)
+    assert 85 <= tops[0] <= 95 and tops[1] > 150  # the weed; not the small piece nor the speck
+    assert len(ExgSegmenter(ExgConfig(keep_area_px=10_000))(img)) == 3  # the relative filter alone drops the weed
 
 
 def test_soil_only_image_is_empty_and_shape_is_kept():

@@ -16,8 +16,9 @@ Pipeline (``ExgSegmenter.__call__``):
    centres are the bumps of the distance transform, bumps joined by a high ridge are merged, and each
    blob is cut into a weighted Voronoi diagram of its centres. A bump must be ``split_min_radius_px``
    high, so thin leaves are never split off: a seedling with two leaves stays one plant.
-6. Pieces smaller than ``min_area_px`` or than ``min_rel_area`` times the median piece (the crop's
-   size), weeds and specks, are dropped; pieces cut by the image edge get ``edge_rel_area`` instead.
+6. Pieces smaller than ``min_area_px`` are dropped (specks); so are pieces smaller than ``min_rel_area``
+   times the median piece (the crop's size; ``edge_rel_area`` for pieces cut by the image edge) unless
+   they reach ``keep_area_px`` (≈ 2 cm²): small plants stay instances, crop or weed is the row step's call.
 7. The instance masks are the pieces upsampled, with their rim (2 work pixels wide) re-tested at full
    resolution (``refine=True``: sharp edges at a fraction of a full-resolution pass), or just upsampled.
 
@@ -69,8 +70,9 @@ class ExgConfig:
     split_saddle: float = 0.95  # two centres are one plant if the ridge between them stays above this x the lower
     split_weight: float = 0.5  # pixel -> centre minimising |p - c| - weight * radius
     min_area_px: int = 60  # absolute floor for an instance (specks; ≈ 1.2 cm² at 1.4 mm/px)
-    min_rel_area: float = 0.15  # weeds: pieces under this fraction of the median piece are dropped
+    min_rel_area: float = 0.15  # pieces under this fraction of the median piece (and under keep_area_px) drop
     edge_rel_area: float = 0.05  # the same for pieces cut by the image edge
+    keep_area_px: int = 100  # pieces this large are kept whatever the median (≈ 2 cm² at 1.4 mm/px: weeds)
     refine: bool = True  # re-test each mask's rim at full resolution (sharper edges, ~1-3 ms)
 
     def __post_init__(self) -> None:
@@ -81,8 +83,8 @@ class ExgConfig:
         for name in ("split_window", "split_min_peak", "split_saddle", "split_weight"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
-        if self.open_px < 0 or self.close_px < 0 or self.min_area_px < 0:
-            raise ValueError("open_px, close_px and min_area_px must be >= 0")
+        if self.open_px < 0 or self.close_px < 0 or self.min_area_px < 0 or self.keep_area_px < 0:
+            raise ValueError("open_px, close_px, min_area_px and keep_area_px must be >= 0")
 
 
 def otsu_bin(hist: np.ndarray) -> float | None:
@@ -202,7 +204,7 @@ class ExgSegmenter:
             )
             labels, n, boxes = split_blobs(blob, labels, n, params, boxes)
         labels *= veg  # pieces keep only vegetation pixels
-        keep = self._filter(labels, n, cfg.min_area_px * fx * fy)
+        keep = self._filter(labels, n, cfg.min_area_px * fx * fy, cfg.keep_area_px * fx * fy)
         if not keep.any():
             return Instances.empty((h, w))
         return self._instances(image, labels, boxes, keep, (fx, fy), t)
@@ -275,8 +277,9 @@ class ExgSegmenter:
             out &= g > b
         return out
 
-    def _filter(self, labels: np.ndarray, n: int, min_area: float) -> np.ndarray:
-        """Which pieces to keep (bool by label): not specks, not weeds (small next to the median piece)."""
+    def _filter(self, labels: np.ndarray, n: int, min_area: float, keep_area: float) -> np.ndarray:
+        """Which pieces to keep (bool by label): not specks; nothing small next to the median piece unless it
+        reaches ``keep_area`` (work pixels)."""
         cfg = self.config
         area = np.bincount(labels.ravel(), minlength=n)[:n].astype(np.float64)
         area[0] = 0
@@ -288,6 +291,6 @@ class ExgSegmenter:
         for border in (labels[0], labels[-1], labels[:, 0], labels[:, -1]):
             edge[border] = True
         rel = np.where(edge, cfg.edge_rel_area, cfg.min_rel_area)
-        keep = big & (area >= rel * ref)
+        keep = big & ((area >= rel * ref) | (area >= keep_area))
         keep[0] = False
         return keep
