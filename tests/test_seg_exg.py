@@ -101,6 +101,16 @@ def test_two_leaf_seedling_is_not_split_specks_drop_and_weeds_over_2cm2_stay():
     assert len(ExgSegmenter(ExgConfig(keep_area_px=10_000))(img)) == 3  # the relative filter alone drops the weed
 
 
+def test_a_small_piece_cut_by_the_image_edge_still_drops():
+    img = _scene([])
+    for x in (100, 300):
+        cv2.circle(img, (x, 300), 60, LEAF, -1)  # two big plants: ~11300 px each
+    cv2.circle(img, (200, 4), 10, LEAF, -1)  # a leaf tip at the top edge: ~200 px, under 5 % of a plant
+    cv2.circle(img, (200, 150), 10, LEAF, -1)  # the same piece clear of the edge: a weed, kept
+    tops = sorted(int(b[1]) for b in ExgSegmenter()(img).boxes)
+    assert len(tops) == 3 and 135 <= tops[0] <= 145
+
+
 def test_soil_only_image_is_empty_and_shape_is_kept():
     img = _scene([])
     inst = ExgSegmenter()(img)

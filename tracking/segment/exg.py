@@ -18,7 +18,8 @@ Pipeline (``ExgSegmenter.__call__``):
    high, so thin leaves are never split off: a seedling with two leaves stays one plant.
 6. Pieces smaller than ``min_area_px`` are dropped (specks); so are pieces smaller than ``min_rel_area``
    times the median piece (the crop's size; ``edge_rel_area`` for pieces cut by the image edge) unless
-   they reach ``keep_area_px`` (≈ 2 cm²): small plants stay instances, crop or weed is the row step's call.
+   they reach ``keep_area_px`` (≈ 2 cm²) clear of the image edge: small plants stay instances (crop or
+   weed is the row step's call), while a crop leaf tip entering at the edge is still dropped.
 7. The instance masks are the pieces upsampled, with their rim (2 work pixels wide) re-tested at full
    resolution (``refine=True``: sharp edges at a fraction of a full-resolution pass), or just upsampled.
 
@@ -72,7 +73,7 @@ class ExgConfig:
     min_area_px: int = 60  # absolute floor for an instance (specks; ≈ 1.2 cm² at 1.4 mm/px)
     min_rel_area: float = 0.15  # pieces under this fraction of the median piece (and under keep_area_px) drop
     edge_rel_area: float = 0.05  # the same for pieces cut by the image edge
-    keep_area_px: int = 100  # pieces this large are kept whatever the median (≈ 2 cm² at 1.4 mm/px: weeds)
+    keep_area_px: int = 100  # pieces this large, clear of the edge, stay whatever the median (≈ 2 cm²: weeds)
     refine: bool = True  # re-test each mask's rim at full resolution (sharper edges, ~1-3 ms)
 
     def __post_init__(self) -> None:
@@ -279,7 +280,7 @@ class ExgSegmenter:
 
     def _filter(self, labels: np.ndarray, n: int, min_area: float, keep_area: float) -> np.ndarray:
         """Which pieces to keep (bool by label): not specks; nothing small next to the median piece unless it
-        reaches ``keep_area`` (work pixels)."""
+        reaches ``keep_area`` (work pixels) clear of the image edge."""
         cfg = self.config
         area = np.bincount(labels.ravel(), minlength=n)[:n].astype(np.float64)
         area[0] = 0
@@ -291,6 +292,6 @@ class ExgSegmenter:
         for border in (labels[0], labels[-1], labels[:, 0], labels[:, -1]):
             edge[border] = True
         rel = np.where(edge, cfg.edge_rel_area, cfg.min_rel_area)
-        keep = big & ((area >= rel * ref) | (area >= keep_area))
+        keep = big & ((area >= rel * ref) | (~edge & (area >= keep_area)))  # an edge piece may be a leaf tip
         keep[0] = False
         return keep
