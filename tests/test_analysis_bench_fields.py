@@ -7,7 +7,7 @@ from collections import Counter
 import numpy as np
 import polars as pl
 
-from analysis.bench_fields import class_rows, markdown, match_tracks, weed_recall
+from analysis.bench_fields import class_rows, markdown, match_tracks, touching_crop, weed_recall
 from analysis.evaluate import _rows_from_instances
 from tracking.instances import Instances
 
@@ -37,17 +37,19 @@ def test_markdown_states_each_target():
     cells = [
         {"profile": "field", "stage": s, "motion": "back-forth", "seed": 0, **cell} for s in ("seedling", "heading")
     ]
-    cells[0].update(weed_recall=0.95, next_bed_recall=0.5)
+    cells[0].update(weed_recall=0.95, next_bed_recall=0.5, weed_recall_apart=1.0, weeds_apart=9, weeds_truth=10)
     cells[1] = {**cells[1], "AssA": 80.0, "sprayed_once": 0.9, "weed_recall": 0.8}
-    cells.append({**cells[0], "profile": "clean", "weed_recall": None, "next_bed_recall": None})
+    cells.append({**cells[0], "profile": "clean", "weed_recall": None, "next_bed_recall": None,
+                  "weed_recall_apart": None, "weeds_apart": 0, "weeds_truth": 0})  # fmt: skip
     md = markdown({"cells": cells, "seeds": 1, "load_avg": 3.0, "stand_in": True}, "cmd")
     assert md.startswith("## Real-field profile\n") and "| field | seedling | back-forth | +1 |" in md
     assert "plants within ±1 of the truth on every drive: met" in md
     assert "sprayed once on every drive: missed (lowest 90.0%)" in md
     assert "AssA ≥ 95 (seedling, rosette) / 90 (heading): missed" in md
-    assert "| 100.0 | 95.0 | 50.0 | 90.0 |" in md and "| clean | seedling | back-forth | +1 |" in md
-    assert "| 100.0 | - | - | 90.0 |" in md  # no weed ground truth on the clean profile
-    assert "weeds over 2 cm² (the bed's weeds and volunteers) found on every drive: missed (lowest 80.0%, heading seed 0; 1 of 2 drives)" in md
+    assert "| 100.0 | 95.0 | 9 of 10 | 100.0 | 50.0 | 90.0 |" in md and "| clean | seedling | back-forth | +1 |" in md
+    assert "| 100.0 | - | - | - | - | 90.0 |" in md  # no weed ground truth on the clean profile
+    verdict = "weeds over 2 cm² (the bed's weeds and volunteers) found on every drive: missed (lowest 80.0%, "
+    assert verdict + "heading seed 0; 1 of 2 drives)" in md
     assert "× 1 seed (seed 0);" in md
 
 
@@ -76,3 +78,21 @@ def test_weed_recall_counts_big_weeds_seen_five_frames_found_by_a_weeds_row():
     kinds = gt_weeds.with_columns(pl.Series("kind", ["grass", "volunteer", "broadleaf", "neighbour"]))
     assert weed_recall(kinds, weed_frames, rows, per_track) == (1.0, 1)  # 2001 found
     assert weed_recall(kinds, weed_frames, rows, per_track, neighbours=True) == (0.0, 1)  # 2004 not
+
+
+def test_touching_crop_is_the_weeds_against_a_crop_plant_in_every_frame_seen():
+    # crop 1001 at x 0..20; weed 2001 always 2 px from it; 2002 against it in frame 0, 10 px away in frame 1;
+    # 2003 alone in a frame without crop
+    frames = {
+        0: ([1001, 2001, 2002], [(0, 0, 20, 20), (22, 0, 30, 8), (22, 10, 30, 18)]),
+        1: ([1001, 2001, 2002], [(0, 0, 20, 20), (22, 0, 30, 8), (30, 10, 38, 18)]),
+        2: ([2003], [(50, 40, 60, 50)]),
+    }
+    rows = {}
+    for f, (ids, boxes) in frames.items():
+        inst = _frame(boxes)
+        inst.classes[:] = [1 if i < 2000 else 2 for i in ids]
+        rows[f] = (np.array(ids), inst)
+    every = _rows_from_instances(rows)
+    assert touching_crop(every) == {2001}
+    assert touching_crop(every, touch_px=1) == set()
