@@ -2,6 +2,7 @@
 
 python -m analysis.shape_id [--work out/bench/shape_id] [--frames 245] [--seeds 0] [--json out.json]
                             [--update docs/BENCHMARKS.md] [--profiles clean,field] [--stages ...] [--from-json F]
+                            [--masks plain,truth]
 
 For each profile (clean, field) and stage, a back-forth drive is simulated (cached under ``--work``).
 Every frame gets PLAIN excess-green masks: ExG = 2g - r - b on chromatic coordinates, Otsu's
@@ -10,7 +11,11 @@ component is a sighting of the ground-truth crop plant it overlaps with IoU >= 0
 its box keeps 2 px from every image edge. Each sighting's feature is the paper's
 [FD2..FD6 / FD1, R, theta / 100] (tracking.shape). Over the plants with >= 5 complete sightings, each
 sighting's nearest plant by cosine distance to the plant means, its own plant's mean leaving it out,
-is a hit when it is its own plant: top-1 = hits / sightings (chance = 1 / plants).
+is a hit when it is its own plant: top-1 = hits / sightings (chance = 1 / plants); a stage's top-1 is the
+mean over the seeds with at least two such plants.
+With ``--masks truth`` the sightings are the ground-truth masks themselves (complete ones, same feature): every
+plant then has its sightings even where plain masks merge touching heads, so this measures how alike the
+simulated plants are, apart from what a threshold makes of them.
 The LettuceMOTS issue (#11) measured 43.5 % on a real seedling drive and 78.8 % on a clean simulated one.
 """
 
@@ -71,6 +76,23 @@ def match_sightings(labels: np.ndarray, n: int, gt: Instances, gt_ids: np.ndarra
             continue
         out.append((int(gt_ids[int(np.argmax(iou[p]))]), int(p) + 1))
     return out
+
+
+def truth_sightings(drive_dir: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(plant ids (S,), features (S, 7)) of every complete ground-truth crop mask (no image needed)."""
+    ids, feats = [], []
+    for fr in read_mots(drive_dir / "gt.txt").values():
+        inst = fr.instances
+        h, w = inst.image_shape
+        b = inst.boxes
+        ok = (b[:, 0] >= EDGE_PX) & (b[:, 1] >= EDGE_PX) & (b[:, 2] <= w - EDGE_PX) & (b[:, 3] <= h - EDGE_PX)
+        ok &= inst.areas >= MIN_AREA_PX
+        if ok.any():
+            feats.append(shape_vectors(shape_features(inst.select(np.flatnonzero(ok)), angle_divisor_deg=100.0)))
+            ids.extend(int(i) for i in fr.ids[ok])
+    if not ids:
+        return np.zeros(0, np.int64), np.zeros((0, 7))
+    return np.asarray(ids, np.int64), np.concatenate(feats, 0)
 
 
 def sightings(drive_dir: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -138,27 +160,38 @@ def drive(work: Path, profile: str, stage: str, frames: int, seed: int) -> Path:
     return out
 
 
+def _mean(vals: list[float]) -> float:
+    """Mean of the finite values (a seed with fewer than two plants to tell apart has none); NaN if none."""
+    ok = [v for v in vals if np.isfinite(v)]
+    return float(np.mean(ok)) if ok else float("nan")
+
+
 def run(
-    work: Path, frames: int, seeds: list[int], profiles: tuple[str, ...] = PROFILES, stages: tuple[str, ...] = STAGES
-) -> dict[str, Any]:
+    work: Path, frames: int, seeds: list[int], profiles: tuple[str, ...] = PROFILES, stages: tuple[str, ...] = STAGES,
+    masks: tuple[str, ...] = ("plain",),
+) -> dict[str, Any]:  # fmt: skip
     res: dict[str, Any] = {}
     for profile in profiles:
         for stage in stages:
-            per_seed = []
-            for seed in seeds:
-                ids, feats = sightings(drive(work, profile, stage, frames, seed))
-                per_seed.append(top1(ids, feats))
-            res[f"{profile}/{stage}"] = {
-                "top1": float(np.mean([r["top1"] for r in per_seed])),
-                "plants": int(sum(r["plants"] for r in per_seed)),
-                "sightings": int(sum(r["sightings"] for r in per_seed)),
-                "chance": float(np.mean([r["chance"] for r in per_seed])),
-                "per_seed": per_seed,
-            }
-            print(profile, stage, res[f"{profile}/{stage}"]["top1"], flush=True)
+            for kind in masks:
+                per_seed = []
+                for seed in seeds:
+                    path = drive(work, profile, stage, frames, seed)
+                    ids, feats = truth_sightings(path) if kind == "truth" else sightings(path)
+                    per_seed.append(top1(ids, feats))
+                key = f"{profile}/{stage}" + ("" if kind == "plain" else f"/{kind}")
+                res[key] = {
+                    "top1": _mean([r["top1"] for r in per_seed]),
+                    "plants": int(sum(r["plants"] for r in per_seed)),
+                    "sightings": int(sum(r["sightings"] for r in per_seed)),
+                    "chance": _mean([r["chance"] for r in per_seed]),
+                    "per_seed": per_seed,
+                }
+                print(profile, stage, kind, res[key]["top1"], flush=True)
     seeds_arg = ",".join(str(s) for s in seeds)
+    extra = "" if masks == ("plain",) else f" --masks {','.join(masks)}"
     return {
-        "command": f"python -m analysis.shape_id --frames {frames} --seeds {seeds_arg}",
+        "command": f"python -m analysis.shape_id --frames {frames} --seeds {seeds_arg}{extra}",
         "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
         "load": f"{os.getloadavg()[0]:.1f}",
         "results": res,
@@ -172,19 +205,23 @@ def markdown(res: dict[str, Any]) -> str:
         "by cosine distance, leave-one-out, plants with ≥ 5 sightings. Target (issue 11): field ≤ 50 % at "
         "every stage; the issue measured 43.5 % on a real seedling drive, 78.8 % on a clean simulated one.",
         "",
-        "| profile | stage | plants | sightings | top-1 | chance |",
-        "|---|---|---|---|---|---|",
+        "| profile | stage | masks | plants | sightings | seeds with ≥ 2 plants | top-1 | chance |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for key, r in res["results"].items():
-        profile, stage = key.split("/")
+        profile, stage, *kind = key.split("/")
+        per = r.get("per_seed", [])
+        n_ok = sum(1 for x in per if np.isfinite(x["top1"]))
         lines.append(
-            f"| {profile} | {stage} | {r['plants']} | {r['sightings']} | {100 * r['top1']:.1f} % | "
-            f"{100 * r['chance']:.1f} % |"
+            f"| {profile} | {stage} | {kind[0] if kind else 'plain'} | {r['plants']} | {r['sightings']} "
+            f"| {n_ok} of {len(per)} | {100 * r['top1']:.1f} % | {100 * r['chance']:.1f} % |"
         )
     lines += [
         "",
         "- Plain masks merge touching plants, so at heading stage (neighbours' leaves touch) few heads have "
-        "≥ 5 complete sightings: fewer plants, higher chance, and a noisier figure than at the other stages.",
+        "≥ 5 complete sightings: fewer plants, higher chance, and a noisier figure than at the other stages. "
+        "Masks `truth` (the ground-truth masks as sightings, `--masks truth`) give every plant its sightings: "
+        "how alike the simulated plants themselves are.",
         "- The field profile's look-alike plants, fragments, wind and light are what bring top-1 down "
         "(see data/README.md, Profiles); the clean profile's plants each keep their own shape.",
     ]
@@ -198,6 +235,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", default="0", help="comma-separated seeds (top-1 is their mean)")
     ap.add_argument("--profiles", default=",".join(PROFILES), help="comma-separated simulator profiles")
     ap.add_argument("--stages", default=",".join(STAGES), help="comma-separated growth stages")
+    ap.add_argument("--masks", default="plain", help="comma-separated: plain (the issue's measure), truth")
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--from-json", type=Path, default=None, help="re-render the results of an earlier --json")
     ap.add_argument("--update", type=Path, default=None, help="replace the ## Shape identity section of this file")
@@ -206,7 +244,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.from_json is not None:
         res = json.loads(args.from_json.read_text(encoding="utf-8"))
     else:
-        res = run(args.work, args.frames, [int(s) for s in args.seeds.split(",")], profiles, stages)
+        masks = tuple(args.masks.split(","))
+        if not set(masks) <= {"plain", "truth"}:
+            ap.error(f"--masks: plain and/or truth, got {args.masks!r}")
+        res = run(args.work, args.frames, [int(s) for s in args.seeds.split(",")], profiles, stages, masks)
     text = markdown(res)
     print(text)
     if args.update is not None:

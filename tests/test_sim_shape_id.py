@@ -5,7 +5,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from analysis.shape_id import match_sightings, plain_exg_labels, top1
+from analysis.shape_id import _mean, match_sightings, plain_exg_labels, top1, truth_sightings
+from replay.mots import MotsWriter
 from tracking.instances import Instances
 
 
@@ -35,3 +36,22 @@ def test_plain_components_are_matched_by_iou():
     matched = match_sightings(labels, n, gt, np.array([1007]))
     assert [pid for pid, _ in matched] == [1007]
     assert labels[60, 40] == matched[0][1]
+
+
+def test_truth_sightings_are_the_complete_ground_truth_masks(tmp_path):
+    masks = []
+    for x0 in (-8, 40, 90):  # the first is cut by the image edge: not complete
+        m = np.zeros((60, 160), bool)
+        cv2.ellipse(m.view(np.uint8), (x0 + 15, 30), (14, 8), 20, 0, 360, 1, -1)
+        masks.append(m)
+    inst = Instances.from_full_masks(masks)
+    with MotsWriter(tmp_path / "gt.txt") as w:
+        for f in range(3):
+            w.write(f, np.array([1001, 1002, 1003]), inst)
+    ids, feats = truth_sightings(tmp_path)
+    assert sorted(ids.tolist()) == [1002, 1002, 1002, 1003, 1003, 1003] and feats.shape == (6, 7)
+    assert np.isfinite(feats).all()
+
+
+def test_a_stage_mean_skips_seeds_without_two_plants():
+    assert _mean([0.4, float("nan"), 0.6]) == 0.5 and np.isnan(_mean([float("nan")]))
