@@ -5,10 +5,10 @@ back and rewritten:
 
 1. **Stitching** (:mod:`tracking.stitch`): online tracks that are one plant (close field positions, never
    in one frame, like sizes) get one final ``plant_id``; the online ID stays as ``track_id``.
-2. **Crop rows** (:mod:`tracking.rows`), fitted on the final plants: each is crop (``row``,
-   ``row_offset_m``) or off-row vegetation; a plant on a row but far smaller than the row's plants
-   (``rows.min_area_share`` of their median area) is not crop either (an in-row weed, or a fragment
-   tracked beside its plant). A drive with no rows warns once and keeps everything crop.
+2. **Crop rows** (:mod:`tracking.rows`), fitted on the final plants (each weighted by sightings x area):
+   each is crop (``row``, ``row_offset_m``) or off-row vegetation; a plant on a row but far smaller than the
+   row's plants (``rows.min_area_share`` of their median area) is not crop either (an in-row weed, or a
+   fragment tracked beside its plant). A drive with no rows warns once and keeps everything crop.
 3. ``plants.parquet``/``.csv`` hold the crop plants; ``weeds.parquet`` the off-row ones;
    ``observations.parquet`` and ``spray_log.parquet``/``.csv`` gain ``track_id`` (and ``crop``). A spray
    whose final plant was already sprayed is a ``double_spray`` (two tracks of one plant, each sprayed once).
@@ -62,6 +62,15 @@ def stitched_observations(obs: pl.DataFrame, cfg: FinalizeConfig, gsd_mm: float)
     out = obs.join(keys, on="track_id", how="left")
     merged = len(mapping) - len(set(mapping.values()))
     return out, merged
+
+
+def _row_weight(n_obs: np.ndarray, area: np.ndarray) -> np.ndarray:
+    """A plant's weight in the row fit: sightings x area (an unknown area counts as the median known one), so
+    many small weeds, or the neighbouring beds' plants at the lateral edges, do not outweigh the crop rows."""
+    area = np.asarray(area, np.float64)
+    known = np.isfinite(area) & (area > 0)
+    fill = float(np.median(area[known])) if known.any() else 1.0
+    return np.asarray(n_obs, np.float64) * np.where(known, area, fill)
 
 
 def _weeds(table: pl.DataFrame, obs: pl.DataFrame) -> pl.DataFrame:
@@ -119,7 +128,8 @@ def finalize_outputs(
     along = table["along_m"].fill_null(np.nan).to_numpy()
     across = table["across_m"].fill_null(np.nan).to_numpy()
     fit_on = table["n_obs"].to_numpy() >= cfg.rows.min_sightings
-    fit = fit_rows(along[fit_on], across[fit_on], table["n_obs"].to_numpy()[fit_on], cfg.rows)
+    weight = _row_weight(table["n_obs"].to_numpy(), table["area_px"].fill_null(np.nan).to_numpy())
+    fit = fit_rows(along[fit_on], across[fit_on], weight[fit_on], cfg.rows)
     if not fit.found:
         name = outdir.name.split(".tmp-")[0]  # the output's own name, not its temporary sibling's
         warnings.warn("no_rows", f"{name}: no crop rows found ({fit.reason}): every plant counts as crop")
