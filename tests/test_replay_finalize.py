@@ -126,3 +126,18 @@ def test_thumbnails_follow_the_final_ids(tmp_path):
     out = pl.read_parquet(tmp_path / "thumbs.parquet")
     assert out.columns[:2] == ["plant_id", "track_id"]
     assert out.select("plant_id", "track_id", "jpeg").rows() == [(3, 3, b"a")]
+
+
+def test_many_small_weeds_seen_long_do_not_outweigh_the_crop_rows(tmp_path):
+    out = tmp_path / "r"
+    rng = np.random.default_rng(3)
+    tracks = _bed()
+    for k in range(24):  # small weeds, each seen twice as long as a crop plant, off the rows
+        across = float((-1) ** k * rng.uniform(0.2, 0.5))  # in the furrows
+        tracks.append((100 + k, range(0, 60), float(rng.uniform(0, 1.0)), across, 150.0))
+    _write(out, tracks, [])
+    doc = finalize_outputs(out, None, FinalizeConfig(), GSD, GSD, warnings=Warnings(echo=False))
+    # by sightings alone the weeds hold most of the weight (24 x 60 against 12 x 30 + 20): no rows would be found
+    assert doc["finalize"]["rows_found"] and doc["finalize"]["rows"] == 2
+    assert doc["finalize"]["crop_plants"] == 12
+    assert len(pl.read_parquet(out / "weeds.parquet")) == 3 + 24
