@@ -108,7 +108,8 @@ def class_rows(rows: dict[int, Any], *cls: int) -> dict[int, Any]:
 def touching_crop(every: dict[int, Any], touch_px: int = TOUCH_PX) -> set[int]:
     """The weeds (class 2) within ``touch_px`` of a crop plant's mask (class 1) in every frame they are seen."""
     disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * touch_px + 1, 2 * touch_px + 1))
-    seen, apart = set(), set()
+    seen: set[int] = set()
+    apart: set[int] = set()
     for ids, classes, rles in every.values():
         crop = [k for k, c in enumerate(classes) if c == CROP_CLASS]
         weeds = [k for k, c in enumerate(classes) if c == WEED_CLASS]
@@ -121,7 +122,7 @@ def touching_crop(every: dict[int, Any], touch_px: int = TOUCH_PX) -> set[int]:
             continue
         box = np.asarray(mask_utils.toBbox(rles), np.float64).reshape(-1, 4)
         lo, hi = box[:, :2] - touch_px, box[:, :2] + box[:, 2:] + touch_px
-        near = (lo[todo][:, None] <= hi[crop][None]).all(2) & (hi[todo][:, None] >= lo[crop][None]).all(2)
+        near = np.asarray((lo[todo][:, None] <= hi[crop][None]).all(2) & (hi[todo][:, None] >= lo[crop][None]).all(2))
         grown = None
         for i, k in enumerate(todo):
             if not near[i].any():

@@ -80,7 +80,8 @@ def match_sightings(labels: np.ndarray, n: int, gt: Instances, gt_ids: np.ndarra
 
 def truth_sightings(drive_dir: Path) -> tuple[np.ndarray, np.ndarray]:
     """(plant ids (S,), features (S, 7)) of every complete ground-truth crop mask (no image needed)."""
-    ids, feats = [], []
+    ids: list[int] = []
+    feats: list[np.ndarray] = []
     for fr in read_mots(drive_dir / "gt.txt").values():
         inst = fr.instances
         h, w = inst.image_shape

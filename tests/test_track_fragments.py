@@ -76,3 +76,16 @@ def test_field_tracker_predicted_view_finds_stored_plants_and_changes_nothing():
     d = np.hypot(*(centres[:, None] - got[None]).transpose(2, 0, 1)).min(axis=1)
     assert d.max() < 3.0  # pixels
     assert tr.predicted_view(None).shape == (0, 4)
+
+
+def test_a_plant_entering_at_the_edge_is_split_from_its_neighbour():
+    """A head entering at the top edge, merged with the whole head below it: the map predicts both, one of
+    them mostly beyond the edge; the cut goes between them."""
+    both = _disc(100, 5, 30) | _disc(100, 60, 30)  # the first is cut by the top edge (rows 0..35 in view)
+    inst = Instances.from_full_masks([both])
+    pred = np.array([[70.0, -25.0, 130.0, 35.0], [70.0, 30.0, 130.0, 90.0]])
+    out = split_touching(inst, pred)
+    assert len(out) == 2
+    assert out.areas.sum() == inst.areas.sum()
+    cy = sorted(float(np.nonzero(out.full_mask(i))[0].mean()) for i in range(2))
+    assert cy[0] < 20 and abs(cy[1] - 60) < 8

@@ -103,6 +103,10 @@ def split_touching(instances: Instances, pred: np.ndarray, cfg: FragmentConfig =
     pred = np.asarray(pred, np.float64).reshape(-1, 4)
     if len(instances) == 0 or len(pred) < 2:
         return instances
+    # a plant cut by the image edge is cut where its visible part is: a head entering next to its
+    # neighbour has its centre (and size) in view, not beyond the edge where no detection can cover it
+    h, w = instances.image_shape
+    pred = np.clip(pred, 0.0, [w, h, w, h])
     ctr = np.stack([(pred[:, 0] + pred[:, 2]) / 2, (pred[:, 1] + pred[:, 3]) / 2], axis=1)
     size = np.maximum(np.hypot(pred[:, 2] - pred[:, 0], pred[:, 3] - pred[:, 1]) / 2, 1.0)
     b = instances.boxes.astype(np.float64)
