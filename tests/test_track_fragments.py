@@ -110,3 +110,16 @@ def test_riders_need_a_smaller_piece_seen_beside_it_frame_after_frame():
     for _ in range(3):  # as large as each other: two plants
         riders.observe(ids, near, np.array([600.0, 550.0]), complete)
     assert riders.plant_of == {}
+
+
+def test_a_plant_entering_at_the_edge_is_split_from_its_neighbour():
+    """A head entering at the top edge, merged with the whole head below it: the map predicts both, one of
+    them mostly beyond the edge; the cut goes between them."""
+    both = _disc(100, 5, 30) | _disc(100, 60, 30)  # the first is cut by the top edge (rows 0..35 in view)
+    inst = Instances.from_full_masks([both])
+    pred = np.array([[70.0, -25.0, 130.0, 35.0], [70.0, 30.0, 130.0, 90.0]])
+    out = split_touching(inst, pred)
+    assert len(out) == 2
+    assert out.areas.sum() == inst.areas.sum()
+    cy = sorted(float(np.nonzero(out.full_mask(i))[0].mean()) for i in range(2))
+    assert cy[0] < 20 and abs(cy[1] - 60) < 8
