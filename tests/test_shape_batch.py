@@ -7,6 +7,7 @@ import pytest
 from tracking.instances import Instances
 from tracking.shape import (
     ANGLE_DIVISOR_DEG,
+    collinear,
     ellipse_features,
     fourier_descriptors,
     outer_contour,
@@ -93,8 +94,6 @@ def test_shape_features_ellipse_and_perimeter_equal_cv2():
     s = shape_features(inst)
     for i, m in enumerate(inst.masks):
         c = outer_contour(m)
-        if np.ptp(c, axis=0).min() < 2:
-            continue  # a straight line: cv2 perturbs it with its random generator, so no two calls agree
         major, minor, theta = ellipse_features(c)
         assert (s.major[i], s.minor[i], s.angle[i]) == (major, minor, theta / ANGLE_DIVISOR_DEG)
         assert s.perimeter[i] == (cv2.arcLength(c.reshape(-1, 1, 2), True) if len(c) > 1 else 0.0)
@@ -105,3 +104,47 @@ def test_packed_perimeter_of_odd_contours():
     got = perimeter_packed(Packed.of(contours))
     assert got[0] == 0.0 and got[1] == 0.0
     assert got[2] == cv2.arcLength(contours[2].reshape(-1, 1, 2), True)
+
+
+def _lines() -> list[np.ndarray]:
+    out = []
+    for p0, p1 in [((3, 5), (29, 5)), ((4, 2), (4, 30)), ((2, 2), (30, 30)), ((30, 3), (6, 27)), ((1, 1), (25, 13))]:
+        m = np.zeros((40, 40), np.uint8)
+        cv2.line(m, p0, p1, 1, 1)
+        out.append(m.astype(bool))
+    return out
+
+
+def test_collinear_points():
+    assert collinear(np.array([[0, 0], [2, 4], [5, 10], [-1, -2]]))
+    assert collinear(np.zeros((4, 2), np.int32))
+    assert not collinear(np.array([[0, 0], [2, 4], [5, 11]]))
+    assert not collinear(np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]))
+
+
+def test_straight_line_shapes_do_not_depend_on_cv2s_random_generator():
+    # cv2.fitEllipse jitters collinear points with cv2's thread-global generator: its answer depends on
+    # the calls before it (a second replay in one process saw other ellipses than the first)
+    masks = _lines()
+    inst = Instances.from_crops(masks, np.zeros((len(masks), 2), np.int32), (700, 900))
+    runs = []
+    for seed in (0, 1, 12345):
+        cv2.setRNGSeed(seed)
+        s = shape_features(inst)
+        runs.append((s.major.copy(), s.minor.copy(), s.angle.copy()))
+        for m in masks[:3]:
+            c = outer_contour(m)
+            assert collinear(c)
+            ext = float(np.ptp(c, axis=0).max() + 1)
+            assert ellipse_features(c) == (ext, ext, 0.0)  # the degenerate fit's circle, every time
+    for r in runs[1:]:
+        for a, b in zip(runs[0], r, strict=True):
+            assert np.array_equal(a, b)
+
+
+def test_packed_fit_leaves_straight_lines_to_the_reference():
+    lines = [outer_contour(m) for m in _lines()]
+    contours = _contours(3, 20) + lines
+    _, _, _, ok = ellipse_fit_packed(Packed.of(contours))  # a slanted line made the batched solve singular
+    assert not ok[-len(lines) :].any()
+    assert ok[: -len(lines)].any()

@@ -116,9 +116,11 @@ def ellipse_features(contour: np.ndarray) -> tuple[float, float, float]:
     """(major, minor, θ in degrees [0, 180)) of the Fitzgibbon ellipse fit (``cv2.fitEllipse``).
 
     θ is the direction of the major axis, measured from the image x axis towards +y. Fewer than five
-    points (or a degenerate fit) give a circle of the contour's extent with θ = 0.
+    points, points on one straight line, or a degenerate fit give a circle of the contour's extent with
+    θ = 0. cv2 is not asked about a straight line: it jitters one with its global random generator, so its
+    answer would depend on every earlier call in the thread (no two replays in one process would agree).
     """
-    if len(contour) >= 5:
+    if len(contour) >= 5 and not collinear(contour):
         (_, _), (w, h), ang = cv2.fitEllipse(contour.reshape(-1, 1, 2))
         if math.isfinite(w) and math.isfinite(h) and min(w, h) > 0:
             if h >= w:
@@ -128,6 +130,15 @@ def ellipse_features(contour: np.ndarray) -> tuple[float, float, float]:
         return 1.0, 1.0, 0.0
     ext = float(max(1.0, *(np.ptp(contour, axis=0) + 1)))
     return ext, ext, 0.0
+
+
+def collinear(points: np.ndarray) -> bool:
+    """True where all (N, 2) points lie on one straight line (exact for integer points, as contours are)."""
+    d = np.asarray(points).reshape(-1, 2)
+    d = d.astype(np.int64 if d.dtype.kind in "iu" else np.float64)
+    d = d - d[0]
+    far = d[np.abs(d).sum(axis=1).argmax()]
+    return bool((d[:, 0] * far[1] == d[:, 1] * far[0]).all())
 
 
 def pixel_moments(masks: tuple[np.ndarray, ...] | list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:

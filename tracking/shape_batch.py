@@ -146,6 +146,21 @@ def _power_sums(x: np.ndarray, y: np.ndarray, starts: np.ndarray, odd: bool) -> 
     return np.add.reduceat(m, starts, axis=1)
 
 
+def _collinear_packed(packed: Packed) -> np.ndarray:
+    """(K,) True where a (non-empty) contour's points all lie on one line: exact integer cross products with
+    the vector from its first point to its first point farthest from it (L1)."""
+    k = len(packed)
+    p = packed.points.astype(np.int64)
+    d = p - packed.spread(p[packed.starts])
+    key = np.abs(d).sum(axis=1)
+    at_max = np.flatnonzero(key == packed.spread(np.maximum.reduceat(key, packed.starts)))
+    owner = np.repeat(np.arange(k), packed.lengths)[at_max]
+    far = d[at_max[np.r_[True, owner[1:] != owner[:-1]]]]  # (K, 2): one per contour, all non-empty
+    f = packed.spread(far)
+    off_line = (d[:, 0] * f[:, 1] != d[:, 1] * f[:, 0]).astype(np.int64)
+    return np.add.reduceat(off_line, packed.starts) == 0
+
+
 def ellipse_fit_packed(packed: Packed) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``cv2.fitEllipse`` (OpenCV's fitEllipseNoDirect) of every contour at once: (width, height, angle, ok).
 
@@ -174,6 +189,7 @@ def ellipse_fit_packed(packed: Packed) -> tuple[np.ndarray, np.ndarray, np.ndarr
     hi = np.maximum.reduceat(packed.points, packed.starts, axis=0)
     ok = (n >= 6) & ((hi - lo) >= 2).all(axis=1)
     starts = packed.starts
+    ok &= ~_collinear_packed(packed)  # a slanted straight line: as singular, and cv2 would jitter it
     sums = packed.coord_sums
     ok &= np.maximum(np.abs(lo), np.abs(hi)).max(axis=1) * n < _F32_EXACT_SUM  # every partial sum exact
     c = sums.astype(np.float32) / n.astype(np.float32)[:, None]  # OpenCV's float32 centroid
