@@ -124,8 +124,12 @@ def one_row_per_frame(obs: pl.DataFrame) -> pl.DataFrame:
         pl.col("area_px").sum(),
         pl.when(pl.col("area_cm2").is_null().all()).then(None).otherwise(pl.col("area_cm2").sum()).alias("area_cm2"),
     )
-    main = obs.sort("area_px", descending=True).unique(["frame", "plant_id"], keep="first", maintain_order=True)
-    return main.drop("area_px", "area_cm2").join(areas, on=["frame", "plant_id"]).select(obs.columns).sort("frame")
+    # stable sorts and order-keeping joins: polars promises no row order otherwise, not even run to run
+    main = obs.sort("area_px", descending=True, maintain_order=True).unique(
+        ["frame", "plant_id"], keep="first", maintain_order=True
+    )
+    joined = main.drop("area_px", "area_cm2").join(areas, on=["frame", "plant_id"], maintain_order="left")
+    return joined.select(obs.columns).sort("frame", maintain_order=True)
 
 
 def _plant_parts(
@@ -166,7 +170,7 @@ def _weeds(table: pl.DataFrame, any_area: pl.DataFrame) -> pl.DataFrame:
     """``weeds.parquet`` rows from off-row plants; areas over all sightings (``any_area``: ``_apx``, ``_acm2``
     per plant) where none was complete."""
     return (
-        table.join(any_area, on="plant_id", how="left")
+        table.join(any_area, on="plant_id", how="left", maintain_order="left")
         .with_columns(pl.col("area_px").fill_null(pl.col("_apx")), pl.col("area_cm2").fill_null(pl.col("_acm2")))
         .rename({"plant_id": "weed_id"})
         .select(*WEED_COLUMNS, "track_ids")
@@ -176,8 +180,8 @@ def _weeds(table: pl.DataFrame, any_area: pl.DataFrame) -> pl.DataFrame:
 def _sprays(sprays: pl.DataFrame, obs: pl.DataFrame, crop_ids: set[int]) -> pl.DataFrame:
     """The spray log with ``track_id``, the final ``plant_id``, ``crop`` and ``double_spray``."""
     keys = obs.select("track_id", "plant_id").unique()
-    out = sprays.rename({"plant_id": "track_id"}).join(keys, on="track_id", how="left")
-    out = out.with_columns(pl.col("plant_id").fill_null(pl.col("track_id"))).sort("frame", "t_ns")
+    out = sprays.rename({"plant_id": "track_id"}).join(keys, on="track_id", how="left", maintain_order="left")
+    out = out.with_columns(pl.col("plant_id").fill_null(pl.col("track_id"))).sort("frame", "t_ns", maintain_order=True)
     out = out.with_columns(
         pl.col("plant_id").is_in(list(crop_ids)).alias("crop"),
         (pl.col("plant_id").cum_count().over("plant_id") > 1).alias("double_spray"),
@@ -212,7 +216,7 @@ def finalize_outputs(
     keys, merged = stitched_observations(obs_path, cfg, field_gsd_mm, max_rows)
     table, per_plant = _plant_parts(obs_path, keys, plants_cfg or PlantTableConfig(), gsd_mm, max_rows, image_width)
     tracks = keys.group_by("plant_id").agg(pl.col("track_id").unique().sort().alias("_t"))
-    table = table.join(tracks, on="plant_id", how="left").with_columns(
+    table = table.join(tracks, on="plant_id", how="left", maintain_order="left").with_columns(
         pl.col("_t").list.len().cast(pl.Int64).alias("n_tracks"),
         pl.col("_t").cast(pl.List(pl.String)).list.join(";").alias("track_ids"),
     ).drop("_t")  # fmt: skip
@@ -297,8 +301,8 @@ def _rekey_thumbs(path: Path, obs: pl.DataFrame, crop_ids: set[int]) -> None:
     ids = obs.select("track_id", "plant_id").unique()
     wanted = ids.filter(pl.col("plant_id").is_in(list(crop_ids)))["track_id"]
     thumbs = pl.scan_parquet(path).filter(pl.col("plant_id").is_in(wanted.implode())).collect()
-    thumbs = thumbs.rename({"plant_id": "track_id"}).join(ids, on="track_id", how="inner")
-    thumbs = thumbs.filter(pl.col("plant_id").is_in(list(crop_ids))).sort("plant_id", "track_id")
+    thumbs = thumbs.rename({"plant_id": "track_id"}).join(ids, on="track_id", how="inner", maintain_order="left")
+    thumbs = thumbs.filter(pl.col("plant_id").is_in(list(crop_ids))).sort("plant_id", "track_id", maintain_order=True)
     thumbs = thumbs.unique("plant_id", keep="first", maintain_order=True)
     write_table(thumbs.select("plant_id", *(c for c in thumbs.columns if c != "plant_id")), path)
 

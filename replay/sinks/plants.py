@@ -93,7 +93,7 @@ def plant_aggregates(obs: pl.DataFrame | pl.LazyFrame) -> pl.DataFrame:
         for c in ("along_m", "across_m")
     ]
     return (
-        lazy.sort("frame")
+        lazy.sort("frame", maintain_order=True)  # stable: first() below is the earliest sighting
         .group_by("plant_id", maintain_order=False)
         .agg(
             pl.col("frame").min().alias("first_frame"),
@@ -153,7 +153,7 @@ def with_sprays(table: pl.DataFrame, sprays: pl.DataFrame) -> pl.DataFrame:
         pl.col("t_ns").min().alias("spray_t_ns"),
         pl.col("dose_ml").sum().alias("dose_ml"),
     )
-    out = table.join(per, on="plant_id", how="left").with_columns(pl.col("sprays").fill_null(0))
+    out = table.join(per, on="plant_id", how="left", maintain_order="left").with_columns(pl.col("sprays").fill_null(0))
     return out.select(*(c for c in out.columns if c != "quality"), "quality")
 
 

@@ -147,7 +147,7 @@ def _assign(sub: np.ndarray, centres: np.ndarray, radii: np.ndarray, groups: np.
     """
     h, w = sub.shape
     owner = np.zeros((h, w), np.int32)
-    for i in np.argsort(radii):  # where discs overlap, the larger wins
+    for i in np.argsort(radii, kind="stable"):  # where discs overlap, the larger wins (ties: the first)
         centre = (int(round(centres[i, 0])), int(round(centres[i, 1])))
         cv2.circle(owner, centre, max(int(round(weight * radii[i])), 0), int(i) + 1, -1)
     inside = owner > 0
