@@ -48,3 +48,16 @@ def test_coco_ap_of_ground_truth_against_itself_is_one(sim_drive):
     half = {f: v.select(np.arange(0, len(v), 2)) for f, v in some.items()}
     res = coco_ap(some, half)
     assert 0.3 < res["AP50"] < 0.7
+
+
+def test_split_discs_of_equal_radius_are_drawn_in_peak_order():
+    # where discs overlap the later one wins: among equal radii that is the later peak (a stable order,
+    # not the tie order of whichever sort numpy's default happens to be)
+    from tracking.segment.split import _assign
+
+    radii = np.array([5.0, 3, 5, 5, 3, 5, 5, 3, 5, 5, 3, 5, 5, 3, 5, 5, 3, 5, 5, 3, 5])
+    centres = np.array([(10.0 + 2 * i, 20.0) for i in range(radii.size)])
+    lab = _assign(np.ones((40, 70), bool), centres, radii, np.arange(radii.size), 1.0)
+    big = np.flatnonzero(radii == 5.0)
+    for k in big:  # a big disc's centre lies in the big discs of peaks k-2 .. k+2 (2 px apart): the last wins
+        assert lab[20, int(centres[k, 0])] == big[big <= k + 2].max(), k
