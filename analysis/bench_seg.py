@@ -168,9 +168,11 @@ NOTES = """Notes on reading these numbers:
   overlap is a guess (the distance-transform bumps find the plants, AP50 stays high, but the boundary of
   an overlapped head is off, so AP75 drops), and a head only just entering at the top or bottom edge is
   too shallow to be split off its neighbour and is merged into it (fewer predicted than GT per frame).
-- Weeds the size of seedlings are counted as plants (size relative to the crop is the only weed test):
-  seedling AP falls by a third with one weed per plant; at rosette stage weeds are small next to the
-  crop and mostly dropped. A trained model (`--segmenter model.onnx`) is the answer for weedy fields.
+- Weeds are kept as instances (every piece of at least `keep_area_px`, about 2 cm², clear of the image
+  edge), so that the crop-row step can list them in `weeds.parquet`; against crop-only ground truth they
+  are false positives: seedling AP falls by about a third with one weed per plant, rosette AP by about a
+  tenth. Telling crop from weed is the crop rows' job; a trained model (`--segmenter model.onnx`) is the
+  answer for weedy fields.
 - Real images (tests/test_seg_exg.py): 13 of 13 seedlings on `lettucemots_0003_000000.jpg`, each
   instance on exactly one README box; 18 of 18 plants on `plantcv_brassica_tray.jpg`, no mat or label."""
 
