@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import re
 import shutil
 from pathlib import Path
@@ -129,6 +130,16 @@ def test_audit_problems_name_their_frames(report_pass: Path, tmp_path: Path) -> 
     assert m["frames"] == f"{plant['first_frame'][0]}–{plant['last_frame'][0]}"
     html = render_report(folder)[1]
     assert "sprayed more than once" in html and "suspected double" in html and "missed: crossed" in html
+
+
+def test_sprays_held_by_the_guard_are_a_headline_number(report_pass: Path, tmp_path: Path) -> None:  # noqa: F811
+    folder = tmp_path / "R"
+    shutil.copytree(report_pass, folder)
+    doc = json.loads((folder / "summary.json").read_text())
+    doc.setdefault("outputs", {})["sprays_suppressed"] = 3
+    (folder / "summary.json").write_text(json.dumps(doc))
+    html = render_report(folder)[1]
+    assert '<div class="card"><b>3</b><span>sprays held by the guard</span></div>' in html
 
 
 def test_nozzle_crossings_from_observations() -> None:

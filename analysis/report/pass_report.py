@@ -73,6 +73,7 @@ class PassReport:
             ("never sprayed", len(never), ""),
             ("never sprayed, crossed the nozzle line", never_crossed, "bad" if never_crossed else ""),
             ("suspected doubles", doubles, "warn" if doubles else ""),
+            ("sprays held by the guard", int((s.get("outputs") or {}).get("sprays_suppressed", 0)), ""),
             ("weeds", "n/a" if weeds is None else weeds, ""),
             ("frames read", fr.get("frames_read", fr.get("processed")), ""),
             ("frames damaged", fr.get("frames_damaged"), "warn" if fr.get("frames_damaged") else ""),
