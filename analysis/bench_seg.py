@@ -170,8 +170,9 @@ NOTES = """Notes on reading these numbers:
   too shallow to be split off its neighbour and is merged into it (fewer predicted than GT per frame).
 - Weeds are kept as instances (every piece of at least `keep_area_px`, about 2 cm², clear of the image
   edge), so that the crop-row step can list them in `weeds.parquet`; against crop-only ground truth they
-  are false positives, which is what lowers AP in the `+ weeds` rows (one weed per plant). Telling crop from weed is the crop rows' job; a trained model (`--segmenter model.onnx`) is the
-  answer for weedy fields.
+  are false positives, which is what lowers AP in the `+ weeds` rows (one weed per plant). Telling crop
+  from weed is the crop rows' job; a trained model (`--segmenter model.onnx`) is the answer for weedy
+  fields.
 - Real images (tests/test_seg_exg.py): 13 of 13 seedlings on `lettucemots_0003_000000.jpg`, each
   instance on exactly one README box; 18 of 18 plants on `plantcv_brassica_tray.jpg`, no mat or label."""
 
