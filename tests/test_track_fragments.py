@@ -56,7 +56,7 @@ def test_a_sliver_of_a_second_plant_is_not_split_off():
     assert len(split_touching(inst, pred)) == 1
 
 
-def test_field_tracker_predicted_view_finds_stored_plants_and_changes_nothing():
+def test_field_tracker_predicted_tracks_finds_stored_plants_and_changes_nothing():
     from test_field_tracker import _back_and_forth, _drive, _track
 
     from tracking.motion import motions_from_poses
@@ -67,15 +67,15 @@ def test_field_tracker_predicted_view_finds_stored_plants_and_changes_nothing():
     tr, _ = _track("field", frames[:-1], poses[:-1])
     pose = tr.field.pose.copy()
     nxt = motions_from_poses(poses, 4.0)[len(poses) - 1]
-    view = tr.predicted_view(nxt)
+    ids, view = tr.predicted_tracks(nxt)
     assert np.array_equal(tr.field.pose, pose)  # nothing moved
     inst, _truth = frames[-1]
-    assert len(view) == len(inst) > 0
+    assert len(view) == len(ids) == len(inst) > 0
     centres = np.stack([(view[:, 0] + view[:, 2]) / 2, (view[:, 1] + view[:, 3]) / 2], 1)
     got = np.stack([(inst.boxes[:, 0] + inst.boxes[:, 2]) / 2, (inst.boxes[:, 1] + inst.boxes[:, 3]) / 2], 1)
     d = np.hypot(*(centres[:, None] - got[None]).transpose(2, 0, 1)).min(axis=1)
     assert d.max() < 3.0  # pixels
-    assert tr.predicted_view(None).shape == (0, 4)
+    assert tr.predicted_tracks(None)[1].shape == (0, 4)
 
 
 def test_riders_join_a_piece_that_stays_beside_its_plant():

@@ -98,14 +98,10 @@ class FieldTracker:
         """Field positions (K, 2) (along, across) in metres of these tracks."""
         return self.field.positions(ids)
 
-    def predicted_view(self, motion: Motion | None) -> np.ndarray:
-        """Predicted boxes (K, 4) in the coming frame of the stored plants seen complete (whole-plant boxes),
-        from the pose advanced by ``motion`` (none without a reliable motion); for :mod:`tracking.fragments`
-        before features are computed. Changes nothing."""
-        return self.predicted_tracks(motion)[1]
-
     def predicted_tracks(self, motion: Motion | None) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`predicted_view` with the track IDs (K,) of its boxes (K, 4)."""
+        """Track IDs (K,) and predicted boxes (K, 4) in the coming frame of the stored plants seen complete
+        (whole-plant boxes), from the pose advanced by ``motion`` (none without a reliable motion); for
+        :mod:`tracking.fragments` before features are computed. Changes nothing."""
         cfg, fm = self.config.fieldmap, self.field
         if not len(self.store) or motion is None or not motion.known or motion.confidence < cfg.min_motion_confidence:
             return np.zeros(0, np.int64), np.zeros((0, 4))

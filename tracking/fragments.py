@@ -195,9 +195,10 @@ class Riders:
             return boxes
         at = {int(t): k for k, t in enumerate(np.asarray(ids).tolist())}
         keep = np.ones(len(boxes), bool)
-        for frag, plant in self.plant_of.items():
-            f, p = at.get(frag), at.get(plant)
-            if f is None or p is None:
+        for frag, f in at.items():  # the fragments in view: never all the pass's (a plant is never a fragment)
+            plant = self.plant_of.get(frag)
+            p = at.get(plant) if plant is not None else None
+            if p is None:
                 continue
             boxes[p, :2] = np.minimum(boxes[p, :2], boxes[f, :2])
             boxes[p, 2:] = np.maximum(boxes[p, 2:], boxes[f, 2:])
