@@ -224,3 +224,29 @@ def test_lonely_is_a_small_plant_in_an_empty_place_of_its_row():
     # 0.6 fills the row's gap (0.4 -> 0.8); 0.45 stands beside a crop plant; row 1 has no spacing to go by
     assert out.tolist() == [False, False, False, True, False, False, False, False]
     assert not lonely(along, row, crop, 0.0, 0.05).any()
+
+
+def test_online_rows_refit_on_the_tracks_seen_last_so_a_long_drive_costs_the_same():
+    """Over ``recent`` tracks the refit uses the latest seen: rows that moved across (the next pass of a long
+    drive) are found where the robot is now, not where it was an hour ago."""
+    rng = np.random.default_rng(3)
+    rows = OnlineRows(refit_every=10**9, recent=200)
+    for offset, start in ((0.0, 1), (0.4, 1001)):  # 1000 old plants, then 150 at rows 0.4 m further across
+        n = 1000 if offset == 0.0 else 150
+        ids = np.arange(start, start + n)
+        along = np.arange(n) * 0.13
+        across = offset + np.where(ids % 2, 0.15, -0.15) + rng.normal(0, 0.005, n)
+        for _ in range(3):
+            rows.update(ids, np.stack([along, across], 1))
+    fit = rows.refit()
+    assert fit.found
+    lab = label_rows(fit, np.array([1.0, 1.0]), np.array([0.55, 0.15]))
+    assert lab.crop.tolist() == [True, False]  # the new pass's row is crop, the old pass's place is not
+    small = OnlineRows(refit_every=10**9)  # a drive under `recent` tracks: every track, as before
+    ids = np.arange(1, 41)
+    xy = np.stack([np.arange(40) * 0.13, np.where(ids % 2, 0.15, -0.15)], 1)
+    for _ in range(3):
+        small.update(ids, xy)
+    _, mean, n = small.positions()
+    got, want = small.refit(), fit_rows(mean[:, 0], mean[:, 1], n, small.cfg, small.cues())
+    assert got.found and np.array_equal(got.intercepts, want.intercepts) and np.array_equal(got.curves, want.curves)

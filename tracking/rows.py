@@ -21,6 +21,8 @@ frame by frame (the spray planner) can skip off-row tracks; until rows are found
 
 from __future__ import annotations
 
+import itertools
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -313,7 +315,8 @@ def label_rows(fit: RowFit, along: np.ndarray, across: np.ndarray, cfg: RowConfi
 
 
 class OnlineRows:
-    """Rows refitted every ``refit_every`` frames from the tracks seen so far (for stages running per frame).
+    """Rows refitted every ``refit_every`` frames from the tracks seen so far, at most the ``recent`` seen last
+    (for stages running per frame).
 
     :meth:`update` takes a frame's track IDs and positions (metres), and optionally per sighting whether it
     touches the lateral image edge, its lateral image position (-1..1) and its area (NaN: incomplete), the
@@ -321,12 +324,15 @@ class OnlineRows:
     everything, while no rows are found).
     """
 
-    def __init__(self, cfg: RowConfig = RowConfig(), refit_every: int = 10) -> None:
+    def __init__(self, cfg: RowConfig = RowConfig(), refit_every: int = 10, recent: int = 2000) -> None:
         self.cfg = cfg
         self.refit_every = max(int(refit_every), 1)
+        self.recent = max(int(recent), 1)  # a refit uses the tracks seen most recently, at most this many
         self.fit = RowFit(False, reason="not fitted yet")
-        # id -> sums of along, across, sightings, edge, lateral, lateral count, area, area count
+        # id -> sums of along, across, sightings, edge, lateral, lateral count, area, area count (first seen first)
         self._sum: dict[int, np.ndarray] = {}
+        self._first: dict[int, int] = {}  # id -> its place in _sum
+        self._last: OrderedDict[int, None] = OrderedDict()  # ids by their latest sighting, oldest first
         self._frames = 0
 
     def update(self, ids: np.ndarray, xy: np.ndarray, edge: np.ndarray | None = None,
@@ -344,8 +350,13 @@ class OnlineRows:
         for pid, row in zip(np.asarray(ids).tolist(), seen, strict=True):
             if pid <= 0 or not np.isfinite(row[:2]).all():
                 continue
-            acc = self._sum.setdefault(int(pid), np.zeros(8))
-            acc += row
+            pid = int(pid)
+            if pid not in self._sum:
+                self._first[pid] = len(self._sum)
+                self._sum[pid] = np.zeros(8)
+            self._sum[pid] += row
+            self._last[pid] = None
+            self._last.move_to_end(pid)
         self._frames += 1
         if self._frames % self.refit_every == 0:
             self.refit()
@@ -357,7 +368,10 @@ class OnlineRows:
 
     def cues(self) -> RowCues:
         """The :class:`RowCues` of the tracks seen so far (means over their sightings), in :meth:`positions` order."""
-        _, acc = self._table()
+        return self._cues(self._table()[1])
+
+    @staticmethod
+    def _cues(acc: np.ndarray) -> RowCues:
         with np.errstate(invalid="ignore", divide="ignore"):
             return RowCues(acc[:, 3] / acc[:, 2], acc[:, 4] / acc[:, 5], acc[:, 6] / acc[:, 7])
 
@@ -367,9 +381,15 @@ class OnlineRows:
         return np.fromiter(self._sum, np.int64, len(self._sum)), np.stack(list(self._sum.values()))
 
     def refit(self) -> RowFit:
-        _, xy, n = self.positions()
+        """Fit the rows on the :attr:`recent` tracks seen last (all of them on any drive shorter than that)."""
+        if len(self._sum) <= self.recent:
+            acc = self._table()[1]  # one table for positions and cues
+        else:  # the latest seen, in the order they were first seen: a cost that stays flat on a long drive
+            ids = sorted(itertools.islice(reversed(self._last), self.recent), key=self._first.__getitem__)
+            acc = np.stack([self._sum[i] for i in ids])
+        xy, n = acc[:, :2] / acc[:, 2:3], acc[:, 2]
         use = n >= self.cfg.min_sightings
-        self.fit = fit_rows(xy[use, 0], xy[use, 1], n[use], self.cfg, self.cues().take(use))
+        self.fit = fit_rows(xy[use, 0], xy[use, 1], n[use], self.cfg, self._cues(acc).take(use))
         return self.fit
 
     def is_crop(self, ids: np.ndarray, xy: np.ndarray) -> np.ndarray:

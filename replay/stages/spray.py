@@ -11,7 +11,8 @@ image centre, numbered from the image's left. The dose is ``ml_per_cm2`` times t
 latest complete sighting, else the current one).
 
 Only crop plants are sprayed: with ``rows`` (a :class:`~tracking.rows.RowConfig`) and a known ground sampling,
-the crop rows are refitted every few frames from the plants seen so far (:class:`~tracking.rows.OnlineRows`)
+the crop rows are refitted every few frames from the plants seen so far (the 2,000 seen last;
+:class:`~tracking.rows.OnlineRows`)
 and a plant off every row is not sprayed; until rows are found, every plant counts as crop.
 
 A plant ID is sprayed at most once, so a re-identified plant is never sprayed again. A plant whose ID
