@@ -161,3 +161,22 @@ def test_cli_refuses_bad_arguments_with_one_line_before_starting_a_cluster(tmp_p
         assert main(["batch", *argv]) == 2
         err = capsys.readouterr().err
         assert message in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+def test_cli_refuses_a_locked_dataset_before_starting_a_cluster(tmp_path, capsys, monkeypatch):
+    import analysis.batch
+    from replay.cli import main
+
+    def no_cluster(*args, **kwargs):
+        raise AssertionError("a cluster was started for a refused batch")
+
+    monkeypatch.setattr(analysis.batch, "open_client", no_cluster)
+    drive = tmp_path / "d.mcap"
+    drive.write_text("x")
+    root = tmp_path / "ds"
+    root.mkdir()
+    write_manifest(root, {})
+    with dataset_lock(root):
+        assert main(["batch", str(drive), "--out", str(root)]) == 2
+    err = capsys.readouterr().err
+    assert "another vegetrack batch is writing this dataset" in err and len(err.strip().splitlines()) == 1

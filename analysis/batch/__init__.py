@@ -8,7 +8,7 @@
 """
 
 from analysis.batch.cluster import local_size, open_client
-from analysis.batch.dataset import check_dataset
+from analysis.batch.dataset import check_dataset, dataset_lock
 from analysis.batch.runner import BatchReport, expand_inputs, run_batch
 
-__all__ = ["BatchReport", "check_dataset", "expand_inputs", "local_size", "open_client", "run_batch"]
+__all__ = ["BatchReport", "check_dataset", "dataset_lock", "expand_inputs", "local_size", "open_client", "run_batch"]

@@ -102,11 +102,13 @@ def run_batch(
     force: bool = False,
     progress: bool = False,
     on_start: Callable[[Mapping[str, Any]], None] | None = None,
+    locked: bool = False,
 ) -> BatchReport:
     """Replay every drive of ``inputs`` on ``client``'s cluster into ``dataset`` (see the module doc).
 
     ``on_start`` is called (in the client's event thread) with each task start event: pass, worker, frames.
-    A second batch on a dataset that one is writing is refused (``OutputError``).
+    A second batch on a dataset that one is writing is refused (``OutputError``). ``locked``: the caller
+    already holds :func:`dataset_lock` (the CLI takes it before it starts a cluster).
     """
     t0 = time.perf_counter()
     root = Path(dataset).expanduser().resolve()
@@ -115,7 +117,7 @@ def run_batch(
     if not paths:
         raise InputError(f"no drives: {', '.join(inputs)} matched nothing")
     root.mkdir(parents=True, exist_ok=True)
-    with dataset_lock(root):
+    with contextlib.nullcontext() if locked else dataset_lock(root):
         rows = _run_locked(root, paths, cfg, client, field_name, force, progress, on_start)
     return BatchReport(root, [rows[p] for p in paths], time.perf_counter() - t0, unmatched)
 

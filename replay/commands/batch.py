@@ -43,7 +43,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from analysis.batch import check_dataset, expand_inputs, open_client, run_batch
+    from analysis.batch import check_dataset, dataset_lock, expand_inputs, open_client, run_batch
     from replay.session import build_config
     from tracking.config import parse_sets
     from tracking.errors import ConfigError, InputError
@@ -53,14 +53,23 @@ def run(args: argparse.Namespace) -> int:
     cfg = build_config(args.config, parse_sets(args.set, prefix=""))
     if not expand_inputs(args.drives)[0]:  # before starting a cluster for nothing
         raise InputError(f"no drives: {', '.join(args.drives)} matched nothing")
-    check_dataset(Path(args.out).expanduser().resolve())
+    root = Path(args.out).expanduser().resolve()
+    check_dataset(root)
 
     def log(msg: str) -> None:
         sys.stderr.write(f"vegetrack batch: {msg}\n")
 
-    with open_client(args.scheduler, args.workers, log=log) as client:
+    root.mkdir(parents=True, exist_ok=True)
+    with dataset_lock(root), open_client(args.scheduler, args.workers, log=log) as client:  # refused before a cluster
         report = run_batch(
-            args.drives, args.out, cfg, client, field_name=args.field, force=args.force, progress=sys.stderr.isatty()
+            args.drives,
+            root,
+            cfg,
+            client,
+            field_name=args.field,
+            force=args.force,
+            progress=sys.stderr.isatty(),
+            locked=True,
         )
     for pat in report.unmatched:
         log(f"warning: {pat} matched nothing")
