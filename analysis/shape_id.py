@@ -7,8 +7,9 @@ python -m analysis.shape_id [--work out/bench/shape_id] [--frames 245] [--seeds 
 For each profile (clean, field) and stage, a back-forth drive is simulated (cached under ``--work``).
 Every frame gets PLAIN excess-green masks: ExG = 2g - r - b on chromatic coordinates, Otsu's
 threshold, 8-connected components, nothing else (no split, no morphology, no brightness floor). A
-component is a sighting of the ground-truth crop plant it overlaps with IoU >= 0.5, and complete when
-its box keeps 2 px from every image edge. Each sighting's feature is the paper's
+component is a sighting of the ground-truth crop plant it overlaps with IoU >= 0.5 when at most 5 % of its
+pixels belong to other crop plants (a blob of two touching heads has IoU just over 0.5 with the larger one:
+it is a sighting of a pair, not of a plant), and complete when its box keeps 2 px from every image edge. Each sighting's feature is the paper's
 [FD2..FD6 / FD1, R, theta / 100] (tracking.shape). Over the plants with >= 5 complete sightings, each
 sighting's nearest plant by cosine distance to the plant means, its own plant's mean leaving it out,
 is a hit when it is its own plant: top-1 = hits / sightings (chance = 1 / plants); a stage's top-1 is the
@@ -44,6 +45,7 @@ MIN_SIGHTINGS = 5
 MIN_IOU = 0.5
 EDGE_PX = 2
 MIN_AREA_PX = 30  # components this small are specks, never a plant (and never matched)
+MAX_OTHER_CROP = 0.05  # a sighting is one plant: at most this share of its pixels are other crop plants'
 
 
 def plain_exg_labels(bgr: np.ndarray) -> tuple[np.ndarray, int]:
@@ -72,9 +74,10 @@ def match_sightings(labels: np.ndarray, n: int, gt: Instances, gt_ids: np.ndarra
     iou = inter / np.maximum(area_p[1:, None] + area_g[None, 1:] - inter, 1)
     out = []
     for p in np.flatnonzero(iou.max(1, initial=0.0) >= MIN_IOU) if len(gt) else []:
-        if area_p[p + 1] < MIN_AREA_PX:
-            continue
-        out.append((int(gt_ids[int(np.argmax(iou[p]))]), int(p) + 1))
+        j = int(np.argmax(iou[p]))
+        if area_p[p + 1] < MIN_AREA_PX or inter[p].sum() - inter[p, j] > MAX_OTHER_CROP * area_p[p + 1]:
+            continue  # a speck, or a blob of two plants (IoU >= 0.5 with the larger of two near-equal heads)
+        out.append((int(gt_ids[j]), int(p) + 1))
     return out
 
 

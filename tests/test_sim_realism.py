@@ -142,3 +142,14 @@ def test_a_field_plan_is_shared_and_can_lose_and_grow_plants():
     c = build_field_real(cfg, np.random.default_rng(1), traj, grown)
     assert len(c.plants) == n - 2
     assert np.median(c.area_cm2) > 1.4 * np.median(a.area_cm2)
+
+
+def test_field_heads_keep_the_fields_spacing():
+    from replay.simulate.lookalike import field_spots, make_layout
+
+    means = {}
+    for stage in ("rosette", "heading"):
+        bed = make_layout(np.random.default_rng(1), stage)
+        spots = field_spots(np.random.default_rng(2), bed, 0.0, 30.0)
+        means[stage] = float(np.diff(sorted(a for r, a, _ in spots if r == 0)).mean())
+    assert abs(means["rosette"] - 0.21) < 0.02 and abs(means["heading"] - 0.24) < 0.02

@@ -38,6 +38,23 @@ def test_plain_components_are_matched_by_iou():
     assert labels[60, 40] == matched[0][1]
 
 
+def test_a_blob_of_two_touching_plants_is_no_sighting():
+    img = np.full((120, 200, 3), (120, 125, 135), np.uint8)
+    truths = []
+    for cx, r in ((60, 22), (101, 20)):  # two near-equal heads that touch: one component
+        cv2.circle(img, (cx, 60), r, (60, 170, 80), -1)
+        t = np.zeros((120, 200), np.uint8)
+        cv2.circle(t, (cx, 60), r, 1, -1)
+        truths.append(t.astype(bool))
+    truths[1] &= ~truths[0]
+    labels, n = plain_exg_labels(img)
+    assert n == 2
+    gt = Instances.from_full_masks(truths)
+    lab = labels == 1
+    assert (lab & truths[0]).sum() / (lab | truths[0]).sum() >= 0.5  # IoU alone would call it plant 1001
+    assert match_sightings(labels, n, gt, np.array([1001, 1002])) == []
+
+
 def test_truth_sightings_are_the_complete_ground_truth_masks(tmp_path):
     masks = []
     for x0 in (-8, 40, 90):  # the first is cut by the image edge: not complete

@@ -14,6 +14,12 @@ import numpy as np
 
 from replay.simulate.plants import STAGE_PARAMS, Leaf, Plant
 
+# In-row spacing (m, mean) of the field profile where it departs from STAGE_PARAMS. One field keeps its
+# spacing as it grows: LettuceMOTS's heading drive (0011) has 13.8 plant masks per frame, as many as its
+# seedling drive (0003, 13.5); 0.20 m gave our heads 16.7, so that plain masks merged most of them in pairs.
+FIELD_SPACING = {"heading": 0.24}
+SPACING_BOUNDS = (0.15, 0.25)  # every step's clip, shifted with the stage's spacing
+
 
 @dataclass(frozen=True)
 class Cultivar:
@@ -96,18 +102,21 @@ class BedLayout:
     centres: tuple[float, float]
     slope: float
     spacing: float
+    bounds: tuple[float, float] = SPACING_BOUNDS  # of each in-row step (m)
 
     def across(self, row: int, along: float) -> float:
         return self.centres[row] + self.slope * along
 
 
 def make_layout(rng: np.random.Generator, stage: str) -> BedLayout:
-    p = STAGE_PARAMS[stage]
+    mean = FIELD_SPACING.get(stage, STAGE_PARAMS[stage]["spacing"])
+    shift = mean - STAGE_PARAMS[stage]["spacing"]
+    bounds = (SPACING_BOUNDS[0] + shift, SPACING_BOUNDS[1] + shift)
     gap = rng.uniform(0.24, 0.30)
     offset = rng.uniform(-0.04, 0.04)  # the rows are rarely centred under the camera
     slope = float(np.tan(np.deg2rad(rng.uniform(-0.8, 0.8))))
-    spacing = float(np.clip(p["spacing"] + rng.normal(0, 0.01), 0.15, 0.25))
-    return BedLayout((offset - gap / 2, offset + gap / 2), slope, spacing)
+    spacing = float(np.clip(mean + rng.normal(0, 0.01), *bounds))
+    return BedLayout((offset - gap / 2, offset + gap / 2), slope, spacing, bounds)
 
 
 def field_spots(
@@ -120,7 +129,7 @@ def field_spots(
         while a < along_hi:
             aa = a + rng.normal(0, 0.012)
             out.append((row, aa, bed.across(row, aa) + rng.normal(0, 0.008)))
-            a += float(np.clip(bed.spacing + rng.normal(0, 0.018), 0.15, 0.25))
+            a += float(np.clip(bed.spacing + rng.normal(0, 0.018), *bed.bounds))
     out.sort(key=lambda r: (r[1], r[0]))
     return out
 
@@ -136,5 +145,5 @@ def neighbour_spots(
         a = along_lo + rng.uniform(0, bed.spacing)
         while a < along_hi:
             out.append((a + rng.normal(0, 0.012), across + rng.normal(0, 0.01)))
-            a += float(np.clip(bed.spacing + rng.normal(0, 0.02), 0.15, 0.25))
+            a += float(np.clip(bed.spacing + rng.normal(0, 0.02), *bed.bounds))
     return out

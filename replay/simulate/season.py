@@ -266,7 +266,7 @@ def _bed_in_drive(bed: BedLayout, start: np.ndarray) -> BedLayout:
     slope = (-s + c * bed.slope) / (c + s * bed.slope)
     p0 = to_drive(np.array([[0.0, bed.centres[0]], [0.0, bed.centres[1]]]), start)
     centres = p0[:, 1] - slope * p0[:, 0]
-    return BedLayout((float(centres[0]), float(centres[1])), float(slope), bed.spacing)
+    return BedLayout((float(centres[0]), float(centres[1])), float(slope), bed.spacing, bed.bounds)
 
 
 @dataclass(frozen=True)
