@@ -205,7 +205,8 @@ def run(
 def markdown(res: dict[str, Any]) -> str:
     lines = [
         f"Command: `{res['command']}` ({res['date']}). Back-forth drives; plain ExG masks (Otsu, connected "
-        "components, no split); feature [FD2..FD6 / FD1, R, θ/100]; each complete sighting's nearest plant mean "
+        "components, no split), a component matched to the plant it overlaps with IoU ≥ 0.5 and holding ≤ 5 % "
+        "of other crop plants' pixels; feature [FD2..FD6 / FD1, R, θ/100]; each complete sighting's nearest plant mean "
         "by cosine distance, leave-one-out, plants with ≥ 5 sightings. Target (issue 11): field ≤ 50 % at "
         "every stage; the issue measured 43.5 % on a real seedling drive, 78.8 % on a clean simulated one.",
         "",
@@ -222,10 +223,15 @@ def markdown(res: dict[str, Any]) -> str:
         )
     lines += [
         "",
-        "- Plain masks merge touching plants, so at heading stage (neighbours' leaves touch) few heads have "
+        "- Plain masks merge touching plants, so at heading stage (neighbours' leaves touch) fewer heads have "
         "≥ 5 complete sightings: fewer plants, higher chance, and a noisier figure than at the other stages. "
+        "A blob of two near-equal heads has IoU just over 0.5 with the larger one; such pairs are no sighting "
+        "(before, they were half of the heads that qualified, and the most distinctive shapes). "
         "Masks `truth` (the ground-truth masks as sightings, `--masks truth`) give every plant its sightings: "
         "how alike the simulated plants themselves are.",
+        "- Heading before the field profile kept the field's spacing (0.20 m, seeds 0, 1, 2): 57.5 % over 20 "
+        "heads, 11 of them two-head blobs; without the blobs 59.1 % over 10 (chance 22.5 %). At 0.24 m "
+        "(data/README.md, Rows) plain masks keep 70 heads apart.",
         "- The field profile's look-alike plants, fragments, wind and light are what bring top-1 down "
         "(see data/README.md, Profiles); the clean profile's plants each keep their own shape.",
     ]
