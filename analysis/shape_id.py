@@ -9,11 +9,11 @@ Every frame gets PLAIN excess-green masks: ExG = 2g - r - b on chromatic coordin
 threshold, 8-connected components, nothing else (no split, no morphology, no brightness floor). A
 component is a sighting of the ground-truth crop plant it overlaps with IoU >= 0.5 when at most 5 % of its
 pixels belong to other crop plants (a blob of two touching heads has IoU just over 0.5 with the larger one:
-it is a sighting of a pair, not of a plant), and complete when its box keeps 2 px from every image edge. Each sighting's feature is the paper's
-[FD2..FD6 / FD1, R, theta / 100] (tracking.shape). Over the plants with >= 5 complete sightings, each
-sighting's nearest plant by cosine distance to the plant means, its own plant's mean leaving it out,
-is a hit when it is its own plant: top-1 = hits / sightings (chance = 1 / plants); a stage's top-1 is the
-mean over the seeds with at least two such plants.
+it is a sighting of a pair, not of a plant), and complete when its box keeps 2 px from every image edge.
+Each sighting's feature is the paper's [FD2..FD6 / FD1, R, theta / 100] (tracking.shape). Over the plants
+with >= 5 complete sightings, each sighting's nearest plant by cosine distance to the plant means, its own
+plant's mean leaving it out, is a hit when it is its own plant: top-1 = hits / sightings (chance =
+1 / plants); a stage's top-1 is the mean over the seeds with at least two such plants.
 With ``--masks truth`` the sightings are the ground-truth masks themselves (complete ones, same feature): every
 plant then has its sightings even where plain masks merge touching heads, so this measures how alike the
 simulated plants are, apart from what a threshold makes of them.
