@@ -7,12 +7,13 @@ python -m analysis.shape_id [--work out/bench/shape_id] [--frames 245] [--seeds 
 For each profile (clean, field) and stage, a back-forth drive is simulated (cached under ``--work``).
 Every frame gets PLAIN excess-green masks: ExG = 2g - r - b on chromatic coordinates, Otsu's
 threshold, 8-connected components, nothing else (no split, no morphology, no brightness floor). A
-component is a sighting of the ground-truth crop plant it overlaps with IoU >= 0.5, and complete when
-its box keeps 2 px from every image edge. Each sighting's feature is the paper's
-[FD2..FD6 / FD1, R, theta / 100] (tracking.shape). Over the plants with >= 5 complete sightings, each
-sighting's nearest plant by cosine distance to the plant means, its own plant's mean leaving it out,
-is a hit when it is its own plant: top-1 = hits / sightings (chance = 1 / plants); a stage's top-1 is the
-mean over the seeds with at least two such plants.
+component is a sighting of the ground-truth crop plant it overlaps with IoU >= 0.5 when at most 5 % of its
+pixels belong to other crop plants (a blob of two touching heads has IoU just over 0.5 with the larger one:
+it is a sighting of a pair, not of a plant), and complete when its box keeps 2 px from every image edge.
+Each sighting's feature is the paper's [FD2..FD6 / FD1, R, theta / 100] (tracking.shape). Over the plants
+with >= 5 complete sightings, each sighting's nearest plant by cosine distance to the plant means, its own
+plant's mean leaving it out, is a hit when it is its own plant: top-1 = hits / sightings (chance =
+1 / plants); a stage's top-1 is the mean over the seeds with at least two such plants.
 With ``--masks truth`` the sightings are the ground-truth masks themselves (complete ones, same feature): every
 plant then has its sightings even where plain masks merge touching heads, so this measures how alike the
 simulated plants are, apart from what a threshold makes of them.
@@ -44,6 +45,7 @@ MIN_SIGHTINGS = 5
 MIN_IOU = 0.5
 EDGE_PX = 2
 MIN_AREA_PX = 30  # components this small are specks, never a plant (and never matched)
+MAX_OTHER_CROP = 0.05  # a sighting is one plant: at most this share of its pixels are other crop plants'
 
 
 def plain_exg_labels(bgr: np.ndarray) -> tuple[np.ndarray, int]:
@@ -72,9 +74,10 @@ def match_sightings(labels: np.ndarray, n: int, gt: Instances, gt_ids: np.ndarra
     iou = inter / np.maximum(area_p[1:, None] + area_g[None, 1:] - inter, 1)
     out = []
     for p in np.flatnonzero(iou.max(1, initial=0.0) >= MIN_IOU) if len(gt) else []:
-        if area_p[p + 1] < MIN_AREA_PX:
-            continue
-        out.append((int(gt_ids[int(np.argmax(iou[p]))]), int(p) + 1))
+        j = int(np.argmax(iou[p]))
+        if area_p[p + 1] < MIN_AREA_PX or inter[p].sum() - inter[p, j] > MAX_OTHER_CROP * area_p[p + 1]:
+            continue  # a speck, or a blob of two plants (IoU >= 0.5 with the larger of two near-equal heads)
+        out.append((int(gt_ids[j]), int(p) + 1))
     return out
 
 
@@ -202,7 +205,8 @@ def run(
 def markdown(res: dict[str, Any]) -> str:
     lines = [
         f"Command: `{res['command']}` ({res['date']}). Back-forth drives; plain ExG masks (Otsu, connected "
-        "components, no split); feature [FD2..FD6 / FD1, R, θ/100]; each complete sighting's nearest plant mean "
+        "components, no split), a component matched to the plant it overlaps with IoU ≥ 0.5 and holding ≤ 5 % "
+        "of other crop plants' pixels; feature [FD2..FD6 / FD1, R, θ/100]; each complete sighting's nearest plant mean "
         "by cosine distance, leave-one-out, plants with ≥ 5 sightings. Target (issue 11): field ≤ 50 % at "
         "every stage; the issue measured 43.5 % on a real seedling drive, 78.8 % on a clean simulated one.",
         "",
@@ -219,10 +223,15 @@ def markdown(res: dict[str, Any]) -> str:
         )
     lines += [
         "",
-        "- Plain masks merge touching plants, so at heading stage (neighbours' leaves touch) few heads have "
+        "- Plain masks merge touching plants, so at heading stage (neighbours' leaves touch) fewer heads have "
         "≥ 5 complete sightings: fewer plants, higher chance, and a noisier figure than at the other stages. "
+        "A blob of two near-equal heads has IoU just over 0.5 with the larger one; such pairs are no sighting "
+        "(before, they were half of the heads that qualified, and the most distinctive shapes). "
         "Masks `truth` (the ground-truth masks as sightings, `--masks truth`) give every plant its sightings: "
         "how alike the simulated plants themselves are.",
+        "- Heading before the field profile kept the field's spacing (0.20 m, seeds 0, 1, 2): 57.5 % over 20 "
+        "heads, 11 of them two-head blobs; without the blobs 59.1 % over 10 (chance 22.5 %). At 0.24 m "
+        "(data/README.md, Rows) plain masks keep 70 heads apart.",
         "- The field profile's look-alike plants, fragments, wind and light are what bring top-1 down "
         "(see data/README.md, Profiles); the clean profile's plants each keep their own shape.",
     ]
