@@ -148,3 +148,25 @@ def test_packed_fit_leaves_straight_lines_to_the_reference():
     _, _, _, ok = ellipse_fit_packed(Packed.of(contours))  # a slanted line made the batched solve singular
     assert not ok[-len(lines) :].any()
     assert ok[: -len(lines)].any()
+
+
+def test_packed_line_test_is_the_exact_one_far_from_the_origin():
+    # the batch screens with its float scatter determinant; lines (float32 centring far from 0) and strokes
+    # one pixel off a line must get the exact test's answer
+    rng = np.random.default_rng(4)
+    contours, truth = [], []
+    for i in range(200):
+        n = int(rng.integers(6, 400))
+        step = rng.integers(-7, 8, 2)
+        step[0] = step[0] or 1
+        pts = (np.arange(n)[:, None] * step + rng.integers(-3000, 3000, 2)).astype(np.int32)
+        if i % 2:
+            pts[int(rng.integers(1, n - 1))] += np.array([0, 1], np.int32)  # a bump: no longer a line
+        contours.append(pts)
+        truth.append(collinear(pts))
+    contours += _contours(2, 40)
+    truth += [collinear(c) for c in contours[200:]]
+    _, _, _, ok = ellipse_fit_packed(Packed.of(contours))
+    assert any(truth) and not all(truth)
+    assert not ok[np.array(truth)].any()
+    assert ok[200:][~np.array(truth[200:])].any()

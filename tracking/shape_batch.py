@@ -95,6 +95,9 @@ _MAX_COND = 1e5
 # Near-circles: the axis direction is ill-conditioned, so the angle is left to cv2 as well.
 _MIN_ECCENTRIC = 1e-4
 _MIN_EPS = 1e-8  # OpenCV's min_eps
+# Contours whose scatter determinant is below this fraction of its diagonal's product get the exact line test
+# (a line's is ~1e-14 after the float32 centring; a 1 px wide stroke of length L has ~1 / L²).
+_THIN = 1e-4
 
 
 def _certain_f32(v: np.ndarray) -> np.ndarray:
@@ -146,7 +149,22 @@ def _power_sums(x: np.ndarray, y: np.ndarray, starts: np.ndarray, odd: bool) -> 
     return np.add.reduceat(m, starts, axis=1)
 
 
-def _collinear_packed(packed: Packed) -> np.ndarray:
+def _collinear_packed(packed: Packed, xx: np.ndarray, xy: np.ndarray, yy: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """(K,) True where an ``ok`` contour's points all lie on one line. ``xx``, ``xy``, ``yy``: its sums of the
+    centred coordinates' products. A line's scatter determinant is 0 up to rounding, so only contours whose
+    relative determinant is below _THIN (thin shapes, rare) get the exact integer test
+    (:func:`_collinear_exact`)."""
+    out = np.zeros(len(packed), bool)
+    with np.errstate(all="ignore"):
+        thin = ok & ~(xx * yy - xy * xy > _THIN * (xx * yy))  # NaN counts as thin
+    sel = np.flatnonzero(thin)
+    if sel.size:
+        sub = Packed.of([packed.points[packed.starts[i] : packed.starts[i] + packed.lengths[i]] for i in sel])
+        out[sel] = _collinear_exact(sub)
+    return out
+
+
+def _collinear_exact(packed: Packed) -> np.ndarray:
     """(K,) True where a (non-empty) contour's points all lie on one line: exact integer cross products with
     the vector from its first point to its first point farthest from it (L1)."""
     k = len(packed)
@@ -189,7 +207,6 @@ def ellipse_fit_packed(packed: Packed) -> tuple[np.ndarray, np.ndarray, np.ndarr
     hi = np.maximum.reduceat(packed.points, packed.starts, axis=0)
     ok = (n >= 6) & ((hi - lo) >= 2).all(axis=1)
     starts = packed.starts
-    ok &= ~_collinear_packed(packed)  # a slanted straight line: as singular, and cv2 would jitter it
     sums = packed.coord_sums
     ok &= np.maximum(np.abs(lo), np.abs(hi)).max(axis=1) * n < _F32_EXACT_SUM  # every partial sum exact
     c = sums.astype(np.float32) / n.astype(np.float32)[:, None]  # OpenCV's float32 centroid
@@ -201,6 +218,7 @@ def ellipse_fit_packed(packed: Packed) -> tuple[np.ndarray, np.ndarray, np.ndarr
     x = d[:, 0] * sc
     y = d[:, 1] * sc
     m = _power_sums(x, y, starts, odd=True)
+    ok &= ~_collinear_packed(packed, m[0], m[1], m[2], ok)  # a slanted line: singular, and cv2 would jitter it
     with np.errstate(all="ignore"):
         # first fit: rows [-x², -y², -xy, x, y] · g = 10000, by its normal equations
         g_mat = np.moveaxis(m[_G5_ROWS] * _G5_SIGN[:, :, None], 2, 0)
