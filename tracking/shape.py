@@ -145,19 +145,30 @@ def pixel_moments(masks: tuple[np.ndarray, ...] | list[np.ndarray]) -> tuple[np.
     """(area (N,), centroid (N, 2) x, y in crop coordinates) of bool masks: exact integer pixel sums.
 
     The same numbers as ``cv2.moments(mask, binaryImage=True)`` (m00, m10 / m00, m01 / m00), from the row
-    and column counts (``cv2.reduce``), about 3x cheaper.
+    and column counts (``cv2.reduce``, about 3x cheaper); the weighted sums of all masks in one pass.
     """
     n = len(masks)
     area = np.zeros(n, np.float64)
     centroid = np.zeros((n, 2), np.float64)
-    for i, m in enumerate(masks):
+    if n == 0:
+        return area, centroid
+    cols, rows = [], []
+    for m in masks:
         u8 = np.ascontiguousarray(m).view(np.uint8)
-        cols = cv2.reduce(u8, 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel().astype(np.int64)
-        rows = cv2.reduce(u8, 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel().astype(np.int64)
-        a = int(cols.sum())
-        area[i] = a
-        if a > 0:
-            centroid[i] = (int(cols @ np.arange(cols.size)) / a, int(rows @ np.arange(rows.size)) / a)
+        cols.append(cv2.reduce(u8, 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel())
+        rows.append(cv2.reduce(u8, 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel())
+    for k, counts in enumerate((cols, rows)):
+        c = np.concatenate(counts).astype(np.int64)
+        lengths = np.fromiter((x.size for x in counts), np.int64, count=n)
+        starts = np.cumsum(lengths) - lengths
+        pos = np.arange(c.size, dtype=np.int64) - np.repeat(starts, lengths)  # index within its mask
+        nz = lengths > 0
+        if k == 0:
+            area[nz] = np.add.reduceat(c, starts[nz])
+        centroid[nz, k] = np.add.reduceat(c * pos, starts[nz])  # exact integer sums, then one division
+    good = area > 0
+    centroid[good] /= area[good, None]
+    centroid[~good] = 0.0
     return area, centroid
 
 
