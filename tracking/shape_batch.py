@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
+import scipy.fft
 
 
 @dataclass(frozen=True, eq=False)
@@ -74,9 +75,10 @@ def fourier_descriptors_packed(packed: Packed, n_fd: int, floor: float) -> np.nd
     k = n_fd + 2
     spec = np.zeros((len(packed), k), complex)  # Γk, k = 0 .. min(n_fd + 1, N // 2); zeros beyond
     long = n >= 3
+    starts, lengths = packed.starts.tolist(), n.tolist()
     for i in np.flatnonzero(long).tolist():
-        a = int(packed.starts[i])
-        g = np.fft.rfft(r[a : a + int(n[i])])[:k]
+        a = starts[i]
+        g = scipy.fft.rfft(r[a : a + lengths[i]])[:k]  # numpy's rfft bit for bit (both pocketfft), less overhead
         spec[i, : g.size] = g
     mag = np.abs(spec[long]) / n[long, None]  # |Γk|
     denom = np.maximum(np.maximum(mag[:, 1], floor * mag[:, 0]), 1e-12)
