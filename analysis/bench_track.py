@@ -1,12 +1,16 @@
 """Tracking speed alone: feature extraction and association per frame, ground-truth masks, both presets.
 
 python -m analysis.bench_track [--work .cache/bench_track] [--frames 80] [--runs 3] [--stages rosette,heading]
-                               [--json OUT.json] [--update docs/BENCHMARKS.md]
+                               [--before REV] [--json OUT.json] [--update docs/BENCHMARKS.md]
 
 For each stage a back-and-forth drive is simulated once (cached under ``--work``); its ``gt.txt``
 masks are decoded up front, then every run tracks them with a fresh tracker (``paper`` and ``field``;
 ``field`` gets the drive's odometry motion). Per frame this thread's CPU time of ``features_for`` and of
 ``tracker.update`` is recorded; reported is the median over runs of each run's mean, and the median frame.
+
+``--before REV``: the ``tracking`` package of git revision REV (``git archive``) is timed as well, in
+subprocesses that alternate with this tree's, one run each, so that both see the same machine; the
+section then gets a before/after table (medians of the runs, and the median of the per-pair ratios).
 """
 
 from __future__ import annotations
@@ -14,7 +18,9 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -86,7 +92,64 @@ def markdown(res: dict[str, Any], command: str) -> str:
             f"{r['associate_ms']:.3f} | {r['features_ms'] + r['associate_ms']:.3f} | "
             f"{r['features_ms_frame_median']:.3f} / {r['associate_ms_frame_median']:.3f} |"
         )
+    if res.get("before"):
+        lines += [
+            "",
+            f"Before/after: the `tracking` package of {res['before']} (`git archive`) and this tree, "
+            f"{res['runs']} runs each in alternating subprocesses; ms per frame (medians), × = median of the "
+            "per-pair ratios before / after.",
+            "",
+            "| drive | tracker | features before | after | × | association before | after | × |",
+            "|---|---|---:|---:|---:|---:|---:|---:|",
+        ]
+        for r in res["pairs"]:
+            lines.append(
+                f"| {r['stage']} | {r['tracker']} | {r['features_before']:.3f} | {r['features_after']:.3f} | "
+                f"{r['features_x']:.2f} | {r['associate_before']:.3f} | {r['associate_after']:.3f} | "
+                f"{r['associate_x']:.2f} |"
+            )
     return "\n".join([*lines, ""])
+
+
+def _one_run(a: argparse.Namespace, first: Path) -> list[dict[str, Any]]:
+    """One ``--runs 1`` pass of this benchmark in a subprocess started in ``first`` (so that its ``tracking``
+    package is imported, this tree's ``analysis`` and ``replay`` after it): its rows."""
+    root = Path(__file__).resolve().parents[1]
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(first), str(root), *filter(None, [env.get("PYTHONPATH")])])
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "rows.json"
+        cmd = [sys.executable, "-m", "analysis.bench_track", "--work", str(Path(a.work).resolve())]
+        cmd += ["--frames", str(a.frames), "--runs", "1", "--stages", a.stages, "--json", str(out)]
+        subprocess.run(cmd, env=env, cwd=first, check=True, stdout=subprocess.DEVNULL)
+        res = json.loads(out.read_text())
+        if Path(res["tracking_package"]).resolve() != (first / "tracking").resolve():
+            raise RuntimeError(f"bench_track --before: timed {res['tracking_package']}, not {first / 'tracking'}")
+        rows: list[dict[str, Any]] = res["rows"]
+        return rows
+
+
+def before_after(a: argparse.Namespace, rev: str) -> list[dict[str, Any]]:
+    """Rows of REV's ``tracking`` and of this tree, timed in alternating subprocesses (see the module doc)."""
+    root = Path(__file__).resolve().parents[1]
+    with tempfile.TemporaryDirectory() as old:
+        archive = subprocess.run(["git", "-C", str(root), "archive", rev, "tracking"], check=True, capture_output=True)
+        subprocess.run(["tar", "-x", "-C", old], input=archive.stdout, check=True)
+        runs: dict[str, list[list[dict[str, Any]]]] = {"before": [], "after": []}
+        for _ in range(a.runs):
+            runs["before"].append(_one_run(a, Path(old)))
+            runs["after"].append(_one_run(a, root))
+    out = []
+    for i, row in enumerate(runs["after"][0]):
+        pair = {"stage": row["stage"], "tracker": row["tracker"]}
+        for key in ("features", "associate"):
+            b = [r[i][f"{key}_ms"] for r in runs["before"]]
+            f = [r[i][f"{key}_ms"] for r in runs["after"]]
+            pair[f"{key}_before"] = float(np.median(b))
+            pair[f"{key}_after"] = float(np.median(f))
+            pair[f"{key}_x"] = float(np.median(np.divide(b, f)))
+        out.append(pair)
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -95,10 +158,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--frames", type=int, default=80)
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--stages", default="rosette,heading")
+    ap.add_argument("--before", default=None, metavar="REV", help="also time REV's tracking package (A/B)")
     ap.add_argument("--json", default=None, metavar="OUT.json")
     ap.add_argument("--update", default=None, metavar="BENCHMARKS.md", help="replace its ## Tracking speed section")
     a = ap.parse_args(argv)
-    res: dict[str, Any] = {"load_average": None, "rows": []}
+    import tracking
+
+    res: dict[str, Any] = {"load_average": None, "rows": [], "tracking_package": str(Path(tracking.__file__).parent)}
     for stage in a.stages.split(","):
         d = drive(Path(a.work), stage, a.frames)
         mots = read_mots(d / "gt.txt")
@@ -117,6 +183,10 @@ def main(argv: list[str] | None = None) -> int:
             }
             res["rows"].append(row)
             print(json.dumps(row), flush=True)
+    if a.before:
+        res.update(before=a.before, runs=a.runs, pairs=before_after(a, a.before))
+        for pair in res["pairs"]:
+            print(json.dumps(pair), flush=True)
     res["load_average"] = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
     print(f"load average {res['load_average']}", file=sys.stderr)
     if a.json:
