@@ -97,7 +97,8 @@ def markdown(res: dict[str, Any], command: str) -> str:
             "",
             f"Before/after: the `tracking` package of {res['before']} (`git archive`) and this tree, "
             f"{res['runs']} runs each in alternating subprocesses; ms per frame (medians), × = median of the "
-            "per-pair ratios before / after.",
+            "per-pair ratios before / after (where a stage's code is the same in both, its × shows the "
+            "run-to-run noise).",
             "",
             "| drive | tracker | features before | after | × | association before | after | × |",
             "|---|---|---:|---:|---:|---:|---:|---:|",
