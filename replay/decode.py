@@ -23,12 +23,17 @@ from tracking.errors import DecodeError
 
 __all__ = [
     "DecodedImage",
+    "EncodedFrame",
     "ImageDamage",
+    "ImagePayload",
     "check_image",
     "checked_header",
+    "damage_of",
     "decode_compressed",
     "decode_image",
+    "decode_payload",
     "decode_raw",
+    "image_payload",
     "media_type_of",
 ]
 _LIMITS = Limits.from_env()
@@ -200,27 +205,65 @@ def decode_raw(encoding: str, height: int, width: int, step: int, data: bytes, b
     return px if code < 0 else cv2.cvtColor(px, code)
 
 
-def decode_image(msg: Any, msgtype: str) -> DecodedImage:
-    """Any supported image message to a :class:`DecodedImage`."""
+@dataclass(frozen=True, slots=True)
+class ImagePayload:
+    """What decoding an image message needs, as plain picklable values (a process pool's task): the compressed
+    bytes, or a raw buffer with its layout (``raw`` = (encoding, height, width, step, big_endian))."""
+
+    data: bytes
+    raw: tuple[str, int, int, int, bool] | None = None
+
+
+def image_payload(msg: Any, msgtype: str) -> ImagePayload:
+    """The bytes (and raw layout) of any supported image message, without decoding: microseconds a frame."""
     t = canonical_type(msgtype)
+    if t == FILE_IMAGE:
+        return ImagePayload(_bytes(msg))
+    if t in ("sensor_msgs/CompressedImage", "foxglove.CompressedImage"):
+        return ImagePayload(_bytes(field(msg, "data")))
+    if t in ("sensor_msgs/Image", "foxglove.RawImage"):
+        layout = (
+            str(field(msg, "encoding")),
+            int(field(msg, "height")),
+            int(field(msg, "width")),
+            int(field(msg, "step")),
+            t == "sensor_msgs/Image" and bool(field(msg, "is_bigendian")),  # foxglove has no such field
+        )
+        return ImagePayload(_bytes(field(msg, "data")), layout)
+    raise DecodeError(f"{msgtype} is not an image type")
+
+
+def decode_payload(payload: ImagePayload) -> DecodedImage:
+    """An :class:`ImagePayload` to a :class:`DecodedImage` (the work of :func:`decode_image` after the fields)."""
     try:
-        if t == FILE_IMAGE:
-            return decode_compressed(_bytes(msg))
-        if t in ("sensor_msgs/CompressedImage", "foxglove.CompressedImage"):
-            return decode_compressed(_bytes(field(msg, "data")))
-        if t in ("sensor_msgs/Image", "foxglove.RawImage"):
-            bgr = decode_raw(
-                str(field(msg, "encoding")),
-                int(field(msg, "height")),
-                int(field(msg, "width")),
-                int(field(msg, "step")),
-                _bytes(field(msg, "data")),
-                t == "sensor_msgs/Image" and bool(field(msg, "is_bigendian")),  # foxglove has no such field
-            )
-            return DecodedImage(bgr)
+        if payload.raw is None:
+            return decode_compressed(payload.data)
+        return DecodedImage(decode_raw(*payload.raw[:4], payload.data, payload.raw[4]))
     except cv2.error as e:
         raise DecodeError(f"OpenCV cannot convert the image: {e.err}") from e
-    raise DecodeError(f"{msgtype} is not an image type")
+
+
+@dataclass(frozen=True, slots=True)
+class EncodedFrame:
+    """A selected image message before decoding: where it is in the drive and its picklable payload."""
+
+    index: int
+    t_ns: int
+    topic: str
+    source: str
+    offset: int | None
+    payload: ImagePayload
+
+
+def damage_of(e: BaseException) -> tuple[str, str]:
+    """(why, reason) of a frame that would not decode: the warning's text and the summary's count."""
+    why = str(e) if isinstance(e, DecodeError) else f"{type(e).__name__}: {e}"
+    return why, getattr(e, "reason", "undecodable_image")
+
+
+def decode_image(msg: Any, msgtype: str) -> DecodedImage:
+    """Any supported image message to a :class:`DecodedImage`."""
+    return decode_payload(image_payload(msg, msgtype))
 
 
 def check_image(msg: Any, msgtype: str) -> None:

@@ -177,6 +177,14 @@ class Drive:
 
     def frames(self, topic: str | None = None, selection: Selection | None = None) -> Iterator[Frame]:
         """Decoded frames of the image topic in time order; undecodable ones are warned about and skipped."""
+        for enc in self.encoded(topic, selection):
+            frame = self.decode_frame(enc)
+            if frame is not None:
+                yield frame
+
+    def encoded(self, topic: str | None = None, selection: Selection | None = None) -> Iterator[decode.EncodedFrame]:
+        """The selected image messages in time order, read and deserialised but not decoded (:meth:`decode_frame`
+        or a process pool does that); messages whose fields cannot be read are warned about and skipped."""
         sel = selection or Selection()
         name = self.image_topic(topic)
         msgtype = self._reader.msgtype(name)
@@ -214,21 +222,40 @@ class Drive:
                 continue
             t0 = clock()
             try:
-                img = decode.decode_image(deser(m.data), msgtype)
+                payload = decode.image_payload(deser(m.data), msgtype)
             except Exception as e:  # deserializers of three libraries raise assorted types on bad bytes
                 self._decode_s += clock() - t0
-                self._damaged_frame(name, index, m.source, m.offset, e)
+                self._damaged_frame(name, index, m.source, m.offset, *decode.damage_of(e))
                 continue
             self._decode_s += clock() - t0
-            self._n["frames_read"] += 1
-            yield Frame(index, m.t_ns, img.bgr, name, m.source, m.offset, img.data, img.media_type)
+            yield decode.EncodedFrame(index, m.t_ns, name, m.source, m.offset, payload)
 
-    def _damaged_frame(self, topic: str, index: int, source: str, offset: int | None, e: Exception) -> None:
+    def decode_frame(self, enc: decode.EncodedFrame) -> Frame | None:
+        """The frame of an encoded message, decoded here; None (warned about and counted) when it will not."""
+        t0 = time.perf_counter()
+        try:
+            img = decode.decode_payload(enc.payload)
+        except Exception as e:  # as in encoded()
+            return self.count_decoded(enc, None, time.perf_counter() - t0, *decode.damage_of(e))
+        return self.count_decoded(enc, img, time.perf_counter() - t0)
+
+    def count_decoded(
+        self, enc: decode.EncodedFrame, img: decode.DecodedImage | None, seconds: float, why: str = "", reason: str = ""
+    ) -> Frame | None:
+        """Count a decode done here or elsewhere (a worker process): the frame, or None for a damaged one
+        (``why``, ``reason`` from :func:`damage_of`), warned about as :meth:`frames` does."""
+        self._decode_s += seconds
+        if img is None:
+            self._damaged_frame(enc.topic, enc.index, enc.source, enc.offset, why, reason)
+            return None
+        self._n["frames_read"] += 1
+        return Frame(enc.index, enc.t_ns, img.bgr, enc.topic, enc.source, enc.offset, img.data, img.media_type)
+
+    def _damaged_frame(self, topic: str, index: int, source: str, offset: int | None, why: str, reason: str) -> None:
         self._n["frames_damaged"] += 1
-        self._reason(getattr(e, "reason", "undecodable_image"))
+        self._reason(reason)
         n = self._n["frames_damaged"]
         at = f" (chunk at offset {offset})" if offset is not None else ""
-        why = str(e) if isinstance(e, DecodeError) else f"{type(e).__name__}: {e}"
         if n <= _LISTED_DECODE_WARNINGS:
             self.warnings.warn("undecodable_image", f"{source}: topic {topic}: frame {index}{at} skipped: {why}")
         elif n == _LISTED_DECODE_WARNINGS + 1:

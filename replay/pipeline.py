@@ -11,7 +11,9 @@ per stage, and ``total``).
 With ``read_ahead`` > 0 frames are read, decoded and segmented that many frames ahead in a second thread
 while this one computes features, associates and runs the stages (cv2 releases the GIL, so they overlap on
 two cores; the split is near half the work each). The results are the same, in order. A third thread for
-the segmenter alone measured no faster and cost more CPU.
+the segmenter alone measured no faster and cost more CPU. With ``workers`` > 1 that thread reads and
+deserialises only, and a process pool decodes and segments (:mod:`replay.pool`); the results come back in
+order, and the outputs are the same.
 
 Instances the tracker leaves untracked (incomplete plants at the image edge that continue no track,
 ID 0) are dropped unless ``keep_untracked``: every plant a stage or sink sees has an ID >= 1.
@@ -29,6 +31,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
 
 from replay.geometry import Geometry
 from replay.mots import MotsFrame, read_mots
+from replay.pool import make_segmenter_from, resolve_workers
 from replay.records import Frame, Selection, TrackedFrame
 from replay.stages import FieldMapped, FieldPositions, Stage
 from replay.stages.spray import SprayStage
@@ -68,14 +71,6 @@ def odometry_motion(odometry: OdometryMotion) -> MotionSource:
 def segmented(segmenter: Segmenter) -> InstanceSource:
     """An instance source that segments each frame's image."""
     return lambda frame: segmenter(frame.image)
-
-
-def make_segmenter_from(settings: SegmenterSettings) -> Segmenter:
-    """The segmenter of a config's ``[segmenter]`` table (``spec``: exg or a .onnx path)."""
-    from tracking.segment import make_segmenter
-
-    onnx = settings.spec.lower().endswith(".onnx")
-    return make_segmenter(settings.spec, settings.onnx if onnx else settings.exg)
 
 
 def masks_from(path: str | os.PathLike[str]) -> InstanceSource:
@@ -208,6 +203,21 @@ class Pipeline:
     read_ahead: int = 0
     stages: list[Stage] = field(default_factory=list)
     keep_untracked: bool = False
+    workers: int = 1  # > 1: decode (and segment) in that many processes (replay.pool)
+    segmenter: SegmenterSettings | None = None  # what the workers build; None: instances from a masks file
+
+    def _pooled(self) -> Generator[Prepared, None, None]:
+        """As :func:`prepare` over the drive's frames, decoded (and segmented) by the pool's workers."""
+        from replay.pool import FramePool
+
+        clock = time.perf_counter
+        with FramePool(self.drive, self.workers, self.segmenter) as pool:
+            for frame, inst, segment_ms in pool.frames(self.drive.encoded(self.topic, self.selection)):
+                if inst is None:  # masks from a file: looked up here
+                    t = clock()
+                    inst = self.instances(frame)
+                    segment_ms = (clock() - t) * 1e3
+                yield Prepared(frame, inst, segment_ms, *self._drive_seconds())
 
     def _drive_seconds(self) -> tuple[float, float]:
         s = self.drive.stats
@@ -220,6 +230,8 @@ class Pipeline:
         from replay.prefetch import prefetched
 
         def source() -> Generator[Prepared, None, None]:
+            if self.workers > 1:
+                return self._pooled()
             return prepare(self.drive.frames(self.topic, self.selection), self.instances, self._drive_seconds)
 
         start = self._drive_seconds()  # before the reading thread starts
@@ -270,6 +282,7 @@ def build(
         instances, instances_from = segmented(make_segmenter_from(cfg.segmenter)), f"segmenter {cfg.segmenter.spec}"
     else:
         instances, instances_from = masks_from(masks), str(Path(masks).resolve())
+    workers = resolve_workers(cfg.workers, lambda note: drive.warnings.warn("workers", note))
     motion, motion_name = motion_source(cfg, drive, geometry)
     stages: list[Stage] = []
     if isinstance(tracker, FieldMapped):
@@ -289,6 +302,8 @@ def build(
         read_ahead=cfg.read_ahead,
         stages=stages,
         keep_untracked=keep_untracked,
+        workers=workers,
+        segmenter=cfg.segmenter if masks is None else None,
     )
 
 

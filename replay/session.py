@@ -13,6 +13,7 @@ Config is data: :class:`ReplayConfig` defaults, overridden by a TOML file, overr
     [output]                      # rrd, [output.plants] (replay.sinks.plants.PlantTableConfig)
     [image_motion]                # tracking.image_motion.ImageMotionConfig
     [finalize]                    # replay.finalize.FinalizeConfig: stitching and crop rows after the last frame
+    workers = "auto"              # processes that decode and segment (replay.pool), or 1: a thread
 """
 
 from __future__ import annotations
@@ -87,6 +88,7 @@ class ReplayConfig:
     spray: SprayConfig = field(default_factory=SprayConfig)
     output: OutputSettings = field(default_factory=OutputSettings)
     read_ahead: int = 4  # frames decoded and segmented ahead in a second thread (0: in the loop's thread)
+    workers: int | Literal["auto"] = "auto"  # processes that decode and segment (replay.pool); 1: the thread only
 
     def __post_init__(self) -> None:
         if self.motion not in MOTION_SOURCES:
@@ -97,6 +99,8 @@ class ReplayConfig:
             raise ValueError(f"gsd_mm must be > 0, got {self.gsd_mm}")
         if self.read_ahead < 0:
             raise ValueError(f"read_ahead must be >= 0, got {self.read_ahead}")
+        if self.workers != "auto" and not (isinstance(self.workers, int) and self.workers >= 1):
+            raise ValueError(f'workers must be a number >= 1 or "auto", got {self.workers!r}')
 
 
 def build_config(toml_path: str | Path | None = None, cli: Mapping[str, Any] | None = None) -> ReplayConfig:
@@ -195,6 +199,7 @@ def replay_drive(
         "selection": dataclasses.asdict(pipe.selection),
         "instances_from": pipe.instances_from,
         "motion_source": pipe.motion_name,
+        "workers": pipe.workers,
     }
     bar = Progress(expected_frames(drive, pipe.topic, pipe.selection), progress)
     with OutputDir(outdir, force) as tmp:

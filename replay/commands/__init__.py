@@ -33,12 +33,31 @@ def add_tracking_arguments(parser: argparse.ArgumentParser) -> None:
         help="ground sampling in mm per pixel (default: the drive's scene.json)",
     )
     parser.add_argument(
+        "--workers",
+        type=_workers,
+        default=None,
+        metavar="{auto,N}",
+        help="processes that decode and segment frames (default auto: cores - 1, at most 4; 1 on two cores)",
+    )
+    parser.add_argument(
         "--set",
         action="append",
         default=[],
         metavar="KEY=VALUE",
         help="override one config setting, e.g. spray.ml_per_cm2=0.02 or tracker.features.n_fd=7 (repeatable)",
     )
+
+
+def _workers(text: str) -> int | str:
+    if text == "auto":
+        return text
+    try:
+        n = int(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(f"expected auto or a number >= 1, got {text!r}") from e
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected auto or a number >= 1, got {n}")
+    return n
 
 
 def cli_overrides(args: argparse.Namespace) -> dict[str, Any]:
@@ -55,6 +74,8 @@ def cli_overrides(args: argparse.Namespace) -> dict[str, Any]:
         out["gsd_mm"] = args.gsd_mm
     if args.motion is not None:
         out["motion"] = args.motion
+    if args.workers is not None:
+        out["workers"] = args.workers
     if getattr(args, "no_rrd", False):
         out["output"] = {**out.get("output", {}), "rrd": False}
     return out
