@@ -50,10 +50,19 @@ class WorkerError(VegetrackError):
 
 def make_segmenter_from(settings: SegmenterSettings) -> Segmenter:
     """The segmenter of a config's ``[segmenter]`` table (``spec``: exg or a .onnx path)."""
+    return _segmenter(_recipe(settings))
+
+
+def _recipe(settings: SegmenterSettings) -> tuple[str, Any]:
+    """(spec, its config): what a worker needs to build the segmenter, without importing replay.session."""
+    onnx = settings.spec.lower().endswith(".onnx")
+    return settings.spec, settings.onnx if onnx else settings.exg
+
+
+def _segmenter(recipe: tuple[str, Any]) -> Segmenter:
     from tracking.segment import make_segmenter
 
-    onnx = settings.spec.lower().endswith(".onnx")
-    return make_segmenter(settings.spec, settings.onnx if onnx else settings.exg)
+    return make_segmenter(*recipe)
 
 
 def auto_workers(cores: int | None = None) -> int:
@@ -92,7 +101,7 @@ class Decoded:
 class _WorkerState:
     """One worker process's segmenter (built on its first frame) and attached rings."""
 
-    settings: SegmenterSettings | None
+    recipe: tuple[str, Any] | None  # (spec, config) of the segmenter, None: no segmenting
     segmenter: Segmenter | None = None
     rings: dict[str, SharedMemory] = field(default_factory=dict)
 
@@ -100,13 +109,13 @@ class _WorkerState:
 _state: _WorkerState | None = None  # set once per worker process by _init (never in the main process)
 
 
-def _init(settings: SegmenterSettings | None) -> None:
+def _init(recipe: tuple[str, Any] | None) -> None:
     global _state
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the main process's to handle
     import cv2
 
     cv2.setNumThreads(1)  # one core per worker; the pool is the parallelism
-    _state = _WorkerState(settings)
+    _state = _WorkerState(recipe)
 
 
 def _attach(state: _WorkerState, name: str) -> SharedMemory:
@@ -128,9 +137,9 @@ def _work(payload: Any, slot: tuple[str, int, int] | None) -> Decoded:
         return Decoded((), None, None, None, time.perf_counter() - t0, 0.0, damage_of(e))
     t1 = time.perf_counter()
     inst = None
-    if state.settings is not None:
+    if state.recipe is not None:
         if state.segmenter is None:
-            state.segmenter = make_segmenter_from(state.settings)
+            state.segmenter = _segmenter(state.recipe)
         inst = state.segmenter(img.bgr)
     t2 = time.perf_counter()
     bgr = img.bgr
@@ -165,14 +174,14 @@ class FramePool:
         self.drive = drive
         self.workers = workers
         self.depth = depth or 2 * workers + 2
-        self._settings = settings
+        self._recipe = _recipe(settings) if settings is not None else None
         self._pool: ProcessPoolExecutor | None = None
         self._rings: list[SharedMemory] = []  # the last one is in use; earlier ones were outgrown
         self._slot_bytes = 0
 
     def __enter__(self) -> FramePool:
         ctx = mp.get_context("spawn")
-        self._pool = ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_init, initargs=(self._settings,))
+        self._pool = ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_init, initargs=(self._recipe,))
         return self
 
     def __exit__(self, *exc: object) -> None:
