@@ -148,3 +148,22 @@ def test_workers_setting(monkeypatch, capsys):
     notes: list[str] = []
     monkeypatch.setattr(pool.mp, "current_process", lambda: types.SimpleNamespace(daemon=True))
     assert resolve_workers(3, notes.append) == 1 and "daemonic" in notes[0]
+
+
+def test_the_onnx_segmenter_is_built_in_the_workers(tmp_path):
+    pytest.importorskip("onnx")
+    from test_seg_onnx import _model, _protos, _rows
+
+    from tracking.segment import make_segmenter
+
+    model = _model(tmp_path / "v8.onnx", {"output0": _rows(False).T[None].copy(), "output1": _protos()})
+    drive = open_drive(_folder(tmp_path / "images", 3), Warnings(echo=False))
+    seg = make_segmenter(str(model))
+    with FramePool(drive, 2, SegmenterSettings(spec=str(model))) as fp:
+        got = list(fp.frames(drive.encoded()))
+    assert len(got) == 3
+    for frame, inst, _ in got:
+        want = seg(frame.image)
+        assert inst is not None and len(inst) == len(want) > 0
+        np.testing.assert_array_equal(inst.boxes, want.boxes)
+        assert all(np.array_equal(a, b) for a, b in zip(inst.masks, want.masks, strict=True))
