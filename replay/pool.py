@@ -213,7 +213,10 @@ class FramePool:
     def _submit(self, k: int, enc: EncodedFrame) -> tuple[EncodedFrame, Future[Decoded], tuple[str, int, int] | None]:
         assert self._pool is not None, "FramePool used outside its with block"
         slot = self._slot(k, _image_bytes(enc))
-        return enc, self._pool.submit(_work, enc.payload, slot), slot
+        try:
+            return enc, self._pool.submit(_work, enc.payload, slot), slot
+        except BrokenProcessPool as e:  # a worker died since the last result
+            raise _died(enc, e) from None
 
     def frames(self, encoded: Iterator[EncodedFrame]) -> Generator[tuple[Frame, Instances | None, float], None, None]:
         """(frame, instances or None, segment ms) of every frame that decodes, in order; damaged frames are
@@ -257,7 +260,11 @@ class FramePool:
         try:
             return fut.result()
         except BrokenProcessPool as e:
-            raise WorkerError(
-                f"{enc.source}: topic {enc.topic}: a worker process died while decoding frame {enc.index} "
-                f"({e}); try --workers 1"
-            ) from None
+            raise _died(enc, e) from None
+
+
+def _died(enc: EncodedFrame, e: BaseException) -> WorkerError:
+    return WorkerError(
+        f"{enc.source}: topic {enc.topic}: a worker process died while decoding frame {enc.index} ({e}); "
+        "try --workers 1"
+    )

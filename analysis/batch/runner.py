@@ -72,8 +72,11 @@ class BatchReport:
 
 
 def config_hash(cfg: ReplayConfig) -> str:
-    """blake2b-64 of the effective config as sorted JSON: same settings, same hash."""
-    text = json.dumps(to_dict(cfg), sort_keys=True, default=str)
+    """blake2b-64 of the effective config as sorted JSON: same settings, same hash. ``workers`` is left out:
+    the outputs are the same for any number (tests/test_replay_pool.py)."""
+    doc = to_dict(cfg)
+    doc.pop("workers", None)
+    text = json.dumps(doc, sort_keys=True, default=str)
     return hashlib.blake2b(text.encode("utf-8"), digest_size=8).hexdigest()
 
 

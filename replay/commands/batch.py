@@ -41,6 +41,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import dataclasses
     from pathlib import Path
 
     from analysis.batch import check_dataset, expand_inputs, open_client, run_batch
@@ -51,6 +52,8 @@ def run(args: argparse.Namespace) -> int:
     if args.workers is not None and args.scheduler is not None:
         raise ConfigError("--workers sizes the LocalCluster; an existing cluster (--scheduler) has its own workers")
     cfg = build_config(args.config, parse_sets(args.set, prefix=""))
+    if cfg.workers == "auto":  # the cluster already has a process per two cores; a frame pool is asked for by number
+        cfg = dataclasses.replace(cfg, workers=1)
     if not expand_inputs(args.drives)[0]:  # before starting a cluster for nothing
         raise InputError(f"no drives: {', '.join(args.drives)} matched nothing")
     check_dataset(Path(args.out).expanduser().resolve())
