@@ -13,7 +13,10 @@ latest complete sighting, else the current one).
 Only crop plants are sprayed: with ``rows`` (a :class:`~tracking.rows.RowConfig`) and a known ground sampling,
 the crop rows are refitted every few frames from the plants seen so far (the 2,000 seen last;
 :class:`~tracking.rows.OnlineRows`)
-and a plant off every row is not sprayed; until rows are found, every plant counts as crop.
+and a plant off every row is not sprayed; until rows are found, every plant counts as crop. A plant is on a
+row by its mean position so far, or — where that is off every row — by where its complete sightings have been
+lately (a moving average, weight ``RECENT_WEIGHT``): a track may begin on a weed or on a cap at the image edge
+(whose position is a guess) before the plant enters whole, and that start must not make the plant a weed.
 
 A plant ID is sprayed at most once, so a re-identified plant is never sprayed again. A plant whose ID
 changed, or a fragment of a plant tracked beside it, would be: with ``guard`` (the default) a crossing
@@ -37,9 +40,11 @@ import numpy as np
 from replay.geometry import SprayConfig, px_to_cm2
 from replay.records import TrackedFrame
 from tracking.assignment import MatchKind
-from tracking.rows import OnlineRows, RowConfig
+from tracking.rows import OnlineRows, RowConfig, label_rows
 
 __all__ = ["SprayConfig", "SprayEvent", "SprayPlanner", "SprayStage", "Suppressed", "nozzle_index"]
+
+RECENT_WEIGHT = 0.25  # weight of the newest complete sighting in a plant's recent position (about its last 4-8)
 
 
 @dataclass(frozen=True)
@@ -134,6 +139,7 @@ class SprayPlanner:
         self._positions = np.zeros((0, 2))
         self._last_complete_area: dict[int, float] = {}
         self._past_line: dict[int, bool] = {}  # each plant's side of the line at its latest sighting
+        self._recent: dict[int, np.ndarray] = {}  # each plant's recent position (complete sightings; with rows)
         self._dr = _DeadReckoning()
         self.row_px: float | None = cfg.nozzle_row_px
         self.behind_m: float | None = cfg.nozzle_behind_m
@@ -202,7 +208,12 @@ class SprayPlanner:
             edge = (inst.boxes[:, 0] <= 1) | (inst.boxes[:, 2] >= w - 1)
             area = np.where(shape.complete, shape.area, np.nan)
             self.rows.update(ids, ground_m, edge, (cxy[:, 0] - half) / half, area)
+            self._update_recent(ids, ground_m, shape.complete)
             crop = self.rows.is_crop(ids, ground_m)
+            late = [i for i in crossed if not crop[i] and int(ids[i]) in self._recent]
+            if late:  # off the rows by its mean so far: on them by where it has been lately?
+                where = np.array([self._recent[int(ids[i])] for i in late])
+                crop[late] = label_rows(self.rows.fit, where[:, 0], where[:, 1], self.rows.cfg).crop
         radius = self._radius(use_field)
         areas = {i: self._last_complete_area.get(int(ids[i]), float(shape.area[i])) for i in crossed}
         out = []
@@ -247,6 +258,12 @@ class SprayPlanner:
             self._positions = np.vstack([self._positions, ground[i][None]])
             out.append(ev)
         return out
+
+    def _update_recent(self, ids: np.ndarray, xy: np.ndarray, complete: np.ndarray) -> None:
+        for i in np.flatnonzero(np.asarray(complete, bool) & np.isfinite(xy).all(axis=1)):
+            pid = int(ids[i])
+            old = self._recent.get(pid)
+            self._recent[pid] = xy[i].copy() if old is None else old + RECENT_WEIGHT * (xy[i] - old)
 
     def _radius(self, use_field: bool) -> float:
         if use_field:

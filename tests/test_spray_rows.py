@@ -1,0 +1,52 @@
+"""Spray planning with crop rows: a plant is crop by where it is, not by where its track began."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from replay.geometry import SprayConfig
+from replay.stages.spray import SprayPlanner
+from tests.replay_fakes import H, pass_frames
+from tracking.rows import RowConfig
+
+GSD_M = 0.003  # 3 mm/px: the fake image's two rows lie 0.3 m apart
+
+
+def _field() -> np.ndarray:
+    """Two rows of plants (image x 40 and 140 px), 40 px (0.12 m) apart along them."""
+    along = 200.0 + 40.0 * np.arange(14)
+    return np.concatenate([np.stack([np.full(14, x), along + 20.0 * r], 1) for r, x in enumerate((40.0, 140.0))])
+
+
+def _sprayed(frames: list, late: int | None = None, shift_m: float = 0.0) -> set[int]:
+    """Plant IDs sprayed; plant ``late``'s sightings while cut by the image edge lie ``shift_m`` off across."""
+    planner = SprayPlanner(SprayConfig(nozzle_row_px=180.0), gsd_mm=GSD_M * 1000, rows=RowConfig())
+    out = set()
+    for tf in frames:
+        if late is not None:
+            k = np.flatnonzero((tf.plant_ids == late) & ~tf.shape.complete & (tf.shape.centroid[:, 1] < H / 2))
+            tf.field_xy[k, 1] += shift_m
+        out |= {e.plant_id for e in planner.update(tf)}
+    return out
+
+
+def _frames() -> list:
+    return pass_frames(_field(), np.arange(75) * 12.0, with_motion=True, gsd_m=GSD_M)
+
+
+def test_every_row_plant_crossing_the_line_is_sprayed():
+    frames = _frames()
+    crossing = {int(p) for tf in frames for p, y in zip(tf.plant_ids, tf.shape.centroid[:, 1], strict=True)
+                if y >= 180.0}  # fmt: skip
+    assert len(crossing) >= 24
+    assert _sprayed(frames) == crossing
+
+
+def test_a_track_that_began_off_the_row_is_sprayed_once_it_is_seen_whole_on_it():
+    # the plant's first sightings, cut by the top edge, were placed 0.4 m off its row (a weed it began on, a
+    # misplaced cap): by its mean position so far it is off the row, by its complete sightings on it
+    frames = _frames()
+    late = 20
+    entering = [(tf.plant_ids == late) & ~tf.shape.complete & (tf.shape.centroid[:, 1] < H / 2) for tf in frames]
+    assert 1 <= sum(int(e.sum()) for e in entering) <= 3  # a few sightings of its cap at the top edge
+    assert late in _sprayed(frames, late, shift_m=0.4)
