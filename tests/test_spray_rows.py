@@ -50,3 +50,12 @@ def test_a_track_that_began_off_the_row_is_sprayed_once_it_is_seen_whole_on_it()
     entering = [(tf.plant_ids == late) & ~tf.shape.complete & (tf.shape.centroid[:, 1] < H / 2) for tf in frames]
     assert 1 <= sum(int(e.sum()) for e in entering) <= 3  # a few sightings of its cap at the top edge
     assert late in _sprayed(frames, late, shift_m=0.4)
+
+
+def test_a_leaf_sized_track_off_the_row_is_not_sprayed_for_its_recent_positions():
+    # the same track, but leaf-sized next to the plants sprayed so far: a piece cut off a plant, not crop
+    frames = _frames()
+    late = 20
+    for tf in frames:
+        tf.shape.area[tf.plant_ids == late] = 20.0
+    assert late not in _sprayed(frames, late, shift_m=0.4)

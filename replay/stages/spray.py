@@ -15,8 +15,10 @@ the crop rows are refitted every few frames from the plants seen so far (the 2,0
 :class:`~tracking.rows.OnlineRows`)
 and a plant off every row is not sprayed; until rows are found, every plant counts as crop. A plant is on a
 row by its mean position so far, or — where that is off every row — by where its complete sightings have been
-lately (a moving average, weight ``RECENT_WEIGHT``): a track may begin on a weed or on a cap at the image edge
-(whose position is a guess) before the plant enters whole, and that start must not make the plant a weed.
+lately (a moving average, weight ``RECENT_WEIGHT``), if it is crop-sized (``rows.min_area_share`` of the median
+plant sprayed lately, so a leaf cut off its plant and tracked beside it is not): a track may begin on a weed
+or on a cap at the image edge (whose position is a guess) before the plant enters whole, and that start must
+not make the plant a weed.
 
 A plant ID is sprayed at most once, so a re-identified plant is never sprayed again. A plant whose ID
 changed, or a fragment of a plant tracked beside it, would be: with ``guard`` (the default) a crossing
@@ -45,6 +47,7 @@ from tracking.rows import OnlineRows, RowConfig, label_rows
 __all__ = ["SprayConfig", "SprayEvent", "SprayPlanner", "SprayStage", "Suppressed", "nozzle_index"]
 
 RECENT_WEIGHT = 0.25  # weight of the newest complete sighting in a plant's recent position (about its last 4-8)
+RECENT_SPRAYS = 200  # the crop's size: the median area of the plants sprayed last
 
 
 @dataclass(frozen=True)
@@ -211,6 +214,7 @@ class SprayPlanner:
             self._update_recent(ids, ground_m, shape.complete)
             crop = self.rows.is_crop(ids, ground_m)
             late = [i for i in crossed if not crop[i] and int(ids[i]) in self._recent]
+            late = [i for i in late if self._crop_sized(self._last_complete_area.get(int(ids[i]), shape.area[i]))]
             if late:  # off the rows by its mean so far: on them by where it has been lately?
                 where = np.array([self._recent[int(ids[i])] for i in late])
                 crop[late] = label_rows(self.rows.fit, where[:, 0], where[:, 1], self.rows.cfg).crop
@@ -258,6 +262,13 @@ class SprayPlanner:
             self._positions = np.vstack([self._positions, ground[i][None]])
             out.append(ev)
         return out
+
+    def _crop_sized(self, area_px: float) -> bool:
+        """At least ``rows.min_area_share`` of the median plant sprayed lately (a leaf cut off a plant is not)."""
+        if self.rows is None or len(self.events) < 3:
+            return True
+        typical = float(np.median([e.area_px for e in self.events[-RECENT_SPRAYS:]]))
+        return float(area_px) >= self.rows.cfg.min_area_share * typical
 
     def _update_recent(self, ids: np.ndarray, xy: np.ndarray, complete: np.ndarray) -> None:
         for i in np.flatnonzero(np.asarray(complete, bool) & np.isfinite(xy).all(axis=1)):
