@@ -4,7 +4,9 @@ The nozzle line is an image row (``nozzle_row_px``), or — when motion is known
 position) — a distance ``nozzle_behind_m`` behind the camera along the pass. A plant is sprayed the first
 time its centroid crosses the line, in either direction, between two of its sightings (driving forward it
 moves down across the line; driving back, up). A plant first seen already past the line and moving away
-never reaches it and is not sprayed, as a real boom behind the camera could not reach it either.
+never reaches it and is not sprayed, as a real boom behind the camera could not reach it either — except in the
+first frame planned, which has no earlier sighting: a plant then straddling the line (its centroid past it by
+under ``START_STRADDLE`` of its equivalent radius) is taken to be reaching it and is sprayed there.
 
 The nozzle is the lateral bin of width ``nozzle_width_m``: ``nozzle_count`` bins side by side, centred on the
 image centre, numbered from the image's left. The dose is ``ml_per_cm2`` times the plant's canopy area (its
@@ -47,6 +49,7 @@ from tracking.rows import OnlineRows, RowConfig, label_rows
 __all__ = ["SprayConfig", "SprayEvent", "SprayPlanner", "SprayStage", "Suppressed", "nozzle_index"]
 
 RECENT_WEIGHT = 0.25  # weight of the newest complete sighting in a plant's recent position (about its last 4-8)
+START_STRADDLE = 0.5  # in the first frame, a plant this share of its equivalent radius past the line straddles it
 RECENT_SPRAYS = 200  # the crop's size: the median area of the plants sprayed last
 
 
@@ -142,6 +145,7 @@ class SprayPlanner:
         self._positions = np.zeros((0, 2))
         self._last_complete_area: dict[int, float] = {}
         self._past_line: dict[int, bool] = {}  # each plant's side of the line at its latest sighting
+        self._start: int | None = None  # the first frame planned
         self._recent: dict[int, np.ndarray] = {}  # each plant's recent position (complete sightings; with rows)
         self._dr = _DeadReckoning()
         self.row_px: float | None = cfg.nozzle_row_px
@@ -178,6 +182,8 @@ class SprayPlanner:
     def update(self, tf: TrackedFrame) -> list[SprayEvent]:
         """The sprays triggered in this frame (also appended to :attr:`events`)."""
         inst, shape = tf.instances, tf.shape
+        if self._start is None:
+            self._start = tf.frame.index
         if self.image_shape is None:
             self._resolve(inst.image_shape)
         h, w = inst.image_shape
@@ -192,15 +198,20 @@ class SprayPlanner:
         assert row is not None  # set by _resolve
         use_field = cam is not None and fxy is not None and behind is not None and gsd_m is not None
         if cam is not None and fxy is not None and behind is not None and gsd_m is not None:
+            over = ((cam[0] - fxy[:, 0]) - behind) / gsd_m  # pixels past the line
             past = (cam[0] - fxy[:, 0]) >= behind
             x_rel = (fxy[:, 1] - cam[1]) / gsd_m
             ground = fxy
         else:
             fxy = np.full((len(ids), 2), np.nan)
+            over = cxy[:, 1] - row
             past = cxy[:, 1] >= row
             x_rel = cxy[:, 0] - (w - 1) / 2.0
             ground = self._dr.ground(cxy, ((w - 1) / 2.0, (h - 1) / 2.0))
         before = [self._past_line.get(int(p)) for p in ids]
+        if tf.frame.index == self._start:  # no earlier sighting: a plant straddling the line is reaching it
+            straddle = past & (over < START_STRADDLE * np.sqrt(np.maximum(shape.area, 0.0) / np.pi))
+            before = [False if straddle[i] else b for i, b in enumerate(before)]
         self._past_line.update(zip(ids.tolist(), past.tolist(), strict=True))
         crossed = [i for i in range(len(ids)) if before[i] is not None and before[i] != bool(past[i])]
         nozzles = self.nozzle_of(x_rel)

@@ -1,4 +1,4 @@
-"""Spray planning with crop rows: a plant is crop by where it is, not by where its track began."""
+"""Spray planning: a plant is crop by where it is, not by where its track began; the first frame's plants."""
 
 from __future__ import annotations
 
@@ -59,3 +59,12 @@ def test_a_leaf_sized_track_off_the_row_is_not_sprayed_for_its_recent_positions(
     for tf in frames:
         tf.shape.area[tf.plant_ids == late] = 20.0
     assert late not in _sprayed(frames, late, shift_m=0.4)
+
+
+def test_a_plant_straddling_the_line_in_the_first_frame_is_sprayed_there():
+    # driving forward from a start with plant 1 just past the row-100 line (3 px, a quarter of its radius) and
+    # plant 2 well past it (30 px): the first reaches the boom, the second has left it
+    plants = np.array([[50.0, 17.0], [130.0, -10.0]])
+    planner = SprayPlanner(SprayConfig(nozzle_row_px=100.0), gsd_mm=1.4)
+    events = [e for tf in pass_frames(plants, np.arange(10) * 5.0) for e in planner.update(tf)]
+    assert [(e.plant_id, e.frame) for e in events] == [(1, 0)]
