@@ -4,7 +4,9 @@ The nozzle line is an image row (``nozzle_row_px``), or — when motion is known
 position) — a distance ``nozzle_behind_m`` behind the camera along the pass. A plant is sprayed the first
 time its centroid crosses the line, in either direction, between two of its sightings (driving forward it
 moves down across the line; driving back, up). A plant first seen already past the line and moving away
-never reaches it and is not sprayed, as a real boom behind the camera could not reach it either.
+never reaches it and is not sprayed, as a real boom behind the camera could not reach it either — except in the
+first frame planned, which has no earlier sighting: a plant then straddling the line (its centroid past it by
+under ``START_STRADDLE`` of its equivalent radius) is taken to be reaching it and is sprayed there.
 
 The nozzle is the lateral bin of width ``nozzle_width_m``: ``nozzle_count`` bins side by side, centred on the
 image centre, numbered from the image's left. The dose is ``ml_per_cm2`` times the plant's canopy area (its
@@ -13,7 +15,12 @@ latest complete sighting, else the current one).
 Only crop plants are sprayed: with ``rows`` (a :class:`~tracking.rows.RowConfig`) and a known ground sampling,
 the crop rows are refitted every few frames from the plants seen so far (the 2,000 seen last;
 :class:`~tracking.rows.OnlineRows`)
-and a plant off every row is not sprayed; until rows are found, every plant counts as crop.
+and a plant off every row is not sprayed; until rows are found, every plant counts as crop. A plant is on a
+row by its mean position so far, or — where that is off every row — by where its complete sightings have been
+lately (a moving average, weight ``RECENT_WEIGHT``), if it is crop-sized (``rows.min_area_share`` of the median
+plant sprayed lately, so a leaf cut off its plant and tracked beside it is not): a track may begin on a weed
+or on a cap at the image edge (whose position is a guess) before the plant enters whole, and that start must
+not make the plant a weed.
 
 A plant ID is sprayed at most once, so a re-identified plant is never sprayed again. A plant whose ID
 changed, or a fragment of a plant tracked beside it, would be: with ``guard`` (the default) a crossing
@@ -37,9 +44,13 @@ import numpy as np
 from replay.geometry import SprayConfig, px_to_cm2
 from replay.records import TrackedFrame
 from tracking.assignment import MatchKind
-from tracking.rows import OnlineRows, RowConfig
+from tracking.rows import OnlineRows, RowConfig, label_rows
 
 __all__ = ["SprayConfig", "SprayEvent", "SprayPlanner", "SprayStage", "Suppressed", "nozzle_index"]
+
+RECENT_WEIGHT = 0.25  # weight of the newest complete sighting in a plant's recent position (about its last 4-8)
+START_STRADDLE = 0.5  # in the first frame, a plant this share of its equivalent radius past the line straddles it
+RECENT_SPRAYS = 200  # the crop's size: the median area of the plants sprayed last
 
 
 @dataclass(frozen=True)
@@ -134,6 +145,8 @@ class SprayPlanner:
         self._positions = np.zeros((0, 2))
         self._last_complete_area: dict[int, float] = {}
         self._past_line: dict[int, bool] = {}  # each plant's side of the line at its latest sighting
+        self._start: int | None = None  # the first frame planned
+        self._recent: dict[int, np.ndarray] = {}  # each plant's recent position (complete sightings; with rows)
         self._dr = _DeadReckoning()
         self.row_px: float | None = cfg.nozzle_row_px
         self.behind_m: float | None = cfg.nozzle_behind_m
@@ -169,6 +182,8 @@ class SprayPlanner:
     def update(self, tf: TrackedFrame) -> list[SprayEvent]:
         """The sprays triggered in this frame (also appended to :attr:`events`)."""
         inst, shape = tf.instances, tf.shape
+        if self._start is None:
+            self._start = tf.frame.index
         if self.image_shape is None:
             self._resolve(inst.image_shape)
         h, w = inst.image_shape
@@ -183,15 +198,20 @@ class SprayPlanner:
         assert row is not None  # set by _resolve
         use_field = cam is not None and fxy is not None and behind is not None and gsd_m is not None
         if cam is not None and fxy is not None and behind is not None and gsd_m is not None:
+            over = ((cam[0] - fxy[:, 0]) - behind) / gsd_m  # pixels past the line
             past = (cam[0] - fxy[:, 0]) >= behind
             x_rel = (fxy[:, 1] - cam[1]) / gsd_m
             ground = fxy
         else:
             fxy = np.full((len(ids), 2), np.nan)
+            over = cxy[:, 1] - row
             past = cxy[:, 1] >= row
             x_rel = cxy[:, 0] - (w - 1) / 2.0
             ground = self._dr.ground(cxy, ((w - 1) / 2.0, (h - 1) / 2.0))
         before = [self._past_line.get(int(p)) for p in ids]
+        if tf.frame.index == self._start:  # no earlier sighting: a plant straddling the line is reaching it
+            straddle = past & (over < START_STRADDLE * np.sqrt(np.maximum(shape.area, 0.0) / np.pi))
+            before = [False if straddle[i] else b for i, b in enumerate(before)]
         self._past_line.update(zip(ids.tolist(), past.tolist(), strict=True))
         crossed = [i for i in range(len(ids)) if before[i] is not None and before[i] != bool(past[i])]
         nozzles = self.nozzle_of(x_rel)
@@ -202,7 +222,13 @@ class SprayPlanner:
             edge = (inst.boxes[:, 0] <= 1) | (inst.boxes[:, 2] >= w - 1)
             area = np.where(shape.complete, shape.area, np.nan)
             self.rows.update(ids, ground_m, edge, (cxy[:, 0] - half) / half, area)
+            self._update_recent(ids, ground_m, shape.complete)
             crop = self.rows.is_crop(ids, ground_m)
+            late = [i for i in crossed if not crop[i] and int(ids[i]) in self._recent]
+            late = [i for i in late if self._crop_sized(self._last_complete_area.get(int(ids[i]), shape.area[i]))]
+            if late:  # off the rows by its mean so far: on them by where it has been lately?
+                where = np.array([self._recent[int(ids[i])] for i in late])
+                crop[late] = label_rows(self.rows.fit, where[:, 0], where[:, 1], self.rows.cfg).crop
         radius = self._radius(use_field)
         areas = {i: self._last_complete_area.get(int(ids[i]), float(shape.area[i])) for i in crossed}
         out = []
@@ -247,6 +273,19 @@ class SprayPlanner:
             self._positions = np.vstack([self._positions, ground[i][None]])
             out.append(ev)
         return out
+
+    def _crop_sized(self, area_px: float) -> bool:
+        """At least ``rows.min_area_share`` of the median plant sprayed lately (a leaf cut off a plant is not)."""
+        if self.rows is None or len(self.events) < 3:
+            return True
+        typical = float(np.median([e.area_px for e in self.events[-RECENT_SPRAYS:]]))
+        return float(area_px) >= self.rows.cfg.min_area_share * typical
+
+    def _update_recent(self, ids: np.ndarray, xy: np.ndarray, complete: np.ndarray) -> None:
+        for i in np.flatnonzero(np.asarray(complete, bool) & np.isfinite(xy).all(axis=1)):
+            pid = int(ids[i])
+            old = self._recent.get(pid)
+            self._recent[pid] = xy[i].copy() if old is None else old + RECENT_WEIGHT * (xy[i] - old)
 
     def _radius(self, use_field: bool) -> float:
         if use_field:
