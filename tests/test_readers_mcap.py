@@ -268,3 +268,17 @@ def test_unindexed_file_keeps_frame_numbers_past_a_bad_chunk(drive30, tmp_path):
     assert lost and lost == list(range(lost[0], lost[-1] + 1)) and got[-1] == 29
     assert all(f.data == datas[f.index] for f in frames)
     assert w.counts.get("chunk_crc") == 1
+
+
+def test_a_damaged_lz4_chunk_right_after_the_magic_is_a_drive_error_not_a_crash(tmp_path):
+    import struct
+
+    compression = b"lz4"
+    data = b"\x04\x22\x4d\x18" + b"\x68\x40" + bytes(range(40))  # an lz4 frame's magic, then damage
+    body = struct.pack("<QQQI", T0, T0, 4096, 0) + struct.pack("<I", len(compression)) + compression
+    body += struct.pack("<Q", len(data)) + data
+    path = tmp_path / "bad.mcap"
+    path.write_bytes(b"\x89MCAP0\r\n" + b"\x06" + struct.pack("<Q", len(body)) + body + b"\x89MCAP0\r\n")
+    with pytest.raises(DriveError):
+        d = open_drive(path, quiet())
+        list(d.frames())

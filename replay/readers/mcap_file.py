@@ -107,14 +107,15 @@ class McapFile:
 
     # -- open ---------------------------------------------------------------------------------------
 
-    def _records(self, fh: BinaryIO, at: int, **kw: Any) -> Iterator[Any]:
-        """The library's records from offset ``at`` on (no magic expected there)."""
+    def _records(self, fh: BinaryIO, at: int) -> Iterator[Any]:
+        """The library's top-level records from offset ``at`` on (no magic expected there); a chunk comes
+        whole, never decompressed by the library (its size claim is checked in ``chunkbuf`` first)."""
         fh.seek(at)
         return StreamReader(
             _Exact(fh, self.size),  # type: ignore[arg-type]  # a duck-typed binary stream
             skip_magic=True,
             record_size_limit=self.size - at,
-            **kw,
+            emit_chunks=True,
         ).records
 
     def _profile(self, fh: BinaryIO) -> str:
@@ -147,7 +148,7 @@ class McapFile:
                     return None
                 fh.seek(0)
                 s = SeekingReader(fh, record_size_limit=self.size).get_summary()
-        except (OSError, *_BROKEN):
+        except (OSError, RuntimeError, *_BROKEN):  # RuntimeError: lz4 on a chunk inside a damaged summary
             return None
         if s is None:
             return None
@@ -180,7 +181,7 @@ class McapFile:
         for ci in self.summary.chunks:
             off, end = ci.chunk_start_offset, ci.chunk_start_offset + ci.chunk_length
             try:
-                rec = next(self._records(fh, off, emit_chunks=True), None) if end <= self.size else None
+                rec = next(self._records(fh, off), None) if end <= self.size else None
                 ok = isinstance(rec, Chunk) and fh.tell() == end
             except _BROKEN:
                 ok = False
@@ -214,7 +215,7 @@ class McapFile:
         pos = len(MAGIC)
         while True:
             try:
-                for rec in self._records(fh, pos, emit_chunks=True):
+                for rec in self._records(fh, pos):
                     off, pos = pos, fh.tell()
                     n = _size(rec)
                     if n is not None and pos - n > off:  # the library stepped over a record it does not know
