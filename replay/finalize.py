@@ -19,6 +19,9 @@ and row group by row group, so a long drive's observations are never held whole)
    whose final plant was already sprayed is a ``double_spray`` (two tracks of one plant, each sprayed once).
 4. ``summary.json`` gets the final counts (``outputs``) and a ``finalize`` section.
 
+The plant table is computed here only (``plants.parquet``: no sink keeps observations for it), with the
+offline pass off too (``enabled = false``: the online IDs, ``row`` from lateral gaps).
+
 Field positions come from the tracker's field map (preset ``field``); without them (preset ``paper``) there is
 nothing to stitch or fit: every track is a crop plant and the tables keep the online IDs.
 """
@@ -37,7 +40,7 @@ import pyarrow.parquet as pq
 
 from replay.sinks._files import write_json, write_table
 from replay.sinks.partitions import PARTITION_ROWS, frame_parts, groups, key_rows, part_labels, read_parts
-from replay.sinks.plants import PlantTableConfig, plant_aggregates, plant_rows, with_sprays
+from replay.sinks.plants import PlantTableConfig, plant_aggregates, plant_rows, plant_table_of_file, with_sprays
 from replay.sinks.rowgroups import RowGroupWriter
 from tracking.errors import Warnings
 from tracking.rowplants import crowded, lonely, undersized
@@ -51,7 +54,7 @@ WEED_COLUMNS = ("weed_id", "along_m", "across_m", "area_cm2", "area_px", "first_
 class FinalizeConfig:
     """``[finalize]`` in a replay config: the offline pass after the last frame."""
 
-    enabled: bool = True
+    enabled: bool = True  # False: no stitching or rows; the plant table under the online IDs
     stitch: bool = True
     rows: RowConfig = field(default_factory=RowConfig)
     stitching: StitchConfig = field(default_factory=StitchConfig)
@@ -208,13 +211,16 @@ def finalize_outputs(
     for the crop rows (None: the rows are found without it). ``observations.parquet`` is never held whole: it
     is read in parts of whole tracks or plants of about ``max_rows`` rows, and rewritten row group by row group.
     """
-    if not cfg.enabled:
-        return summary
     warnings = warnings if warnings is not None else Warnings()
     obs_path = outdir / "observations.parquet"  # read in parts, never whole (replay.sinks.partitions)
     sprays0 = pl.read_parquet(outdir / "spray_log.parquet")
+    plants_cfg = plants_cfg or PlantTableConfig()
+    if not cfg.enabled:  # no offline pass: the plant table of the online IDs, nothing else rewritten
+        plants = with_sprays(plant_table_of_file(obs_path, plants_cfg, gsd_mm, max_rows), sprays0)
+        write_table(plants, outdir / "plants.parquet", outdir / "plants.csv")
+        return _patch_summary(outdir / "summary.json", summary, None, plants, warnings)
     keys, merged = stitched_observations(obs_path, cfg, field_gsd_mm, max_rows)
-    table, per_plant = _plant_parts(obs_path, keys, plants_cfg or PlantTableConfig(), gsd_mm, max_rows, image_width)
+    table, per_plant = _plant_parts(obs_path, keys, plants_cfg, gsd_mm, max_rows, image_width)
     tracks = keys.group_by("plant_id").agg(pl.col("track_id").unique().sort().alias("_t"))
     table = table.join(tracks, on="plant_id", how="left", maintain_order="left").with_columns(
         pl.col("_t").list.len().cast(pl.Int64).alias("n_tracks"),
@@ -307,15 +313,24 @@ def _rekey_thumbs(path: Path, obs: pl.DataFrame, crop_ids: set[int]) -> None:
     write_table(thumbs.select("plant_id", *(c for c in thumbs.columns if c != "plant_id")), path)
 
 
-def _patch_summary(path: Path, doc: dict[str, Any] | None, info: dict[str, Any], plants: pl.DataFrame,
+def _patch_summary(path: Path, doc: dict[str, Any] | None, info: dict[str, Any] | None, plants: pl.DataFrame,
                    warnings: Warnings) -> dict[str, Any] | None:  # fmt: skip
+    """``summary.json`` with the plant counts in ``outputs`` (before ``observations``, where the plant sink's
+    were) and, after the offline pass (``info``), its counts and section."""
     if doc is None and path.is_file():
         doc = json.loads(path.read_text(encoding="utf-8"))
     if doc is None:
         return None
-    outputs = dict(doc.get("outputs", {}))
-    outputs.update(plants=info["crop_plants"], plants_quality_ok=int((plants["quality"] == "ok").sum()),
-                   weeds=info["weeds"], double_sprays=info["double_sprays"])  # fmt: skip
-    doc = {**doc, "outputs": outputs, "finalize": info, "warnings": dict(warnings.counts)}
+    counts = {"plants": len(plants), "plants_quality_ok": int((plants["quality"] == "ok").sum())}
+    outputs: dict[str, Any] = {}
+    for k, v in doc.get("outputs", {}).items():
+        outputs.update(counts if k == "observations" else {})
+        outputs[k] = v
+    outputs.update(counts)
+    if info is None:
+        doc = {**doc, "outputs": outputs}
+    else:
+        outputs.update(weeds=info["weeds"], double_sprays=info["double_sprays"])
+        doc = {**doc, "outputs": outputs, "finalize": info, "warnings": dict(warnings.counts)}
     write_json(path, doc)
     return doc

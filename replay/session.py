@@ -34,7 +34,6 @@ from replay.sinks import (
     ObservationsSink,
     OutputDir,
     PlantTableConfig,
-    PlantTableSink,
     SprayLogSink,
     SummarySink,
     TracksSink,
@@ -227,10 +226,10 @@ def replay_drive(
 
 
 def replay_sinks(outdir: Path, cfg: ReplayConfig, geometry: Geometry, name: str) -> list[Sink]:
-    """The outputs of a replay, one line each; they are pure writers of the tracked frames, in any order."""
+    """The outputs of a replay, one line each; they are pure writers of the tracked frames, in any order.
+    ``plants.parquet`` is none of theirs: :func:`finalize_outputs` computes it from ``observations.parquet``."""
     gsd, plants = geometry.gsd_mm, cfg.output.plants
     sinks: list[Sink] = [
-        PlantTableSink(outdir, gsd, plants),
         ObservationsSink(outdir / "observations.parquet", gsd, plants.edge_margin_px),
         SprayLogSink(outdir),
         TracksSink(outdir / "tracks.txt"),

@@ -10,6 +10,7 @@ import numpy as np
 import polars as pl
 import pytest
 
+from replay.finalize import FinalizeConfig, finalize_outputs
 from replay.geometry import SprayConfig
 from replay.sinks import (
     Background,
@@ -17,7 +18,6 @@ from replay.sinks import (
     ObservationsSink,
     OutputDir,
     PlantTableConfig,
-    PlantTableSink,
     SprayLogSink,
     SummarySink,
     TracksSink,
@@ -33,12 +33,12 @@ GSD = 1.4
 
 
 def run_sinks(tmp_path, frames, cfg=None, order=None, name="out", rrd=False):
-    """The spray stage over ``frames``, then the sinks (in ``order``, a permutation, if given)."""
+    """The spray stage over ``frames``, then the sinks (in ``order``, a permutation, if given), then the plant
+    table of the online IDs (``finalize_outputs`` with the offline pass off)."""
     stage = SprayStage(cfg or SprayConfig(nozzle_row_px=180.0), gsd_mm=GSD)
     with OutputDir(tmp_path / name) as d:
         sinks = [
             SprayLogSink(d),
-            PlantTableSink(d, gsd_mm=GSD, cfg=PlantTableConfig(row_gap_m=0.05)),
             ObservationsSink(d / "observations.parquet", gsd_mm=GSD),
             TracksSink(d / "tracks.txt"),
         ]
@@ -50,12 +50,13 @@ def run_sinks(tmp_path, frames, cfg=None, order=None, name="out", rrd=False):
             for tf in frames:
                 stage(tf)
                 fan.write(tf)
+        finalize_outputs(d, None, FinalizeConfig(enabled=False), GSD, GSD, PlantTableConfig(row_gap_m=0.05))
     return tmp_path / name
 
 
 def test_sinks_in_any_order_write_the_same(tmp_path):
     frames = pass_frames(PLANTS, out_and_back(), with_motion=True, relabel_after=49)
-    orders = [list(range(5)), random.Random(3).sample(range(5), 5), [4, 3, 2, 1, 0]]
+    orders = [list(range(4)), random.Random(3).sample(range(4), 4), [3, 2, 1, 0]]
     outs = [run_sinks(tmp_path, frames, order=o, name=f"out{k}", rrd=True) for k, o in enumerate(orders)]
     for name in ("plants.parquet", "plants.csv", "observations.parquet", "spray_log.parquet", "tracks.txt"):
         first = (outs[0] / name).read_bytes()
@@ -223,7 +224,7 @@ def test_force_refuses_a_folder_that_is_not_an_output(tmp_path):
 def test_interrupted_sinks_leave_nothing(tmp_path):
     frames = pass_frames(PLANTS, out_and_back(10))
     with pytest.raises(KeyboardInterrupt), OutputDir(tmp_path / "out") as d:
-        sinks = [PlantTableSink(d), SprayLogSink(d), TracksSink(d / "tracks.txt")]
+        sinks = [ObservationsSink(d / "observations.parquet"), SprayLogSink(d), TracksSink(d / "tracks.txt")]
         with Fanout(sinks) as fan:
             for k, tf in enumerate(frames):
                 fan.write(tf)

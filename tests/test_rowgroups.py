@@ -7,9 +7,9 @@ import pyarrow.parquet as pq
 import pytest
 
 from replay.geometry import SprayConfig
-from replay.sinks import ObservationsSink, PlantTableConfig, PlantTableSink
+from replay.sinks import ObservationsSink, PlantTableConfig
 from replay.sinks.observations import ObservationColumns
-from replay.sinks.plants import plant_table
+from replay.sinks.plants import plant_table, plant_table_of_file
 from replay.sinks.rowgroups import RowGroupWriter
 from replay.stages.spray import SprayStage
 from tests.replay_fakes import PLANTS, out_and_back, pass_frames
@@ -40,22 +40,20 @@ def test_observations_in_row_groups_equal_the_whole_table(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["obs.parquet"]  # no temporary left
 
 
-def test_plant_table_spilled_is_byte_identical(tmp_path):
+def test_plant_table_of_the_file_in_parts_equals_the_whole_table(tmp_path):
     frames = _frames()
     cfg = PlantTableConfig(row_gap_m=0.05)
-    for name, rows, part in (("whole", 1 << 30, 1 << 30), ("spilled", 5, 1 << 30), ("parts", 5, 9)):
-        (tmp_path / name).mkdir()
-        with PlantTableSink(tmp_path / name, gsd_mm=GSD, cfg=cfg, group_rows=rows, partition_rows=part) as sink:
-            for tf in frames:
-                sink.write(tf)
-    for f in ("plants.parquet", "plants.csv"):
-        for name in ("spilled", "parts"):  # the medians over parts of whole plants are the same
-            assert (tmp_path / "whole" / f).read_bytes() == (tmp_path / name / f).read_bytes(), (name, f)
-    assert sorted(p.name for p in (tmp_path / "spilled").iterdir()) == ["plants.csv", "plants.parquet"]
     obs = ObservationColumns(GSD)
     for tf in frames:
         obs.add(tf)
-    assert plant_table(obs.frame().lazy(), cfg, GSD).equals(plant_table(obs.frame(), cfg, GSD))
+    whole = plant_table(obs.frame(), cfg, GSD)
+    assert plant_table(obs.frame().lazy(), cfg, GSD).equals(whole)
+    with ObservationsSink(tmp_path / "obs.parquet", gsd_mm=GSD, group_rows=5) as sink:
+        for tf in frames:
+            sink.write(tf)
+    for part in (1 << 30, 9):  # one part, read whole; parts of whole plants: the medians are the same
+        got = plant_table_of_file(tmp_path / "obs.parquet", cfg, GSD, max_rows=part)
+        assert got.schema == whole.schema and got.equals(whole), part
 
 
 def test_an_error_leaves_no_file(tmp_path):

@@ -1,22 +1,18 @@
-"""The per-plant phenotype table: ``plants.parquet`` and ``plants.csv``, one row per persistent plant ID."""
+"""The per-plant phenotype table: ``plants.parquet`` and ``plants.csv``, one row per persistent plant ID.
+
+It is computed once, after the drive, from ``observations.parquet`` read in parts of whole plants
+(:func:`plant_table_of_file`): by :func:`replay.finalize.finalize_outputs`, under the final IDs (or the
+online ones when the offline pass is off). No sink keeps a second copy of the observations for it."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from types import TracebackType
-from typing import Any
 
 import numpy as np
 import polars as pl
 
-from replay.records import TrackedFrame
-from replay.sinks._files import write_table
-from replay.sinks.observations import ObservationColumns, empty_observations
 from replay.sinks.partitions import PARTITION_ROWS, groups, key_rows, part_labels, read_parts
-from replay.sinks.rowgroups import RowGroupWriter
-from replay.sinks.spray import spray_table
-from replay.stages.spray import SprayEvent
 
 _SHAPE_COLS = ("area_px", "area_cm2", "perimeter_px", "major_px", "minor_px", "ratio", "angle")
 
@@ -155,64 +151,3 @@ def with_sprays(table: pl.DataFrame, sprays: pl.DataFrame) -> pl.DataFrame:
     )
     out = table.join(per, on="plant_id", how="left", maintain_order="left").with_columns(pl.col("sprays").fill_null(0))
     return out.select(*(c for c in out.columns if c != "quality"), "quality")
-
-
-class PlantTableSink:
-    """``plants.parquet`` + ``plants.csv``: one row per plant ID (see :func:`plant_table`), each also saying
-    when the plant was sprayed and with how much (:func:`with_sprays`, from the frames' ``sprays``).
-
-    The observations it summarises are spilled to a scratch Parquet file in ``outdir`` in row groups of
-    ``group_rows``, read back at the end in parts of whole plants of about ``partition_rows`` rows and removed,
-    so a long drive's rows are never held in memory, not even for the medians."""
-
-    name = "plants"
-
-    def __init__(
-        self,
-        outdir: str | Path,
-        gsd_mm: float | None = None,
-        cfg: PlantTableConfig = PlantTableConfig(),
-        group_rows: int = 65_536,
-        partition_rows: int = PARTITION_ROWS,
-    ) -> None:
-        self.outdir = Path(outdir)
-        self.partition_rows = partition_rows
-        self.cfg = cfg
-        self.gsd_mm = gsd_mm
-        self._sprays: list[SprayEvent] = []
-        self._cols = ObservationColumns(gsd_mm, cfg.edge_margin_px)
-        self._spill = RowGroupWriter(self.outdir / "plants-observations.parquet", group_rows)
-        self.table: pl.DataFrame | None = None
-
-    def __enter__(self) -> PlantTableSink:
-        return self
-
-    def write(self, tf: TrackedFrame) -> None:
-        self._cols.add(tf)
-        self._sprays.extend(tf.sprays)
-        if self._cols.pending >= self._spill.group_rows:
-            self._spill.add(self._cols.drain())
-
-    def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        if exc_type is not None:
-            self._spill.abort()
-            return
-        try:
-            if self._spill.groups == 0:  # a short drive: all rows are still here
-                table = plant_table(self._cols.drain(), self.cfg, self.gsd_mm)
-            else:
-                self._spill.add(self._cols.drain())
-                spilled = self._spill.close(empty_observations())
-                table = plant_table_of_file(spilled, self.cfg, self.gsd_mm, self.partition_rows)
-            self.table = with_sprays(table, spray_table(self._sprays))
-        finally:
-            self._spill.abort()  # the scratch file, if any, is read: remove it
-        write_table(self.table, self.outdir / "plants.parquet", self.outdir / "plants.csv")
-
-    def summary(self) -> dict[str, Any]:
-        if self.table is None:
-            return {}
-        q = self.table["quality"]
-        return {"plants": len(self.table), "plants_quality_ok": int((q == "ok").sum())}
