@@ -334,6 +334,10 @@ def main(argv: list[str] | None = None) -> int:
     if a.frames < 1 or a.every < 1:
         print("bench_long: --frames and --every must be >= 1", file=sys.stderr)
         return 2
+    if a.pipeline:  # the allocators as ``vegetrack replay`` sets them (replay.cli.entry)
+        from replay.allocator import tune_malloc
+
+        tune_malloc()
     cfg = EndlessConfig(rows=a.rows, spacing_m=a.spacing_m, seed=a.seed)
     field = EndlessField(mask_library(library_drive(Path(a.work)), cfg.image_shape), cfg)
     if a.pipeline:

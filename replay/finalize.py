@@ -35,13 +35,14 @@ from typing import Any
 
 import numpy as np
 import polars as pl
-import pyarrow as pa
 import pyarrow.parquet as pq
 
+from replay.allocator import release_memory
 from replay.sinks._files import write_json, write_table
 from replay.sinks.partitions import PARTITION_ROWS, frame_parts, groups, key_rows, part_labels, read_parts
 from replay.sinks.plants import PlantTableConfig, plant_aggregates, plant_rows, plant_table_of_file, with_sprays
 from replay.sinks.rowgroups import RowGroupWriter
+from replay.sinks.thumbs import GROUP_ROWS as THUMB_ROWS
 from tracking.errors import Warnings
 from tracking.rowplants import crowded, lonely, undersized
 from tracking.rows import OFF_ROW, RowConfig, RowCues, fit_rows, label_rows
@@ -220,7 +221,9 @@ def finalize_outputs(
         write_table(plants, outdir / "plants.parquet", outdir / "plants.csv")
         return _patch_summary(outdir / "summary.json", summary, None, plants, warnings)
     keys, merged = stitched_observations(obs_path, cfg, field_gsd_mm, max_rows)
+    release_memory()  # each phase's scratch back to the OS before the next (peaks do not stack)
     table, per_plant = _plant_parts(obs_path, keys, plants_cfg, gsd_mm, max_rows, image_width)
+    release_memory()
     tracks = keys.group_by("plant_id").agg(pl.col("track_id").unique().sort().alias("_t"))
     table = table.join(tracks, on="plant_id", how="left", maintain_order="left").with_columns(
         pl.col("_t").list.len().cast(pl.Int64).alias("n_tracks"),
@@ -256,6 +259,7 @@ def finalize_outputs(
     cols[at:at] = ["row_offset_m"]
     plants = with_sprays(crop.select(*cols, "n_tracks", "track_ids", "quality"), sprays)
     _rewrite_observations(obs_path, keys, crop_ids)
+    release_memory()
     write_table(sprays, outdir / "spray_log.parquet", outdir / "spray_log.csv")
     write_table(plants, outdir / "plants.parquet", outdir / "plants.csv")
     write_table(weeds, outdir / "weeds.parquet")
@@ -287,30 +291,43 @@ def _rewrite_observations(path: Path, keys: pl.DataFrame, crop_ids: set[int], gr
     out = RowGroupWriter(path, group_rows)
     try:
         src = pq.ParquetFile(path)
-        for batch in src.iter_batches(batch_size=group_rows):
-            out.add(final(pl.DataFrame(pl.from_arrow(batch))))
+        for i in range(src.num_row_groups):  # the sink's groups, one at a time (iter_batches reads ahead)
+            out.add(final(pl.DataFrame(pl.from_arrow(src.read_row_group(i)))))
         empty = final(pl.DataFrame(pl.from_arrow(src.schema_arrow.empty_table())))
         src.close()
         out.commit(empty)
     except BaseException:
         out.abort()
         raise
-    finally:
-        pa.default_memory_pool().release_unused()  # the batches' buffers back to the OS, not kept for later phases
 
 
-def _rekey_thumbs(path: Path, obs: pl.DataFrame, crop_ids: set[int]) -> None:
+def _rekey_thumbs(path: Path, keys: pl.DataFrame, crop_ids: set[int], part_rows: int = THUMB_ROWS) -> None:
     """The gallery's crops under the final IDs: a stitched plant keeps its first track's crop; weeds have none.
-    ``obs``: the final IDs' keys (``track_id``, ``plant_id``); only the crop plants' crops are read."""
+    ``keys``: the final IDs' keys (``track_id``, ``plant_id``). The crops kept are chosen on the IDs alone, then
+    read and written ``part_rows`` plants at a time: the JPEGs are never held whole."""
     if not path.is_file():
         return
-    ids = obs.select("track_id", "plant_id").unique()
-    wanted = ids.filter(pl.col("plant_id").is_in(list(crop_ids)))["track_id"]
-    thumbs = pl.scan_parquet(path).filter(pl.col("plant_id").is_in(wanted.implode())).collect()
-    thumbs = thumbs.rename({"plant_id": "track_id"}).join(ids, on="track_id", how="inner", maintain_order="left")
-    thumbs = thumbs.filter(pl.col("plant_id").is_in(list(crop_ids))).sort("plant_id", "track_id", maintain_order=True)
-    thumbs = thumbs.unique("plant_id", keep="first", maintain_order=True)
-    write_table(thumbs.select("plant_id", *(c for c in thumbs.columns if c != "plant_id")), path)
+    crop = pl.Series(sorted(crop_ids), dtype=pl.Int64).implode()
+    have = pl.read_parquet(path, columns=["plant_id"])["plant_id"].implode()
+    first = (
+        keys.filter(pl.col("track_id").is_in(have) & pl.col("plant_id").is_in(crop))
+        .group_by("plant_id")
+        .agg(pl.col("track_id").min())
+        .sort("plant_id")
+    )
+    scan = pl.scan_parquet(path).rename({"plant_id": "track_id"})
+    cols = ["plant_id", *scan.collect_schema().names()]
+    out = RowGroupWriter(path, part_rows)
+    try:
+        for lo in range(0, len(first), part_rows):
+            part = first.slice(lo, part_rows)
+            t = part["track_id"]
+            rows = scan.filter(pl.col("track_id").is_between(t.min(), t.max()) & pl.col("track_id").is_in(t.implode()))
+            out.add(rows.collect().join(part, on="track_id").sort("plant_id").select(cols))
+        out.commit(scan.head(0).collect().with_columns(pl.lit(None, pl.Int64).alias("plant_id")).select(cols))
+    except BaseException:
+        out.abort()
+        raise
 
 
 def _patch_summary(path: Path, doc: dict[str, Any] | None, info: dict[str, Any] | None, plants: pl.DataFrame,

@@ -150,6 +150,25 @@ def test_thumbnails_follow_the_final_ids(tmp_path):
     assert out.select("plant_id", "track_id", "jpeg").rows() == [(3, 3, b"a")]
 
 
+def test_thumbnails_rekeyed_in_parts_are_the_same(tmp_path):
+    from replay.finalize import _rekey_thumbs
+
+    # plant 3's own track has no crop: it keeps track 12's; 10 is stitched into 8, which keeps its own; 6 a weed
+    keys = pl.DataFrame({"track_id": [3, 5, 6, 8, 10, 12], "plant_id": [3, 5, 6, 8, 8, 3]})
+    thumbs = pl.DataFrame(
+        {"plant_id": [5, 6, 8, 10, 12], "frame": [1, 2, 3, 4, 5], "jpeg": [b"5", b"6", b"8", b"x", b"c"]}
+    )
+    got = {}
+    for part in (1, 2, 1 << 20):
+        path = tmp_path / f"thumbs-{part}.parquet"
+        thumbs.write_parquet(path)
+        _rekey_thumbs(path, keys, crop_ids={3, 5, 8}, part_rows=part)
+        got[part] = pl.read_parquet(path)
+        assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(f"thumbs-{part}")) == [path.name]
+    assert got[1 << 20].select("plant_id", "track_id", "jpeg").rows() == [(3, 12, b"c"), (5, 5, b"5"), (8, 8, b"8")]
+    assert all(g.schema == got[1].schema and g.equals(got[1]) for g in got.values())
+
+
 def test_finalize_in_small_parts_writes_the_same_tables(tmp_path):
     """Stitching (a rider too), the plant table and the weeds over parts of a few whole tracks/plants, and the
     tracks seen beside each other counted over parts of whole frames: identical outputs."""

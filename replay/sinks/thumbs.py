@@ -6,7 +6,8 @@ sighting is kept by reference while each frame betters it (approaching the centr
 not, it is cropped (a square around its box, ``margin`` around it), scaled to at most ``size`` px, outlined in
 the plant's stable colour and JPEG-encoded: about one encode per plant and pass, no copies, one frame held.
 
-Columns: ``plant_id``, ``frame``, ``t_ns``, ``x0 y0 x1 y1`` (the crop in image pixels), ``complete``, ``jpeg``.
+Columns: ``plant_id``, ``frame``, ``t_ns``, ``x0 y0 x1 y1`` (the crop in image pixels), ``complete``, ``jpeg``; in row
+groups of ``GROUP_ROWS`` plants (~6 MB), so that the offline pass reads them a part at a time.
 """
 
 from __future__ import annotations
@@ -21,7 +22,9 @@ import numpy as np
 import polars as pl
 
 from replay.records import TrackedFrame
-from replay.sinks._files import plant_colour, write_table
+from replay.sinks._files import plant_colour, write_atomic
+
+GROUP_ROWS = 4_096  # plants per row group (~6 MB of JPEGs): the offline pass rekeys a group at a time
 
 
 @dataclass
@@ -140,7 +143,8 @@ class ThumbnailSink:
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: object) -> None:
         if exc_type is not None:
             return
-        write_table(self.table(), self.path)
+        table = self.table()
+        write_atomic(self.path, lambda p: table.write_parquet(p, row_group_size=GROUP_ROWS))
 
     def summary(self) -> dict[str, Any]:
         return {"thumbnails": len(self._done) + len(self._pending)}
