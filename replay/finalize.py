@@ -213,6 +213,7 @@ def finalize_outputs(
     is read in parts of whole tracks or plants of about ``max_rows`` rows, and rewritten row group by row group.
     """
     warnings = warnings if warnings is not None else Warnings()
+    release_memory()  # what the drive freed (the sinks' buffers) back to the OS first
     obs_path = outdir / "observations.parquet"  # read in parts, never whole (replay.sinks.partitions)
     sprays0 = pl.read_parquet(outdir / "spray_log.parquet")
     plants_cfg = plants_cfg or PlantTableConfig()

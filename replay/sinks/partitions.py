@@ -72,14 +72,16 @@ def frame_parts(source: Path, columns: Sequence[str], max_rows: int = PARTITION_
         return
     carry: pl.DataFrame | None = None
     with pq.ParquetFile(source) as f:
-        for batch in f.iter_batches(batch_size=max_rows, columns=cols):
-            part = pl.DataFrame(pl.from_arrow(batch))
-            if carry is not None:
-                part = pl.concat([carry, part])
-            last = part["frame"][-1]
-            cut = part["frame"].search_sorted(last, side="left")
-            if cut:
-                yield part[:cut]
-            carry = part[cut:]
+        for g in range(f.num_row_groups):  # a row group at a time: iter_batches reads ahead, and keeps it
+            group = pl.DataFrame(pl.from_arrow(f.read_row_group(g, columns=cols)))
+            for lo in range(0, group.height, max_rows):
+                part = group.slice(lo, max_rows)
+                if carry is not None:
+                    part = pl.concat([carry, part])
+                last = part["frame"][-1]
+                cut = part["frame"].search_sorted(last, side="left")
+                if cut:
+                    yield part[:cut]
+                carry = part[cut:]
     if carry is not None and len(carry):
         yield carry

@@ -66,6 +66,7 @@ class ThumbnailSink:
         self._key: dict[int, tuple[bool, bool, float]] = {}  # (complete, clear of the sides, -distance to centre)
         self._pending: dict[int, _Pending] = {}
         self._done: dict[int, _Thumb] = {}
+        self._written: int | None = None  # thumbnails written, once closed
 
     def __enter__(self) -> ThumbnailSink:
         return self
@@ -145,6 +146,9 @@ class ThumbnailSink:
             return
         table = self.table()
         write_atomic(self.path, lambda p: table.write_parquet(p, row_group_size=GROUP_ROWS))
+        self._written = len(self._done)
+        self._done, self._key = {}, {}  # written: the JPEGs need not outlive the drive (the offline pass follows)
 
     def summary(self) -> dict[str, Any]:
-        return {"thumbnails": len(self._done) + len(self._pending)}
+        n = self._written if self._written is not None else len(self._done) + len(self._pending)
+        return {"thumbnails": n}
