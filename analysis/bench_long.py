@@ -11,8 +11,8 @@ the tracker store's own arrays, and the thread CPU time per frame of features an
 that window (median and mean).
 
 With ``--pipeline`` the frames go through the replay pipeline itself (``replay.pipeline.track_frames`` with
-the stages ``build`` adds) and every sink of ``vegetrack replay --no-rrd`` (``replay_sinks``: plant table,
-observations, spray log, tracks, thumbnails) writing into ``--work``/long-out; the rows add the sinks' time
+the stages ``build`` adds) and every sink of ``vegetrack replay --no-rrd`` (``replay_sinks``: observations,
+spray log, tracks, thumbnails) writing into ``--work``/long-out; the rows add the sinks' time
 per frame (wall) and, at the end, the time and peak resident memory of the sinks' close and of
 ``replay.finalize.finalize_outputs`` (as a replay runs it), and the size of each output.
 """
@@ -207,7 +207,7 @@ def run_pipeline(frames: int, every: int, tracker_name: str, field: EndlessField
                     rows.append(window_row(t + 1, tracker, feats, assocs, in_view / k, write_ms_median=write_ms))
                     in_view = 0
             drive_rss = rss_mb()
-            peak.start()  # the sinks' exits: the plant table's medians, the files committed
+            peak.start()  # the sinks' exits: the files committed
             t_loop = clock()
         sinks_s = clock() - t_loop
         sinks_peak = peak.stop()
@@ -297,9 +297,9 @@ def markdown(res: dict[str, Any], command: str) -> str:
             "| phase | time s | peak RSS MB |",
             "|---|---|---|",
             f"| end of the drive (frame {last['frame']:,}) | | {res['drive_end_rss_mb']:.1f} |",
-            f"| the sinks close (plant table medians, files committed) | {res['sinks_close_s']:.1f} | "
+            f"| the sinks close (files committed) | {res['sinks_close_s']:.1f} | "
             f"{res['sinks_close_peak_rss_mb']:.1f} |",
-            f"| `finalize_outputs` (stitching, crop rows, final tables) | {res['finalize_s']:.1f} | "
+            f"| `finalize_outputs` (stitching, plant table, crop rows, final tables) | {res['finalize_s']:.1f} | "
             f"{res['finalize_peak_rss_mb']:.1f} |",
             "",
             f"Peak resident memory from frame {first['frame']:,} to the end of finalising: "
@@ -308,11 +308,12 @@ def markdown(res: dict[str, Any], command: str) -> str:
             f"{fin.get('rows', 0)} crop rows, {fin.get('crop_plants', 0):,} crop plants and "
             f"{fin.get('weeds', 0):,} weeds. Outputs: {sizes}.",
             "",
-            "`observations.parquet` is written in row groups as the drive goes, and the plant table spills its rows "
-            "to a scratch Parquet file (`replay/sinks/rowgroups.py`). Neither the plant table's medians nor "
-            "`finalize_outputs` holds the drive's rows: both read them in parts of whole plants (or tracks) of about "
-            "65,536 rows (`replay/sinks/partitions.py`), and `finalize_outputs` rewrites `observations.parquet` "
-            "one row group at a time.",
+            "`observations.parquet` is written in row groups as the drive goes (`replay/sinks/rowgroups.py`), and "
+            "the plant table is computed once, by `finalize_outputs`, which never holds the drive's rows: it reads "
+            "them in parts of whole plants (or tracks) of about 65,536 rows (`replay/sinks/partitions.py`), "
+            "rewrites `observations.parquet` one row group at a time and `thumbs.parquet` 4,096 plants at a time, "
+            "and gives memory back between its phases (`replay/allocator.py`). The allocators are tuned as "
+            "`vegetrack replay` tunes them (`tune_malloc`).",
         ]
     lines.append("")
     return "\n".join(lines)
