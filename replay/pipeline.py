@@ -36,6 +36,7 @@ from tracking.assignment import Plants
 from tracking.errors import ConfigError, DriveError, InputError
 from tracking.fragments import Riders, regroup
 from tracking.instances import Instances
+from tracking.segment.lobes import split_lobes
 from tracking.tracker import Tracker, features_for, make_tracker
 
 if TYPE_CHECKING:
@@ -155,7 +156,7 @@ def track_prepared(
         t3 = clock()
         inst = p.instances
         if view is not None and riders is not None and len(inst):
-            inst = regroup(inst, riders.union(*view(mo)))
+            inst = split_lobes(regroup(inst, riders.union(*view(mo))))  # then weeds bridged to a plant apart
         shape = features_for(inst, fcfg)
         t4 = clock()
         plants = Plants.of(inst, shape, tracker.update(inst, shape, p.frame.index, mo))

@@ -1,0 +1,68 @@
+"""Splitting off vegetation beyond a plant's body (tracking.segment.lobes)."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from tracking.instances import Instances
+from tracking.segment.lobes import LobeConfig, neighbour_pieces, split_lobes
+
+
+def _disc(img: np.ndarray, centre: tuple[int, int], r: int) -> None:
+    cv2.circle(img, centre, r, 1, thickness=-1)
+
+
+def _one(mask: np.ndarray) -> Instances:
+    return Instances.from_crops([mask.astype(bool)], [(0, 0)], mask.shape)
+
+
+def test_weed_touching_a_plant_is_split_off() -> None:
+    m = np.zeros((200, 200), np.uint8)
+    _disc(m, (80, 100), 40)  # the plant
+    _disc(m, (80 + 40 + 6 + 22, 100), 22)  # a weed beside it ...
+    cv2.line(m, (118, 100), (128, 100), 1, thickness=3)  # ... that a leaf tip touches
+    out = split_lobes(_one(m))
+    assert len(out) == 2
+    areas = sorted(int(k.sum()) for k in out.masks)
+    weed = int(np.pi * 22**2)
+    assert abs(areas[0] - weed) < 0.25 * weed
+    assert out.boxes[int(np.argmin([k.sum() for k in out.masks])), 0] >= 118
+    assert sum(areas) == int(m.sum())  # every pixel kept, none twice
+
+
+def test_round_plant_and_its_leaves_stay_one() -> None:
+    m = np.zeros((200, 200), np.uint8)
+    _disc(m, (100, 100), 40)
+    for a in np.linspace(0, 2 * np.pi, 6, endpoint=False):  # leaves reaching out all round
+        tip = (int(100 + 55 * np.cos(a)), int(100 + 55 * np.sin(a)))
+        cv2.line(m, (100, 100), tip, 1, thickness=14)
+    inst = _one(m)
+    assert split_lobes(inst) is inst
+
+
+def test_lobe_joined_along_a_wide_neck_stays() -> None:
+    m = np.zeros((200, 240), np.uint8)
+    _disc(m, (80, 100), 40)
+    cv2.rectangle(m, (110, 75), (145, 125), 1, thickness=-1)  # a broad leaf: joined along its whole width
+    assert neighbour_pieces(m.astype(bool)) is None
+
+
+def test_small_or_single_pieces_and_disabled() -> None:
+    m = np.zeros((60, 60), np.uint8)
+    _disc(m, (30, 30), 8)
+    assert neighbour_pieces(m.astype(bool)) is None  # under the size floor
+    big = np.zeros((200, 200), np.uint8)
+    _disc(big, (80, 100), 40)
+    _disc(big, (132, 100), 12)
+    inst = _one(big)
+    assert split_lobes(inst, LobeConfig(enabled=False)) is inst
+    assert len(split_lobes(Instances.empty((10, 10)))) == 0
+
+
+def test_bad_config() -> None:
+    with pytest.raises(ValueError):
+        LobeConfig(max_share=1.5)
+    with pytest.raises(ValueError):
+        LobeConfig(sectors=2)

@@ -1,0 +1,129 @@
+"""Split off vegetation that a detection holds beyond its plant's body: a weed the closing bridged to a plant.
+
+The segmenter's closing groups the separate pieces of one plant (leaves the threshold cut apart) into one
+detection, but it equally bridges the gap between a plant and a weed or a volunteer growing beside it. Such
+a neighbour is a separate piece of vegetation *outside* the plant's body, while a plant's own fragments
+lie within its reach.
+
+:func:`split_lobes`, per detection: the body's core is its thickest point (the distance transform's peak;
+a smaller neighbour does not move it) and its radius the median, over ``sectors`` angular sectors around the
+core, of its farthest pixel (a neighbour fills a few sectors only). Vegetation farther than ``reach`` times
+that radius is beyond the body; each connected piece of it of at least ``min_area_px`` pixels and at most
+``max_share`` of the rest is a neighbour's seed. The pixels between the body's radius and its reach go to the
+nearest seed, the body's core or a neighbour's (a Voronoi cut). A neighbour touches the body along a short
+stretch (at most ``max_neck`` times the root of its area), where a plant's own leaf cut at the reach is cut
+across its whole width: only such neighbours become instances of their own, everything else stays with the
+body. Crop or weed is then the crop rows' call (:mod:`tracking.rows`, :mod:`tracking.rowplants`).
+A detection cut by the image edge is left whole: the part in view says nothing of the plant's body.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from tracking.instances import Instances
+
+
+@dataclass(frozen=True)
+class LobeConfig:
+    """When a piece of a detection is a neighbour of its plant (pixel sizes in full-resolution pixels)."""
+
+    enabled: bool = True
+    min_area_px: int = 100  # a neighbour has this many pixels at least (≈ 2 cm² at 1.4 mm/px, as keep_area_px)
+    max_share: float = 0.35  # ... and at most this share of the rest (a plant's halves stay together)
+    reach: float = 1.5  # vegetation farther than this times the body's radius from its core is beyond it
+    max_neck: float = 1.2  # a neighbour touches the body along at most this times the root of its area (px)
+    sectors: int = 36  # the body's radius: the median over these angular sectors of its farthest pixel
+
+    def __post_init__(self) -> None:
+        if self.min_area_px < 1 or not 0 < self.max_share < 1 or self.reach <= 0:
+            raise ValueError("lobes: need min_area_px >= 1, 0 < max_share < 1, reach > 0")
+        if self.sectors < 4:
+            raise ValueError("lobes: need sectors >= 4")
+
+
+def neighbour_pieces(mask: np.ndarray, cfg: LobeConfig = LobeConfig()) -> np.ndarray | None:
+    """Label image (int32, 0 body or background, k > 0 neighbour k) of one detection's cropped bool mask, or
+    None where it holds no neighbour (see the module doc)."""
+    total = int(mask.sum())
+    if total < cfg.min_area_px * (1.0 + 1.0 / cfg.max_share):
+        return None  # too small to hold a body and a neighbour
+    m8 = mask.view(np.uint8)
+    dt = cv2.distanceTransform(np.pad(m8, 1), cv2.DIST_L2, 3)[1:-1, 1:-1]
+    cy, cx = np.unravel_index(int(np.argmax(dt)), dt.shape)  # the body's core: its thickest point
+    ys, xs = np.nonzero(mask)
+    rho = np.hypot(xs - cx, ys - cy)
+    sector = ((np.arctan2(ys - cy, xs - cx) + np.pi) * (cfg.sectors / (2 * np.pi))).astype(np.int64) % cfg.sectors
+    extent = np.zeros(cfg.sectors)
+    np.maximum.at(extent, sector, rho)
+    radius = float(np.median(extent[extent > 0])) if (extent > 0).any() else 0.0
+    far = np.zeros(mask.shape, np.uint8)
+    far[ys, xs] = rho > cfg.reach * radius
+    if int(far.sum()) < cfg.min_area_px:
+        return None
+    n, cc, stats, _ = cv2.connectedComponentsWithStats(far, connectivity=8, ltype=cv2.CV_32S)
+    lab = np.asarray(cc, np.int64)
+    area = stats[:, cv2.CC_STAT_AREA].astype(np.float64)
+    area[0] = 0.0
+    keep = (area >= cfg.min_area_px) & (area <= cfg.max_share * (total - area))
+    if not keep.any():
+        return None
+    seeds = np.where(keep[lab], lab, 0).astype(np.int32)
+    near = np.zeros(mask.shape, bool)
+    near[ys, xs] = rho <= radius
+    # the rest of the mask goes to the nearest seed: the body's core or a neighbour's far part
+    body = int(n)
+    seeds[near] = body
+    free = (seeds == 0).view(np.uint8)
+    _, owner = cv2.distanceTransformWithLabels(free, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL)
+    ly, lx = np.nonzero(seeds)
+    seed_of = np.zeros(int(owner.max()) + 1, np.int32)
+    seed_of[owner[ly, lx]] = seeds[ly, lx]
+    out = np.where(mask, seed_of[owner], 0)
+    out[out == body] = 0
+    # a neighbour touches the body along a short stretch; a plant's own leaf cut at the reach, across its width
+    grown = cv2.dilate(out.astype(np.uint16), np.ones((3, 3), np.uint8)).astype(np.int64)
+    contact = np.bincount(grown[mask & (out == 0)], minlength=body + 1)
+    own = np.bincount(out.ravel(), minlength=body + 1)
+    ok = np.zeros(body + 1, bool)
+    ok[1:] = (own[1:] > 0) & (contact[1:] <= cfg.max_neck * np.sqrt(own[1:]))
+    out = np.where(ok[out], out, 0)
+    if not out.any():
+        return None
+    _, dense = np.unique(out, return_inverse=True)
+    return dense.reshape(out.shape).astype(np.int32)
+
+
+def split_lobes(inst: Instances, cfg: LobeConfig = LobeConfig()) -> Instances:
+    """``inst`` with each detection's neighbours (see the module doc) split off as instances of their own."""
+    if not cfg.enabled or not len(inst):
+        return inst
+    masks: list[np.ndarray] = []
+    origins: list[tuple[int, int]] = []
+    src: list[int] = []
+    changed = False
+    h, w = inst.image_shape
+    for i, m in enumerate(inst.masks):
+        x0, y0 = (int(v) for v in inst.origins[i])
+        cut = x0 <= 0 or y0 <= 0 or x0 + m.shape[1] >= w or y0 + m.shape[0] >= h  # a plant cut by the image edge
+        groups = None if cut else neighbour_pieces(m, cfg)  # has no body to measure
+        if groups is None:
+            masks.append(m)
+            origins.append((x0, y0))
+            src.append(i)
+            continue
+        changed = True
+        masks.append(m & (groups == 0))
+        origins.append((x0, y0))
+        src.append(i)
+        for g in range(1, int(groups.max()) + 1):
+            masks.append(groups == g)
+            origins.append((x0, y0))
+            src.append(i)
+    if not changed:
+        return inst
+    idx = np.asarray(src, np.int64)
+    return Instances.from_crops(masks, origins, inst.image_shape, inst.scores[idx], inst.classes[idx])
