@@ -66,3 +66,12 @@ def test_bad_config() -> None:
         LobeConfig(max_share=1.5)
     with pytest.raises(ValueError):
         LobeConfig(sectors=2)
+
+
+def test_a_seedling_sized_detection_stays_whole() -> None:
+    m = np.zeros((100, 100), np.uint8)
+    _disc(m, (40, 50), 18)  # under min_body_px: no round body to measure
+    _disc(m, (40 + 18 + 3 + 10, 50), 10)
+    cv2.line(m, (57, 50), (62, 50), 1, thickness=3)
+    assert neighbour_pieces(m.astype(bool)) is None
+    assert neighbour_pieces(m.astype(bool), LobeConfig(min_body_px=0, min_area_px=50)) is not None

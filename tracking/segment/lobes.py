@@ -13,7 +13,9 @@ that radius is beyond the body; each connected piece of it of at least ``min_are
 nearest seed, the body's core or a neighbour's (a Voronoi cut). A neighbour touches the body along a short
 stretch (at most ``max_neck`` times the root of its area), where a plant's own leaf cut at the reach is cut
 across its whole width: only such neighbours become instances of their own, everything else stays with the
-body. Crop or weed is then the crop rows' call (:mod:`tracking.rows`, :mod:`tracking.rowplants`).
+body. Detections under ``min_body_px`` are left whole (a seedling's leaves and cotyledons have no round
+body to measure; splitting them cuts the plant). Crop or weed is then the crop rows' call
+(:mod:`tracking.rows`, :mod:`tracking.rowplants`).
 A detection cut by the image edge is left whole: the part in view says nothing of the plant's body.
 """
 
@@ -23,6 +25,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from scipy import ndimage
 
 from tracking.instances import Instances
 
@@ -32,69 +35,77 @@ class LobeConfig:
     """When a piece of a detection is a neighbour of its plant (pixel sizes in full-resolution pixels)."""
 
     enabled: bool = True
+    min_body_px: int = 2000  # only detections this large have a body (≈ 40 cm²: rosettes on; seedlings never)
     min_area_px: int = 100  # a neighbour has this many pixels at least (≈ 2 cm² at 1.4 mm/px, as keep_area_px)
     max_share: float = 0.35  # ... and at most this share of the rest (a plant's halves stay together)
     reach: float = 1.5  # vegetation farther than this times the body's radius from its core is beyond it
     max_neck: float = 1.2  # a neighbour touches the body along at most this times the root of its area (px)
     sectors: int = 36  # the body's radius: the median over these angular sectors of its farthest pixel
+    step: int = 2  # measured on every step-th pixel each way (the segmenter's masks are half resolution)
 
     def __post_init__(self) -> None:
-        if self.min_area_px < 1 or not 0 < self.max_share < 1 or self.reach <= 0:
-            raise ValueError("lobes: need min_area_px >= 1, 0 < max_share < 1, reach > 0")
-        if self.sectors < 4:
-            raise ValueError("lobes: need sectors >= 4")
+        if self.min_body_px < 0 or self.min_area_px < 1 or not 0 < self.max_share < 1 or self.reach <= 0:
+            raise ValueError("lobes: need min_body_px >= 0, min_area_px >= 1, 0 < max_share < 1, reach > 0")
+        if self.sectors < 4 or self.step < 1:
+            raise ValueError("lobes: need sectors >= 4, step >= 1")
 
 
 def neighbour_pieces(mask: np.ndarray, cfg: LobeConfig = LobeConfig()) -> np.ndarray | None:
     """Label image (int32, 0 body or background, k > 0 neighbour k) of one detection's cropped bool mask, or
-    None where it holds no neighbour (see the module doc)."""
+    None where it holds no neighbour (see the module doc). Measured on every ``step``-th pixel each way."""
+    st = cfg.step
     total = int(mask.sum())
-    if total < cfg.min_area_px * (1.0 + 1.0 / cfg.max_share):
-        return None  # too small to hold a body and a neighbour
-    m8 = mask.view(np.uint8)
-    dt = cv2.distanceTransform(np.pad(m8, 1), cv2.DIST_L2, 3)[1:-1, 1:-1]
+    if total < max(cfg.min_body_px, cfg.min_area_px * (1.0 + 1.0 / cfg.max_share)):
+        return None  # no plant body to measure (a seedling's leaves are no round body), or no room for a neighbour
+    small = np.ascontiguousarray(mask[::st, ::st])
+    min_px = cfg.min_area_px / (st * st)
+    dt = cv2.distanceTransform(np.pad(small.view(np.uint8), 1), cv2.DIST_L2, 3)[1:-1, 1:-1]
     cy, cx = np.unravel_index(int(np.argmax(dt)), dt.shape)  # the body's core: its thickest point
-    ys, xs = np.nonzero(mask)
-    rho = np.hypot(xs - cx, ys - cy)
-    sector = ((np.arctan2(ys - cy, xs - cx) + np.pi) * (cfg.sectors / (2 * np.pi))).astype(np.int64) % cfg.sectors
-    extent = np.zeros(cfg.sectors)
-    np.maximum.at(extent, sector, rho)
+    ys, xs = np.nonzero(small)
+    dy, dx = (ys - cy).astype(np.float32), (xs - cx).astype(np.float32)
+    rho = np.sqrt(dx * dx + dy * dy)
+    sector = ((np.arctan2(dy, dx) + np.float32(np.pi)) * np.float32(cfg.sectors / (2 * np.pi))).astype(np.int64)
+    extent = ndimage.maximum(rho, sector % cfg.sectors, np.arange(cfg.sectors))
+    extent = np.asarray(extent, np.float64)
     radius = float(np.median(extent[extent > 0])) if (extent > 0).any() else 0.0
-    far = np.zeros(mask.shape, np.uint8)
-    far[ys, xs] = rho > cfg.reach * radius
-    if int(far.sum()) < cfg.min_area_px:
+    beyond = rho > cfg.reach * radius
+    if int(beyond.sum()) < min_px:
         return None
+    far = np.zeros(small.shape, np.uint8)
+    far[ys[beyond], xs[beyond]] = 1
     n, cc, stats, _ = cv2.connectedComponentsWithStats(far, connectivity=8, ltype=cv2.CV_32S)
     lab = np.asarray(cc, np.int64)
     area = stats[:, cv2.CC_STAT_AREA].astype(np.float64)
     area[0] = 0.0
-    keep = (area >= cfg.min_area_px) & (area <= cfg.max_share * (total - area))
+    keep = (area >= min_px) & (area <= cfg.max_share * (ys.size - area))
     if not keep.any():
         return None
     seeds = np.where(keep[lab], lab, 0).astype(np.int32)
-    near = np.zeros(mask.shape, bool)
-    near[ys, xs] = rho <= radius
+    near = rho <= radius
     # the rest of the mask goes to the nearest seed: the body's core or a neighbour's far part
     body = int(n)
-    seeds[near] = body
+    seeds[ys[near], xs[near]] = body
     free = (seeds == 0).view(np.uint8)
     _, owner = cv2.distanceTransformWithLabels(free, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL)
     ly, lx = np.nonzero(seeds)
-    seed_of = np.zeros(int(owner.max()) + 1, np.int32)
+    seed_of = np.zeros(int(owner.max()) + 1, np.int64)
     seed_of[owner[ly, lx]] = seeds[ly, lx]
-    out = np.where(mask, seed_of[owner], 0)
+    out = np.where(small, seed_of[owner], 0)
     out[out == body] = 0
     # a neighbour touches the body along a short stretch; a plant's own leaf cut at the reach, across its width
     grown = cv2.dilate(out.astype(np.uint16), np.ones((3, 3), np.uint8)).astype(np.int64)
-    contact = np.bincount(grown[mask & (out == 0)], minlength=body + 1)
+    contact = np.bincount(grown[small & (out == 0)], minlength=body + 1)
     own = np.bincount(out.ravel(), minlength=body + 1)
     ok = np.zeros(body + 1, bool)
     ok[1:] = (own[1:] > 0) & (contact[1:] <= cfg.max_neck * np.sqrt(own[1:]))
-    out = np.where(ok[out], out, 0)
-    if not out.any():
+    dense = np.zeros(body + 1, np.int32)
+    dense[ok] = np.arange(1, int(ok.sum()) + 1)
+    if not ok.any():
         return None
-    _, dense = np.unique(out, return_inverse=True)
-    return dense.reshape(out.shape).astype(np.int32)
+    out = dense[out]
+    if st > 1:
+        out = np.repeat(np.repeat(out, st, axis=0), st, axis=1)[: mask.shape[0], : mask.shape[1]]
+    return np.where(mask, out, 0).astype(np.int32)
 
 
 def split_lobes(inst: Instances, cfg: LobeConfig = LobeConfig()) -> Instances:
