@@ -148,3 +148,14 @@ def test_packed_fit_leaves_straight_lines_to_the_reference():
     _, _, _, ok = ellipse_fit_packed(Packed.of(contours))  # a slanted line made the batched solve singular
     assert not ok[-len(lines) :].any()
     assert ok[: -len(lines)].any()
+
+
+def test_solve_checked_drops_an_exactly_singular_system():
+    from tracking.shape_batch import _solve_checked
+
+    mat = np.stack([np.eye(3) * 2.0, np.zeros((3, 3)), np.eye(3)])
+    rhs = np.ones((3, 3))
+    ok = np.ones(3, bool)
+    sol = _solve_checked(mat, rhs, ok)
+    assert ok.tolist() == [True, False, True]
+    assert np.allclose(sol[0], 0.5) and np.allclose(sol[2], 1.0)

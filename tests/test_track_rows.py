@@ -250,20 +250,3 @@ def test_online_rows_refit_on_the_tracks_seen_last_so_a_long_drive_costs_the_sam
     _, mean, n = small.positions()
     got, want = small.refit(), fit_rows(mean[:, 0], mean[:, 1], n, small.cfg, small.cues())
     assert got.found and np.array_equal(got.intercepts, want.intercepts) and np.array_equal(got.curves, want.curves)
-
-
-def test_online_rows_skip_a_small_plant_on_a_row():
-    rng = np.random.default_rng(5)
-    along, across, _ = _bed(rng)
-    ids = np.arange(1, along.size + 2)
-    xy = np.vstack([np.stack([along, across], axis=1), [[along[3] + 0.03, across[3]]]])  # a piece beside plant 4
-    area = np.r_[rng.uniform(900, 1100, along.size), 150.0]
-    online = OnlineRows(RowConfig(), refit_every=5)
-    for _ in range(5):
-        online.update(ids, xy, area=area)
-    crop = online.is_crop(ids, xy)
-    assert crop[:-1].all() and not crop[-1]
-    unknown = OnlineRows(RowConfig(), refit_every=5)  # areas unknown (every sighting incomplete): nothing is small
-    for _ in range(5):
-        unknown.update(ids, xy)
-    assert unknown.is_crop(ids, xy).all()

@@ -320,9 +320,8 @@ class OnlineRows:
 
     :meth:`update` takes a frame's track IDs and positions (metres), and optionally per sighting whether it
     touches the lateral image edge, its lateral image position (-1..1) and its area (NaN: incomplete), the
-    sightings' :class:`RowCues`; :meth:`is_crop` says, per ID, whether it is on a row of the latest fit and not
-    far smaller than the row plants (``min_area_share`` of their median area, as the offline pass), or
-    everything, while no rows are found.
+    sightings' :class:`RowCues`; :meth:`is_crop` says, per ID, whether it is on a row of the latest fit (or
+    everything, while no rows are found).
     """
 
     def __init__(self, cfg: RowConfig = RowConfig(), refit_every: int = 10, recent: int = 2000) -> None:
@@ -335,7 +334,6 @@ class OnlineRows:
         self._first: dict[int, int] = {}  # id -> its place in _sum
         self._last: OrderedDict[int, None] = OrderedDict()  # ids by their latest sighting, oldest first
         self._frames = 0
-        self._ref_area = float("nan")  # the median area of the tracks on rows at the latest fit
 
     def update(self, ids: np.ndarray, xy: np.ndarray, edge: np.ndarray | None = None,
                lateral: np.ndarray | None = None, area: np.ndarray | None = None) -> None:  # fmt: skip
@@ -391,21 +389,14 @@ class OnlineRows:
             acc = np.stack([self._sum[i] for i in ids])
         xy, n = acc[:, :2] / acc[:, 2:3], acc[:, 2]
         use = n >= self.cfg.min_sightings
-        cues = self._cues(acc)
-        self.fit = fit_rows(xy[use, 0], xy[use, 1], n[use], self.cfg, cues.take(use))
-        on = label_rows(self.fit, xy[use, 0], xy[use, 1], self.cfg).crop & np.isfinite(cues.area[use])
-        self._ref_area = float(np.median(cues.area[use][on])) if self.fit.found and on.any() else float("nan")
+        self.fit = fit_rows(xy[use, 0], xy[use, 1], n[use], self.cfg, self._cues(acc).take(use))
         return self.fit
 
     def is_crop(self, ids: np.ndarray, xy: np.ndarray) -> np.ndarray:
         """Crop or not, by the latest fit, for these tracks: at their mean position so far, else at ``xy``."""
         xy = np.array(xy, np.float64).reshape(-1, 2)
-        area = np.full(xy.shape[0], np.nan)
         for i, pid in enumerate(np.asarray(ids).tolist()):
             acc = self._sum.get(int(pid))
             if acc is not None:
                 xy[i] = acc[:2] / acc[2]
-                area[i] = acc[6] / acc[7] if acc[7] > 0 else np.nan
-        crop = label_rows(self.fit, xy[:, 0], xy[:, 1], self.cfg).crop
-        # far smaller than the row plants (an in-row weed, a piece beside its plant): not a crop plant
-        return crop & ~(area < self.cfg.min_area_share * self._ref_area)
+        return label_rows(self.fit, xy[:, 0], xy[:, 1], self.cfg).crop

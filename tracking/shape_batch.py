@@ -115,7 +115,15 @@ def _solve_checked(mat: np.ndarray, rhs: np.ndarray, ok: np.ndarray) -> np.ndarr
     both = np.empty((k, dim, dim + 1))
     both[:, :, 0] = rhs
     both[:, :, 1:] = np.eye(dim)
-    sol = np.linalg.solve(mat, both)
+    try:
+        sol = np.linalg.solve(mat, both)
+    except np.linalg.LinAlgError:  # an exactly singular system (a degenerate contour): solve one by one
+        sol = np.full_like(both, np.nan)
+        for i in np.flatnonzero(ok):
+            try:
+                sol[i] = np.linalg.solve(mat[i], both[i])
+            except np.linalg.LinAlgError:
+                ok[i] = False
     cond = np.abs(mat).sum(axis=1).max(axis=1) * np.abs(sol[:, :, 1:]).sum(axis=1).max(axis=1)
     ok &= cond < _MAX_COND  # NaN compares False
     return sol[:, :, 0]

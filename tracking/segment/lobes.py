@@ -35,13 +35,13 @@ class LobeConfig:
     """When a piece of a detection is a neighbour of its plant (pixel sizes in full-resolution pixels)."""
 
     enabled: bool = True
-    min_body_px: int = 2000  # only detections this large have a body (≈ 40 cm²: rosettes on; seedlings never)
+    min_body_px: int = 4000  # only detections this large have a body (≈ 78 cm²: rosettes on; seedlings never)
     min_area_px: int = 100  # a neighbour has this many pixels at least (≈ 2 cm² at 1.4 mm/px, as keep_area_px)
     max_share: float = 0.35  # ... and at most this share of the rest (a plant's halves stay together)
     reach: float = 1.5  # vegetation farther than this times the body's radius from its core is beyond it
     max_neck: float = 1.2  # a neighbour touches the body along at most this times the root of its area (px)
     sectors: int = 36  # the body's radius: the median over these angular sectors of its farthest pixel
-    step: int = 2  # measured on every step-th pixel each way (the segmenter's masks are half resolution)
+    step: int = 2  # measured on every step-th pixel each way (the segmenter works at half resolution too)
 
     def __post_init__(self) -> None:
         if self.min_body_px < 0 or self.min_area_px < 1 or not 0 < self.max_share < 1 or self.reach <= 0:
