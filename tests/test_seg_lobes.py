@@ -75,3 +75,12 @@ def test_a_seedling_sized_detection_stays_whole() -> None:
     cv2.line(m, (57, 50), (62, 50), 1, thickness=3)
     assert neighbour_pieces(m.astype(bool)) is None
     assert neighbour_pieces(m.astype(bool), LobeConfig(min_body_px=0, min_area_px=50)) is not None
+
+
+def test_a_detection_over_max_body_stays_whole() -> None:
+    m = np.zeros((300, 300), np.uint8)
+    _disc(m, (120, 150), 70)  # a heading plant's size: it touches its row neighbours
+    _disc(m, (120 + 70 + 6 + 25, 150), 25)
+    cv2.line(m, (188, 150), (198, 150), 1, thickness=3)
+    assert neighbour_pieces(m.astype(bool)) is None
+    assert neighbour_pieces(m.astype(bool), LobeConfig(max_body_px=10**6)) is not None
