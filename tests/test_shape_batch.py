@@ -170,3 +170,14 @@ def test_packed_line_test_is_the_exact_one_far_from_the_origin():
     assert any(truth) and not all(truth)
     assert not ok[np.array(truth)].any()
     assert ok[200:][~np.array(truth[200:])].any()
+
+
+def test_solve_checked_drops_an_exactly_singular_system():
+    from tracking.shape_batch import _solve_checked
+
+    mat = np.stack([np.eye(3) * 2.0, np.zeros((3, 3)), np.eye(3)])
+    rhs = np.ones((3, 3))
+    ok = np.ones(3, bool)
+    sol = _solve_checked(mat, rhs, ok)
+    assert ok.tolist() == [True, False, True]
+    assert np.allclose(sol[0], 0.5) and np.allclose(sol[2], 1.0)
