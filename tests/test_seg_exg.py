@@ -198,3 +198,30 @@ def test_dark_pixels_and_blue_plastic_are_not_plants():
     lab = inst.label_image()
     assert sorted(int(lab[y, x]) for x, y in leaves) == [1, 2, 3]  # the shadowed leaf too
     assert not lab[:, :140].any()
+
+
+def test_rim_follows_half_cover_on_lit_and_shadowed_ground():
+    """A leaf across lit and shadowed ground, its outline columns mixed at 30 % and 70 % leaf: the mask takes the
+    70 % columns and not the 30 % ones on both sides (the chromatic index alone keeps both in the shadow)."""
+    lit, dark = np.array((150, 160, 170), np.float32), np.array((25, 28, 32), np.float32)
+    leaf = np.array(LEAF, np.float32)
+    img = np.empty((200, 240, 3), np.float32)
+    img[:100], img[100:] = lit, dark
+    img[20:180, 80:160] = leaf
+    for col, cover in ((78, 0.3), (79, 0.7), (160, 0.7), (161, 0.3)):
+        for rows, ground in ((slice(20, 100), lit), (slice(100, 180), dark)):
+            img[rows, col] = cover * leaf + (1 - cover) * ground
+    img = np.clip(img, 0, 255).astype(np.uint8)
+
+    def columns(cfg: ExgConfig) -> dict[str, np.ndarray]:
+        inst = ExgSegmenter(cfg)(img)
+        assert len(inst) == 1
+        m = inst.full_mask(0)
+        return {"lit": m[40:90].all(axis=0), "dark": m[110:170].all(axis=0)}
+
+    for side, full in columns(ExgConfig()).items():
+        assert full[79] and full[160] and full[100], side
+        assert not full[78] and not full[161], side
+    assert columns(ExgConfig(rim_cover=None))["dark"][[78, 161]].all()  # what the cover test corrects
+    with pytest.raises(ValueError, match="rim_cover"):
+        ExgConfig(rim_cover=1.0)

@@ -75,6 +75,7 @@ class ExgConfig:
     edge_rel_area: float = 0.05  # the same for pieces cut by the image edge
     keep_area_px: int = 100  # pieces this large, clear of the edge, stay whatever the median (≈ 2 cm²: weeds)
     refine: bool = True  # re-test each mask's rim at full resolution (sharper edges, ~1-3 ms)
+    rim_cover: float | None = 0.5  # a rim pixel is plant if it is this much plant by linear mixing (None: index > t)
 
     def __post_init__(self) -> None:
         if self.index not in _INDEX_WEIGHTS:
@@ -84,6 +85,8 @@ class ExgConfig:
         for name in ("split_window", "split_min_peak", "split_saddle", "split_weight"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
+        if self.rim_cover is not None and not 0.0 < self.rim_cover < 1.0:
+            raise ValueError(f"rim_cover must be in (0, 1) or None, got {self.rim_cover}")
         if self.open_px < 0 or self.close_px < 0 or self.min_area_px < 0 or self.keep_area_px < 0:
             raise ValueError("open_px, close_px, min_area_px and keep_area_px must be >= 0")
 
@@ -108,6 +111,17 @@ def _disc(diameter: float) -> np.ndarray | None:
     if d < 2:
         return None
     return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (d, d))
+
+
+def _morph(mask: np.ndarray, op: int, kernel: np.ndarray) -> np.ndarray:
+    """Opening or closing (``cv2.MORPH_OPEN`` / ``MORPH_CLOSE``) that does not move the mask: with an even
+    kernel, OpenCV's erosion and dilation share one off-centre anchor, and each moves the shape half a kernel
+    pixel the same way; here the second step uses the mirrored anchor, so the two shifts cancel."""
+    kh, kw = kernel.shape
+    a, b = (kw // 2, kh // 2), (kw - 1 - kw // 2, kh - 1 - kh // 2)
+    if op == cv2.MORPH_OPEN:
+        return cv2.dilate(cv2.erode(mask, kernel, anchor=a), kernel, anchor=b)
+    return cv2.erode(cv2.dilate(mask, kernel, anchor=b), kernel, anchor=a)
 
 
 def _label_boxes(mask: np.ndarray, labels: np.ndarray, n: int) -> np.ndarray:
@@ -190,11 +204,11 @@ class ExgSegmenter:
         veg = ((idx > t) & bright).view(np.uint8)
         k = _disc(cfg.open_px * f)
         if k is not None:
-            veg = cv2.morphologyEx(veg, cv2.MORPH_OPEN, k)
+            veg = _morph(veg, cv2.MORPH_OPEN, k)
         blob = veg
         k = _disc(cfg.close_px * f)
         if k is not None:
-            blob = cv2.morphologyEx(veg, cv2.MORPH_CLOSE, k)
+            blob = _morph(veg, cv2.MORPH_CLOSE, k)
         n, labels = cv2.connectedComponents(blob, connectivity=8, ltype=cv2.CV_32S)
         if n <= 1:
             return Instances.empty((h, w))
@@ -257,7 +271,11 @@ class ExgSegmenter:
             m = cv2.resize(inner, size, interpolation=cv2.INTER_NEAREST).view(bool)
             rim = cv2.resize(outer - inner, size, interpolation=cv2.INTER_NEAREST).view(bool)
             crop = np.ascontiguousarray(image[y0:y1, x0:x1]).reshape(-1, 3)
-            m |= rim & self._plant_pixels(crop, t).reshape(rim.shape)  # the rim is outside the inside
+            if self.config.rim_cover is None:
+                plant = self._plant_pixels(crop, t)
+            else:
+                plant = self._covered_pixels(crop, m.ravel(), (rim | m).ravel(), t)
+            m |= rim & plant.reshape(rim.shape)  # the rim is outside the inside
             masks.append(m)
             origins.append((x0, y0))
         return Instances.from_crops(masks, origins, (h, w))
@@ -274,6 +292,32 @@ class ExgSegmenter:
         total = b + g + r
         out = b * wb + g * wg + r * wr > np.float32(t) * np.maximum(total, np.float32(cfg.dark_floor))
         out &= total >= cfg.min_brightness
+        if cfg.green_over_blue:
+            out &= g > b
+        return out
+
+    def _covered_pixels(self, bgr: np.ndarray, inside: np.ndarray, grown: np.ndarray, t: float) -> np.ndarray:
+        """Bool per pixel of an (N, 3) BGR crop: at least ``rim_cover`` plant, by linear mixing.
+
+        A pixel on the plant's outline mixes leaf and ground in proportion to its cover, and so does the
+        un-normalised index L = wB B + wG G + wR R. A pixel is plant if L passes the same share of the way
+        from the ground's median L (crop pixels outside ``grown``) to the plant's (``inside``): the outline
+        lies where a pixel is half covered, on the lit side as in a shadow, where the chromatic index of a
+        mixed pixel is the leaf's whatever the cover (dark ground adds little to R + G + B). A crop with no
+        ground or no inside (a plant filling the image, a hair-thin piece) falls back to index > ``t``.
+        """
+        cfg = self.config
+        wr, wg, wb = (np.float32(v) for v in _INDEX_WEIGHTS[cfg.index])
+        f = bgr.astype(np.float32)
+        b, g, r = f[:, 0], f[:, 1], f[:, 2]
+        lin = b * wb + g * wg + r * wr
+        ground = ~grown
+        if not inside.any() or not ground.any():
+            return self._plant_pixels(bgr, t)
+        l_in, l_out = float(np.median(lin[inside])), float(np.median(lin[ground]))
+        cover = float(cfg.rim_cover if cfg.rim_cover is not None else 0.5)
+        out = lin > np.float32(l_out + cover * (l_in - l_out))
+        out &= b + g + r >= cfg.min_brightness
         if cfg.green_over_blue:
             out &= g > b
         return out
