@@ -160,7 +160,7 @@ def track_prepared(
         t4 = clock()
         plants = Plants.of(inst, shape, tracker.update(inst, shape, p.frame.index, mo))
         if riders is not None:
-            riders.observe(plants.ids, shape.centroid, shape.area, shape.complete)
+            riders.observe(plants.ids, shape.centroid, shape.area, shape.complete, shape.ratio)
         t5 = clock()
         timings = {
             "read": (p.read_s - prev[0]) * 1e3,

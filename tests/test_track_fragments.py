@@ -89,7 +89,7 @@ def test_riders_join_a_piece_that_stays_beside_its_plant():
     boxes = np.array([[86.0, 86.0, 114.0, 114.0], [131.0, 91.0, 149.0, 109.0], [236.0, 86.0, 264.0, 114.0]])
     for _ in range(3):
         assert len(riders.union(ids, boxes)) == 3  # not yet: beside it fewer than 3 frames
-        riders.observe(ids, centroid, area, complete)
+        riders.observe(ids, centroid, area, complete, np.array([1.2, 2.0, 1.2]))
     assert riders.plant_of == {2: 1}
     joined = riders.union(ids, boxes)
     np.testing.assert_array_equal(joined, [[86.0, 86.0, 149.0, 114.0], boxes[2]])
@@ -105,11 +105,27 @@ def test_riders_need_a_smaller_piece_seen_beside_it_frame_after_frame():
     ids, complete = np.array([1, 2]), np.ones(2, bool)
     near, far = np.array([[100.0, 100.0], [140.0, 100.0]]), np.array([[100.0, 100.0], [180.0, 100.0]])
     for c in (near, near, far, near, near):  # a frame apart breaks the run
-        riders.observe(ids, c, np.array([600.0, 250.0]), complete)
+        riders.observe(ids, c, np.array([600.0, 250.0]), complete, np.array([1.2, 2.0]))
     assert riders.plant_of == {}
     for _ in range(3):  # as large as each other: two plants
-        riders.observe(ids, near, np.array([600.0, 550.0]), complete)
+        riders.observe(ids, near, np.array([600.0, 550.0]), complete, np.array([1.2, 2.0]))
     assert riders.plant_of == {}
+
+
+def test_riders_leave_a_small_or_compact_weed_beside_a_seedling_apart():
+    from tracking.fragments import FragmentConfig, Riders
+
+    ids, complete = np.array([1, 2]), np.ones(2, bool)
+    near = np.array([[100.0, 100.0], [140.0, 100.0]])
+    for area, ratio in (([600.0, 100.0], [1.2, 2.0]), ([600.0, 250.0], [1.2, 1.2])):  # small; compact
+        riders = Riders(gsd_mm=1.4, cfg=FragmentConfig(rider_frames=3))
+        for _ in range(4):
+            riders.observe(ids, near, np.array(area), complete, np.array(ratio))
+        assert riders.plant_of == {}
+    riders = Riders(gsd_mm=1.4, cfg=FragmentConfig(rider_frames=3))
+    for _ in range(3):  # a leaf: a third of its plant, twice as long as wide
+        riders.observe(ids, near, np.array([600.0, 250.0]), complete, np.array([1.2, 2.0]))
+    assert riders.plant_of == {2: 1}
 
 
 def test_a_plant_entering_at_the_edge_is_split_from_its_neighbour():

@@ -15,7 +15,9 @@ A plant first seen in pieces (a seedling whose leaf on a long petiole the thresh
 prediction that covers both: each piece becomes a track. :class:`Riders` remembers, frame by frame, a
 smaller track whose sightings stay within the plant's extent of a larger one (``rider_frames`` frames in a
 row, both seen complete) and from then on gives the pair one predicted box, their union, so the two pieces
-are joined as above and the plant goes on as one instance.
+are joined as above and the plant goes on as one instance. A fragment is a leaf: elongated
+(``rider_min_ratio``) and a sizeable share of its plant (``rider_min_area_share``); a weed beside a seedling,
+mostly small and compact, stays apart.
 """
 
 from __future__ import annotations
@@ -36,7 +38,9 @@ class FragmentConfig:
     rider_frames: int = 5  # a piece beside a larger one this many frames in a row is a fragment of it
     rider_extent_scale: float = 2.5  # beside: centroids within this times the two's joint equivalent radius, ...
     rider_max_m: float = 0.09  # ... and never further than this (in-row neighbours are >= 0.15 m apart)
-    rider_max_area_share: float = 0.7  # a fragment is at most this share of its plant's area
+    rider_max_area_share: float = 0.7  # a fragment is at most this share of its plant's area ...
+    rider_min_area_share: float = 0.25  # ... and at least this: a leaf of a seedling, not a small weed beside it
+    rider_min_ratio: float = 1.5  # a fragment is a leaf blade, longer than wide (ellipse axis ratio)
 
     def __post_init__(self) -> None:
         if not (0 < self.inside <= 1 and self.max_extent >= 1 and 0 < self.split_min_share < 0.5):
@@ -168,16 +172,22 @@ class Riders:
         self._run: dict[tuple[int, int], int] = {}  # (fragment, plant) -> frames in a row beside it
         self.plant_of: dict[int, int] = {}  # fragment track -> its plant's track
 
-    def observe(self, ids: np.ndarray, centroid: np.ndarray, area: np.ndarray, complete: np.ndarray) -> None:
-        """This frame's tracked sightings: IDs (K,), image centroids (K, 2), areas (K,) px, complete (K,)."""
+    def observe(
+        self, ids: np.ndarray, centroid: np.ndarray, area: np.ndarray, complete: np.ndarray, ratio: np.ndarray
+    ) -> None:
+        """This frame's tracked sightings: IDs (K,), image centroids (K, 2), areas (K,) px, complete (K,) and
+        ellipse axis ratios (K,)."""
+        cfg = self.cfg
         ok = np.flatnonzero((np.asarray(ids) > 0) & np.asarray(complete, bool))
         run: dict[tuple[int, int], int] = {}
         if ok.size >= 2:
             c, a, tid = np.asarray(centroid, np.float64)[ok], np.asarray(area, np.float64)[ok], np.asarray(ids)[ok]
+            long = np.asarray(ratio, np.float64)[ok] >= cfg.rider_min_ratio
             d = np.hypot(c[:, None, 0] - c[None, :, 0], c[:, None, 1] - c[None, :, 1])
-            reach = np.minimum(self.cfg.rider_extent_scale * np.sqrt((a[:, None] + a[None, :]) / np.pi), self.max_px)
-            small = a[:, None] <= self.cfg.rider_max_area_share * a[None, :]
-            for i, j in zip(*np.nonzero((d <= reach) & small), strict=True):
+            reach = np.minimum(cfg.rider_extent_scale * np.sqrt((a[:, None] + a[None, :]) / np.pi), self.max_px)
+            share = a[:, None] / np.maximum(a[None, :], 1e-9)
+            leaf = (share <= cfg.rider_max_area_share) & (share >= cfg.rider_min_area_share) & long[:, None]
+            for i, j in zip(*np.nonzero((d <= reach) & leaf), strict=True):
                 key = (int(tid[i]), int(tid[j]))
                 run[key] = self._run.get(key, 0) + 1
         self._run = run  # a pair not beside each other this frame starts again
