@@ -11,7 +11,8 @@ Pipeline (``ExgSegmenter.__call__``):
    pixel bluer than it is green (blue plastic, sky reflections) is never a plant.
 3. Otsu's threshold on the index histogram of the lit pixels (R + G + B >= ``dark_floor``), never
    below ``min_threshold`` (an image without plants must not split its soil in two).
-4. Opening removes specks; closing groups the leaves of one plant into one blob.
+4. Opening removes specks; closing groups the leaves of one plant into one blob (both shift-free: OpenCV's
+   even-sized kernels alone move a mask by one pixel right and down).
 5. Connected components, then touching plants are split (:mod:`tracking.segment.split`): plant
    centres are the bumps of the distance transform, bumps joined by a high ridge are merged, and each
    blob is cut into a weighted Voronoi diagram of its centres. A bump must be ``split_min_radius_px``
@@ -22,6 +23,9 @@ Pipeline (``ExgSegmenter.__call__``):
    weed is the row step's call), while a crop leaf tip entering at the edge is still dropped.
 7. The instance masks are the pieces upsampled, with their rim (2 work pixels wide) re-tested at full
    resolution (``refine=True``: sharp edges at a fraction of a full-resolution pass), or just upsampled.
+   The rim test is linear mixing (``rim_cover``): a pixel at least half leaf, between the plant's and the
+   ground's un-normalised index around it, so the outline sits at half cover beside lit soil and in a
+   shadow alike.
 
 Pixel sizes in the config are full-resolution pixels; the defaults fit a downward camera at about
 1.4 mm/px (LettuceMOTS), and hold for images of a similar plant scale in pixels.
@@ -76,6 +80,7 @@ class ExgConfig:
     keep_area_px: int = 100  # pieces this large, clear of the edge, stay whatever the median (≈ 2 cm²: weeds)
     refine: bool = True  # re-test each mask's rim at full resolution (sharper edges, ~1-3 ms)
     rim_cover: float | None = 0.5  # a rim pixel is plant if it is this much plant by linear mixing (None: index > t)
+    rim_window_px: int = 15  # ... between the leaf's and the ground's index around it, in this box (full px)
 
     def __post_init__(self) -> None:
         if self.index not in _INDEX_WEIGHTS:
@@ -122,6 +127,20 @@ def _morph(mask: np.ndarray, op: int, kernel: np.ndarray) -> np.ndarray:
     if op == cv2.MORPH_OPEN:
         return cv2.dilate(cv2.erode(mask, kernel, anchor=a), kernel, anchor=b)
     return cv2.erode(cv2.dilate(mask, kernel, anchor=b), kernel, anchor=a)
+
+
+def _local_means(values: np.ndarray, first: np.ndarray, second: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Means of float32 ``values`` over the ``first`` and over the ``second`` (uint8 0/1) pixels in a k × k box
+    around each pixel (one box filter over the four sums); the mean over all of them where a box holds none."""
+    a, b = first.astype(np.float32), second.astype(np.float32)
+    sums = cv2.merge([values * a, a, values * b, b])
+    box = cv2.boxFilter(sums, -1, (k, k), normalize=False, borderType=cv2.BORDER_CONSTANT)
+    out = []
+    for j, w in ((0, a), (2, b)):
+        num, den = box[..., j], box[..., j + 1]
+        whole = np.float32(float((values * w).sum()) / float(w.sum()))
+        out.append(np.where(den > 0.5, num / np.maximum(den, np.float32(1.0)), whole).astype(np.float32))
+    return out[0], out[1]
 
 
 def _label_boxes(mask: np.ndarray, labels: np.ndarray, n: int) -> np.ndarray:
@@ -222,7 +241,28 @@ class ExgSegmenter:
         keep = self._filter(labels, n, cfg.min_area_px * fx * fy, cfg.keep_area_px * fx * fy)
         if not keep.any():
             return Instances.empty((h, w))
-        return self._instances(image, labels, boxes, keep, (fx, fy), t)
+        cover = None
+        if cfg.refine and cfg.rim_cover is not None and (sh, sw) != (h, w):
+            cover = self._cover_threshold(small, veg, f)
+        return self._instances(image, labels, boxes, keep, (fx, fy), t, cover)
+
+    def _cover_threshold(self, small: np.ndarray, veg: np.ndarray, f: float) -> np.ndarray | None:
+        """Work-resolution map of the un-normalised index L = wB B + wG G + wR R a pixel needs to be at least
+        ``rim_cover`` leaf: that share of the way from the ground's mean L to the vegetation's around it
+        (``rim_window_px`` box; the frame's means where the box holds none). None without ground or leaf."""
+        cfg = self.config
+        wr, wg, wb = _INDEX_WEIGHTS[cfg.index]
+        b, g, r = cv2.split(small)
+        lin = cv2.addWeighted(b, wb, g, wg, 0.0, dtype=cv2.CV_32F)
+        lin = cv2.addWeighted(lin, 1.0, r, wr, 0.0, dtype=cv2.CV_32F)
+        k3 = np.ones((3, 3), np.uint8)
+        inside = cv2.erode(veg, k3)  # leaf, clear of its outline
+        ground = 1 - cv2.dilate(veg, k3)  # neither leaf nor the mixed pixels at its outline
+        if not inside.any() or not ground.any():
+            return None
+        k = max(3, int(round(cfg.rim_window_px * f)) | 1)
+        l_in, l_out = _local_means(lin, inside, ground, k)
+        return l_out + np.float32(cfg.rim_cover or 0.5) * (l_in - l_out)
 
     def _instances(
         self,
@@ -232,6 +272,7 @@ class ExgSegmenter:
         keep: np.ndarray,
         fxy: tuple[float, float],
         t: float,
+        cover: np.ndarray | None = None,
     ) -> Instances:
         """Full-resolution box-cropped masks of the kept work-resolution pieces ``labels`` (each inside its
         row of ``boxes``; the crops are tightened by :meth:`Instances.from_crops`).
@@ -270,12 +311,14 @@ class ExgSegmenter:
             inner = cv2.erode((labels[sy0:sy1, sx0:sx1] == i).view(np.uint8), k3)
             m = cv2.resize(inner, size, interpolation=cv2.INTER_NEAREST).view(bool)
             rim = cv2.resize(outer - inner, size, interpolation=cv2.INTER_NEAREST).view(bool)
-            crop = np.ascontiguousarray(image[y0:y1, x0:x1]).reshape(-1, 3)
-            if self.config.rim_cover is None:
-                plant = self._plant_pixels(crop, t)
+            if cover is None:
+                crop = np.ascontiguousarray(image[y0:y1, x0:x1]).reshape(-1, 3)
+                m |= rim & self._plant_pixels(crop, t).reshape(rim.shape)  # the rim is outside the inside
             else:
-                plant = self._covered_pixels(crop, m.ravel(), (rim | m).ravel(), t)
-            m |= rim & plant.reshape(rim.shape)  # the rim is outside the inside
+                ry, rx = np.nonzero(rim)
+                need = cover[((ry + y0) * fy).astype(np.intp), ((rx + x0) * fx).astype(np.intp)]
+                on = self._covered(image[ry + y0, rx + x0], need)  # only the rim's pixels are read
+                m[ry[on], rx[on]] = True
             masks.append(m)
             origins.append((x0, y0))
         return Instances.from_crops(masks, origins, (h, w))
@@ -296,27 +339,13 @@ class ExgSegmenter:
             out &= g > b
         return out
 
-    def _covered_pixels(self, bgr: np.ndarray, inside: np.ndarray, grown: np.ndarray, t: float) -> np.ndarray:
-        """Bool per pixel of an (N, 3) BGR crop: at least ``rim_cover`` plant, by linear mixing.
-
-        A pixel on the plant's outline mixes leaf and ground in proportion to its cover, and so does the
-        un-normalised index L = wB B + wG G + wR R. A pixel is plant if L passes the same share of the way
-        from the ground's median L (crop pixels outside ``grown``) to the plant's (``inside``): the outline
-        lies where a pixel is half covered, on the lit side as in a shadow, where the chromatic index of a
-        mixed pixel is the leaf's whatever the cover (dark ground adds little to R + G + B). A crop with no
-        ground or no inside (a plant filling the image, a hair-thin piece) falls back to index > ``t``.
-        """
+    def _covered(self, bgr: np.ndarray, need: np.ndarray) -> np.ndarray:
+        """Bool per pixel of an (N, 3) BGR array: un-normalised index L above ``need`` (N,), bright, G > B."""
         cfg = self.config
         wr, wg, wb = (np.float32(v) for v in _INDEX_WEIGHTS[cfg.index])
         f = bgr.astype(np.float32)
         b, g, r = f[:, 0], f[:, 1], f[:, 2]
-        lin = b * wb + g * wg + r * wr
-        ground = ~grown
-        if not inside.any() or not ground.any():
-            return self._plant_pixels(bgr, t)
-        l_in, l_out = float(np.median(lin[inside])), float(np.median(lin[ground]))
-        cover = float(cfg.rim_cover if cfg.rim_cover is not None else 0.5)
-        out = lin > np.float32(l_out + cover * (l_in - l_out))
+        out = b * wb + g * wg + r * wr > need
         out &= b + g + r >= cfg.min_brightness
         if cfg.green_over_blue:
             out &= g > b
