@@ -23,9 +23,9 @@ Pipeline (``ExgSegmenter.__call__``):
    weed is the row step's call), while a crop leaf tip entering at the edge is still dropped.
 7. The instance masks are the pieces upsampled, with their rim (2 work pixels wide) re-tested at full
    resolution (``refine=True``: sharp edges at a fraction of a full-resolution pass), or just upsampled.
-   The rim test is linear mixing (``rim_cover``): a pixel at least half leaf, between the plant's and the
-   ground's un-normalised index around it, so the outline sits at half cover beside lit soil and in a
-   shadow alike.
+   The rim test is linear mixing (``rim_cover``): a pixel at least half leaf, between the leaf's and the
+   ground's mean un-normalised index in the crop (or around it, ``rim_window_px``), so the outline sits at
+   half cover beside lit soil and in a shadow alike.
 
 Pixel sizes in the config are full-resolution pixels; the defaults fit a downward camera at about
 1.4 mm/px (LettuceMOTS), and hold for images of a similar plant scale in pixels.
@@ -80,7 +80,7 @@ class ExgConfig:
     keep_area_px: int = 100  # pieces this large, clear of the edge, stay whatever the median (≈ 2 cm²: weeds)
     refine: bool = True  # re-test each mask's rim at full resolution (sharper edges, ~1-3 ms)
     rim_cover: float | None = 0.5  # a rim pixel is plant if it is this much plant by linear mixing (None: index > t)
-    rim_window_px: int = 15  # ... between the leaf's and the ground's index around it, in this box (full px)
+    rim_window_px: int = 0  # ... between the leaf's and the ground's mean index in the crop (0), or in this box (px)
 
     def __post_init__(self) -> None:
         if self.index not in _INDEX_WEIGHTS:
@@ -92,8 +92,8 @@ class ExgConfig:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
         if self.rim_cover is not None and not 0.0 < self.rim_cover < 1.0:
             raise ValueError(f"rim_cover must be in (0, 1) or None, got {self.rim_cover}")
-        if self.open_px < 0 or self.close_px < 0 or self.min_area_px < 0 or self.keep_area_px < 0:
-            raise ValueError("open_px, close_px, min_area_px and keep_area_px must be >= 0")
+        if min(self.open_px, self.close_px, self.min_area_px, self.keep_area_px, self.rim_window_px) < 0:
+            raise ValueError("open_px, close_px, min_area_px, keep_area_px and rim_window_px must be >= 0")
 
 
 def otsu_bin(hist: np.ndarray) -> float | None:
@@ -129,18 +129,30 @@ def _morph(mask: np.ndarray, op: int, kernel: np.ndarray) -> np.ndarray:
     return cv2.erode(cv2.dilate(mask, kernel, anchor=b), kernel, anchor=a)
 
 
-def _local_means(values: np.ndarray, first: np.ndarray, second: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """Means of float32 ``values`` over the ``first`` and over the ``second`` (uint8 0/1) pixels in a k × k box
-    around each pixel (one box filter over the four sums); the mean over all of them where a box holds none."""
-    a, b = first.astype(np.float32), second.astype(np.float32)
-    sums = cv2.merge([values * a, a, values * b, b])
-    box = cv2.boxFilter(sums, -1, (k, k), normalize=False, borderType=cv2.BORDER_CONSTANT)
-    out = []
-    for j, w in ((0, a), (2, b)):
-        num, den = box[..., j], box[..., j + 1]
-        whole = np.float32(float((values * w).sum()) / float(w.sum()))
-        out.append(np.where(den > 0.5, num / np.maximum(den, np.float32(1.0)), whole).astype(np.float32))
-    return out[0], out[1]
+@dataclass(frozen=True)
+class _Cover:
+    """Work-resolution inputs of the rim's half-cover test: un-normalised index L (float32), leaf inside its
+    outline and ground, neither leaf nor the leaf's outline (uint8 0/1), and the box size."""
+
+    lin: np.ndarray
+    inside: np.ndarray
+    ground: np.ndarray
+    k: int
+
+
+def _box_mean(values: np.ndarray, where: np.ndarray, k: int) -> np.ndarray | None:
+    """Mean of float32 ``values`` over the ``where`` (uint8 0/1) pixels in a k × k box around each pixel; their
+    mean over the crop where a box holds none; None where the crop holds none."""
+    if not where.any():
+        return None
+    den = where.astype(np.float32)
+    num = cv2.multiply(values, den)
+    total = cv2.sumElems(den)[0]
+    n = cv2.boxFilter(num, -1, (k, k), normalize=False, borderType=cv2.BORDER_CONSTANT)
+    d = cv2.boxFilter(den, -1, (k, k), normalize=False, borderType=cv2.BORDER_CONSTANT)
+    mean = cv2.divide(n, d)  # 0 where d is 0
+    np.copyto(mean, np.float32(cv2.sumElems(num)[0] / total), where=d < 0.5)
+    return mean
 
 
 def _label_boxes(mask: np.ndarray, labels: np.ndarray, n: int) -> np.ndarray:
@@ -172,6 +184,10 @@ class ExgSegmenter:
     def index_image(self, bgr: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(index float32, bright bool, lit bool) of a BGR image (whole-image cv2 arithmetic): ``bright``
         pixels may be plants; ``lit`` ones (R + G + B >= ``dark_floor``) set the threshold."""
+        return self._index(bgr)[:3]
+
+    def _index(self, bgr: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`index_image` and the un-normalised index wB B + wG G + wR R (float32)."""
         cfg = self.config
         wr, wg, wb = _INDEX_WEIGHTS[cfg.index]
         b, g, r = cv2.split(bgr)
@@ -183,7 +199,7 @@ class ExgSegmenter:
         lit = total >= max(cfg.dark_floor, cfg.min_brightness)
         if cfg.green_over_blue:  # after the threshold's pixels: a blue mat is still background
             bright &= g > b
-        return idx, bright, lit
+        return idx, bright, lit, lin
 
     def _threshold(self, idx: np.ndarray, lit: np.ndarray) -> float:
         """Otsu's threshold of the index over the ``lit`` pixels (dim ones would pull it into their noise)."""
@@ -218,7 +234,7 @@ class ExgSegmenter:
         sh, sw = small.shape[:2]
         fx, fy = sw / w, sh / h  # work px per full px
         f = 0.5 * (fx + fy)
-        idx, bright, lit = self.index_image(small)
+        idx, bright, lit, lin = self._index(small)
         t = self._threshold(idx, lit)
         veg = ((idx > t) & bright).view(np.uint8)
         k = _disc(cfg.open_px * f)
@@ -243,26 +259,41 @@ class ExgSegmenter:
             return Instances.empty((h, w))
         cover = None
         if cfg.refine and cfg.rim_cover is not None and (sh, sw) != (h, w):
-            cover = self._cover_threshold(small, veg, f)
+            cover = self._cover_maps(lin, veg, f)
         return self._instances(image, labels, boxes, keep, (fx, fy), t, cover)
 
-    def _cover_threshold(self, small: np.ndarray, veg: np.ndarray, f: float) -> np.ndarray | None:
-        """Work-resolution map of the un-normalised index L = wB B + wG G + wR R a pixel needs to be at least
-        ``rim_cover`` leaf: that share of the way from the ground's mean L to the vegetation's around it
-        (``rim_window_px`` box; the frame's means where the box holds none). None without ground or leaf."""
-        cfg = self.config
-        wr, wg, wb = _INDEX_WEIGHTS[cfg.index]
-        b, g, r = cv2.split(small)
-        lin = cv2.addWeighted(b, wb, g, wg, 0.0, dtype=cv2.CV_32F)
-        lin = cv2.addWeighted(lin, 1.0, r, wr, 0.0, dtype=cv2.CV_32F)
+    def _cover_maps(self, lin: np.ndarray, veg: np.ndarray, f: float) -> _Cover:
+        """What the rim's half-cover test needs, at work resolution (see :meth:`_cover_need`)."""
         k3 = np.ones((3, 3), np.uint8)
         inside = cv2.erode(veg, k3)  # leaf, clear of its outline
         ground = 1 - cv2.dilate(veg, k3)  # neither leaf nor the mixed pixels at its outline
-        if not inside.any() or not ground.any():
+        k = int(round(self.config.rim_window_px * f)) | 1 if self.config.rim_window_px > 0 else 0
+        return _Cover(lin, inside, ground, k)
+
+    def _cover_need(self, cover: _Cover, sy: slice, sx: slice, size: tuple[int, int]) -> np.ndarray | None:
+        """Full-resolution map, over the crop ``size`` of work pixels (``sy``, ``sx``), of the un-normalised index
+        L = wB B + wG G + wR R a pixel needs to be at least ``rim_cover`` leaf: that share of the way from the
+        ground's mean L to the leaf's over the crop (``rim_window_px`` 0: cheap) or in a ``rim_window_px`` box
+        around it (the crop's means where the box holds none; sharper, about 1-2 ms a frame more). None where
+        the crop, with the box's reach around it, has no ground or no leaf."""
+        r = cover.k // 2
+        hh, ww = cover.inside.shape
+        y0, y1, x0, x1 = max(sy.start - r, 0), min(sy.stop + r, hh), max(sx.start - r, 0), min(sx.stop + r, ww)
+        v = (slice(y0, y1), slice(x0, x1))
+        if cover.k < 3:  # the crop's means
+            inside, ground = cover.inside[v], cover.ground[v]
+            if not inside.any() or not ground.any():
+                return None
+            c = float(self.config.rim_cover or 0.5)
+            m_in, m_out = cv2.mean(cover.lin[v], inside)[0], cv2.mean(cover.lin[v], ground)[0]
+            return np.full((size[1], size[0]), m_out + c * (m_in - m_out), np.float32)
+        l_in = _box_mean(cover.lin[v], cover.inside[v], cover.k)
+        l_out = _box_mean(cover.lin[v], cover.ground[v], cover.k)
+        if l_in is None or l_out is None:
             return None
-        k = max(3, int(round(cfg.rim_window_px * f)) | 1)
-        l_in, l_out = _local_means(lin, inside, ground, k)
-        return l_out + np.float32(cfg.rim_cover or 0.5) * (l_in - l_out)
+        c = float(self.config.rim_cover or 0.5)
+        need = cv2.addWeighted(l_in, c, l_out, 1.0 - c, 0.0)[sy.start - y0 : sy.stop - y0, sx.start - x0 : sx.stop - x0]
+        return cv2.resize(need, size, interpolation=cv2.INTER_NEAREST)  # upsampled as the rim is
 
     def _instances(
         self,
@@ -272,7 +303,7 @@ class ExgSegmenter:
         keep: np.ndarray,
         fxy: tuple[float, float],
         t: float,
-        cover: np.ndarray | None = None,
+        cover: _Cover | None = None,
     ) -> Instances:
         """Full-resolution box-cropped masks of the kept work-resolution pieces ``labels`` (each inside its
         row of ``boxes``; the crops are tightened by :meth:`Instances.from_crops`).
@@ -311,14 +342,10 @@ class ExgSegmenter:
             inner = cv2.erode((labels[sy0:sy1, sx0:sx1] == i).view(np.uint8), k3)
             m = cv2.resize(inner, size, interpolation=cv2.INTER_NEAREST).view(bool)
             rim = cv2.resize(outer - inner, size, interpolation=cv2.INTER_NEAREST).view(bool)
-            if cover is None:
-                crop = np.ascontiguousarray(image[y0:y1, x0:x1]).reshape(-1, 3)
-                m |= rim & self._plant_pixels(crop, t).reshape(rim.shape)  # the rim is outside the inside
-            else:
-                ry, rx = np.nonzero(rim)
-                need = cover[((ry + y0) * fy).astype(np.intp), ((rx + x0) * fx).astype(np.intp)]
-                on = self._covered(image[ry + y0, rx + x0], need)  # only the rim's pixels are read
-                m[ry[on], rx[on]] = True
+            crop = np.ascontiguousarray(image[y0:y1, x0:x1]).reshape(-1, 3)
+            need = None if cover is None else self._cover_need(cover, slice(sy0, sy1), slice(sx0, sx1), size)
+            plant = self._plant_pixels(crop, t) if need is None else self._covered(crop, need.ravel())
+            m |= rim & plant.reshape(rim.shape)  # the rim is outside the inside
             masks.append(m)
             origins.append((x0, y0))
         return Instances.from_crops(masks, origins, (h, w))
