@@ -148,3 +148,18 @@ def test_packed_fit_leaves_straight_lines_to_the_reference():
     _, _, _, ok = ellipse_fit_packed(Packed.of(contours))  # a slanted line made the batched solve singular
     assert not ok[-len(lines) :].any()
     assert ok[: -len(lines)].any()
+
+
+def test_solve_checked_drops_an_exactly_singular_system_and_solves_the_rest():
+    from tracking.shape_batch import _solve_checked
+
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(3, 4, 4))
+    mat = a @ a.transpose(0, 2, 1) + 4 * np.eye(4)  # SPD
+    mat[1] = np.outer(np.ones(4), np.ones(4))  # rank 1: np.linalg.solve raises on the whole batch
+    rhs = rng.normal(size=(3, 4))
+    ok = np.ones(3, bool)
+    sol = _solve_checked(mat.copy(), rhs, ok)
+    np.testing.assert_array_equal(ok, [True, False, True])
+    for i in (0, 2):
+        np.testing.assert_allclose(sol[i], np.linalg.solve(mat[i], rhs[i]))

@@ -8,6 +8,7 @@ their per-contour references (tests compare them): :func:`tracking.shape.fourier
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
@@ -115,7 +116,13 @@ def _solve_checked(mat: np.ndarray, rhs: np.ndarray, ok: np.ndarray) -> np.ndarr
     both = np.empty((k, dim, dim + 1))
     both[:, :, 0] = rhs
     both[:, :, 1:] = np.eye(dim)
-    sol = np.linalg.solve(mat, both)
+    try:
+        sol = np.linalg.solve(mat, both)
+    except np.linalg.LinAlgError:  # one exactly singular system (a degenerate contour): solve them one by one
+        sol = np.full((k, dim, dim + 1), np.nan)
+        for i in np.flatnonzero(ok):
+            with contextlib.suppress(np.linalg.LinAlgError):
+                sol[i] = np.linalg.solve(mat[i], both[i])
     cond = np.abs(mat).sum(axis=1).max(axis=1) * np.abs(sol[:, :, 1:]).sum(axis=1).max(axis=1)
     ok &= cond < _MAX_COND  # NaN compares False
     return sol[:, :, 0]
