@@ -23,9 +23,10 @@ Pipeline (``ExgSegmenter.__call__``):
    weed is the row step's call), while a crop leaf tip entering at the edge is still dropped.
 7. The instance masks are the pieces upsampled, with their rim (2 work pixels wide) re-tested at full
    resolution (``refine=True``: sharp edges at a fraction of a full-resolution pass), or just upsampled.
-   The rim test is linear mixing (``rim_cover``): a pixel at least half leaf, between the leaf's and the
-   ground's mean un-normalised index in the crop (or around it, ``rim_window_px``), so the outline sits at
-   half cover beside lit soil and in a shadow alike.
+   With ``rim_cover=0.5`` the rim test is linear mixing: a pixel at least half leaf, between the leaf's and
+   the ground's mean un-normalised index in the crop (or around it, ``rim_window_px``), so the outline sits
+   at half cover beside lit soil and in a shadow alike (sharper seedling masks, 1.5-2.5 ms a frame more;
+   ``## Seedling masks`` in docs/BENCHMARKS.md). The default re-tests the rim by the index and ``t``.
 
 Pixel sizes in the config are full-resolution pixels; the defaults fit a downward camera at about
 1.4 mm/px (LettuceMOTS), and hold for images of a similar plant scale in pixels.
@@ -79,7 +80,7 @@ class ExgConfig:
     edge_rel_area: float = 0.05  # the same for pieces cut by the image edge
     keep_area_px: int = 100  # pieces this large, clear of the edge, stay whatever the median (≈ 2 cm²: weeds)
     refine: bool = True  # re-test each mask's rim at full resolution (sharper edges, ~1-3 ms)
-    rim_cover: float | None = 0.5  # a rim pixel is plant if it is this much plant by linear mixing (None: index > t)
+    rim_cover: float | None = None  # 0.5: a rim pixel is plant if half leaf by linear mixing (None: index > t)
     rim_window_px: int = 0  # ... between the leaf's and the ground's mean index in the crop (0), or in this box (px)
 
     def __post_init__(self) -> None:
