@@ -11,7 +11,8 @@ Pipeline (``ExgSegmenter.__call__``):
    pixel bluer than it is green (blue plastic, sky reflections) is never a plant.
 3. Otsu's threshold on the index histogram of the lit pixels (R + G + B >= ``dark_floor``), never
    below ``min_threshold`` (an image without plants must not split its soil in two).
-4. Opening removes specks; closing groups the leaves of one plant into one blob.
+4. Opening removes specks; closing groups the leaves of one plant into one blob (both shift-free: OpenCV's
+   even-sized kernels alone move a mask by one pixel right and down).
 5. Connected components, then touching plants are split (:mod:`tracking.segment.split`): plant
    centres are the bumps of the distance transform, bumps joined by a high ridge are merged, and each
    blob is cut into a weighted Voronoi diagram of its centres. A bump must be ``split_min_radius_px``
@@ -22,6 +23,10 @@ Pipeline (``ExgSegmenter.__call__``):
    weed is the row step's call), while a crop leaf tip entering at the edge is still dropped.
 7. The instance masks are the pieces upsampled, with their rim (2 work pixels wide) re-tested at full
    resolution (``refine=True``: sharp edges at a fraction of a full-resolution pass), or just upsampled.
+   With ``rim_cover=0.5`` the rim test is linear mixing: a pixel at least half leaf, between the leaf's and
+   the ground's mean un-normalised index in the crop (or around it, ``rim_window_px``), so the outline sits
+   at half cover beside lit soil and in a shadow alike (sharper seedling masks, 1.5-2.5 ms a frame more;
+   ``## Seedling masks`` in docs/BENCHMARKS.md). The default re-tests the rim by the index and ``t``.
 
 Pixel sizes in the config are full-resolution pixels; the defaults fit a downward camera at about
 1.4 mm/px (LettuceMOTS), and hold for images of a similar plant scale in pixels.
@@ -75,6 +80,8 @@ class ExgConfig:
     edge_rel_area: float = 0.05  # the same for pieces cut by the image edge
     keep_area_px: int = 100  # pieces this large, clear of the edge, stay whatever the median (≈ 2 cm²: weeds)
     refine: bool = True  # re-test each mask's rim at full resolution (sharper edges, ~1-3 ms)
+    rim_cover: float | None = None  # 0.5: a rim pixel is plant if half leaf by linear mixing (None: index > t)
+    rim_window_px: int = 0  # ... between the leaf's and the ground's mean index in the crop (0), or in this box (px)
 
     def __post_init__(self) -> None:
         if self.index not in _INDEX_WEIGHTS:
@@ -84,8 +91,10 @@ class ExgConfig:
         for name in ("split_window", "split_min_peak", "split_saddle", "split_weight"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
-        if self.open_px < 0 or self.close_px < 0 or self.min_area_px < 0 or self.keep_area_px < 0:
-            raise ValueError("open_px, close_px, min_area_px and keep_area_px must be >= 0")
+        if self.rim_cover is not None and not 0.0 < self.rim_cover < 1.0:
+            raise ValueError(f"rim_cover must be in (0, 1) or None, got {self.rim_cover}")
+        if min(self.open_px, self.close_px, self.min_area_px, self.keep_area_px, self.rim_window_px) < 0:
+            raise ValueError("open_px, close_px, min_area_px, keep_area_px and rim_window_px must be >= 0")
 
 
 def otsu_bin(hist: np.ndarray) -> float | None:
@@ -108,6 +117,43 @@ def _disc(diameter: float) -> np.ndarray | None:
     if d < 2:
         return None
     return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (d, d))
+
+
+def _morph(mask: np.ndarray, op: int, kernel: np.ndarray) -> np.ndarray:
+    """Opening or closing (``cv2.MORPH_OPEN`` / ``MORPH_CLOSE``) that does not move the mask: with an even
+    kernel, OpenCV's erosion and dilation share one off-centre anchor, and each moves the shape half a kernel
+    pixel the same way; here the second step uses the mirrored anchor, so the two shifts cancel."""
+    kh, kw = kernel.shape
+    a, b = (kw // 2, kh // 2), (kw - 1 - kw // 2, kh - 1 - kh // 2)
+    if op == cv2.MORPH_OPEN:
+        return cv2.dilate(cv2.erode(mask, kernel, anchor=a), kernel, anchor=b)
+    return cv2.erode(cv2.dilate(mask, kernel, anchor=b), kernel, anchor=a)
+
+
+@dataclass(frozen=True)
+class _Cover:
+    """Work-resolution inputs of the rim's half-cover test: un-normalised index L (float32), leaf inside its
+    outline and ground, neither leaf nor the leaf's outline (uint8 0/1), and the box size."""
+
+    lin: np.ndarray
+    inside: np.ndarray
+    ground: np.ndarray
+    k: int
+
+
+def _box_mean(values: np.ndarray, where: np.ndarray, k: int) -> np.ndarray | None:
+    """Mean of float32 ``values`` over the ``where`` (uint8 0/1) pixels in a k × k box around each pixel; their
+    mean over the crop where a box holds none; None where the crop holds none."""
+    if not where.any():
+        return None
+    den = where.astype(np.float32)
+    num = cv2.multiply(values, den)
+    total = cv2.sumElems(den)[0]
+    n = cv2.boxFilter(num, -1, (k, k), normalize=False, borderType=cv2.BORDER_CONSTANT)
+    d = cv2.boxFilter(den, -1, (k, k), normalize=False, borderType=cv2.BORDER_CONSTANT)
+    mean = cv2.divide(n, d)  # 0 where d is 0
+    np.copyto(mean, np.float32(cv2.sumElems(num)[0] / total), where=d < 0.5)
+    return mean
 
 
 def _label_boxes(mask: np.ndarray, labels: np.ndarray, n: int) -> np.ndarray:
@@ -139,6 +185,10 @@ class ExgSegmenter:
     def index_image(self, bgr: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(index float32, bright bool, lit bool) of a BGR image (whole-image cv2 arithmetic): ``bright``
         pixels may be plants; ``lit`` ones (R + G + B >= ``dark_floor``) set the threshold."""
+        return self._index(bgr)[:3]
+
+    def _index(self, bgr: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`index_image` and the un-normalised index wB B + wG G + wR R (float32)."""
         cfg = self.config
         wr, wg, wb = _INDEX_WEIGHTS[cfg.index]
         b, g, r = cv2.split(bgr)
@@ -150,7 +200,7 @@ class ExgSegmenter:
         lit = total >= max(cfg.dark_floor, cfg.min_brightness)
         if cfg.green_over_blue:  # after the threshold's pixels: a blue mat is still background
             bright &= g > b
-        return idx, bright, lit
+        return idx, bright, lit, lin
 
     def _threshold(self, idx: np.ndarray, lit: np.ndarray) -> float:
         """Otsu's threshold of the index over the ``lit`` pixels (dim ones would pull it into their noise)."""
@@ -185,16 +235,16 @@ class ExgSegmenter:
         sh, sw = small.shape[:2]
         fx, fy = sw / w, sh / h  # work px per full px
         f = 0.5 * (fx + fy)
-        idx, bright, lit = self.index_image(small)
+        idx, bright, lit, lin = self._index(small)
         t = self._threshold(idx, lit)
         veg = ((idx > t) & bright).view(np.uint8)
         k = _disc(cfg.open_px * f)
         if k is not None:
-            veg = cv2.morphologyEx(veg, cv2.MORPH_OPEN, k)
+            veg = _morph(veg, cv2.MORPH_OPEN, k)
         blob = veg
         k = _disc(cfg.close_px * f)
         if k is not None:
-            blob = cv2.morphologyEx(veg, cv2.MORPH_CLOSE, k)
+            blob = _morph(veg, cv2.MORPH_CLOSE, k)
         n, labels = cv2.connectedComponents(blob, connectivity=8, ltype=cv2.CV_32S)
         if n <= 1:
             return Instances.empty((h, w))
@@ -208,7 +258,43 @@ class ExgSegmenter:
         keep = self._filter(labels, n, cfg.min_area_px * fx * fy, cfg.keep_area_px * fx * fy)
         if not keep.any():
             return Instances.empty((h, w))
-        return self._instances(image, labels, boxes, keep, (fx, fy), t)
+        cover = None
+        if cfg.refine and cfg.rim_cover is not None and (sh, sw) != (h, w):
+            cover = self._cover_maps(lin, veg, f)
+        return self._instances(image, labels, boxes, keep, (fx, fy), t, cover)
+
+    def _cover_maps(self, lin: np.ndarray, veg: np.ndarray, f: float) -> _Cover:
+        """What the rim's half-cover test needs, at work resolution (see :meth:`_cover_need`)."""
+        k3 = np.ones((3, 3), np.uint8)
+        inside = cv2.erode(veg, k3)  # leaf, clear of its outline
+        ground = 1 - cv2.dilate(veg, k3)  # neither leaf nor the mixed pixels at its outline
+        k = int(round(self.config.rim_window_px * f)) | 1 if self.config.rim_window_px > 0 else 0
+        return _Cover(lin, inside, ground, k)
+
+    def _cover_need(self, cover: _Cover, sy: slice, sx: slice, size: tuple[int, int]) -> np.ndarray | None:
+        """Full-resolution map, over the crop ``size`` of work pixels (``sy``, ``sx``), of the un-normalised index
+        L = wB B + wG G + wR R a pixel needs to be at least ``rim_cover`` leaf: that share of the way from the
+        ground's mean L to the leaf's over the crop (``rim_window_px`` 0: cheap) or in a ``rim_window_px`` box
+        around it (the crop's means where the box holds none; sharper, about 1-2 ms a frame more). None where
+        the crop, with the box's reach around it, has no ground or no leaf."""
+        r = cover.k // 2
+        hh, ww = cover.inside.shape
+        y0, y1, x0, x1 = max(sy.start - r, 0), min(sy.stop + r, hh), max(sx.start - r, 0), min(sx.stop + r, ww)
+        v = (slice(y0, y1), slice(x0, x1))
+        if cover.k < 3:  # the crop's means
+            inside, ground = cover.inside[v], cover.ground[v]
+            if not inside.any() or not ground.any():
+                return None
+            c = float(self.config.rim_cover or 0.5)
+            m_in, m_out = cv2.mean(cover.lin[v], inside)[0], cv2.mean(cover.lin[v], ground)[0]
+            return np.full((size[1], size[0]), m_out + c * (m_in - m_out), np.float32)
+        l_in = _box_mean(cover.lin[v], cover.inside[v], cover.k)
+        l_out = _box_mean(cover.lin[v], cover.ground[v], cover.k)
+        if l_in is None or l_out is None:
+            return None
+        c = float(self.config.rim_cover or 0.5)
+        need = cv2.addWeighted(l_in, c, l_out, 1.0 - c, 0.0)[sy.start - y0 : sy.stop - y0, sx.start - x0 : sx.stop - x0]
+        return cv2.resize(need, size, interpolation=cv2.INTER_NEAREST)  # upsampled as the rim is
 
     def _instances(
         self,
@@ -218,6 +304,7 @@ class ExgSegmenter:
         keep: np.ndarray,
         fxy: tuple[float, float],
         t: float,
+        cover: _Cover | None = None,
     ) -> Instances:
         """Full-resolution box-cropped masks of the kept work-resolution pieces ``labels`` (each inside its
         row of ``boxes``; the crops are tightened by :meth:`Instances.from_crops`).
@@ -257,7 +344,9 @@ class ExgSegmenter:
             m = cv2.resize(inner, size, interpolation=cv2.INTER_NEAREST).view(bool)
             rim = cv2.resize(outer - inner, size, interpolation=cv2.INTER_NEAREST).view(bool)
             crop = np.ascontiguousarray(image[y0:y1, x0:x1]).reshape(-1, 3)
-            m |= rim & self._plant_pixels(crop, t).reshape(rim.shape)  # the rim is outside the inside
+            need = None if cover is None else self._cover_need(cover, slice(sy0, sy1), slice(sx0, sx1), size)
+            plant = self._plant_pixels(crop, t) if need is None else self._covered(crop, need.ravel())
+            m |= rim & plant.reshape(rim.shape)  # the rim is outside the inside
             masks.append(m)
             origins.append((x0, y0))
         return Instances.from_crops(masks, origins, (h, w))
@@ -274,6 +363,18 @@ class ExgSegmenter:
         total = b + g + r
         out = b * wb + g * wg + r * wr > np.float32(t) * np.maximum(total, np.float32(cfg.dark_floor))
         out &= total >= cfg.min_brightness
+        if cfg.green_over_blue:
+            out &= g > b
+        return out
+
+    def _covered(self, bgr: np.ndarray, need: np.ndarray) -> np.ndarray:
+        """Bool per pixel of an (N, 3) BGR array: un-normalised index L above ``need`` (N,), bright, G > B."""
+        cfg = self.config
+        wr, wg, wb = (np.float32(v) for v in _INDEX_WEIGHTS[cfg.index])
+        f = bgr.astype(np.float32)
+        b, g, r = f[:, 0], f[:, 1], f[:, 2]
+        out = b * wb + g * wg + r * wr > need
+        out &= b + g + r >= cfg.min_brightness
         if cfg.green_over_blue:
             out &= g > b
         return out
