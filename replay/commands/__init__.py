@@ -49,15 +49,12 @@ def add_tracking_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _workers(text: str) -> int | str:
+    """``--workers``: ``auto`` or a whole number >= 1."""
     if text == "auto":
         return text
-    try:
-        n = int(text)
-    except ValueError as e:
-        raise argparse.ArgumentTypeError(f"expected auto or a number >= 1, got {text!r}") from e
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"expected auto or a number >= 1, got {n}")
-    return n
+    if not (text.isdigit() and int(text) >= 1):
+        raise argparse.ArgumentTypeError(f"expected auto or a number >= 1, got {text}")
+    return int(text)
 
 
 def cli_overrides(args: argparse.Namespace) -> dict[str, Any]:
