@@ -111,6 +111,22 @@ def test_a_dead_worker_is_reported_not_hung(tmp_path):
                 pass
 
 
+def _workers_of(psutil, pid: int) -> list:
+    """The child processes of ``pid`` but multiprocessing's resource tracker; one that exits meanwhile is left out."""
+    out = []
+    try:
+        kids = psutil.Process(pid).children()
+    except psutil.Error:
+        return out
+    for c in kids:
+        try:
+            if "resource_tracker" not in " ".join(c.cmdline()):
+                out.append(c)
+        except psutil.Error:  # exited (a zombie) between the listing and the look
+            pass
+    return out
+
+
 def test_ctrl_c_stops_the_workers(sim_drive, tmp_path):
     psutil = pytest.importorskip("psutil")
     sim = sim_drive(frames=40)
@@ -120,7 +136,7 @@ def test_ctrl_c_stops_the_workers(sim_drive, tmp_path):
     deadline = time.monotonic() + 60
     children: list = []
     while proc.poll() is None and time.monotonic() < deadline:
-        children = [c for c in psutil.Process(proc.pid).children() if "resource_tracker" not in " ".join(c.cmdline())]
+        children = _workers_of(psutil, proc.pid)
         if len(children) >= 2 and list(tmp_path.glob("out.tmp-*/*")):
             break
         time.sleep(0.05)

@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 from replay.commands import add_tracking_arguments, cli_overrides
-from replay.drive import add_selection_arguments, selection_from_args
+from replay.commands.selection import add_selection_arguments, selection_from_args
 from tracking.errors import Warnings
 
 

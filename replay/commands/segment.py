@@ -28,7 +28,7 @@ IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from replay.drive import add_selection_arguments
+    from replay.commands.selection import add_selection_arguments
 
     parser.add_argument("input", metavar="INPUT", help="an image, a folder of images, or a drive")
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder (must not exist, see --force)")
@@ -81,7 +81,8 @@ def _frames(path: Path, args: argparse.Namespace) -> Iterator[tuple[str, int, in
             raise DecodeError(f"{path}: not a readable image")
         yield path.stem, 0, None, image
         return
-    from replay.drive import open_drive, selection_from_args
+    from replay.commands.selection import selection_from_args
+    from replay.drive import open_drive
     from tracking.errors import Warnings
 
     drive = open_drive(path, Warnings())

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from replay.commands import add_tracking_arguments, cli_overrides
-from replay.drive import add_selection_arguments, selection_from_args
+from replay.commands.selection import add_selection_arguments, selection_from_args
 from replay.records import TrackedFrame
 from replay.sinks.fanout import Fanout
 from tracking.errors import OutputError, Warnings
