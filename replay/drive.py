@@ -1,9 +1,10 @@
 """One way to open a drive by path, whatever it is, and read its frames, odometry and sprays.
 
 ``open_drive(path)`` picks a reader by what the path is (see :func:`find_reader`); the
-:class:`Drive` it returns streams decoded frames lazily in time order and keeps per-drive
-:class:`ReadStats`. Times are message log times; ``--start``/``--end`` count seconds from the drive's
-first message (half-open), ``--every N`` keeps every Nth frame of that window.
+:class:`Drive` it returns streams decoded frames lazily in time order (or, for a process pool, the encoded
+messages and the decode of each) and keeps per-drive :class:`ReadStats`. Times are message log times; a
+:class:`~replay.records.Selection`'s start and end count seconds from the drive's first message (half-open),
+and ``every`` keeps every Nth frame of that window (the CLI's flags: :mod:`replay.commands.selection`).
 """
 
 from __future__ import annotations
