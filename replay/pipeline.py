@@ -144,14 +144,16 @@ def track_prepared(
     stages = list(stages)
     prev = start
     view = getattr(tracker, "predicted_tracks", None)  # one plant, one instance (tracking.fragments)
-    riders = Riders(tracker.config.fieldmap.gsd_mm) if view is not None else None
+    tcfg = tracker.config
+    riders = Riders(tcfg.fieldmap.gsd_mm, tcfg.fragments) if view is not None else None
     for p in prepared:
         t2 = clock()
         mo = motion(p.frame) if motion is not None else None
         t3 = clock()
         inst = p.instances
         if view is not None and riders is not None and len(inst):
-            inst = split_lobes(regroup(inst, riders.union(*view(mo))))  # then weeds bridged to a plant apart
+            inst = regroup(inst, riders.union(*view(mo)), tcfg.fragments)
+            inst = split_lobes(inst, tcfg.lobes)  # then weeds bridged to a plant apart
         shape = features_for(inst, fcfg)
         t4 = clock()
         plants = Plants.of(inst, shape, tracker.update(inst, shape, p.frame.index, mo))

@@ -84,3 +84,28 @@ def test_a_detection_over_max_body_stays_whole() -> None:
     cv2.line(m, (188, 150), (198, 150), 1, thickness=3)
     assert neighbour_pieces(m.astype(bool)) is None
     assert neighbour_pieces(m.astype(bool), LobeConfig(max_body_px=10**6)) is not None
+
+
+def test_the_tracker_config_switches_the_split_in_the_pipeline() -> None:
+    import dataclasses
+
+    from replay.pipeline import Prepared, track_prepared
+    from replay.records import Frame
+    from tracking.config import preset
+    from tracking.tracker import make_tracker
+
+    m = np.zeros((200, 200), np.uint8)
+    _disc(m, (80, 100), 40)  # a plant with a weed a leaf tip touches (as above), mid-image
+    _disc(m, (148, 100), 22)
+    cv2.line(m, (118, 100), (128, 100), 1, thickness=3)
+    shape = (600, 500)
+    inst = Instances.from_crops([m.astype(bool)], [(150, 200)], shape)
+    image = np.zeros((*shape, 3), np.uint8)
+
+    def tracked(cfg) -> list[int]:
+        frames = [Prepared(Frame(k, k * 66_666_667, image, "/cam", "test"), inst, 0.0, 0.0, 0.0) for k in range(3)]
+        return [len(tf.instances) for tf in track_prepared(frames, make_tracker(cfg), keep_untracked=True)]
+
+    field = preset("field")
+    assert tracked(field) == [2, 2, 2]
+    assert tracked(dataclasses.replace(field, lobes=LobeConfig(enabled=False))) == [1, 1, 1]

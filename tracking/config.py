@@ -19,8 +19,10 @@ from typing import Any, Literal, get_args
 
 from tracking.errors import ConfigError
 from tracking.fieldmap import FieldConfig
+from tracking.fragments import FragmentConfig
 from tracking.kalman import KalmanConfig
 from tracking.overlay import check_choices
+from tracking.segment.lobes import LobeConfig
 from tracking.shape import ANGLE_DIVISOR_DEG, EDGE_MARGIN_PX, FD_FLOOR, N_FD
 
 
@@ -97,6 +99,8 @@ class TrackerConfig:
     association: AssociationConfig = field(default_factory=_field_association)
     kalman: KalmanConfig = field(default_factory=KalmanConfig)
     fieldmap: FieldConfig = field(default_factory=FieldConfig)  # used by the field tracker only
+    fragments: FragmentConfig = field(default_factory=FragmentConfig)  # field tracker: one plant, one instance
+    lobes: LobeConfig = field(default_factory=LobeConfig)  # field tracker: weeds bridged to a plant split off
 
     def __post_init__(self) -> None:
         check_choices(self)
