@@ -40,6 +40,7 @@ import cv2
 import numpy as np
 
 from tracking.instances import Instances
+from tracking.segment.rim import PixelTest, block_factor, block_masks, cover_maps, crop_masks
 from tracking.segment.split import SplitParams, split_blobs
 
 # (weight of R, G, B) on chromatic coordinates; plants have the high values.
@@ -130,32 +131,6 @@ def _morph(mask: np.ndarray, op: int, kernel: np.ndarray) -> np.ndarray:
     return cv2.erode(cv2.dilate(mask, kernel, anchor=b), kernel, anchor=a)
 
 
-@dataclass(frozen=True)
-class _Cover:
-    """Work-resolution inputs of the rim's half-cover test: un-normalised index L (float32), leaf inside its
-    outline and ground, neither leaf nor the leaf's outline (uint8 0/1), and the box size."""
-
-    lin: np.ndarray
-    inside: np.ndarray
-    ground: np.ndarray
-    k: int
-
-
-def _box_mean(values: np.ndarray, where: np.ndarray, k: int) -> np.ndarray | None:
-    """Mean of float32 ``values`` over the ``where`` (uint8 0/1) pixels in a k × k box around each pixel; their
-    mean over the crop where a box holds none; None where the crop holds none."""
-    if not where.any():
-        return None
-    den = where.astype(np.float32)
-    num = cv2.multiply(values, den)
-    total = cv2.sumElems(den)[0]
-    n = cv2.boxFilter(num, -1, (k, k), normalize=False, borderType=cv2.BORDER_CONSTANT)
-    d = cv2.boxFilter(den, -1, (k, k), normalize=False, borderType=cv2.BORDER_CONSTANT)
-    mean = cv2.divide(n, d)  # 0 where d is 0
-    np.copyto(mean, np.float32(cv2.sumElems(num)[0] / total), where=d < 0.5)
-    return mean
-
-
 def _label_boxes(mask: np.ndarray, labels: np.ndarray, n: int) -> np.ndarray:
     """(n, 4) int64 x0, y0, x1, y1 of each 8-connected component ``labels`` of the uint8 ``mask`` (row 0
     unused), from the bounding rectangles of its borders: much cheaper than connectedComponentsWithStats."""
@@ -179,6 +154,8 @@ class ExgSegmenter:
     def __init__(self, config: ExgConfig | None = None) -> None:
         self.config = config or ExgConfig()
         self.name = f"{self.config.index}-otsu"
+        c = self.config
+        self._test = PixelTest(_INDEX_WEIGHTS[c.index], c.dark_floor, c.min_brightness, c.green_over_blue)
 
     # -- pixel classification ------------------------------------------------------------------------
 
@@ -254,136 +231,29 @@ class ExgSegmenter:
                 cfg.split_min_radius_px * f, cfg.split_window, cfg.split_min_peak, cfg.split_saddle, cfg.split_weight
             )
             labels, n, boxes = split_blobs(blob, labels, n, params, boxes)
+        if n < 65535:  # cheaper passes from here on
+            labels = labels.astype(np.uint16)
         labels *= veg  # pieces keep only vegetation pixels
         keep = self._filter(labels, n, cfg.min_area_px * fx * fy, cfg.keep_area_px * fx * fy)
         if not keep.any():
             return Instances.empty((h, w))
+        refine = cfg.refine and (sh, sw) != (h, w)
+        if refine and cfg.rim_cover is None and (kb := block_factor((h, w), (sh, sw), n)):
+            return block_masks(image, labels, boxes, keep, kb, t, self._test)
         cover = None
-        if cfg.refine and cfg.rim_cover is not None and (sh, sw) != (h, w):
-            cover = self._cover_maps(lin, veg, f)
-        return self._instances(image, labels, boxes, keep, (fx, fy), t, cover)
-
-    def _cover_maps(self, lin: np.ndarray, veg: np.ndarray, f: float) -> _Cover:
-        """What the rim's half-cover test needs, at work resolution (see :meth:`_cover_need`)."""
-        k3 = np.ones((3, 3), np.uint8)
-        inside = cv2.erode(veg, k3)  # leaf, clear of its outline
-        ground = 1 - cv2.dilate(veg, k3)  # neither leaf nor the mixed pixels at its outline
-        k = int(round(self.config.rim_window_px * f)) | 1 if self.config.rim_window_px > 0 else 0
-        return _Cover(lin, inside, ground, k)
-
-    def _cover_need(self, cover: _Cover, sy: slice, sx: slice, size: tuple[int, int]) -> np.ndarray | None:
-        """Full-resolution map, over the crop ``size`` of work pixels (``sy``, ``sx``), of the un-normalised index
-        L = wB B + wG G + wR R a pixel needs to be at least ``rim_cover`` leaf: that share of the way from the
-        ground's mean L to the leaf's over the crop (``rim_window_px`` 0: cheap) or in a ``rim_window_px`` box
-        around it (the crop's means where the box holds none; sharper, about 1-2 ms a frame more). None where
-        the crop, with the box's reach around it, has no ground or no leaf."""
-        r = cover.k // 2
-        hh, ww = cover.inside.shape
-        y0, y1, x0, x1 = max(sy.start - r, 0), min(sy.stop + r, hh), max(sx.start - r, 0), min(sx.stop + r, ww)
-        v = (slice(y0, y1), slice(x0, x1))
-        if cover.k < 3:  # the crop's means
-            inside, ground = cover.inside[v], cover.ground[v]
-            if not inside.any() or not ground.any():
-                return None
-            c = float(self.config.rim_cover or 0.5)
-            m_in, m_out = cv2.mean(cover.lin[v], inside)[0], cv2.mean(cover.lin[v], ground)[0]
-            return np.full((size[1], size[0]), m_out + c * (m_in - m_out), np.float32)
-        l_in = _box_mean(cover.lin[v], cover.inside[v], cover.k)
-        l_out = _box_mean(cover.lin[v], cover.ground[v], cover.k)
-        if l_in is None or l_out is None:
-            return None
-        c = float(self.config.rim_cover or 0.5)
-        need = cv2.addWeighted(l_in, c, l_out, 1.0 - c, 0.0)[sy.start - y0 : sy.stop - y0, sx.start - x0 : sx.stop - x0]
-        return cv2.resize(need, size, interpolation=cv2.INTER_NEAREST)  # upsampled as the rim is
-
-    def _instances(
-        self,
-        image: np.ndarray,
-        labels: np.ndarray,
-        boxes: np.ndarray,
-        keep: np.ndarray,
-        fxy: tuple[float, float],
-        t: float,
-        cover: _Cover | None = None,
-    ) -> Instances:
-        """Full-resolution box-cropped masks of the kept work-resolution pieces ``labels`` (each inside its
-        row of ``boxes``; the crops are tightened by :meth:`Instances.from_crops`).
-
-        With ``refine``, only a piece's rim (2 work pixels wide) is tested at full resolution: its
-        inside is plant at both resolutions, and the rim also takes in plant pixels just outside it.
-        """
-        h, w = image.shape[:2]
-        sh, sw = labels.shape
-        fx, fy = fxy
-        same = (sh, sw) == (h, w)
-        refine = self.config.refine and not same
-        grown = labels
-        if refine:
-            lab = labels.astype(np.uint16) if labels.max() < 65535 else labels.astype(np.float32)
-            grown = np.where(labels > 0, labels, cv2.dilate(lab, np.ones((3, 3), np.uint8)).astype(np.int32))
-        k3 = np.ones((3, 3), np.uint8)
-        masks, origins = [], []
-        for i in np.flatnonzero(keep):
-            bx0, by0, bx1, by1 = (int(v) for v in boxes[i])
-            if same:
-                masks.append(labels[by0:by1, bx0:bx1] == i)
-                origins.append((bx0, by0))
-                continue
-            sx0, sx1 = max(bx0 - 1, 0), min(bx1 + 1, sw)
-            sy0, sy1 = max(by0 - 1, 0), min(by1 + 1, sh)
-            x0, x1 = int(round(sx0 / fx)), min(int(round(sx1 / fx)), w)
-            y0, y1 = int(round(sy0 / fy)), min(int(round(sy1 / fy)), h)
-            size = (x1 - x0, y1 - y0)
-            if not refine:
-                piece = (labels[sy0:sy1, sx0:sx1] == i).view(np.uint8)
-                masks.append(cv2.resize(piece, size, interpolation=cv2.INTER_NEAREST).view(bool))
-                origins.append((x0, y0))
-                continue
-            outer = (grown[sy0:sy1, sx0:sx1] == i).view(np.uint8)
-            inner = cv2.erode((labels[sy0:sy1, sx0:sx1] == i).view(np.uint8), k3)
-            m = cv2.resize(inner, size, interpolation=cv2.INTER_NEAREST).view(bool)
-            rim = cv2.resize(outer - inner, size, interpolation=cv2.INTER_NEAREST).view(bool)
-            crop = np.ascontiguousarray(image[y0:y1, x0:x1]).reshape(-1, 3)
-            need = None if cover is None else self._cover_need(cover, slice(sy0, sy1), slice(sx0, sx1), size)
-            plant = self._plant_pixels(crop, t) if need is None else self._covered(crop, need.ravel())
-            m |= rim & plant.reshape(rim.shape)  # the rim is outside the inside
-            masks.append(m)
-            origins.append((x0, y0))
-        return Instances.from_crops(masks, origins, (h, w))
-
-    def _plant_pixels(self, bgr: np.ndarray, t: float) -> np.ndarray:
-        """Bool per pixel of an (N, 3) BGR array: index above ``t`` and bright enough.
-
-        index > t  <=>  wB B + wG G + wR R > t max(B + G + R, dark_floor): no division (and no BLAS call).
-        """
-        cfg = self.config
-        wr, wg, wb = (np.float32(v) for v in _INDEX_WEIGHTS[cfg.index])
-        f = bgr.astype(np.float32)
-        b, g, r = f[:, 0], f[:, 1], f[:, 2]
-        total = b + g + r
-        out = b * wb + g * wg + r * wr > np.float32(t) * np.maximum(total, np.float32(cfg.dark_floor))
-        out &= total >= cfg.min_brightness
-        if cfg.green_over_blue:
-            out &= g > b
-        return out
-
-    def _covered(self, bgr: np.ndarray, need: np.ndarray) -> np.ndarray:
-        """Bool per pixel of an (N, 3) BGR array: un-normalised index L above ``need`` (N,), bright, G > B."""
-        cfg = self.config
-        wr, wg, wb = (np.float32(v) for v in _INDEX_WEIGHTS[cfg.index])
-        f = bgr.astype(np.float32)
-        b, g, r = f[:, 0], f[:, 1], f[:, 2]
-        out = b * wb + g * wg + r * wr > need
-        out &= b + g + r >= cfg.min_brightness
-        if cfg.green_over_blue:
-            out &= g > b
-        return out
+        if refine and cfg.rim_cover is not None:
+            box = int(round(cfg.rim_window_px * f)) | 1 if cfg.rim_window_px > 0 else 0
+            cover = cover_maps(lin, veg, box, cfg.rim_cover)
+        return crop_masks(image, labels, boxes, keep, (fx, fy), t, self._test, cfg.refine, cover)
 
     def _filter(self, labels: np.ndarray, n: int, min_area: float, keep_area: float) -> np.ndarray:
         """Which pieces to keep (bool by label): not specks; nothing small next to the median piece unless it
         reaches ``keep_area`` (work pixels) clear of the image edge."""
         cfg = self.config
-        area = np.bincount(labels.ravel(), minlength=n)[:n].astype(np.float64)
+        if labels.dtype == np.uint16:  # a histogram of uint16 is cheaper than bincount's int64 copy
+            area = cv2.calcHist([labels], [0], None, [n], [0, n]).ravel().astype(np.float64)
+        else:
+            area = np.bincount(labels.ravel(), minlength=n)[:n].astype(np.float64)
         area[0] = 0
         big = area >= max(min_area, 1.0)
         if not big.any():
