@@ -21,6 +21,7 @@ import numpy as np
 from tracking.instances import Instances
 
 _K3 = np.ones((3, 3), np.uint8)
+_NN = cv2.INTER_NEAREST
 
 
 @dataclass(frozen=True)
@@ -146,23 +147,33 @@ def block_masks(
     grown = lab.copy()
     np.copyto(grown, hi, where=lab == 0)  # a background pixel: its largest neighbouring label
     kept = np.take(dense, grown)  # the kept piece a pixel is of, or 0
-    rim = (kept > 0).view(np.uint8) & ~inner  # the rest of a piece and the background beside it
-    full = cv2.resize(kept * inner, (w, h), interpolation=cv2.INTER_NEAREST)
+    rim = ((kept > 0) & (inner == 0)).view(np.uint8)  # the rest of a piece and the background beside it
+    core = kept * inner  # the kept piece of each inside pixel
+    sel = boxes[keep]
+    s0 = np.maximum(sel[:, :2] - 1, 0)  # each piece's crop: its box and a work pixel around it
+    s1 = np.minimum(sel[:, 2:] + 1, [sw, sh])
+    cw, ch = (k * (s1 - s0)).T  # full-resolution crop sizes
+    ends = np.cumsum(cw * ch)
+    buf = np.empty(int(ends[-1]), np.uint8)  # the crops, one after the other
+    crops = []
+    for i, (x0, y0, x1, y1, e) in enumerate(np.concatenate([s0, s1, ends[:, None]], axis=1).tolist(), 1):
+        crop = buf[e - k * k * (x1 - x0) * (y1 - y0) : e].reshape(k * (y1 - y0), k * (x1 - x0))
+        cv2.resize((core[y0:y1, x0:x1] == i).view(np.uint8), crop.shape[::-1], crop, interpolation=_NN)
+        crops.append(crop)
     pts = cv2.findNonZero(rim)
-    if pts is not None:  # test the rim's k x k blocks at full resolution
-        rx, ry = pts.reshape(-1, 2).T.astype(np.int64)
-        off = (np.arange(k)[:, None] * w + np.arange(k)).ravel()
-        at = ((k * w) * ry + k * rx)[:, None] + off  # flat full-resolution index of each block's pixels
+    if pts is not None:  # test the rim's k x k blocks at full resolution, into their crops
+        rx, ry = pts.reshape(-1, 2).T
+        j = kept[ry, rx].astype(np.intp) - 1  # the piece of each rim block
+        dy, dx = np.divmod(np.arange(k * k, dtype=np.intp), k)
+        at = (k * w * ry + k * rx).astype(np.intp)[:, None] + (dy * w + dx)  # (blocks, k * k) in the image
         px = np.take(np.ascontiguousarray(image).reshape(-1, 3), at.ravel(), axis=0)
-        plant = test.plant(px, t).reshape(at.shape)
-        np.put(full, at[plant], np.broadcast_to(kept[ry, rx][:, None], at.shape)[plant])
+        start = ends[j] - cw[j] * ch[j] + (k * ry - k * s0[j, 1]) * cw[j] + k * rx - k * s0[j, 0]
+        np.put(buf, start[:, None] + dy * cw[j, None] + dx, test.plant(px, t))  # rim pixels are 0 in the crops
     masks, origins = [], []
-    for i, (bx0, by0, bx1, by1) in enumerate(boxes[keep].tolist(), 1):
-        y0, x0 = k * max(by0 - 1, 0), k * max(bx0 - 1, 0)
-        m = full[y0 : k * min(by1 + 1, sh), x0 : k * min(bx1 + 1, sw)] == i
-        x, y, cw, ch = cv2.boundingRect(m.view(np.uint8))
+    for crop, (x0, y0) in zip(crops, (k * s0).tolist(), strict=True):
+        x, y, cw, ch = cv2.boundingRect(crop)
         if cw and ch:
-            masks.append(np.ascontiguousarray(m[y : y + ch, x : x + cw]))
+            masks.append(np.ascontiguousarray(crop[y : y + ch, x : x + cw]).view(bool))
             origins.append((x0 + x, y0 + y))
     n = len(masks)
     org = np.asarray(origins, np.int32).reshape(n, 2)
