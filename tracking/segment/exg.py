@@ -231,8 +231,8 @@ class ExgSegmenter:
                 cfg.split_min_radius_px * f, cfg.split_window, cfg.split_min_peak, cfg.split_saddle, cfg.split_weight
             )
             labels, n, boxes = split_blobs(blob, labels, n, params, boxes)
-        if n < 65535:  # cheaper passes from here on
-            labels = labels.astype(np.uint16)
+        if n <= 65536:  # cheaper passes from here on
+            labels = labels.astype(np.uint8 if n <= 256 else np.uint16)
         labels *= veg  # pieces keep only vegetation pixels
         keep = self._filter(labels, n, cfg.min_area_px * fx * fy, cfg.keep_area_px * fx * fy)
         if not keep.any():
@@ -250,7 +250,7 @@ class ExgSegmenter:
         """Which pieces to keep (bool by label): not specks; nothing small next to the median piece unless it
         reaches ``keep_area`` (work pixels) clear of the image edge."""
         cfg = self.config
-        if labels.dtype == np.uint16:  # a histogram of uint16 is cheaper than bincount's int64 copy
+        if labels.dtype in (np.uint8, np.uint16):  # a histogram is cheaper than bincount's int64 copy
             area = cv2.calcHist([labels], [0], None, [n], [0, n]).ravel().astype(np.float64)
         else:
             area = np.bincount(labels.ravel(), minlength=n)[:n].astype(np.float64)

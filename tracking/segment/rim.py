@@ -120,12 +120,12 @@ def cover_need(cover: Cover, sy: slice, sx: slice, size: tuple[int, int]) -> np.
 
 
 def block_factor(image_shape: tuple[int, int], work_shape: tuple[int, int], n: int) -> int:
-    """k where the full frame is exactly k x the work frame, k a power of two >= 2 (the crops' nearest-neighbour
+    """k where the full frame is exactly k x the work frame, k 2, 4 or 8 (the crops' nearest-neighbour
     upsampling is then pixel repetition, the same for a crop as for the frame), and ``n`` labels fit uint16;
     else 0 (:func:`crop_masks`)."""
     (h, w), (sh, sw) = image_shape, work_shape
     k = h // sh if sh else 0
-    if k < 2 or k & (k - 1) or h != k * sh or w != k * sw or n >= 65535:
+    if k < 2 or k > 8 or k & (k - 1) or h != k * sh or w != k * sw or n >= 65535:
         return 0
     return k
 
@@ -139,14 +139,14 @@ def block_masks(
     whose largest neighbouring label is i."""
     h, w = image.shape[:2]
     sh, sw = labels.shape
-    lab = labels.astype(np.uint16, copy=False)
+    lab = labels if labels.dtype == np.uint8 else labels.astype(np.uint16, copy=False)
     hi, lo = cv2.dilate(lab, _K3), cv2.erode(lab, _K3)  # border pixels: neighbours in the image only
     inner = cv2.bitwise_and(cv2.compare(lo, hi, cv2.CMP_EQ), (lo > 0).view(np.uint8))  # 1: lo == hi == label > 0
-    dense = np.zeros(keep.size, np.uint8 if keep.sum() < 255 else np.uint16)  # kept pieces as 1, 2, ...
-    dense[keep] = np.arange(1, int(keep.sum()) + 1)
+    dense = np.zeros(max(keep.size, 256), np.uint8 if keep.sum() < 255 else np.uint16)  # kept pieces as 1, 2, ...
+    dense[: keep.size][keep] = np.arange(1, int(keep.sum()) + 1)
     grown = lab.copy()
     np.copyto(grown, hi, where=lab == 0)  # a background pixel: its largest neighbouring label
-    kept = np.take(dense, grown)  # the kept piece a pixel is of, or 0
+    kept = cv2.LUT(grown, dense) if lab.dtype == dense.dtype == np.uint8 else np.take(dense, grown)  # piece or 0
     rim = ((kept > 0) & (inner == 0)).view(np.uint8)  # the rest of a piece and the background beside it
     core = kept * inner  # the kept piece of each inside pixel
     sel = boxes[keep]
@@ -162,13 +162,15 @@ def block_masks(
         crops.append(crop)
     pts = cv2.findNonZero(rim)
     if pts is not None:  # test the rim's k x k blocks at full resolution, into their crops
-        rx, ry = pts.reshape(-1, 2).T
+        rx, ry = pts.reshape(-1, 2).T.astype(np.intp)
         j = kept[ry, rx].astype(np.intp) - 1  # the piece of each rim block
-        dy, dx = np.divmod(np.arange(k * k, dtype=np.intp), k)
-        at = (k * w * ry + k * rx).astype(np.intp)[:, None] + (dy * w + dx)  # (blocks, k * k) in the image
-        px = np.take(np.ascontiguousarray(image).reshape(-1, 3), at.ravel(), axis=0)
-        start = ends[j] - cw[j] * ch[j] + (k * ry - k * s0[j, 1]) * cw[j] + k * rx - k * s0[j, 0]
-        np.put(buf, start[:, None] + dy * cw[j, None] + dx, test.plant(px, t))  # rim pixels are 0 in the crops
+        dy = np.arange(k, dtype=np.intp)
+        # a block's rows are k pixels side by side, in the image and in its crop: moved k pixels at a time
+        rows = np.ascontiguousarray(image).reshape(h * sw, 3 * k)
+        px = np.take(rows, ((k * ry)[:, None] + dy) * sw + rx[:, None], axis=0)  # (blocks, k rows, k pixels)
+        word = np.dtype(f"u{k}")  # a block row's k plant bytes as one word
+        start = (ends[j] - cw[j] * ch[j] + k * (ry - s0[j, 1]) * cw[j]) // k + rx - s0[j, 0]
+        np.put(buf.view(word), start[:, None] + dy * (cw[j] // k)[:, None], test.plant(px.reshape(-1, 3), t).view(word))
     masks, origins = [], []
     for crop, (x0, y0) in zip(crops, (k * s0).tolist(), strict=True):
         x, y, cw, ch = cv2.boundingRect(crop)
