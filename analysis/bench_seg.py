@@ -4,7 +4,9 @@ python -m analysis.bench_seg [--work out/bench/seg] [--frames 60] [--seed 0] [--
                              [--update docs/BENCHMARKS.md] [--realism clean|field] [--exg KEY=VALUE ...]
 
 - Speed: ms per 810 x 1080 frame of ``make_segmenter("exg")`` on one core (the process is pinned to
-  one CPU, OpenCV to one thread): median wall time and median thread CPU time over ``--repeat`` runs,
+  one CPU, OpenCV to one thread; glibc's malloc tuned as the replay's, ``replay.allocator.tune_malloc``,
+  or every frame-sized temporary is a fresh mmap and its page faults): median wall time and median thread
+  CPU time over ``--repeat`` runs,
   on the real LettuceMOTS frame (``../shared/data/real``, when present) and on one frame of each stage.
 - Quality: for each stage a drive is simulated (cached under ``--work``), every frame is segmented and
   scored against its ``gt.txt`` with pycocotools (AP, AP50, AP75), next to the paper's YOLOv5 numbers
@@ -26,6 +28,7 @@ import numpy as np
 
 from analysis.benchdoc import replace_section
 from analysis.seg_eval import coco_ap
+from replay.allocator import tune_malloc
 from replay.drive import open_drive
 from replay.mots import read_mots
 from replay.simulate import SimConfig, simulate
@@ -126,6 +129,8 @@ def run(
     work: Path, frames: int, seed: int, repeat: int, realism: str = "clean", exg: list[str] | None = None
 ) -> dict[str, Any]:
     pinned = one_core()
+    if tune_malloc():  # as `vegetrack replay` does: freed frame-sized buffers are reused, not faulted in again
+        pinned += ", glibc malloc tuned as in the replay"
     seg = make_segmenter("exg", exg_overrides(exg or []))
     drives = {stage: sim_drive(work, stage, frames, seed, realism=realism) for stage in STAGES}
     speed: dict[str, Any] = {}

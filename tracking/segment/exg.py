@@ -26,7 +26,9 @@ Pipeline (``ExgSegmenter.__call__``):
    With ``rim_cover=0.5`` the rim test is linear mixing: a pixel at least half leaf, between the leaf's and
    the ground's mean un-normalised index in the crop (or around it, ``rim_window_px``), so the outline sits
    at half cover beside lit soil and in a shadow alike (sharper seedling masks, 1.5-2.5 ms a frame more;
-   ``## Seedling masks`` in docs/BENCHMARKS.md). The default re-tests the rim by the index and ``t``.
+   ``## Seedling masks`` in docs/BENCHMARKS.md). The default re-tests the rim by the index and ``t``:
+   where the frame is exactly 2 (4, 8) times the work resolution, for all pieces at once, testing only the
+   rim's full-resolution pixels (:mod:`tracking.segment.rim`; the same masks as piece by piece).
 
 Pixel sizes in the config are full-resolution pixels; the defaults fit a downward camera at about
 1.4 mm/px (LettuceMOTS), and hold for images of a similar plant scale in pixels.
