@@ -57,6 +57,7 @@ def test_block_masks_are_the_crop_masks(k: int, dtype: type) -> None:
     assert block_factor(image.shape[:2], labels.shape, n) == k
     got = block_masks(image, labels.astype(dtype), boxes, keep, k, 0.05, test)
     _same(got, ref)
+    assert all(m.base is None or m.base.nbytes == m.nbytes for m in got.masks)  # no mask holds the frame's crops
     inside = sum(int(cv2.erode((labels == i).view(np.uint8), np.ones((3, 3), np.uint8)).sum()) for i in range(1, n - 1))
     assert sum(int(m.sum()) for m in got.masks) > k * k * inside  # the rim added plant pixels to the insides
 

@@ -175,7 +175,7 @@ def block_masks(
     for crop, (x0, y0) in zip(crops, (k * s0).tolist(), strict=True):
         x, y, cw, ch = cv2.boundingRect(crop)
         if cw and ch:
-            masks.append(np.ascontiguousarray(crop[y : y + ch, x : x + cw]).view(bool))
+            masks.append(crop[y : y + ch, x : x + cw].copy().view(bool))  # its own memory, not the shared buffer
             origins.append((x0 + x, y0 + y))
     n = len(masks)
     org = np.asarray(origins, np.int32).reshape(n, 2)
