@@ -163,14 +163,17 @@ def block_masks(
     pts = cv2.findNonZero(rim)
     if pts is not None:  # test the rim's k x k blocks at full resolution, into their crops
         rx, ry = pts.reshape(-1, 2).T.astype(np.intp)
-        j = kept[ry, rx].astype(np.intp) - 1  # the piece of each rim block
-        dy = np.arange(k, dtype=np.intp)
-        # a block's rows are k pixels side by side, in the image and in its crop: moved k pixels at a time
+        # a block's rows are k pixels side by side, in the image and in its crop: moved k pixels (a word) at a time
+        word = np.dtype(f"u{k}")
         rows = np.ascontiguousarray(image).reshape(h * sw, 3 * k)
-        px = np.take(rows, ((k * ry)[:, None] + dy) * sw + rx[:, None], axis=0)  # (blocks, k rows, k pixels)
-        word = np.dtype(f"u{k}")  # a block row's k plant bytes as one word
-        start = (ends[j] - cw[j] * ch[j] + k * (ry - s0[j, 1]) * cw[j]) // k + rx - s0[j, 0]
-        np.put(buf.view(word), start[:, None] + dy * (cw[j] // k)[:, None], test.plant(px.reshape(-1, 3), t).view(word))
+        dy = np.arange(k, dtype=np.intp)
+        px = np.take(rows, (k * sw * ry + rx)[:, None] + dy * sw, axis=0)  # (blocks, k rows, k pixels)
+        # by kept piece (1, 2, ...): the words of a crop row, and where block (0, 0) would start in the buffer
+        stride = np.concatenate([[0], cw // k])
+        origin = np.concatenate([[0], (ends - cw * ch) // k - s0[:, 1] * cw - s0[:, 0]])
+        j = kept[ry, rx]
+        at = (origin[j] + ry * k * stride[j] + rx)[:, None] + dy * stride[j, None]
+        np.put(buf.view(word), at, test.plant(px.reshape(-1, 3), t).view(word))
     masks, origins = [], []
     for crop, (x0, y0) in zip(crops, (k * s0).tolist(), strict=True):
         x, y, cw, ch = cv2.boundingRect(crop)
