@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from analysis.seg_same import main, same
+from analysis.seg_steps import main as steps_main
 from tracking.instances import Instances
 
 
@@ -29,3 +30,7 @@ def test_bad_tree_is_one_line_and_exit_2(tmp_path: Path, capsys) -> None:  # noq
     assert main([str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no tracking/segment/exg.py" in err[0]
+
+
+def test_steps_bad_input_is_exit_2(tmp_path: Path) -> None:
+    assert steps_main([str(tmp_path), "--drives", str(tmp_path)]) == 2
