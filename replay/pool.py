@@ -114,7 +114,10 @@ def _init(recipe: tuple[str, Any] | None) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the main process's to handle
     import cv2
 
+    from replay.allocator import tune_malloc
+
     cv2.setNumThreads(1)  # one core per worker; the pool is the parallelism
+    tune_malloc()  # a spawned worker starts with glibc's defaults: frame-sized temporaries page-fault
     _state = _WorkerState(recipe)
 
 
