@@ -88,6 +88,7 @@ def merge_groups(instances: Instances, labels: np.ndarray) -> Instances:
     if len(instances) == 0 or np.unique(labels).size == len(instances):
         return instances
     masks, origins, scores, classes = [], [], [], []
+    areas = instances.areas  # once: a property sums every mask
     for g in np.unique(labels):
         mem = np.flatnonzero(labels == g)
         if mem.size == 1:
@@ -106,7 +107,7 @@ def merge_groups(instances: Instances, labels: np.ndarray) -> Instances:
                 m[oy : oy + h, ox : ox + w] |= instances.masks[i]
             masks.append(m)
             origins.append((x0, y0))
-        big = mem[np.argmax(instances.areas[mem])]
+        big = mem[np.argmax(areas[mem])]
         scores.append(float(instances.scores[big]))
         classes.append(int(instances.classes[big]))
     return Instances.from_crops(masks, origins, instances.image_shape, np.asarray(scores), np.asarray(classes))
@@ -141,14 +142,9 @@ def split_touching(instances: Instances, pred: np.ndarray, cfg: FragmentConfig =
             owner = (d / size[None, plants]).argmin(axis=1)
             counts = np.bincount(owner, minlength=plants.size)
             if (counts >= cfg.split_min_share * xs.size).sum() >= 2:
-                parts = []
-                for k in range(plants.size):
-                    if counts[k] == 0:
-                        continue
-                    part = np.zeros_like(m)
-                    sel = owner == k
-                    part[ys[sel], xs[sel]] = True
-                    parts.append((part, (x0, y0)))
+                lab = np.zeros(m.shape, np.int32)
+                lab[ys, xs] = owner + 1
+                parts = [(lab == k + 1, (x0, y0)) for k in range(plants.size) if counts[k]]
         for part, org in parts:
             masks.append(part)
             origins.append(org)

@@ -6,6 +6,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import cv2
 import numpy as np
 from scipy import ndimage
 
@@ -77,13 +78,14 @@ class Instances:
         keep: list[int] = []
         origins = np.asarray(origins, dtype=np.int64).reshape(-1, 2)
         for i, m in enumerate(masks):
-            m = np.asarray(m, dtype=bool)
-            rows = np.flatnonzero(m.any(axis=1))
-            if rows.size == 0:
+            m = np.ascontiguousarray(m, dtype=bool)
+            if m.size == 0:
                 continue
-            cols = np.flatnonzero(m.any(axis=0))
-            r0, r1, c0, c1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
-            keep_masks.append(np.ascontiguousarray(m[r0:r1, c0:c1]))
+            c0, r0, cw, rh = cv2.boundingRect(m.view(np.uint8))  # the pixels' tight box, one C call
+            if cw == 0:
+                continue
+            tight = (cw, rh) == (m.shape[1], m.shape[0])
+            keep_masks.append(m if tight else np.ascontiguousarray(m[r0 : r0 + rh, c0 : c0 + cw]))
             keep_origins.append((int(origins[i, 0] + c0), int(origins[i, 1] + r0)))
             keep.append(i)
         n = len(keep)
@@ -126,7 +128,9 @@ class Instances:
 
     @property
     def areas(self) -> np.ndarray:
-        return np.fromiter((int(m.sum()) for m in self.masks), dtype=np.int64, count=len(self.masks))
+        return np.fromiter(
+            (cv2.countNonZero(np.ascontiguousarray(m).view(np.uint8)) if m.size else 0 for m in self.masks), dtype=np.int64, count=len(self)
+        )
 
     def full_mask(self, i: int) -> np.ndarray:
         out = np.zeros(self.image_shape, dtype=bool)
