@@ -27,7 +27,6 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy import ndimage
 
 from tracking.instances import Instances
 
@@ -55,24 +54,34 @@ class LobeConfig:
             raise ValueError("lobes: need sectors >= 4, step >= 1")
 
 
+def _median(x: np.ndarray) -> float:
+    """``np.median`` of a 1-D array by one sort (the same number, less overhead); 0 when empty."""
+    if x.size == 0:
+        return 0.0
+    s = np.sort(x)
+    k = s.size
+    return float(s[k // 2] if k % 2 else (s[k // 2 - 1] + s[k // 2]) / 2.0)
+
+
 def neighbour_pieces(mask: np.ndarray, cfg: LobeConfig = LobeConfig()) -> np.ndarray | None:
     """Label image (int32, 0 body or background, k > 0 neighbour k) of one detection's cropped bool mask, or
     None where it holds no neighbour (see the module doc). Measured on every ``step``-th pixel each way."""
     st = cfg.step
-    total = int(mask.sum())
+    total = cv2.countNonZero(np.ascontiguousarray(mask).view(np.uint8)) if mask.size else 0
     if total < max(cfg.min_body_px, cfg.min_area_px * (1.0 + 1.0 / cfg.max_share)) or total > cfg.max_body_px:
         return None  # no round body (a seedling's leaves), no room for a neighbour, or plants touching in the row
     small = np.ascontiguousarray(mask[::st, ::st])
     min_px = cfg.min_area_px / (st * st)
-    dt = cv2.distanceTransform(np.pad(small.view(np.uint8), 1), cv2.DIST_L2, 3)[1:-1, 1:-1]
+    padded = cv2.copyMakeBorder(small.view(np.uint8), 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
+    dt = cv2.distanceTransform(padded, cv2.DIST_L2, 3)[1:-1, 1:-1]
     cy, cx = np.unravel_index(int(np.argmax(dt)), dt.shape)  # the body's core: its thickest point
     ys, xs = np.nonzero(small)
     dy, dx = (ys - cy).astype(np.float32), (xs - cx).astype(np.float32)
     rho = np.sqrt(dx * dx + dy * dy)
     sector = ((np.arctan2(dy, dx) + np.float32(np.pi)) * np.float32(cfg.sectors / (2 * np.pi))).astype(np.int64)
-    extent = ndimage.maximum(rho, sector % cfg.sectors, np.arange(cfg.sectors))
-    extent = np.asarray(extent, np.float64)
-    radius = float(np.median(extent[extent > 0])) if (extent > 0).any() else 0.0
+    far_rho = np.zeros(cfg.sectors, np.float32)  # each sector's farthest pixel (0: none), as ndimage.maximum
+    np.maximum.at(far_rho, sector % cfg.sectors, rho)
+    radius = _median(far_rho[far_rho > 0].astype(np.float64))
     beyond = rho > cfg.reach * radius
     if int(beyond.sum()) < min_px:
         return None
