@@ -84,33 +84,39 @@ def group_fragments(boxes: np.ndarray, pred: np.ndarray, cfg: FragmentConfig = F
 
 def merge_groups(instances: Instances, labels: np.ndarray) -> Instances:
     """One instance per label: the union of its members' masks (score: the largest member's)."""
-    labels = np.asarray(labels)
-    if len(instances) == 0 or np.unique(labels).size == len(instances):
+    if len(instances) == 0:
         return instances
-    masks, origins, scores, classes = [], [], [], []
+    uniq, inv = np.unique(np.asarray(labels), return_inverse=True)
+    if uniq.size == len(instances):
+        return instances
+    order = np.argsort(inv, kind="stable")  # members of each group, in index order
+    bounds = np.searchsorted(inv[order], np.arange(uniq.size + 1)).tolist()
+    org = instances.origins.tolist()
     areas = instances.areas  # once: a property sums every mask
-    for g in np.unique(labels):
-        mem = np.flatnonzero(labels == g)
+    masks, origins, big = [], [], []
+    for g in range(uniq.size):
+        mem = order[bounds[g] : bounds[g + 1]]
         if mem.size == 1:
             one = int(mem[0])
             masks.append(instances.masks[one])
-            origins.append((int(instances.origins[one][0]), int(instances.origins[one][1])))
-        else:
-            x0 = int(min(instances.origins[i][0] for i in mem))
-            y0 = int(min(instances.origins[i][1] for i in mem))
-            x1 = int(max(instances.origins[i][0] + instances.masks[i].shape[1] for i in mem))
-            y1 = int(max(instances.origins[i][1] + instances.masks[i].shape[0] for i in mem))
-            m = np.zeros((y1 - y0, x1 - x0), bool)
-            for i in mem:
-                ox, oy = int(instances.origins[i][0]) - x0, int(instances.origins[i][1]) - y0
-                h, w = instances.masks[i].shape
-                m[oy : oy + h, ox : ox + w] |= instances.masks[i]
-            masks.append(m)
-            origins.append((x0, y0))
-        big = mem[np.argmax(areas[mem])]
-        scores.append(float(instances.scores[big]))
-        classes.append(int(instances.classes[big]))
-    return Instances.from_crops(masks, origins, instances.image_shape, np.asarray(scores), np.asarray(classes))
+            origins.append(org[one])
+            big.append(one)
+            continue
+        members = mem.tolist()
+        x0 = min(org[i][0] for i in members)
+        y0 = min(org[i][1] for i in members)
+        x1 = max(org[i][0] + instances.masks[i].shape[1] for i in members)
+        y1 = max(org[i][1] + instances.masks[i].shape[0] for i in members)
+        m = np.zeros((y1 - y0, x1 - x0), bool)
+        for i in members:
+            ox, oy = org[i][0] - x0, org[i][1] - y0
+            h, w = instances.masks[i].shape
+            m[oy : oy + h, ox : ox + w] |= instances.masks[i]
+        masks.append(m)
+        origins.append([x0, y0])
+        big.append(int(mem[np.argmax(areas[mem])]))  # score and class: the largest member's
+    b = np.asarray(big, np.int64)
+    return Instances.from_crops(masks, origins, instances.image_shape, instances.scores[b], instances.classes[b])
 
 
 def split_touching(instances: Instances, pred: np.ndarray, cfg: FragmentConfig = FragmentConfig()) -> Instances:
@@ -129,28 +135,31 @@ def split_touching(instances: Instances, pred: np.ndarray, cfg: FragmentConfig =
     my = cfg.centre_margin * (b[:, 3] - b[:, 1])[:, None]
     covered = ((ctr[None, :, 0] > b[:, None, 0] + mx) & (ctr[None, :, 0] < b[:, None, 2] - mx)
                & (ctr[None, :, 1] > b[:, None, 1] + my) & (ctr[None, :, 1] < b[:, None, 3] - my))  # fmt: skip
-    if not (covered.sum(axis=1) >= 2).any():
+    multi = np.flatnonzero(covered.sum(axis=1) >= 2)
+    if not multi.size:
         return instances
-    masks, origins, scores, classes = [], [], [], []
-    for i, m in enumerate(instances.masks):
+    cut: dict[int, list[np.ndarray]] = {}  # detection -> its parts, where it is split
+    for i in multi.tolist():
+        m = instances.masks[i]
         x0, y0 = (int(v) for v in instances.origins[i])
-        parts = [(m, (x0, y0))]
         plants = np.flatnonzero(covered[i])
-        if plants.size >= 2:
-            ys, xs = np.nonzero(m)
-            d = np.hypot(xs[:, None] + x0 - ctr[None, plants, 0], ys[:, None] + y0 - ctr[None, plants, 1])
-            owner = (d / size[None, plants]).argmin(axis=1)
-            counts = np.bincount(owner, minlength=plants.size)
-            if (counts >= cfg.split_min_share * xs.size).sum() >= 2:
-                lab = np.zeros(m.shape, np.int32)
-                lab[ys, xs] = owner + 1
-                parts = [(lab == k + 1, (x0, y0)) for k in range(plants.size) if counts[k]]
-        for part, org in parts:
-            masks.append(part)
-            origins.append(org)
-            scores.append(float(instances.scores[i]))
-            classes.append(int(instances.classes[i]))
-    return Instances.from_crops(masks, origins, instances.image_shape, np.asarray(scores), np.asarray(classes))
+        ys, xs = np.nonzero(m)
+        d = np.hypot(xs[:, None] + x0 - ctr[None, plants, 0], ys[:, None] + y0 - ctr[None, plants, 1])
+        owner = (d / size[None, plants]).argmin(axis=1)
+        counts = np.bincount(owner, minlength=plants.size)
+        if (counts >= cfg.split_min_share * xs.size).sum() >= 2:
+            lab = np.zeros(m.shape, np.int32)
+            lab[ys, xs] = owner + 1
+            cut[i] = [lab == k + 1 for k in range(plants.size) if counts[k]]
+    masks: list[np.ndarray] = []
+    src: list[int] = []  # the detection each part comes from
+    for i, m in enumerate(instances.masks):
+        parts = cut.get(i, [m])
+        masks.extend(parts)
+        src.extend([i] * len(parts))
+    idx = np.asarray(src, np.int64)
+    return Instances.from_crops(masks, instances.origins[idx], instances.image_shape, instances.scores[idx],
+                                instances.classes[idx])  # fmt: skip
 
 
 def regroup(instances: Instances, pred: np.ndarray, cfg: FragmentConfig = FragmentConfig()) -> Instances:
