@@ -128,9 +128,8 @@ class Instances:
 
     @property
     def areas(self) -> np.ndarray:
-        return np.fromiter(
-            (cv2.countNonZero(np.ascontiguousarray(m).view(np.uint8)) if m.size else 0 for m in self.masks), dtype=np.int64, count=len(self)
-        )
+        counts = (cv2.countNonZero(np.ascontiguousarray(m).view(np.uint8)) if m.size else 0 for m in self.masks)
+        return np.fromiter(counts, dtype=np.int64, count=len(self))
 
     def full_mask(self, i: int) -> np.ndarray:
         out = np.zeros(self.image_shape, dtype=bool)
