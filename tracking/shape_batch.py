@@ -13,7 +13,6 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
-import scipy.fft
 
 
 @dataclass(frozen=True, eq=False)
@@ -78,7 +77,7 @@ def fourier_descriptors_packed(packed: Packed, n_fd: int, floor: float) -> np.nd
     starts, lengths = packed.starts.tolist(), n.tolist()
     for i in np.flatnonzero(long).tolist():
         a = starts[i]
-        g = scipy.fft.rfft(r[a : a + lengths[i]])[:k]  # numpy's rfft bit for bit (both pocketfft), less overhead
+        g = np.fft.rfft(r[a : a + lengths[i]])[:k]  # the reference's rfft (numpy 2: less overhead than scipy.fft)
         spec[i, : g.size] = g
     mag = np.abs(spec[long]) / n[long, None]  # |Γk|
     denom = np.maximum(np.maximum(mag[:, 1], floor * mag[:, 0]), 1e-12)
