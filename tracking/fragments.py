@@ -70,10 +70,9 @@ def group_fragments(boxes: np.ndarray, pred: np.ndarray, cfg: FragmentConfig = F
     share = _inside_share(boxes, pred)
     best = share.argmax(axis=1)
     owned = share[np.arange(n), best] >= cfg.inside
-    for t in np.unique(best[owned]):
-        members = np.flatnonzero(owned & (best == t))
-        if members.size < 2:
-            continue
+    owner = np.where(owned, best, len(pred))  # len(pred): owned by no plant
+    for t in np.flatnonzero(np.bincount(owner, minlength=len(pred) + 1)[:-1] >= 2):  # plants with 2+ pieces
+        members = np.flatnonzero(owner == t)
         joined = np.concatenate([boxes[members, :2].min(axis=0), boxes[members, 2:].max(axis=0)])
         pw, ph = pred[t, 2] - pred[t, 0], pred[t, 3] - pred[t, 1]
         if joined[2] - joined[0] <= cfg.max_extent * pw and joined[3] - joined[1] <= cfg.max_extent * ph:
