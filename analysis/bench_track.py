@@ -1,12 +1,18 @@
 """Tracking speed alone: feature extraction and association per frame, ground-truth masks, both presets.
 
 python -m analysis.bench_track [--work .cache/bench_track] [--frames 80] [--runs 3] [--stages rosette,heading]
-                               [--before REV] [--json OUT.json] [--update docs/BENCHMARKS.md]
+                               [--exg DRIVE,...] [--before REV] [--json OUT.json] [--update docs/BENCHMARKS.md]
 
 For each stage a back-and-forth drive is simulated once (cached under ``--work``); its ``gt.txt``
 masks are decoded up front, then every run tracks them with a fresh tracker (``paper`` and ``field``;
 ``field`` gets the drive's odometry motion). Per frame this thread's CPU time of ``features_for`` and of
 ``tracker.update`` is recorded; reported is the median over runs of each run's mean, and the median frame.
+
+``--exg DRIVE,...``: the same for the ``field`` tracker on the segmenter's masks of these drives, as a replay
+computes them (``replay.pipeline.track_prepared``: fragments regrouped by the predicted boxes and the riders,
+lobes split, then the features; association with the drive's own motion source). The drive is segmented
+once (default config) and its instances and motions cached under ``--work``; features here include the
+regroup and the lobe split, the replay's ``features`` stage.
 
 ``--before REV``: the ``tracking`` package of git revision REV (``git archive``) is timed as well, in
 subprocesses that alternate with this tree's, one run each, so that both see the same machine; the
@@ -56,6 +62,58 @@ def motions(drive_dir: Path) -> list[Motion]:
     return motions_from_poses(poses, float(scene["gsd_mm"]))
 
 
+def exg_frames(work: Path, drive_dir: Path) -> tuple[list[tuple[Any, Any, int]], float | None]:
+    """(instances, motion, frame index) per frame of the default segmenter and motion source over a drive,
+    and the drive's ground sampling; cached under ``work`` (every run and both trees of ``--before`` time
+    the same masks)."""
+    import pickle
+
+    cache = work / f"exg-{drive_dir.name}.pkl"
+    if cache.is_file():
+        cached: tuple[list[tuple[Any, Any, int]], float | None] = pickle.loads(cache.read_bytes())
+        return cached
+    from replay.drive import open_drive
+    from replay.pipeline import build, prepare
+    from replay.session import build_config
+
+    drv = open_drive(drive_dir)
+    pipe = build(drv, build_config())
+    out = []
+    for p in prepare(drv.frames(pipe.topic, pipe.selection), pipe.instances):
+        out.append((p.instances, pipe.motion(p.frame) if pipe.motion is not None else None, p.frame.index))
+    cache.parent.mkdir(parents=True, exist_ok=True)
+    cache.write_bytes(pickle.dumps((out, pipe.geometry.gsd_mm)))
+    return out, pipe.geometry.gsd_mm
+
+
+def time_replay_tracking(frames: list[tuple[Any, Any, int]], gsd_mm: float | None) -> np.ndarray:
+    """(frames, 2) thread CPU seconds of a replay's features stage (regroup, lobes, features) and of the
+    association (update and riders), ``field`` tracker, as ``replay.pipeline.track_prepared`` runs them."""
+    import dataclasses
+
+    from tracking.field_tracker import FieldTracker
+    from tracking.fragments import Riders, regroup
+    from tracking.segment.lobes import split_lobes
+
+    cfg = preset("field")
+    if gsd_mm is not None:
+        cfg = dataclasses.replace(cfg, fieldmap=dataclasses.replace(cfg.fieldmap, gsd_mm=gsd_mm))
+    tracker = FieldTracker(cfg)
+    riders = Riders(cfg.fieldmap.gsd_mm, cfg.fragments)
+    out = np.zeros((len(frames), 2))
+    cpu = time.thread_time
+    for t, (ins, mo, index) in enumerate(frames):
+        c0 = cpu()
+        if len(ins):
+            ins = split_lobes(regroup(ins, riders.union(*tracker.predicted_tracks(mo)), cfg.fragments), cfg.lobes)
+        shape = features_for(ins, cfg.features)
+        c1 = cpu()
+        ids = tracker.update(ins, shape, index, mo).plant_ids
+        riders.observe(ids, shape.centroid, shape.area, shape.complete, shape.ratio)
+        out[t] = (c1 - c0, cpu() - c1)
+    return out
+
+
 def time_tracking(frames: list[Any], moves: list[Motion] | None, name: str) -> np.ndarray:
     """(frames, 2) thread CPU seconds of features and of association for one fresh tracker."""
     cfg = preset(name)
@@ -80,7 +138,9 @@ def markdown(res: dict[str, Any], command: str) -> str:
         "",
         "Ground-truth masks of simulated back-and-forth drives, thread CPU time per frame: the mean of a run "
         "(median over runs) and the median frame. Features: contours, FD, ellipse, area, perimeter; association: "
-        "Kalman, candidates, costs, gating, Hungarian, store (and the field map for `field`).",
+        "Kalman, candidates, costs, gating, Hungarian, store (and the field map for `field`). Rows `(exg)`: the "
+        "segmenter's masks of a drive through a replay's stages (`--exg`): features then include the regroup of "
+        "fragments and the lobe split, association the riders.",
         "",
         "| drive | tracker | plants in view | features ms | association ms | total ms "
         "| median frame: features / association ms |",
@@ -122,6 +182,7 @@ def _one_run(a: argparse.Namespace, first: Path) -> list[dict[str, Any]]:
         out = Path(tmp) / "rows.json"
         cmd = [sys.executable, "-m", "analysis.bench_track", "--work", str(Path(a.work).resolve())]
         cmd += ["--frames", str(a.frames), "--runs", "1", "--stages", a.stages, "--json", str(out)]
+        cmd += ["--exg", a.exg] if getattr(a, "exg", None) else []
         subprocess.run(cmd, env=env, cwd=first, check=True, stdout=subprocess.DEVNULL)
         res = json.loads(out.read_text())
         if Path(res["tracking_package"]).resolve() != (first / "tracking").resolve():
@@ -153,12 +214,26 @@ def before_after(a: argparse.Namespace, rev: str) -> list[dict[str, Any]]:
     return out
 
 
+def _row(stage: str, tracker: str, in_view: list[int], runs: list[np.ndarray]) -> dict[str, Any]:
+    """A table row from the runs' (frames, 2) ms of features and association."""
+    return {
+        "stage": stage,
+        "tracker": tracker,
+        "plants_in_view": float(np.mean(in_view)),
+        "features_ms": float(np.median([r[:, 0].mean() for r in runs])),
+        "associate_ms": float(np.median([r[:, 1].mean() for r in runs])),
+        "features_ms_frame_median": float(np.median(np.concatenate(runs)[:, 0])),
+        "associate_ms_frame_median": float(np.median(np.concatenate(runs)[:, 1])),
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m analysis.bench_track", description=__doc__.split("\n\n")[0])
     ap.add_argument("--work", default=".cache/bench_track")
     ap.add_argument("--frames", type=int, default=80)
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--stages", default="rosette,heading")
+    ap.add_argument("--exg", default=None, metavar="DRIVE,...", help="also time a replay's stages on these drives")
     ap.add_argument("--before", default=None, metavar="REV", help="also time REV's tracking package (A/B)")
     ap.add_argument("--json", default=None, metavar="OUT.json")
     ap.add_argument("--update", default=None, metavar="BENCHMARKS.md", help="replace its ## Tracking speed section")
@@ -173,17 +248,13 @@ def main(argv: list[str] | None = None) -> int:
         moves = motions(d)[: len(frames)]
         for name in ("paper", "field"):
             runs = [time_tracking(frames, moves if name == "field" else None, name) * 1e3 for _ in range(a.runs)]
-            row = {
-                "stage": stage,
-                "tracker": name,
-                "plants_in_view": float(np.mean([len(f) for f in frames])),
-                "features_ms": float(np.median([r[:, 0].mean() for r in runs])),
-                "associate_ms": float(np.median([r[:, 1].mean() for r in runs])),
-                "features_ms_frame_median": float(np.median(np.concatenate(runs)[:, 0])),
-                "associate_ms_frame_median": float(np.median(np.concatenate(runs)[:, 1])),
-            }
-            res["rows"].append(row)
-            print(json.dumps(row), flush=True)
+            res["rows"].append(_row(stage, name, [len(f) for f in frames], runs))
+            print(json.dumps(res["rows"][-1]), flush=True)
+    for path in filter(None, (a.exg or "").split(",")):
+        exg, gsd = exg_frames(Path(a.work), Path(path))
+        runs = [time_replay_tracking(exg, gsd) * 1e3 for _ in range(a.runs)]
+        res["rows"].append(_row(f"{Path(path).name} (exg)", "field (replay)", [len(f[0]) for f in exg], runs))
+        print(json.dumps(res["rows"][-1]), flush=True)
     if a.before:
         res.update(before=a.before, runs=a.runs, pairs=before_after(a, a.before))
         for pair in res["pairs"]:
