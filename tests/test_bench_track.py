@@ -54,3 +54,21 @@ def test_before_after_pairs_runs_and_takes_medians(monkeypatch, tmp_path):
         "python -m analysis.bench_track --before HEAD",
     )
     assert "| rosette | paper | 3.000 | 1.500 | 2.00 | 0.500 | 0.500 | 1.00 |" in text
+
+
+def test_replay_tracking_times_every_frame_of_segmented_masks():
+    import numpy as np
+
+    from tracking.instances import Instances
+    from tracking.motion import Motion
+
+    frames = []
+    for t in range(4):  # two square plants moving down 10 px a frame, with a known motion
+        lab = np.zeros((200, 300), np.int32)
+        lab[40 + 10 * t : 90 + 10 * t, 40:90] = 1
+        lab[40 + 10 * t : 100 + 10 * t, 180:240] = 2
+        frames.append((Instances.from_label_image(lab), Motion(0.0, 10.0, 0.0, 1.0, "odometry"), t))
+    ms = bench_track.time_replay_tracking(frames, 1.4)
+    assert ms.shape == (4, 2) and np.isfinite(ms).all() and (ms >= 0).all()
+    row = bench_track._row("x (exg)", "field (replay)", [len(f[0]) for f in frames], [ms * 1e3])
+    assert row["plants_in_view"] == 2.0 and row["features_ms"] == pytest.approx(ms[:, 0].mean() * 1e3)
