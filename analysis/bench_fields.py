@@ -23,7 +23,9 @@ Measures per drive:
   edges (``kind`` neighbour): off-row vegetation a user finds in ``weeds.parquet`` too, but no weeding target, so
   scored apart from the weeds. **apart**: weed recall over the weeds that stand clear of every crop plant
   (no pixel within ``TOUCH_PX`` of a crop mask) in at least one frame; the rest, **touching**, lie under or against
-  a crop plant's leaves whenever seen, where a vegetation threshold sees one plant.
+  a crop plant's leaves whenever seen, where a vegetation threshold sees one plant. **weed precision**: the share
+  of ``weeds.parquet`` rows that match a true weed, volunteer or next-bed plant most often (the rest match a crop
+  plant, a piece of one, or nothing). Weed scoring: :mod:`analysis.weed_score`.
 - **HOTA / AssA**: TrackEval on the crop plants under their final (stitched) IDs; ``online`` is ``tracks.txt``
   (online IDs, weeds included).
 - **sprayed once**: of the true plants whose centroid crosses the nozzle line, the share sprayed exactly once
@@ -46,7 +48,6 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 import polars as pl
 from pycocotools import mask as mask_utils
@@ -55,6 +56,7 @@ from scipy.optimize import linear_sum_assignment
 from analysis.audit import audit_ground_truth
 from analysis.benchdoc import publish
 from analysis.evaluate import evaluate_rows, read_rows
+from analysis.weed_score import CROP_CLASS, MIN_GT_FRAMES, WEED_CLASS, touching_crop, weed_precision, weed_recall
 from replay.session import ReplayConfig, replay_drive
 from replay.simulate import SimConfig, simulate
 from replay.simulate.config import MOTIONS, STAGES
@@ -62,11 +64,6 @@ from tracking.errors import Warnings
 
 PROFILES = ("field", "clean")
 FRAMES = {"forward": 120, "back-forth": 245}
-MIN_GT_FRAMES = 5
-MIN_WEED_CM2 = 2.0
-TOUCH_PX = 4  # a weed this close to a crop plant's mask touches it (the segmenter's closing bridges such gaps)
-NEIGHBOUR = "neighbour"  # gt_weeds.parquet kind of the neighbouring beds' plants (scored apart from weeds)
-CROP_CLASS, WEED_CLASS = 1, 2
 
 
 def sim_config(profile: str, stage: str, motion: str, seed: int) -> SimConfig:
@@ -103,62 +100,6 @@ def class_rows(rows: dict[int, Any], *cls: int) -> dict[int, Any]:
         if keep:
             out[f] = ([ids[k] for k in keep], [classes[k] for k in keep], [rles[k] for k in keep])
     return out
-
-
-def touching_crop(every: dict[int, Any], touch_px: int = TOUCH_PX) -> set[int]:
-    """The weeds (class 2) within ``touch_px`` of a crop plant's mask (class 1) in every frame they are seen."""
-    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * touch_px + 1, 2 * touch_px + 1))
-    seen: set[int] = set()
-    apart: set[int] = set()
-    for ids, classes, rles in every.values():
-        crop = [k for k, c in enumerate(classes) if c == CROP_CLASS]
-        weeds = [k for k, c in enumerate(classes) if c == WEED_CLASS]
-        seen.update(ids[k] for k in weeds)
-        todo = [k for k in weeds if ids[k] not in apart]
-        if not todo:
-            continue
-        if not crop:
-            apart.update(ids[k] for k in todo)
-            continue
-        box = np.asarray(mask_utils.toBbox(rles), np.float64).reshape(-1, 4)
-        lo, hi = box[:, :2] - touch_px, box[:, :2] + box[:, 2:] + touch_px
-        near = np.asarray((lo[todo][:, None] <= hi[crop][None]).all(2) & (hi[todo][:, None] >= lo[crop][None]).all(2))
-        grown = None
-        for i, k in enumerate(todo):
-            if not near[i].any():
-                apart.add(ids[k])
-                continue
-            if grown is None:
-                union = mask_utils.decode([rles[c] for c in crop]).any(2).astype(np.uint8)
-                grown = cv2.dilate(union, disc).astype(bool)
-            if not (mask_utils.decode(rles[k]).astype(bool) & grown).any():
-                apart.add(ids[k])
-    return seen - apart
-
-
-def weed_recall(gt_weeds: pl.DataFrame, weed_frames: Counter, weeds: pl.DataFrame, per_track: dict[int, Counter],
-                neighbours: bool = False, leave_out: frozenset[int] | set[int] = frozenset()
-                ) -> tuple[float | None, int]:  # fmt: skip
-    """Share of true weeds over 2 cm² seen in ≥ 5 frames that a ``weeds.parquet`` row matches, and their count.
-
-    ``neighbours``: score the neighbouring beds' plants (``kind`` neighbour) instead of the bed's weeds and
-    volunteers (every other kind; every row where there is no ``kind``), less the ``leave_out`` IDs. A row
-    matches the true object its online tracks (``track_ids``) matched in the most frames; ``None`` where there
-    is no such object to find.
-    """
-    kind = pl.col("kind") == NEIGHBOUR if "kind" in gt_weeds.columns else pl.lit(False)
-    big_rows = gt_weeds.filter((pl.col("area_cm2") > MIN_WEED_CM2) & (kind if neighbours else ~kind))
-    big = set(big_rows["weed_id"].to_list()) - set(leave_out)
-    wanted = {w for w in big if weed_frames.get(w, 0) >= MIN_GT_FRAMES}
-    found: set[int] = set()
-    for ids in weeds["track_ids"].to_list():
-        cnt: Counter = Counter()
-        for t in str(ids or "").split(";"):
-            if t:
-                cnt.update(per_track.get(int(t), Counter()))
-        if cnt:
-            found.add(cnt.most_common(1)[0][0])
-    return (len(found & wanted) / len(wanted) if wanted else None), len(wanted)
 
 
 def measure(drive_dir: Path, out: Path) -> dict[str, Any]:
@@ -204,7 +145,9 @@ def measure(drive_dir: Path, out: Path) -> dict[str, Any]:
 
     gw_path = drive_dir / "gt_weeds.parquet"
     (recall, n_weeds), (next_recall, n_next), (apart_recall, n_apart) = (None, 0), (None, 0), (None, 0)
+    precision = None
     if gw_path.is_file():
+        precision = weed_precision(weeds, per_track)
         gw, weed_frames = pl.read_parquet(gw_path), Counter(i for g in weed_gt.values() for i in g[0])
         recall, n_weeds = weed_recall(gw, weed_frames, weeds, per_track)
         next_recall, n_next = weed_recall(gw, weed_frames, weeds, per_track, neighbours=True)
@@ -226,6 +169,7 @@ def measure(drive_dir: Path, out: Path) -> dict[str, Any]:
         "weeds": len(weeds),
         "weeds_off_crop": sum(1 for p in weed_ids if owner.get(p) not in frames_seen) / max(len(weed_ids), 1),
         "weed_recall": recall,
+        "weed_precision": precision,
         "weeds_truth": n_weeds,
         "weed_recall_apart": apart_recall,
         "weeds_apart": n_apart,
@@ -295,7 +239,8 @@ def markdown(res: dict[str, Any], command: str) -> str:
         f"profile `field`: {field_desc}; `clean`: today's drives without weeds. Default "
         "replay (exg, tracker `field`, offline stitching and crop rows). Means over the seeds; `plants − truth` "
         "lists each seed's difference between `plants.parquet` rows and the true plants seen in the replayed "
-        "frames. Crop precision/recall, crop labelled weed, weeds matching no crop plant, weed recall (the bed's "
+        "frames. Crop precision/recall, crop labelled weed, weeds matching no crop plant, weed precision (rows of "
+        "`weeds.parquet` matching a true weed, volunteer or next-bed plant), weed recall (the bed's "
         "weeds and volunteers over 2 cm² seen in ≥ 5 frames that a `weeds.parquet` row matches; `-`: no weed ground "
         "truth), weeds apart (of those weeds, summed over the seeds, the ones clear of every crop plant in some "
         "frame; the others lie under or against a crop plant's leaves whenever seen) and their recall, next-bed "
@@ -307,9 +252,9 @@ def markdown(res: dict[str, Any], command: str) -> str:
         "ground truth.",
         "",
         "| profile | stage | motion | plants − truth | crop prec % | crop rec % | crop as weed % | weeds "
-        "| weeds off crop % | weed rec % | weeds apart | apart rec % | next-bed rec % | HOTA | AssA | HOTA online "
-        "| AssA online | merged | sprayed once % | twice | stitch doubles |",
-        "|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| weeds off crop % | weed prec % | weed rec % | weeds apart | apart rec % | next-bed rec % | HOTA | AssA "
+        "| HOTA online | AssA online | merged | sprayed once % | twice | stitch doubles |",
+        "|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     groups = cells.group_by("profile", "stage", "motion", maintain_order=True)
     for (profile, stage, motion), g in groups:
@@ -321,7 +266,8 @@ def markdown(res: dict[str, Any], command: str) -> str:
 
         lines.append(
             f"| {profile} | {stage} | {motion} | {diffs} | {m('crop_precision', 100)} | {m('crop_recall', 100)} "
-            f"| {m('crop_as_weed', 100)} | {m('weeds')} | {m('weeds_off_crop', 100)} | {m('weed_recall', 100)} "
+            f"| {m('crop_as_weed', 100)} | {m('weeds')} | {m('weeds_off_crop', 100)} | {m('weed_precision', 100)} "
+            f"| {m('weed_recall', 100)} "
             f"| {_share(g, 'weeds_apart', 'weeds_truth')} | {m('weed_recall_apart', 100)} "
             f"| {m('next_bed_recall', 100)} | {m('HOTA')} | {m('AssA')} "
             f"| {m('HOTA_online')} | {m('AssA_online')} | {m('merged')} | {m('sprayed_once', 100)} "

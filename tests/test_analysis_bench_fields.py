@@ -7,8 +7,9 @@ from collections import Counter
 import numpy as np
 import polars as pl
 
-from analysis.bench_fields import class_rows, markdown, match_tracks, touching_crop, weed_recall
+from analysis.bench_fields import class_rows, markdown, match_tracks
 from analysis.evaluate import _rows_from_instances
+from analysis.weed_score import touching_crop, weed_precision, weed_recall
 from tracking.instances import Instances
 
 
@@ -37,17 +38,19 @@ def test_markdown_states_each_target():
     cells = [
         {"profile": "field", "stage": s, "motion": "back-forth", "seed": 0, **cell} for s in ("seedling", "heading")
     ]
-    cells[0].update(weed_recall=0.95, next_bed_recall=0.5, weed_recall_apart=1.0, weeds_apart=9, weeds_truth=10)
+    cells[0].update(weed_recall=0.95, weed_precision=0.8, next_bed_recall=0.5, weed_recall_apart=1.0, weeds_apart=9,
+                    weeds_truth=10)  # fmt: skip
     cells[1] = {**cells[1], "AssA": 80.0, "sprayed_once": 0.9, "weed_recall": 0.8}
-    cells.append({**cells[0], "profile": "clean", "weed_recall": None, "next_bed_recall": None,
+    cells.append({**cells[0], "profile": "clean", "weed_recall": None, "weed_precision": None, "next_bed_recall": None,
                   "weed_recall_apart": None, "weeds_apart": 0, "weeds_truth": 0})  # fmt: skip
     md = markdown({"cells": cells, "seeds": 1, "load_avg": 3.0, "stand_in": True}, "cmd")
     assert md.startswith("## Real-field profile\n") and "| field | seedling | back-forth | +1 |" in md
     assert "plants within ±1 of the truth on every drive: met" in md
     assert "sprayed once on every drive: missed (lowest 90.0%)" in md
     assert "AssA ≥ 95 (seedling, rosette) / 90 (heading): missed" in md
-    assert "| 100.0 | 95.0 | 9 of 10 | 100.0 | 50.0 | 90.0 |" in md and "| clean | seedling | back-forth | +1 |" in md
-    assert "| 100.0 | - | - | - | - | 90.0 |" in md  # no weed ground truth on the clean profile
+    assert "| 100.0 | 80.0 | 95.0 | 9 of 10 | 100.0 | 50.0 | 90.0 |" in md
+    assert "| clean | seedling | back-forth | +1 |" in md
+    assert "| 100.0 | - | - | - | - | - | 90.0 |" in md  # no weed ground truth on the clean profile
     verdict = "weeds over 2 cm² (the bed's weeds and volunteers) found on every drive: missed (lowest 80.0%, "
     assert verdict + "heading seed 0; 1 of 2 drives)" in md
     assert "× 1 seed (seed 0);" in md
@@ -96,3 +99,10 @@ def test_touching_crop_is_the_weeds_against_a_crop_plant_in_every_frame_seen():
     every = _rows_from_instances(rows)
     assert touching_crop(every) == {2001}
     assert touching_crop(every, touch_px=1) == set()
+
+
+def test_weed_precision_is_the_share_of_weed_rows_matching_a_true_weed():
+    per_track = {8: Counter({2001: 4}), 7: Counter({1001: 4}), 5: Counter({2002: 3, 1001: 1})}
+    rows = pl.DataFrame({"weed_id": [20, 21, 22, 23], "track_ids": ["8", "7", "5", "99"]})
+    assert weed_precision(rows, per_track) == 0.5  # 8 and 5 match weeds; 7 the crop plant, 99 nothing
+    assert weed_precision(rows.head(0), per_track) is None
