@@ -77,13 +77,15 @@ def test_a_seedling_sized_detection_stays_whole() -> None:
     assert neighbour_pieces(m.astype(bool), LobeConfig(min_body_px=0, min_area_px=50)) is not None
 
 
-def test_a_detection_over_max_body_stays_whole() -> None:
+def test_a_head_sheds_its_weed_unless_over_max_body() -> None:
     m = np.zeros((300, 300), np.uint8)
-    _disc(m, (120, 150), 70)  # a heading plant's size: it touches its row neighbours
-    _disc(m, (120 + 70 + 6 + 25, 150), 25)
+    _disc(m, (120, 150), 70)  # a heading plant's size (≈ 15,000 px)
+    _disc(m, (120 + 70 + 6 + 25, 150), 25)  # a weed its leaf tip touches
     cv2.line(m, (188, 150), (198, 150), 1, thickness=3)
-    assert neighbour_pieces(m.astype(bool)) is None
-    assert neighbour_pieces(m.astype(bool), LobeConfig(max_body_px=10**6)) is not None
+    groups = neighbour_pieces(m.astype(bool))
+    assert groups is not None and int(groups.max()) == 1
+    assert abs(int((groups == 1).sum()) - int(np.pi * 25**2)) < 0.25 * np.pi * 25**2
+    assert neighbour_pieces(m.astype(bool), LobeConfig(max_body_px=12000)) is None
 
 
 def test_the_tracker_config_switches_the_split_in_the_pipeline() -> None:

@@ -75,6 +75,7 @@ def test_a_fragment_riding_beside_its_plant_joins_it():
         ((2, 5, 25, 1.10, 0.13, 6.0), "10 cm off: beyond the plant's extent"),
         ((2, 0, 60, 1.03, 0.14, 6.0), "seen alone for most of its life: a plant of its own"),
         ((2, 5, 25, 1.03, 0.14, np.nan), "never seen complete: a neighbour's sliver at the image edge"),
+        ((2, 5, 25, 1.03, 0.14, 2.0), "a fifteenth of the plant: a small weed beside it, not a leaf"),
     ],
 )
 def test_what_is_not_a_rider(rider, why):

@@ -7,7 +7,8 @@ one frame (riders aside), and its mean position must stay within the radius of t
 
 Before that, a **rider** joins its plant: a track seen beside another (in at least ``rider_min_shared``
 frames), within the plant's extent of it in nearly every frame both were seen (``rider_share``), that is
-either smaller (at most ``rider_max_area_share`` of its area) and seen beside it for most of its own life
+either smaller (at most ``rider_max_area_share`` of its area, at least ``rider_min_area_share``: a small weed
+beside a plant is no leaf of it) and seen beside it for most of its own life
 (``rider_own_share``; a fragment of the plant, a leaf the threshold cut off, tracked as a track of its
 own), or at the same place (median positions within ``min_radius_m``) and seen together in at most
 ``rider_turns`` of their frames (the plant's two tracks taking turns after its pieces were joined online).
@@ -36,6 +37,7 @@ class StitchConfig:
     rider_extent_scale: float = 2.5  # a plant's extent: this times the joint equivalent radius of the two, ...
     rider_max_m: float = 0.09  # ... at most this (in-row neighbours are >= 0.15 m apart)
     rider_max_area_share: float = 0.7  # a rider is at most this share of its plant's area (seedlings split ~1:2)
+    rider_min_area_share: float = 0.12  # ... and at least this: a leaf of its plant, not a small weed beside it
     rider_min_shared: int = 3  # seen beside it in at least this many frames ...
     rider_share: float = 0.9  # ... and within its extent in this share of them, ...
     rider_own_share: float = 0.6  # ... and in this share of its own (a fragment; the rest: pieces at an edge)
@@ -174,7 +176,7 @@ def riders(tracks: TrackSummary, cfg: StitchConfig = StitchConfig()) -> dict[int
         d = float(np.hypot(*(tracks.xy[small] - tracks.xy[big])))
         fragment = (
             known[small]
-            and area[small] <= cfg.rider_max_area_share * area[big]
+            and cfg.rider_min_area_share * area[big] <= area[small] <= cfg.rider_max_area_share * area[big]
             and (
                 close >= cfg.rider_own_share * tracks.frames[small].size and d <= _extent(area[small] + area[big], cfg)
             )

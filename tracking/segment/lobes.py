@@ -14,8 +14,9 @@ nearest seed, the body's core or a neighbour's (a Voronoi cut). A neighbour touc
 stretch (at most ``max_neck`` times the root of its area), where a plant's own leaf cut at the reach is cut
 across its whole width: only such neighbours become instances of their own, everything else stays with the
 body. Detections under ``min_body_px`` are left whole (a seedling's leaves and cotyledons have no round
-body to measure; splitting them cuts the plant), and so are those over ``max_body_px`` (plants that big touch
-their row neighbours, whose leaves are what lies beyond the body; :mod:`tracking.fragments` cuts those).
+body to measure; splitting them cuts the plant). Heads are split too: touching row neighbours are cut apart
+before (the segmenter's split, :mod:`tracking.fragments`), so what a head's detection holds beyond its body
+is a weed, not a neighbour's leaves (``max_body_px`` leaves larger detections whole; default: no bound).
 Crop or weed is then the crop rows' call
 (:mod:`tracking.rows`, :mod:`tracking.rowplants`).
 A detection cut by the image edge is left whole: the part in view says nothing of the plant's body.
@@ -38,7 +39,7 @@ class LobeConfig:
 
     enabled: bool = True
     min_body_px: int = 4000  # only detections this large have a body (≈ 78 cm²: rosettes on; seedlings never)
-    max_body_px: int = 12000  # larger plants touch their row neighbours: what lies beyond is their leaves
+    max_body_px: int | None = None  # larger detections are left whole (None: no bound)
     min_area_px: int = 100  # a neighbour has this many pixels at least (≈ 2 cm² at 1.4 mm/px, as keep_area_px)
     max_share: float = 0.35  # ... and at most this share of the rest (a plant's halves stay together)
     reach: float = 1.5  # vegetation farther than this times the body's radius from its core is beyond it
@@ -47,7 +48,8 @@ class LobeConfig:
     step: int = 2  # measured on every step-th pixel each way (the segmenter works at half resolution too)
 
     def __post_init__(self) -> None:
-        if not 0 <= self.min_body_px <= self.max_body_px or self.min_area_px < 1:
+        top = self.max_body_px if self.max_body_px is not None else self.min_body_px
+        if not 0 <= self.min_body_px <= top or self.min_area_px < 1:
             raise ValueError("lobes: need 0 <= min_body_px <= max_body_px, min_area_px >= 1")
         if not 0 < self.max_share < 1 or self.reach <= 0:
             raise ValueError("lobes: need 0 < max_share < 1, reach > 0")
@@ -60,8 +62,10 @@ def neighbour_pieces(mask: np.ndarray, cfg: LobeConfig = LobeConfig()) -> np.nda
     None where it holds no neighbour (see the module doc). Measured on every ``step``-th pixel each way."""
     st = cfg.step
     total = int(mask.sum())
-    if total < max(cfg.min_body_px, cfg.min_area_px * (1.0 + 1.0 / cfg.max_share)) or total > cfg.max_body_px:
-        return None  # no round body (a seedling's leaves), no room for a neighbour, or plants touching in the row
+    if total < max(cfg.min_body_px, cfg.min_area_px * (1.0 + 1.0 / cfg.max_share)):
+        return None  # no round body (a seedling's leaves), or no room for a neighbour
+    if cfg.max_body_px is not None and total > cfg.max_body_px:
+        return None
     small = np.ascontiguousarray(mask[::st, ::st])
     min_px = cfg.min_area_px / (st * st)
     dt = cv2.distanceTransform(np.pad(small.view(np.uint8), 1), cv2.DIST_L2, 3)[1:-1, 1:-1]
