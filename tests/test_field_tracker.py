@@ -221,3 +221,42 @@ def test_touching_look_alike_plants_in_a_column_keep_their_ids():
     frames = _drive(plants, keys, poses)
     tr, res = _track("field", frames, poses)
     assert _consistent(frames, res) == (0, 0)
+
+
+def test_a_plant_never_seen_complete_is_placed_by_its_largest_sighting():
+    # a round plant (radius 80 px) entering at the bottom edge as the camera backs: the more of it is in view,
+    # the closer the visible part's centroid lies to the plant's centre
+    fm = FieldMap(FieldConfig(gsd_mm=1.4), (1080, 810))
+    truth = fm.to_field(np.array([[360.0, 1130.0]]))[0]
+    errors = []
+    for k in range(3):
+        fm.set_pose(np.array([-0.05 * k, 0.0, 0.0]))
+        yc = fm.to_image(truth[None])[0, 1]
+        box = np.array([[280.0, yc - 80.0, 440.0, 1080.0]])
+        cen = np.array([[360.0 + 10.0 * (2 - k), (yc - 80.0 + 1080.0) / 2]])  # a lobe first: off its axis too
+        fm.observe(np.array([1]), box, cen, np.array([False]))
+        got = fm.positions(np.array([1]))[0]
+        assert np.allclose(got, fm.to_field(cen)[0])
+        errors.append(np.hypot(*(got - truth)))
+    assert errors[2] < errors[1] < errors[0]
+    # a smaller sighting later (leaving again) does not move it back; a complete one takes over
+    last = fm.positions(np.array([1]))[0]
+    no = np.array([False])
+    fm.observe(np.array([1]), np.array([[300.0, 1040.0, 420.0, 1080.0]]), np.array([[330.0, 1060.0]]), no)
+    assert np.allclose(fm.positions(np.array([1]))[0], last)
+    fm.observe(np.array([1]), np.array([[300.0, 900.0, 420.0, 1020.0]]), np.array([[360.0, 960.0]]), np.array([True]))
+    assert np.allclose(fm.positions(np.array([1]))[0], fm.to_field(np.array([[360.0, 960.0]]))[0])
+
+
+def test_a_box_cut_by_the_edge_is_carried_a_plant_size_not_to_the_edge():
+    # a sliver at the bottom edge, then the camera moves on: near the edge the predicted box still reaches it
+    # (the hidden part comes into view), far from it the box keeps to the plant's size
+    fm = FieldMap(FieldConfig(gsd_mm=1.4), (1080, 810))
+    no = np.array([False])
+    fm.observe(np.array([1]), np.array([[350.0, 1030.0, 530.0, 1080.0]]), np.array([[440.0, 1060.0]]), no)
+    for shift_px, reaches in ((40.0, True), (1300.0, False)):
+        fm.set_pose(np.array([-shift_px * 0.0014, 0.0, 0.0]))  # backing: the plant moves up, away from the edge
+        b = fm.predicted_boxes(np.array([1]), np.array([True]), clip=False)[0]
+        assert b[1] == pytest.approx(1030.0 - shift_px)
+        assert bool(b[3] >= 1080.0) == reaches
+        assert b[3] - b[1] <= 50.0 + 180.0 + 1e-9  # at most the seen box plus its longer side

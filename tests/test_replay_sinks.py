@@ -295,3 +295,19 @@ def test_a_fragment_beside_its_plant_is_held_whatever_it_crosses_first(dy):
     unguarded = SprayPlanner(SprayConfig(nozzle_row_px=100.0, guard=False), gsd_mm=GSD)
     again = [e for tf in pass_frames(plants, np.arange(-40, 60) * 4.0, radius=8) for e in unguarded.update(tf)]
     assert sorted(e.plant_id for e in again) == [1, 2, 3] and unguarded.suppressed == []
+
+
+def test_a_plant_never_seen_complete_is_placed_where_the_field_map_last_put_it():
+    from replay.sinks.plants import plant_aggregates
+
+    n = 4  # plant 1 entering at the edge (its estimate improving), plant 2 seen complete in two of its frames
+    obs = pl.DataFrame({
+        "plant_id": [1] * n + [2] * n, "frame": list(range(n)) * 2, "t_ns": list(range(n)) * 2,
+        "complete": [False] * n + [False, True, True, False], "match": ["tracked"] * 2 * n,
+        "touches_edge": [False] * 2 * n, "x_px": [1.0] * 2 * n, "y_px": [1.0] * 2 * n,
+        "along_m": [0.90, 0.93, 0.97, 0.99, 2.0, 2.1, 2.2, 2.3], "across_m": [0.1, 0.12, 0.13, 0.14] + [0.5] * n,
+        **{c: [1.0] * 2 * n for c in ("area_px", "area_cm2", "perimeter_px", "major_px", "minor_px", "ratio", "angle")},
+    })  # fmt: skip
+    agg = plant_aggregates(obs.sample(fraction=1.0, shuffle=True, seed=3))
+    assert agg["along_m"].to_list() == [0.99, pytest.approx(2.15)]
+    assert agg["across_m"].to_list() == [0.14, 0.5]

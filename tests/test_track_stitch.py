@@ -89,3 +89,11 @@ def test_two_tracks_taking_turns_at_one_place_are_one_plant():
     rows.append((3, 0, 40, 1.18, 0.13, 20.0))  # the neighbour, seen with both all along
     m = stitch(track_summary(*_obs(rows)))
     assert m == {1: 1, 2: 1, 3: 3}
+
+
+def test_a_weed_beside_a_seedling_is_no_rider_but_its_cut_off_leaf_is():
+    # measured on a field seedling drive: a 46 cm² seedling, a 11 cm² weed 8.6 cm from its centre and a leaf
+    # the threshold cut off 4.5 cm from it, all seen in the same frames
+    plant, leaf, weed = (1, 0, 30, 1.00, 0.10, 46.0), (2, 0, 30, 1.03, 0.134, 16.0), (3, 0, 30, 1.05, 0.03, 11.0)
+    m = stitch(track_summary(*_obs([plant, leaf, weed])))
+    assert m == {1: 1, 2: 1, 3: 3}

@@ -194,6 +194,7 @@ class FieldMap:
         self.last_wh = np.zeros((cap, 2))
         self.last_complete = np.zeros(cap, bool)
         self.last_cut = np.zeros((cap, 4), bool)  # the last box touched the image's left, top, right, bottom
+        self.cut_area = np.zeros(cap)  # never seen complete: box area (px²) of the sighting its position is from
 
     def set_image_shape(self, image_shape: tuple[int, int]) -> None:
         h, w = int(image_shape[0]), int(image_shape[1])
@@ -233,7 +234,8 @@ class FieldMap:
         if n <= cap:
             return
         new = max(2 * cap, n)
-        for name, fill in (("xy", np.nan), ("weight", 0), ("box_off", 0), ("last_xy", np.nan), ("last_wh", 0)):
+        grown = (("xy", np.nan), ("weight", 0), ("box_off", 0), ("last_xy", np.nan), ("last_wh", 0), ("cut_area", 0))
+        for name, fill in grown:
             a = getattr(self, name)
             setattr(self, name, np.concatenate([a, np.full((new - cap, *a.shape[1:]), fill, a.dtype)]))
         self.last_complete = np.concatenate([self.last_complete, np.zeros(new - cap, bool)])
@@ -243,7 +245,8 @@ class FieldMap:
         """Sightings at the current pose: boxes (K, 4) xyxy and mask centroids (K, 2) in pixels.
 
         A complete sighting refines the track's field position; any sighting updates its last box.
-        A track's first sighting gives its position even when incomplete.
+        A track never seen complete takes its position from its largest sighting so far (a plant entering
+        the view: the more of it is seen, the less its centroid is pulled towards the image interior).
         """
         ids = np.asarray(ids, np.int64)
         if ids.size == 0:
@@ -266,6 +269,10 @@ class FieldMap:
         h, w = self.image_shape
         self.last_cut[r] = np.stack([boxes[:, 0] <= 1, boxes[:, 1] <= 1, boxes[:, 2] >= w - 1, boxes[:, 3] >= h - 1], 1)
         fresh = ~np.isfinite(self.xy[r, 0])
+        box_area = np.prod(self.last_wh[r], axis=1)
+        grown = ~complete & (self.weight[r] == 0) & (fresh | (box_area > self.cut_area[r]))
+        self.cut_area[r[grown]] = box_area[grown]
+        fresh |= grown  # set, not refined
         upd = complete | fresh
         ru = r[upd]
         w_new = np.where(complete[upd], np.maximum(1.0 / (self.weight[ru] + 1.0), self.config.refine_min_weight), 1.0)
@@ -308,13 +315,15 @@ class FieldMap:
             c = self.to_image(self.last_xy[r[carry]])
             half = self.last_wh[r[carry]] / 2
             b = np.concatenate([c - half, c + half], axis=1)
-            # a box cut by the image edge hides more of the plant beyond it: keep it reaching that edge
+            # a box cut by the image edge hides more of the plant beyond it: keep it reaching that edge, but
+            # by no more than the plant's seen extent (a box carried far from the edge stays a plant's size)
             h, w = self.image_shape
             cut = self.last_cut[r[carry]]
-            b[:, 0] = np.where(cut[:, 0], np.minimum(b[:, 0], 0.0), b[:, 0])
-            b[:, 1] = np.where(cut[:, 1], np.minimum(b[:, 1], 0.0), b[:, 1])
-            b[:, 2] = np.where(cut[:, 2], np.maximum(b[:, 2], w), b[:, 2])
-            b[:, 3] = np.where(cut[:, 3], np.maximum(b[:, 3], h), b[:, 3])
+            reach = self.last_wh[r[carry]].max(axis=1)
+            b[:, 0] = np.where(cut[:, 0], np.minimum(b[:, 0], np.maximum(0.0, b[:, 0] - reach)), b[:, 0])
+            b[:, 1] = np.where(cut[:, 1], np.minimum(b[:, 1], np.maximum(0.0, b[:, 1] - reach)), b[:, 1])
+            b[:, 2] = np.where(cut[:, 2], np.maximum(b[:, 2], np.minimum(w, b[:, 2] + reach)), b[:, 2])
+            b[:, 3] = np.where(cut[:, 3], np.maximum(b[:, 3], np.minimum(h, b[:, 3] + reach)), b[:, 3])
             boxes[carry] = b
         return self.clip(boxes) if clip else boxes
 

@@ -33,7 +33,9 @@ class StitchConfig:
     radius_scale: float = 0.5  # the radius is this times the larger plant's own radius, within the bounds
     max_area_ratio: float = 3.0  # sizes (median areas) differing more than this are two plants
     riders: bool = True  # join fragments tracked beside their plant (see the module doc)
-    rider_extent_scale: float = 2.5  # a plant's extent: this times the joint equivalent radius of the two, ...
+    # a plant's extent: this times the joint equivalent radius of the two, ... (a seedling's cut-off leaf lies
+    # ~1.2 of it from its plant, a weed beside it ~2: at 2.5 weeds were joined to crop plants)
+    rider_extent_scale: float = 1.75
     rider_max_m: float = 0.09  # ... at most this (in-row neighbours are >= 0.15 m apart)
     rider_max_area_share: float = 0.7  # a rider is at most this share of its plant's area (seedlings split ~1:2)
     rider_min_shared: int = 3  # seen beside it in at least this many frames ...

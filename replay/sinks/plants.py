@@ -58,8 +58,10 @@ def plant_table(
     """One row per ``plant_id`` from the observation table (see :mod:`replay.sinks.observations`).
 
     Shape features are medians over complete sightings (null for a plant never seen complete). The position
-    is the median field position (metres along/across) when motion is known, and always the image position
-    of the first complete sighting (or of the first sighting, for a plant never complete).
+    is the median field position (metres along/across) over complete sightings when motion is known (for a
+    plant never complete, the one at its last sighting: the field map's estimate from its largest sighting),
+    and always the image position of the first complete sighting (or of the first sighting, for a plant never
+    complete).
     """
     return plant_rows(plant_aggregates(obs), cfg, gsd_mm)
 
@@ -85,7 +87,8 @@ def plant_aggregates(obs: pl.DataFrame | pl.LazyFrame) -> pl.DataFrame:
         for c in ("frame", "x_px", "y_px")
     ]
     field = [
-        pl.when(complete.any()).then(pl.col(c).filter(complete).median()).otherwise(pl.col(c).median()).alias(c)
+        # never complete: the field map's last estimate, from its largest sighting (tracking.fieldmap)
+        pl.when(complete.any()).then(pl.col(c).filter(complete).median()).otherwise(pl.col(c).last()).alias(c)
         for c in ("along_m", "across_m")
     ]
     return (
