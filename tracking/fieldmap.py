@@ -5,9 +5,9 @@ image right); yaw counter-clockwise seen from above. A field point (a, c) seen f
 (A, C, ψ) lies at ``x = cx + u_c / g``, ``y = cy - u_a / g`` with g the ground sampling in metres and
 ``u_a = cos ψ (a - A) - sin ψ (c - C)``, ``u_c = sin ψ (a - A) + cos ψ (c - C)``.
 
-Each track keeps a field position (its mask centroid, refined at each complete sighting) and the box of
-its last sighting relative to it, so the predicted image box of any stored track is its field position
-seen from the current pose. Candidates for matching come from a grid hash on field position: a query
+Each track keeps a field position (its mask centroid, refined at each complete sighting; until its first,
+the centroid of its largest sighting) and the box of its last sighting relative to it, so the predicted
+image box of any stored track is its field position seen from the current pose. Candidates for matching come from a grid hash on field position: a query
 touches only the cells under the view, whatever the number of plants stored.
 """
 
@@ -300,7 +300,8 @@ class FieldMap:
         From the track's field position plus the box offsets of its last complete sighting; for a track
         seen in the previous frame (``active``) whose sighting there was incomplete (entering or leaving the
         view), and for one never seen complete, its last box carried along by the pose instead, still
-        reaching the image edge that cut it (the hidden part comes into view as the plant enters). With
+        reaching the image edge that cut it (the hidden part comes into view as the plant enters), but by
+        no more than the box's longer side beyond where that edge was. With
         ``clip``, clipped to the image grown by ``edge_tol_px`` (what of the plant the camera can see).
         """
         ids = np.asarray(ids, np.int64)
