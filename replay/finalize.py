@@ -249,7 +249,7 @@ def finalize_outputs(
     area_px, share, place = table["area_px"].fill_null(np.nan).to_numpy(), cfg.rows.same_place_share, cfg.rows.place_m
     small = undersized(area_px, lab.crop, cfg.rows.min_area_share)
     small &= ~lonely(along, lab.row, lab.crop & ~small, share, place)  # seen small where a crop plant belongs
-    small |= crowded(along, np.where(lab.crop & ~small, lab.row, OFF_ROW), area_px, share, place)
+    small |= crowded(along, np.where(lab.crop & ~small, lab.row, OFF_ROW), area_px, share, place, weight)
     is_crop = pl.Series(lab.crop & ~small) if fit.found else pl.Series(lab.crop)
     crop = table.filter(is_crop)
     weeds = _weeds(table.filter(~is_crop), per_plant)

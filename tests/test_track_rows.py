@@ -250,3 +250,14 @@ def test_online_rows_refit_on_the_tracks_seen_last_so_a_long_drive_costs_the_sam
     _, mean, n = small.positions()
     got, want = small.refit(), fit_rows(mean[:, 0], mean[:, 1], n, small.cfg, small.cues())
     assert got.found and np.array_equal(got.intercepts, want.intercepts) and np.array_equal(got.curves, want.curves)
+
+
+def test_crowded_between_plants_never_seen_complete_keeps_the_one_seen_most():
+    # a plant entering the view at the end of the pass in two pieces, neither ever complete (sizes unknown):
+    # the piece seen in three frames is the plant, the sliver seen once beside it is not
+    along = np.array([0.0, 0.2, 0.4, 0.6, 0.6005, 0.6015])
+    row = np.zeros(6, np.int64)
+    size = np.array([10.0, 10.0, 10.0, np.nan, np.nan, np.nan])
+    seen = np.array([900.0, 900.0, 900.0, 40.0, 700.0, np.nan])
+    assert crowded(along, row, size, 0.4, 0.05, seen).tolist() == [False, False, False, True, False, True]
+    assert crowded(along, row, size, 0.4, 0.05).tolist() == [False, False, False, False, True, True]

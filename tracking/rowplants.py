@@ -21,11 +21,16 @@ def undersized(area: np.ndarray, crop: np.ndarray, min_share: float) -> np.ndarr
     return np.isfinite(area) & (area < min_share * float(np.median(area[known])))
 
 
-def crowded(along: np.ndarray, row: np.ndarray, size: np.ndarray, share: float, place_m: float) -> np.ndarray:
+def crowded(along: np.ndarray, row: np.ndarray, size: np.ndarray, share: float, place_m: float,
+            seen: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
     """Which plants share their place along their row (``row`` >= 0) with a bigger one: closer along the row
     than ``share`` of the row's spacing (the median gap between its places, ``place_m`` apart at least). A
-    row's crop plants stand at regular spacing, so the smaller is a fragment or a weed beside a plant."""
+    row's crop plants stand at regular spacing, so the smaller is a fragment or a weed beside a plant.
+
+    ``size`` unknown (NaN: never seen complete) is smaller than any known; between equal or unknown sizes,
+    the more vegetation ``seen`` of it (e.g. its area summed over its sightings) is the bigger."""
     along, row, size = (np.asarray(v, np.float64).ravel() for v in (along, row, size))
+    seen = np.zeros(along.size) if seen is None else np.nan_to_num(np.asarray(seen, np.float64).ravel(), nan=0.0)
     out = np.zeros(along.size, bool)
     if share <= 0:
         return out
@@ -44,7 +49,8 @@ def crowded(along: np.ndarray, row: np.ndarray, size: np.ndarray, share: float, 
             run = idx[k : j + 1]
             if run.size > 1:
                 out[run] = True
-                out[run[np.argmax(np.nan_to_num(size[run], nan=-1.0))]] = False
+                first = -np.arange(run.size)  # full ties: the first along the row
+                out[run[np.lexsort((first, seen[run], np.nan_to_num(size[run], nan=-1.0)))[-1]]] = False
             k = j + 1
     return out
 
