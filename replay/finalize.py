@@ -44,7 +44,7 @@ from replay.sinks.plants import PlantTableConfig, plant_aggregates, plant_rows, 
 from replay.sinks.rowgroups import RowGroupWriter
 from replay.sinks.thumbs import GROUP_ROWS as THUMB_ROWS
 from tracking.errors import Warnings
-from tracking.rowplants import crowded, lonely, undersized
+from tracking.rowplants import crowded, lonely, merged_slack, undersized
 from tracking.rows import OFF_ROW, RowConfig, RowCues, fit_rows, label_rows
 from tracking.stitch import StitchConfig, TrackSummary, beside_counts, stitch, sum_beside, track_summary, with_beside
 
@@ -244,9 +244,11 @@ def finalize_outputs(
         name = outdir.name.split(".tmp-")[0]  # the output's own name, not its temporary sibling's
         warnings.warn("no_rows", f"{name}: no crop rows found ({fit.reason}): every plant counts as crop")
     lab = label_rows(fit, along, across, cfg.rows)
+    area_px, share, place = table["area_px"].fill_null(np.nan).to_numpy(), cfg.rows.same_place_share, cfg.rows.place_m
+    slack = merged_slack(area_px, lab.crop, field_gsd_mm / 1000.0, cfg.rows.merged_slack)  # a weed in its blob
+    lab = label_rows(fit, along, across, cfg.rows, slack) if slack.any() else lab
     table = table.with_columns(pl.Series("row", lab.row, pl.Int64))  # -1: off-row, or no rows found
     table = table.with_columns(pl.Series("row_offset_m", lab.row_offset_m, pl.Float64).fill_nan(None))
-    area_px, share, place = table["area_px"].fill_null(np.nan).to_numpy(), cfg.rows.same_place_share, cfg.rows.place_m
     small = undersized(area_px, lab.crop, cfg.rows.min_area_share)
     small &= ~lonely(along, lab.row, lab.crop & ~small, share, place)  # seen small where a crop plant belongs
     small |= crowded(along, np.where(lab.crop & ~small, lab.row, OFF_ROW), area_px, share, place, weight)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tracking.rowplants import crowded, lonely, undersized
+from tracking.rowplants import crowded, lonely, merged_slack, undersized
 from tracking.rows import OFF_ROW, OnlineRows, RowConfig, RowCues, fit_rows, label_rows
 
 
@@ -261,3 +261,19 @@ def test_crowded_between_plants_never_seen_complete_keeps_the_one_seen_most():
     seen = np.array([900.0, 900.0, 900.0, 40.0, 700.0, np.nan])
     assert crowded(along, row, size, 0.4, 0.05, seen).tolist() == [False, False, False, True, False, True]
     assert crowded(along, row, size, 0.4, 0.05).tolist() == [False, False, False, False, True, True]
+
+
+def test_a_crop_plant_with_a_weed_merged_into_its_mask_stays_on_its_row():
+    # heading plants of ~26,000 px on a row at across 0; a blob of 36,800 px (a plant with a weed touching it,
+    # one mask) 5.2 cm off the row; a weed of crop size and a small weed as far off: weeds
+    along = np.arange(8) * 0.25
+    across = np.array([0.0] * 5 + [0.052] * 3)
+    area = np.array([26000.0, 25000, 27000, 26500, 25500, 36800, 26100, 3000])
+    fit = fit_rows(along[:5], across[:5], cfg=RowConfig(min_plants=4))
+    plain = label_rows(fit, along, across)
+    slack = merged_slack(area, plain.crop, 0.0014)
+    assert (slack[:5] < 0.006).all() and slack[6] < 0.001 and slack[7] == 0.0  # at most a little bigger: mm
+    assert 0.03 < slack[5] < 0.06  # 10,800 px of weed at the rim of a 15 cm blob
+    lab = label_rows(fit, along, across, RowConfig(), slack)
+    assert lab.crop.tolist() == [True] * 6 + [False, False]
+    assert not plain.crop[5] and merged_slack(area, plain.crop, 0.0014, 0.0).sum() == 0.0

@@ -7,8 +7,9 @@ image right); yaw counter-clockwise seen from above. A field point (a, c) seen f
 
 Each track keeps a field position (its mask centroid, refined at each complete sighting; until its first,
 the centroid of its largest sighting) and the box of its last sighting relative to it, so the predicted
-image box of any stored track is its field position seen from the current pose. Candidates for matching come from a grid hash on field position: a query
-touches only the cells under the view, whatever the number of plants stored.
+image box of any stored track is its field position seen from the current pose. Candidates for matching
+come from a grid hash on field position: a query touches only the cells under the view, whatever the
+number of plants stored.
 """
 
 from __future__ import annotations

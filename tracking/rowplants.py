@@ -4,6 +4,7 @@
 plant), unless :func:`lonely` (alone in an empty place of the row: a crop plant seen small);
 :func:`crowded`: sharing its place along the row with a bigger plant (a fragment, or a weed beside a
 plant). The offline pass (``replay/finalize.py``) labels undersized and crowded plants not crop.
+:func:`merged_slack`: how far a weed merged into a crop plant's blob may have pulled its centroid.
 """
 
 from __future__ import annotations
@@ -74,4 +75,19 @@ def lonely(along: np.ndarray, row: np.ndarray, crop: np.ndarray, share: float, p
         idx = np.flatnonzero(mine & ~crop)
         d = np.abs(along[idx, None] - ref[None, :]).min(axis=1)
         out[idx] = d > (1.0 - share) * spacing
+    return out
+
+
+def merged_slack(area_px: np.ndarray, crop: np.ndarray, gsd_m: float, scale: float = 1.0) -> np.ndarray:
+    """Metres by which a plant bigger than the median ``crop`` one may lie off its row: a weed touching a crop
+    plant merges into its mask, and the excess area ``e`` of a blob of area ``A`` (radius ``R``) pulls its
+    centroid by up to ``e / A * R`` (the weed at the blob's rim). 0 for plants no bigger (or unknown)."""
+    area = np.asarray(area_px, np.float64).ravel()
+    known = np.isfinite(area) & np.asarray(crop, bool).ravel()
+    out = np.zeros(area.size)
+    if scale <= 0 or not known.any():
+        return out
+    big = np.isfinite(area) & (area > float(np.median(area[known])))
+    a = area[big]
+    out[big] = scale * (a - float(np.median(area[known]))) / a * np.sqrt(a / np.pi) * gsd_m
     return out

@@ -50,6 +50,7 @@ class RowConfig:
     curve_min_span_m: float = 1.0  # a row's quadratic correction needs plants over this much of the pass
     min_area_share: float = 0.4  # on a row but smaller than this share of the row plants' median area: not crop
     same_place_share: float = 0.4  # crop plants closer along their row than this share of its spacing: one place
+    merged_slack: float = 1.0  # times the shift a weed merged into a bigger-than-crop blob may give it (0: none)
     # the one bed driven along (used where :class:`RowCues` are given)
     max_lateral: float = 0.7  # a row centred farther out in the image (0 centre, 1 lateral edge) is not the bed's
     min_row_area_share: float = 0.4  # a row whose plants' median area is under this share of the strongest row's
@@ -291,8 +292,10 @@ def _shift_poly(q: np.ndarray, a0: float) -> np.ndarray:
     return np.array([q2, q1 - 2 * q2 * a0, q0 - q1 * a0 + q2 * a0 * a0])
 
 
-def label_rows(fit: RowFit, along: np.ndarray, across: np.ndarray, cfg: RowConfig = RowConfig()) -> RowLabels:
-    """Each position's row and offset; crop if within ``tolerance_m`` of a row (everything, when none found).
+def label_rows(fit: RowFit, along: np.ndarray, across: np.ndarray, cfg: RowConfig = RowConfig(),
+               slack_m: np.ndarray | None = None) -> RowLabels:  # fmt: skip
+    """Each position's row and offset; crop if within ``tolerance_m`` (plus its ``slack_m``) of a row
+    (everything, when none found).
 
     A position unknown (NaN) is crop with row :data:`OFF_ROW`: nothing says it is a weed.
     """
@@ -306,7 +309,7 @@ def label_rows(fit: RowFit, along: np.ndarray, across: np.ndarray, cfg: RowConfi
     off[~known] = np.inf
     k = np.abs(off).argmin(axis=1)
     best = off[np.arange(n), k]
-    on = np.abs(best) <= cfg.tolerance_m
+    on = np.abs(best) <= cfg.tolerance_m + (0.0 if slack_m is None else np.nan_to_num(slack_m, nan=0.0))
     return RowLabels(
         np.where(on, k, OFF_ROW).astype(np.int64),
         np.where(known, best, np.nan),
