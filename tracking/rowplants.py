@@ -4,6 +4,7 @@
 plant), unless :func:`lonely` (alone in an empty place of the row: a crop plant seen small);
 :func:`crowded`: sharing its place along the row with a bigger plant (a fragment, or a weed beside a
 plant). The offline pass (``replay/finalize.py``) labels undersized and crowded plants not crop.
+:func:`merged_slack`: how far a weed merged into a crop plant's blob may have pulled its centroid.
 """
 
 from __future__ import annotations
@@ -21,11 +22,16 @@ def undersized(area: np.ndarray, crop: np.ndarray, min_share: float) -> np.ndarr
     return np.isfinite(area) & (area < min_share * float(np.median(area[known])))
 
 
-def crowded(along: np.ndarray, row: np.ndarray, size: np.ndarray, share: float, place_m: float) -> np.ndarray:
+def crowded(along: np.ndarray, row: np.ndarray, size: np.ndarray, share: float, place_m: float,
+            seen: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
     """Which plants share their place along their row (``row`` >= 0) with a bigger one: closer along the row
     than ``share`` of the row's spacing (the median gap between its places, ``place_m`` apart at least). A
-    row's crop plants stand at regular spacing, so the smaller is a fragment or a weed beside a plant."""
+    row's crop plants stand at regular spacing, so the smaller is a fragment or a weed beside a plant.
+
+    ``size`` unknown (NaN: never seen complete) is smaller than any known; between equal or unknown sizes,
+    the more vegetation ``seen`` of it (e.g. its area summed over its sightings) is the bigger."""
     along, row, size = (np.asarray(v, np.float64).ravel() for v in (along, row, size))
+    seen = np.zeros(along.size) if seen is None else np.nan_to_num(np.asarray(seen, np.float64).ravel(), nan=0.0)
     out = np.zeros(along.size, bool)
     if share <= 0:
         return out
@@ -44,7 +50,8 @@ def crowded(along: np.ndarray, row: np.ndarray, size: np.ndarray, share: float, 
             run = idx[k : j + 1]
             if run.size > 1:
                 out[run] = True
-                out[run[np.argmax(np.nan_to_num(size[run], nan=-1.0))]] = False
+                first = -np.arange(run.size)  # full ties: the first along the row
+                out[run[np.lexsort((first, seen[run], np.nan_to_num(size[run], nan=-1.0)))[-1]]] = False
             k = j + 1
     return out
 
@@ -68,4 +75,19 @@ def lonely(along: np.ndarray, row: np.ndarray, crop: np.ndarray, share: float, p
         idx = np.flatnonzero(mine & ~crop)
         d = np.abs(along[idx, None] - ref[None, :]).min(axis=1)
         out[idx] = d > (1.0 - share) * spacing
+    return out
+
+
+def merged_slack(area_px: np.ndarray, crop: np.ndarray, gsd_m: float, scale: float = 1.0) -> np.ndarray:
+    """Metres by which a plant bigger than the median ``crop`` one may lie off its row: a weed touching a crop
+    plant merges into its mask, and the excess area ``e`` of a blob of area ``A`` (radius ``R``) pulls its
+    centroid by up to ``e / A * R`` (the weed at the blob's rim). 0 for plants no bigger (or unknown)."""
+    area = np.asarray(area_px, np.float64).ravel()
+    known = np.isfinite(area) & np.asarray(crop, bool).ravel()
+    out = np.zeros(area.size)
+    if scale <= 0 or not known.any():
+        return out
+    big = np.isfinite(area) & (area > float(np.median(area[known])))
+    a = area[big]
+    out[big] = scale * (a - float(np.median(area[known]))) / a * np.sqrt(a / np.pi) * gsd_m
     return out
