@@ -4,9 +4,12 @@ Three views, each in ``audit.json``:
 
 - **by plant ID** (always): the spray log against the plant table.
 - **ground truth** (``gt``: a simulated drive's folder or its ``gt.txt``): each spray event is matched to the
-  ground-truth plant whose mask, at the spray frame, covers the sprayed plant's centroid — or, failing that,
-  has the largest IoU with the sprayed plant's mask in ``tracks.txt``; events matching none "hit no plant".
-  Ground-truth plants are those visible in the replayed frame range; the top-level counts are then theirs.
+  ground-truth object whose mask, at the spray frame, covers the sprayed plant's centroid — or, failing that,
+  has the largest IoU with the sprayed plant's mask in ``tracks.txt``. Objects are the crop plants (class 1)
+  and, where the file has them, the weeds, volunteers and neighbouring beds' plants (class 2): a spray on a
+  weed whose mask touches a crop plant hit the weed, not that plant (``sprays_hit_weed``). Events matching
+  no crop plant "hit no plant" (``sprays_hit_no_plant``, those on weeds included). Ground-truth plants are
+  the crop plants visible in the replayed frame range; the top-level counts are then theirs.
 - **the sprayer's own commands** (a sprayer topic in the drive, ``/sprayer/events`` in simulated drives):
   commands are matched one-to-one to planned sprays (same or neighbouring nozzle, within ``tolerance_s``);
   a command left over within ``repeat_window_s`` of a planned spray, same nozzle and dose, is a repeated shot
@@ -25,7 +28,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import polars as pl
 
-from replay.mots import MotsFrame, read_mots
+from replay.mots import PLANT_CLASS, MotsFrame, read_mots
 from tracking.errors import InputError
 from tracking.instances import Instances
 
@@ -33,6 +36,7 @@ if TYPE_CHECKING:
     from replay.records import SprayCommand
 
 LISTED = 50  # at most this many IDs are listed per category
+WEED_CLASS = 2  # class of the weeds, volunteers and neighbouring beds' plants in a simulated gt.txt
 
 
 @dataclass(frozen=True)
@@ -144,28 +148,37 @@ def _iou(a: Instances, i: int, b: Instances, j: int) -> float:
 
 
 def match_sprays_to_gt(
-    sprays: pl.DataFrame, gt: dict[int, MotsFrame], tracks: dict[int, MotsFrame] | None
+    sprays: pl.DataFrame,
+    gt: dict[int, MotsFrame],
+    tracks: dict[int, MotsFrame] | None,
+    weeds: dict[int, MotsFrame] | None = None,
 ) -> tuple[list[int | None], Counter]:
-    """The ground-truth plant ID each spray hit (None: no plant), and how each match was made."""
+    """The ground-truth crop plant each spray hit (None: none), and how each match was made: ``centroid`` (the
+    spray point on its mask), ``iou`` (the track's mask overlapping it most), ``weed`` (the point on a weed
+    of ``weeds``, or the track overlapping a weed most), ``none``."""
     hits: list[int | None] = []
     how: Counter = Counter()
     online = "track_id" if "track_id" in sprays.columns else "plant_id"  # tracks.txt holds the online IDs
+    empty = MotsFrame(-1, np.zeros(0, np.int64), Instances.empty((1, 1)))
     for frame, pid, x, y in sprays.select("frame", online, "x_px", "y_px").iter_rows():
-        g = gt.get(int(frame))
-        hit = None
-        if g is not None and len(g.instances):
-            j = _covering(g.instances, x, y)
-            if j is not None:
-                hit, kind = int(g.ids[j]), "centroid"
-            elif tracks is not None and (t := tracks.get(int(frame))) is not None:
-                own = np.flatnonzero(t.ids == pid)
-                if own.size:
-                    ious = [_iou(t.instances, int(own[0]), g.instances, k) for k in range(len(g.instances))]
-                    k = int(np.argmax(ious))
-                    if ious[k] > 0:
-                        hit, kind = int(g.ids[k]), "iou"
+        g = gt.get(int(frame), empty)
+        w = (weeds or {}).get(int(frame), empty)
+        hit, kind = None, "none"
+        if (j := _covering(g.instances, x, y)) is not None:
+            hit, kind = int(g.ids[j]), "centroid"
+        elif _covering(w.instances, x, y) is not None:
+            kind = "weed"
+        elif tracks is not None and (t := tracks.get(int(frame))) is not None:
+            own = np.flatnonzero(t.ids == pid)
+            if own.size and len(g.ids) + len(w.ids):
+                ious = [_iou(t.instances, int(own[0]), o.instances, k) for o in (g, w) for k in range(len(o.ids))]
+                k = int(np.argmax(ious))
+                if ious[k] > 0 and k < len(g.ids):
+                    hit, kind = int(g.ids[k]), "iou"
+                elif ious[k] > 0:
+                    kind = "weed"
         hits.append(hit)
-        how[kind if hit is not None else "none"] += 1
+        how[kind] += 1
     return hits, how
 
 
@@ -201,7 +214,8 @@ def audit_ground_truth(
     sprays: pl.DataFrame, summary: dict[str, Any], gt_path: Path, tracks_path: Path
 ) -> GroundTruthView:
     """The ground-truth view: counts, the GT plant each spray hit, the GT plants in the replayed frames."""
-    gt = read_mots(gt_file(gt_path))
+    gt = read_mots(gt_file(gt_path), (PLANT_CLASS,))
+    weeds = read_mots(gt_file(gt_path), (WEED_CLASS,))
     tracks = read_mots(tracks_path) if tracks_path.is_file() else None
     frames = summary.get("frames", {})
     if frames.get("processed") == 0:
@@ -211,15 +225,16 @@ def audit_ground_truth(
         last = (frames.get("last") or {}).get("frame", max(gt, default=-1))
         replayed = range(int(first), int(last) + 1)
     universe = sorted({int(i) for f, g in gt.items() if f in replayed for i in g.ids.tolist()})
-    hits, how = match_sprays_to_gt(sprays, gt, tracks)
+    hits, how = match_sprays_to_gt(sprays, gt, tracks, weeds)
     counts = dict(Counter(h for h in hits if h is not None))
     out = {"gt_plants": len(universe), **count_categories(counts, universe)}
     row = (summary.get("outputs", {}).get("spray_geometry") or {}).get("nozzle_row_px")
     crossings = gt_crossings(gt, replayed, row)
     out["gt_plants_crossing_nozzle_line"] = len(crossings)
     out["never_sprayed_crossing_nozzle_line"] = sum(1 for u in crossings if counts.get(u, 0) == 0)
-    out["sprays_hit_no_plant"] = how["none"]
-    out["spray_matches"] = {"centroid": how["centroid"], "iou": how["iou"], "none": how["none"]}
+    out["sprays_hit_no_plant"] = how["none"] + how["weed"]  # no crop plant
+    out["sprays_hit_weed"] = how["weed"]
+    out["spray_matches"] = {k: how[k] for k in ("centroid", "iou", "weed", "none")}
     out["sprays_hitting_another_sprayed_plant"] = sum(v - 1 for v in counts.values() if v > 1)
     width = next((int(g.instances.image_shape[1]) for g in gt.values()), 0)
     return GroundTruthView(out, hits, universe, crossings, width)
@@ -453,7 +468,7 @@ def format_audit(doc: dict[str, Any]) -> str:
             f"  ground truth ({g['gt_plants']} plants): exactly once {g['sprayed_exactly_once']}, twice "
             f"{g['sprayed_twice']}, more than once {g['sprayed_more_than_once']}, never {g['never_sprayed']} "
             f"({g['never_sprayed_crossing_nozzle_line']} of them crossed the nozzle line); "
-            f"sprays hitting no plant {g['sprays_hit_no_plant']}"
+            f"sprays hitting no plant {g['sprays_hit_no_plant']} ({g.get('sprays_hit_weed', 0)} of them on weeds)"
         )
     s = doc["sprayer"]
     if not s["available"]:

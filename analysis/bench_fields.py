@@ -238,6 +238,7 @@ def measure(drive_dir: Path, out: Path) -> dict[str, Any]:
         "crossing": len(crossing),
         "sprayed_once": once / max(len(crossing), 1),
         "sprayed_twice": sum(v > 1 for v in hits.values()),
+        "sprays_on_weeds": int(gtv.doc["sprays_hit_weed"]),  # the spray point (else the track's mask) on a weed
         "stitch_doubles": int(fin.get("double_sprays", 0)),
         "tracks": int(fin.get("tracks", 0)),
         "merged": int(fin.get("tracks_merged", 0)),

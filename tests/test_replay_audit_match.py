@@ -1,10 +1,13 @@
-"""match_commands: sprayer commands to planned sprays, on hand-made times, nozzles and doses."""
+"""match_commands: sprayer commands to planned sprays, on hand-made times, nozzles and doses; sprays to GT objects."""
 
 from __future__ import annotations
 
 import numpy as np
+import polars as pl
 
-from analysis.audit import AuditConfig, count_categories, match_commands
+from analysis.audit import AuditConfig, count_categories, match_commands, match_sprays_to_gt
+from replay.mots import MotsFrame
+from tracking.instances import Instances
 
 S = 1e9  # ns per second
 
@@ -45,3 +48,26 @@ def test_count_categories():
         1,
     )
     assert c["never_sprayed_ids"] == [4] and c["sprayed_more_than_once_ids"] == [2, 3]
+
+
+def _frame(ids: list[int], masks: list[np.ndarray]) -> dict[int, MotsFrame]:
+    return {0: MotsFrame(0, np.asarray(ids, np.int64), Instances.from_full_masks(masks))}
+
+
+def test_a_spray_on_a_weed_touching_a_crop_plant_hit_the_weed():
+    # a crop plant (x 0..39) and a weed right of it (x 40..59); the sprayed track is the weed plus 4 crop pixels
+    crop, weed, track = (np.zeros((40, 80), bool) for _ in range(3))
+    crop[:, :40] = True
+    weed[10:30, 40:60] = True
+    track[10:30, 38:60] = True
+    sprays = pl.DataFrame({"frame": [0, 0], "track_id": [7, 7], "x_px": [50.0, 78.0], "y_px": [20.0, 20.0]})
+    gt, tracks, weeds = _frame([1001], [crop]), _frame([7], [track]), _frame([2001], [weed])
+    # without the weeds, the track's overlap with the crop plant (IoU 40/2000) makes both sprays hit it
+    hits, how = match_sprays_to_gt(sprays, gt, tracks)
+    assert hits == [1001, 1001] and how["iou"] == 2
+    # with them: the first spray point lies on the weed, the second on soil and the track is mostly weed
+    hits, how = match_sprays_to_gt(sprays, gt, tracks, weeds)
+    assert hits == [None, None] and how["weed"] == 2 and how["iou"] == 0
+    # a spray point on the crop plant's own mask still hits it
+    hits, how = match_sprays_to_gt(sprays.with_columns(pl.lit(5.0).alias("x_px")), gt, tracks, weeds)
+    assert hits == [1001, 1001] and how["centroid"] == 2
