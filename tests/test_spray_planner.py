@@ -68,3 +68,47 @@ def test_a_plant_straddling_the_line_in_the_first_frame_is_sprayed_there():
     planner = SprayPlanner(SprayConfig(nozzle_row_px=100.0), gsd_mm=1.4)
     events = [e for tf in pass_frames(plants, np.arange(10) * 5.0) for e in planner.update(tf)]
     assert [(e.plant_id, e.frame) for e in events] == [(1, 0)]
+
+
+def _two_rows(step: float, start: float, n: int) -> np.ndarray:
+    """Two rows of plants (image x 40 and 140 px), ``step`` px apart along them from ``start``."""
+    along = start + step * np.arange(n)
+    return np.concatenate([np.stack([np.full(n, x), along + step / 2 * r], 1) for r, x in enumerate((40.0, 140.0))])
+
+
+def _planned(plants: np.ndarray, camera_y: np.ndarray, small: int | None = None) -> set[int]:
+    """Plant IDs sprayed driving over ``plants``; plant index ``small`` seen at a quarter of the others' area."""
+    frames = pass_frames(plants, camera_y, with_motion=True, gsd_m=GSD_M)
+    planner = SprayPlanner(SprayConfig(nozzle_row_px=180.0), gsd_mm=GSD_M * 1000, rows=RowConfig())
+    out = set()
+    for tf in frames:
+        if small is not None:
+            tf.shape.area[tf.plant_ids == small + 1] *= 0.25
+        out |= {e.plant_id for e in planner.update(tf)}
+    return out
+
+
+def test_a_small_plant_on_a_row_between_two_crop_plants_is_not_sprayed():
+    # row 0's plants stand 60 px (0.18 m) apart; a weed a quarter of their size stands on the row halfway
+    # between its 7th and 8th plant (0.09 m from each): on the row, but undersized at a taken place
+    field = _two_rows(60.0, 200.0, 14)
+    weed = len(field)
+    plants = np.vstack([field, [[42.0, 200.0 + 60.0 * 6.5]]])
+    assert weed + 1 not in _planned(plants, np.arange(100) * 12.0, small=weed)
+    # the same plant where the sowing puts one (row 0's 8th plant missing, the small one in its place) is
+    # a crop plant seen small: sprayed
+    gap = np.vstack([np.delete(field, 7, axis=0), [[42.0, 200.0 + 60.0 * 7]]])
+    assert len(gap) in _planned(gap, np.arange(100) * 12.0, small=len(gap) - 1)
+
+
+def test_a_weed_crossing_before_the_first_scheduled_row_fit_is_not_sprayed():
+    # the weed between the rows (0.15 m from each) reaches the line in frame 6, before the rows' first
+    # scheduled refit (frame 10): the rows, seen 3 times or more since frame 0, are fitted for it there
+    field = _two_rows(40.0, -100.0, 28)
+    plants = np.vstack([field, [[90.0, 10.0]]])
+    frames = pass_frames(plants, np.arange(40) * 12.0, with_motion=True, gsd_m=GSD_M)
+    planner = SprayPlanner(SprayConfig(nozzle_row_px=180.0), gsd_mm=GSD_M * 1000, rows=RowConfig())
+    events = [e for tf in frames for e in planner.update(tf)]
+    crossing = {e.plant_id: e.frame for e in events}
+    assert len(plants) not in crossing
+    assert any(f < 10 for f in crossing.values())  # crop plants do get sprayed in those first frames

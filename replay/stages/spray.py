@@ -14,8 +14,14 @@ latest complete sighting, else the current one).
 
 Only crop plants are sprayed: with ``rows`` (a :class:`~tracking.rows.RowConfig`) and a known ground sampling,
 the crop rows are refitted every few frames from the plants seen so far (the 2,000 seen last;
-:class:`~tracking.rows.OnlineRows`)
-and a plant off every row is not sprayed; until rows are found, every plant counts as crop. A plant is on a
+:class:`~tracking.rows.OnlineRows`; before the first scheduled refit, also in each frame where a plant
+crosses the line, so the drive's first sprays do not go out before any row could be found) and a plant off
+every row is not sprayed; until rows are found, every plant counts as crop. A plant on a row is not crop
+either where it is undersized and at a taken place, as the offline labels have it (:mod:`tracking.rowplants`):
+smaller than ``rows.min_area_share`` of the median plant sprayed lately on its row (3 at least), and within
+``1 - rows.same_place_share`` of the row's spacing (the median gap between its sprayed plants) of one of them
+along the row (an in-row weed or a fragment beside a sprayed plant; a small plant where the sowing puts one
+is sprayed). A plant is on a
 row by its mean position so far, or — where that is off every row — by where its complete sightings have been
 lately (a moving average, weight ``RECENT_WEIGHT``), if it is crop-sized (``rows.min_area_share`` of the median
 plant sprayed lately, so a leaf cut off its plant and tracked beside it is not): a track may begin on a weed
@@ -44,7 +50,7 @@ import numpy as np
 from replay.geometry import SprayConfig, px_to_cm2
 from replay.records import TrackedFrame
 from tracking.assignment import MatchKind
-from tracking.rows import OnlineRows, RowConfig, label_rows
+from tracking.rows import OFF_ROW, OnlineRows, RowConfig, label_rows
 
 __all__ = ["SprayConfig", "SprayEvent", "SprayPlanner", "SprayStage", "Suppressed", "nozzle_index"]
 
@@ -148,6 +154,8 @@ class SprayPlanner:
         self._start: int | None = None  # the first frame planned
         self._recent: dict[int, np.ndarray] = {}  # each plant's recent position (complete sightings; with rows)
         self._dr = _DeadReckoning()
+        self._sprayed_m = np.zeros((0, 2))  # the sprays' ground positions in metres (with a GSD), as events
+        self._row_frames = 0  # frames given to the rows so far
         self.row_px: float | None = cfg.nozzle_row_px
         self.behind_m: float | None = cfg.nozzle_behind_m
         self.image_shape: tuple[int, int] | None = None
@@ -216,12 +224,15 @@ class SprayPlanner:
         crossed = [i for i in range(len(ids)) if before[i] is not None and before[i] != bool(past[i])]
         nozzles = self.nozzle_of(x_rel)
         crop = np.ones(len(ids), bool)
-        if self.rows is not None and gsd_m is not None:  # ground positions in metres (field, or dead-reckoned px)
-            ground_m = ground if use_field else ground * gsd_m
+        ground_m = ground if use_field or gsd_m is None else ground * gsd_m  # metres (field, or dead-reckoned px)
+        if self.rows is not None and gsd_m is not None:
             half = (w - 1) / 2.0  # what the camera saw of each plant: at the lateral edge, where, how big
             edge = (inst.boxes[:, 0] <= 1) | (inst.boxes[:, 2] >= w - 1)
             area = np.where(shape.complete, shape.area, np.nan)
             self.rows.update(ids, ground_m, edge, (cxy[:, 0] - half) / half, area)
+            self._row_frames += 1
+            if crossed and self._row_frames < self.rows.refit_every:  # no scheduled fit yet: fit now
+                self.rows.refit()
             self._update_recent(ids, ground_m, shape.complete)
             crop = self.rows.is_crop(ids, ground_m)
             late = [i for i in crossed if not crop[i] and int(ids[i]) in self._recent]
@@ -231,6 +242,10 @@ class SprayPlanner:
                 crop[late] = label_rows(self.rows.fit, where[:, 0], where[:, 1], self.rows.cfg).crop
         radius = self._radius(use_field)
         areas = {i: self._last_complete_area.get(int(ids[i]), float(shape.area[i])) for i in crossed}
+        if self.rows is not None and self.rows.fit.found:
+            for i in crossed:
+                if crop[i] and self._in_row_small(ground_m[i], areas[i]):
+                    crop[i] = False
         out = []
         for i in sorted(crossed, key=lambda k: -areas[k]):  # the largest first: a fragment beside it is held
             pid = int(ids[i])
@@ -271,6 +286,7 @@ class SprayPlanner:
             self.sprayed.add(pid)
             self.events.append(ev)
             self._positions = np.vstack([self._positions, ground[i][None]])
+            self._sprayed_m = np.vstack([self._sprayed_m, ground_m[i][None]])
             out.append(ev)
         return out
 
@@ -280,6 +296,26 @@ class SprayPlanner:
             return True
         typical = float(np.median([e.area_px for e in self.events[-RECENT_SPRAYS:]]))
         return float(area_px) >= self.rows.cfg.min_area_share * typical
+
+    def _in_row_small(self, xy_m: np.ndarray, area_px: float) -> bool:
+        """On a row, undersized against the plants sprayed lately on it, and at the place of one of them."""
+        assert self.rows is not None
+        cfg, fit = self.rows.cfg, self.rows.fit
+        both = np.vstack([xy_m[None], self._sprayed_m[-RECENT_SPRAYS:]])
+        rows = label_rows(fit, both[:, 0], both[:, 1], cfg).row
+        mine = np.flatnonzero(rows[1:] == rows[0]) if rows[0] != OFF_ROW else np.zeros(0, np.int64)
+        if mine.size < 3:
+            return False
+        start = len(self.events) - min(len(self.events), RECENT_SPRAYS)
+        typical = float(np.median([self.events[start + k].area_px for k in mine]))
+        if not float(area_px) < cfg.min_area_share * typical:
+            return False
+        along = np.sort(both[1:][mine, 0])
+        gaps = np.diff(along)
+        if (gaps > cfg.place_m).sum() < 2:  # no spacing to tell an empty place by: small is not crop
+            return True
+        spacing = float(np.median(gaps[gaps > cfg.place_m]))
+        return float(np.abs(along - xy_m[0]).min()) <= (1.0 - cfg.same_place_share) * spacing
 
     def _update_recent(self, ids: np.ndarray, xy: np.ndarray, complete: np.ndarray) -> None:
         for i in np.flatnonzero(np.asarray(complete, bool) & np.isfinite(xy).all(axis=1)):
