@@ -244,7 +244,9 @@ class SprayPlanner:
         areas = {i: self._last_complete_area.get(int(ids[i]), float(shape.area[i])) for i in crossed}
         if self.rows is not None and self.rows.fit.found:
             for i in crossed:
-                if crop[i] and self._in_row_small(ground_m[i], areas[i]):
+                pid = int(ids[i])
+                new = pid > 0 and pid not in self.sprayed and pid not in self._held
+                if new and crop[i] and self._in_row_small(ground_m[i], areas[i]):
                     crop[i] = False
         out = []
         for i in sorted(crossed, key=lambda k: -areas[k]):  # the largest first: a fragment beside it is held
