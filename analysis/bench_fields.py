@@ -28,7 +28,8 @@ Measures per drive:
   (online IDs, weeds included).
 - **sprayed once**: of the true plants whose centroid crosses the nozzle line, the share sprayed exactly once
   (ground-truth audit); **twice**: true plants sprayed more than once; **stitch doubles**: double sprays the
-  audit finds without ground truth.
+  audit finds without ground truth; ``sprays_on_weeds`` (JSON only): sprays the audit finds on a weed (class 2),
+  which count for no crop plant.
 """
 
 from __future__ import annotations
