@@ -30,7 +30,8 @@ Measures per drive:
   (online IDs, weeds included).
 - **sprayed once**: of the true plants whose centroid crosses the nozzle line, the share sprayed exactly once
   (ground-truth audit); **twice**: true plants sprayed more than once; **stitch doubles**: double sprays the
-  audit finds without ground truth.
+  audit finds without ground truth; ``sprays_on_weeds`` (JSON only): sprays the audit finds on a weed (class 2),
+  which count for no crop plant.
 """
 
 from __future__ import annotations
@@ -182,6 +183,7 @@ def measure(drive_dir: Path, out: Path) -> dict[str, Any]:
         "crossing": len(crossing),
         "sprayed_once": once / max(len(crossing), 1),
         "sprayed_twice": sum(v > 1 for v in hits.values()),
+        "sprays_on_weeds": int(gtv.doc["sprays_hit_weed"]),  # the spray point (else the track's mask) on a weed
         "stitch_doubles": int(fin.get("double_sprays", 0)),
         "tracks": int(fin.get("tracks", 0)),
         "merged": int(fin.get("tracks_merged", 0)),
