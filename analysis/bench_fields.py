@@ -54,7 +54,7 @@ import polars as pl
 from pycocotools import mask as mask_utils
 from scipy.optimize import linear_sum_assignment
 
-from analysis.audit import audit_ground_truth
+from analysis.audit_gt import audit_ground_truth
 from analysis.benchdoc import publish
 from analysis.evaluate import evaluate_rows, read_rows
 from analysis.weed_score import CROP_CLASS, MIN_GT_FRAMES, WEED_CLASS, touching_crop, weed_precision, weed_recall

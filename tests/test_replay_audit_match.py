@@ -5,7 +5,9 @@ from __future__ import annotations
 import numpy as np
 import polars as pl
 
-from analysis.audit import AuditConfig, count_categories, match_commands, match_sprays_to_gt
+from analysis.audit import AuditConfig, match_commands
+from analysis.audit_counts import count_categories
+from analysis.audit_gt import match_sprays_to_gt
 from replay.mots import MotsFrame
 from tracking.instances import Instances
 
