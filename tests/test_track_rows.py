@@ -250,3 +250,18 @@ def test_online_rows_refit_on_the_tracks_seen_last_so_a_long_drive_costs_the_sam
     _, mean, n = small.positions()
     got, want = small.refit(), fit_rows(mean[:, 0], mean[:, 1], n, small.cfg, small.cues())
     assert got.found and np.array_equal(got.intercepts, want.intercepts) and np.array_equal(got.curves, want.curves)
+
+
+def test_slope_search_in_chunks_scores_as_one_block():
+    """The row fit's slope search holds a few slopes at a time (memory of a long drive): the chunk changes nothing."""
+    from tracking.rows import _best_slope
+
+    rng = np.random.default_rng(5)
+    along, across, _ = _bed(rng, 0.06, 0.0, n=400, length=40.0)
+    da, w = along - np.median(along), rng.uniform(1, 30, along.size)
+    whole = _best_slope(across, da, w, RowConfig(), cells=1 << 40)
+    assert whole[0] == pytest.approx(0.06, abs=0.01)
+    for cells in (1, 999, 5_000):
+        part = _best_slope(across, da, w, RowConfig(), cells=cells)
+        assert part[:2] == whole[:2]
+        np.testing.assert_array_equal(part[2], whole[2])

@@ -23,11 +23,13 @@ from __future__ import annotations
 
 import itertools
 from collections import OrderedDict
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
 
 OFF_ROW = -1
+SLOPE_CHUNK_CELLS = 1 << 18  # intercepts or histogram bins scored at a time by the slope search
 
 
 @dataclass(frozen=True)
@@ -165,15 +167,9 @@ def fit_rows(along: np.ndarray, across: np.ndarray, weight: np.ndarray | None = 
         return RowFit(False, reason=f"{along.size} plant positions inside the view, fewer than {cfg.min_plants}")
     a0 = float(np.median(along))
     da = along - a0
-    slopes = np.linspace(-cfg.max_slope, cfg.max_slope, cfg.slope_steps)
-    inter = across[None, :] - slopes[:, None] * da[None, :]
-    lo = float(inter.min()) - 3 * cfg.bin_m
-    nbins = int(np.ceil((float(inter.max()) - lo) / cfg.bin_m)) + 4
-    dens = _density(inter, w, lo, nbins, cfg.bin_m)
-    best = int(np.argmax((dens**2).sum(axis=1)))  # the most concentrated intercepts
-    slope = float(slopes[best])
-    c = inter[best]
-    cands = _bed(_candidates(c, da, w, cues, lo + (_peaks(dens[best], cfg) + 0.5) * cfg.bin_m, cfg), cfg)
+    slope, lo, dens = _best_slope(across, da, w, cfg)
+    c = across - slope * da
+    cands = _bed(_candidates(c, da, w, cues, lo + (_peaks(dens, cfg) + 0.5) * cfg.bin_m, cfg), cfg)
     if not cands:
         return RowFit(False, reason="no line holds enough plants (no crop rows, e.g. broadcast sowing)")
     ints = np.sort(np.asarray([k.centre for k in cands]))
@@ -193,6 +189,26 @@ def fit_rows(along: np.ndarray, across: np.ndarray, weight: np.ndarray | None = 
     abs_curves = np.stack([_shift_poly(q, a0) for q in curves])
     ints_abs = ints - slope * a0
     return RowFit(True, slope, ints_abs, abs_curves)
+
+
+def _best_slope(across: np.ndarray, da: np.ndarray, w: np.ndarray, cfg: RowConfig,
+                cells: int = SLOPE_CHUNK_CELLS) -> tuple[float, float, np.ndarray]:  # fmt: skip
+    """The slope of the most concentrated intercepts, the histogram's lower edge and that slope's density; scored
+    a few slopes (about ``cells`` values) at a time, never (slopes × plants) whole: the same whatever the chunk."""
+    slopes = np.linspace(-cfg.max_slope, cfg.max_slope, cfg.slope_steps)
+
+    def chunks(step: int) -> Iterator[np.ndarray]:  # (step, N) intercepts at a time
+        for i in range(0, slopes.size, step):
+            yield across[None, :] - slopes[i : i + step, None] * da[None, :]
+
+    ends = np.array([(v.min(), v.max()) for v in chunks(max(1, cells // max(da.size, 1)))])
+    lo = float(ends[:, 0].min()) - 3 * cfg.bin_m
+    nbins = int(np.ceil((float(ends[:, 1].max()) - lo) / cfg.bin_m)) + 4
+    step = max(1, cells // max(da.size, nbins))
+    scores = np.concatenate([(_density(v, w, lo, nbins, cfg.bin_m) ** 2).sum(axis=1) for v in chunks(step)])
+    best = int(np.argmax(scores))  # the most concentrated intercepts
+    slope = float(slopes[best])
+    return slope, lo, _density((across - slope * da)[None, :], w, lo, nbins, cfg.bin_m)[0]
 
 
 def _peaks(dens: np.ndarray, cfg: RowConfig) -> np.ndarray:
