@@ -49,6 +49,23 @@ def test_thumbnail_sink_keeps_the_complete_sighting_nearest_the_centre_row(tmp_p
     assert t["complete"].to_list() == [True, True, True, True, False]  # plant 5 is only ever cut by the edge
 
 
+def test_thumbnail_sink_spilling_its_crops_writes_the_same_table(tmp_path: Path) -> None:
+    """A long drive's crops go to a scratch file every ``spill_rows``; plants taken up again keep their latest."""
+    fwd = np.arange(30) * 12.0
+    frames = pass_frames(PLANTS, np.concatenate([fwd, fwd[::-1] + 6.0]))  # back half a step off: nearer the centre
+    tables = []
+    for spill in (10_000, 1, 2, 3):
+        with ThumbnailSink(tmp_path / f"t{spill}" / "thumbs.parquet", size=16, reopen_px=1.0, spill_rows=spill) as sink:
+            (tmp_path / f"t{spill}").mkdir()
+            for tf in frames:
+                sink.write(tf)
+        assert sink.summary() == {"thumbnails": len(PLANTS)}
+        assert sorted(p.name for p in (tmp_path / f"t{spill}").iterdir()) == ["thumbs.parquet"]  # scratch gone
+        tables.append(pl.read_parquet(tmp_path / f"t{spill}" / "thumbs.parquet"))
+    assert all(t.equals(tables[0]) for t in tables[1:])
+    assert tables[0]["plant_id"].to_list() == sorted(tables[0]["plant_id"].to_list())
+
+
 def test_thumbnail_sink_writes_nothing_on_error(tmp_path: Path) -> None:
     frames = pass_frames(PLANTS, out_and_back(5))
     with pytest.raises(RuntimeError), ThumbnailSink(tmp_path / "thumbs.parquet") as sink:

@@ -7,12 +7,15 @@ not, it is cropped (a square around its box, ``margin`` around it), scaled to at
 the plant's stable colour and JPEG-encoded: about one encode per plant and pass, no copies, one frame held.
 
 Columns: ``plant_id``, ``frame``, ``t_ns``, ``x0 y0 x1 y1`` (the crop in image pixels), ``complete``, ``jpeg``; in row
-groups of ``GROUP_ROWS`` plants (~6 MB), so that the offline pass reads them a part at a time.
+groups of ``GROUP_ROWS`` plants (~6 MB), so that the offline pass reads them a part at a time. A long drive's crops
+are not held either: every ``GROUP_ROWS`` encoded crops go to a scratch file as one row group, and at the end
+``thumbs.parquet`` is merged from it a group of plants at a time (a plant taken up again keeps its latest crop).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -22,7 +25,8 @@ import numpy as np
 import polars as pl
 
 from replay.records import TrackedFrame
-from replay.sinks._files import plant_colour, write_atomic
+from replay.sinks._files import plant_colour
+from replay.sinks.rowgroups import RowGroupWriter
 
 GROUP_ROWS = 4_096  # plants per row group (~6 MB of JPEGs): the offline pass rekeys a group at a time
 
@@ -52,21 +56,25 @@ class ThumbnailSink:
     """Each plant's best crop, JPEG-encoded (a few kB per plant) as soon as a frame does not improve on it,
     written at the end. A plant encoded already is taken up again only if a later sighting is complete where
     the encoded one was not, or nearer the centre row by more than ``reopen_px`` (a stopped robot's jitter
-    costs nothing)."""
+    costs nothing). Every ``spill_rows`` encoded crops are moved to a scratch file (see the module doc)."""
 
     name = "thumbs"
 
     def __init__(
-        self, path: str | Path, size: int = 160, margin: float = 0.12, quality: int = 85, reopen_px: float = 4.0
-    ) -> None:
-        if size < 8:
-            raise ValueError(f"thumbnail size must be >= 8 px, got {size}")
+        self, path: str | Path, size: int = 160, margin: float = 0.12, quality: int = 85, reopen_px: float = 4.0,
+        spill_rows: int = GROUP_ROWS,
+    ) -> None:  # fmt: skip
+        if size < 8 or spill_rows < 1:
+            raise ValueError(f"thumbnail size must be >= 8 px and spill_rows >= 1, got {size}, {spill_rows}")
         self.path = Path(path)
         self.size, self.margin, self.quality, self.reopen_px = int(size), float(margin), int(quality), reopen_px
         self._key: dict[int, tuple[bool, bool, float]] = {}  # (complete, clear of the sides, -distance to centre)
         self._pending: dict[int, _Pending] = {}
-        self._done: dict[int, _Thumb] = {}
+        self._done: dict[int, _Thumb] = {}  # encoded, not yet spilled
         self._written: int | None = None  # thumbnails written, once closed
+        self.spill_rows = int(spill_rows)
+        self._spill: RowGroupWriter | None = None  # the scratch file of encoded crops (column _seq: spill order)
+        self._spilled = 0
 
     def __enter__(self) -> ThumbnailSink:
         return self
@@ -84,7 +92,7 @@ class ThumbnailSink:
                 key = (bool(complete[i]), bool(clear[i]), -float(dist[i]))
                 old = self._key.get(pid)
                 if old is not None:
-                    slack = self.reopen_px if pid in self._done and pid not in self._pending else 0.0
+                    slack = self.reopen_px if pid not in self._pending else 0.0  # encoded already
                     if key[:2] < old[:2] or (key[:2] == old[:2] and key[2] <= old[2] + slack):
                         continue
                 self._key[pid] = key
@@ -124,11 +132,20 @@ class ThumbnailSink:
         if not ok:  # pragma: no cover - cv2 encodes any uint8 BGR image
             raise RuntimeError(f"plant {pid}: JPEG encoding of its thumbnail failed")
         self._done[pid] = _Thumb(p.frame, p.t_ns, (a0, b0, a1, b1), self._key[pid][0], buf.tobytes())
+        if len(self._done) >= self.spill_rows:
+            self._spill_done()
 
-    def table(self) -> pl.DataFrame:
-        for pid in list(self._pending):
-            self._finish(pid)
-        ids = sorted(self._done)
+    def _spill_done(self) -> None:
+        """The encoded crops to the scratch file, as one row group."""
+        if self._spill is None:
+            self._spill = RowGroupWriter(self.path.with_name(f"{self.path.stem}.spill.parquet"), 1)
+        ids = list(self._done)
+        seq = pl.Series("_seq", range(self._spilled, self._spilled + len(ids)), pl.Int64)
+        self._spill.add(self._table(ids).with_columns(seq))
+        self._spilled += len(ids)
+        self._done = {}
+
+    def _table(self, ids: list[int]) -> pl.DataFrame:
         rows = [self._done[p] for p in ids]
 
         def col(values: list, dtype: Any) -> pl.Series:
@@ -141,14 +158,48 @@ class ThumbnailSink:
             "complete": col([r.complete for r in rows], pl.Boolean), "jpeg": col([r.jpeg for r in rows], pl.Binary),
         })  # fmt: skip
 
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: object) -> None:
-        if exc_type is not None:
+    def _parts(self, ids: list[int]) -> Iterator[pl.DataFrame]:
+        """``thumbs.parquet``'s rows, ``GROUP_ROWS`` plants at a time: from memory, or merged from the scratch file."""
+        if self._spill is None:
+            for lo in range(0, len(ids), GROUP_ROWS):
+                part = ids[lo : lo + GROUP_ROWS]
+                yield self._table(part)
+                for pid in part:  # each JPEG dropped once written: never a second copy of them all
+                    del self._done[pid]
             return
-        table = self.table()
-        write_atomic(self.path, lambda p: table.write_parquet(p, row_group_size=GROUP_ROWS))
-        self._written = len(self._done)
+        self._spill_done()
+        scratch = self._spill.close(self._table([]).with_columns(pl.lit(None, pl.Int64).alias("_seq")))
+        scan = pl.scan_parquet(scratch)
+        for lo in range(0, len(ids), GROUP_ROWS):
+            keys = pl.Series(ids[lo : lo + GROUP_ROWS], dtype=pl.Int64)
+            key = pl.col("plant_id")
+            rows = scan.filter(key.is_between(keys[0], keys[-1]) & key.is_in(keys.implode()))  # prunes row groups
+            rows = rows.sort("plant_id", "_seq").unique("plant_id", keep="last", maintain_order=True)
+            yield rows.drop("_seq").collect()  # a plant spilled twice (taken up again): its latest crop
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: object) -> None:
+        try:
+            if exc_type is None:
+                self._write()
+        finally:
+            if self._spill is not None:
+                self._spill.abort()  # the scratch file goes, written or not
+
+    def _write(self) -> None:
+        for pid in list(self._pending):
+            self._finish(pid)
+        ids = sorted(self._key)  # every plant sighted was encoded at least once
+        out = RowGroupWriter(self.path, GROUP_ROWS)
+        try:
+            for part in self._parts(ids):
+                out.add(part)
+            out.commit(self._table([]))
+        except BaseException:
+            out.abort()
+            raise
+        self._written = len(ids)
         self._done, self._key = {}, {}  # written: the JPEGs need not outlive the drive (the offline pass follows)
 
     def summary(self) -> dict[str, Any]:
-        n = self._written if self._written is not None else len(self._done) + len(self._pending)
+        n = self._written if self._written is not None else len(self._key)
         return {"thumbnails": n}
