@@ -310,10 +310,12 @@ def markdown(res: dict[str, Any], command: str) -> str:
             "",
             "`observations.parquet` is written in row groups as the drive goes (`replay/sinks/rowgroups.py`), and "
             "the plant table is computed once, by `finalize_outputs`, which never holds the drive's rows: it reads "
-            "them in parts of whole plants (or tracks) of about 65,536 rows (`replay/sinks/partitions.py`), "
+            "them in parts of whole plants (or tracks) of about 16,384 rows (`replay/sinks/partitions.py`), "
             "rewrites `observations.parquet` one row group at a time and `thumbs.parquet` 4,096 plants at a time, "
-            "and gives memory back between its phases (`replay/allocator.py`). The allocators are tuned as "
-            "`vegetrack replay` tunes them (`tune_malloc`).",
+            "and gives memory back between its phases (`replay/allocator.py`); the crop-row fit scores its "
+            "candidate slopes a few at a time (`tracking/rows.py`). The thumbnail sink moves every 4,096 encoded "
+            "crops to a scratch file and merges `thumbs.parquet` from it at the end (`replay/sinks/thumbs.py`). "
+            "The allocators are tuned as `vegetrack replay` tunes them (`tune_malloc`).",
         ]
     lines.append("")
     return "\n".join(lines)
