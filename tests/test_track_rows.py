@@ -277,3 +277,18 @@ def test_a_crop_plant_with_a_weed_merged_into_its_mask_stays_on_its_row():
     lab = label_rows(fit, along, across, RowConfig(), slack)
     assert lab.crop.tolist() == [True] * 6 + [False, False]
     assert not plain.crop[5] and merged_slack(area, plain.crop, 0.0014, 0.0).sum() == 0.0
+
+
+def test_slope_search_in_chunks_scores_as_one_block():
+    """The row fit's slope search holds a few slopes at a time (memory of a long drive): the chunk changes nothing."""
+    from tracking.rows import _best_slope
+
+    rng = np.random.default_rng(5)
+    along, across, _ = _bed(rng, 0.06, 0.0, n=400, length=40.0)
+    da, w = along - np.median(along), rng.uniform(1, 30, along.size)
+    whole = _best_slope(across, da, w, RowConfig(), cells=1 << 40)
+    assert whole[0] == pytest.approx(0.06, abs=0.01)
+    for cells in (1, 999, 5_000):
+        part = _best_slope(across, da, w, RowConfig(), cells=cells)
+        assert part[:2] == whole[:2]
+        np.testing.assert_array_equal(part[2], whole[2])
