@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from tracking.online_rows import OnlineRows
 from tracking.rowplants import crowded, lonely, merged_slack, undersized
-from tracking.rows import OFF_ROW, OnlineRows, RowConfig, RowCues, fit_rows, label_rows
+from tracking.rows import OFF_ROW, RowConfig, RowCues, fit_rows, label_rows
 
 
 def _bed(rng, slope=0.0, curve=0.0, n=15, gap=0.27, length=3.0):

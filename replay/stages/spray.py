@@ -14,7 +14,7 @@ latest complete sighting, else the current one).
 
 Only crop plants are sprayed: with ``rows`` (a :class:`~tracking.rows.RowConfig`) and a known ground sampling,
 the crop rows are refitted every few frames from the plants seen so far (the 2,000 seen last;
-:class:`~tracking.rows.OnlineRows`; before the first scheduled refit, also in each frame where a plant
+:class:`~tracking.online_rows.OnlineRows`; before the first scheduled refit, also in each frame where a plant
 crosses the line, so the drive's first sprays do not go out before any row could be found) and a plant off
 every row is not sprayed; until rows are found, every plant counts as crop. A plant on a row is not crop
 either where it is undersized and at a taken place, as the offline labels have it (:mod:`tracking.rowplants`):
@@ -50,7 +50,8 @@ import numpy as np
 from replay.geometry import SprayConfig, px_to_cm2
 from replay.records import TrackedFrame
 from tracking.assignment import MatchKind
-from tracking.rows import OFF_ROW, OnlineRows, RowConfig, label_rows
+from tracking.online_rows import OnlineRows
+from tracking.rows import OFF_ROW, RowConfig, label_rows
 
 __all__ = ["SprayConfig", "SprayEvent", "SprayPlanner", "SprayStage", "Suppressed", "nozzle_index"]
 
