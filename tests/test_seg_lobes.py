@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from tracking.instances import Instances
-from tracking.segment.lobes import LobeConfig, neighbour_pieces, split_lobes
+from tracking.segment.lobes import LobeConfig, neighbour_pieces, sector_far, split_lobes
 
 
 def _disc(img: np.ndarray, centre: tuple[int, int], r: int) -> None:
@@ -111,3 +111,30 @@ def test_the_tracker_config_switches_the_split_in_the_pipeline() -> None:
     field = preset("field")
     assert tracked(field) == [2, 2, 2]
     assert tracked(dataclasses.replace(field, lobes=LobeConfig(enabled=False))) == [1, 1, 1]
+
+
+def _far_all(dy: np.ndarray, dx: np.ndarray, rho: np.ndarray, sectors: int) -> np.ndarray:
+    sector = ((np.arctan2(dy, dx) + np.float32(np.pi)) * np.float32(sectors / (2 * np.pi))).astype(np.int64)
+    far = np.zeros(sectors, np.float32)
+    np.maximum.at(far, sector % sectors, rho)
+    return far
+
+
+@pytest.mark.parametrize("inner", [0.0, 5.0, 12.0, 30.0, 1e6])
+def test_sector_far_binning_only_outer_pixels_gives_the_same_numbers(inner: float) -> None:
+    rng = np.random.default_rng(3)
+    mask = np.zeros((61, 81), bool)
+    cv2.ellipse(mask.view(np.uint8), (40, 30), (25, 14), 20.0, 0, 360, 1, -1)
+    mask[rng.random(mask.shape) < 0.05] = True  # stray pixels far out in some sectors
+    mask[30, 40:] = True  # a spike: one sector much farther than the rest
+    ys, xs = np.nonzero(mask)
+    dy, dx = (ys - 30).astype(np.float32), (xs - 40).astype(np.float32)
+    rho = np.sqrt(dx * dx + dy * dy)
+    want = _far_all(dy, dx, rho, 36)
+    got = sector_far(dy, dx, rho, 36, inner)
+    assert got.dtype == np.float32 and np.array_equal(got, want)
+    # a sector with no pixel beyond ``inner`` falls back to binning every pixel (its farthest may lie inside)
+    part = np.abs(np.arctan2(dy, dx)) > 0.5  # one wedge holds only the core's pixels
+    part |= rho < 3
+    far = sector_far(dy[part], dx[part], rho[part], 36, 4.0)
+    assert np.array_equal(far, _far_all(dy[part], dx[part], rho[part], 36))

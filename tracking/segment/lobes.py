@@ -65,6 +65,22 @@ def _median(x: np.ndarray) -> float:
     return float(s[k // 2] if k % 2 else (s[k // 2 - 1] + s[k // 2]) / 2.0)
 
 
+def _far(dy: np.ndarray, dx: np.ndarray, rho: np.ndarray, sectors: int) -> np.ndarray:
+    sector = ((np.arctan2(dy, dx) + np.float32(np.pi)) * np.float32(sectors / (2 * np.pi))).astype(np.int64)
+    far = np.zeros(sectors, np.float32)  # as ndimage.maximum
+    np.maximum.at(far, sector % sectors, rho)
+    return far
+
+
+def sector_far(dy: np.ndarray, dx: np.ndarray, rho: np.ndarray, sectors: int, inner: float) -> np.ndarray:
+    """Each of ``sectors`` angular sectors' largest ``rho`` (0: no pixel) of pixels at offsets (dy, dx), float32.
+    Only pixels with ``rho > inner`` (>= 0) are binned when every sector holds one of them (a nearer pixel
+    cannot be a sector's farthest then: the same numbers as binning all), else all of them."""
+    sel = rho > inner
+    far = _far(dy[sel], dx[sel], rho[sel], sectors)
+    return far if bool((far > 0).all()) else _far(dy, dx, rho, sectors)
+
+
 def neighbour_pieces(mask: np.ndarray, cfg: LobeConfig = LobeConfig()) -> np.ndarray | None:
     """Label image (int32, 0 body or background, k > 0 neighbour k) of one detection's cropped bool mask, or
     None where it holds no neighbour (see the module doc). Measured on every ``step``-th pixel each way."""
@@ -78,21 +94,22 @@ def neighbour_pieces(mask: np.ndarray, cfg: LobeConfig = LobeConfig()) -> np.nda
     min_px = cfg.min_area_px / (st * st)
     padded = cv2.copyMakeBorder(small.view(np.uint8), 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
     dt = cv2.distanceTransform(padded, cv2.DIST_L2, 3)[1:-1, 1:-1]
-    cy, cx = np.unravel_index(int(np.argmax(dt)), dt.shape)  # the body's core: its thickest point
+    core = int(np.argmax(dt))
+    cy, cx = np.unravel_index(core, dt.shape)  # the body's core: its thickest point
     ys, xs = np.nonzero(small)
     dy, dx = (ys - cy).astype(np.float32), (xs - cx).astype(np.float32)
     rho = np.sqrt(dx * dx + dy * dy)
-    sector = ((np.arctan2(dy, dx) + np.float32(np.pi)) * np.float32(cfg.sectors / (2 * np.pi))).astype(np.int64)
-    far_rho = np.zeros(cfg.sectors, np.float32)  # each sector's farthest pixel (0: none), as ndimage.maximum
-    np.maximum.at(far_rho, sector % cfg.sectors, rho)
+    far_rho = sector_far(dy, dx, rho, cfg.sectors, 0.9 * float(dt.flat[core]))
     radius = _median(far_rho[far_rho > 0].astype(np.float64))
+    if float(far_rho.max()) <= cfg.reach * radius:
+        return None  # nothing beyond the reach
     beyond = rho > cfg.reach * radius
     if int(beyond.sum()) < min_px:
         return None
     far = np.zeros(small.shape, np.uint8)
     far[ys[beyond], xs[beyond]] = 1
     n, cc, stats, _ = cv2.connectedComponentsWithStats(far, connectivity=8, ltype=cv2.CV_32S)
-    lab = np.asarray(cc, np.int64)
+    lab = cc  # int32 labels
     area = stats[:, cv2.CC_STAT_AREA].astype(np.float64)
     area[0] = 0.0
     keep = (area >= min_px) & (area <= cfg.max_share * (ys.size - area))
@@ -106,12 +123,12 @@ def neighbour_pieces(mask: np.ndarray, cfg: LobeConfig = LobeConfig()) -> np.nda
     free = (seeds == 0).view(np.uint8)
     _, owner = cv2.distanceTransformWithLabels(free, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL)
     ly, lx = np.nonzero(seeds)
-    seed_of = np.zeros(int(owner.max()) + 1, np.int64)
+    seed_of = np.zeros(int(owner.max()) + 1, np.int32)
     seed_of[owner[ly, lx]] = seeds[ly, lx]
     out = np.where(small, seed_of[owner], 0)
     out[out == body] = 0
     # a neighbour touches the body along a short stretch; a plant's own leaf cut at the reach, across its width
-    grown = cv2.dilate(out.astype(np.uint16), np.ones((3, 3), np.uint8)).astype(np.int64)
+    grown = cv2.dilate(out.astype(np.uint16), np.ones((3, 3), np.uint8))
     contact = np.bincount(grown[small & (out == 0)], minlength=body + 1)
     own = np.bincount(out.ravel(), minlength=body + 1)
     ok = np.zeros(body + 1, bool)
