@@ -5,7 +5,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from tracking.fragments import group_fragments, merge_groups, regroup, split_touching
+from tracking.fragments import group_fragments, merge_groups, nearest_scaled, regroup, split_touching
 from tracking.instances import Instances
 
 SHAPE = (200, 300)
@@ -139,3 +139,15 @@ def test_a_plant_entering_at_the_edge_is_split_from_its_neighbour():
     assert out.areas.sum() == inst.areas.sum()
     cy = sorted(float(np.nonzero(out.full_mask(i))[0].mean()) for i in range(2))
     assert cy[0] < 20 and abs(cy[1] - 60) < 8
+
+
+def test_nearest_scaled_is_argmin_of_scaled_distances_first_on_ties() -> None:
+    rng = np.random.default_rng(5)
+    x = rng.integers(0, 300, 2000)
+    y = rng.integers(0, 200, 2000)
+    ctr = np.array([[50.0, 60.0], [50.0, 60.0], [200.0, 100.0], [120.5, 30.25]])  # centres 0 and 1 tie
+    size = np.array([20.0, 20.0, 45.0, 8.0])
+    d = np.hypot(x[:, None] - ctr[None, :, 0], y[:, None] - ctr[None, :, 1]) / size[None, :]
+    got = nearest_scaled(x, y, ctr, size)
+    assert np.array_equal(got, d.argmin(axis=1))
+    assert not (got == 1).any() and {0, 2, 3} <= set(got.tolist())

@@ -118,6 +118,19 @@ def merge_groups(instances: Instances, labels: np.ndarray) -> Instances:
     return Instances.from_crops(masks, origins, instances.image_shape, instances.scores[b], instances.classes[b])
 
 
+def nearest_scaled(x: np.ndarray, y: np.ndarray, ctr: np.ndarray, size: np.ndarray) -> np.ndarray:
+    """Index (N,) of the centre (P, 2) nearest to each point (x, y) in units of its ``size`` (P,): the first
+    where tied, as ``argmin`` over the (N, P) distances, one contiguous column at a time."""
+    owner = np.zeros(x.shape, np.int64)
+    best = np.hypot(x - ctr[0, 0], y - ctr[0, 1]) / size[0]
+    for k in range(1, len(ctr)):
+        q = np.hypot(x - ctr[k, 0], y - ctr[k, 1]) / size[k]
+        better = q < best
+        owner[better] = k
+        np.minimum(best, q, out=best)
+    return owner
+
+
 def split_touching(instances: Instances, pred: np.ndarray, cfg: FragmentConfig = FragmentConfig()) -> Instances:
     """Cut every detection that covers two or more predicted plants' centres (see the module doc)."""
     pred = np.asarray(pred, np.float64).reshape(-1, 4)
@@ -143,8 +156,7 @@ def split_touching(instances: Instances, pred: np.ndarray, cfg: FragmentConfig =
         x0, y0 = (int(v) for v in instances.origins[i])
         plants = np.flatnonzero(covered[i])
         ys, xs = np.nonzero(m)
-        d = np.hypot(xs[:, None] + x0 - ctr[None, plants, 0], ys[:, None] + y0 - ctr[None, plants, 1])
-        owner = (d / size[None, plants]).argmin(axis=1)
+        owner = nearest_scaled(xs + x0, ys + y0, ctr[plants], size[plants])
         counts = np.bincount(owner, minlength=plants.size)
         if (counts >= cfg.split_min_share * xs.size).sum() >= 2:
             lab = np.zeros(m.shape, np.int32)
