@@ -109,22 +109,21 @@ def neighbour_pieces(mask: np.ndarray, cfg: LobeConfig = LobeConfig()) -> np.nda
     far = np.zeros(small.shape, np.uint8)
     far[ys[beyond], xs[beyond]] = 1
     n, cc, stats, _ = cv2.connectedComponentsWithStats(far, connectivity=8, ltype=cv2.CV_32S)
-    lab = cc  # int32 labels
     area = stats[:, cv2.CC_STAT_AREA].astype(np.float64)
     area[0] = 0.0
     keep = (area >= min_px) & (area <= cfg.max_share * (ys.size - area))
     if not keep.any():
         return None
-    seeds = np.where(keep[lab], lab, 0).astype(np.int32)
+    seeds = np.where(keep[cc], cc, np.int32(0))
     near = rho <= radius
     # the rest of the mask goes to the nearest seed: the body's core or a neighbour's far part
     body = int(n)
     seeds[ys[near], xs[near]] = body
     free = (seeds == 0).view(np.uint8)
     _, owner = cv2.distanceTransformWithLabels(free, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL)
-    ly, lx = np.nonzero(seeds)
+    at = np.flatnonzero(seeds)  # each seed pixel has a label of its own: the seed it belongs to
     seed_of = np.zeros(int(owner.max()) + 1, np.int32)
-    seed_of[owner[ly, lx]] = seeds[ly, lx]
+    seed_of[owner.ravel()[at]] = seeds.ravel()[at]
     out = np.where(small, seed_of[owner], 0)
     out[out == body] = 0
     # a neighbour touches the body along a short stretch; a plant's own leaf cut at the reach, across its width
