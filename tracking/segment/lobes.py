@@ -114,7 +114,8 @@ def neighbour_pieces(mask: np.ndarray, cfg: LobeConfig = LobeConfig()) -> np.nda
     keep = (area >= min_px) & (area <= cfg.max_share * (ys.size - area))
     if not keep.any():
         return None
-    seeds = np.where(keep[cc], cc, np.int32(0))
+    lab = np.asarray(cc, np.int32)  # no copy: already int32
+    seeds = np.where(keep[lab], lab, np.int32(0))
     near = rho <= radius
     # the rest of the mask goes to the nearest seed: the body's core or a neighbour's far part
     body = int(n)
