@@ -90,12 +90,14 @@ def neighbour_pieces(mask: np.ndarray, cfg: LobeConfig = LobeConfig()) -> np.nda
         return None  # no round body (a seedling's leaves), or no room for a neighbour
     if cfg.max_body_px is not None and total > cfg.max_body_px:
         return None
-    small = np.ascontiguousarray(mask[::st, ::st])
+    sub = mask[::st, ::st]
     min_px = cfg.min_area_px / (st * st)
-    padded = cv2.copyMakeBorder(small.view(np.uint8), 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
-    dt = cv2.distanceTransform(padded, cv2.DIST_L2, 3)[1:-1, 1:-1]
-    core = int(np.argmax(dt))
-    cy, cx = np.unravel_index(core, dt.shape)  # the body's core: its thickest point
+    padded = np.zeros((sub.shape[0] + 2, sub.shape[1] + 2), np.uint8)
+    padded[1:-1, 1:-1] = sub
+    small = padded[1:-1, 1:-1].view(bool)
+    dt = cv2.distanceTransform(padded, cv2.DIST_L2, 3)
+    core = int(np.argmax(dt))  # the border is 0: the same first maximum as in the interior
+    cy, cx = (v - 1 for v in np.unravel_index(core, dt.shape))  # the body's core: its thickest point
     ys, xs = np.nonzero(small)
     dy, dx = (ys - cy).astype(np.float32), (xs - cx).astype(np.float32)
     rho = np.sqrt(dx * dx + dy * dy)
