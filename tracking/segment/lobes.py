@@ -66,10 +66,11 @@ def _median(x: np.ndarray) -> float:
 
 
 def _far(dy: np.ndarray, dx: np.ndarray, rho: np.ndarray, sectors: int) -> np.ndarray:
-    sector = ((np.arctan2(dy, dx) + np.float32(np.pi)) * np.float32(sectors / (2 * np.pi))).astype(np.int64)
-    far = np.zeros(sectors, np.float32)  # as ndimage.maximum
-    np.maximum.at(far, sector % sectors, rho)
-    return far
+    sector = ((np.arctan2(dy, dx) + np.float32(np.pi)) * np.float32(sectors / (2 * np.pi))).astype(np.intp)
+    far = np.zeros(sectors + 1, np.float32)  # as ndimage.maximum; bin ``sectors`` (angle +pi) is sector 0
+    np.maximum.at(far, sector, rho)
+    far[0] = max(far[0], far[sectors])
+    return far[:sectors]
 
 
 def sector_far(dy: np.ndarray, dx: np.ndarray, rho: np.ndarray, sectors: int, inner: float) -> np.ndarray:
