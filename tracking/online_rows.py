@@ -58,6 +58,11 @@ class OnlineRows:
         if self._frames % self.refit_every == 0:
             self.refit()
 
+    @property
+    def frames(self) -> int:
+        """Frames given to :meth:`update` so far."""
+        return self._frames
+
     def positions(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(ids, mean positions (K, 2), sightings) of the tracks seen so far."""
         ids, acc = self._table()

@@ -83,11 +83,13 @@ def merged_slack(area_px: np.ndarray, crop: np.ndarray, gsd_m: float, scale: flo
     plant merges into its mask, and the excess area ``e`` of a blob of area ``A`` (radius ``R``) pulls its
     centroid by up to ``e / A * R`` (the weed at the blob's rim). 0 for plants no bigger (or unknown)."""
     area = np.asarray(area_px, np.float64).ravel()
-    known = np.isfinite(area) & np.asarray(crop, bool).ravel()
+    finite = np.isfinite(area)
+    known = finite & np.asarray(crop, bool).ravel()
     out = np.zeros(area.size)
     if scale <= 0 or not known.any():
         return out
-    big = np.isfinite(area) & (area > float(np.median(area[known])))
+    typical = float(np.median(area[known]))
+    big = finite & (area > typical)
     a = area[big]
-    out[big] = scale * (a - float(np.median(area[known]))) / a * np.sqrt(a / np.pi) * gsd_m
+    out[big] = scale * (a - typical) / a * np.sqrt(a / np.pi) * gsd_m
     return out

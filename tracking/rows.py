@@ -200,9 +200,9 @@ def _best_slope(across: np.ndarray, da: np.ndarray, w: np.ndarray, cfg: RowConfi
         for i in range(0, slopes.size, step):
             yield across[None, :] - slopes[i : i + step, None] * da[None, :]
 
-    ends = np.array([(v.min(), v.max()) for v in chunks(max(1, cells // max(da.size, 1)))])
-    lo = float(ends[:, 0].min()) - 3 * cfg.bin_m
-    nbins = int(np.ceil((float(ends[:, 1].max()) - lo) / cfg.bin_m)) + 4
+    ends = across[None, :] - slopes[[0, -1], None] * da[None, :]  # intercepts are monotone in the slope
+    lo = float(ends.min()) - 3 * cfg.bin_m
+    nbins = int(np.ceil((float(ends.max()) - lo) / cfg.bin_m)) + 4
     step = max(1, cells // max(da.size, nbins))
     scores = np.concatenate([(_density(v, w, lo, nbins, cfg.bin_m) ** 2).sum(axis=1) for v in chunks(step)])
     best = int(np.argmax(scores))  # the most concentrated intercepts

@@ -51,8 +51,12 @@ class StitchConfig:
         if self.max_area_ratio < 1 or self.radius_scale < 0:
             raise ValueError("stitch: need max_area_ratio >= 1 and radius_scale >= 0")
         shares = (self.rider_share, self.rider_own_share, self.rider_turns)
-        if not (all(0 < v <= 1 for v in shares) and 0 < self.rider_max_area_share < 1 and self.rider_max_m > 0):
-            raise ValueError("stitch: need rider shares in (0, 1], 0 < rider_max_area_share < 1, rider_max_m > 0")
+        areas = 0 <= self.rider_min_area_share < self.rider_max_area_share < 1
+        if not (all(0 < v <= 1 for v in shares) and areas and self.rider_max_m > 0):
+            raise ValueError(
+                "stitch: need rider shares in (0, 1], 0 <= rider_min_area_share < rider_max_area_share < 1, "
+                "rider_max_m > 0"
+            )
 
 
 @dataclass(frozen=True)

@@ -42,6 +42,7 @@ plants themselves (median image shift of plants tracked from one frame to the ne
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -155,8 +156,8 @@ class SprayPlanner:
         self._start: int | None = None  # the first frame planned
         self._recent: dict[int, np.ndarray] = {}  # each plant's recent position (complete sightings; with rows)
         self._dr = _DeadReckoning()
-        self._sprayed_m = np.zeros((0, 2))  # the sprays' ground positions in metres (with a GSD), as events
-        self._row_frames = 0  # frames given to the rows so far
+        # the latest sprays' ground positions (metres, with a GSD) and areas, for the in-row size test
+        self._recent_sprays: deque[tuple[np.ndarray, float]] = deque(maxlen=RECENT_SPRAYS)
         self.row_px: float | None = cfg.nozzle_row_px
         self.behind_m: float | None = cfg.nozzle_behind_m
         self.image_shape: tuple[int, int] | None = None
@@ -231,8 +232,7 @@ class SprayPlanner:
             edge = (inst.boxes[:, 0] <= 1) | (inst.boxes[:, 2] >= w - 1)
             area = np.where(shape.complete, shape.area, np.nan)
             self.rows.update(ids, ground_m, edge, (cxy[:, 0] - half) / half, area)
-            self._row_frames += 1
-            if crossed and self._row_frames < self.rows.refit_every:  # no scheduled fit yet: fit now
+            if crossed and self.rows.frames < self.rows.refit_every:  # no scheduled fit yet: fit now
                 self.rows.refit()
             self._update_recent(ids, ground_m, shape.complete)
             crop = self.rows.is_crop(ids, ground_m)
@@ -289,7 +289,7 @@ class SprayPlanner:
             self.sprayed.add(pid)
             self.events.append(ev)
             self._positions = np.vstack([self._positions, ground[i][None]])
-            self._sprayed_m = np.vstack([self._sprayed_m, ground_m[i][None]])
+            self._recent_sprays.append((ground_m[i].copy(), float(ev.area_px)))
             out.append(ev)
         return out
 
@@ -304,13 +304,13 @@ class SprayPlanner:
         """On a row, undersized against the plants sprayed lately on it, and at the place of one of them."""
         assert self.rows is not None
         cfg, fit = self.rows.cfg, self.rows.fit
-        both = np.vstack([xy_m[None], self._sprayed_m[-RECENT_SPRAYS:]])
+        sprayed = np.array([p for p, _ in self._recent_sprays]).reshape(-1, 2)
+        both = np.vstack([xy_m[None], sprayed])
         rows = label_rows(fit, both[:, 0], both[:, 1], cfg).row
         mine = np.flatnonzero(rows[1:] == rows[0]) if rows[0] != OFF_ROW else np.zeros(0, np.int64)
         if mine.size < 3:
             return False
-        start = len(self.events) - min(len(self.events), RECENT_SPRAYS)
-        typical = float(np.median([self.events[start + k].area_px for k in mine]))
+        typical = float(np.median(np.array([a for _, a in self._recent_sprays])[mine]))
         if not float(area_px) < cfg.min_area_share * typical:
             return False
         along = np.sort(both[1:][mine, 0])
