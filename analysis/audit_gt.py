@@ -12,11 +12,9 @@ import numpy as np
 import polars as pl
 
 from analysis.audit_counts import count_categories
-from replay.mots import PLANT_CLASS, MotsFrame, read_mots
+from replay.mots import PLANT_CLASS, WEED_CLASS, MotsFrame, read_mots
 from tracking.errors import InputError
 from tracking.instances import Instances
-
-WEED_CLASS = 2  # class of the weeds, volunteers and neighbouring beds' plants in a simulated gt.txt
 
 
 def gt_file(gt: Path) -> Path:

@@ -35,6 +35,7 @@ import numpy as np
 
 from replay.mots import read_mots
 from tracking.config import preset
+from tracking.errors import VegetrackError
 from tracking.motion import Motion
 from tracking.tracker import features_for, make_tracker
 
@@ -65,7 +66,7 @@ def motions(drive_dir: Path) -> list[Motion]:
 def exg_frames(work: Path, drive_dir: Path) -> tuple[list[tuple[Any, Any, int]], float | None]:
     """(instances, motion, frame index) per frame of the default segmenter and motion source over a drive,
     and the drive's ground sampling; cached under ``work`` (every run and both trees of ``--before`` time
-    the same masks)."""
+    the same masks; the key is the drive folder's name: clear ``work`` after changing the segmenter)."""
     import pickle
 
     cache = work / f"exg-{drive_dir.name}.pkl"
@@ -251,7 +252,11 @@ def main(argv: list[str] | None = None) -> int:
             res["rows"].append(_row(stage, name, [len(f) for f in frames], runs))
             print(json.dumps(res["rows"][-1]), flush=True)
     for path in filter(None, (a.exg or "").split(",")):
-        exg, gsd = exg_frames(Path(a.work), Path(path))
+        try:
+            exg, gsd = exg_frames(Path(a.work), Path(path))
+        except VegetrackError as e:  # a drive that cannot be read: one line, exit 2
+            print(f"bench_track: {e}", file=sys.stderr)
+            return 2
         runs = [time_replay_tracking(exg, gsd) * 1e3 for _ in range(a.runs)]
         res["rows"].append(_row(f"{Path(path).name} (exg)", "field (replay)", [len(f[0]) for f in exg], runs))
         print(json.dumps(res["rows"][-1]), flush=True)

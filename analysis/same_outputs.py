@@ -6,7 +6,7 @@ Each drive is replayed (``vegetrack replay --no-rrd``, the defaults) by the tree
 (``git archive`` into ``W``) and by this tree, in subprocesses, one after the other; then ``tracks.txt`` is
 compared byte for byte and every Parquet table (``plants``, ``observations``, ``spray_log``, ``weeds``,
 ``thumbs``) row for row with polars (``summary.json`` holds times, so it is not compared). Prints one line
-per drive and output; exit 1 where any differs.
+per drive and output; exit 1 where any differs, 2 where a revision, drive or replay fails (one line).
 """
 
 from __future__ import annotations
@@ -24,8 +24,14 @@ ROOT = Path(__file__).resolve().parents[1]
 TABLES = ("plants", "observations", "spray_log", "weeds", "thumbs")
 
 
+def commit_of(rev: str) -> str:
+    """The commit ``rev`` names (a moving ref such as ``HEAD`` or ``main`` is pinned once)."""
+    cmd = ["git", "-C", str(ROOT), "rev-parse", "--verify", f"{rev}^{{commit}}"]
+    return subprocess.run(cmd, check=True, capture_output=True, text=True).stdout.strip()
+
+
 def archive(rev: str, dest: Path) -> Path:
-    """The tree of git revision ``rev`` unpacked under ``dest``."""
+    """The tree of git commit ``rev`` unpacked under ``dest`` (kept there by commit, reused)."""
     out = dest / f"tree-{rev}"
     if not (out / "replay").is_dir():
         out.mkdir(parents=True, exist_ok=True)
@@ -61,18 +67,28 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--work", type=Path, default=None, help="folder for the trees and outputs (default: a temp dir)")
     ap.add_argument("--set", action="append", default=[], help="config override for both replays (repeatable)")
     args = ap.parse_args(argv)
-    for d in args.drives:
+    drives = [d.resolve() for d in args.drives]  # the replays run with their tree as working folder
+    for d in drives:
         if not d.exists():
             print(f"same_outputs: {d}: no such drive", file=sys.stderr)
             return 2
+    try:
+        rev = commit_of(args.before)
+    except subprocess.CalledProcessError:
+        print(f"same_outputs: {args.before}: not a git revision of {ROOT}", file=sys.stderr)
+        return 2
     with tempfile.TemporaryDirectory() as tmp:
-        work = args.work or Path(tmp)
-        old = archive(args.before, work)
+        work = (args.work or Path(tmp)).resolve()
+        old = archive(rev, work)
         ok = True
-        for d in args.drives:
+        for d in drives:
             outs = work / "out" / d.name
-            replay(old, d, outs / "before", args.set)
-            replay(ROOT, d, outs / "after", args.set)
+            for tree, side in ((old, "before"), (ROOT, "after")):
+                try:
+                    replay(tree, d, outs / side, args.set)
+                except subprocess.CalledProcessError as e:
+                    print(f"same_outputs: {d}: the replay with {tree} failed (exit {e.returncode})", file=sys.stderr)
+                    return 2
             for name, same in compare(outs / "before", outs / "after"):
                 ok &= same
                 print(f"{d.name} {name}: {'same' if same else 'DIFFERS'}", flush=True)

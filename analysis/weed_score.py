@@ -21,12 +21,14 @@ import numpy as np
 import polars as pl
 from pycocotools import mask as mask_utils
 
+from replay.mots import PLANT_CLASS as CROP_CLASS
+from replay.mots import WEED_CLASS
+from replay.simulate.core import WEED_ID0
+
 MIN_GT_FRAMES = 5
 MIN_WEED_CM2 = 2.0
 TOUCH_PX = 4  # a weed this close to a crop plant's mask touches it (the segmenter's closing bridges such gaps)
 NEIGHBOUR = "neighbour"  # gt_weeds.parquet kind of the neighbouring beds' plants (scored apart from weeds)
-CROP_CLASS, WEED_CLASS = 1, 2
-WEED_IDS = 2000  # gt.txt object IDs of class 2 are 2000 + weed number
 
 
 def touching_crop(every: dict[int, Any], touch_px: int = TOUCH_PX) -> set[int]:
@@ -92,7 +94,7 @@ def row_matches(weeds: pl.DataFrame, per_track: dict[int, Counter]) -> list[int 
 
 
 def weed_precision(weeds: pl.DataFrame, per_track: dict[int, Counter]) -> float | None:
-    """Share of ``weeds.parquet`` rows whose tracks match a true weed (class 2: ID ``WEED_IDS`` and over) most
+    """Share of ``weeds.parquet`` rows whose tracks match a true weed (class 2: ID ``WEED_ID0`` and over) most
     often; None without rows."""
     owners = row_matches(weeds, per_track)
-    return sum(o is not None and o >= WEED_IDS for o in owners) / len(owners) if owners else None
+    return sum(o is not None and o >= WEED_ID0 for o in owners) / len(owners) if owners else None

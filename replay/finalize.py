@@ -11,10 +11,10 @@ and row group by row group, so a long drive's observations are never held whole)
 2. **Crop rows** (:mod:`tracking.rows`), fitted on the final plants with what the camera saw of each
    (:func:`row_cues`: at the lateral image edge, where in the image, how big): each is crop (``row``,
    ``row_offset_m``: within the row tolerance, widened for a blob bigger than the median crop plant by the
-   shift its extra area could give its centroid, ``rows.merged_slack``) or off-row vegetation; a plant on a row but far smaller than the row's plants
-   (``rows.min_area_share`` of their median area), or at one place of its row with a bigger plant
-   (:mod:`tracking.rowplants`), is not crop either (an in-row weed, or a fragment tracked beside its
-   plant). A drive with no rows warns once and keeps everything crop.
+   shift its extra area could give its centroid, ``rows.merged_slack``) or off-row vegetation; a plant on a
+   row but far smaller than the row's plants (``rows.min_area_share`` of their median area), or at one place
+   of its row with a bigger plant (:mod:`tracking.rowplants`), is not crop either (an in-row weed, or a
+   fragment tracked beside its plant). A drive with no rows warns once and keeps everything crop.
 3. ``plants.parquet``/``.csv`` hold the crop plants; ``weeds.parquet`` the off-row ones;
    ``observations.parquet`` and ``spray_log.parquet``/``.csv`` gain ``track_id`` (and ``crop``). A spray
    whose final plant was already sprayed is a ``double_spray`` (two tracks of one plant, each sprayed once).

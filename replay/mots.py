@@ -25,6 +25,7 @@ from tracking.errors import InputError
 from tracking.instances import Instances
 
 PLANT_CLASS = 1
+WEED_CLASS = 2  # weeds, volunteers and the neighbouring beds' plants in a simulated gt.txt
 
 
 @dataclass(frozen=True, eq=False)

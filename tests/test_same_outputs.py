@@ -33,3 +33,13 @@ def test_a_table_missing_on_one_side_differs(tmp_path: Path) -> None:
     b = _outputs(tmp_path / "b", "x\n", [1.0])
     pl.DataFrame({"t": [1]}).write_parquet(a / "spray_log.parquet")
     assert ("spray_log.parquet", False) in compare(a, b)
+
+
+def test_a_bad_revision_or_drive_is_one_line_and_exit_2(tmp_path: Path, capsys) -> None:
+    from analysis.same_outputs import main
+
+    assert main(["--before", "no-such-revision-xyz", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no-such-revision-xyz: not a git revision" in err[0]
+    assert main(["--before", "HEAD", str(tmp_path / "missing")]) == 2
+    assert "no such drive" in capsys.readouterr().err

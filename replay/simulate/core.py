@@ -13,7 +13,7 @@ import numpy as np
 import polars as pl
 from scipy import ndimage
 
-from replay.mots import MotsWriter
+from replay.mots import WEED_CLASS, MotsWriter
 from replay.simulate import sprayer as spr
 from replay.simulate.camera import CX, CY, PROJECTION, Camera
 from replay.simulate.config import (
@@ -39,7 +39,6 @@ from replay.sinks.outdir import OutputDir
 from tracking.errors import OutputError
 from tracking.instances import Instances
 
-WEED_CLASS = 2  # KITTI MOTS class of weeds in gt.txt (crops are class 1)
 WEED_ID0 = 2000  # weed k's id in gt.txt and gt_weeds.parquet is 2000 + k
 
 
