@@ -89,12 +89,13 @@ def exg_frames(work: Path, drive_dir: Path) -> tuple[list[tuple[Any, Any, int]],
 
 def time_replay_tracking(frames: list[tuple[Any, Any, int]], gsd_mm: float | None) -> np.ndarray:
     """(frames, 2) thread CPU seconds of a replay's features stage (regroup, lobes, features) and of the
-    association (update and riders), ``field`` tracker, as ``replay.pipeline.track_prepared`` runs them."""
+    association (update and riders), ``field`` tracker, with ``replay.pipeline.track_prepared``'s own step before
+    the features (:func:`~replay.pipeline.one_instance_per_plant`)."""
     import dataclasses
 
+    from replay.pipeline import one_instance_per_plant
     from tracking.field_tracker import FieldTracker
-    from tracking.fragments import Riders, regroup
-    from tracking.segment.lobes import split_lobes
+    from tracking.fragments import Riders
 
     cfg = preset("field")
     if gsd_mm is not None:
@@ -105,8 +106,7 @@ def time_replay_tracking(frames: list[tuple[Any, Any, int]], gsd_mm: float | Non
     cpu = time.thread_time
     for t, (ins, mo, index) in enumerate(frames):
         c0 = cpu()
-        if len(ins):
-            ins = split_lobes(regroup(ins, riders.union(*tracker.predicted_tracks(mo)), cfg.fragments), cfg.lobes)
+        ins = one_instance_per_plant(ins, riders, tracker.predicted_tracks, mo, cfg)
         shape = features_for(ins, cfg.features)
         c1 = cpu()
         ids = tracker.update(ins, shape, index, mo).plant_ids

@@ -45,6 +45,7 @@ from tracking.tracker import Tracker, features_for, make_tracker
 if TYPE_CHECKING:
     from replay.drive import Drive
     from replay.session import ReplayConfig, SegmenterSettings
+    from tracking.config import TrackerConfig
     from tracking.image_motion import ImageMotionEstimator
     from tracking.motion import Motion, OdometryMotion
     from tracking.segment import Segmenter
@@ -129,6 +130,20 @@ def prepare(
             close()
 
 
+PredictedView = Callable[["Motion | None"], "tuple[Any, Any]"]  # the field tracker's predicted_tracks
+
+
+def one_instance_per_plant(
+    inst: Instances, riders: Riders, view: PredictedView, motion: Motion | None, cfg: TrackerConfig
+) -> Instances:
+    """A frame's detections before features (``field`` tracker): fragments regrouped into the plants the
+    tracker predicts (:mod:`tracking.fragments`), then weeds bridged to a plant split off
+    (:mod:`tracking.segment.lobes`)."""
+    if not len(inst):
+        return inst
+    return split_lobes(regroup(inst, riders.union(*view(motion)), cfg.fragments), cfg.lobes)
+
+
 def track_prepared(
     prepared: Iterable[Prepared],
     tracker: Tracker,
@@ -151,9 +166,8 @@ def track_prepared(
         mo = motion(p.frame) if motion is not None else None
         t3 = clock()
         inst = p.instances
-        if view is not None and riders is not None and len(inst):
-            inst = regroup(inst, riders.union(*view(mo)), tcfg.fragments)
-            inst = split_lobes(inst, tcfg.lobes)  # then weeds bridged to a plant apart
+        if view is not None and riders is not None:
+            inst = one_instance_per_plant(inst, riders, view, mo, tcfg)
         shape = features_for(inst, fcfg)
         t4 = clock()
         plants = Plants.of(inst, shape, tracker.update(inst, shape, p.frame.index, mo))

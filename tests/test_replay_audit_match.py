@@ -73,3 +73,21 @@ def test_a_spray_on_a_weed_touching_a_crop_plant_hit_the_weed():
     # a spray point on the crop plant's own mask still hits it
     hits, how = match_sprays_to_gt(sprays.with_columns(pl.lit(5.0).alias("x_px")), gt, tracks, weeds)
     assert hits == [1001, 1001] and how["centroid"] == 2
+
+
+def test_audit_ground_truth_counts_a_spray_on_a_weed_for_no_plant(tmp_path):
+    # gt.txt with a crop plant (class 1) and a weed (class 2) side by side; one spray on each
+    from analysis.audit_gt import audit_ground_truth
+    from replay.mots import WEED_CLASS, MotsWriter
+
+    crop, weed = np.zeros((60, 80), bool), np.zeros((60, 80), bool)
+    crop[10:50, 0:40], weed[10:50, 40:60] = True, True
+    with MotsWriter(tmp_path / "gt.txt") as w:
+        w.write(0, np.array([1001]), Instances.from_full_masks([crop]))
+        w.write(0, np.array([2001]), Instances.from_full_masks([weed]), class_id=WEED_CLASS)
+    sprays = pl.DataFrame({"frame": [0, 0], "plant_id": [1, 2], "x_px": [20.0, 50.0], "y_px": [30.0, 30.0]})
+    summary = {"frames": {"first": {"frame": 0}, "last": {"frame": 0}}}
+    view = audit_ground_truth(sprays, summary, tmp_path, tmp_path / "tracks.txt")
+    assert view.hits == [1001, None] and view.universe == [1001]
+    assert view.doc["sprayed_exactly_once"] == 1 and view.doc["sprays_hit_weed"] == 1
+    assert view.doc["sprays_hit_no_plant"] == 1 and view.doc["spray_matches"]["weed"] == 1
