@@ -223,6 +223,6 @@ def test_rim_follows_half_cover_on_lit_and_shadowed_ground():
         for side, full in columns(cfg).items():
             assert full[79] and full[160] and full[100], (side, cfg.rim_window_px)
             assert not full[78] and not full[161], (side, cfg.rim_window_px)
-    assert columns(ExgConfig())["dark"][[78, 161]].all()  # the default index test: what the cover test corrects
+    assert columns(ExgConfig(rim_cover=None))["dark"][[78, 161]].all()  # the index test: what the cover test corrects
     with pytest.raises(ValueError, match="rim_cover"):
         ExgConfig(rim_cover=1.0)

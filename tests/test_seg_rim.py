@@ -11,7 +11,7 @@ import pytest
 from tracking.instances import Instances
 from tracking.segment import exg
 from tracking.segment.exg import _INDEX_WEIGHTS, ExgConfig, ExgSegmenter, _label_boxes
-from tracking.segment.rim import PixelTest, block_factor, block_masks, crop_masks
+from tracking.segment.rim import PixelTest, block_factor, block_masks, cover_maps, crop_masks
 
 REAL = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "real"
 
@@ -46,17 +46,26 @@ def _same(a: Instances, b: Instances) -> None:
 
 @pytest.mark.parametrize("k", [2, 4])
 @pytest.mark.parametrize("dtype", [np.uint8, np.uint16, np.int32])
-def test_block_masks_are_the_crop_masks(k: int, dtype: type) -> None:
+@pytest.mark.parametrize("half_cover", [False, True])
+def test_block_masks_are_the_crop_masks(k: int, dtype: type, half_cover: bool) -> None:
     image, labels, boxes, n = _scene(k)
     keep = np.ones(n, bool)
     keep[0] = False
     keep[n - 1] = False  # a dropped piece still bounds its neighbours' rims
     cfg = ExgConfig()
     test = PixelTest(_INDEX_WEIGHTS["exg"], cfg.dark_floor, cfg.min_brightness, cfg.green_over_blue)
-    ref = crop_masks(image, labels, boxes, keep, (1 / k, 1 / k), 0.05, test, True)
+    cover = None
+    if half_cover:  # the work image's un-normalised index, as the segmenter computes it
+        small = cv2.resize(image, labels.shape[::-1], interpolation=cv2.INTER_AREA).astype(np.float32)
+        lin = 2 * small[..., 1] - small[..., 0] - small[..., 2]
+        cover = cover_maps(lin, (labels > 0).view(np.uint8), 0, 0.5)
+    ref = crop_masks(image, labels, boxes, keep, (1 / k, 1 / k), 0.05, test, True, cover)
     assert block_factor(image.shape[:2], labels.shape, n) == k
-    got = block_masks(image, labels.astype(dtype), boxes, keep, k, 0.05, test)
+    got = block_masks(image, labels.astype(dtype), boxes, keep, k, 0.05, test, cover)
     _same(got, ref)
+    if half_cover:  # the two rim tests differ on these soft edges
+        plain = block_masks(image, labels.astype(dtype), boxes, keep, k, 0.05, test)
+        assert sum(int(m.sum()) for m in plain.masks) != sum(int(m.sum()) for m in got.masks)
     assert all(m.base is None or m.base.nbytes == m.nbytes for m in got.masks)  # no mask holds the frame's crops
     inside = sum(int(cv2.erode((labels == i).view(np.uint8), np.ones((3, 3), np.uint8)).sum()) for i in range(1, n - 1))
     assert sum(int(m.sum()) for m in got.masks) > k * k * inside  # the rim added plant pixels to the insides
@@ -75,8 +84,9 @@ def test_segmenter_gives_the_same_masks_either_way(monkeypatch: pytest.MonkeyPat
     image = _scene(2, seed=3)[0]
     real = REAL / "lettucemots_0003_000000.jpg"
     frames = [image] + ([cv2.imread(str(real))] if real.exists() else [])
-    seg = ExgSegmenter()
-    fast = [seg(f) for f in frames]
-    monkeypatch.setattr(exg, "block_factor", lambda *a: 0)  # the piece-by-piece path
-    for f, got in zip(frames, fast, strict=True):
-        _same(got, seg(f))
+    for seg in (ExgSegmenter(), ExgSegmenter(ExgConfig(rim_cover=None))):  # half cover (default), the index
+        with monkeypatch.context() as mp:
+            fast = [seg(f) for f in frames]
+            mp.setattr(exg, "block_factor", lambda *a: 0)  # the piece-by-piece path
+            for f, got in zip(frames, fast, strict=True):
+                _same(got, seg(f))

@@ -83,7 +83,7 @@ class ExgConfig:
     edge_rel_area: float = 0.05  # the same for pieces cut by the image edge
     keep_area_px: int = 100  # pieces this large, clear of the edge, stay whatever the median (≈ 2 cm²: weeds)
     refine: bool = True  # re-test each mask's rim at full resolution (sharper edges, ~1-3 ms)
-    rim_cover: float | None = None  # 0.5: a rim pixel is plant if half leaf by linear mixing (None: index > t)
+    rim_cover: float | None = 0.5  # a rim pixel is plant if this share leaf by linear mixing (None: index > t)
     rim_window_px: int = 0  # ... between the leaf's and the ground's mean index in the crop (0), or in this box (px)
 
     def __post_init__(self) -> None:
@@ -240,12 +240,12 @@ class ExgSegmenter:
         if not keep.any():
             return Instances.empty((h, w))
         refine = cfg.refine and (sh, sw) != (h, w)
-        if refine and cfg.rim_cover is None and (kb := block_factor((h, w), (sh, sw), n)):
-            return block_masks(image, labels, boxes, keep, kb, t, self._test)
         cover = None
         if refine and cfg.rim_cover is not None:
             box = int(round(cfg.rim_window_px * f)) | 1 if cfg.rim_window_px > 0 else 0
             cover = cover_maps(lin, veg, box, cfg.rim_cover)
+        if refine and (cover is None or cover.k < 3) and (kb := block_factor((h, w), (sh, sw), n)):
+            return block_masks(image, labels, boxes, keep, kb, t, self._test, cover)
         return crop_masks(image, labels, boxes, keep, (fx, fy), t, self._test, cfg.refine, cover)
 
     def _filter(self, labels: np.ndarray, n: int, min_area: float, keep_area: float) -> np.ndarray:

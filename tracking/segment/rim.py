@@ -5,10 +5,10 @@ wide: its outline and the background pixels next to it) is re-tested at full res
 Two ways to the same masks:
 
 - :func:`block_masks`, when the full-resolution frame is exactly ``k`` (a power of two) times the work one
-  (the default half scale on even-sized frames) and the rim test is by the index: the rim of every piece
-  is found in one pass over the work labels, only its full-resolution pixels (k x k blocks) are tested,
-  and each mask is cut from one upsampled label image.
-- :func:`crop_masks` otherwise (any scale, the half-cover rim test): piece by piece, on its own crop.
+  (the default half scale on even-sized frames) and the rim test is by the index or by half cover with the
+  crop's means: the rim of every piece is found in one pass over the work labels, only its full-resolution
+  pixels (k x k blocks) are tested, and each mask is cut from one upsampled label image.
+- :func:`crop_masks` otherwise (any scale, the half-cover test in a window box): piece by piece, on its crop.
 """
 
 from __future__ import annotations
@@ -119,6 +119,20 @@ def cover_need(cover: Cover, sy: slice, sx: slice, size: tuple[int, int]) -> np.
     return cv2.resize(need, size, interpolation=cv2.INTER_NEAREST)  # upsampled as the rim is
 
 
+def piece_needs(cover: Cover, s0: np.ndarray, s1: np.ndarray) -> np.ndarray:
+    """:func:`cover_need` with the crop's means (``cover.k < 3``) for many crops: (n,) float32, the L a rim
+    pixel of crop i (work pixels ``s0[i]`` to ``s1[i]``, x, y) needs; NaN where the crop has no leaf or no
+    ground (the index test then)."""
+    out = np.full(len(s0), np.nan, np.float32)
+    for i, (x0, y0, x1, y1) in enumerate(np.concatenate([s0, s1], axis=1).tolist()):
+        v = (slice(y0, y1), slice(x0, x1))
+        inside, ground = cover.inside[v], cover.ground[v]
+        if cv2.countNonZero(inside) and cv2.countNonZero(ground):
+            m_in, m_out = cv2.mean(cover.lin[v], inside)[0], cv2.mean(cover.lin[v], ground)[0]
+            out[i] = m_out + cover.share * (m_in - m_out)
+    return out
+
+
 def block_factor(image_shape: tuple[int, int], work_shape: tuple[int, int], n: int) -> int:
     """k where the full frame is exactly k x the work frame, k 2, 4 or 8 (the crops' nearest-neighbour
     upsampling is then pixel repetition, the same for a crop as for the frame), and ``n`` labels fit uint16;
@@ -131,12 +145,21 @@ def block_factor(image_shape: tuple[int, int], work_shape: tuple[int, int], n: i
 
 
 def block_masks(
-    image: np.ndarray, labels: np.ndarray, boxes: np.ndarray, keep: np.ndarray, k: int, t: float, test: PixelTest
+    image: np.ndarray,
+    labels: np.ndarray,
+    boxes: np.ndarray,
+    keep: np.ndarray,
+    k: int,
+    t: float,
+    test: PixelTest,
+    cover: Cover | None = None,
 ) -> Instances:
-    """The masks of :func:`crop_masks` (index rim test) for a frame exactly ``k`` x the work ``labels``
-    (:func:`block_factor`), from whole-frame passes: a piece pixel is inside where its 3 x 3 neighbourhood
-    holds its label only; a rim pixel of piece i is a piece pixel that is not inside, or a background pixel
-    whose largest neighbouring label is i."""
+    """The masks of :func:`crop_masks` (index rim test, or half cover with the crop's means: ``cover.k < 3``)
+    for a frame exactly ``k`` x the work ``labels`` (:func:`block_factor`), from whole-frame passes: a piece
+    pixel is inside where its 3 x 3 neighbourhood holds its label only; a rim pixel of piece i is a piece pixel
+    that is not inside, or a background pixel whose largest neighbouring label is i."""
+    if cover is not None and cover.k >= 3:
+        raise ValueError("block_masks tests half cover with the crop's means only (cover.k < 3)")
     h, w = image.shape[:2]
     sh, sw = labels.shape
     lab = labels if labels.dtype == np.uint8 else labels.astype(np.uint16, copy=False)
@@ -173,7 +196,15 @@ def block_masks(
         origin = np.concatenate([[0], (ends - cw * ch) // k - s0[:, 1] * cw - s0[:, 0]])
         j = kept[ry, rx]
         at = (origin[j] + ry * k * stride[j] + rx)[:, None] + dy * stride[j, None]
-        np.put(buf.view(word), at, test.plant(px.reshape(-1, 3), t).view(word))
+        flat = px.reshape(-1, 3)
+        if cover is None:
+            plant = test.plant(flat, t)
+        else:  # each block's piece's need; the index test where its crop has no leaf or no ground
+            need = np.repeat(np.concatenate([[np.nan], piece_needs(cover, s0, s1)])[j], k * k).astype(np.float32)
+            plant = test.covered(flat, need)
+            if (bad := np.isnan(need)).any():
+                plant[bad] = test.plant(flat[bad], t)
+        np.put(buf.view(word), at, plant.view(word))
     masks, origins = [], []
     for crop, (x0, y0) in zip(crops, (k * s0).tolist(), strict=True):
         x, y, cw, ch = cv2.boundingRect(crop)
