@@ -153,3 +153,24 @@ def test_field_heads_keep_the_fields_spacing():
         spots = field_spots(np.random.default_rng(2), bed, 0.0, 30.0)
         means[stage] = float(np.diff(sorted(a for r, a, _ in spots if r == 0)).mean())
     assert abs(means["rosette"] - 0.21) < 0.02 and abs(means["heading"] - 0.24) < 0.02
+
+
+def test_soil_on_leaves_is_not_plant_in_the_truth():
+    """Splashes and clods cover leaf pixels with soil: those pixels are soil in the labels, the plant's or a
+    neighbour's, and no label pixel is left under fully painted soil."""
+    from replay.simulate.fieldreal import SOIL, _soil_on_leaves
+
+    leaf = np.array((100.0, 152.0, 118.0), np.float32)
+    changed = 0
+    for seed in range(20):
+        colour = np.broadcast_to(leaf, (80, 80, 3)).copy()
+        labels = np.zeros((80, 80), np.uint16)
+        labels[20:60, 20:60] = 1
+        labels[20:60, 60:70] = 2  # a neighbour's leaf against it
+        ys, xs = np.nonzero(labels == 1)
+        _soil_on_leaves(np.random.default_rng(seed), colour, labels, 1, ys, xs)
+        # soil-coloured: at least 90 % of the way from the leaf to a (0.7-1.05 x) lit clod
+        soil = np.abs(colour[..., 1] - colour[..., 0]) < 0.1 * (leaf[1] - leaf[0])
+        assert not labels[soil].any(), seed
+        changed += int((labels[20:60, 20:60] == 0).sum())
+    assert changed > 0 and float(SOIL[1] - SOIL[0]) < 0.1 * float(leaf[1] - leaf[0])

@@ -151,7 +151,8 @@ SOIL = np.array([112.0, 114.0, 122.0], np.float32)  # BGR of a lit clod
 def _soil_on_leaves(
     rng: np.random.Generator, colour: np.ndarray, labels: np.ndarray, number: int, ys: np.ndarray, xs: np.ndarray
 ) -> None:
-    """Splashes of soil on the leaves (still leaf in the truth) and clods hiding parts (not plant)."""
+    """Splashes of soil on the leaves and clods hiding parts: what they cover is soil, not plant, in the truth
+    (any plant's pixels; the labels take the un-smoothed shape, the colour its anti-aliased one)."""
     if len(xs) == 0:
         return
     cy, cx = float(ys.mean()), float(xs.mean())
@@ -160,6 +161,7 @@ def _soil_on_leaves(
         i = int(rng.integers(0, len(xs)))
         r = int(rng.integers(1, 4))
         cv2.circle(colour, (int(xs[i]), int(ys[i])), r, (SOIL * rng.uniform(0.7, 1.0)).tolist(), -1, cv2.LINE_AA)
+        cv2.circle(labels, (int(xs[i]), int(ys[i])), r, 0, -1)
     for _ in range(int(rng.poisson(0.8))):  # a clod over a leaf's outer part
         outer = np.flatnonzero(far > 0.55 * far.max())
         i = int(outer[rng.integers(0, len(outer))]) if len(outer) else 0
@@ -173,5 +175,4 @@ def _soil_on_leaves(
         hh, ww = min(m.shape[0], labels.shape[0] - y0), min(m.shape[1], labels.shape[1] - x0)
         sub = m[:hh, :ww].astype(bool)
         cv2.fillPoly(colour, [pts], (SOIL * rng.uniform(0.75, 1.05)).tolist(), lineType=cv2.LINE_AA)
-        view = labels[y0 : y0 + hh, x0 : x0 + ww]
-        view[sub & (view == number)] = 0
+        labels[y0 : y0 + hh, x0 : x0 + ww][sub] = 0
