@@ -46,8 +46,8 @@ def _same(a: Instances, b: Instances) -> None:
 
 @pytest.mark.parametrize("k", [2, 4])
 @pytest.mark.parametrize("dtype", [np.uint8, np.uint16, np.int32])
-@pytest.mark.parametrize("half_cover", [False, True])
-def test_block_masks_are_the_crop_masks(k: int, dtype: type, half_cover: bool) -> None:
+@pytest.mark.parametrize("half_cover", [None, 0, 5])  # the index test; half cover: the crop's means, a box's
+def test_block_masks_are_the_crop_masks(k: int, dtype: type, half_cover: int | None) -> None:
     image, labels, boxes, n = _scene(k)
     keep = np.ones(n, bool)
     keep[0] = False
@@ -55,15 +55,15 @@ def test_block_masks_are_the_crop_masks(k: int, dtype: type, half_cover: bool) -
     cfg = ExgConfig()
     test = PixelTest(_INDEX_WEIGHTS["exg"], cfg.dark_floor, cfg.min_brightness, cfg.green_over_blue)
     cover = None
-    if half_cover:  # the work image's un-normalised index, as the segmenter computes it
+    if half_cover is not None:  # the work image's un-normalised index, as the segmenter computes it
         small = cv2.resize(image, labels.shape[::-1], interpolation=cv2.INTER_AREA).astype(np.float32)
         lin = 2 * small[..., 1] - small[..., 0] - small[..., 2]
-        cover = cover_maps(lin, (labels > 0).view(np.uint8), 0, 0.5)
+        cover = cover_maps(lin, (labels > 0).view(np.uint8), half_cover, 0.5)
     ref = crop_masks(image, labels, boxes, keep, (1 / k, 1 / k), 0.05, test, True, cover)
     assert block_factor(image.shape[:2], labels.shape, n) == k
     got = block_masks(image, labels.astype(dtype), boxes, keep, k, 0.05, test, cover)
     _same(got, ref)
-    if half_cover:  # the two rim tests differ on these soft edges
+    if half_cover is not None:  # the two rim tests differ on these soft edges
         plain = block_masks(image, labels.astype(dtype), boxes, keep, k, 0.05, test)
         assert sum(int(m.sum()) for m in plain.masks) != sum(int(m.sum()) for m in got.masks)
     assert all(m.base is None or m.base.nbytes == m.nbytes for m in got.masks)  # no mask holds the frame's crops
@@ -84,7 +84,8 @@ def test_segmenter_gives_the_same_masks_either_way(monkeypatch: pytest.MonkeyPat
     image = _scene(2, seed=3)[0]
     real = REAL / "lettucemots_0003_000000.jpg"
     frames = [image] + ([cv2.imread(str(real))] if real.exists() else [])
-    for seg in (ExgSegmenter(), ExgSegmenter(ExgConfig(rim_cover=None))):  # half cover (default), the index
+    # half cover (default), in a box, the index
+    for seg in (ExgSegmenter(), ExgSegmenter(ExgConfig(rim_window_px=15)), ExgSegmenter(ExgConfig(rim_cover=None))):
         with monkeypatch.context() as mp:
             fast = [seg(f) for f in frames]
             mp.setattr(exg, "block_factor", lambda *a: 0)  # the piece-by-piece path

@@ -23,12 +23,12 @@ Pipeline (``ExgSegmenter.__call__``):
    weed is the row step's call), while a crop leaf tip entering at the edge is still dropped.
 7. The instance masks are the pieces upsampled, with their rim (2 work pixels wide) re-tested at full
    resolution (``refine=True``: sharp edges at a fraction of a full-resolution pass), or just upsampled.
-   With ``rim_cover=0.5`` the rim test is linear mixing: a pixel at least half leaf, between the leaf's and
-   the ground's mean un-normalised index in the crop (or around it, ``rim_window_px``), so the outline sits
-   at half cover beside lit soil and in a shadow alike (sharper seedling masks, 1.5-2.5 ms a frame more;
-   ``## Seedling masks`` in docs/BENCHMARKS.md). The default re-tests the rim by the index and ``t``:
-   where the frame is exactly 2 (4, 8) times the work resolution, for all pieces at once, testing only the
-   rim's full-resolution pixels (:mod:`tracking.segment.rim`; the same masks as piece by piece).
+   The rim test (default ``rim_cover=0.5``) is linear mixing: a pixel at least half leaf, between the leaf's
+   and the ground's mean un-normalised index in the crop (or around it, ``rim_window_px``), so the outline
+   sits at half cover beside lit soil and in a shadow alike (``rim_cover=None``: index > ``t``, which keeps
+   mixed pixels over dark ground; ``## Seedling masks`` in docs/BENCHMARKS.md). Where the frame is exactly
+   2 (4, 8) times the work resolution, the rim is tested for all pieces at once, only its full-resolution
+   pixels (:mod:`tracking.segment.rim`; the same masks as piece by piece).
 
 Pixel sizes in the config are full-resolution pixels; the defaults fit a downward camera at about
 1.4 mm/px (LettuceMOTS), and hold for images of a similar plant scale in pixels.
@@ -244,7 +244,7 @@ class ExgSegmenter:
         if refine and cfg.rim_cover is not None:
             box = int(round(cfg.rim_window_px * f)) | 1 if cfg.rim_window_px > 0 else 0
             cover = cover_maps(lin, veg, box, cfg.rim_cover)
-        if refine and (cover is None or cover.k < 3) and (kb := block_factor((h, w), (sh, sw), n)):
+        if refine and (kb := block_factor((h, w), (sh, sw), n)):
             return block_masks(image, labels, boxes, keep, kb, t, self._test, cover)
         return crop_masks(image, labels, boxes, keep, (fx, fy), t, self._test, cfg.refine, cover)
 

@@ -5,10 +5,10 @@ wide: its outline and the background pixels next to it) is re-tested at full res
 Two ways to the same masks:
 
 - :func:`block_masks`, when the full-resolution frame is exactly ``k`` (a power of two) times the work one
-  (the default half scale on even-sized frames) and the rim test is by the index or by half cover with the
-  crop's means: the rim of every piece is found in one pass over the work labels, only its full-resolution
-  pixels (k x k blocks) are tested, and each mask is cut from one upsampled label image.
-- :func:`crop_masks` otherwise (any scale, the half-cover test in a window box): piece by piece, on its crop.
+  (the default half scale on even-sized frames): the rim of every piece is found in one pass over the work
+  labels, only its full-resolution pixels (k x k blocks) are tested (by the index or by half cover), and
+  each mask is cut from one upsampled label image.
+- :func:`crop_masks` otherwise (any scale): piece by piece, on its own crop.
 """
 
 from __future__ import annotations
@@ -119,18 +119,43 @@ def cover_need(cover: Cover, sy: slice, sx: slice, size: tuple[int, int]) -> np.
     return cv2.resize(need, size, interpolation=cv2.INTER_NEAREST)  # upsampled as the rim is
 
 
-def piece_needs(cover: Cover, s0: np.ndarray, s1: np.ndarray) -> np.ndarray:
-    """:func:`cover_need` with the crop's means (``cover.k < 3``) for many crops: (n,) float32, the L a rim
-    pixel of crop i (work pixels ``s0[i]`` to ``s1[i]``, x, y) needs; NaN where the crop has no leaf or no
-    ground (the index test then)."""
-    out = np.full(len(s0), np.nan, np.float32)
-    for i, (x0, y0, x1, y1) in enumerate(np.concatenate([s0, s1], axis=1).tolist()):
+def _crop_means(cover: Cover, s0: np.ndarray, s1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mean L of the leaf and of the ground in each crop (work pixels ``s0[i]`` to ``s1[i]``, x, y) with the
+    box's reach around it, as :func:`cover_need` takes them: two (n,) float64, NaN where the crop has none."""
+    r = cover.k // 2 if cover.k >= 3 else 0
+    hh, ww = cover.inside.shape
+    lo, hi = np.maximum(s0 - r, 0), np.minimum(s1 + r, [ww, hh])
+    m_in, m_out = np.full(len(s0), np.nan), np.full(len(s0), np.nan)
+    for i, (x0, y0, x1, y1) in enumerate(np.concatenate([lo, hi], axis=1).tolist()):
         v = (slice(y0, y1), slice(x0, x1))
         inside, ground = cover.inside[v], cover.ground[v]
         if cv2.countNonZero(inside) and cv2.countNonZero(ground):
-            m_in, m_out = cv2.mean(cover.lin[v], inside)[0], cv2.mean(cover.lin[v], ground)[0]
-            out[i] = m_out + cover.share * (m_in - m_out)
-    return out
+            m_in[i], m_out[i] = cv2.mean(cover.lin[v], inside)[0], cv2.mean(cover.lin[v], ground)[0]
+    return m_in, m_out
+
+
+def block_needs(
+    cover: Cover, s0: np.ndarray, s1: np.ndarray, ry: np.ndarray, rx: np.ndarray, j: np.ndarray
+) -> np.ndarray:
+    """:func:`cover_need` at work pixels (``ry``, ``rx``) of crops ``j`` (1-based rows of ``s0``, ``s1``) at once:
+    (n,) float32, NaN where the crop has no leaf or no ground (the index test then). A window's box sums come
+    from whole-frame box filters: a box around a crop pixel lies inside the crop's reach, so they are the crop's."""
+    m_in, m_out = _crop_means(cover, s0, s1)
+    c = cover.share
+    if cover.k < 3:
+        return np.concatenate([[np.nan], m_out + c * (m_in - m_out)])[j].astype(np.float32)
+    means = []
+    for where, fallback in ((cover.inside, m_in), (cover.ground, m_out)):
+        den = where.astype(np.float32)
+        box = (cover.k, cover.k)
+        n = cv2.boxFilter(cv2.multiply(cover.lin, den), -1, box, normalize=False, borderType=cv2.BORDER_CONSTANT)
+        d = cv2.boxFilter(den, -1, box, normalize=False, borderType=cv2.BORDER_CONSTANT)[ry, rx]
+        mean = cv2.divide(n[ry, rx], d).ravel()
+        np.copyto(mean, np.concatenate([[np.nan], fallback])[j].astype(np.float32), where=d.ravel() < 0.5)
+        means.append(mean)
+    need = cv2.addWeighted(means[0], c, means[1], 1.0 - c, 0.0).ravel()
+    need[np.isnan(m_in[j - 1]) | np.isnan(m_out[j - 1])] = np.nan
+    return need
 
 
 def block_factor(image_shape: tuple[int, int], work_shape: tuple[int, int], n: int) -> int:
@@ -154,12 +179,10 @@ def block_masks(
     test: PixelTest,
     cover: Cover | None = None,
 ) -> Instances:
-    """The masks of :func:`crop_masks` (index rim test, or half cover with the crop's means: ``cover.k < 3``)
-    for a frame exactly ``k`` x the work ``labels`` (:func:`block_factor`), from whole-frame passes: a piece
-    pixel is inside where its 3 x 3 neighbourhood holds its label only; a rim pixel of piece i is a piece pixel
-    that is not inside, or a background pixel whose largest neighbouring label is i."""
-    if cover is not None and cover.k >= 3:
-        raise ValueError("block_masks tests half cover with the crop's means only (cover.k < 3)")
+    """The masks of :func:`crop_masks` (index or half-cover rim test) for a frame exactly ``k`` x the work
+    ``labels`` (:func:`block_factor`), from whole-frame passes: a piece pixel is inside where its 3 x 3
+    neighbourhood holds its label only; a rim pixel of piece i is a piece pixel that is not inside, or a
+    background pixel whose largest neighbouring label is i."""
     h, w = image.shape[:2]
     sh, sw = labels.shape
     lab = labels if labels.dtype == np.uint8 else labels.astype(np.uint16, copy=False)
@@ -200,7 +223,7 @@ def block_masks(
         if cover is None:
             plant = test.plant(flat, t)
         else:  # each block's piece's need; the index test where its crop has no leaf or no ground
-            need = np.repeat(np.concatenate([[np.nan], piece_needs(cover, s0, s1)])[j], k * k).astype(np.float32)
+            need = np.repeat(block_needs(cover, s0, s1, ry, rx, j), k * k)
             plant = test.covered(flat, need)
             if (bad := np.isnan(need)).any():
                 plant[bad] = test.plant(flat[bad], t)
