@@ -144,14 +144,19 @@ def block_needs(
     c = cover.share
     if cover.k < 3:
         return np.concatenate([[np.nan], m_out + c * (m_in - m_out)])[j].astype(np.float32)
+    r, box = cover.k // 2, (cover.k, cover.k)
+    hh, ww = cover.lin.shape
+    y0, x0 = max(int(ry.min()) - r, 0), max(int(rx.min()) - r, 0)  # the rim's boxes, not the whole frame
+    v = (slice(y0, min(int(ry.max()) + r + 1, hh)), slice(x0, min(int(rx.max()) + r + 1, ww)))
+    at = (ry - y0, rx - x0)
     means = []
     for where, fallback in ((cover.inside, m_in), (cover.ground, m_out)):
-        den = where.astype(np.float32)
-        box = (cover.k, cover.k)
-        n = cv2.boxFilter(cv2.multiply(cover.lin, den), -1, box, normalize=False, borderType=cv2.BORDER_CONSTANT)
-        d = cv2.boxFilter(den, -1, box, normalize=False, borderType=cv2.BORDER_CONSTANT)[ry, rx]
-        mean = cv2.divide(n[ry, rx], d).ravel()
-        np.copyto(mean, np.concatenate([[np.nan], fallback])[j].astype(np.float32), where=d.ravel() < 0.5)
+        part = np.zeros(where[v].shape, np.float32)
+        cv2.copyTo(cover.lin[v], where[v], part)  # L on those pixels, 0 elsewhere
+        n = cv2.boxFilter(part, -1, box, normalize=False, borderType=cv2.BORDER_CONSTANT)[at]
+        d = cv2.boxFilter(where[v], cv2.CV_16U, box, normalize=False, borderType=cv2.BORDER_CONSTANT)[at]
+        mean = cv2.divide(n, d.astype(np.float32)).ravel()
+        np.copyto(mean, np.concatenate([[np.nan], fallback])[j].astype(np.float32), where=d.ravel() == 0)
         means.append(mean)
     need = cv2.addWeighted(means[0], c, means[1], 1.0 - c, 0.0).ravel()
     need[np.isnan(m_in[j - 1]) | np.isnan(m_out[j - 1])] = np.nan
