@@ -69,11 +69,14 @@ def sim_drive(work: Path, stage: str, frames: int, seed: int, weeds: float = 0.0
 
 
 def exg_overrides(items: list[str]) -> dict[str, Any]:
-    """``["dark_floor=1", "green_over_blue=false"]`` -> ExgConfig overrides."""
+    """``["dark_floor=1", "green_over_blue=false", "rim_cover=none"]`` -> ExgConfig overrides."""
     out: dict[str, Any] = {}
     for item in items:
         key, _, val = item.partition("=")
         low = val.strip().lower()
+        if low == "none":
+            out[key.strip()] = None
+            continue
         out[key.strip()] = low == "true" if low in ("true", "false") else (float(val) if "." in val else int(val))
     return out
 

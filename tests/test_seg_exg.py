@@ -226,3 +226,11 @@ def test_rim_follows_half_cover_on_lit_and_shadowed_ground():
     assert columns(ExgConfig(rim_cover=None))["dark"][[78, 161]].all()  # the index test: what the cover test corrects
     with pytest.raises(ValueError, match="rim_cover"):
         ExgConfig(rim_cover=1.0)
+
+
+def test_bench_seg_overrides_parse_none_bools_and_numbers():
+    from analysis.bench_seg import exg_overrides
+
+    got = exg_overrides(["rim_cover=none", "green_over_blue=false", "dark_floor=1", "rim_cover_share=0.5"])
+    assert got == {"rim_cover": None, "green_over_blue": False, "dark_floor": 1, "rim_cover_share": 0.5}
+    assert ExgConfig(**exg_overrides(["rim_cover=None"])).rim_cover is None
