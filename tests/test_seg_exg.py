@@ -224,6 +224,8 @@ def test_rim_follows_half_cover_on_lit_and_shadowed_ground():
             assert full[79] and full[160] and full[100], (side, cfg.rim_window_px)
             assert not full[78] and not full[161], (side, cfg.rim_window_px)
     assert columns(ExgConfig(rim_cover=None))["dark"][[78, 161]].all()  # the index test: what the cover test corrects
+    off = ExgSegmenter(ExgConfig(rim_cover=0.0))(img)  # 0 (a TOML file has no None): the index test too
+    assert np.array_equal(off.full_mask(0), ExgSegmenter(ExgConfig(rim_cover=None))(img).full_mask(0))
     with pytest.raises(ValueError, match="rim_cover"):
         ExgConfig(rim_cover=1.0)
 

@@ -25,7 +25,7 @@ Pipeline (``ExgSegmenter.__call__``):
    resolution (``refine=True``: sharp edges at a fraction of a full-resolution pass), or just upsampled.
    The rim test (default ``rim_cover=0.5``) is linear mixing: a pixel at least half leaf, between the leaf's
    and the ground's mean un-normalised index in the crop (or around it, ``rim_window_px``), so the outline
-   sits at half cover beside lit soil and in a shadow alike (``rim_cover=None``: index > ``t``, which keeps
+   sits at half cover beside lit soil and in a shadow alike (``rim_cover=0``: index > ``t``, which keeps
    mixed pixels over dark ground; ``## Seedling masks`` in docs/BENCHMARKS.md). Where the frame is exactly
    2 (4, 8) times the work resolution, the rim is tested for all pieces at once, only its full-resolution
    pixels (:mod:`tracking.segment.rim`; the same masks as piece by piece).
@@ -83,7 +83,7 @@ class ExgConfig:
     edge_rel_area: float = 0.05  # the same for pieces cut by the image edge
     keep_area_px: int = 100  # pieces this large, clear of the edge, stay whatever the median (≈ 2 cm²: weeds)
     refine: bool = True  # re-test each mask's rim at full resolution (sharper edges, ~1-3 ms)
-    rim_cover: float | None = 0.5  # a rim pixel is plant if this share leaf by linear mixing (None: index > t)
+    rim_cover: float | None = 0.5  # a rim pixel is plant if this share leaf by linear mixing (0 or None: index > t)
     rim_window_px: int = 0  # ... between the leaf's and the ground's mean index in the crop (0), or in this box (px)
 
     def __post_init__(self) -> None:
@@ -94,8 +94,8 @@ class ExgConfig:
         for name in ("split_window", "split_min_peak", "split_saddle", "split_weight"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
-        if self.rim_cover is not None and not 0.0 < self.rim_cover < 1.0:
-            raise ValueError(f"rim_cover must be in (0, 1) or None, got {self.rim_cover}")
+        if self.rim_cover is not None and not 0.0 <= self.rim_cover < 1.0:
+            raise ValueError(f"rim_cover must be in [0, 1) (0: the index test) or None, got {self.rim_cover}")
         if min(self.open_px, self.close_px, self.min_area_px, self.keep_area_px, self.rim_window_px) < 0:
             raise ValueError("open_px, close_px, min_area_px, keep_area_px and rim_window_px must be >= 0")
 
@@ -241,7 +241,7 @@ class ExgSegmenter:
             return Instances.empty((h, w))
         refine = cfg.refine and (sh, sw) != (h, w)
         cover = None
-        if refine and cfg.rim_cover is not None:
+        if refine and cfg.rim_cover:  # 0 or None: the index test
             box = int(round(cfg.rim_window_px * f)) | 1 if cfg.rim_window_px > 0 else 0
             cover = cover_maps(lin, veg, box, cfg.rim_cover)
         if refine and (kb := block_factor((h, w), (sh, sw), n)):
