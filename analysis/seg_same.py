@@ -29,7 +29,7 @@ from replay.drive import open_drive
 REAL = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "real"
 VARIANTS: dict[str, dict[str, Any]] = {
     "default": {},
-    "rim_cover=0.5": {"rim_cover": 0.5},
+    "rim_cover=None (index rim test)": {"rim_cover": None},
     "rim_cover=0.5, rim_window_px=41": {"rim_cover": 0.5, "rim_window_px": 41},
     "index=exgr": {"index": "exgr"},
     "index=cive, scale=0.37": {"index": "cive", "scale": 0.37},
