@@ -139,7 +139,8 @@ def block_needs(
 ) -> np.ndarray:
     """:func:`cover_need` at work pixels (``ry``, ``rx``) of crops ``j`` (1-based rows of ``s0``, ``s1``) at once:
     (n,) float32, NaN where the crop has no leaf or no ground (the index test then). A window's box sums come
-    from whole-frame box filters: a box around a crop pixel lies inside the crop's reach, so they are the crop's."""
+    from box filters over the rim's extent: a box around a crop pixel lies inside the crop's reach, so they are
+    the crop's sums."""
     m_in, m_out = _crop_means(cover, s0, s1)
     c = cover.share
     if cover.k < 3:
