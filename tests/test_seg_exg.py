@@ -223,6 +223,16 @@ def test_rim_follows_half_cover_on_lit_and_shadowed_ground():
         for side, full in columns(cfg).items():
             assert full[79] and full[160] and full[100], (side, cfg.rim_window_px)
             assert not full[78] and not full[161], (side, cfg.rim_window_px)
-    assert columns(ExgConfig())["dark"][[78, 161]].all()  # the default index test: what the cover test corrects
+    assert columns(ExgConfig(rim_cover=None))["dark"][[78, 161]].all()  # the index test: what the cover test corrects
+    off = ExgSegmenter(ExgConfig(rim_cover=0.0))(img)  # 0 (a TOML file has no None): the index test too
+    assert np.array_equal(off.full_mask(0), ExgSegmenter(ExgConfig(rim_cover=None))(img).full_mask(0))
     with pytest.raises(ValueError, match="rim_cover"):
         ExgConfig(rim_cover=1.0)
+
+
+def test_bench_seg_overrides_parse_none_bools_and_numbers():
+    from analysis.bench_seg import exg_overrides
+
+    got = exg_overrides(["rim_cover=none", "green_over_blue=false", "dark_floor=1", "rim_cover_share=0.5"])
+    assert got == {"rim_cover": None, "green_over_blue": False, "dark_floor": 1, "rim_cover_share": 0.5}
+    assert ExgConfig(**exg_overrides(["rim_cover=None"])).rim_cover is None
