@@ -79,6 +79,31 @@ class PeakRss:
         self.stop()
 
 
+class ExitPeak:
+    """A sink whose close (``__exit__``) is measured: seconds, resident memory before it and its peak."""
+
+    def __init__(self, sink: Any) -> None:
+        self.sink, self.name = sink, sink.name
+        self.close: dict[str, float] = {}
+
+    def __enter__(self) -> ExitPeak:
+        self.sink.__enter__()
+        return self
+
+    def write(self, tf: Any) -> None:
+        self.sink.write(tf)
+
+    def summary(self) -> dict[str, Any]:
+        return self.sink.summary()
+
+    def __exit__(self, *exc: Any) -> Any:
+        before, t = rss_mb(), time.perf_counter()
+        with PeakRss() as peak:
+            out = self.sink.__exit__(*exc)
+        self.close = {"s": time.perf_counter() - t, "rss_before_mb": before, "peak_mb": peak.mb}
+        return out
+
+
 def store_mb(tracker: Any) -> float:
     """MB held by the tracker's per-plant arrays (store, filters, field map): what grows with plants."""
     total = 0
@@ -188,7 +213,7 @@ def run_pipeline(frames: int, every: int, tracker_name: str, field: EndlessField
     start_rss = rss_mb()
     t_wall = clock()
     with OutputDir(out, force=True) as tmp:
-        sinks = replay_sinks(tmp, cfg, geometry, "bench_long")
+        sinks = [ExitPeak(s) for s in replay_sinks(tmp, cfg, geometry, "bench_long")]
         peak = PeakRss()
         with Fanout(sinks) as fan:
             tracked = track_frames(drive.frames(frames), drive.instances, tracker, drive.motion, stages)
@@ -229,6 +254,7 @@ def run_pipeline(frames: int, every: int, tracker_name: str, field: EndlessField
         "drive_end_rss_mb": drive_rss,
         "sinks_close_s": sinks_s,
         "sinks_close_peak_rss_mb": sinks_peak,
+        "sinks_close_by_output": {s.name: {k: round(v, 2) for k, v in s.close.items()} for s in sinks},
         "finalize_s": finalize_s,
         "finalize_peak_rss_mb": fin_peak.mb,
         "end_rss_mb": end_rss,

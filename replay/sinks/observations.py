@@ -11,7 +11,7 @@ import polars as pl
 
 from replay.geometry import px_to_cm2
 from replay.records import TrackedFrame
-from replay.sinks.rowgroups import RowGroupWriter
+from replay.sinks.rowgroups import GROUP_ROWS, RowGroupWriter
 from tracking.assignment import kind_labels
 
 
@@ -120,7 +120,7 @@ class ObservationsSink:
     name = "observations"
 
     def __init__(
-        self, path: str | Path, gsd_mm: float | None = None, edge_margin_px: int = 1, group_rows: int = 65_536
+        self, path: str | Path, gsd_mm: float | None = None, edge_margin_px: int = 1, group_rows: int = GROUP_ROWS
     ) -> None:
         self.path = Path(path)
         self._cols = ObservationColumns(gsd_mm, edge_margin_px)

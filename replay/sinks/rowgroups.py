@@ -20,11 +20,14 @@ import pyarrow.parquet as pq
 from replay.atomic import output_error, remove_stale, tmp_file
 from tracking.errors import OutputError
 
+GROUP_ROWS = 16_384  # observation rows per row group (~4 MB of columns): what a flush builds and writes at once
+
 
 class RowGroupWriter:
-    """``add(df)`` pending rows, a row group per ``group_rows``; ``commit(empty)`` or ``abort()`` at the end."""
+    """``add(df)`` pending rows (polars frames or Arrow tables), a row group per ``group_rows``;
+    ``commit(empty)`` or ``abort()`` at the end."""
 
-    def __init__(self, path: str | Path, group_rows: int = 65_536) -> None:
+    def __init__(self, path: str | Path, group_rows: int = GROUP_ROWS) -> None:
         if group_rows < 1:
             raise ValueError(f"group_rows must be >= 1, got {group_rows}")
         self.path = Path(path)
@@ -32,23 +35,28 @@ class RowGroupWriter:
         self.tmp = tmp_file(self.path)
         self.rows = 0
         self.groups = 0
-        self._pending: list[pl.DataFrame] = []
+        self._pending: list[pl.DataFrame | pa.Table] = []
         self._pending_rows = 0
         self._writer: pq.ParquetWriter | None = None
         self._schema: pa.Schema | None = None
 
-    def add(self, df: pl.DataFrame) -> None:
-        if df.height == 0:
+    def add(self, df: pl.DataFrame | pa.Table) -> None:
+        rows = df.height if isinstance(df, pl.DataFrame) else df.num_rows
+        if rows == 0:
             return
         self._pending.append(df)
-        self._pending_rows += df.height
+        self._pending_rows += rows
         if self._pending_rows >= self.group_rows:
             self._flush()
 
     def _flush(self) -> None:
         if not self._pending:
             return
-        table = pl.concat(self._pending, how="vertical").to_arrow()
+        frames = [d for d in self._pending if isinstance(d, pl.DataFrame)]
+        if len(frames) == len(self._pending):
+            table = pl.concat(frames, how="vertical").to_arrow()
+        else:  # Arrow tables (a file's row groups) go in as they are
+            table = pa.concat_tables([d.to_arrow() if isinstance(d, pl.DataFrame) else d for d in self._pending])
         self._pending, self._pending_rows = [], 0
         try:
             if self._writer is None:

@@ -31,31 +31,46 @@ def spray_table(events: Iterable[SprayEvent]) -> pl.DataFrame:
     return pl.DataFrame(rows, schema=SPRAY_SCHEMA)
 
 
+CHUNK_EVENTS = 1_024  # events held as objects before they become a table chunk (~130 bytes an event then)
+
+
 class SprayLogSink:
-    """``spray_log.parquet`` + ``spray_log.csv``: every frame's planned sprays, in order."""
+    """``spray_log.parquet`` + ``spray_log.csv``: every frame's planned sprays, in order. The events are kept
+    as table chunks of ``CHUNK_EVENTS`` (a two-hour drive's 30,000 sprays as objects would hold ~20 MB)."""
 
     name = "spray_log"
 
     def __init__(self, outdir: str | Path) -> None:
         self.outdir = Path(outdir)
-        self.events: list[SprayEvent] = []
+        self._events: list[SprayEvent] = []  # the latest, not yet in a chunk
+        self._chunks: list[pl.DataFrame] = []
+        self._sprays = self._doubles = 0
+        self._dose = 0.0
 
     def __enter__(self) -> SprayLogSink:
         return self
 
     def write(self, tf: TrackedFrame) -> None:
-        self.events.extend(tf.sprays)
+        for e in tf.sprays:
+            self._events.append(e)
+            self._sprays += 1
+            self._doubles += bool(e.suspected_double)
+            self._dose += e.dose_ml or 0.0
+        if len(self._events) >= CHUNK_EVENTS:
+            self._chunks.append(spray_table(self._events))
+            self._events = []
+
+    def table(self) -> pl.DataFrame:
+        """Every event so far, as the spray log's table."""
+        chunks = [*self._chunks, spray_table(self._events)]
+        return pl.concat(chunks, how="vertical") if len(chunks) > 1 else chunks[0]
 
     def __exit__(
         self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
     ) -> None:
         if exc_type is None:
-            write_table(spray_table(self.events), self.outdir / "spray_log.parquet", self.outdir / "spray_log.csv")
+            write_table(self.table(), self.outdir / "spray_log.parquet", self.outdir / "spray_log.csv")
+        self._events, self._chunks = [], []
 
     def summary(self) -> dict[str, Any]:
-        ev = self.events
-        return {
-            "sprays": len(ev),
-            "suspected_doubles": sum(e.suspected_double for e in ev),
-            "dose_ml_total": float(sum(e.dose_ml or 0.0 for e in ev)),
-        }
+        return {"sprays": self._sprays, "suspected_doubles": self._doubles, "dose_ml_total": float(self._dose)}

@@ -7,9 +7,11 @@ not, it is cropped (a square around its box, ``margin`` around it), scaled to at
 the plant's stable colour and JPEG-encoded: about one encode per plant and pass, no copies, one frame held.
 
 Columns: ``plant_id``, ``frame``, ``t_ns``, ``x0 y0 x1 y1`` (the crop in image pixels), ``complete``, ``jpeg``; in row
-groups of ``GROUP_ROWS`` plants (~6 MB), so that the offline pass reads them a part at a time. A long drive's crops
+groups of ``GROUP_ROWS`` plants (~1.6 MB), so that the offline pass reads them a part at a time. A long drive's crops
 are not held either: every ``GROUP_ROWS`` encoded crops go to a scratch file as one row group, and at the end
-``thumbs.parquet`` is merged from it a group of plants at a time (a plant taken up again keeps its latest crop).
+``thumbs.parquet`` is merged from it a group of plants at a time (a plant taken up again keeps its latest crop):
+which row is each plant's latest is worked out from the IDs alone, then each group's rows are taken from the
+scratch row groups that hold them, one scratch group read at a time.
 """
 
 from __future__ import annotations
@@ -23,12 +25,15 @@ from typing import Any
 import cv2
 import numpy as np
 import polars as pl
+import pyarrow as pa
+import pyarrow.parquet as pq
 
 from replay.records import TrackedFrame
 from replay.sinks._files import plant_colour
 from replay.sinks.rowgroups import RowGroupWriter
 
-GROUP_ROWS = 4_096  # plants per row group (~6 MB of JPEGs): the offline pass rekeys a group at a time
+GROUP_ROWS = 1_024  # plants per row group (~1.6 MB of JPEGs; reading one costs ~3 times that): the offline pass
+# rekeys a group at a time
 
 
 @dataclass
@@ -158,7 +163,7 @@ class ThumbnailSink:
             "complete": col([r.complete for r in rows], pl.Boolean), "jpeg": col([r.jpeg for r in rows], pl.Binary),
         })  # fmt: skip
 
-    def _parts(self, ids: list[int]) -> Iterator[pl.DataFrame]:
+    def _parts(self, ids: list[int]) -> Iterator[pl.DataFrame | pa.Table]:
         """``thumbs.parquet``'s rows, ``GROUP_ROWS`` plants at a time: from memory, or merged from the scratch file."""
         if self._spill is None:
             for lo in range(0, len(ids), GROUP_ROWS):
@@ -169,13 +174,22 @@ class ThumbnailSink:
             return
         self._spill_done()
         scratch = self._spill.close(self._table([]).with_columns(pl.lit(None, pl.Int64).alias("_seq")))
-        scan = pl.scan_parquet(scratch)
-        for lo in range(0, len(ids), GROUP_ROWS):
-            keys = pl.Series(ids[lo : lo + GROUP_ROWS], dtype=pl.Int64)
-            key = pl.col("plant_id")
-            rows = scan.filter(key.is_between(keys[0], keys[-1]) & key.is_in(keys.implode()))  # prunes row groups
-            rows = rows.sort("plant_id", "_seq").unique("plant_id", keep="last", maintain_order=True)
-            yield rows.drop("_seq").collect()  # a plant spilled twice (taken up again): its latest crop
+        with pq.ParquetFile(scratch) as f:
+            keys = f.read(columns=["plant_id", "_seq"])
+            pid, seq = (keys[c].to_numpy() for c in ("plant_id", "_seq"))
+            order = np.lexsort((seq, pid))  # by plant, then spill order
+            latest = order[np.append(pid[order][1:] != pid[order][:-1], True)]  # each plant's last spilled crop
+            starts = np.cumsum([0] + [f.metadata.row_group(g).num_rows for g in range(f.num_row_groups)])
+            cols = [c for c in f.schema_arrow.names if c != "_seq"]
+            for lo in range(0, latest.size, GROUP_ROWS):
+                rows = latest[lo : lo + GROUP_ROWS]  # by plant ID
+                group = np.searchsorted(starts, rows, side="right") - 1
+                taken, at = [], []
+                for g in np.unique(group):  # one scratch group in memory at a time
+                    mine = np.flatnonzero(group == g)
+                    taken.append(f.read_row_group(int(g), columns=cols).take(rows[mine] - starts[g]))
+                    at.append(mine)
+                yield pa.concat_tables(taken).take(np.argsort(np.concatenate(at), kind="stable"))
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: object) -> None:
         try:
