@@ -42,10 +42,10 @@ from replay.allocator import release_memory
 from replay.sinks._files import write_json, write_table
 from replay.sinks.partitions import PARTITION_ROWS, frame_parts, groups, key_rows, part_labels, read_parts
 from replay.sinks.plants import PlantTableConfig, plant_aggregates, plant_rows, plant_table_of_file, with_sprays
-from replay.sinks.rowgroups import RowGroupWriter
+from replay.sinks.rowgroups import GROUP_ROWS, RowGroupWriter
 from replay.sinks.thumbs import GROUP_ROWS as THUMB_ROWS
 from tracking.errors import Warnings
-from tracking.rowplants import crowded, lonely, merged_slack, undersized
+from tracking.rowplants import crowded, merged_slack, small_at_taken_place
 from tracking.rows import OFF_ROW, RowConfig, RowCues, fit_rows, label_rows
 from tracking.stitch import StitchConfig, TrackSummary, beside_counts, stitch, sum_beside, track_summary, with_beside
 
@@ -250,8 +250,7 @@ def finalize_outputs(
     lab = label_rows(fit, along, across, cfg.rows, slack) if slack.any() else lab
     table = table.with_columns(pl.Series("row", lab.row, pl.Int64))  # -1: off-row, or no rows found
     table = table.with_columns(pl.Series("row_offset_m", lab.row_offset_m, pl.Float64).fill_nan(None))
-    small = undersized(area_px, lab.crop, cfg.rows.min_area_share)
-    small &= ~lonely(along, lab.row, lab.crop & ~small, share, place)  # seen small where a crop plant belongs
+    small = small_at_taken_place(area_px, along, lab.row, lab.crop, cfg.rows.min_area_share, share, place)
     small |= crowded(along, np.where(lab.crop & ~small, lab.row, OFF_ROW), area_px, share, place, weight)
     is_crop = pl.Series(lab.crop & ~small) if fit.found else pl.Series(lab.crop)
     crop = table.filter(is_crop)
@@ -283,7 +282,7 @@ def finalize_outputs(
     return _patch_summary(outdir / "summary.json", summary, info, plants, warnings)
 
 
-def _rewrite_observations(path: Path, keys: pl.DataFrame, crop_ids: set[int], group_rows: int = 65_536) -> None:
+def _rewrite_observations(path: Path, keys: pl.DataFrame, crop_ids: set[int], group_rows: int = GROUP_ROWS) -> None:
     """``observations.parquet`` with ``track_id``, the final ``plant_id`` and ``crop``, row group by row group."""
     crop = pl.Series(sorted(crop_ids), dtype=pl.Int64)
     lead = ["frame", "t_ns", "plant_id", "track_id"]

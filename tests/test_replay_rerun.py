@@ -56,14 +56,15 @@ def test_rrd_reads_back_with_every_entity(tmp_path):
         assert f"plant {pid}" in text
     sprays = ents["/stats/sprays"]
     values = column(sprays, "Scalars:scalars")
-    assert spray.planner.events
-    assert values[-1] == [float(len(spray.planner.events))] and len(values) == len(frames)
+    events = [e for tf in frames for e in tf.sprays]
+    assert events and spray.planner.sprays == len(events)
+    assert values[-1] == [float(len(events))] and len(values) == len(frames)
     unique = column(ents["/stats/unique_plants"], "Scalars:scalars")
     assert unique[-1] == [float(len(ids_logged))]
     area_entities = [e for e in ents if e.startswith("/plants/")]
     assert sorted(int(e.split("/")[2]) for e in area_entities) == sorted(ids_logged)
     # one spray point per planned spray, at the sprayed plant's centroid, in the frame it was planned
-    planned = {(e.frame, round(e.x_px, 3), round(e.y_px, 3)) for e in spray.planner.events}
+    planned = {(e.frame, round(e.x_px, 3), round(e.y_px, 3)) for e in events}
     logged = set()
     for c in ents["/camera/image/sprays"]:
         rb = c.to_record_batch()

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from tracking.online_rows import OnlineRows
-from tracking.rowplants import crowded, lonely, merged_slack, undersized
+from tracking.rowplants import crowded, lonely, merged_slack, small_at_taken_place, undersized
 from tracking.rows import OFF_ROW, RowConfig, RowCues, fit_rows, label_rows
 
 
@@ -225,6 +225,19 @@ def test_lonely_is_a_small_plant_in_an_empty_place_of_its_row():
     # 0.6 fills the row's gap (0.4 -> 0.8); 0.45 stands beside a crop plant; row 1 has no spacing to go by
     assert out.tolist() == [False, False, False, True, False, False, False, False]
     assert not lonely(along, row, crop, 0.0, 0.05).any()
+
+
+def test_small_at_taken_place_is_undersized_and_not_lonely():
+    along = np.array([0.0, 0.2, 0.4, 0.8, 1.0, 1.2, 0.45, 0.6])
+    row = np.zeros(8, np.int64)
+    area = np.array([10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 2.0, 2.0])
+    out = small_at_taken_place(area, along, row, np.ones(8, bool), 0.4, 0.4, 0.05)
+    # both small ones are undersized; 0.45 stands beside a crop plant, 0.6 in the row's gap: lonely
+    assert out.tolist() == [False] * 6 + [True, False]
+    # the places taken given (0, 0.4, 0.8: spacing 0.4), 0.6 is near enough to one of them
+    taken = np.array([True, False, True, True, False, False, False, False])
+    out = small_at_taken_place(area, along, row, taken, 0.4, 0.4, 0.05, taken)
+    assert out.tolist() == [False] * 6 + [True, True]
 
 
 def test_online_rows_refit_on_the_tracks_seen_last_so_a_long_drive_costs_the_same():

@@ -1,9 +1,11 @@
 """Which plants on a crop row are crop plants: a row's plants are of one sowing, at regular spacing.
 
 :func:`undersized`: far smaller than the row plants (an in-row weed, or a fragment tracked beside its
-plant), unless :func:`lonely` (alone in an empty place of the row: a crop plant seen small);
+plant), unless :func:`lonely` (alone in an empty place of the row: a crop plant seen small), both in
+:func:`small_at_taken_place`, the one size test of the offline pass and of the spray planner;
 :func:`crowded`: sharing its place along the row with a bigger plant (a fragment, or a weed beside a
-plant). The offline pass (``replay/finalize.py``) labels undersized and crowded plants not crop.
+plant). The offline pass (``replay/finalize.py``) labels these plants not crop; the spray planner
+(``replay/stages/spray.py``) does not spray one small at a taken place.
 :func:`merged_slack`: how far a weed merged into a crop plant's blob may have pulled its centroid.
 """
 
@@ -76,6 +78,17 @@ def lonely(along: np.ndarray, row: np.ndarray, crop: np.ndarray, share: float, p
         d = np.abs(along[idx, None] - ref[None, :]).min(axis=1)
         out[idx] = d > (1.0 - share) * spacing
     return out
+
+
+def small_at_taken_place(
+    area: np.ndarray, along: np.ndarray, row: np.ndarray, crop: np.ndarray, min_share: float, share: float,
+    place_m: float, taken: np.ndarray | None = None,
+) -> np.ndarray:  # fmt: skip
+    """Which plants are no crop plants by their size: :func:`undersized` against the ``crop`` ones, and not
+    :func:`lonely` against the places ``taken`` on their row (default: the crop plants not undersized)."""
+    small = undersized(area, crop, min_share)
+    taken = np.asarray(crop, bool).ravel() & ~small if taken is None else np.asarray(taken, bool).ravel()
+    return small & ~lonely(along, row, taken, share, place_m)
 
 
 def merged_slack(area_px: np.ndarray, crop: np.ndarray, gsd_m: float, scale: float = 1.0) -> np.ndarray:

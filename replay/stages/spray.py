@@ -52,6 +52,7 @@ from replay.geometry import SprayConfig, px_to_cm2
 from replay.records import TrackedFrame
 from tracking.assignment import MatchKind
 from tracking.online_rows import OnlineRows
+from tracking.rowplants import small_at_taken_place, undersized
 from tracking.rows import OFF_ROW, RowConfig, label_rows
 
 __all__ = ["SprayConfig", "SprayEvent", "SprayPlanner", "SprayStage", "Suppressed", "nozzle_index"]
@@ -146,11 +147,15 @@ class SprayPlanner:
         self.cfg = cfg
         self.gsd_mm = gsd_mm
         self.gsd_m = None if gsd_mm is None else gsd_mm / 1000.0
-        self.events: list[SprayEvent] = []
-        self.sprayed: set[int] = set()
+        self.sprayed: set[int] = set()  # every plant ID sprayed (the events go to the frames, not kept here)
         self.suppressed: list[Suppressed] = []
         self._held: set[int] = set()  # IDs whose crossing was suppressed: never sprayed later either
-        self._positions = np.zeros((0, 2))
+        # every spray's ground position, area and plant ID (the guard and double test look back over the whole
+        # pass): arrays grown by doubling, the first ``sprays`` rows used
+        self.sprays = 0
+        self._ground = np.zeros((0, 2))
+        self._area = np.zeros(0)
+        self._pid = np.zeros(0, np.int64)
         self._last_complete_area: dict[int, float] = {}
         self._past_line: dict[int, bool] = {}  # each plant's side of the line at its latest sighting
         self._start: int | None = None  # the first frame planned
@@ -190,7 +195,7 @@ class SprayPlanner:
         return nozzle_index(x_from_centre_px, self.nozzle_width_px, int(self.cfg.nozzle_count or 1))
 
     def update(self, tf: TrackedFrame) -> list[SprayEvent]:
-        """The sprays triggered in this frame (also appended to :attr:`events`)."""
+        """The sprays triggered in this frame."""
         inst, shape = tf.instances, tf.shape
         if self._start is None:
             self._start = tf.frame.index
@@ -258,16 +263,17 @@ class SprayPlanner:
             cm2 = px_to_cm2(self.gsd_mm)
             area_cm2 = None if cm2 is None else area_px * cm2
             double_of = None
-            if len(self._positions):
-                d = np.hypot(*(self._positions - ground[i]).T)
+            if self.sprays:
+                d = np.hypot(*(self._ground[: self.sprays] - ground[i]).T)
                 j = int(np.argmin(d))
-                guard = self._guard_radius(area_px, self.events[j].area_px, use_field)
+                near = int(self._pid[j])
+                guard = self._guard_radius(area_px, float(self._area[j]), use_field)
                 if self.cfg.guard and d[j] < guard:
                     self._held.add(pid)
-                    self.suppressed.append(Suppressed(tf.frame.index, pid, self.events[j].plant_id, float(d[j]), guard))
+                    self.suppressed.append(Suppressed(tf.frame.index, pid, near, float(d[j]), guard))
                     continue
                 if d[j] < radius:
-                    double_of = self.events[j].plant_id
+                    double_of = near
             ev = SprayEvent(
                 frame=tf.frame.index,
                 t_ns=tf.frame.t_ns,
@@ -287,38 +293,44 @@ class SprayPlanner:
                 line="field" if use_field else "image",
             )
             self.sprayed.add(pid)
-            self.events.append(ev)
-            self._positions = np.vstack([self._positions, ground[i][None]])
+            self._remember(ground[i], area_px, pid)
             self._recent_sprays.append((ground_m[i].copy(), float(ev.area_px)))
             out.append(ev)
         return out
 
+    def _remember(self, ground: np.ndarray, area_px: float, pid: int) -> None:
+        n = self.sprays
+        if n == len(self._pid):  # full: double
+            grow = max(n, 64)
+            self._ground = np.concatenate([self._ground, np.zeros((grow, 2))])
+            self._area = np.concatenate([self._area, np.zeros(grow)])
+            self._pid = np.concatenate([self._pid, np.zeros(grow, np.int64)])
+        self._ground[n], self._area[n], self._pid[n] = ground, area_px, pid
+        self.sprays = n + 1
+
     def _crop_sized(self, area_px: float) -> bool:
         """At least ``rows.min_area_share`` of the median plant sprayed lately (a leaf cut off a plant is not)."""
-        if self.rows is None or len(self.events) < 3:
+        if self.rows is None or self.sprays < 3:
             return True
-        typical = float(np.median([e.area_px for e in self.events[-RECENT_SPRAYS:]]))
-        return float(area_px) >= self.rows.cfg.min_area_share * typical
+        area = np.array([area_px, *(a for _, a in self._recent_sprays)])
+        return not undersized(area, np.arange(area.size) > 0, self.rows.cfg.min_area_share)[0]
 
     def _in_row_small(self, xy_m: np.ndarray, area_px: float) -> bool:
-        """On a row, undersized against the plants sprayed lately on it, and at the place of one of them."""
+        """On a row, undersized against the plants sprayed lately on it, and at the place of one of them
+        (:func:`~tracking.rowplants.small_at_taken_place`, as the offline pass labels plants)."""
         assert self.rows is not None
         cfg, fit = self.rows.cfg, self.rows.fit
         sprayed = np.array([p for p, _ in self._recent_sprays]).reshape(-1, 2)
         both = np.vstack([xy_m[None], sprayed])
         rows = label_rows(fit, both[:, 0], both[:, 1], cfg).row
-        mine = np.flatnonzero(rows[1:] == rows[0]) if rows[0] != OFF_ROW else np.zeros(0, np.int64)
-        if mine.size < 3:
+        on = rows == rows[0]  # the plant itself and those sprayed lately on its row
+        if rows[0] == OFF_ROW or on.sum() < 4:
             return False
-        typical = float(np.median(np.array([a for _, a in self._recent_sprays])[mine]))
-        if not float(area_px) < cfg.min_area_share * typical:
-            return False
-        along = np.sort(both[1:][mine, 0])
-        gaps = np.diff(along)
-        if (gaps > cfg.place_m).sum() < 2:  # no spacing to tell an empty place by: small is not crop
-            return True
-        spacing = float(np.median(gaps[gaps > cfg.place_m]))
-        return float(np.abs(along - xy_m[0]).min()) <= (1.0 - cfg.same_place_share) * spacing
+        area = np.array([area_px, *(a for _, a in self._recent_sprays)])[on]
+        taken = np.arange(area.size) > 0  # the sprayed plants' places
+        small = small_at_taken_place(area, both[on, 0], np.zeros(area.size, np.int64), taken, cfg.min_area_share,
+                                     cfg.same_place_share, cfg.place_m, taken)  # fmt: skip
+        return bool(small[0])
 
     def _update_recent(self, ids: np.ndarray, xy: np.ndarray, complete: np.ndarray) -> None:
         for i in np.flatnonzero(np.asarray(complete, bool) & np.isfinite(xy).all(axis=1)):
