@@ -180,11 +180,7 @@ def block_masks(
         if cw and ch:
             masks.append(crop[y : y + ch, x : x + cw].copy().view(bool))  # its own memory, not the shared buffer
             origins.append((x0 + x, y0 + y))
-    n = len(masks)
-    org = np.asarray(origins, np.int32).reshape(n, 2)
-    size = np.asarray([(m.shape[1], m.shape[0]) for m in masks], np.int32).reshape(n, 2)
-    box = np.concatenate([org, org + size], axis=1).astype(np.float32)
-    return Instances(box, np.ones(n, np.float32), np.ones(n, np.int32), tuple(masks), org, (h, w))
+    return Instances.from_crops(masks, origins, (h, w))
 
 
 def crop_masks(
