@@ -38,21 +38,13 @@ from tracking.fieldmap import FieldMap, advance_pose
 from tracking.instances import Instances
 from tracking.motion import Motion
 from tracking.shape import Shape, shape_vectors
+from tracking.sortmedian import median_rows
 from tracking.store import TrackStore
 from tracking.tracker import appearance_order, associate
 
 
 def _centres(boxes: np.ndarray) -> np.ndarray:
     return np.stack([(boxes[:, 0] + boxes[:, 2]) / 2, (boxes[:, 1] + boxes[:, 3]) / 2], axis=1)
-
-
-def median_rows(x: np.ndarray) -> np.ndarray:
-    """``np.median(x, axis=0)`` of a (K, D) array, K >= 1, by one sort (the same numbers, less overhead)."""
-    if not np.isfinite(x).all():
-        return np.asarray(np.median(x, axis=0))
-    s = np.sort(x, axis=0)
-    k = len(s)
-    return s[k // 2] if k % 2 else (s[k // 2 - 1] + s[k // 2]) / 2.0
 
 
 def _fragments(new: np.ndarray, pred: np.ndarray, det: np.ndarray, max_overlap: float) -> np.ndarray:

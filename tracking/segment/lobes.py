@@ -30,6 +30,7 @@ import cv2
 import numpy as np
 
 from tracking.instances import Instances
+from tracking.sortmedian import median_rows
 
 
 @dataclass(frozen=True)
@@ -54,15 +55,6 @@ class LobeConfig:
             raise ValueError("lobes: need 0 < max_share < 1, reach > 0")
         if self.sectors < 4 or self.step < 1:
             raise ValueError("lobes: need sectors >= 4, step >= 1")
-
-
-def _median(x: np.ndarray) -> float:
-    """``np.median`` of a 1-D array by one sort (the same number, less overhead); 0 when empty."""
-    if x.size == 0:
-        return 0.0
-    s = np.sort(x)
-    k = s.size
-    return float(s[k // 2] if k % 2 else (s[k // 2 - 1] + s[k // 2]) / 2.0)
 
 
 def _far(dy: np.ndarray, dx: np.ndarray, rho: np.ndarray, sectors: int) -> np.ndarray:
@@ -103,7 +95,8 @@ def neighbour_pieces(mask: np.ndarray, cfg: LobeConfig = LobeConfig()) -> np.nda
     dy, dx = (ys - cy).astype(np.float32), (xs - cx).astype(np.float32)
     rho = np.sqrt(dx * dx + dy * dy)
     far_rho = sector_far(dy, dx, rho, cfg.sectors, 0.9 * float(dt.flat[core]))
-    radius = _median(far_rho[far_rho > 0].astype(np.float64))
+    reach = far_rho[far_rho > 0].astype(np.float64)
+    radius = float(median_rows(reach)) if reach.size else 0.0
     if float(far_rho.max()) <= cfg.reach * radius:
         return None  # nothing beyond the reach
     beyond = rho > cfg.reach * radius
