@@ -325,6 +325,8 @@ def markdown(res: dict[str, Any], command: str) -> str:
             f"| end of the drive (frame {last['frame']:,}) | | {res['drive_end_rss_mb']:.1f} |",
             f"| the sinks close (files committed) | {res['sinks_close_s']:.1f} | "
             f"{res['sinks_close_peak_rss_mb']:.1f} |",
+            *(f"| - `{k}` (from {v['rss_before_mb']:.1f} MB) | {v['s']:.1f} | {v['peak_mb']:.1f} |"
+              for k, v in res.get("sinks_close_by_output", {}).items()),
             f"| `finalize_outputs` (stitching, plant table, crop rows, final tables) | {res['finalize_s']:.1f} | "
             f"{res['finalize_peak_rss_mb']:.1f} |",
             "",
@@ -334,12 +336,13 @@ def markdown(res: dict[str, Any], command: str) -> str:
             f"{fin.get('rows', 0)} crop rows, {fin.get('crop_plants', 0):,} crop plants and "
             f"{fin.get('weeds', 0):,} weeds. Outputs: {sizes}.",
             "",
+            "The sinks close in reverse order, each row from the resident memory it found. "
             "`observations.parquet` is written in row groups as the drive goes (`replay/sinks/rowgroups.py`), and "
             "the plant table is computed once, by `finalize_outputs`, which never holds the drive's rows: it reads "
             "them in parts of whole plants (or tracks) of about 16,384 rows (`replay/sinks/partitions.py`), "
-            "rewrites `observations.parquet` one row group at a time and `thumbs.parquet` 4,096 plants at a time, "
+            "rewrites `observations.parquet` one row group at a time and `thumbs.parquet` 1,024 plants at a time, "
             "and gives memory back between its phases (`replay/allocator.py`); the crop-row fit scores its "
-            "candidate slopes a few at a time (`tracking/rows.py`). The thumbnail sink moves every 4,096 encoded "
+            "candidate slopes a few at a time (`tracking/rows.py`). The thumbnail sink moves every 1,024 encoded "
             "crops to a scratch file and merges `thumbs.parquet` from it at the end (`replay/sinks/thumbs.py`). "
             "The allocators are tuned as `vegetrack replay` tunes them (`tune_malloc`).",
         ]
