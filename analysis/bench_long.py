@@ -325,8 +325,10 @@ def markdown(res: dict[str, Any], command: str) -> str:
             f"| end of the drive (frame {last['frame']:,}) | | {res['drive_end_rss_mb']:.1f} |",
             f"| the sinks close (files committed) | {res['sinks_close_s']:.1f} | "
             f"{res['sinks_close_peak_rss_mb']:.1f} |",
-            *(f"| - `{k}` (from {v['rss_before_mb']:.1f} MB) | {v['s']:.1f} | {v['peak_mb']:.1f} |"
-              for k, v in res.get("sinks_close_by_output", {}).items()),
+            *(
+                f"| - `{k}` (from {v['rss_before_mb']:.1f} MB) | {v['s']:.1f} | {v['peak_mb']:.1f} |"
+                for k, v in res.get("sinks_close_by_output", {}).items()
+            ),
             f"| `finalize_outputs` (stitching, plant table, crop rows, final tables) | {res['finalize_s']:.1f} | "
             f"{res['finalize_peak_rss_mb']:.1f} |",
             "",

@@ -7,7 +7,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from replay.geometry import SprayConfig
-from replay.sinks import ObservationsSink, PlantTableConfig
+from replay.sinks import ObservationsSink, PlantTableConfig, SprayLogSink
 from replay.sinks.observations import ObservationColumns
 from replay.sinks.plants import plant_table, plant_table_of_file
 from replay.sinks.rowgroups import RowGroupWriter
@@ -23,6 +23,33 @@ def _frames():
     for tf in frames:
         stage(tf)
     return frames
+
+
+def test_spray_log_in_chunks_equals_one_chunk(tmp_path):
+    frames = _frames()
+    out = {}
+    for chunk in (1, 2, 10_000):
+        d = tmp_path / f"c{chunk}"
+        d.mkdir()
+        sink = SprayLogSink(d, chunk_events=chunk)
+        with sink:
+            for tf in frames:
+                sink.write(tf)
+        out[chunk] = (pl.read_parquet(d / "spray_log.parquet"), (d / "spray_log.csv").read_bytes(), sink.summary())
+    table, csv, summary = out[10_000]
+    assert table.height == summary["sprays"] > 2
+    for got, got_csv, got_summary in (out[1], out[2]):
+        assert got.equals(table, null_equal=True) and got_csv == csv and got_summary == summary
+
+
+def test_row_group_writer_takes_arrow_tables_as_they_are(tmp_path):
+    df = pl.DataFrame({"a": [1, 2, 3, 4, 5], "b": [b"x", b"yy", b"", b"z", b"w"]})
+    out = RowGroupWriter(tmp_path / "t.parquet", 2)
+    out.add(df.slice(0, 3).to_arrow())
+    out.add(df.slice(3).to_arrow())
+    out.commit(df.head(0))
+    assert pl.read_parquet(tmp_path / "t.parquet").equals(df)
+    assert pq.ParquetFile(tmp_path / "t.parquet").num_row_groups == 2
 
 
 def test_observations_in_row_groups_equal_the_whole_table(tmp_path):

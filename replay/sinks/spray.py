@@ -36,12 +36,15 @@ CHUNK_EVENTS = 1_024  # events held as objects before they become a table chunk 
 
 class SprayLogSink:
     """``spray_log.parquet`` + ``spray_log.csv``: every frame's planned sprays, in order. The events are kept
-    as table chunks of ``CHUNK_EVENTS`` (a two-hour drive's 30,000 sprays as objects would hold ~20 MB)."""
+    as table chunks of ``chunk_events`` (a two-hour drive's 30,000 sprays as objects would hold ~20 MB)."""
 
     name = "spray_log"
 
-    def __init__(self, outdir: str | Path) -> None:
+    def __init__(self, outdir: str | Path, chunk_events: int = CHUNK_EVENTS) -> None:
+        if chunk_events < 1:
+            raise ValueError(f"chunk_events must be >= 1, got {chunk_events}")
         self.outdir = Path(outdir)
+        self.chunk_events = int(chunk_events)
         self._events: list[SprayEvent] = []  # the latest, not yet in a chunk
         self._chunks: list[pl.DataFrame] = []
         self._sprays = self._doubles = 0
@@ -56,7 +59,7 @@ class SprayLogSink:
             self._sprays += 1
             self._doubles += bool(e.suspected_double)
             self._dose += e.dose_ml or 0.0
-        if len(self._events) >= CHUNK_EVENTS:
+        if len(self._events) >= self.chunk_events:
             self._chunks.append(spray_table(self._events))
             self._events = []
 
