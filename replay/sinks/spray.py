@@ -31,12 +31,12 @@ def spray_table(events: Iterable[SprayEvent]) -> pl.DataFrame:
     return pl.DataFrame(rows, schema=SPRAY_SCHEMA)
 
 
-CHUNK_EVENTS = 1_024  # events held as objects before they become a table chunk (~130 bytes an event then)
+CHUNK_EVENTS = 1_024  # events held as objects before they become a table chunk (~120 bytes an event then)
 
 
 class SprayLogSink:
     """``spray_log.parquet`` + ``spray_log.csv``: every frame's planned sprays, in order. The events are kept
-    as table chunks of ``chunk_events`` (a two-hour drive's 30,000 sprays as objects would hold ~20 MB)."""
+    as table chunks of ``chunk_events`` (30,000 sprays as objects hold ~16 MB, as a table ~3.5 MB)."""
 
     name = "spray_log"
 
