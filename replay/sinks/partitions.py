@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import polars as pl
 
-PARTITION_ROWS = 16_384  # rows per part (as the sinks' row groups): ~4 MB of observation columns at a time
+PARTITION_ROWS = 16_384  # rows per part (as the sinks' row groups): ~3 MB of observation columns at a time
 
 
 def key_rows(source: Path, key: str) -> pl.DataFrame:

@@ -20,7 +20,7 @@ import pyarrow.parquet as pq
 from replay.atomic import output_error, remove_stale, tmp_file
 from tracking.errors import OutputError
 
-GROUP_ROWS = 16_384  # observation rows per row group (~4 MB of columns): what a flush builds and writes at once
+GROUP_ROWS = 16_384  # observation rows per row group (~3 MB of columns): what a flush builds and writes at once
 
 
 class RowGroupWriter:
