@@ -79,6 +79,31 @@ class PeakRss:
         self.stop()
 
 
+class ExitPeak:
+    """A sink whose close (``__exit__``) is measured: seconds, resident memory before it and its peak."""
+
+    def __init__(self, sink: Any) -> None:
+        self.sink, self.name = sink, sink.name
+        self.close: dict[str, float] = {}
+
+    def __enter__(self) -> ExitPeak:
+        self.sink.__enter__()
+        return self
+
+    def write(self, tf: Any) -> None:
+        self.sink.write(tf)
+
+    def summary(self) -> dict[str, Any]:
+        return self.sink.summary()
+
+    def __exit__(self, *exc: Any) -> Any:
+        before, t = rss_mb(), time.perf_counter()
+        with PeakRss() as peak:
+            out = self.sink.__exit__(*exc)
+        self.close = {"s": time.perf_counter() - t, "rss_before_mb": before, "peak_mb": peak.mb}
+        return out
+
+
 def store_mb(tracker: Any) -> float:
     """MB held by the tracker's per-plant arrays (store, filters, field map): what grows with plants."""
     total = 0
@@ -188,7 +213,7 @@ def run_pipeline(frames: int, every: int, tracker_name: str, field: EndlessField
     start_rss = rss_mb()
     t_wall = clock()
     with OutputDir(out, force=True) as tmp:
-        sinks = replay_sinks(tmp, cfg, geometry, "bench_long")
+        sinks = [ExitPeak(s) for s in replay_sinks(tmp, cfg, geometry, "bench_long")]
         peak = PeakRss()
         with Fanout(sinks) as fan:
             tracked = track_frames(drive.frames(frames), drive.instances, tracker, drive.motion, stages)
@@ -229,6 +254,7 @@ def run_pipeline(frames: int, every: int, tracker_name: str, field: EndlessField
         "drive_end_rss_mb": drive_rss,
         "sinks_close_s": sinks_s,
         "sinks_close_peak_rss_mb": sinks_peak,
+        "sinks_close_by_output": {s.name: {k: round(v, 2) for k, v in s.close.items()} for s in sinks},
         "finalize_s": finalize_s,
         "finalize_peak_rss_mb": fin_peak.mb,
         "end_rss_mb": end_rss,
@@ -299,6 +325,10 @@ def markdown(res: dict[str, Any], command: str) -> str:
             f"| end of the drive (frame {last['frame']:,}) | | {res['drive_end_rss_mb']:.1f} |",
             f"| the sinks close (files committed) | {res['sinks_close_s']:.1f} | "
             f"{res['sinks_close_peak_rss_mb']:.1f} |",
+            *(
+                f"| - `{k}` (from {v['rss_before_mb']:.1f} MB) | {v['s']:.1f} | {v['peak_mb']:.1f} |"
+                for k, v in res.get("sinks_close_by_output", {}).items()
+            ),
             f"| `finalize_outputs` (stitching, plant table, crop rows, final tables) | {res['finalize_s']:.1f} | "
             f"{res['finalize_peak_rss_mb']:.1f} |",
             "",
@@ -308,12 +338,13 @@ def markdown(res: dict[str, Any], command: str) -> str:
             f"{fin.get('rows', 0)} crop rows, {fin.get('crop_plants', 0):,} crop plants and "
             f"{fin.get('weeds', 0):,} weeds. Outputs: {sizes}.",
             "",
+            "The sinks close in reverse order, each row from the resident memory it found. "
             "`observations.parquet` is written in row groups as the drive goes (`replay/sinks/rowgroups.py`), and "
             "the plant table is computed once, by `finalize_outputs`, which never holds the drive's rows: it reads "
             "them in parts of whole plants (or tracks) of about 16,384 rows (`replay/sinks/partitions.py`), "
-            "rewrites `observations.parquet` one row group at a time and `thumbs.parquet` 4,096 plants at a time, "
+            "rewrites `observations.parquet` one row group at a time and `thumbs.parquet` 1,024 plants at a time, "
             "and gives memory back between its phases (`replay/allocator.py`); the crop-row fit scores its "
-            "candidate slopes a few at a time (`tracking/rows.py`). The thumbnail sink moves every 4,096 encoded "
+            "candidate slopes a few at a time (`tracking/rows.py`). The thumbnail sink moves every 1,024 encoded "
             "crops to a scratch file and merges `thumbs.parquet` from it at the end (`replay/sinks/thumbs.py`). "
             "The allocators are tuned as `vegetrack replay` tunes them (`tune_malloc`).",
         ]
