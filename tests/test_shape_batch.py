@@ -43,6 +43,18 @@ def test_packed_fd_equals_the_per_contour_reference(n_fd, floor):
     assert np.any(ref != 0)
 
 
+def test_fd_is_the_fft_of_the_centroid_distances():
+    # the direct DFT of the needed harmonics against numpy's FFT (the formula before), long contours included
+    masks = _blobs(2) + [np.pad(np.ones((400, 300), bool), 1)]
+    for c in (outer_contour(m) for m in masks):
+        if len(c) < 14:
+            continue
+        pts = c.astype(np.float64)
+        spec = np.abs(np.fft.rfft(np.hypot(*(pts - pts.mean(axis=0)).T))) / len(c)
+        want = spec[2:8] / max(spec[1], 1e-3 * spec[0])
+        np.testing.assert_allclose(fourier_descriptors(c, 6), want, rtol=1e-9, atol=1e-12)
+
+
 def test_packed_fd_of_no_contours():
     assert fourier_descriptors_packed(Packed.of([]), 5, 1e-3).shape == (0, 5)
 

@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 
 from tracking.instances import Instances
-from tracking.shape_batch import Packed, ellipse_fit_packed, fourier_descriptors_packed, perimeter_packed
+from tracking.shape_batch import Packed, dft_terms, ellipse_fit_packed, fourier_descriptors_packed, perimeter_packed
 
 
 @dataclass(frozen=True, eq=False)
@@ -92,7 +92,8 @@ def outer_contour(mask: np.ndarray) -> np.ndarray:
 def fourier_descriptors(contour: np.ndarray, n_fd: int = N_FD, floor: float = FD_FLOOR) -> np.ndarray:
     """Centroid-distance Fourier descriptors |Γk| / |Γ1|, k = 2 .. n_fd + 1 (paper eq. 3-6).
 
-    Γ is the DFT of the distances r_n of the contour points to their centroid, divided by N. The
+    Γ is the DFT of the distances r_n of the contour points to their centroid, divided by N (the
+    harmonics needed only, a direct DFT: :func:`tracking.shape_batch.dft_terms`, as the batch). The
     ratio makes the descriptor invariant to translation, rotation, start point and scale. |Γ1| is 0
     for every centrally symmetric shape (circle, ellipse, square), where the paper's ratio is undefined,
     so the denominator is ``max(|Γ1|, floor · |Γ0|)``: ``floor = 0`` is the paper's formula exactly, the
@@ -104,11 +105,14 @@ def fourier_descriptors(contour: np.ndarray, n_fd: int = N_FD, floor: float = FD
     n = len(contour)
     if n < 3:
         return out
-    pts = contour.astype(np.float64)
-    r = np.hypot(*(pts - pts.mean(axis=0)).T)
-    spec = np.abs(np.fft.rfft(r)) / n  # |Γk|, k = 0 .. n//2 (r is real, so |Γ_{N-k}| = |Γk|)
-    k = min(n_fd + 2, spec.size)
-    out[: k - 2] = spec[2:k] / max(spec[1], floor * spec[0], 1e-12)
+    pts = contour.astype(np.int64)
+    d = pts - pts.sum(axis=0) / n
+    r = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])
+    terms = dft_terms(r, np.arange(n), np.zeros(n, np.int64), np.array([n]), n_fd + 2)  # r_n ω^(kn), k = 0..
+    spec = np.abs(np.add.reduceat(terms, [0], axis=1)[:, 0]) / n  # |Γk|, summed in order as the batch does
+    # r is real, so |Γ_{N-k}| = |Γk|: no new harmonic above N // 2
+    spec[np.arange(n_fd + 2) > n // 2] = 0.0
+    out[:] = spec[2:] / max(spec[1], floor * spec[0], 1e-12)
     return out
 
 
