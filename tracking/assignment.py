@@ -28,11 +28,12 @@ class MatchKind(IntEnum):
 
 # The names the tables write, for the kinds a sink sees (untracked instances are dropped before).
 MATCH_KINDS: dict[int, str] = {k.value: k.label for k in (MatchKind.NEW, MatchKind.TRACKED, MatchKind.REIDENTIFIED)}
-# Short aliases of the enum members, used throughout the trackers.
-MATCH_UNTRACKED = MatchKind.UNTRACKED
-MATCH_NEW = MatchKind.NEW
-MATCH_TRACKED = MatchKind.TRACKED
-MATCH_REID = MatchKind.REIDENTIFIED
+# The members' values as plain ints, used throughout the trackers (numpy compares an array with an int
+# about 3 µs faster than with an IntEnum member, a dozen times per frame).
+MATCH_UNTRACKED = int(MatchKind.UNTRACKED)
+MATCH_NEW = int(MatchKind.NEW)
+MATCH_TRACKED = int(MatchKind.TRACKED)
+MATCH_REID = int(MatchKind.REIDENTIFIED)
 UNTRACKED_ID = 0
 
 

@@ -2,7 +2,7 @@
 
 State per track: (cx, cy, w, h, vcx, vcy, vw, vh) in pixels and pixels per frame; measurement: the
 box centre and size. All tracks share F, H, Q and R, so predict and update are a few batched matrix
-products over the selected rows.
+products over the selected rows; F = [[I, I], [0, I]] and H = [I, 0] are applied as block sums and slices.
 """
 
 from __future__ import annotations
@@ -50,9 +50,6 @@ class BoxKalman:
     def __init__(self, config: KalmanConfig | None = None, capacity: int = 64) -> None:
         self.config = config or KalmanConfig()
         c = self.config
-        self._f = np.eye(_DIM)
-        self._f[:4, 4:] = np.eye(4)
-        self._h = np.eye(4, _DIM)
         self._q = np.diag([c.pos_std_px**2] * 4 + [c.vel_std_px**2] * 4)
         self._r = np.eye(4) * c.meas_std_px**2
         self._p0 = np.diag([c.meas_std_px**2] * 4 + [c.init_vel_std_px**2] * 4)
@@ -90,11 +87,17 @@ class BoxKalman:
         the predicted centre, for callers that know it (the paper's tracker does not).
         """
         rows = np.asarray(rows, np.intp)
-        m = self.mean[rows] @ self._f.T
+        # F = [[I, I], [0, I]]: F m and F P F^T by blocks, the same sums as the matrix products (F is 0/1)
+        m = self.mean[rows]
+        m[:, :4] += m[:, 4:]
         if shift is not None:
             m[:, :2] += shift
         self.mean[rows] = m
-        self.cov[rows] = self._f @ self.cov[rows] @ self._f.T + self._q
+        p = self.cov[rows]
+        p[:, :4] += p[:, 4:]  # F P
+        p[:, :, :4] += p[:, :, 4:]  # (F P) F^T
+        p += self._q
+        self.cov[rows] = p
         return z_to_xyxy(m[:, :4])
 
     def update(self, rows: np.ndarray, boxes: np.ndarray) -> None:

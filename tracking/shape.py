@@ -156,22 +156,22 @@ def pixel_moments(masks: tuple[np.ndarray, ...] | list[np.ndarray]) -> tuple[np.
     centroid = np.zeros((n, 2), np.float64)
     if n == 0:
         return area, centroid
-    cols, rows = [], []
+    counts = []  # per mask: its column counts, then its row counts
     for m in masks:
         u8 = np.ascontiguousarray(m).view(np.uint8)
-        cols.append(cv2.reduce(u8, 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel())
-        rows.append(cv2.reduce(u8, 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel())
-    for k, counts in enumerate((cols, rows)):
-        c = np.concatenate(counts).astype(np.int64)
-        lengths = np.fromiter((x.size for x in counts), np.int64, count=n)
-        starts = np.cumsum(lengths) - lengths
-        pos = np.arange(c.size, dtype=np.int64) - np.repeat(starts, lengths)  # index within its mask
-        nz = lengths > 0
-        if k == 0:
-            area[nz] = np.add.reduceat(c, starts[nz])
-        centroid[nz, k] = np.add.reduceat(c * pos, starts[nz])  # exact integer sums, then one division
+        counts.append(cv2.reduce(u8, 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel())
+        counts.append(cv2.reduce(u8, 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel())
+    c = np.concatenate(counts).astype(np.int64)
+    lengths = np.fromiter((x.size for x in counts), np.int64, count=2 * n)
+    starts = np.cumsum(lengths) - lengths
+    pos = np.arange(c.size, dtype=np.int64) - np.repeat(starts, lengths)  # index within its mask's axis
+    nz = lengths > 0
+    sums = np.zeros((2, 2 * n), np.int64)  # exact integer sums: counts, then counts · position
+    sums[:, nz] = np.add.reduceat(np.stack([c, c * pos]), starts[nz], axis=1)
+    area[:] = sums[0, 0::2]
+    centroid[:] = sums[1].reshape(n, 2)  # x from the column counts, y from the row counts
     good = area > 0
-    centroid[good] /= area[good, None]
+    centroid[good] /= area[good, None]  # one division each
     centroid[~good] = 0.0
     return area, centroid
 
