@@ -260,3 +260,26 @@ def test_a_box_cut_by_the_edge_is_carried_a_plant_size_not_to_the_edge():
         assert b[1] == pytest.approx(1030.0 - shift_px)
         assert bool(b[3] >= 1080.0) == reaches
         assert b[3] - b[1] <= 50.0 + 180.0 + 1e-9  # at most the seen box plus its longer side
+
+
+def test_match_candidates_equal_the_candidates_and_their_predicted_boxes():
+    # the tracker's one-pass query against the two calls it replaces: complete and cut sightings, tracks
+    # never seen complete, active and stored ones, some far out of view
+    rng = np.random.default_rng(5)
+    fm = FieldMap(FieldConfig(gsd_mm=GSD_MM), (H, W))
+    for frame in range(6):
+        n = 40
+        ids = rng.choice(np.arange(1, 80), n, replace=False)
+        x0 = rng.uniform(-80, W + 40, n)
+        y0 = rng.uniform(-80, H + 40, n)
+        boxes = np.stack([x0, y0, x0 + rng.uniform(5, 60, n), y0 + rng.uniform(5, 60, n)], 1).clip(0, [W, H, W, H])
+        complete = (boxes[:, 1] > 2) & (boxes[:, 3] < H - 2) & (rng.random(n) < 0.8)
+        fm.observe(ids, boxes, (boxes[:, :2] + boxes[:, 2:]) / 2 + rng.normal(0, 2, (n, 2)), complete)
+        fm.set_pose(fm.pose + np.array([0.03 * frame, 0.01, 0.002]))
+        active = np.sort(rng.choice(ids, 12, replace=False))
+        cand, is_active, raw = fm.match_candidates(active)
+        want = np.union1d(active, fm.candidates())
+        assert np.array_equal(cand, want)
+        assert np.array_equal(is_active, np.isin(want, active))
+        assert np.array_equal(raw, fm.predicted_boxes(want, np.isin(want, active), clip=False))
+    assert fm.match_candidates(np.zeros(0, np.int64))[0].size <= len(fm)

@@ -166,11 +166,11 @@ class FieldTracker:
         det_boxes = instances.boxes.astype(np.float64)
 
         self._advance(motion)
-        cand = np.union1d(self._active, fm.candidates()) if len(store) else np.zeros(0, np.int64)
+        if len(store):  # sorted: every active ID and the stored ones near the view
+            cand, is_active, raw = fm.match_candidates(self._active)
+        else:
+            cand, is_active, raw = np.zeros(0, np.int64), np.zeros(0, bool), np.zeros((0, 4))
         cand_rows = store.rows(cand)
-        is_active = np.zeros(cand.size, bool)
-        is_active[np.searchsorted(cand, self._active)] = True  # cand is sorted and holds every active ID
-        raw = fm.predicted_boxes(cand, is_active, clip=False)
         boxes = fm.clip(raw)
         alpha = np.full(cand.size, acfg.alpha_active)
         has_shape = store.has_shape[cand_rows]

@@ -309,25 +309,32 @@ class FieldMap:
         if ids.size == 0:
             return np.zeros((0, 4))
         r = ids - 1
-        ctr = self.to_image(self.xy[r])
-        boxes = np.concatenate([ctr, ctr], axis=1) + self.box_off[r]
+        boxes = self._placed_boxes(r)
         act = np.zeros(ids.size, bool) if active is None else np.asarray(active, bool)
         carry = (act & ~self.last_complete[r]) | (self.weight[r] == 0)
         if carry.any():
-            c = self.to_image(self.last_xy[r[carry]])
-            half = self.last_wh[r[carry]] / 2
-            b = np.concatenate([c - half, c + half], axis=1)
-            # a box cut by the image edge hides more of the plant beyond it: keep it reaching that edge, but
-            # by no more than the plant's seen extent (a box carried far from the edge stays a plant's size)
-            h, w = self.image_shape
-            cut = self.last_cut[r[carry]]
-            reach = self.last_wh[r[carry]].max(axis=1)
-            b[:, 0] = np.where(cut[:, 0], np.minimum(b[:, 0], np.maximum(0.0, b[:, 0] - reach)), b[:, 0])
-            b[:, 1] = np.where(cut[:, 1], np.minimum(b[:, 1], np.maximum(0.0, b[:, 1] - reach)), b[:, 1])
-            b[:, 2] = np.where(cut[:, 2], np.maximum(b[:, 2], np.minimum(w, b[:, 2] + reach)), b[:, 2])
-            b[:, 3] = np.where(cut[:, 3], np.maximum(b[:, 3], np.minimum(h, b[:, 3] + reach)), b[:, 3])
-            boxes[carry] = b
+            boxes[carry] = self._carried_boxes(r[carry])
         return self.clip(boxes) if clip else boxes
+
+    def _placed_boxes(self, r: np.ndarray) -> np.ndarray:
+        """(K, 4) boxes of rows ``r`` from their field positions and last complete box offsets."""
+        ctr = self.to_image(self.xy[r])
+        return np.concatenate([ctr, ctr], axis=1) + self.box_off[r]
+
+    def _carried_boxes(self, r: np.ndarray) -> np.ndarray:
+        """(K, 4) last boxes of rows ``r`` carried along by the pose, reaching the image edges that cut them."""
+        c = self.to_image(self.last_xy[r])
+        wh = self.last_wh[r]
+        b = np.concatenate([c - wh / 2, c + wh / 2], axis=1)
+        # a box cut by the image edge hides more of the plant beyond it: keep it reaching that edge, but
+        # by no more than the plant's seen extent (a box carried far from the edge stays a plant's size)
+        h, w = self.image_shape
+        cut = self.last_cut[r]
+        reach = wh.max(axis=1)[:, None]
+        lo, hi = b[:, :2], b[:, 2:]
+        b[:, :2] = np.where(cut[:, :2], np.minimum(lo, np.maximum(0.0, lo - reach)), lo)
+        b[:, 2:] = np.where(cut[:, 2:], np.maximum(hi, np.minimum(np.array([w, h], np.float64), hi + reach)), hi)
+        return b
 
     def clip(self, boxes: np.ndarray) -> np.ndarray:
         """Predicted boxes (K, 4) clipped to the image grown by ``edge_tol_px`` (a new array)."""
@@ -345,18 +352,50 @@ class FieldMap:
         b = np.asarray(boxes).reshape(-1, 4)
         return (b[:, 2] > -t) & (b[:, 0] < w + t) & (b[:, 3] > -t) & (b[:, 1] < h + t)
 
-    def candidates(self, margin_px: float | None = None) -> np.ndarray:
-        """IDs of the tracks whose predicted box lies in the view or within ``margin_px`` of it."""
-        m = self.config.view_margin_px if margin_px is None else margin_px
+    def _view_keys(self, m: float) -> np.ndarray:
+        """IDs in the grid cells under the view grown by ``m`` pixels (a superset of the candidates)."""
         h, w = self.image_shape
         corners = self.to_field(np.array([[-m, -m], [w + m, -m], [w + m, h + m], [-m, h + m]]))
         reach = 0.5 * self.config.cell_m  # boxes reach beyond their centroid
-        keys = self.index.query(corners.min(0) - reach, corners.max(0) + reach)
+        return self.index.query(corners.min(0) - reach, corners.max(0) + reach)
+
+    def _near_view(self, boxes: np.ndarray, m: float) -> np.ndarray:
+        h, w = self.image_shape
+        return (boxes[:, 2] > -m) & (boxes[:, 0] < w + m) & (boxes[:, 3] > -m) & (boxes[:, 1] < h + m)
+
+    def candidates(self, margin_px: float | None = None) -> np.ndarray:
+        """IDs of the tracks whose predicted box lies in the view or within ``margin_px`` of it."""
+        m = self.config.view_margin_px if margin_px is None else margin_px
+        keys = self._view_keys(m)
         if keys.size == 0:
             return keys
         b = self.predicted_boxes(keys, np.ones(keys.size, bool), clip=False)
-        inside = (b[:, 2] > -m) & (b[:, 0] < w + m) & (b[:, 3] > -m) & (b[:, 1] < h + m)
-        return keys[inside]
+        return keys[self._near_view(b, m)]
+
+    def match_candidates(self, active: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(IDs, is_active, unclipped predicted boxes) of the sorted union of ``active`` (sorted IDs) and
+        ``candidates()``: the same as ``predicted_boxes(union1d(active, candidates()), is_active)``, with each
+        box projected once."""
+        m = self.config.view_margin_px
+        keys = self._view_keys(m)
+        ids = np.union1d(active, keys)
+        is_active = np.zeros(ids.size, bool)
+        is_active[np.searchsorted(ids, active)] = True
+        if ids.size == 0:
+            return ids, is_active, np.zeros((0, 4))
+        r = ids - 1
+        placed = self._placed_boxes(r)
+        first = self.weight[r] == 0
+        carry_any = ~self.last_complete[r] | first  # candidates() carries as if every track were active
+        carried = self._carried_boxes(r[carry_any])
+        seen_as_active = placed.copy()
+        seen_as_active[carry_any] = carried
+        keep = is_active.copy()
+        keep[np.searchsorted(ids, keys)] |= self._near_view(seen_as_active[np.searchsorted(ids, keys)], m)
+        carry = ((is_active & ~self.last_complete[r]) | first)[carry_any]  # predicted_boxes' rule
+        raw = placed
+        raw[np.flatnonzero(carry_any)[carry]] = carried[carry]
+        return ids[keep], is_active[keep], raw[keep]
 
 
 # -- what a viewer shows (Rerun ``field/map``) -------------------------------------------------------
