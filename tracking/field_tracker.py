@@ -212,7 +212,7 @@ class FieldTracker:
         seen = np.concatenate([tracked, reid])
         anchor = seen[shape.complete[seen]]
         self._correct_pose(ids[anchor], shape.centroid[anchor])
-        store.observe(ids[seen], frame_index, det_boxes[seen], shape.select(seen), shape.complete[seen])
+        store.observe(ids[seen], frame_index, det_boxes[seen], shape, shape.complete[seen], seen)
 
         starts = ids == UNTRACKED_ID
         if not mcfg.track_partial:
@@ -226,7 +226,7 @@ class FieldTracker:
             starts[st[_fragments(det_boxes[st], boxes[rows], det_boxes[seen], mcfg.birth_max_overlap)]] = False
         new = appearance_order(shape, np.flatnonzero(starts))
         if new.size:
-            ids[new] = store.new(frame_index, det_boxes[new], shape.select(new), shape.complete[new])
+            ids[new] = store.new(frame_index, det_boxes[new], shape, shape.complete[new], new)
             kinds[new] = MATCH_NEW
         known = np.flatnonzero(ids != UNTRACKED_ID)
         fm.observe(ids[known], det_boxes[known], shape.centroid[known], shape.complete[known])

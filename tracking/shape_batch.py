@@ -89,18 +89,24 @@ def fourier_descriptors_packed(packed: Packed, n_fd: int, floor: float) -> np.nd
 
 # The roots of unity ω^n = exp(-2πi n / N) are products of two table entries, ω^(B·(n // B)) · ω^(n % B):
 # cos and sin of B + N / B angles per contour instead of N.
-_ROOT_SPLIT = 32
+_ROOT_BITS = 5
+_ROOT_SPLIT = 1 << _ROOT_BITS  # B
 
 
 def dft_terms(r: np.ndarray, index: np.ndarray, owner: np.ndarray, lengths: np.ndarray, k: int) -> np.ndarray:
     """(k, P) complex terms r_n ω^(j n) of the DFT harmonics j = 0..k-1 of packed real signals ``r`` (P,):
     point p is sample ``index[p]`` of signal ``owner[p]``, which is ``lengths[owner]`` long. Summed over a
     signal they give its harmonics N·Γj (the same for one signal alone: ``owner`` all 0)."""
-    hi_n = int(lengths.max()) // _ROOT_SPLIT + 1
+    width = _ROOT_SPLIT + int(lengths.max()) // _ROOT_SPLIT + 1  # per signal: B entries ω^b, then ω^(B a)
     step = -2.0 * np.pi / lengths.astype(np.float64)  # (K,) the angle of ω
-    lo = np.exp(1j * (step[:, None] * np.arange(_ROOT_SPLIT)))  # (K, B): ω^b
-    hi = np.exp(1j * (step[:, None] * (_ROOT_SPLIT * np.arange(hi_n))))  # (K, A): ω^(B a)
-    w = hi.ravel()[owner * hi_n + index // _ROOT_SPLIT] * lo.ravel()[owner * _ROOT_SPLIT + index % _ROOT_SPLIT]
+    powers = np.arange(width)
+    powers[_ROOT_SPLIT:] = _ROOT_SPLIT * (powers[_ROOT_SPLIT:] - _ROOT_SPLIT)
+    angle = (step[:, None] * powers).ravel()
+    table = np.empty(angle.size, complex)
+    table.real = np.cos(angle)
+    table.imag = np.sin(angle)
+    base = owner * width
+    w = table[base + _ROOT_SPLIT + (index >> _ROOT_BITS)] * table[base + (index & (_ROOT_SPLIT - 1))]
     terms = np.empty((k, r.size), complex)
     terms[0] = r
     for j in range(1, k):
@@ -131,6 +137,11 @@ def _certain_f32(v: np.ndarray) -> np.ndarray:
     return lo == hi
 
 
+_EYES = {3: np.eye(3), 5: np.eye(5)}  # the two systems' sizes
+for _e in _EYES.values():
+    _e.flags.writeable = False  # constants
+
+
 def _solve_checked(mat: np.ndarray, rhs: np.ndarray, ok: np.ndarray) -> np.ndarray:
     """Solutions of the SPD systems ``mat`` (K, D, D) · x = ``rhs`` (K, D); clears ``ok`` where ill-conditioned.
 
@@ -138,10 +149,11 @@ def _solve_checked(mat: np.ndarray, rhs: np.ndarray, ok: np.ndarray) -> np.ndarr
     equations' solution may lie from an SVD solve's.
     """
     k, dim = rhs.shape
-    mat[~ok] = np.eye(dim)  # keep the batched solve regular; those rows are dropped
+    eye = _EYES[dim] if dim in _EYES else np.eye(dim)
+    mat[~ok] = eye  # keep the batched solve regular; those rows are dropped
     both = np.empty((k, dim, dim + 1))
     both[:, :, 0] = rhs
-    both[:, :, 1:] = np.eye(dim)
+    both[:, :, 1:] = eye
     try:
         sol = np.linalg.solve(mat, both)
     except np.linalg.LinAlgError:  # an exactly singular system (a degenerate contour): solve one by one
@@ -276,7 +288,8 @@ def ellipse_fit_packed(packed: Packed) -> tuple[np.ndarray, np.ndarray, np.ndarr
         wd = np.sqrt(2.0 / rp2) * 2 / scale
         hd = np.sqrt(2.0 / rp3) * 2 / scale
         ad = 90 + rp4 * 180 / np.pi
-    ok &= np.isfinite(wd) & np.isfinite(hd) & _certain_f32(wd) & _certain_f32(hd) & _certain_f32(ad)
+    fitted = np.stack([wd, hd, ad])
+    ok &= (np.isfinite(fitted) & _certain_f32(fitted)).all(axis=0)
     w32, h32 = wd.astype(np.float32), hd.astype(np.float32)
     swap = w32 > h32
     width[:] = np.where(swap, h32, w32)

@@ -111,8 +111,16 @@ class TrackStore:
             setattr(self, name, np.concatenate([a, np.zeros((new - cap, *a.shape[1:]), a.dtype)]))
         self.field_xy = np.concatenate([self.field_xy, np.full((new - cap, 2), np.nan)])
 
-    def new(self, frame: int, boxes: np.ndarray, shape: Shape | None, complete: np.ndarray) -> np.ndarray:
-        """New tracks for these detections (boxes (K, 4), their Shape rows); returns their IDs."""
+    def new(
+        self,
+        frame: int,
+        boxes: np.ndarray,
+        shape: Shape | None,
+        complete: np.ndarray,
+        index: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """New tracks for these detections (boxes (K, 4), their Shape rows, or the rows ``index`` of
+        ``shape``); returns their IDs."""
         boxes = np.asarray(boxes, np.float64).reshape(-1, 4)
         k = len(boxes)
         self._grow(k)
@@ -124,15 +132,22 @@ class TrackStore:
         self.has_shape[rows] = False
         kf_rows = self.kf.add(boxes)
         assert np.array_equal(kf_rows, rows)
-        self.observe(rows + 1, frame, boxes, shape, complete)
+        self.observe(rows + 1, frame, boxes, shape, complete, index)
         return rows + 1
 
     def observe(
-        self, ids: np.ndarray, frame: int, boxes: np.ndarray, shape: Shape | None, complete: np.ndarray
+        self,
+        ids: np.ndarray,
+        frame: int,
+        boxes: np.ndarray,
+        shape: Shape | None,
+        complete: np.ndarray,
+        index: np.ndarray | None = None,
     ) -> None:
         """Record a sighting of each track: box always, shape only where ``complete`` (the paper's rule).
 
-        The box filters are not touched (the tracker predicts, updates or resets them).
+        ``shape`` holds one row per ID, or, with ``index`` (K,), the rows ``index`` are these IDs' (no
+        ``Shape.select`` copy). The box filters are not touched (the tracker predicts, updates or resets them).
         """
         rows = self.rows(ids)
         if rows.size == 0:
@@ -144,13 +159,14 @@ class TrackStore:
         if shape is None or not complete.any():
             return
         cr = rows[complete]
+        src = np.flatnonzero(complete) if index is None else np.asarray(index)[complete]  # their rows of shape
         self.n_complete[cr] += 1
         self.has_shape[cr] = True
         self.shape_box[cr] = np.asarray(boxes)[complete]
-        self.fd[cr] = shape.fd[complete]
-        self.centroid[cr] = shape.centroid[complete]
+        self.fd[cr] = shape.fd[src]
+        self.centroid[cr] = shape.centroid[src]
         for name in self._FLOAT_COLS:
-            getattr(self, name)[cr] = getattr(shape, name)[complete]
+            getattr(self, name)[cr] = getattr(shape, name)[src]
 
     def set_field_xy(self, ids: np.ndarray, xy: np.ndarray) -> None:
         self.field_xy[self.rows(ids)] = xy

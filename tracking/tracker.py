@@ -170,12 +170,12 @@ class PaperTracker:
         store.kf.update(store.rows(ids[tracked]), det_boxes[tracked])
         store.kf.reset(store.rows(ids[reid]), det_boxes[reid])
         seen = np.concatenate([tracked, reid])
-        store.observe(ids[seen], frame_index, det_boxes[seen], shape.select(seen), shape.complete[seen])
+        store.observe(ids[seen], frame_index, det_boxes[seen], shape, shape.complete[seen], seen)
 
         # 4. new tracks
         new = appearance_order(shape, complete[ids[complete] == UNTRACKED_ID])
         if new.size:
-            ids[new] = store.new(frame_index, det_boxes[new], shape.select(new), shape.complete[new])
+            ids[new] = store.new(frame_index, det_boxes[new], shape, shape.complete[new], new)
             kinds[new] = MATCH_NEW
 
         matched = ids[ids != UNTRACKED_ID]
