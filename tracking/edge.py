@@ -21,13 +21,12 @@ def extend_cut_boxes(
     pred = np.asarray(pred, np.float64).reshape(-1, 4)
     det = np.asarray(det, np.float64).reshape(-1, 4)
     h, w = image_shape
-    out = np.broadcast_to(det[None, :, :], (pred.shape[0], det.shape[0], 4)).copy()
-    low = (det[:, 0] <= margin_px, det[:, 1] <= margin_px)  # cut at the left / top edge
-    high = (det[:, 2] >= w - margin_px, det[:, 3] >= h - margin_px)  # cut at the right / bottom edge
-    for k in (0, 1):
-        out[:, :, k] = np.where(low[k][None, :], np.minimum(out[:, :, k], pred[:, k, None]), out[:, :, k])
-        out[:, :, k + 2] = np.where(high[k][None, :], np.maximum(out[:, :, k + 2], pred[:, k + 2, None]),
-                                    out[:, :, k + 2])  # fmt: skip
+    out = np.empty((pred.shape[0], det.shape[0], 4))
+    lo, hi = det[None, :, :2], det[None, :, 2:]
+    low = det[:, :2] <= margin_px  # cut at the left / top edge
+    high = det[:, 2:] >= np.array([w - margin_px, h - margin_px])  # cut at the right / bottom edge
+    out[:, :, :2] = np.where(low[None], np.minimum(lo, pred[:, None, :2]), lo)
+    out[:, :, 2:] = np.where(high[None], np.maximum(hi, pred[:, None, 2:]), hi)
     return out
 
 

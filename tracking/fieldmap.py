@@ -260,30 +260,31 @@ class FieldMap:
         k = len(cen)
         pts = np.empty((2 * k, 2))  # centroids and box centres, projected in one call
         pts[:k] = cen
-        pts[k:, 0] = (boxes[:, 0] + boxes[:, 2]) / 2
-        pts[k:, 1] = (boxes[:, 1] + boxes[:, 3]) / 2
+        pts[k:] = (boxes[:, :2] + boxes[:, 2:]) / 2
         both = self.to_field(pts)
         ctr = both[:k]
+        wh = boxes[:, 2:] - boxes[:, :2]
         self.last_xy[r] = both[k:]
-        self.last_wh[r] = boxes[:, 2:] - boxes[:, :2]
+        self.last_wh[r] = wh
         self.last_complete[r] = complete
         h, w = self.image_shape
-        self.last_cut[r] = np.stack([boxes[:, 0] <= 1, boxes[:, 1] <= 1, boxes[:, 2] >= w - 1, boxes[:, 3] >= h - 1], 1)
+        self.last_cut[r] = np.concatenate([boxes[:, :2] <= 1, boxes[:, 2:] >= np.array([w - 1, h - 1])], axis=1)
         fresh = ~np.isfinite(self.xy[r, 0])
-        box_area = np.prod(self.last_wh[r], axis=1)
-        grown = ~complete & (self.weight[r] == 0) & (fresh | (box_area > self.cut_area[r]))
+        box_area = wh[:, 0] * wh[:, 1]
+        weight = self.weight[r]
+        grown = ~complete & (weight == 0) & (fresh | (box_area > self.cut_area[r]))
         self.cut_area[r[grown]] = box_area[grown]
         fresh |= grown  # set, not refined
         upd = complete | fresh
         ru = r[upd]
-        w_new = np.where(complete[upd], np.maximum(1.0 / (self.weight[ru] + 1.0), self.config.refine_min_weight), 1.0)
-        w_new = np.where(fresh[upd], 1.0, w_new)
-        self.xy[ru] = np.where(w_new[:, None] >= 1.0, ctr[upd], self.xy[ru] + w_new[:, None] * (ctr[upd] - self.xy[ru]))
-        self.weight[ru] = np.where(complete[upd], self.weight[ru] + 1.0, self.weight[ru])
-        off = boxes - np.concatenate([cen, cen], axis=1)
-        self.box_off[r[complete]] = off[complete]
-        fresh_inc = fresh & ~complete
-        self.box_off[r[fresh_inc]] = off[fresh_inc]
+        cu, wu = complete[upd], weight[upd]
+        w_new = np.where(cu, np.maximum(1.0 / (wu + 1.0), self.config.refine_min_weight), 1.0)
+        w_new[fresh[upd]] = 1.0
+        xy, cen_u = self.xy[ru], ctr[upd]
+        self.xy[ru] = np.where(w_new[:, None] >= 1.0, cen_u, xy + w_new[:, None] * (cen_u - xy))
+        self.weight[ru] = wu + cu  # a complete sighting counts once more
+        # the box offset of a complete sighting, or of the sighting a position was first taken from
+        self.box_off[r[upd]] = boxes[upd] - np.concatenate([cen[upd], cen[upd]], axis=1)
         self.n = max(self.n, int(ids.max()))
         self.index.put_many(ids, self.xy[r])
 
