@@ -188,6 +188,11 @@ def test_grid_put_many_is_put_one_by_one():
     assert one._where == many._where and one._cells == many._cells
     lo, hi = np.array([-1.0, -1.0]), np.array([1.0, 0.5])
     assert one.query(lo, hi).tolist() == many.query(lo, hi).tolist()
+    # a strip's occupied cells or the cells spanned, whichever are fewer: the same keys as every cell in range
+    for lo, hi in ((np.array([-1.0, -1.0]), np.array([1.0, 0.5])), (np.array([-2.0, -9.0]), np.array([0.3, 9.0]))):
+        (i0, j0), (i1, j1) = one._cell(lo), one._cell(hi)
+        want = sorted(k for k, (i, j) in one._where.items() if i0 <= i <= i1 and j0 <= j <= j1)
+        assert one.query(lo, hi).tolist() == want
 
 
 def test_clip_is_predicted_boxes_clipped():
