@@ -174,7 +174,12 @@ def _solve_checked(mat: np.ndarray, rhs: np.ndarray, ok: np.ndarray) -> np.ndarr
 _G5_ROWS = np.array([[3, 4, 5, 8, 9], [4, 6, 7, 10, 11], [5, 7, 4, 9, 10], [8, 10, 9, 0, 1], [9, 11, 10, 1, 2]])
 _G5_SIGN = np.array([[1, 1, 1, -1, -1], [1, 1, 1, -1, -1], [1, 1, 1, -1, -1], [-1, -1, -1, 1, 1], [-1, -1, -1, 1, 1]])
 _G3_ROWS = np.array([[3, 4, 5], [4, 6, 7], [5, 7, 4]])
-_G5_ROWS.flags.writeable = _G5_SIGN.flags.writeable = _G3_ROWS.flags.writeable = False  # constants
+# the first fit's right-hand side 10000 · Σ rows [-x², -y², -xy, x, y]
+_G5_RHS_ROWS = np.array([0, 2, 1, 12, 13])
+_G5_RHS_SIGN = 10000.0 * np.array([[-1], [-1], [-1], [1], [1]])
+for _c in (_G5_ROWS, _G5_SIGN, _G3_ROWS, _G5_RHS_ROWS, _G5_RHS_SIGN):
+    _c.flags.writeable = False  # constants
+_F32_EPS = float(np.finfo(np.float32).eps)
 
 
 def _power_sums(x: np.ndarray, y: np.ndarray, starts: np.ndarray, odd: bool) -> np.ndarray:
@@ -257,7 +262,7 @@ def ellipse_fit_packed(packed: Packed) -> tuple[np.ndarray, np.ndarray, np.ndarr
     d = packed.points.astype(np.float32) - packed.spread(c)
     ad = np.abs(d)
     s = np.add.reduceat(ad[:, 0].astype(np.float64) + ad[:, 1], starts)
-    scale = 100.0 / np.maximum(s, np.finfo(np.float32).eps)
+    scale = 100.0 / np.maximum(s, _F32_EPS)
     sc = packed.spread(scale)
     x = d[:, 0] * sc
     y = d[:, 1] * sc
@@ -266,7 +271,7 @@ def ellipse_fit_packed(packed: Packed) -> tuple[np.ndarray, np.ndarray, np.ndarr
     with np.errstate(all="ignore"):
         # first fit: rows [-x², -y², -xy, x, y] · g = 10000, by its normal equations
         g_mat = np.moveaxis(m[_G5_ROWS] * _G5_SIGN[:, :, None], 2, 0)
-        g = _solve_checked(g_mat, 10000.0 * (m[[0, 2, 1, 12, 13]] * np.array([[-1], [-1], [-1], [1], [1]])).T, ok)
+        g = _solve_checked(g_mat, (m[_G5_RHS_ROWS] * _G5_RHS_SIGN).T, ok)
         # the conic's centre: [[2A, C], [C, 2B]] r = [D, E]
         a2, cc, b2 = 2.0 * g[:, 0], g[:, 2], 2.0 * g[:, 1]
         det = a2 * b2 - cc * cc
