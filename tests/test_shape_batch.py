@@ -193,6 +193,8 @@ def test_solve_checked_drops_an_exactly_singular_system():
     sol = _solve_checked(mat, rhs, ok)
     assert ok.tolist() == [True, False, True]
     assert np.allclose(sol[0], 0.5) and np.allclose(sol[2], 1.0)
+
+
 def test_solve_checked_drops_an_exactly_singular_system_and_solves_the_rest():
     from tracking.shape_batch import _solve_checked
 

@@ -172,9 +172,9 @@ class GridIndex:
                         out.extend(keys)
             else:
                 for j in range(j0, j1 + 1):
-                    keys = strip.get(j)
-                    if keys:
-                        out.extend(keys)
+                    cell = strip.get(j)
+                    if cell:
+                        out.extend(cell)
         return np.asarray(sorted(out), np.int64)
 
 
