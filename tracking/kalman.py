@@ -75,6 +75,8 @@ class BoxKalman:
 
     def reset(self, rows: np.ndarray, boxes: np.ndarray) -> None:
         """Restart these filters at these boxes with unknown velocity."""
+        if len(rows) == 0:  # most frames re-identify none
+            return
         z = xyxy_to_z(boxes)
         self.mean[rows] = 0.0
         self.mean[rows, :4] = z
