@@ -279,7 +279,8 @@ def test_match_candidates_equal_the_candidates_and_their_predicted_boxes():
         y0 = rng.uniform(-80, H + 40, n)
         boxes = np.stack([x0, y0, x0 + rng.uniform(5, 60, n), y0 + rng.uniform(5, 60, n)], 1).clip(0, [W, H, W, H])
         complete = (boxes[:, 1] > 2) & (boxes[:, 3] < H - 2) & (rng.random(n) < 0.8)
-        fm.observe(ids, boxes, (boxes[:, :2] + boxes[:, 2:]) / 2 + rng.normal(0, 2, (n, 2)), complete)
+        xy = fm.observe(ids, boxes, (boxes[:, :2] + boxes[:, 2:]) / 2 + rng.normal(0, 2, (n, 2)), complete)
+        assert np.array_equal(xy, fm.positions(ids))  # observe returns the positions it leaves
         fm.set_pose(fm.pose + np.array([0.03 * frame, 0.01, 0.002]))
         active = np.sort(rng.choice(ids, 12, replace=False))
         cand, is_active, raw = fm.match_candidates(active)

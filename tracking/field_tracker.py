@@ -229,7 +229,8 @@ class FieldTracker:
             ids[new] = store.new(frame_index, det_boxes[new], shape, shape.complete[new], new)
             kinds[new] = MATCH_NEW
         known = np.flatnonzero(ids != UNTRACKED_ID)
-        fm.observe(ids[known], det_boxes[known], shape.centroid[known], shape.complete[known])
-        store.set_field_xy(ids[known], fm.positions(ids[known]))
-        self._active = np.sort(ids[known])
+        seen_ids = ids[known]
+        xy = fm.observe(seen_ids, det_boxes[known], shape.centroid[known], shape.complete[known])
+        store.set_field_xy(seen_ids, xy)
+        self._active = np.sort(seen_ids)
         return Assignment(ids, kinds)

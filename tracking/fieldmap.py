@@ -250,8 +250,9 @@ class FieldMap:
         self.last_complete = np.concatenate([self.last_complete, np.zeros(new - cap, bool)])
         self.last_cut = np.concatenate([self.last_cut, np.zeros((new - cap, 4), bool)])
 
-    def observe(self, ids: np.ndarray, boxes: np.ndarray, centroids: np.ndarray, complete: np.ndarray) -> None:
-        """Sightings at the current pose: boxes (K, 4) xyxy and mask centroids (K, 2) in pixels.
+    def observe(self, ids: np.ndarray, boxes: np.ndarray, centroids: np.ndarray, complete: np.ndarray) -> np.ndarray:
+        """Sightings at the current pose: boxes (K, 4) xyxy and mask centroids (K, 2) in pixels. Returns the
+        tracks' field positions after it (K, 2), as ``positions(ids)``.
 
         A complete sighting refines the track's field position; any sighting updates its last box.
         A track never seen complete takes its position from its largest sighting so far (a plant entering
@@ -259,7 +260,7 @@ class FieldMap:
         """
         ids = np.asarray(ids, np.int64)
         if ids.size == 0:
-            return
+            return np.zeros((0, 2))
         self._grow(int(ids.max()))
         r = ids - 1
         boxes = np.asarray(boxes, np.float64).reshape(-1, 4)
@@ -294,7 +295,9 @@ class FieldMap:
         # the box offset of a complete sighting, or of the sighting a position was first taken from
         self.box_off[r[upd]] = boxes[upd] - np.concatenate([cen[upd], cen[upd]], axis=1)
         self.n = max(self.n, int(ids.max()))
-        self.index.put_many(ids, self.xy[r])
+        xy = self.xy[r]
+        self.index.put_many(ids, xy)
+        return xy
 
     def positions(self, ids: np.ndarray) -> np.ndarray:
         """Refined field positions (K, 2) of these tracks (NaN where never seen)."""
