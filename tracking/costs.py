@@ -22,21 +22,14 @@ def giou_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """
     a = np.asarray(a, np.float64).reshape(-1, 4)
     b = np.asarray(b, np.float64).reshape(-1, 4)
-    return giou_broadcast(a[:, None, :], b[None, :, :])
-
-
-def giou_broadcast(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """GIoU of boxes ``a``, ``b`` (..., 4) xyxy, broadcast against each other -> (...); x and y as one block."""
-    wh_a = np.maximum(a[..., 2:] - a[..., :2], 0.0)
-    wh_b = np.maximum(b[..., 2:] - b[..., :2], 0.0)
-    area_a = wh_a[..., 0] * wh_a[..., 1]
-    area_b = wh_b[..., 0] * wh_b[..., 1]
-    lo, hi = np.maximum(a[..., :2], b[..., :2]), np.minimum(a[..., 2:], b[..., 2:])
-    iwh = np.maximum(hi - lo, 0.0)
-    inter = iwh[..., 0] * iwh[..., 1]
+    ax0, ay0, ax1, ay1 = (c[:, None] for c in a.T)
+    bx0, by0, bx1, by1 = b.T
+    area_a = np.maximum(ax1 - ax0, 0.0) * np.maximum(ay1 - ay0, 0.0)
+    area_b = np.maximum(bx1 - bx0, 0.0) * np.maximum(by1 - by0, 0.0)
+    inter = np.maximum(np.minimum(ax1, bx1) - np.maximum(ax0, bx0), 0.0)
+    inter *= np.maximum(np.minimum(ay1, by1) - np.maximum(ay0, by0), 0.0)
     union = area_a + area_b - inter
-    cwh = np.maximum(a[..., 2:], b[..., 2:]) - np.minimum(a[..., :2], b[..., :2])
-    enclose = cwh[..., 0] * cwh[..., 1]
+    enclose = (np.maximum(ax1, bx1) - np.minimum(ax0, bx0)) * (np.maximum(ay1, by1) - np.minimum(ay0, by0))
     iou = np.divide(inter, union, out=np.zeros_like(inter), where=union > 0)
     extra = np.divide(np.abs(enclose - union), enclose, out=np.zeros_like(inter), where=enclose > 0)
     return iou - extra

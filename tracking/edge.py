@@ -12,8 +12,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from tracking.costs import giou_broadcast
-
 
 def extend_cut_boxes(
     pred: np.ndarray, det: np.ndarray, image_shape: tuple[int, int], margin_px: float = 1.0
@@ -40,4 +38,20 @@ def edge_position_cost(
     touch no edge."""
     pred = np.asarray(pred, np.float64).reshape(-1, 4)
     ext = extend_cut_boxes(pred, det, image_shape, margin_px)
-    return -giou_broadcast(pred[:, None, :], ext)
+    return -_paired_giou(np.broadcast_to(pred[:, None, :], ext.shape), ext)
+
+
+def _paired_giou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """GIoU of boxes paired element by element: ``a``, ``b`` (..., 4) xyxy -> (...)."""
+    area_a = np.maximum(a[..., 2] - a[..., 0], 0.0) * np.maximum(a[..., 3] - a[..., 1], 0.0)
+    area_b = np.maximum(b[..., 2] - b[..., 0], 0.0) * np.maximum(b[..., 3] - b[..., 1], 0.0)
+    iw = np.maximum(np.minimum(a[..., 2], b[..., 2]) - np.maximum(a[..., 0], b[..., 0]), 0.0)
+    ih = np.maximum(np.minimum(a[..., 3], b[..., 3]) - np.maximum(a[..., 1], b[..., 1]), 0.0)
+    inter = iw * ih
+    union = area_a + area_b - inter
+    cw = np.maximum(a[..., 2], b[..., 2]) - np.minimum(a[..., 0], b[..., 0])
+    ch = np.maximum(a[..., 3], b[..., 3]) - np.minimum(a[..., 1], b[..., 1])
+    enclose = cw * ch
+    iou = np.divide(inter, union, out=np.zeros_like(inter), where=union > 0)
+    extra = np.divide(np.abs(enclose - union), enclose, out=np.zeros_like(inter), where=enclose > 0)
+    return iou - extra
