@@ -30,6 +30,8 @@ def giou_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     inter *= np.maximum(np.minimum(ay1, by1) - np.maximum(ay0, by0), 0.0)
     union = area_a + area_b - inter
     enclose = (np.maximum(ax1, bx1) - np.minimum(ax0, bx0)) * (np.maximum(ay1, by1) - np.minimum(ay0, by0))
+    if union.size and union.min() > 0 and enclose.min() > 0:  # no degenerate pair: plain divisions, same numbers
+        return inter / union - np.abs(enclose - union) / enclose
     iou = np.divide(inter, union, out=np.zeros_like(inter), where=union > 0)
     extra = np.divide(np.abs(enclose - union), enclose, out=np.zeros_like(inter), where=enclose > 0)
     return iou - extra
