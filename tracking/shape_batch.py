@@ -240,17 +240,14 @@ def ellipse_fit_packed(packed: Packed) -> tuple[np.ndarray, np.ndarray, np.ndarr
     """
     k = len(packed)
     n = packed.lengths
-    width = np.zeros(k, np.float32)
-    height = np.zeros(k, np.float32)
-    angle = np.zeros(k, np.float32)
-    if (n == 0).any():  # fit the non-empty ones only (reduceat needs no empty segment)
-        sel = np.flatnonzero(n > 0)
-        sub = Packed.of([packed.points[packed.starts[i] : packed.starts[i] + n[i]] for i in sel])
+    if k == 0 or not n.all():  # fit the non-empty ones only (reduceat needs no empty segment)
+        width, height, angle = np.zeros((3, k), np.float32)
         ok = np.zeros(k, bool)
-        width[sel], height[sel], angle[sel], ok[sel] = ellipse_fit_packed(sub)
+        sel = np.flatnonzero(n > 0)
+        if sel.size:
+            sub = Packed.of([packed.points[packed.starts[i] : packed.starts[i] + n[i]] for i in sel])
+            width[sel], height[sel], angle[sel], ok[sel] = ellipse_fit_packed(sub)
         return width, height, angle, ok
-    if k == 0:
-        return width, height, angle, np.zeros(0, bool)
     # fewer than 6 points, or a straight line (singular normal equations): left to cv2
     lo = np.minimum.reduceat(packed.points, packed.starts, axis=0)
     hi = np.maximum.reduceat(packed.points, packed.starts, axis=0)
@@ -283,12 +280,13 @@ def ellipse_fit_packed(packed: Packed) -> tuple[np.ndarray, np.ndarray, np.ndarr
         t = _power_sums(x - packed.spread(r0), y - packed.spread(r1), starts, odd=False)
         q = _solve_checked(np.moveaxis(t[_G3_ROWS], 2, 0), t[[0, 2, 1]].T, ok)
         qa, qb, qc = q[:, 0], q[:, 1], q[:, 2]
-        ok &= np.hypot(qc, qb - qa) > _MIN_ECCENTRIC * (np.abs(qa) + np.abs(qb))
-        ok &= np.abs(np.abs(qc) - _MIN_EPS) > 1e-3 * _MIN_EPS  # which side of OpenCV's branch is clear
-        rp4 = -0.5 * np.arctan2(qc, qb - qa)
-        tt = np.where(np.abs(qc) > _MIN_EPS, qc / np.sin(-2.0 * rp4), qb - qa)
-        rp2 = np.abs(qa + qb - tt)
-        rp3 = np.abs(qa + qb + tt)
+        qd, abs_qc, qs = qb - qa, np.abs(qc), qa + qb
+        ok &= np.hypot(qc, qd) > _MIN_ECCENTRIC * (np.abs(qa) + np.abs(qb))
+        ok &= np.abs(abs_qc - _MIN_EPS) > 1e-3 * _MIN_EPS  # which side of OpenCV's branch is clear
+        rp4 = -0.5 * np.arctan2(qc, qd)
+        tt = np.where(abs_qc > _MIN_EPS, qc / np.sin(-2.0 * rp4), qd)
+        rp2 = np.abs(qs - tt)
+        rp3 = np.abs(qs + tt)
         ok &= (rp2 > 2 * _MIN_EPS) & (rp3 > 2 * _MIN_EPS)
         wd = np.sqrt(2.0 / rp2) * 2 / scale
         hd = np.sqrt(2.0 / rp3) * 2 / scale
@@ -297,10 +295,8 @@ def ellipse_fit_packed(packed: Packed) -> tuple[np.ndarray, np.ndarray, np.ndarr
     ok &= (np.isfinite(fitted) & _certain_f32(fitted)).all(axis=0)
     w32, h32 = wd.astype(np.float32), hd.astype(np.float32)
     swap = w32 > h32
-    width[:] = np.where(swap, h32, w32)
-    height[:] = np.where(swap, w32, h32)
-    angle[:] = np.where(swap, ad.astype(np.float32), np.float32(0.0))  # OpenCV sets the angle only on a swap
-    return width, height, angle, ok
+    angle = np.where(swap, ad.astype(np.float32), np.float32(0.0))  # OpenCV sets the angle only on a swap
+    return np.where(swap, h32, w32), np.where(swap, w32, h32), angle, ok
 
 
 def perimeter_packed(packed: Packed) -> np.ndarray:
