@@ -9,7 +9,8 @@ import pytest
 from tracking.assignment import MATCH_REID, UNTRACKED_ID
 from tracking.config import preset
 from tracking.field_tracker import median_rows
-from tracking.fieldmap import FieldConfig, FieldMap, GridIndex, field_to_image
+from tracking.fieldmap import FieldConfig, FieldMap, field_to_image
+from tracking.gridindex import GridIndex
 from tracking.instances import Instances
 from tracking.motion import motions_from_poses
 from tracking.tracker import features_for, make_tracker
