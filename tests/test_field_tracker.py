@@ -9,7 +9,8 @@ import pytest
 from tracking.assignment import MATCH_REID, UNTRACKED_ID
 from tracking.config import preset
 from tracking.field_tracker import median_rows
-from tracking.fieldmap import FieldConfig, FieldMap, GridIndex, field_to_image
+from tracking.fieldmap import FieldConfig, FieldMap, field_to_image
+from tracking.gridindex import GridIndex
 from tracking.instances import Instances
 from tracking.motion import motions_from_poses
 from tracking.tracker import features_for, make_tracker
@@ -188,6 +189,11 @@ def test_grid_put_many_is_put_one_by_one():
     assert one._where == many._where and one._cells == many._cells
     lo, hi = np.array([-1.0, -1.0]), np.array([1.0, 0.5])
     assert one.query(lo, hi).tolist() == many.query(lo, hi).tolist()
+    # a strip's occupied cells or the cells spanned, whichever are fewer: the same keys as every cell in range
+    for lo, hi in ((np.array([-1.0, -1.0]), np.array([1.0, 0.5])), (np.array([-2.0, -9.0]), np.array([0.3, 9.0]))):
+        (i0, j0), (i1, j1) = one._cell(lo), one._cell(hi)
+        want = sorted(k for k, (i, j) in one._where.items() if i0 <= i <= i1 and j0 <= j <= j1)
+        assert one.query(lo, hi).tolist() == want
 
 
 def test_clip_is_predicted_boxes_clipped():
@@ -260,3 +266,27 @@ def test_a_box_cut_by_the_edge_is_carried_a_plant_size_not_to_the_edge():
         assert b[1] == pytest.approx(1030.0 - shift_px)
         assert bool(b[3] >= 1080.0) == reaches
         assert b[3] - b[1] <= 50.0 + 180.0 + 1e-9  # at most the seen box plus its longer side
+
+
+def test_match_candidates_equal_the_candidates_and_their_predicted_boxes():
+    # the tracker's one-pass query against the two calls it replaces: complete and cut sightings, tracks
+    # never seen complete, active and stored ones, some far out of view
+    rng = np.random.default_rng(5)
+    fm = FieldMap(FieldConfig(gsd_mm=GSD_MM), (H, W))
+    for frame in range(6):
+        n = 40
+        ids = rng.choice(np.arange(1, 80), n, replace=False)
+        x0 = rng.uniform(-80, W + 40, n)
+        y0 = rng.uniform(-80, H + 40, n)
+        boxes = np.stack([x0, y0, x0 + rng.uniform(5, 60, n), y0 + rng.uniform(5, 60, n)], 1).clip(0, [W, H, W, H])
+        complete = (boxes[:, 1] > 2) & (boxes[:, 3] < H - 2) & (rng.random(n) < 0.8)
+        xy = fm.observe(ids, boxes, (boxes[:, :2] + boxes[:, 2:]) / 2 + rng.normal(0, 2, (n, 2)), complete)
+        assert np.array_equal(xy, fm.positions(ids))  # observe returns the positions it leaves
+        fm.set_pose(fm.pose + np.array([0.03 * frame, 0.01, 0.002]))
+        active = np.sort(rng.choice(ids, 12, replace=False))
+        cand, is_active, raw = fm.match_candidates(active)
+        want = np.union1d(active, fm.candidates())
+        assert np.array_equal(cand, want)
+        assert np.array_equal(is_active, np.isin(want, active))
+        assert np.array_equal(raw, fm.predicted_boxes(want, np.isin(want, active), clip=False))
+    assert fm.match_candidates(np.zeros(0, np.int64))[0].size <= len(fm)

@@ -30,6 +30,8 @@ def giou_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     inter *= np.maximum(np.minimum(ay1, by1) - np.maximum(ay0, by0), 0.0)
     union = area_a + area_b - inter
     enclose = (np.maximum(ax1, bx1) - np.minimum(ax0, bx0)) * (np.maximum(ay1, by1) - np.minimum(ay0, by0))
+    if union.size and union.min() > 0 and enclose.min() > 0:  # no degenerate pair: plain divisions, same numbers
+        return inter / union - np.abs(enclose - union) / enclose
     iou = np.divide(inter, union, out=np.zeros_like(inter), where=union > 0)
     extra = np.divide(np.abs(enclose - union), enclose, out=np.zeros_like(inter), where=enclose > 0)
     return iou - extra
@@ -47,8 +49,8 @@ def cosine_distance_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """
     a = np.asarray(a, np.float64)
     b = np.asarray(b, np.float64)
-    na = np.linalg.norm(a, axis=1)
-    nb = np.linalg.norm(b, axis=1)
+    na = np.sqrt(np.add.reduce(a * a, axis=1))  # np.linalg.norm(a, axis=1)'s formula, without its wrapper
+    nb = np.sqrt(np.add.reduce(b * b, axis=1))
     denom = na[:, None] * nb[None, :]
     sim = np.divide(a @ b.T, denom, out=np.zeros_like(denom), where=denom > 0)
     return 1.0 - np.minimum(np.maximum(sim, -1.0), 1.0)

@@ -158,11 +158,11 @@ class FieldTracker:
         det_boxes = instances.boxes.astype(np.float64)
 
         self._advance(motion)
-        cand = np.union1d(self._active, fm.candidates()) if len(store) else np.zeros(0, np.int64)
+        if len(store):  # sorted: every active ID and the stored ones near the view
+            cand, is_active, raw = fm.match_candidates(self._active)
+        else:
+            cand, is_active, raw = np.zeros(0, np.int64), np.zeros(0, bool), np.zeros((0, 4))
         cand_rows = store.rows(cand)
-        is_active = np.zeros(cand.size, bool)
-        is_active[np.searchsorted(cand, self._active)] = True  # cand is sorted and holds every active ID
-        raw = fm.predicted_boxes(cand, is_active, clip=False)
         boxes = fm.clip(raw)
         alpha = np.full(cand.size, acfg.alpha_active)
         has_shape = store.has_shape[cand_rows]
@@ -204,7 +204,7 @@ class FieldTracker:
         seen = np.concatenate([tracked, reid])
         anchor = seen[shape.complete[seen]]
         self._correct_pose(ids[anchor], shape.centroid[anchor])
-        store.observe(ids[seen], frame_index, det_boxes[seen], shape.select(seen), shape.complete[seen])
+        store.observe(ids[seen], frame_index, det_boxes[seen], shape, shape.complete[seen], seen)
 
         starts = ids == UNTRACKED_ID
         if not mcfg.track_partial:
@@ -218,10 +218,11 @@ class FieldTracker:
             starts[st[_fragments(det_boxes[st], boxes[rows], det_boxes[seen], mcfg.birth_max_overlap)]] = False
         new = appearance_order(shape, np.flatnonzero(starts))
         if new.size:
-            ids[new] = store.new(frame_index, det_boxes[new], shape.select(new), shape.complete[new])
+            ids[new] = store.new(frame_index, det_boxes[new], shape, shape.complete[new], new)
             kinds[new] = MATCH_NEW
         known = np.flatnonzero(ids != UNTRACKED_ID)
-        fm.observe(ids[known], det_boxes[known], shape.centroid[known], shape.complete[known])
-        store.set_field_xy(ids[known], fm.positions(ids[known]))
-        self._active = np.sort(ids[known])
+        seen_ids = ids[known]
+        xy = fm.observe(seen_ids, det_boxes[known], shape.centroid[known], shape.complete[known])
+        store.set_field_xy(seen_ids, xy)
+        self._active = np.sort(seen_ids)
         return Assignment(ids, kinds)

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tracking.gridindex import GridIndex
 from tracking.motion import Motion
 
 
@@ -115,61 +116,6 @@ def advance_pose(pose: np.ndarray, motion: Motion, gsd_m: float) -> np.ndarray:
     return np.array([pose[0] + c * ua + s * uc, pose[1] - s * ua + c * uc, pose[2] + motion.dyaw_rad])
 
 
-# -- spatial index ---------------------------------------------------------------------------------
-
-
-class GridIndex:
-    """A grid hash of integer keys by 2-D position: insert, move, and query an axis-aligned rectangle."""
-
-    def __init__(self, cell: float) -> None:
-        self.cell = float(cell)
-        self._cells: dict[tuple[int, int], set[int]] = {}
-        self._where: dict[int, tuple[int, int]] = {}
-
-    def __len__(self) -> int:
-        return len(self._where)
-
-    def _cell(self, p: np.ndarray) -> tuple[int, int]:
-        return int(math.floor(p[0] / self.cell)), int(math.floor(p[1] / self.cell))
-
-    def put(self, key: int, p: np.ndarray) -> None:
-        """Insert ``key`` at ``p``, or move it there."""
-        cell = self._cell(p)
-        old = self._where.get(key)
-        if old == cell:
-            return
-        if old is not None:
-            self._cells[old].discard(key)
-        self._cells.setdefault(cell, set()).add(key)
-        self._where[key] = cell
-
-    def put_many(self, keys: np.ndarray, points: np.ndarray) -> None:
-        """``put`` of each key at its point (K,) (K, 2), in order: the cells computed in one pass."""
-        cells = np.floor(np.asarray(points, np.float64).reshape(-1, 2) / self.cell).astype(np.int64).tolist()
-        where, table = self._where, self._cells
-        for key, (i, j) in zip(np.asarray(keys).tolist(), cells, strict=True):
-            cell = (i, j)
-            old = where.get(key)
-            if old == cell:
-                continue
-            if old is not None:
-                table[old].discard(key)
-            table.setdefault(cell, set()).add(key)
-            where[key] = cell
-
-    def query(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-        """Keys in the cells that touch the rectangle [lo, hi] (a superset of the keys inside it)."""
-        i0, j0 = self._cell(lo)
-        i1, j1 = self._cell(hi)
-        out: list[int] = []
-        for i in range(i0, i1 + 1):
-            for j in range(j0, j1 + 1):
-                keys = self._cells.get((i, j))
-                if keys:
-                    out.extend(keys)
-        return np.asarray(sorted(out), np.int64)
-
-
 # -- the map ---------------------------------------------------------------------------------------
 
 
@@ -242,8 +188,9 @@ class FieldMap:
         self.last_complete = np.concatenate([self.last_complete, np.zeros(new - cap, bool)])
         self.last_cut = np.concatenate([self.last_cut, np.zeros((new - cap, 4), bool)])
 
-    def observe(self, ids: np.ndarray, boxes: np.ndarray, centroids: np.ndarray, complete: np.ndarray) -> None:
-        """Sightings at the current pose: boxes (K, 4) xyxy and mask centroids (K, 2) in pixels.
+    def observe(self, ids: np.ndarray, boxes: np.ndarray, centroids: np.ndarray, complete: np.ndarray) -> np.ndarray:
+        """Sightings at the current pose: boxes (K, 4) xyxy and mask centroids (K, 2) in pixels. Returns the
+        tracks' field positions after it (K, 2), as ``positions(ids)``.
 
         A complete sighting refines the track's field position; any sighting updates its last box.
         A track never seen complete takes its position from its largest sighting so far (a plant entering
@@ -251,7 +198,7 @@ class FieldMap:
         """
         ids = np.asarray(ids, np.int64)
         if ids.size == 0:
-            return
+            return np.zeros((0, 2))
         self._grow(int(ids.max()))
         r = ids - 1
         boxes = np.asarray(boxes, np.float64).reshape(-1, 4)
@@ -260,32 +207,35 @@ class FieldMap:
         k = len(cen)
         pts = np.empty((2 * k, 2))  # centroids and box centres, projected in one call
         pts[:k] = cen
-        pts[k:, 0] = (boxes[:, 0] + boxes[:, 2]) / 2
-        pts[k:, 1] = (boxes[:, 1] + boxes[:, 3]) / 2
+        pts[k:] = (boxes[:, :2] + boxes[:, 2:]) / 2
         both = self.to_field(pts)
         ctr = both[:k]
+        wh = boxes[:, 2:] - boxes[:, :2]
         self.last_xy[r] = both[k:]
-        self.last_wh[r] = boxes[:, 2:] - boxes[:, :2]
+        self.last_wh[r] = wh
         self.last_complete[r] = complete
         h, w = self.image_shape
-        self.last_cut[r] = np.stack([boxes[:, 0] <= 1, boxes[:, 1] <= 1, boxes[:, 2] >= w - 1, boxes[:, 3] >= h - 1], 1)
+        self.last_cut[r] = np.concatenate([boxes[:, :2] <= 1, boxes[:, 2:] >= np.array([w - 1, h - 1])], axis=1)
         fresh = ~np.isfinite(self.xy[r, 0])
-        box_area = np.prod(self.last_wh[r], axis=1)
-        grown = ~complete & (self.weight[r] == 0) & (fresh | (box_area > self.cut_area[r]))
+        box_area = wh[:, 0] * wh[:, 1]
+        weight = self.weight[r]
+        grown = ~complete & (weight == 0) & (fresh | (box_area > self.cut_area[r]))
         self.cut_area[r[grown]] = box_area[grown]
         fresh |= grown  # set, not refined
         upd = complete | fresh
         ru = r[upd]
-        w_new = np.where(complete[upd], np.maximum(1.0 / (self.weight[ru] + 1.0), self.config.refine_min_weight), 1.0)
-        w_new = np.where(fresh[upd], 1.0, w_new)
-        self.xy[ru] = np.where(w_new[:, None] >= 1.0, ctr[upd], self.xy[ru] + w_new[:, None] * (ctr[upd] - self.xy[ru]))
-        self.weight[ru] = np.where(complete[upd], self.weight[ru] + 1.0, self.weight[ru])
-        off = boxes - np.concatenate([cen, cen], axis=1)
-        self.box_off[r[complete]] = off[complete]
-        fresh_inc = fresh & ~complete
-        self.box_off[r[fresh_inc]] = off[fresh_inc]
+        cu, wu = complete[upd], weight[upd]
+        w_new = np.where(cu, np.maximum(1.0 / (wu + 1.0), self.config.refine_min_weight), 1.0)
+        w_new[fresh[upd]] = 1.0
+        xy, cen_u = self.xy[ru], ctr[upd]
+        self.xy[ru] = np.where(w_new[:, None] >= 1.0, cen_u, xy + w_new[:, None] * (cen_u - xy))
+        self.weight[ru] = wu + cu  # a complete sighting counts once more
+        # the box offset of a complete sighting, or of the sighting a position was first taken from
+        self.box_off[r[upd]] = boxes[upd] - np.concatenate([cen[upd], cen[upd]], axis=1)
         self.n = max(self.n, int(ids.max()))
-        self.index.put_many(ids, self.xy[r])
+        xy = self.xy[r]
+        self.index.put_many(ids, xy)
+        return xy
 
     def positions(self, ids: np.ndarray) -> np.ndarray:
         """Refined field positions (K, 2) of these tracks (NaN where never seen)."""
@@ -309,25 +259,32 @@ class FieldMap:
         if ids.size == 0:
             return np.zeros((0, 4))
         r = ids - 1
-        ctr = self.to_image(self.xy[r])
-        boxes = np.concatenate([ctr, ctr], axis=1) + self.box_off[r]
+        boxes = self._placed_boxes(r)
         act = np.zeros(ids.size, bool) if active is None else np.asarray(active, bool)
         carry = (act & ~self.last_complete[r]) | (self.weight[r] == 0)
         if carry.any():
-            c = self.to_image(self.last_xy[r[carry]])
-            half = self.last_wh[r[carry]] / 2
-            b = np.concatenate([c - half, c + half], axis=1)
-            # a box cut by the image edge hides more of the plant beyond it: keep it reaching that edge, but
-            # by no more than the plant's seen extent (a box carried far from the edge stays a plant's size)
-            h, w = self.image_shape
-            cut = self.last_cut[r[carry]]
-            reach = self.last_wh[r[carry]].max(axis=1)
-            b[:, 0] = np.where(cut[:, 0], np.minimum(b[:, 0], np.maximum(0.0, b[:, 0] - reach)), b[:, 0])
-            b[:, 1] = np.where(cut[:, 1], np.minimum(b[:, 1], np.maximum(0.0, b[:, 1] - reach)), b[:, 1])
-            b[:, 2] = np.where(cut[:, 2], np.maximum(b[:, 2], np.minimum(w, b[:, 2] + reach)), b[:, 2])
-            b[:, 3] = np.where(cut[:, 3], np.maximum(b[:, 3], np.minimum(h, b[:, 3] + reach)), b[:, 3])
-            boxes[carry] = b
+            boxes[carry] = self._carried_boxes(r[carry])
         return self.clip(boxes) if clip else boxes
+
+    def _placed_boxes(self, r: np.ndarray) -> np.ndarray:
+        """(K, 4) boxes of rows ``r`` from their field positions and last complete box offsets."""
+        ctr = self.to_image(self.xy[r])
+        return np.concatenate([ctr, ctr], axis=1) + self.box_off[r]
+
+    def _carried_boxes(self, r: np.ndarray) -> np.ndarray:
+        """(K, 4) last boxes of rows ``r`` carried along by the pose, reaching the image edges that cut them."""
+        c = self.to_image(self.last_xy[r])
+        wh = self.last_wh[r]
+        b = np.concatenate([c - wh / 2, c + wh / 2], axis=1)
+        # a box cut by the image edge hides more of the plant beyond it: keep it reaching that edge, but
+        # by no more than the plant's seen extent (a box carried far from the edge stays a plant's size)
+        h, w = self.image_shape
+        cut = self.last_cut[r]
+        reach = wh.max(axis=1)[:, None]
+        lo, hi = b[:, :2], b[:, 2:]
+        b[:, :2] = np.where(cut[:, :2], np.minimum(lo, np.maximum(0.0, lo - reach)), lo)
+        b[:, 2:] = np.where(cut[:, 2:], np.maximum(hi, np.minimum(np.array([w, h], np.float64), hi + reach)), hi)
+        return b
 
     def clip(self, boxes: np.ndarray) -> np.ndarray:
         """Predicted boxes (K, 4) clipped to the image grown by ``edge_tol_px`` (a new array)."""
@@ -345,18 +302,50 @@ class FieldMap:
         b = np.asarray(boxes).reshape(-1, 4)
         return (b[:, 2] > -t) & (b[:, 0] < w + t) & (b[:, 3] > -t) & (b[:, 1] < h + t)
 
-    def candidates(self, margin_px: float | None = None) -> np.ndarray:
-        """IDs of the tracks whose predicted box lies in the view or within ``margin_px`` of it."""
-        m = self.config.view_margin_px if margin_px is None else margin_px
+    def _view_keys(self, m: float) -> np.ndarray:
+        """IDs in the grid cells under the view grown by ``m`` pixels (a superset of the candidates)."""
         h, w = self.image_shape
         corners = self.to_field(np.array([[-m, -m], [w + m, -m], [w + m, h + m], [-m, h + m]]))
         reach = 0.5 * self.config.cell_m  # boxes reach beyond their centroid
-        keys = self.index.query(corners.min(0) - reach, corners.max(0) + reach)
+        return self.index.query(corners.min(0) - reach, corners.max(0) + reach)
+
+    def _near_view(self, boxes: np.ndarray, m: float) -> np.ndarray:
+        h, w = self.image_shape
+        return (boxes[:, 2] > -m) & (boxes[:, 0] < w + m) & (boxes[:, 3] > -m) & (boxes[:, 1] < h + m)
+
+    def candidates(self, margin_px: float | None = None) -> np.ndarray:
+        """IDs of the tracks whose predicted box lies in the view or within ``margin_px`` of it."""
+        m = self.config.view_margin_px if margin_px is None else margin_px
+        keys = self._view_keys(m)
         if keys.size == 0:
             return keys
         b = self.predicted_boxes(keys, np.ones(keys.size, bool), clip=False)
-        inside = (b[:, 2] > -m) & (b[:, 0] < w + m) & (b[:, 3] > -m) & (b[:, 1] < h + m)
-        return keys[inside]
+        return keys[self._near_view(b, m)]
+
+    def match_candidates(self, active: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(IDs, is_active, unclipped predicted boxes) of the sorted union of ``active`` (sorted IDs) and
+        ``candidates()``: the same as ``predicted_boxes(union1d(active, candidates()), is_active)``, with each
+        box projected once."""
+        m = self.config.view_margin_px
+        keys = self._view_keys(m)
+        ids = np.union1d(active, keys)
+        is_active = np.zeros(ids.size, bool)
+        is_active[np.searchsorted(ids, active)] = True
+        if ids.size == 0:
+            return ids, is_active, np.zeros((0, 4))
+        r = ids - 1
+        placed = self._placed_boxes(r)
+        first = self.weight[r] == 0
+        carry_any = ~self.last_complete[r] | first  # candidates() carries as if every track were active
+        carried = self._carried_boxes(r[carry_any])
+        seen_as_active = placed.copy()
+        seen_as_active[carry_any] = carried
+        keep = is_active.copy()
+        keep[np.searchsorted(ids, keys)] |= self._near_view(seen_as_active[np.searchsorted(ids, keys)], m)
+        carry = ((is_active & ~self.last_complete[r]) | first)[carry_any]  # predicted_boxes' rule
+        raw = placed
+        raw[np.flatnonzero(carry_any)[carry]] = carried[carry]
+        return ids[keep], is_active[keep], raw[keep]
 
 
 # -- what a viewer shows (Rerun ``field/map``) -------------------------------------------------------

@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 
 from tracking.instances import Instances
-from tracking.shape_batch import Packed, ellipse_fit_packed, fourier_descriptors_packed, perimeter_packed
+from tracking.shape_batch import Packed, dft_terms, ellipse_fit_packed, fourier_descriptors_packed, perimeter_packed
 
 
 @dataclass(frozen=True, eq=False)
@@ -92,7 +92,8 @@ def outer_contour(mask: np.ndarray) -> np.ndarray:
 def fourier_descriptors(contour: np.ndarray, n_fd: int = N_FD, floor: float = FD_FLOOR) -> np.ndarray:
     """Centroid-distance Fourier descriptors |Γk| / |Γ1|, k = 2 .. n_fd + 1 (paper eq. 3-6).
 
-    Γ is the DFT of the distances r_n of the contour points to their centroid, divided by N. The
+    Γ is the DFT of the distances r_n of the contour points to their centroid, divided by N (the
+    harmonics needed only, a direct DFT: :func:`tracking.shape_batch.dft_terms`, as the batch). The
     ratio makes the descriptor invariant to translation, rotation, start point and scale. |Γ1| is 0
     for every centrally symmetric shape (circle, ellipse, square), where the paper's ratio is undefined,
     so the denominator is ``max(|Γ1|, floor · |Γ0|)``: ``floor = 0`` is the paper's formula exactly, the
@@ -104,11 +105,14 @@ def fourier_descriptors(contour: np.ndarray, n_fd: int = N_FD, floor: float = FD
     n = len(contour)
     if n < 3:
         return out
-    pts = contour.astype(np.float64)
-    r = np.hypot(*(pts - pts.mean(axis=0)).T)
-    spec = np.abs(np.fft.rfft(r)) / n  # |Γk|, k = 0 .. n//2 (r is real, so |Γ_{N-k}| = |Γk|)
-    k = min(n_fd + 2, spec.size)
-    out[: k - 2] = spec[2:k] / max(spec[1], floor * spec[0], 1e-12)
+    pts = contour.astype(np.int64)
+    d = pts - pts.sum(axis=0) / n
+    r = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])
+    terms = dft_terms(r, np.arange(n), np.zeros(n, np.int64), np.array([n]), n_fd + 2)  # r_n ω^(kn), k = 0..
+    spec = np.abs(np.add.reduceat(terms, [0], axis=1)[:, 0]) / n  # |Γk|, summed in order as the batch does
+    # r is real, so |Γ_{N-k}| = |Γk|: no new harmonic above N // 2
+    spec[np.arange(n_fd + 2) > n // 2] = 0.0
+    out[:] = spec[2:] / max(spec[1], floor * spec[0], 1e-12)
     return out
 
 
@@ -152,22 +156,22 @@ def pixel_moments(masks: tuple[np.ndarray, ...] | list[np.ndarray]) -> tuple[np.
     centroid = np.zeros((n, 2), np.float64)
     if n == 0:
         return area, centroid
-    cols, rows = [], []
+    counts = []  # per mask: its column counts, then its row counts
     for m in masks:
         u8 = np.ascontiguousarray(m).view(np.uint8)
-        cols.append(cv2.reduce(u8, 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel())
-        rows.append(cv2.reduce(u8, 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel())
-    for k, counts in enumerate((cols, rows)):
-        c = np.concatenate(counts).astype(np.int64)
-        lengths = np.fromiter((x.size for x in counts), np.int64, count=n)
-        starts = np.cumsum(lengths) - lengths
-        pos = np.arange(c.size, dtype=np.int64) - np.repeat(starts, lengths)  # index within its mask
-        nz = lengths > 0
-        if k == 0:
-            area[nz] = np.add.reduceat(c, starts[nz])
-        centroid[nz, k] = np.add.reduceat(c * pos, starts[nz])  # exact integer sums, then one division
+        counts.append(cv2.reduce(u8, 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel())
+        counts.append(cv2.reduce(u8, 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel())
+    c = np.concatenate(counts).astype(np.int64)
+    lengths = np.fromiter((x.size for x in counts), np.int64, count=2 * n)
+    starts = np.cumsum(lengths) - lengths
+    pos = np.arange(c.size, dtype=np.int64) - np.repeat(starts, lengths)  # index within its mask's axis
+    nz = lengths > 0
+    sums = np.zeros((2, 2 * n), np.int64)  # exact integer sums: counts, then counts · position
+    sums[:, nz] = np.add.reduceat(np.stack([c, c * pos]), starts[nz], axis=1)
+    area[:] = sums[0, 0::2]
+    centroid[:] = sums[1].reshape(n, 2)  # x from the column counts, y from the row counts
     good = area > 0
-    centroid[good] /= area[good, None]
+    centroid[good] /= area[good, None]  # one division each
     centroid[~good] = 0.0
     return area, centroid
 

@@ -60,29 +60,58 @@ class Packed:
 def fourier_descriptors_packed(packed: Packed, n_fd: int, floor: float) -> np.ndarray:
     """(K, n_fd) centroid-distance FD |Γk| / max(|Γ1|, floor |Γ0|), k = 2..n_fd + 1, as ``fourier_descriptors``.
 
-    Centroids and distances are computed for all points at once; each contour then takes one ``rfft``.
-    The centroid is an exact integer sum over n, so the numbers are bit for bit the reference's.
-    Contours under 3 points give zeros, as do the harmonics a short contour does not have.
+    Only harmonics 0..n_fd + 1 are needed, so they are one direct DFT of all points of all contours at
+    once (:func:`dft_terms`, one ``reduceat``) instead of an FFT per contour. The centroid is an exact
+    integer sum over n, and every step is the reference's, so the numbers are bit for bit its numbers.
+    Contours under 3 points give zeros, as do the harmonics above N // 2 a short contour does not have.
     """
     out = np.zeros((len(packed), n_fd))
-    if len(packed) == 0 or packed.points.shape[0] == 0:
-        return out
     n = packed.lengths
-    mean = packed.coord_sums / np.maximum(n, 1)[:, None]
-    d = packed.points - packed.spread(mean)
-    r = np.hypot(d[:, 0], d[:, 1])
-    k = n_fd + 2
-    spec = np.zeros((len(packed), k), complex)  # Γk, k = 0 .. min(n_fd + 1, N // 2); zeros beyond
     long = n >= 3
-    starts, lengths = packed.starts.tolist(), n.tolist()
-    for i in np.flatnonzero(long).tolist():
-        a = starts[i]
-        g = np.fft.rfft(r[a : a + lengths[i]])[:k]  # the reference's rfft (numpy 2: less overhead than scipy.fft)
-        spec[i, : g.size] = g
-    mag = np.abs(spec[long]) / n[long, None]  # |Γk|
-    denom = np.maximum(np.maximum(mag[:, 1], floor * mag[:, 0]), 1e-12)
-    out[long] = mag[:, 2:] / denom[:, None]
+    if not long.any():
+        return out
+    if not long.all():  # the long ones only (reduceat needs no empty segment)
+        sel = np.flatnonzero(long)
+        sub = Packed.of([packed.points[packed.starts[i] : packed.starts[i] + n[i]] for i in sel])
+        out[sel] = fourier_descriptors_packed(sub, n_fd, floor)
+        return out
+    mean = packed.coord_sums / n[:, None]
+    d = packed.points - packed.spread(mean)
+    r = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])
+    index = np.arange(r.size) - packed.spread(packed.starts)  # n within its contour
+    terms = dft_terms(r, index, packed.spread(np.arange(len(packed))), n, n_fd + 2)
+    mag = np.abs(np.add.reduceat(terms, packed.starts, axis=1)) / n  # (n_fd + 2, K): |Γk|
+    mag[np.arange(n_fd + 2)[:, None] > n // 2] = 0.0  # Γ_{N-k} = conj Γk: no new harmonic above N // 2
+    denom = np.maximum(np.maximum(mag[1], floor * mag[0]), 1e-12)
+    out[:] = (mag[2:] / denom).T
     return out
+
+
+# The roots of unity ω^n = exp(-2πi n / N) are products of two table entries, ω^(B·(n // B)) · ω^(n % B):
+# cos and sin of B + N / B angles per contour instead of N.
+_ROOT_BITS = 5
+_ROOT_SPLIT = 1 << _ROOT_BITS  # B
+
+
+def dft_terms(r: np.ndarray, index: np.ndarray, owner: np.ndarray, lengths: np.ndarray, k: int) -> np.ndarray:
+    """(k, P) complex terms r_n ω^(j n) of the DFT harmonics j = 0..k-1 of packed real signals ``r`` (P,):
+    point p is sample ``index[p]`` of signal ``owner[p]``, which is ``lengths[owner]`` long. Summed over a
+    signal they give its harmonics N·Γj (the same for one signal alone: ``owner`` all 0)."""
+    width = _ROOT_SPLIT + int(lengths.max()) // _ROOT_SPLIT + 1  # per signal: B entries ω^b, then ω^(B a)
+    step = -2.0 * np.pi / lengths.astype(np.float64)  # (K,) the angle of ω
+    powers = np.arange(width)
+    powers[_ROOT_SPLIT:] = _ROOT_SPLIT * (powers[_ROOT_SPLIT:] - _ROOT_SPLIT)
+    angle = (step[:, None] * powers).ravel()
+    table = np.empty(angle.size, complex)
+    table.real = np.cos(angle)
+    table.imag = np.sin(angle)
+    base = owner * width
+    w = table[base + _ROOT_SPLIT + (index >> _ROOT_BITS)] * table[base + (index & (_ROOT_SPLIT - 1))]
+    terms = np.empty((k, r.size), complex)
+    terms[0] = r
+    for j in range(1, k):
+        np.multiply(terms[j - 1], w, out=terms[j])
+    return terms
 
 
 # -- ellipse fit and perimeter ----------------------------------------------------------------------
@@ -108,6 +137,11 @@ def _certain_f32(v: np.ndarray) -> np.ndarray:
     return lo == hi
 
 
+_EYES = {3: np.eye(3), 5: np.eye(5)}  # the two systems' sizes
+for _e in _EYES.values():
+    _e.flags.writeable = False  # constants
+
+
 def _solve_checked(mat: np.ndarray, rhs: np.ndarray, ok: np.ndarray) -> np.ndarray:
     """Solutions of the SPD systems ``mat`` (K, D, D) · x = ``rhs`` (K, D); clears ``ok`` where ill-conditioned.
 
@@ -115,10 +149,11 @@ def _solve_checked(mat: np.ndarray, rhs: np.ndarray, ok: np.ndarray) -> np.ndarr
     equations' solution may lie from an SVD solve's.
     """
     k, dim = rhs.shape
-    mat[~ok] = np.eye(dim)  # keep the batched solve regular; those rows are dropped
+    eye = _EYES[dim] if dim in _EYES else np.eye(dim)
+    mat[~ok] = eye  # keep the batched solve regular; those rows are dropped
     both = np.empty((k, dim, dim + 1))
     both[:, :, 0] = rhs
-    both[:, :, 1:] = np.eye(dim)
+    both[:, :, 1:] = eye
     try:
         sol = np.linalg.solve(mat, both)
     except np.linalg.LinAlgError:  # an exactly singular system (a degenerate contour): solve one by one
@@ -139,7 +174,12 @@ def _solve_checked(mat: np.ndarray, rhs: np.ndarray, ok: np.ndarray) -> np.ndarr
 _G5_ROWS = np.array([[3, 4, 5, 8, 9], [4, 6, 7, 10, 11], [5, 7, 4, 9, 10], [8, 10, 9, 0, 1], [9, 11, 10, 1, 2]])
 _G5_SIGN = np.array([[1, 1, 1, -1, -1], [1, 1, 1, -1, -1], [1, 1, 1, -1, -1], [-1, -1, -1, 1, 1], [-1, -1, -1, 1, 1]])
 _G3_ROWS = np.array([[3, 4, 5], [4, 6, 7], [5, 7, 4]])
-_G5_ROWS.flags.writeable = _G5_SIGN.flags.writeable = _G3_ROWS.flags.writeable = False  # constants
+# the first fit's right-hand side 10000 · Σ rows [-x², -y², -xy, x, y]
+_G5_RHS_ROWS = np.array([0, 2, 1, 12, 13])
+_G5_RHS_SIGN = 10000.0 * np.array([[-1], [-1], [-1], [1], [1]])
+for _c in (_G5_ROWS, _G5_SIGN, _G3_ROWS, _G5_RHS_ROWS, _G5_RHS_SIGN):
+    _c.flags.writeable = False  # constants
+_F32_EPS = float(np.finfo(np.float32).eps)
 
 
 def _power_sums(x: np.ndarray, y: np.ndarray, starts: np.ndarray, odd: bool) -> np.ndarray:
@@ -200,17 +240,14 @@ def ellipse_fit_packed(packed: Packed) -> tuple[np.ndarray, np.ndarray, np.ndarr
     """
     k = len(packed)
     n = packed.lengths
-    width = np.zeros(k, np.float32)
-    height = np.zeros(k, np.float32)
-    angle = np.zeros(k, np.float32)
-    if (n == 0).any():  # fit the non-empty ones only (reduceat needs no empty segment)
-        sel = np.flatnonzero(n > 0)
-        sub = Packed.of([packed.points[packed.starts[i] : packed.starts[i] + n[i]] for i in sel])
+    if k == 0 or not n.all():  # fit the non-empty ones only (reduceat needs no empty segment)
+        width, height, angle = np.zeros((3, k), np.float32)
         ok = np.zeros(k, bool)
-        width[sel], height[sel], angle[sel], ok[sel] = ellipse_fit_packed(sub)
+        sel = np.flatnonzero(n > 0)
+        if sel.size:
+            sub = Packed.of([packed.points[packed.starts[i] : packed.starts[i] + n[i]] for i in sel])
+            width[sel], height[sel], angle[sel], ok[sel] = ellipse_fit_packed(sub)
         return width, height, angle, ok
-    if k == 0:
-        return width, height, angle, np.zeros(0, bool)
     # fewer than 6 points, or a straight line (singular normal equations): left to cv2
     lo = np.minimum.reduceat(packed.points, packed.starts, axis=0)
     hi = np.maximum.reduceat(packed.points, packed.starts, axis=0)
@@ -222,7 +259,7 @@ def ellipse_fit_packed(packed: Packed) -> tuple[np.ndarray, np.ndarray, np.ndarr
     d = packed.points.astype(np.float32) - packed.spread(c)
     ad = np.abs(d)
     s = np.add.reduceat(ad[:, 0].astype(np.float64) + ad[:, 1], starts)
-    scale = 100.0 / np.maximum(s, np.finfo(np.float32).eps)
+    scale = 100.0 / np.maximum(s, _F32_EPS)
     sc = packed.spread(scale)
     x = d[:, 0] * sc
     y = d[:, 1] * sc
@@ -231,7 +268,7 @@ def ellipse_fit_packed(packed: Packed) -> tuple[np.ndarray, np.ndarray, np.ndarr
     with np.errstate(all="ignore"):
         # first fit: rows [-x², -y², -xy, x, y] · g = 10000, by its normal equations
         g_mat = np.moveaxis(m[_G5_ROWS] * _G5_SIGN[:, :, None], 2, 0)
-        g = _solve_checked(g_mat, 10000.0 * (m[[0, 2, 1, 12, 13]] * np.array([[-1], [-1], [-1], [1], [1]])).T, ok)
+        g = _solve_checked(g_mat, (m[_G5_RHS_ROWS] * _G5_RHS_SIGN).T, ok)
         # the conic's centre: [[2A, C], [C, 2B]] r = [D, E]
         a2, cc, b2 = 2.0 * g[:, 0], g[:, 2], 2.0 * g[:, 1]
         det = a2 * b2 - cc * cc
@@ -243,23 +280,23 @@ def ellipse_fit_packed(packed: Packed) -> tuple[np.ndarray, np.ndarray, np.ndarr
         t = _power_sums(x - packed.spread(r0), y - packed.spread(r1), starts, odd=False)
         q = _solve_checked(np.moveaxis(t[_G3_ROWS], 2, 0), t[[0, 2, 1]].T, ok)
         qa, qb, qc = q[:, 0], q[:, 1], q[:, 2]
-        ok &= np.hypot(qc, qb - qa) > _MIN_ECCENTRIC * (np.abs(qa) + np.abs(qb))
-        ok &= np.abs(np.abs(qc) - _MIN_EPS) > 1e-3 * _MIN_EPS  # which side of OpenCV's branch is clear
-        rp4 = -0.5 * np.arctan2(qc, qb - qa)
-        tt = np.where(np.abs(qc) > _MIN_EPS, qc / np.sin(-2.0 * rp4), qb - qa)
-        rp2 = np.abs(qa + qb - tt)
-        rp3 = np.abs(qa + qb + tt)
+        qd, abs_qc, qs = qb - qa, np.abs(qc), qa + qb
+        ok &= np.hypot(qc, qd) > _MIN_ECCENTRIC * (np.abs(qa) + np.abs(qb))
+        ok &= np.abs(abs_qc - _MIN_EPS) > 1e-3 * _MIN_EPS  # which side of OpenCV's branch is clear
+        rp4 = -0.5 * np.arctan2(qc, qd)
+        tt = np.where(abs_qc > _MIN_EPS, qc / np.sin(-2.0 * rp4), qd)
+        rp2 = np.abs(qs - tt)
+        rp3 = np.abs(qs + tt)
         ok &= (rp2 > 2 * _MIN_EPS) & (rp3 > 2 * _MIN_EPS)
         wd = np.sqrt(2.0 / rp2) * 2 / scale
         hd = np.sqrt(2.0 / rp3) * 2 / scale
         ad = 90 + rp4 * 180 / np.pi
-    ok &= np.isfinite(wd) & np.isfinite(hd) & _certain_f32(wd) & _certain_f32(hd) & _certain_f32(ad)
+    fitted = np.stack([wd, hd, ad])
+    ok &= (np.isfinite(fitted) & _certain_f32(fitted)).all(axis=0)
     w32, h32 = wd.astype(np.float32), hd.astype(np.float32)
     swap = w32 > h32
-    width[:] = np.where(swap, h32, w32)
-    height[:] = np.where(swap, w32, h32)
-    angle[:] = np.where(swap, ad.astype(np.float32), np.float32(0.0))  # OpenCV sets the angle only on a swap
-    return width, height, angle, ok
+    angle = np.where(swap, ad.astype(np.float32), np.float32(0.0))  # OpenCV sets the angle only on a swap
+    return np.where(swap, h32, w32), np.where(swap, w32, h32), angle, ok
 
 
 def perimeter_packed(packed: Packed) -> np.ndarray:
