@@ -39,10 +39,13 @@ from tracking.assignment import Plants
 from tracking.errors import ConfigError, DriveError, InputError
 from tracking.fragments import Riders, regroup
 from tracking.instances import Instances
+from tracking.segment.colour import split_colours
 from tracking.segment.lobes import split_lobes
 from tracking.tracker import Tracker, features_for, make_tracker
 
 if TYPE_CHECKING:
+    import numpy as np
+
     from replay.drive import Drive
     from replay.session import ReplayConfig, SegmenterSettings
     from tracking.config import TrackerConfig
@@ -134,14 +137,21 @@ PredictedView = Callable[["Motion | None"], "tuple[Any, Any]"]  # the field trac
 
 
 def one_instance_per_plant(
-    inst: Instances, riders: Riders, view: PredictedView, motion: Motion | None, cfg: TrackerConfig
+    inst: Instances,
+    riders: Riders,
+    view: PredictedView,
+    motion: Motion | None,
+    cfg: TrackerConfig,
+    image: np.ndarray | None = None,
 ) -> Instances:
     """A frame's detections before features (``field`` tracker): fragments regrouped into the plants the
-    tracker predicts (:mod:`tracking.fragments`), then weeds bridged to a plant split off
+    tracker predicts (:mod:`tracking.fragments`), then weeds of another colour than their plant (by the frame's
+    ``image``; None: not this step, :mod:`tracking.segment.colour`) and weeds bridged to a plant split off
     (:mod:`tracking.segment.lobes`)."""
     if not len(inst):
         return inst
-    return split_lobes(regroup(inst, riders.union(*view(motion)), cfg.fragments), cfg.lobes)
+    joined = regroup(inst, riders.union(*view(motion)), cfg.fragments)
+    return split_lobes(split_colours(joined, image, cfg.colours), cfg.lobes)
 
 
 def track_prepared(
@@ -167,7 +177,7 @@ def track_prepared(
         t3 = clock()
         inst = p.instances
         if view is not None and riders is not None:
-            inst = one_instance_per_plant(inst, riders, view, mo, tcfg)
+            inst = one_instance_per_plant(inst, riders, view, mo, tcfg, p.frame.image)
         shape = features_for(inst, fcfg)
         t4 = clock()
         plants = Plants.of(inst, shape, tracker.update(inst, shape, p.frame.index, mo))

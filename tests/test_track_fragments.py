@@ -56,6 +56,16 @@ def test_a_sliver_of_a_second_plant_is_not_split_off():
     assert len(split_touching(inst, pred)) == 1
 
 
+def test_two_touching_plants_split_without_a_third_predictions_sliver():
+    inst = Instances.from_full_masks([_disc(100, 100, 28) | _disc(150, 100, 28)])
+    # two plants, and a small third one predicted at the blob's rim: it would get a sliver only
+    pred = np.array([[72.0, 72.0, 128.0, 128.0], [122.0, 72.0, 178.0, 128.0], [119.0, 104.0, 131.0, 116.0]])
+    out = split_touching(inst, pred)
+    assert len(out) == 2  # no sliver instance
+    assert out.areas.sum() == inst.areas.sum()
+    assert min(out.areas) > 0.3 * inst.areas.sum()
+
+
 def test_field_tracker_predicted_tracks_finds_stored_plants_and_changes_nothing():
     from test_field_tracker import _back_and_forth, _drive, _track
 

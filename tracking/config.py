@@ -22,6 +22,7 @@ from tracking.fieldmap import FieldConfig
 from tracking.fragments import FragmentConfig
 from tracking.kalman import KalmanConfig
 from tracking.overlay import check_choices
+from tracking.segment.colour import ColourConfig
 from tracking.segment.lobes import LobeConfig
 from tracking.shape import ANGLE_DIVISOR_DEG, EDGE_MARGIN_PX, FD_FLOOR, N_FD
 
@@ -101,6 +102,7 @@ class TrackerConfig:
     fieldmap: FieldConfig = field(default_factory=FieldConfig)  # used by the field tracker only
     fragments: FragmentConfig = field(default_factory=FragmentConfig)  # field tracker: one plant, one instance
     lobes: LobeConfig = field(default_factory=LobeConfig)  # field tracker: weeds bridged to a plant split off
+    colours: ColourConfig = field(default_factory=ColourConfig)  # field tracker: weeds of another colour split off
 
     def __post_init__(self) -> None:
         check_choices(self)

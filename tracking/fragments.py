@@ -158,7 +158,12 @@ def split_touching(instances: Instances, pred: np.ndarray, cfg: FragmentConfig =
         ys, xs = np.nonzero(m)
         owner = nearest_scaled(xs + x0, ys + y0, ctr[plants], size[plants])
         counts = np.bincount(owner, minlength=plants.size)
-        if (counts >= cfg.split_min_share * xs.size).sum() >= 2:
+        big = counts >= cfg.split_min_share * xs.size
+        if big.sum() >= 2:
+            if not big.all():  # a plant with a sliver of it only: its pixels go to the others, no sliver instance
+                plants = plants[big]
+                owner = nearest_scaled(xs + x0, ys + y0, ctr[plants], size[plants])
+                counts = np.bincount(owner, minlength=plants.size)
             lab = np.zeros(m.shape, np.int32)
             lab[ys, xs] = owner + 1
             cut[i] = [lab == k + 1 for k in range(plants.size) if counts[k]]

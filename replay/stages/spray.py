@@ -32,9 +32,11 @@ A plant ID is sprayed at most once, so a re-identified plant is never sprayed ag
 changed, or a fragment of a plant tracked beside it, would be: with ``guard`` (the default) a crossing
 within a plant radius of a plant already sprayed in this pass (or earlier in this frame; the largest
 crossing plant goes first) does not fire and is logged in :attr:`SprayPlanner.suppressed` (summary.json
-``outputs.sprays_suppressed`` and ``suppressed_sprays``). The radius is ``guard_scale`` times the equivalent
-radius (√(area/π)) of the two together (a seedling split in two: its halves' centroids lie ~2 equivalent
-radii apart), between ``double_radius_m`` and ``guard_max_m``. A spray that still
+``outputs.sprays_suppressed`` and ``suppressed_sprays``); so, before it, does a crossing plant undersized
+(``rows.min_area_share``) against a crop plant in view within a plant radius of it that is not sprayed yet (a
+weed split off that plant crossing first: that plant's spray covers it). The radius is ``guard_scale``
+times the equivalent radius (√(area/π)) of the two together (a seedling split in two: its halves' centroids
+lie ~2 equivalent radii apart), between ``double_radius_m`` and ``guard_max_m``. A spray that still
 fires within ``double_radius_m`` of an earlier one (guard off) is flagged ``suspected_double``. Ground
 positions are the field positions when motion is known; otherwise they are dead-reckoned from the tracked
 plants themselves (median image shift of plants tracked from one frame to the next), in pixels.
@@ -249,10 +251,14 @@ class SprayPlanner:
                 new = pid > 0 and pid not in self.sprayed and pid not in self._held
                 if new and crop[i] and self._in_row_small(ground_m[i], areas[i]):
                     crop[i] = False
+        beside = self._beside_bigger(ids, ground, crop, crossed, shape.area, use_field) if crossed else set()
         out = []
         for i in sorted(crossed, key=lambda k: -areas[k]):  # the largest first: a fragment beside it is held
             pid = int(ids[i])
             if pid in self.sprayed or pid in self._held or pid <= 0 or not crop[i]:
+                continue
+            if i in beside:
+                self._held.add(pid)
                 continue
             area_px = areas[i]
             cm2 = px_to_cm2(self.gsd_mm)
@@ -291,6 +297,26 @@ class SprayPlanner:
             self._positions = np.vstack([self._positions, ground[i][None]])
             self._recent_sprays.append((ground_m[i].copy(), float(ev.area_px)))
             out.append(ev)
+        return out
+
+    def _beside_bigger(self, ids: np.ndarray, ground: np.ndarray, crop: np.ndarray, crossed: list[int],
+                       area_now: np.ndarray, use_field: bool) -> set[int]:  # fmt: skip
+        """The crossing plants (indices) undersized (``rows.min_area_share``) against a crop plant in view, not
+        sprayed yet, within a plant radius of it: that plant's spray covers them (a weed or a leaf split off
+        it, crossing first; the guard holds them after that spray anyway)."""
+        if self.rows is None or not self.cfg.guard:
+            return set()
+        area = [self._last_complete_area.get(int(p), float(a)) for p, a in zip(ids, area_now, strict=True)]
+        free = [j for j, p in enumerate(ids.tolist()) if crop[j] and p > 0 and p not in self.sprayed
+                and p not in self._held]  # fmt: skip
+        share = self.rows.cfg.min_area_share
+        out: set[int] = set()
+        for i in crossed:
+            for j in free:
+                near = float(np.hypot(*(ground[i] - ground[j]))) < self._guard_radius(area[i], area[j], use_field)
+                if j != i and area[i] < share * area[j] and near:
+                    out.add(i)
+                    break
         return out
 
     def _crop_sized(self, area_px: float) -> bool:
