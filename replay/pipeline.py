@@ -150,8 +150,9 @@ def one_instance_per_plant(
     (:mod:`tracking.segment.lobes`)."""
     if not len(inst):
         return inst
-    joined = regroup(inst, riders.union(*view(motion)), cfg.fragments)
-    return split_lobes(split_colours(joined, image, cfg.colours), cfg.lobes)
+    pred = riders.union(*view(motion))
+    joined = regroup(inst, pred, cfg.fragments)
+    return split_lobes(split_colours(joined, image, cfg.colours, pred), cfg.lobes)
 
 
 def track_prepared(
