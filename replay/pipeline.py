@@ -150,9 +150,8 @@ def one_instance_per_plant(
     (:mod:`tracking.segment.lobes`)."""
     if not len(inst):
         return inst
-    pred = riders.union(*view(motion))
-    joined = regroup(inst, pred, cfg.fragments)
-    return split_lobes(split_colours(joined, image, cfg.colours, pred), cfg.lobes)
+    joined = regroup(inst, riders.union(*view(motion)), cfg.fragments)
+    return split_lobes(split_colours(joined, image, cfg.colours), cfg.lobes)
 
 
 def track_prepared(

@@ -121,8 +121,6 @@ def test_config_is_checked() -> None:
         ColourConfig(min_sep=0)
     with pytest.raises(ValueError):
         ColourConfig(step=0)
-    with pytest.raises(ValueError):
-        ColourConfig(tracked_delta=0)
 
 
 def test_the_tracker_config_switches_the_colour_split_in_the_pipeline() -> None:
@@ -146,19 +144,3 @@ def test_the_tracker_config_switches_the_colour_split_in_the_pipeline() -> None:
     field = preset("field")
     assert tracked(field) == [2, 2, 2]
     assert tracked(dataclasses.replace(field, colours=ColourConfig(enabled=False))) == [1, 1, 1]
-
-
-def test_at_the_image_edge_only_a_weed_tracked_before_is_split_off() -> None:
-    img, both, weed = _scene()
-    edge = img[:, 80:]  # the plant cut by the image's left edge; the weed in view
-    m, w = both[:, 80:], weed[:, 80:]
-    inst = _one(m)
-    assert split_colours(inst, edge) is inst  # entering the view: left whole
-    ys, xs = np.nonzero(w)
-    pred = np.array([[xs.min(), ys.min(), xs.max() + 1, ys.max() + 1]], np.float64)  # the weed's stored track
-    out = split_colours(inst, edge, pred=pred)
-    assert len(out) == 2
-    piece = _full(out, 1)
-    assert (piece & w).sum() / (piece | w).sum() > 0.8
-    big = np.array([[0.0, 0.0, 300.0, 300.0]])  # a plant as large as the detection is no weed inside it
-    assert split_colours(inst, edge, pred=big) is inst

@@ -23,11 +23,9 @@ needs no shape. :func:`split_colours`, per detection of at least ``min_body_px``
 
 Steps 1-2 run for all detections of a frame at once, on a sample of every other pixel each way of a grid of
 every ``step``-th pixel; steps 3-4 on that grid, only for the few detections with enough odd pixels. A
-detection cut by the image edge is left whole, as by the lobes (a plant entering the view is matched to its
-stored track by position, and its weed's piece, split off there, would compete with it), unless a smaller
-stored plant is predicted inside it: then, and inside the view, a weed split off before is split at a lower
-``min_delta`` (``tracked_delta``), so that it stays apart from its plant rather than flickering. Crop or weed
-is then the crop rows' call, as for the lobes.
+detection cut by the image edge is left whole, as by the lobes: a plant entering the view is matched to its
+stored track by position, and its weed's piece, split off there, would compete with it. Crop or weed is then
+the crop rows' call, as for the lobes.
 """
 
 from __future__ import annotations
@@ -56,22 +54,21 @@ class ColourConfig:
     smooth_px: int = 6  # chromaticity averaged over this box of lit detection pixels
     open_px: int = 6  # the odd pixels' mask opened by this disc
     join_px: int = 16  # parts of it closer than this are one weed (a crop leaf lying across it)
-    tracked_delta: float = 0.75  # where a smaller stored plant is predicted inside: this share of min_delta
     step: int = 2  # measured on every step-th pixel each way
 
     def __post_init__(self) -> None:
         if self.min_body_px < 0 or self.min_area_px < 1 or not 0 < self.max_share < 1:
             raise ValueError("colour: need min_body_px >= 0, min_area_px >= 1, 0 < max_share < 1")
-        if self.min_sep <= 0 or self.min_delta < 0 or self.step < 1 or not 0 < self.tracked_delta <= 1:
-            raise ValueError("colour: need min_sep > 0, min_delta >= 0, step >= 1, 0 < tracked_delta <= 1")
+        if self.min_sep <= 0 or self.min_delta < 0 or self.step < 1:
+            raise ValueError("colour: need min_sep > 0, min_delta >= 0, step >= 1")
         if min(self.dark_floor, self.smooth_px, self.open_px, self.join_px) < 0:
             raise ValueError("colour: need dark_floor, smooth_px, open_px and join_px >= 0")
 
 
 class _Frame:
-    """The subsampled frame with the tested detections painted in (label k + 1 for detection k) and its
-    smoothed chromaticity; ``at``/``x``/``of``: a sample of the detections' lit pixels (every other one of
-    the grid each way), their chromaticity (b, g, r) and detection."""
+    """The window of the tested detections on the sub-grid, the j-th of them painted in as label j + 1, with
+    the summed colours over the smoothing box (``f``, ``s``); ``x``/``of``: a sample of the detections' lit
+    pixels (every other one of the grid each way), their chromaticity (b, g, r) and detection."""
 
     def __init__(self, image: np.ndarray, inst: Instances, which: np.ndarray, cfg: ColourConfig) -> None:
         st = cfg.step
@@ -155,7 +152,7 @@ class _Model:
         return _d2(x[:, 0] - self.mean[k, 0], x[:, 1] - self.mean[k, 1], i00, i01, i11)
 
 
-def _models(fr: _Frame, n_det: int, cfg: ColourConfig, min_delta: np.ndarray) -> _Model:
+def _models(fr: _Frame, n_det: int, cfg: ColourConfig) -> _Model:
     """Each detection's colour (see the module doc, steps 1-3), from the frame's pixel sample: mean and
     covariance, refitted twice on the pixels within the 97.5 % ellipse (a weed of another colour leaves it)."""
     xb, xr, of = fr.x[:, 0], fr.x[:, 2], fr.of
@@ -168,10 +165,12 @@ def _models(fr: _Frame, n_det: int, cfg: ColourConfig, min_delta: np.ndarray) ->
     n_odd, ob, orr = _stats(xb, xr, of, odd, n_det)[:3]
     delta = _delta(ob - mb, orr - mr)
     min_px = cfg.min_area_px / (4 * cfg.step * cfg.step)  # the sample: every other grid pixel each way
-    return _Model(np.stack([mb, mr], 1), np.stack([i00, i01, i11], 1), (n_odd >= min_px) & (delta >= 0.5 * min_delta))
+    return _Model(
+        np.stack([mb, mr], 1), np.stack([i00, i01, i11], 1), (n_odd >= min_px) & (delta >= 0.5 * cfg.min_delta)
+    )
 
 
-def _pieces(fr: _Frame, k: int, model: _Model, cfg: ColourConfig, min_delta: float) -> np.ndarray | None:
+def _pieces(fr: _Frame, k: int, model: _Model, cfg: ColourConfig) -> np.ndarray | None:
     """Sub-grid label image (0 the plant) of detection ``k``'s weed pieces (see the module doc), or None."""
     sx, sy, sub = fr.cut[k]
     h, w = sub.shape
@@ -200,7 +199,7 @@ def _pieces(fr: _Frame, k: int, model: _Model, cfg: ColourConfig, min_delta: flo
     db = np.bincount(at, x[:, 0], m)[:m] / safe - model.mean[k, 0]
     dr = np.bincount(at, x[:, 1], m)[:m] / safe - model.mean[k, 1]
     keep = (area >= cfg.min_area_px / (cfg.step * cfg.step)) & (area <= cfg.max_share * float(inside.sum()))
-    keep &= _delta(db, dr) >= min_delta  # each part of a colour of its own, not the plant's rim or veins
+    keep &= _delta(db, dr) >= cfg.min_delta  # each part of a colour of its own, not the plant's rim or veins
     keep[0] = False
     # the crop's centroid: a part holding it is the plant's own (a paler heart), not a weed beside it
     keep[cc[int(round(float(ys[~mk].mean()))), int(round(float(xs[~mk].mean())))]] = False
@@ -235,51 +234,28 @@ def _full(lab: np.ndarray, fr: _Frame, k: int, origin: tuple[int, int], shape: t
     return lab[rows[:, None], cols[None, :]]
 
 
-def _holds_smaller(boxes: np.ndarray, pred: np.ndarray, max_share: float) -> np.ndarray:
-    """Which detection boxes (N, 4) hold the centre of a predicted box (T, 4) of at most ``max_share`` of
-    their area: a stored smaller plant there (a weed split off before)."""
-    if not len(pred):
-        return np.zeros(len(boxes), bool)
-    cx, cy = (pred[:, 0] + pred[:, 2]) / 2, (pred[:, 1] + pred[:, 3]) / 2
-    pa = (pred[:, 2] - pred[:, 0]) * (pred[:, 3] - pred[:, 1])
-    ba = (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])
-    inside = (cx[None] > boxes[:, None, 0]) & (cx[None] < boxes[:, None, 2])
-    inside &= (cy[None] > boxes[:, None, 1]) & (cy[None] < boxes[:, None, 3])
-    return np.asarray((inside & (pa[None] <= max_share * ba[:, None])).any(axis=1))
-
-
-def split_colours(
-    inst: Instances, image: np.ndarray | None, cfg: ColourConfig = ColourConfig(), pred: np.ndarray | None = None
-) -> Instances:
+def split_colours(inst: Instances, image: np.ndarray | None, cfg: ColourConfig = ColourConfig()) -> Instances:
     """``inst`` with each detection's parts of another colour (see the module doc) split off as instances of
-    their own; ``image`` is the frame (BGR uint8 of the instances' image shape); None: nothing to split by.
-
-    ``pred``: the stored plants' predicted boxes (T, 4), if known. A detection holding a smaller one's centre
-    (a weed split off it before) is split at ``tracked_delta`` times ``min_delta``, and also where the image
-    edge cuts it: the weed stays apart from its plant while both are in view, instead of flickering."""
+    their own; ``image`` is the frame (BGR uint8 of the instances' image shape); None: nothing to split by."""
     if not cfg.enabled or image is None or not len(inst):
         return inst
     area = np.fromiter((cv2.countNonZero(m.view(np.uint8)) for m in inst.masks), np.int64, len(inst))
     h, w = inst.image_shape
-    b = inst.boxes.astype(np.float64)
+    b = inst.boxes
     cut = (b[:, 0] <= 0) | (b[:, 1] <= 0) | (b[:, 2] >= w) | (b[:, 3] >= h)  # a plant entering or leaving the view
-    known = np.zeros(len(inst), bool)
-    if pred is not None:
-        known = _holds_smaller(b, np.asarray(pred, np.float64).reshape(-1, 4), cfg.max_share)
-    which = np.flatnonzero((area >= max(cfg.min_body_px, 2 * cfg.min_area_px)) & (~cut | known))
+    which = np.flatnonzero((area >= max(cfg.min_body_px, 2 * cfg.min_area_px)) & ~cut)
     if which.size == 0:
         return inst
     fr = _Frame(image, inst, which, cfg)
     if fr.of.size == 0:
         return inst
-    min_delta = np.where(known[which], cfg.tracked_delta * cfg.min_delta, cfg.min_delta)
-    model = _models(fr, len(which), cfg, min_delta)
+    model = _models(fr, len(which), cfg)
     masks: list[np.ndarray] = list(inst.masks)
     origins: list[tuple[int, int]] = [(int(x), int(y)) for x, y in inst.origins]
     src: list[int] = list(range(len(inst)))
     changed = False
     for j in np.flatnonzero(model.odd):
-        lab = _pieces(fr, int(j), model, cfg, float(min_delta[j]))
+        lab = _pieces(fr, int(j), model, cfg)
         if lab is None:
             continue
         k = int(which[j])
