@@ -90,6 +90,14 @@ def test_a_heart_of_another_colour_at_the_plants_centre_stays() -> None:
     assert len(split_colours(inst, img2)) == 2
 
 
+def test_a_weed_piece_under_its_share_of_the_detection_stays() -> None:
+    img, both, weed = _scene()
+    inst = _one(both)
+    share = weed.sum() / both.sum()  # about 0.12
+    assert len(split_colours(inst, img, ColourConfig(min_area_share=0.8 * share))) == 2
+    assert split_colours(inst, img, ColourConfig(min_area_share=1.2 * share)) is inst
+
+
 def test_small_detections_no_image_and_disabled_are_left_alone() -> None:
     img, both, _ = _scene()
     inst = _one(both)
@@ -121,6 +129,8 @@ def test_config_is_checked() -> None:
         ColourConfig(min_sep=0)
     with pytest.raises(ValueError):
         ColourConfig(step=0)
+    with pytest.raises(ValueError):
+        ColourConfig(min_area_share=0.5)  # not under max_share
 
 
 def test_the_tracker_config_switches_the_colour_split_in_the_pipeline() -> None:

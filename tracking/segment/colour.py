@@ -17,9 +17,10 @@ needs no shape. :func:`split_colours`, per detection of at least ``min_body_px``
    the weed), they form the candidate parts;
 4. a part is a weed piece of its own where its mean colour lies ``min_delta`` or more off the plant's (where
    crop and weed look alike, as a volunteer of the crop does, nothing happens), it has at least
-   ``min_area_px`` pixels and at most ``max_share`` of the detection, and it does not hold the plant's
-   centroid (a lettuce's paler heart lies there); its outline: the pixels next to it whose colour is nearer
-   its own than the plant's.
+   ``min_area_px`` pixels and ``min_area_share`` of the detection (a smaller part, seen in some frames and
+   not in others, would flicker between a track of its own and its plant's) and at most ``max_share``, and it
+   does not hold the plant's centroid (a lettuce's paler heart lies there); its outline: the pixels next to it
+   whose colour is nearer its own than the plant's.
 
 Steps 1-2 run for all detections of a frame at once, on a sample of every other pixel each way of a grid of
 every ``step``-th pixel; steps 3-4 on that grid, only for the few detections with enough odd pixels. A
@@ -46,7 +47,8 @@ class ColourConfig:
 
     enabled: bool = True
     min_body_px: int = 4000  # only detections this large are tested (a crop plant with a weed against it)
-    min_area_px: int = 100  # a weed piece has this many pixels at least (≈ 2 cm² at 1.4 mm/px)
+    min_area_px: int = 100  # a weed piece has this many pixels at least (≈ 2 cm² at 1.4 mm/px) ...
+    min_area_share: float = 0.015  # ... and this share of its detection (smaller: leaf colour noise, flicker)
     max_share: float = 0.45  # ... and at most this share of the detection (the crop keeps the larger part)
     min_sep: float = 4.0  # a pixel this many standard deviations off its detection's own colour is odd ...
     min_delta: float = 0.045  # ... and a weed piece's mean this far off the plant's (Euclidean, r + g + b = 1)
@@ -57,8 +59,8 @@ class ColourConfig:
     step: int = 2  # measured on every step-th pixel each way
 
     def __post_init__(self) -> None:
-        if self.min_body_px < 0 or self.min_area_px < 1 or not 0 < self.max_share < 1:
-            raise ValueError("colour: need min_body_px >= 0, min_area_px >= 1, 0 < max_share < 1")
+        if self.min_body_px < 0 or self.min_area_px < 1 or not 0 <= self.min_area_share < self.max_share < 1:
+            raise ValueError("colour: need min_body_px >= 0, min_area_px >= 1, 0 <= min_area_share < max_share < 1")
         if self.min_sep <= 0 or self.min_delta < 0 or self.step < 1:
             raise ValueError("colour: need min_sep > 0, min_delta >= 0, step >= 1")
         if min(self.dark_floor, self.smooth_px, self.open_px, self.join_px) < 0:
@@ -198,7 +200,10 @@ def _pieces(fr: _Frame, k: int, model: _Model, cfg: ColourConfig) -> np.ndarray 
     safe = np.maximum(area, 1.0)
     db = np.bincount(at, x[:, 0], m)[:m] / safe - model.mean[k, 0]
     dr = np.bincount(at, x[:, 1], m)[:m] / safe - model.mean[k, 1]
-    keep = (area >= cfg.min_area_px / (cfg.step * cfg.step)) & (area <= cfg.max_share * float(inside.sum()))
+    size = float(inside.sum())
+    keep = (area >= max(cfg.min_area_px / (cfg.step * cfg.step), cfg.min_area_share * size)) & (
+        area <= cfg.max_share * size
+    )
     keep &= _delta(db, dr) >= cfg.min_delta  # each part of a colour of its own, not the plant's rim or veins
     keep[0] = False
     # the crop's centroid: a part holding it is the plant's own (a paler heart), not a weed beside it
