@@ -29,7 +29,7 @@ import polars as pl
 from pycocotools import mask as mask_utils
 from scipy.optimize import linear_sum_assignment
 
-from analysis.evaluate import Rows, _kitti_mots_preprocessor, _raw_data, _trackeval, read_rows
+from analysis.evaluate import Rows, kitti_mots_preprocessor, raw_data, load_trackeval, read_rows
 from analysis.weed_score import CROP_CLASS
 from tracking.errors import InputError
 
@@ -87,8 +87,8 @@ def matches(gt: Mapping[int, Rows], pred: Mapping[int, Rows]) -> dict[int, list[
 
 def hota_assa(gt: Mapping[int, Rows], pred: Mapping[int, Rows], n: int) -> np.ndarray:
     """TrackEval's AssA (percent) at each of the 19 α."""
-    data = _kitti_mots_preprocessor().get_preprocessed_seq_data(_raw_data(gt, pred, n, "assa_parts"), "car")
-    return 100.0 * np.asarray(_trackeval().metrics.HOTA().eval_sequence(data)["AssA"], np.float64)
+    data = kitti_mots_preprocessor().get_preprocessed_seq_data(raw_data(gt, pred, n, "assa_parts"), "car")
+    return 100.0 * np.asarray(load_trackeval().metrics.HOTA().eval_sequence(data)["AssA"], np.float64)
 
 
 def decompose(gt: Mapping[int, Rows], pred: Mapping[int, Rows]) -> dict[str, Any]:

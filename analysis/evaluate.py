@@ -76,7 +76,7 @@ def _rows_from_instances(frames: Mapping[int, tuple[np.ndarray, Instances]]) -> 
     return out
 
 
-def _raw_data(gt: Mapping[int, Rows], pred: Mapping[int, Rows], num_timesteps: int, where: str) -> dict[str, Any]:
+def raw_data(gt: Mapping[int, Rows], pred: Mapping[int, Rows], num_timesteps: int, where: str) -> dict[str, Any]:
     """The raw sequence dict of TrackEval's KittiMOTS._load_raw_file + get_raw_seq_data."""
     raw: dict[str, Any] = {
         k: [None] * num_timesteps
@@ -126,16 +126,16 @@ def _mask_ious(a: list[dict], b: list[dict]) -> np.ndarray:
     return np.asarray(ious, np.float64).reshape(len(a), len(b))
 
 
-def _trackeval() -> Any:
+def load_trackeval() -> Any:
     """The trackeval package; its import prints notes about optional datasets to stdout, kept off ours."""
     with contextlib.redirect_stdout(io.StringIO()):
         import trackeval
     return trackeval
 
 
-def _kitti_mots_preprocessor() -> Any:
+def kitti_mots_preprocessor() -> Any:
     """TrackEval's KittiMOTS dataset object, without its file checks, for its preprocessing step."""
-    KittiMOTS = _trackeval().datasets.kitti_mots.KittiMOTS  # noqa: N806
+    KittiMOTS = load_trackeval().datasets.kitti_mots.KittiMOTS  # noqa: N806
 
     ds = KittiMOTS.__new__(KittiMOTS)
     ds.class_name_to_class_id = {"car": str(PLANT_CLASS), "pedestrian": "2", "ignore": str(IGNORE_CLASS)}
@@ -143,9 +143,9 @@ def _kitti_mots_preprocessor() -> Any:
 
 
 def _trackeval_metrics(raw: dict[str, Any]) -> dict[str, float]:
-    metrics = _trackeval().metrics
+    metrics = load_trackeval().metrics
     CLEAR, HOTA, Identity = metrics.CLEAR, metrics.HOTA, metrics.Identity  # noqa: N806
-    data = _kitti_mots_preprocessor().get_preprocessed_seq_data(raw, "car")
+    data = kitti_mots_preprocessor().get_preprocessed_seq_data(raw, "car")
     hota = HOTA().eval_sequence(data)
     clear = CLEAR({"PRINT_CONFIG": False}).eval_sequence(data)
     ident = Identity({"PRINT_CONFIG": False}).eval_sequence(data)
@@ -200,8 +200,8 @@ def evaluate_rows(
         raise InputError(f"{where}: frame {last} beyond the {n} frames of the sequence")
     if not gt:
         raise InputError(f"{where}: the ground truth has no objects")
-    raw = _raw_data(gt, pred, n, where)
-    TrackEvalException = _trackeval().utils.TrackEvalException  # noqa: N806
+    raw = raw_data(gt, pred, n, where)
+    TrackEvalException = load_trackeval().utils.TrackEvalException  # noqa: N806
 
     try:
         out: dict[str, Any] = _trackeval_metrics(raw)

@@ -289,4 +289,5 @@ def test_match_candidates_equal_the_candidates_and_their_predicted_boxes():
         assert np.array_equal(cand, want)
         assert np.array_equal(is_active, np.isin(want, active))
         assert np.array_equal(raw, fm.predicted_boxes(want, np.isin(want, active), clip=False))
-    assert fm.match_candidates(np.zeros(0, np.int64))[0].size <= len(fm)
+    cand, is_active, _ = fm.match_candidates(np.zeros(0, np.int64))  # no active track: candidates() alone
+    assert np.array_equal(cand, fm.candidates()) and not is_active.any()

@@ -233,6 +233,6 @@ def test_rim_follows_half_cover_on_lit_and_shadowed_ground():
 def test_bench_seg_overrides_parse_none_bools_and_numbers():
     from analysis.bench_seg import exg_overrides
 
-    got = exg_overrides(["rim_cover=none", "green_over_blue=false", "dark_floor=1", "rim_cover_share=0.5"])
-    assert got == {"rim_cover": None, "green_over_blue": False, "dark_floor": 1, "rim_cover_share": 0.5}
+    got = exg_overrides(["rim_cover=none", "green_over_blue=false", "dark_floor=1", "split_weight=0.25"])
+    assert got == {"rim_cover": None, "green_over_blue": False, "dark_floor": 1, "split_weight": 0.25}
     assert ExgConfig(**exg_overrides(["rim_cover=None"])).rim_cover is None

@@ -55,6 +55,14 @@ def test_fd_is_the_fft_of_the_centroid_distances():
         np.testing.assert_allclose(fourier_descriptors(c, 6), want, rtol=1e-9, atol=1e-12)
 
 
+def test_fd_of_a_float_contour_keeps_its_fractions():
+    t = np.linspace(0.0, 2 * np.pi, 50, endpoint=False)
+    c = np.stack([20.3 + 5.4 * np.cos(t) + 0.7 * np.cos(3 * t), 11.6 + 4.1 * np.sin(t)], axis=1)  # sub-pixel
+    spec = np.abs(np.fft.rfft(np.hypot(*(c - c.mean(axis=0)).T))) / len(c)
+    want = spec[2:7] / max(spec[1], 1e-3 * spec[0])
+    np.testing.assert_allclose(fourier_descriptors(c, 5), want, rtol=1e-9, atol=1e-12)
+
+
 def test_packed_fd_of_no_contours():
     assert fourier_descriptors_packed(Packed.of([]), 5, 1e-3).shape == (0, 5)
 

@@ -261,10 +261,14 @@ class FieldMap:
         r = ids - 1
         boxes = self._placed_boxes(r)
         act = np.zeros(ids.size, bool) if active is None else np.asarray(active, bool)
-        carry = (act & ~self.last_complete[r]) | (self.weight[r] == 0)
+        carry = self._carries(r, act)
         if carry.any():
             boxes[carry] = self._carried_boxes(r[carry])
         return self.clip(boxes) if clip else boxes
+
+    def _carries(self, r: np.ndarray, active: np.ndarray) -> np.ndarray:
+        """Which rows ``r`` get carried boxes (:meth:`_carried_boxes`): active and last seen cut, or never placed."""
+        return (active & ~self.last_complete[r]) | (self.weight[r] == 0)
 
     def _placed_boxes(self, r: np.ndarray) -> np.ndarray:
         """(K, 4) boxes of rows ``r`` from their field positions and last complete box offsets."""
@@ -297,10 +301,7 @@ class FieldMap:
 
     def visible(self, boxes: np.ndarray) -> np.ndarray:
         """Which predicted (unclipped) boxes reach into the image grown by ``edge_tol_px``."""
-        h, w = self.image_shape
-        t = self.config.edge_tol_px
-        b = np.asarray(boxes).reshape(-1, 4)
-        return (b[:, 2] > -t) & (b[:, 0] < w + t) & (b[:, 3] > -t) & (b[:, 1] < h + t)
+        return self._near_view(np.asarray(boxes).reshape(-1, 4), self.config.edge_tol_px)
 
     def _view_keys(self, m: float) -> np.ndarray:
         """IDs in the grid cells under the view grown by ``m`` pixels (a superset of the candidates)."""
@@ -310,6 +311,7 @@ class FieldMap:
         return self.index.query(corners.min(0) - reach, corners.max(0) + reach)
 
     def _near_view(self, boxes: np.ndarray, m: float) -> np.ndarray:
+        """Which boxes (K, 4) reach into the image grown by ``m`` pixels."""
         h, w = self.image_shape
         return (boxes[:, 2] > -m) & (boxes[:, 0] < w + m) & (boxes[:, 3] > -m) & (boxes[:, 1] < h + m)
 
@@ -342,7 +344,7 @@ class FieldMap:
         seen_as_active[carry_any] = carried
         keep = is_active.copy()
         keep[np.searchsorted(ids, keys)] |= self._near_view(seen_as_active[np.searchsorted(ids, keys)], m)
-        carry = ((is_active & ~self.last_complete[r]) | first)[carry_any]  # predicted_boxes' rule
+        carry = self._carries(r, is_active)[carry_any]  # predicted_boxes' rule
         raw = placed
         raw[np.flatnonzero(carry_any)[carry]] = carried[carry]
         return ids[keep], is_active[keep], raw[keep]

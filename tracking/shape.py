@@ -105,7 +105,7 @@ def fourier_descriptors(contour: np.ndarray, n_fd: int = N_FD, floor: float = FD
     n = len(contour)
     if n < 3:
         return out
-    pts = contour.astype(np.int64)
+    pts = contour.astype(np.int64 if contour.dtype.kind in "iu" else np.float64)  # pixel contours: exact sums
     d = pts - pts.sum(axis=0) / n
     r = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])
     terms = dft_terms(r, np.arange(n), np.zeros(n, np.int64), np.array([n]), n_fd + 2)  # r_n ω^(kn), k = 0..

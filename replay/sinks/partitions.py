@@ -16,7 +16,9 @@ from pathlib import Path
 import numpy as np
 import polars as pl
 
-PARTITION_ROWS = 16_384  # rows per part (as the sinks' row groups): ~3 MB of observation columns at a time
+from replay.sinks.rowgroups import GROUP_ROWS
+
+PARTITION_ROWS = GROUP_ROWS  # rows per part (the sinks' row groups): ~3 MB of observation columns at a time
 
 
 def key_rows(source: Path, key: str) -> pl.DataFrame:

@@ -155,7 +155,7 @@ def block_needs(
         part = np.zeros(where[v].shape, np.float32)
         cv2.copyTo(cover.lin[v], where[v], part)  # L on those pixels, 0 elsewhere
         n = cv2.boxFilter(part, -1, box, normalize=False, borderType=cv2.BORDER_CONSTANT)[at]
-        d = cv2.boxFilter(where[v], cv2.CV_16U, box, normalize=False, borderType=cv2.BORDER_CONSTANT)[at]
+        d = cv2.boxFilter(where[v], cv2.CV_32S, box, normalize=False, borderType=cv2.BORDER_CONSTANT)[at]
         mean = cv2.divide(n, d.astype(np.float32)).ravel()
         np.copyto(mean, np.concatenate([[np.nan], fallback])[j].astype(np.float32), where=d.ravel() == 0)
         means.append(mean)
