@@ -70,7 +70,7 @@ class ColourConfig:
 class _Frame:
     """The window of the tested detections on the sub-grid, the j-th of them painted in as label j + 1, with
     the summed colours over the smoothing box (``f``, ``s``); ``x``/``of``: a sample of the detections' lit
-    pixels (every other one of the grid each way), their chromaticity (b, g, r) and detection."""
+    pixels (every other one of the grid each way), their chromaticity b, r and detection."""
 
     def __init__(self, image: np.ndarray, inst: Instances, which: np.ndarray, cfg: ColourConfig) -> None:
         st = cfg.step
@@ -104,28 +104,39 @@ class _Frame:
         sample = np.zeros((hs, ws), bool)
         sample[::2, ::2] = valid[::2, ::2]
         at = np.flatnonzero(sample.ravel() & (self.s.ravel() > 0))
-        self.x = self.chroma(at)
+        self.xb, self.xr = self.chroma(at)
         self.of = self.lab.ravel()[at] - 1
 
-    def chroma(self, at: np.ndarray) -> np.ndarray:
-        """(len(at), 3) float64 chromaticity of the flat sub-grid pixels ``at``."""
-        s = self.s.ravel()[at, None].astype(np.float64)
-        return self.f.reshape(-1, 3)[at] / np.maximum(s, 1e-6)
+    def chroma(self, at: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The float64 chromaticity b and r of the flat sub-grid pixels ``at`` (g = 1 - b - r is not needed)."""
+        s = np.maximum(self.s.ravel()[at].astype(np.float64), 1e-6)
+        f = self.f.reshape(-1, 3)
+        return f[at, 0] / s, f[at, 2] / s
 
 
-def _stats(xb: np.ndarray, xr: np.ndarray, of: np.ndarray, w: np.ndarray, n: int) -> tuple[np.ndarray, ...]:
-    """Per detection, the weighted count, means of b and r, and the inverse covariance's (0, 0), (0, 1), (1, 1)
-    entries of the chromaticity (b, r) samples ``xb``, ``xr`` of detections ``of``."""
-    cnt = np.bincount(of, w, n)
+def _fit(
+    xb: np.ndarray, xr: np.ndarray, of: np.ndarray, w: np.ndarray | None, n: int
+) -> tuple[np.ndarray, ...]:
+    """Per detection, the means of b and r and the inverse covariance's (0, 0), (0, 1), (1, 1) entries of the
+    chromaticity samples ``xb``, ``xr`` of detections ``of`` with 0/1 weights ``w`` (None: all 1), and each
+    sample's squared Mahalanobis distance from its detection's colour. The sums are those of ``np.bincount``
+    over all samples in order: a weight of 0 adds 0 to them, one of 1 the sample's own term."""
+    if w is None:
+        cnt = np.bincount(of, minlength=n).astype(np.float64)
+        sb, sr = xb, xr
+    else:
+        cnt, sb, sr = np.bincount(of, w, n), w * xb, w * xr
     safe = np.maximum(cnt, 1e-9)
-    mb, mr = np.bincount(of, w * xb, n) / safe, np.bincount(of, w * xr, n) / safe
+    mb, mr = np.bincount(of, sb, n) / safe, np.bincount(of, sr, n) / safe
     db, dr = xb - mb[of], xr - mr[of]
-    wb, wr = w * db, w * dr
-    sxx = np.bincount(of, wb * db, n) / safe + 1e-8  # a flat colour: noise of 1e-4 in chromaticity
-    syy = np.bincount(of, wr * dr, n) / safe + 1e-8
-    sxy = np.bincount(of, wb * dr, n) / safe
+    bb, br, rr = db * db, db * dr, dr * dr
+    wbb, wbr, wrr = (bb, br, rr) if w is None else (w * bb, w * br, w * rr)
+    sxx = np.bincount(of, wbb, n) / safe + 1e-8  # a flat colour: noise of 1e-4 in chromaticity
+    syy = np.bincount(of, wrr, n) / safe + 1e-8
+    sxy = np.bincount(of, wbr, n) / safe
     det = sxx * syy - sxy**2
-    return cnt, mb, mr, syy / det, -sxy / det, sxx / det
+    i00, i01, i11 = syy / det, -sxy / det, sxx / det
+    return mb, mr, i00, i01, i11, bb * i00[of] + 2.0 * br * i01[of] + rr * i11[of]
 
 
 def _d2(db: np.ndarray, dr: np.ndarray, i00: np.ndarray | float, i01: np.ndarray | float,
@@ -157,14 +168,15 @@ class _Model:
 def _models(fr: _Frame, n_det: int, cfg: ColourConfig) -> _Model:
     """Each detection's colour (see the module doc, steps 1-3), from the frame's pixel sample: mean and
     covariance, refitted twice on the pixels within the 97.5 % ellipse (a weed of another colour leaves it)."""
-    xb, xr, of = fr.x[:, 0], fr.x[:, 2], fr.of
-    w = np.ones(len(of))
+    xb, xr, of = fr.xb, fr.xr, fr.of
+    w = None
     for _ in range(3):
-        _, mb, mr, i00, i01, i11 = _stats(xb, xr, of, w, n_det)
-        d2 = _d2(xb - mb[of], xr - mr[of], i00[of], i01[of], i11[of])
+        mb, mr, i00, i01, i11, d2 = _fit(xb, xr, of, w, n_det)
         w = (d2 < _INLIER).astype(np.float64)
-    odd = (d2 > cfg.min_sep**2).astype(np.float64)
-    n_odd, ob, orr = _stats(xb, xr, of, odd, n_det)[:3]
+    odd = np.flatnonzero(d2 > cfg.min_sep**2)  # few: their counts and means on them alone
+    n_odd = np.bincount(of[odd], minlength=n_det).astype(np.float64)
+    safe = np.maximum(n_odd, 1e-9)
+    ob, orr = np.bincount(of[odd], xb[odd], n_det) / safe, np.bincount(of[odd], xr[odd], n_det) / safe
     delta = _delta(ob - mb, orr - mr)
     min_px = cfg.min_area_px / (4 * cfg.step * cfg.step)  # the sample: every other grid pixel each way
     return _Model(
@@ -179,7 +191,7 @@ def _pieces(fr: _Frame, k: int, model: _Model, cfg: ColourConfig) -> np.ndarray 
     inside = (fr.lab[sy : sy + h, sx : sx + w] == k + 1) & sub
     lit = inside & fr.bright[sy : sy + h, sx : sx + w] & (fr.s[sy : sy + h, sx : sx + w] > 0)
     ys, xs = np.nonzero(lit)
-    x = fr.chroma((ys + sy) * fr.lab.shape[1] + xs + sx)[:, [0, 2]]
+    x = np.stack(fr.chroma((ys + sy) * fr.lab.shape[1] + xs + sx), 1)
     mk = model.d2(k, x) > cfg.min_sep**2
     if mk.all() or not mk.any():
         return None
