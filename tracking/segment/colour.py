@@ -190,13 +190,14 @@ def _pieces(fr: _Frame, k: int, model: _Model, cfg: ColourConfig) -> np.ndarray 
     h, w = sub.shape
     inside = (fr.lab[sy : sy + h, sx : sx + w] == k + 1) & sub
     lit = inside & fr.bright[sy : sy + h, sx : sx + w] & (fr.s[sy : sy + h, sx : sx + w] > 0)
-    ys, xs = np.nonzero(lit)
+    at_px = np.flatnonzero(lit)  # flat in the box: flat indexing, not (ys, xs)
+    ys, xs = np.divmod(at_px, w)
     x = np.stack(fr.chroma((ys + sy) * fr.lab.shape[1] + xs + sx), 1)
     mk = model.d2(k, x) > cfg.min_sep**2
     if mk.all() or not mk.any():
         return None
     odd = np.zeros((h, w), np.uint8)
-    odd[ys[mk], xs[mk]] = 1
+    odd.ravel()[at_px[mk]] = 1
     d = max(1, round(cfg.open_px / cfg.step))
     ker = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (d, d)) if d >= 2 else None
     opened = cv2.morphologyEx(odd, cv2.MORPH_OPEN, ker) if ker is not None else odd
@@ -207,7 +208,7 @@ def _pieces(fr: _Frame, k: int, model: _Model, cfg: ColourConfig) -> np.ndarray 
     if m <= 1:
         return None
     cc = np.where(opened > 0, cc, 0).astype(np.int32)  # the parts' own pixels
-    at = cc[ys, xs]
+    at = cc.ravel()[at_px]
     area = np.bincount(at, minlength=m)[:m].astype(np.float64)
     safe = np.maximum(area, 1.0)
     db = np.bincount(at, x[:, 0], m)[:m] / safe - model.mean[k, 0]
@@ -231,11 +232,11 @@ def _pieces(fr: _Frame, k: int, model: _Model, cfg: ColourConfig) -> np.ndarray 
     near = (lab == 0) & (grown > 0) & inside
     own = np.zeros((int(keep.sum()) + 1, 2))
     own[1:] = np.stack([db[keep], dr[keep]], 1)  # the pieces' colours, off the plant's
-    at_g = grown[ys, xs]
-    e = x - model.mean[k]
-    nearer = _delta(*(e - own[at_g]).T) < _delta(e[:, 0], e[:, 1])
-    sel = near[ys, xs] & nearer
-    lab[ys[sel], xs[sel]] = at_g[sel]
+    ring = np.flatnonzero(near.ravel()[at_px])  # the lit pixels near a piece: only they can join it
+    at_g = grown.ravel()[at_px[ring]]
+    e = x[ring] - model.mean[k]
+    sel = _delta(*(e - own[at_g]).T) < _delta(e[:, 0], e[:, 1])
+    lab.ravel()[at_px[ring[sel]]] = at_g[sel]
     dim = near & ~lit
     lab[dim] = grown[dim]
     return lab
