@@ -105,7 +105,7 @@ class _Frame:
         sample[::2, ::2] = valid[::2, ::2]
         at = np.flatnonzero(sample.ravel() & (self.s.ravel() > 0))
         self.xb, self.xr = self.chroma(at)
-        self.of = self.lab.ravel()[at] - 1
+        self.of = self.lab.ravel()[at].astype(np.intp) - 1  # intp: bincount and gathers need no cast
 
     def chroma(self, at: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The float64 chromaticity b and r of the flat sub-grid pixels ``at`` (g = 1 - b - r is not needed)."""
