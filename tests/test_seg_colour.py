@@ -154,3 +154,28 @@ def test_the_tracker_config_switches_the_colour_split_in_the_pipeline() -> None:
     field = preset("field")
     assert tracked(field) == [2, 2, 2]
     assert tracked(dataclasses.replace(field, colours=ColourConfig(enabled=False))) == [1, 1, 1]
+
+
+def _fit_reference(xb: np.ndarray, xr: np.ndarray, of: np.ndarray, w: np.ndarray, n: int) -> tuple[np.ndarray, ...]:
+    """The colour fit as first written: weighted sums over every sample, the distance recomputed."""
+    safe = np.maximum(np.bincount(of, w, n), 1e-9)
+    mb, mr = np.bincount(of, w * xb, n) / safe, np.bincount(of, w * xr, n) / safe
+    db, dr = xb - mb[of], xr - mr[of]
+    sxx = np.bincount(of, w * db * db, n) / safe + 1e-8
+    syy = np.bincount(of, w * dr * dr, n) / safe + 1e-8
+    sxy = np.bincount(of, w * db * dr, n) / safe
+    det = sxx * syy - sxy**2
+    i00, i01, i11 = syy / det, -sxy / det, sxx / det
+    return mb, mr, i00, i01, i11, db * db * i00[of] + 2.0 * db * dr * i01[of] + dr * dr * i11[of]
+
+
+def test_the_colour_fit_is_bit_for_bit_the_weighted_sums() -> None:
+    from tracking.segment.colour import _fit
+
+    rng = np.random.default_rng(3)
+    xb, xr = rng.uniform(0.1, 0.4, 5000), rng.uniform(0.2, 0.5, 5000)
+    of = rng.integers(0, 7, 5000).astype(np.intp)
+    cases = [(None, np.ones(5000)), *((w, w) for w in [(rng.random(5000) < 0.9).astype(np.float64)])]
+    for w, ref_w in cases:
+        for got, ref in zip(_fit(xb, xr, of, w, 8), _fit_reference(xb, xr, of, ref_w, 8), strict=True):
+            assert np.array_equal(got, ref)  # the same bits: a change of the sums' order fails here
