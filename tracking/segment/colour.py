@@ -249,7 +249,7 @@ def _full(lab: np.ndarray, fr: _Frame, k: int, origin: tuple[int, int], shape: t
     x0, y0 = origin
     rows = np.clip((y0 + np.arange(shape[0]) + fr.st // 2) // fr.st - sy, 0, lab.shape[0] - 1)
     cols = np.clip((x0 + np.arange(shape[1]) + fr.st // 2) // fr.st - sx, 0, lab.shape[1] - 1)
-    return lab[rows[:, None], cols[None, :]]
+    return lab.take(rows, axis=0).take(cols, axis=1)  # rows, then columns: no 2-D fancy index
 
 
 def split_colours(inst: Instances, image: np.ndarray | None, cfg: ColourConfig = ColourConfig()) -> Instances:
