@@ -114,9 +114,7 @@ class _Frame:
         return f[at, 0] / s, f[at, 2] / s
 
 
-def _fit(
-    xb: np.ndarray, xr: np.ndarray, of: np.ndarray, w: np.ndarray | None, n: int
-) -> tuple[np.ndarray, ...]:
+def _fit(xb: np.ndarray, xr: np.ndarray, of: np.ndarray, w: np.ndarray | None, n: int) -> tuple[np.ndarray, ...]:
     """Per detection, the means of b and r and the inverse covariance's (0, 0), (0, 1), (1, 1) entries of the
     chromaticity samples ``xb``, ``xr`` of detections ``of`` with 0/1 weights ``w`` (None: all 1), and each
     sample's squared Mahalanobis distance from its detection's colour. The sums are those of ``np.bincount``
