@@ -120,7 +120,7 @@ def _fit(xb: np.ndarray, xr: np.ndarray, of: np.ndarray, w: np.ndarray | None, n
     sample's squared Mahalanobis distance from its detection's colour. The sums are those of ``np.bincount``
     over all samples in order: a weight of 0 adds 0 to them, one of 1 the sample's own term."""
     if w is None:
-        cnt = np.bincount(of, minlength=n).astype(np.float64)
+        cnt: np.ndarray = np.bincount(of, minlength=n).astype(np.float64)
         sb, sr = xb, xr
     else:
         cnt, sb, sr = np.bincount(of, w, n), w * xb, w * xr
