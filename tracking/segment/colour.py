@@ -69,7 +69,7 @@ class ColourConfig:
 
 class _Frame:
     """The window of the tested detections on the sub-grid, the j-th of them painted in as label j + 1, with
-    the summed colours over the smoothing box (``f``, ``s``); ``x``/``of``: a sample of the detections' lit
+    the summed colours over the smoothing box (``f``, ``s``); ``xb``, ``xr``/``of``: a sample of the detections' lit
     pixels (every other one of the grid each way), their chromaticity b, r and detection."""
 
     def __init__(self, image: np.ndarray, inst: Instances, which: np.ndarray, cfg: ColourConfig) -> None:
@@ -157,10 +157,10 @@ class _Model:
     inv: np.ndarray  # (n, 3)
     odd: np.ndarray
 
-    def d2(self, k: int, x: np.ndarray) -> np.ndarray:
-        """Squared Mahalanobis distances of chromaticities ``x`` (m, 2: b, r) from detection ``k``'s colour."""
+    def d2(self, k: int, xb: np.ndarray, xr: np.ndarray) -> np.ndarray:
+        """Squared Mahalanobis distances of chromaticities (``xb``, ``xr``) from detection ``k``'s colour."""
         i00, i01, i11 = (float(v) for v in self.inv[k])
-        return _d2(x[:, 0] - self.mean[k, 0], x[:, 1] - self.mean[k, 1], i00, i01, i11)
+        return _d2(xb - self.mean[k, 0], xr - self.mean[k, 1], i00, i01, i11)
 
 
 def _models(fr: _Frame, n_det: int, cfg: ColourConfig) -> _Model:
@@ -190,8 +190,8 @@ def _pieces(fr: _Frame, k: int, model: _Model, cfg: ColourConfig) -> np.ndarray 
     lit = inside & fr.bright[sy : sy + h, sx : sx + w] & (fr.s[sy : sy + h, sx : sx + w] > 0)
     at_px = np.flatnonzero(lit)  # flat in the box: flat indexing, not (ys, xs)
     ys, xs = np.divmod(at_px, w)
-    x = np.stack(fr.chroma((ys + sy) * fr.lab.shape[1] + xs + sx), 1)
-    mk = model.d2(k, x) > cfg.min_sep**2
+    xb, xr = fr.chroma((ys + sy) * fr.lab.shape[1] + xs + sx)
+    mk = model.d2(k, xb, xr) > cfg.min_sep**2
     if mk.all() or not mk.any():
         return None
     odd = np.zeros((h, w), np.uint8)
@@ -209,8 +209,8 @@ def _pieces(fr: _Frame, k: int, model: _Model, cfg: ColourConfig) -> np.ndarray 
     at = cc.ravel()[at_px]
     area = np.bincount(at, minlength=m)[:m].astype(np.float64)
     safe = np.maximum(area, 1.0)
-    db = np.bincount(at, x[:, 0], m)[:m] / safe - model.mean[k, 0]
-    dr = np.bincount(at, x[:, 1], m)[:m] / safe - model.mean[k, 1]
+    db = np.bincount(at, xb, m)[:m] / safe - model.mean[k, 0]
+    dr = np.bincount(at, xr, m)[:m] / safe - model.mean[k, 1]
     size = float(inside.sum())
     keep = (area >= max(cfg.min_area_px / (cfg.step * cfg.step), cfg.min_area_share * size)) & (
         area <= cfg.max_share * size
@@ -218,7 +218,9 @@ def _pieces(fr: _Frame, k: int, model: _Model, cfg: ColourConfig) -> np.ndarray 
     keep &= _delta(db, dr) >= cfg.min_delta  # each part of a colour of its own, not the plant's rim or veins
     keep[0] = False
     # the crop's centroid: a part holding it is the plant's own (a paler heart), not a weed beside it
-    keep[cc[int(round(float(ys[~mk].mean()))), int(round(float(xs[~mk].mean())))]] = False
+    n_in = len(ys) - int(np.count_nonzero(mk))  # its mean position: exact integer sums, less the few odd ones
+    cy, cx = (float(int(v.sum()) - int(v[mk].sum())) / n_in for v in (ys, xs))
+    keep[cc[int(round(cy)), int(round(cx))]] = False
     if not keep.any():
         return None
     dense = np.zeros(m, np.int32)
@@ -232,8 +234,8 @@ def _pieces(fr: _Frame, k: int, model: _Model, cfg: ColourConfig) -> np.ndarray 
     own[1:] = np.stack([db[keep], dr[keep]], 1)  # the pieces' colours, off the plant's
     ring = np.flatnonzero(near.ravel()[at_px])  # the lit pixels near a piece: only they can join it
     at_g = grown.ravel()[at_px[ring]]
-    e = x[ring] - model.mean[k]
-    sel = _delta(*(e - own[at_g]).T) < _delta(e[:, 0], e[:, 1])
+    eb, er = xb[ring] - model.mean[k, 0], xr[ring] - model.mean[k, 1]
+    sel = _delta(eb - own[at_g, 0], er - own[at_g, 1]) < _delta(eb, er)
     lab.ravel()[at_px[ring[sel]]] = at_g[sel]
     dim = near & ~lit
     lab[dim] = grown[dim]
