@@ -141,7 +141,7 @@ def markdown(res: dict[str, Any], command: str) -> str:
         "(median over runs) and the median frame. Features: contours, FD, ellipse, area, perimeter; association: "
         "Kalman, candidates, costs, gating, Hungarian, store (and the field map for `field`). Rows `(exg)`: the "
         "segmenter's masks of a drive through a replay's stages (`--exg`): features then include the regroup of "
-        "fragments and the lobe split, association the riders.",
+        "fragments and the lobe split (not the colour split, which needs the image), association the riders.",
         "",
         "| drive | tracker | plants in view | features ms | association ms | total ms "
         "| median frame: features / association ms |",
