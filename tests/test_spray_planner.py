@@ -112,3 +112,13 @@ def test_a_weed_crossing_before_the_first_scheduled_row_fit_is_not_sprayed():
     crossing = {e.plant_id: e.frame for e in events}
     assert len(plants) not in crossing
     assert any(f < 10 for f in crossing.values())  # crop plants do get sprayed in those first frames
+
+
+def test_a_small_plant_crossing_before_its_row_has_sprays_is_judged_by_the_crop_plants_in_view():
+    # a weed a quarter of the plants' size on row 0 halfway between its 1st and 2nd plant reaches the line
+    # before 3 plants of that row are sprayed: the crop plants in view say it is undersized; the others are sprayed
+    field = _two_rows(60.0, 200.0, 14)
+    plants = np.vstack([field, [[42.0, 230.0]]])
+    camera_y = np.arange(100) * 12.0
+    assert len(plants) in _planned(plants, camera_y)  # seen at the plants' size: sprayed
+    assert _planned(plants, camera_y, small=len(field)) == _planned(field, camera_y)  # the others as without it

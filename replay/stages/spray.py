@@ -16,13 +16,14 @@ Only crop plants are sprayed: with ``rows`` (a :class:`~tracking.rows.RowConfig`
 the crop rows are refitted every few frames from the plants seen so far (the 2,000 seen last;
 :class:`~tracking.online_rows.OnlineRows`; before the first scheduled refit, also in each frame where a plant
 crosses the line, so the drive's first sprays do not go out before any row could be found) and a plant off
-every row is not sprayed; until rows are found, every plant counts as crop. A plant on a row is not crop
+every row is not sprayed; until rows are found, every plant counts as on a row. A plant on a row is not crop
 either where it is undersized and at a taken place, as the offline labels have it (:mod:`tracking.rowplants`):
 smaller than ``rows.min_area_share`` of the median plant sprayed lately on its row (3 at least), and within
 ``1 - rows.same_place_share`` of the row's spacing (the median gap between its sprayed plants) of one of them
 along the row (an in-row weed or a fragment beside a sprayed plant; a small plant where the sowing puts one
-is sprayed). A plant is on a
-row by its mean position so far, or — where that is off every row — by where its complete sightings have been
+is sprayed); until 3 plants of its row are sprayed, where it is smaller than that share of the median complete
+crop plant in view (3 at least: a weed among the first plants of a pass). A plant is on a row by its mean
+position so far, or — where that is off every row — by where its complete sightings have been
 lately (a moving average, weight ``RECENT_WEIGHT``), if it is crop-sized (``rows.min_area_share`` of the median
 plant sprayed lately, so a leaf cut off its plant and tracked beside it is not): a track may begin on a weed
 or on a cap at the image edge (whose position is a guess) before the plant enters whole, and that start must
@@ -45,14 +46,14 @@ plants themselves (median image shift of plants tracked from one frame to the ne
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from replay.geometry import SprayConfig, px_to_cm2
 from replay.records import TrackedFrame
-from tracking.assignment import MatchKind
+from replay.stages.deadreckon import DeadReckoning
 from tracking.online_rows import OnlineRows
 from tracking.rowplants import small_at_taken_place, undersized
 from tracking.rows import OFF_ROW, RowConfig, label_rows
@@ -101,35 +102,6 @@ class Suppressed:
                 "distance": round(self.distance, 4), "radius": round(self.radius, 4)}  # fmt: skip
 
 
-@dataclass
-class _DeadReckoning:
-    """The camera's ground position in pixels, from the median shift of plants tracked between frames."""
-
-    along_px: float = 0.0
-    across_px: float = 0.0
-    last: dict[int, np.ndarray] = field(default_factory=dict)
-    step: np.ndarray = field(default_factory=lambda: np.zeros(2))
-
-    def update(self, ids: np.ndarray, kinds: np.ndarray, centroid: np.ndarray) -> None:
-        shifts = [
-            centroid[i] - self.last[int(p)]
-            for i, p in enumerate(ids)
-            if kinds[i] == MatchKind.TRACKED and int(p) in self.last
-        ]
-        if shifts:
-            self.step = np.median(np.asarray(shifts), axis=0)
-        # plants move +y when the camera drives forward and +x when it moves towards -x
-        self.along_px += float(self.step[1])
-        self.across_px -= float(self.step[0])
-        self.last = {int(p): centroid[i] for i, p in enumerate(ids)}
-
-    def ground(self, xy: np.ndarray, centre: tuple[float, float]) -> np.ndarray:
-        """Ground positions (along, across) in pixels of image points ``xy``."""
-        along = self.along_px - (xy[:, 1] - centre[1])
-        across = self.across_px + (xy[:, 0] - centre[0])
-        return np.stack([along, across], axis=1)
-
-
 def nozzle_index(x_from_centre_px: np.ndarray, width_px: float, count: int) -> np.ndarray:
     """Nozzle index (0 at the image's left) of lateral image offsets from the image centre (px): ``count``
     bins of ``width_px`` side by side, centred on the image centre; offsets beyond the boom clip to the end."""
@@ -162,7 +134,7 @@ class SprayPlanner:
         self._past_line: dict[int, bool] = {}  # each plant's side of the line at its latest sighting
         self._start: int | None = None  # the first frame planned
         self._recent: dict[int, np.ndarray] = {}  # each plant's recent position (complete sightings; with rows)
-        self._dr = _DeadReckoning()
+        self._dr = DeadReckoning()
         # the latest sprays' ground positions (metres, with a GSD) and areas, for the in-row size test
         self._recent_sprays: deque[tuple[np.ndarray, float]] = deque(maxlen=RECENT_SPRAYS)
         self.row_px: float | None = cfg.nozzle_row_px
@@ -250,12 +222,16 @@ class SprayPlanner:
                 crop[late] = label_rows(self.rows.fit, where[:, 0], where[:, 1], self.rows.cfg).crop
         radius = self._radius(use_field)
         areas = {i: self._last_complete_area.get(int(ids[i]), float(shape.area[i])) for i in crossed}
-        if self.rows is not None and self.rows.fit.found:
+        if self.rows is not None:
+            view = np.asarray(shape.complete, bool) & crop
             for i in crossed:
                 pid = int(ids[i])
-                new = pid > 0 and pid not in self.sprayed and pid not in self._held
-                if new and crop[i] and self._in_row_small(ground_m[i], areas[i]):
-                    crop[i] = False
+                if pid <= 0 or pid in self.sprayed or pid in self._held or not crop[i]:
+                    continue
+                small = self._in_row_small(ground_m[i], areas[i]) if self.rows.fit.found else None
+                if small is None:  # too few sprays on its row to tell: the crop plants in view tell
+                    small = self._small_in_view(areas[i], shape.area[view & (np.arange(len(ids)) != i)])
+                crop[i] = not small
         beside = self._beside_bigger(ids, ground, crop, crossed, shape.area, use_field) if crossed else set()
         out = []
         for i in sorted(crossed, key=lambda k: -areas[k]):  # the largest first: a fragment beside it is held
@@ -341,22 +317,34 @@ class SprayPlanner:
         area = np.array([area_px, *(a for _, a in self._recent_sprays)])
         return not undersized(area, np.arange(area.size) > 0, self.rows.cfg.min_area_share)[0]
 
-    def _in_row_small(self, xy_m: np.ndarray, area_px: float) -> bool:
+    def _in_row_small(self, xy_m: np.ndarray, area_px: float) -> bool | None:
         """On a row, undersized against the plants sprayed lately on it, and at the place of one of them
-        (:func:`~tracking.rowplants.small_at_taken_place`, as the offline pass labels plants)."""
+        (:func:`~tracking.rowplants.small_at_taken_place`, as the offline pass labels plants); None where
+        fewer than 3 plants were sprayed lately on its row."""
         assert self.rows is not None
         cfg, fit = self.rows.cfg, self.rows.fit
         sprayed = np.array([p for p, _ in self._recent_sprays]).reshape(-1, 2)
         both = np.vstack([xy_m[None], sprayed])
         rows = label_rows(fit, both[:, 0], both[:, 1], cfg).row
         on = rows == rows[0]  # the plant itself and those sprayed lately on its row
-        if rows[0] == OFF_ROW or on.sum() < 4:
+        if rows[0] == OFF_ROW:
             return False
+        if on.sum() < 4:
+            return None
         area = np.array([area_px, *(a for _, a in self._recent_sprays)])[on]
         taken = np.arange(area.size) > 0  # the sprayed plants' places
         small = small_at_taken_place(area, both[on, 0], np.zeros(area.size, np.int64), taken, cfg.min_area_share,
                                      cfg.same_place_share, cfg.place_m, taken)  # fmt: skip
         return bool(small[0])
+
+    def _small_in_view(self, area_px: float, view_px: np.ndarray) -> bool:
+        """Under ``rows.min_area_share`` of the median complete crop plant in view (at least 3 of them): at
+        the start of a pass, before its row has sprays to compare with, a weed among crop plants."""
+        assert self.rows is not None
+        if view_px.size < 3:
+            return False
+        area = np.concatenate([[area_px], view_px])
+        return bool(undersized(area, np.arange(area.size) > 0, self.rows.cfg.min_area_share)[0])
 
     def _update_recent(self, ids: np.ndarray, xy: np.ndarray, complete: np.ndarray) -> None:
         for i in np.flatnonzero(np.asarray(complete, bool) & np.isfinite(xy).all(axis=1)):
