@@ -29,7 +29,7 @@ import polars as pl
 from pycocotools import mask as mask_utils
 from scipy.optimize import linear_sum_assignment
 
-from analysis.evaluate import Rows, kitti_mots_preprocessor, raw_data, load_trackeval, read_rows
+from analysis.evaluate import Rows, kitti_mots_preprocessor, load_trackeval, raw_data, read_rows
 from analysis.weed_score import CROP_CLASS
 from tracking.errors import InputError
 
