@@ -131,6 +131,17 @@ def test_config_is_checked() -> None:
         ColourConfig(step=0)
     with pytest.raises(ValueError):
         ColourConfig(min_area_share=0.5)  # not under max_share
+    for bad in ({"min_sep": float("nan")}, {"min_delta": float("nan")}, {"join_px": 10_000}, {"smooth_px": -1}):
+        with pytest.raises(ValueError):
+            ColourConfig(**bad)
+
+
+def test_an_image_of_another_shape_is_refused() -> None:
+    img, both, _ = _scene()
+    with pytest.raises(ValueError, match="BGR image"):
+        split_colours(_one(both), img[:, :200])
+    with pytest.raises(ValueError, match="BGR image"):
+        split_colours(_one(both), img[:, :, 0])
 
 
 def test_the_tracker_config_switches_the_colour_split_in_the_pipeline() -> None:

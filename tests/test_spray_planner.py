@@ -122,3 +122,19 @@ def test_a_small_plant_crossing_before_its_row_has_sprays_is_judged_by_the_crop_
     camera_y = np.arange(100) * 12.0
     assert len(plants) in _planned(plants, camera_y)  # seen at the plants' size: sprayed
     assert _planned(plants, camera_y, small=len(field)) == _planned(field, camera_y)  # the others as without it
+
+
+def test_with_no_rows_to_find_a_small_plant_is_sprayed_after_the_first_refit():
+    # broadcast sowing: plants scattered across the bed, three of them at 0.3 of the others' size, all
+    # reaching the line after the rows' first scheduled refit has found none: every plant is crop
+    rng = np.random.default_rng(1)
+    plants = np.stack([rng.uniform(20, 160, 30), 200.0 + 35.0 * np.arange(30)], 1)
+    frames = pass_frames(plants, np.arange(110) * 12.0, with_motion=True, gsd_m=GSD_M)
+    planner = SprayPlanner(SprayConfig(nozzle_row_px=180.0), gsd_mm=GSD_M * 1000, rows=RowConfig())
+    small = {6, 13, 21}
+    sprayed = set()
+    for tf in frames:
+        tf.shape.area[np.isin(tf.plant_ids, list(small))] *= 0.3
+        sprayed |= {e.plant_id for e in planner.update(tf)}
+    assert planner.rows is not None and not planner.rows.fit.found
+    assert small <= sprayed

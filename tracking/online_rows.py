@@ -1,7 +1,8 @@
 """Crop rows refitted frame by frame from the tracks seen so far (:mod:`tracking.rows` fits them), for stages
-that run per frame, such as the spray planner: until rows are found everything is crop. As in the offline fit
-(``replay/finalize.py``), a track weighs the vegetation seen: its sightings times its mean complete area (the
-median of the others' where it has none), so many small weeds beside the rows do not outweigh the crop."""
+that run per frame, such as the spray planner: until rows are found everything is crop. Like the offline fit
+(``replay/finalize.py``: area summed over its sightings), a track weighs the vegetation seen, here its sightings
+times its mean complete area (the median of the others' where it has none), so many small weeds beside the rows
+do not outweigh the crop."""
 
 from __future__ import annotations
 
@@ -93,7 +94,7 @@ class OnlineRows:
             acc = np.stack([self._sum[i] for i in ids])
         xy, n = acc[:, :2] / acc[:, 2:3], acc[:, 2]
         use = n >= self.cfg.min_sightings
-        # as the offline fit, rows weigh the vegetation seen (sightings times mean area; unknown: the median)
+        # like the offline fit (area summed over sightings), rows weigh the vegetation seen: sightings x mean area
         known = acc[:, 7] > 0
         area = np.where(known, acc[:, 6] / np.maximum(acc[:, 7], 1.0), np.nan)
         if (known & use).any():

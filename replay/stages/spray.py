@@ -21,10 +21,12 @@ either where it is undersized and at a taken place, as the offline labels have i
 smaller than ``rows.min_area_share`` of the median plant sprayed lately on its row (3 at least), and within
 ``1 - rows.same_place_share`` of the row's spacing (the median gap between its sprayed plants) of one of them
 along the row (an in-row weed or a fragment beside a sprayed plant; a small plant where the sowing puts one
-is sprayed); until 3 plants of its row are sprayed, where it is smaller than that share of the median complete
-crop plant in view (3 at least: a weed among the first plants of a pass). A plant is on a row by its mean
-position so far, or — where that is off every row — by where its complete sightings have been
-lately (a moving average, weight ``RECENT_WEIGHT``), if it is crop-sized (``rows.min_area_share`` of the median
+is sprayed); until 3 plants of its row are sprayed (or, while no rows are found, until the first scheduled
+refit), where it is smaller than that share of the median complete crop plant in view (3 at least: a weed
+among the first plants of a pass; a crop plant that small there, with no sprayed neighbours to tell its
+place by, is not sprayed either). A plant is on a row by its mean position so far, or — where that is off
+every row — by where its complete sightings have been lately (a moving average, weight ``RECENT_WEIGHT``),
+if it is crop-sized (``rows.min_area_share`` of the median
 plant sprayed lately, so a leaf cut off its plant and tracked beside it is not): a track may begin on a weed
 or on a cap at the image edge (whose position is a guess) before the plant enters whole, and that start must
 not make the plant a weed.
@@ -107,6 +109,12 @@ def nozzle_index(x_from_centre_px: np.ndarray, width_px: float, count: int) -> n
     bins of ``width_px`` side by side, centred on the image centre; offsets beyond the boom clip to the end."""
     k = np.floor(np.asarray(x_from_centre_px, np.float64) / width_px + count / 2)
     return np.clip(k, 0, count - 1).astype(np.int64)
+
+
+def _undersized_against(area_px: float, others_px: np.ndarray, cfg: RowConfig) -> bool:
+    """Under ``cfg.min_area_share`` of the median of ``others_px`` (:func:`~tracking.rowplants.undersized`)."""
+    area = np.concatenate([[area_px], np.asarray(others_px, np.float64)])
+    return bool(undersized(area, np.arange(area.size) > 0, cfg.min_area_share)[0])
 
 
 class SprayPlanner:
@@ -228,8 +236,10 @@ class SprayPlanner:
                 pid = int(ids[i])
                 if pid <= 0 or pid in self.sprayed or pid in self._held or not crop[i]:
                     continue
-                small = self._in_row_small(ground_m[i], areas[i]) if self.rows.fit.found else None
-                if small is None:  # too few sprays on its row to tell: the crop plants in view tell
+                found = self.rows.fit.found
+                small = self._in_row_small(ground_m[i], areas[i]) if found else None
+                start = found or self.rows.frames < self.rows.refit_every  # no rows after the first refit: none
+                if small is None and start:  # too few sprays on its row to tell: the crop plants in view tell
                     small = self._small_in_view(areas[i], shape.area[view & (np.arange(len(ids)) != i)])
                 crop[i] = not small
         beside = self._beside_bigger(ids, ground, crop, crossed, shape.area, use_field) if crossed else set()
@@ -314,8 +324,7 @@ class SprayPlanner:
         """At least ``rows.min_area_share`` of the median plant sprayed lately (a leaf cut off a plant is not)."""
         if self.rows is None or self.sprays < 3:
             return True
-        area = np.array([area_px, *(a for _, a in self._recent_sprays)])
-        return not undersized(area, np.arange(area.size) > 0, self.rows.cfg.min_area_share)[0]
+        return not _undersized_against(area_px, np.array([a for _, a in self._recent_sprays]), self.rows.cfg)
 
     def _in_row_small(self, xy_m: np.ndarray, area_px: float) -> bool | None:
         """On a row, undersized against the plants sprayed lately on it, and at the place of one of them
@@ -343,8 +352,7 @@ class SprayPlanner:
         assert self.rows is not None
         if view_px.size < 3:
             return False
-        area = np.concatenate([[area_px], view_px])
-        return bool(undersized(area, np.arange(area.size) > 0, self.rows.cfg.min_area_share)[0])
+        return _undersized_against(area_px, view_px, self.rows.cfg)
 
     def _update_recent(self, ids: np.ndarray, xy: np.ndarray, complete: np.ndarray) -> None:
         for i in np.flatnonzero(np.asarray(complete, bool) & np.isfinite(xy).all(axis=1)):

@@ -39,6 +39,7 @@ import numpy as np
 from tracking.instances import Instances
 
 _INLIER = 7.38  # squared Mahalanobis distance: chi-square, 2 degrees of freedom, 97.5 %
+_MAX_PX = 256  # the largest box or disc a setting may ask for (a leaf's scale, not the frame's)
 
 
 @dataclass(frozen=True)
@@ -61,10 +62,10 @@ class ColourConfig:
     def __post_init__(self) -> None:
         if self.min_body_px < 0 or self.min_area_px < 1 or not 0 <= self.min_area_share < self.max_share < 1:
             raise ValueError("colour: need min_body_px >= 0, min_area_px >= 1, 0 <= min_area_share < max_share < 1")
-        if self.min_sep <= 0 or self.min_delta < 0 or self.step < 1:
+        if not (self.min_sep > 0 and self.min_delta >= 0 and self.step >= 1):  # NaN fails too
             raise ValueError("colour: need min_sep > 0, min_delta >= 0, step >= 1")
-        if min(self.dark_floor, self.smooth_px, self.open_px, self.join_px) < 0:
-            raise ValueError("colour: need dark_floor, smooth_px, open_px and join_px >= 0")
+        if self.dark_floor < 0 or not all(0 <= v <= _MAX_PX for v in (self.smooth_px, self.open_px, self.join_px)):
+            raise ValueError(f"colour: need dark_floor >= 0 and smooth_px, open_px, join_px in [0, {_MAX_PX}]")
 
 
 class _Frame:
@@ -257,6 +258,8 @@ def split_colours(inst: Instances, image: np.ndarray | None, cfg: ColourConfig =
     their own; ``image`` is the frame (BGR uint8 of the instances' image shape); None: nothing to split by."""
     if not cfg.enabled or image is None or not len(inst):
         return inst
+    if image.shape[:2] != tuple(inst.image_shape) or image.ndim != 3 or image.shape[2] != 3:
+        raise ValueError(f"colour split: need a BGR image of {tuple(inst.image_shape)}, got shape {image.shape}")
     area = np.fromiter((cv2.countNonZero(m.view(np.uint8)) for m in inst.masks), np.int64, len(inst))
     h, w = inst.image_shape
     b = inst.boxes
