@@ -29,7 +29,7 @@ import polars as pl
 from pycocotools import mask as mask_utils
 from scipy.optimize import linear_sum_assignment
 
-from analysis.evaluate import Rows, kitti_mots_preprocessor, load_trackeval, raw_data, read_rows
+from analysis.evaluate import Rows, kitti_mots_preprocessor, load_trackeval, raw_data, read_rows, rows_under_final_ids
 from analysis.weed_score import CROP_CLASS
 from tracking.errors import InputError
 
@@ -47,19 +47,7 @@ def final_rows(out: Path) -> dict[int, Rows]:
     except (OSError, pl.exceptions.PolarsError) as e:
         raise InputError(f"{out}: cannot read the replay's tables: {e}") from e
     final = dict(obs.select("track_id", "plant_id").unique().iter_rows())
-    crop = set(plants["plant_id"].to_list())
-    rows: dict[int, Rows] = {}
-    for f, (ids, cls, rles) in online.items():
-        by_id: dict[int, list[int]] = {}
-        for k, i in enumerate(ids):
-            if final.get(i, i) in crop:
-                by_id.setdefault(final.get(i, i), []).append(k)
-        rows[f] = (
-            list(by_id),
-            [cls[ks[0]] for ks in by_id.values()],
-            [rles[ks[0]] if len(ks) == 1 else mask_utils.merge([rles[k] for k in ks]) for ks in by_id.values()],
-        )
-    return rows
+    return rows_under_final_ids(online, final, set(plants["plant_id"].to_list()))
 
 
 def crop_rows(rows: Mapping[int, Rows]) -> dict[int, Rows]:

@@ -56,7 +56,7 @@ from scipy.optimize import linear_sum_assignment
 
 from analysis.audit_gt import audit_ground_truth
 from analysis.benchdoc import publish
-from analysis.evaluate import evaluate_rows, read_rows
+from analysis.evaluate import evaluate_rows, read_rows, rows_under_final_ids
 from analysis.weed_score import CROP_CLASS, MIN_GT_FRAMES, WEED_CLASS, touching_crop, weed_precision, weed_recall
 from replay.session import ReplayConfig, replay_drive
 from replay.simulate import SimConfig, simulate
@@ -129,17 +129,7 @@ def measure(drive_dir: Path, out: Path) -> dict[str, Any]:
     weed_hits = {owner[p] for p in weed_ids if p in owner}
     crop_as_weed = {g for g in weed_hits if g not in crop_hits and g in seen}
 
-    pred: dict[int, Any] = {}
-    for f, (ids, cls, rles) in online.items():
-        by_id: dict[int, list[int]] = {}  # a plant stitched from co-visible tracks: one mask, their union
-        for k, i in enumerate(ids):
-            if final.get(i, i) in crop_ids:
-                by_id.setdefault(final.get(i, i), []).append(k)
-        pred[f] = (
-            list(by_id),
-            [cls[ks[0]] for ks in by_id.values()],
-            [rles[ks[0]] if len(ks) == 1 else mask_utils.merge([rles[k] for k in ks]) for ks in by_id.values()],
-        )
+    pred = rows_under_final_ids(online, final, crop_ids)  # a plant stitched from co-visible tracks: their union
     n = max([*gt, *online], default=-1) + 1
     m_final = evaluate_rows(gt, pred, n, str(out))
     m_online = evaluate_rows(gt, online, n, str(out))

@@ -67,6 +67,23 @@ def read_rows(path: str | os.PathLike[str]) -> tuple[dict[int, Rows], tuple[int,
     return frames, size
 
 
+def rows_under_final_ids(online: Mapping[int, Rows], final: Mapping[int, int], keep: set[int]) -> dict[int, Rows]:
+    """``online`` rows relabelled by ``final`` (track ID -> plant ID), only the plants in ``keep``; a plant
+    stitched from tracks seen in one frame is one mask there, their union."""
+    out: dict[int, Rows] = {}
+    for f, (ids, cls, rles) in online.items():
+        by_id: dict[int, list[int]] = {}
+        for k, i in enumerate(ids):
+            if final.get(i, i) in keep:
+                by_id.setdefault(final.get(i, i), []).append(k)
+        out[f] = (
+            list(by_id),
+            [cls[ks[0]] for ks in by_id.values()],
+            [rles[ks[0]] if len(ks) == 1 else mask_utils.merge([rles[k] for k in ks]) for ks in by_id.values()],
+        )
+    return out
+
+
 def _rows_from_instances(frames: Mapping[int, tuple[np.ndarray, Instances]]) -> dict[int, Rows]:
     out: dict[int, Rows] = {}
     for t, (ids, inst) in frames.items():
