@@ -184,7 +184,10 @@ def _one_run(a: argparse.Namespace, first: Path) -> list[dict[str, Any]]:
         cmd = [sys.executable, "-m", "analysis.bench_track", "--work", str(Path(a.work).resolve())]
         cmd += ["--frames", str(a.frames), "--runs", "1", "--stages", a.stages, "--json", str(out)]
         cmd += ["--exg", a.exg] if getattr(a, "exg", None) else []
-        subprocess.run(cmd, env=env, cwd=first, check=True, stdout=subprocess.DEVNULL)
+        run = subprocess.run(cmd, env=env, cwd=first, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        if run.returncode != 0:  # e.g. REV's tracking package does not run under this tree's replay
+            last = (run.stderr.strip().splitlines() or ["(no message)"])[-1]
+            raise VegetrackError(f"the run with {first / 'tracking'} failed: {last}")
         res = json.loads(out.read_text())
         if Path(res["tracking_package"]).resolve() != (first / "tracking").resolve():
             raise RuntimeError(f"bench_track --before: timed {res['tracking_package']}, not {first / 'tracking'}")
@@ -261,7 +264,11 @@ def main(argv: list[str] | None = None) -> int:
         res["rows"].append(_row(f"{Path(path).name} (exg)", "field (replay)", [len(f[0]) for f in exg], runs))
         print(json.dumps(res["rows"][-1]), flush=True)
     if a.before:
-        res.update(before=a.before, runs=a.runs, pairs=before_after(a, a.before))
+        try:
+            res.update(before=a.before, runs=a.runs, pairs=before_after(a, a.before))
+        except (VegetrackError, subprocess.CalledProcessError) as e:  # a bad revision, or one that cannot run
+            print(f"bench_track --before {a.before}: {e}", file=sys.stderr)
+            return 2
         for pair in res["pairs"]:
             print(json.dumps(pair), flush=True)
     res["load_average"] = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
