@@ -12,24 +12,23 @@ The nozzle is the lateral bin of width ``nozzle_width_m``: ``nozzle_count`` bins
 image centre, numbered from the image's left. The dose is ``ml_per_cm2`` times the plant's canopy area (its
 latest complete sighting, else the current one).
 
-Only crop plants are sprayed: with ``rows`` (a :class:`~tracking.rows.RowConfig`) and a known ground sampling,
-the crop rows are refitted every few frames from the plants seen so far (the 2,000 seen last;
+Only crop plants are sprayed: with ``rows`` (a :class:`~tracking.rows.RowConfig`) and a known ground sampling, the
+crop rows are refitted every few frames from the plants seen so far (the 2,000 seen last;
 :class:`~tracking.online_rows.OnlineRows`; before the first scheduled refit, also in each frame where a plant
-crosses the line, so the drive's first sprays do not go out before any row could be found) and a plant off
-every row is not sprayed; until rows are found, every plant counts as on a row. A plant on a row is not crop
-either where it is undersized and at a taken place, as the offline labels have it (:mod:`tracking.rowplants`):
-smaller than ``rows.min_area_share`` of the median plant sprayed lately on its row (3 at least), and within
-``1 - rows.same_place_share`` of the row's spacing (the median gap between its sprayed plants) of one of them
-along the row (an in-row weed or a fragment beside a sprayed plant; a small plant where the sowing puts one
-is sprayed); until 3 plants of its row are sprayed (or, while no rows are found, until the first scheduled
-refit), where it is smaller than that share of the median complete crop plant in view (3 at least: a weed
-among the first plants of a pass; a crop plant that small there, with no sprayed neighbours to tell its
-place by, is not sprayed either). A plant is on a row by its mean position so far, or — where that is off
-every row — by where its complete sightings have been lately (a moving average, weight ``RECENT_WEIGHT``),
-if it is crop-sized (``rows.min_area_share`` of the median
-plant sprayed lately, so a leaf cut off its plant and tracked beside it is not): a track may begin on a weed
-or on a cap at the image edge (whose position is a guess) before the plant enters whole, and that start must
-not make the plant a weed.
+crosses the line, so the drive's first sprays do not go out before any row could be found) and a plant off every
+row is not sprayed; until rows are found, every plant counts as on a row. A plant on a row is not crop either
+where it is undersized and at a taken place, as the offline labels have it (:mod:`tracking.rowplants`): smaller
+than ``rows.min_area_share`` of the median plant sprayed lately on its row (3 at least), and within
+``1 - rows.same_place_share`` of the row's spacing (the median gap between its sprayed plants) of one of them along the
+row (an in-row weed or a fragment beside a sprayed plant; a small plant where the sowing puts one is sprayed);
+where that cannot tell (fewer than 3 plants sprayed lately on its row, or it lies off every row where it is now;
+while no rows are found, until the first scheduled refit), where it is smaller than that share of the median
+complete crop plant in view (3 at least: a weed among the first plants of a pass; a crop plant that small there,
+with no sprayed neighbours to tell its place by, is not sprayed either). A plant is on a row by its mean position
+so far, or — where that is off every row — by where its complete sightings have been lately (a moving average,
+weight ``RECENT_WEIGHT``), if it is crop-sized (``rows.min_area_share`` of the median plant sprayed lately, so a
+leaf cut off its plant and tracked beside it is not): a track may begin on a weed or on a cap at the image edge
+(whose position is a guess) before the plant enters whole, and that start must not make the plant a weed.
 
 A plant ID is sprayed at most once, so a re-identified plant is never sprayed again. A plant whose ID
 changed, or a fragment of a plant tracked beside it, would be: with ``guard`` (the default) a crossing
@@ -329,16 +328,14 @@ class SprayPlanner:
     def _in_row_small(self, xy_m: np.ndarray, area_px: float) -> bool | None:
         """On a row, undersized against the plants sprayed lately on it, and at the place of one of them
         (:func:`~tracking.rowplants.small_at_taken_place`, as the offline pass labels plants); None where
-        fewer than 3 plants were sprayed lately on its row."""
+        it lies off every row where it is now or fewer than 3 plants were sprayed lately on its row."""
         assert self.rows is not None
         cfg, fit = self.rows.cfg, self.rows.fit
         sprayed = np.array([p for p, _ in self._recent_sprays]).reshape(-1, 2)
         both = np.vstack([xy_m[None], sprayed])
         rows = label_rows(fit, both[:, 0], both[:, 1], cfg).row
         on = rows == rows[0]  # the plant itself and those sprayed lately on its row
-        if rows[0] == OFF_ROW:
-            return False
-        if on.sum() < 4:
+        if rows[0] == OFF_ROW or on.sum() < 4:  # off every row where it is now, or too few sprays on its row
             return None
         area = np.array([area_px, *(a for _, a in self._recent_sprays)])[on]
         taken = np.arange(area.size) > 0  # the sprayed plants' places
