@@ -231,14 +231,14 @@ class SprayPlanner:
         areas = {i: self._last_complete_area.get(int(ids[i]), float(shape.area[i])) for i in crossed}
         if self.rows is not None:
             view = np.asarray(shape.complete, bool) & crop
+            found = self.rows.fit.found
+            start = found or self.rows.frames < self.rows.refit_every  # no rows after the first refit: none
             for i in crossed:
                 pid = int(ids[i])
                 if pid <= 0 or pid in self.sprayed or pid in self._held or not crop[i]:
                     continue
-                found = self.rows.fit.found
                 small = self._in_row_small(ground_m[i], areas[i]) if found else None
-                start = found or self.rows.frames < self.rows.refit_every  # no rows after the first refit: none
-                if small is None and start:  # too few sprays on its row to tell: the crop plants in view tell
+                if small is None and start:  # its row cannot tell: the crop plants in view do
                     small = self._small_in_view(areas[i], shape.area[view & (np.arange(len(ids)) != i)])
                 crop[i] = not small
         beside = self._beside_bigger(ids, ground, crop, crossed, shape.area, use_field) if crossed else set()
