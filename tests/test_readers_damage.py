@@ -120,3 +120,18 @@ def test_flip_in_an_unindexed_file_loses_at_most_its_chunk(base, frac, mask):
     assert all(b == datas[k] for k, b in frames), "a frame came back with another frame's number"
     hit = next((held for start, end, held in chunks if start <= pos < end), set())
     assert set(range(FRAMES)) - {k for k, _ in frames} <= hit
+
+
+def test_a_message_index_length_grown_past_the_next_chunk_loses_no_chunk(base):
+    """A flipped byte in the length of a message index between two chunks (found by the test above): the
+    library would step over the next chunk; the walk resyncs at it instead."""
+    data, datas, chunks = base
+    bad = bytearray(data[: chunks[-1][1]])
+    gap = chunks[1][1]  # the first record after chunk 1: its message index
+    assert bad[gap] == 0x07 and chunks[2][0] > gap
+    bad[gap + 2] ^= 1  # length + 256: past the start of chunk 2
+    got = _read(bytes(bad))
+    assert not isinstance(got, VegetrackError)
+    frames, _stats, _info = got
+    assert [k for k, _ in frames] == list(range(FRAMES))
+    assert all(b == datas[k] for k, b in frames)

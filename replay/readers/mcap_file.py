@@ -17,25 +17,32 @@ chunk and messages are views into it (:func:`_chunk_records`).
 from __future__ import annotations
 
 import heapq
-import io
 import struct
 import zlib
 from collections.abc import Callable, Collection, Iterator
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO
 
-from mcap.data_stream import ReadDataStream
 from mcap.exceptions import EndOfFile, McapError
 from mcap.opcode import Opcode
 from mcap.reader import FOOTER_SIZE, SeekingReader
-from mcap.records import Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, Message, MessageIndex, Schema
+from mcap.records import Channel, Chunk, DataEnd, Footer, Header, Message, MessageIndex, Schema
 from mcap.stream_reader import StreamReader
 
 from replay.limits import ClaimError
 from replay.readers import ChannelInfo, Damage, RawMessage
 from replay.readers.chunkbuf import ChunkBuffers
 from replay.readers.deserialize import make_deserializer
+from replay.readers.mcap_records import (
+    BROKEN,
+    MAGIC,
+    Exact,
+    Known,
+    Pass,
+    chunk_offset,
+    chunk_records,
+    record_size,
+)
 from replay.readers.mcap_resync import find_record
 from tracking.errors import DecodeError, DriveError, Warnings
 
@@ -44,41 +51,7 @@ try:  # ISA-L's CRC-32 is ~7x zlib's on chunk-sized buffers; same polynomial
 except ImportError:  # pragma: no cover
     from zlib import crc32
 
-MAGIC = b"\x89MCAP0\r\n"
-_HEAD = struct.Struct("<BQ")  # opcode, length of a record inside a chunk (the fast path, _chunk_records)
-# what the library raises on a damaged record (struct.error: a field cut short; UnicodeDecodeError: a name)
-_BROKEN = (McapError, struct.error, ValueError, UnicodeDecodeError, MemoryError)
-
-
-class _Exact:
-    """A file view for the library: a read past the file's end raises EndOfFile instead of coming up short.
-
-    The library trusts record lengths; a short read would hand back a cut chunk or message as if whole.
-    """
-
-    def __init__(self, fh: BinaryIO, size: int) -> None:
-        self.fh, self.size = fh, size
-
-    @classmethod
-    def over(cls, data: memoryview) -> _Exact:
-        return cls(io.BytesIO(data), len(data))
-
-    def read(self, n: int = -1) -> bytes:
-        if n < 0 or self.fh.tell() + n > self.size:
-            raise EndOfFile()
-        return self.fh.read(n)
-
-
-@dataclass
-class _Known:
-    """Schemas, channels and per-channel counts and times: from the summary or from a pass."""
-
-    schemas: dict[int, Schema] = field(default_factory=dict)
-    channels: dict[int, Channel] = field(default_factory=dict)
-    counts: dict[int, int] = field(default_factory=dict)
-    times: dict[int, tuple[int, int]] = field(default_factory=dict)
-    chunks: list[ChunkIndex] = field(default_factory=list)
-    has_stats: bool = False
+__all__ = ["MAGIC", "McapFile"]
 
 
 class McapFile:
@@ -102,7 +75,7 @@ class McapFile:
         if magic != MAGIC:
             raise DriveError(f"{self.path}: not an MCAP file (starts with {magic[:8].hex()})")
         self.summary = self._read_summary()
-        self._scanned: _Known | None = None
+        self._scanned: Known | None = None
         self._deserializers: dict[str, Callable[[bytes | memoryview], Any]] = {}
 
     # -- open ---------------------------------------------------------------------------------------
@@ -112,7 +85,7 @@ class McapFile:
         whole, never decompressed by the library (its size claim is checked in ``chunkbuf`` first)."""
         fh.seek(at)
         return StreamReader(
-            _Exact(fh, self.size),  # type: ignore[arg-type]  # a duck-typed binary stream
+            Exact(fh, self.size),  # type: ignore[arg-type]  # a duck-typed binary stream
             skip_magic=True,
             record_size_limit=self.size - at,
             emit_chunks=True,
@@ -121,11 +94,11 @@ class McapFile:
     def _profile(self, fh: BinaryIO) -> str:
         try:
             head = next(self._records(fh, 8), None)
-        except _BROKEN:
+        except BROKEN:
             return ""
         return head.profile if isinstance(head, Header) else ""
 
-    def _read_summary(self) -> _Known | None:
+    def _read_summary(self) -> Known | None:
         """The summary section, or None when the file has none or it is damaged."""
         at = self.size - FOOTER_SIZE - len(MAGIC)
         if at < len(MAGIC):
@@ -148,11 +121,11 @@ class McapFile:
                     return None
                 fh.seek(0)
                 s = SeekingReader(fh, record_size_limit=self.size).get_summary()
-        except (OSError, RuntimeError, *_BROKEN):  # RuntimeError: lz4 on a chunk inside a damaged summary
+        except (OSError, RuntimeError, *BROKEN):  # RuntimeError: lz4 on a chunk inside a damaged summary
             return None
         if s is None:
             return None
-        known = _Known(dict(s.schemas), dict(s.channels), chunks=sorted(s.chunk_indexes, key=_offset))
+        known = Known(dict(s.schemas), dict(s.channels), chunks=sorted(s.chunk_indexes, key=chunk_offset))
         for ci in known.chunks:
             for cid in ci.message_index_offsets:
                 lo, hi = known.times.get(cid, (ci.message_start_time, ci.message_end_time))
@@ -164,7 +137,7 @@ class McapFile:
 
     # -- the pass -----------------------------------------------------------------------------------
 
-    def _top_records(self, fh: BinaryIO, state: _Pass) -> Iterator[tuple[int, Any]]:
+    def _top_records(self, fh: BinaryIO, state: Pass) -> Iterator[tuple[int, Any]]:
         """(offset, record) of the records to read; damage reported.
 
         Indexed files give their chunks (None: the chunk's record is damaged); others give the records
@@ -183,7 +156,7 @@ class McapFile:
             try:
                 rec = next(self._records(fh, off), None) if end <= self.size else None
                 ok = isinstance(rec, Chunk) and fh.tell() == end
-            except _BROKEN:
+            except BROKEN:
                 ok = False
             if not ok:
                 self.damage.chunks_skipped += self._report(
@@ -205,19 +178,22 @@ class McapFile:
                 continue
             try:
                 idx = next(self._records(fh, at), None)
-            except _BROKEN:
+            except BROKEN:
                 continue
             if isinstance(idx, MessageIndex) and idx.channel_id == cid:
                 out.append((cid, len(idx.records), ci.message_start_time))
         return out
 
-    def _linear_records(self, fh: BinaryIO, state: _Pass) -> Iterator[tuple[int, Any]]:
+    def _linear_records(self, fh: BinaryIO, state: Pass) -> Iterator[tuple[int, Any]]:
         pos = len(MAGIC)
         while True:
             try:
                 for rec in self._records(fh, pos):
                     off, pos = pos, fh.tell()
-                    n = _size(rec)
+                    n = record_size(rec)
+                    if n is not None and pos - n > off and not self._head_at(fh, pos - n, rec, n):
+                        claimed, pos = pos - off, off  # a damaged length claims more than the record holds
+                        raise McapError(f"record at offset {off} claims {claimed} bytes, holds {n}")
                     if n is not None and pos - n > off:  # the library stepped over a record it does not know
                         self._report(
                             "record_damaged",
@@ -230,7 +206,7 @@ class McapFile:
                     yield off, rec
                     fh.seek(pos)
                 return
-            except _BROKEN as e:
+            except BROKEN as e:
                 nxt = find_record(fh, pos + 1, self.size)
                 if nxt is not None:
                     self._report(
@@ -251,10 +227,20 @@ class McapFile:
                     )
                 return
 
+    @staticmethod
+    def _head_at(fh: BinaryIO, at: int, rec: Any, n: int) -> bool:
+        """Whether ``rec`` (``n`` bytes) really starts at ``at``: its opcode and length are there."""
+        back = fh.tell()
+        fh.seek(at)
+        head = fh.read(9)
+        fh.seek(back)
+        op = {Chunk: Opcode.CHUNK, Message: Opcode.MESSAGE, MessageIndex: Opcode.MESSAGE_INDEX}.get(type(rec))
+        return len(head) == 9 and op is not None and struct.unpack("<BQ", head) == (op, n - 9)
+
     def _report(self, kind: str, offset: int, message: str) -> bool:
         return self.damage.report(self.warnings, kind, str(self.path), offset, message)
 
-    def _truncated(self, pos: int, state: _Pass, what: str) -> None:
+    def _truncated(self, pos: int, state: Pass, what: str) -> None:
         self.damage.truncated = True
         self.damage.messages_recovered = max(self.damage.messages_recovered, state.messages)
         self._report(
@@ -272,7 +258,7 @@ class McapFile:
                 kind = "chunk_crc"
                 msg = f"fails its CRC (messages {chunk.message_start_time}..{chunk.message_end_time} ns)"
             else:
-                return _chunk_records(raw)
+                return chunk_records(raw)
         except ClaimError as e:
             kind, msg = "implausible_size", str(e)
         except Exception as e:  # zstd/lz4 raise their own error types on garbage
@@ -282,7 +268,7 @@ class McapFile:
         )
         return None
 
-    def _pass(self, wanted: Collection[str], state: _Pass) -> Iterator[RawMessage]:
+    def _pass(self, wanted: Collection[str], state: Pass) -> Iterator[RawMessage]:
         """Messages of ``wanted`` topics in log-time order; ``state`` collects what was seen."""
         heap: list[tuple[int, int, int, bytes | memoryview, int, int]] = []
         seq = 0
@@ -346,8 +332,8 @@ class McapFile:
 
     # -- Reader protocol ----------------------------------------------------------------------------
 
-    def _new_pass(self) -> _Pass:
-        st = _Pass()
+    def _new_pass(self) -> Pass:
+        st = Pass()
         if self.summary is not None:
             st.schemas.update(self.summary.schemas)
             st.channels.update(self.summary.channels)
@@ -369,7 +355,7 @@ class McapFile:
                     )
         return self._infos(self._scanned)
 
-    def _known(self) -> _Known:
+    def _known(self) -> Known:
         if self.summary is not None and self.summary.has_stats:
             return self.summary
         if self._scanned is None:
@@ -382,7 +368,7 @@ class McapFile:
         return self._infos(self._known())
 
     @staticmethod
-    def _infos(s: _Known) -> list[ChannelInfo]:
+    def _infos(s: Known) -> list[ChannelInfo]:
         out = []
         for cid, ch in sorted(s.channels.items()):
             sc = s.schemas.get(ch.schema_id)
@@ -417,68 +403,3 @@ class McapFile:
                 where=f"{self.path}: topic {topic}",
             )
         return self._deserializers[topic]
-
-
-def _offset(ci: ChunkIndex) -> int:
-    return ci.chunk_start_offset
-
-
-_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel, sequence, log time, publish time
-
-
-def _chunk_records(raw: memoryview) -> list[Any]:
-    """The library's records of a decompressed chunk, messages holding views of ``raw`` (no copy of an image).
-
-    ``breakup_chunk`` decompresses into fresh memory and copies every message out of it. Measured on the
-    read benchmark's drive (120 JPEG frames, lz4 chunks of 1.2 MB) with glibc's malloc defaults, that
-    is +33-36 % over a bare imdecode loop against +10-21 % with this path (the fresh buffers fault their
-    pages in); with the mmap/trim thresholds fixed the two are within a few per cent.
-    Views are valid until the next chunk is decompressed; the pass copies out what it still holds.
-    """
-    out: list[Any] = []
-    pos, n = 0, len(raw)
-    while pos + 9 <= n:
-        op, length = _HEAD.unpack_from(raw, pos)
-        end = pos + 9 + length
-        if end > n:
-            raise ValueError(f"record at {pos} inside the chunk runs past it")
-        if op == Opcode.MESSAGE:
-            cid, seq, t, pub = _MESSAGE_HEAD.unpack_from(raw, pos + 9)
-            out.append(Message(cid, t, raw[pos + 9 + _MESSAGE_HEAD.size : end], pub, seq))  # type: ignore[arg-type]
-        elif op in (Opcode.SCHEMA, Opcode.CHANNEL):
-            small = ReadDataStream(_Exact.over(raw[pos + 9 : end]))  # type: ignore[arg-type]
-            out.append(Schema.read(small) if op == Opcode.SCHEMA else Channel.read(small))
-        pos = end
-    return out
-
-
-def _size(rec: Any) -> int | None:
-    """The bytes a chunk, message or message index record takes (opcode and length included)."""
-    if isinstance(rec, Chunk):
-        return 9 + 8 + 8 + 8 + 4 + 4 + len(rec.compression.encode()) + 8 + len(rec.data)
-    if isinstance(rec, Message):
-        return 9 + 22 + len(rec.data)
-    if isinstance(rec, MessageIndex):
-        return 9 + 6 + 16 * len(rec.records)
-    return None
-
-
-@dataclass
-class _Pass:
-    """What one pass over a file has seen so far."""
-
-    schemas: dict[int, Schema] = field(default_factory=dict)
-    channels: dict[int, Channel] = field(default_factory=dict)
-    counts: dict[int, int] = field(default_factory=dict)
-    times: dict[int, tuple[int, int]] = field(default_factory=dict)
-    messages: int = 0
-    chunks: int = 0
-
-    def seen(self, cid: int, t: int) -> None:
-        self.messages += 1
-        self.counts[cid] = self.counts.get(cid, 0) + 1
-        lo, hi = self.times.get(cid, (t, t))
-        self.times[cid] = (min(lo, t), max(hi, t))
-
-    def as_known(self) -> _Known:
-        return _Known(self.schemas, self.channels, self.counts, self.times, has_stats=True)
