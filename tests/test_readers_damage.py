@@ -122,16 +122,20 @@ def test_flip_in_an_unindexed_file_loses_at_most_its_chunk(base, frac, mask):
     assert set(range(FRAMES)) - {k for k, _ in frames} <= hit
 
 
-def test_a_message_index_length_grown_past_the_next_chunk_loses_no_chunk(base):
-    """A flipped byte in the length of a message index between two chunks (found by the test above): the
-    library would step over the next chunk; the walk resyncs at it instead."""
+def test_every_flip_of_the_records_between_two_chunks_loses_at_most_its_chunk(base):
+    """Each byte from chunk 1's end (its message index) to 80 bytes into chunk 2 (its header), flipped by
+    three masks, in a file without a summary. Found by the test above: a message index length grown past the
+    next chunk, an inner length that makes the library read past the record, and a message index whose opcode
+    reads as a message (it took a frame number)."""
     data, datas, chunks = base
-    bad = bytearray(data[: chunks[-1][1]])
-    gap = chunks[1][1]  # the first record after chunk 1: its message index
-    assert bad[gap] == 0x07 and chunks[2][0] > gap
-    bad[gap + 2] ^= 1  # length + 256: past the start of chunk 2
-    got = _read(bytes(bad))
-    assert not isinstance(got, VegetrackError)
-    frames, _stats, _info = got
-    assert [k for k, _ in frames] == list(range(FRAMES))
-    assert all(b == datas[k] for k, b in frames)
+    whole = data[: chunks[-1][1]]
+    for pos in range(chunks[1][1], chunks[2][0] + 80):
+        for mask in (1, 2, 128):
+            bad = bytearray(whole)
+            bad[pos] ^= mask
+            got = _read(bytes(bad))
+            assert not isinstance(got, VegetrackError), (pos, mask, got)
+            frames, _stats, _info = got
+            hit = chunks[2][2] if pos >= chunks[2][0] else set()
+            assert set(range(FRAMES)) - {k for k, _ in frames} <= hit, (pos, mask)
+            assert all(b == datas[k] for k, b in frames), (pos, mask)

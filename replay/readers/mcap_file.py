@@ -6,7 +6,8 @@ an intact summary each chunk of the chunk index is read on its own, so a damaged
 another, and the message index says how many frames a skipped chunk held (frame numbers after it stay
 right). Without one (a truncated file) the data section is walked record by record, every complete
 chunk before the cut is yielded, and a damaged record header is stepped over by finding the next
-plausible chunk. A chunk that fails to decompress or fails its CRC is skipped with a warning. Messages
+plausible chunk. A record whose header and contents disagree (or that the library read past its end) is
+such damage too, and so is a message outside the chunks that is no newer than them. A chunk that fails to decompress or fails its CRC is skipped with a warning. Messages
 of the wanted topics come out in log-time order: chunks are merged on their start times, so memory
 holds about one chunk whatever the file's length.
 
@@ -191,9 +192,11 @@ class McapFile:
                 for rec in self._records(fh, pos):
                     off, pos = pos, fh.tell()
                     n = record_size(rec)
-                    if n is not None and pos - n > off and not self._head_at(fh, pos - n, rec, n):
-                        claimed, pos = pos - off, off  # a damaged length claims more than the record holds
-                        raise McapError(f"record at offset {off} claims {claimed} bytes, holds {n}")
+                    if n is not None and not self._head_at(fh, pos - n, rec, n):
+                        # a damaged length: the record's own header and contents disagree, or the library read
+                        # past the end its header claims; resync from the record's start
+                        took, pos = pos - off, off
+                        raise McapError(f"record at offset {off}: took {took} bytes, holds {n}")
                     if n is not None and pos - n > off:  # the library stepped over a record it does not know
                         self._report(
                             "record_damaged",
@@ -324,6 +327,10 @@ class McapFile:
                     ch = state.channels.get(rec.channel_id)
                     if rec.records and ch is not None and ch.topic in wanted and rec.records[0][0] > read_until:
                         push(rec.records[0][0], rec.channel_id, b"", off, len(rec.records))
+                elif isinstance(rec, Message) and rec.log_time <= read_until:
+                    # outside any chunk yet no newer than the chunks read: a damaged record (a message index
+                    # whose opcode was hit reads as a message with a real frame's time), not a frame
+                    self._report("record_damaged", off, f"{self.path}: stray message record at offset {off}; skipped")
                 else:
                     if isinstance(rec, Message):
                         yield from pop_before(rec.log_time)
