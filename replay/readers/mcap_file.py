@@ -7,12 +7,12 @@ another, and the message index says how many frames a skipped chunk held (frame 
 right). Without one (a truncated file) the data section is walked record by record, every complete
 chunk before the cut is yielded, and a damaged record header is stepped over by finding the next
 plausible chunk. A record whose header and contents disagree (or that the library read past its end) is
-such damage too, and so is a message outside the chunks that is no newer than them. A chunk that fails to decompress or fails its CRC is skipped with a warning. Messages
-of the wanted topics come out in log-time order: chunks are merged on their start times, so memory
-holds about one chunk whatever the file's length.
+such damage too, and so is a message outside the chunks that is no newer than them. A chunk that fails to
+decompress or fails its CRC is skipped with a warning. Messages of the wanted topics come out in log-time
+order: chunks are merged on their start times, so memory holds about one chunk whatever the file's length.
 
 One fast path instead of ``breakup_chunk``: chunks are decompressed into a buffer reused from chunk to
-chunk and messages are views into it (:func:`_chunk_records`).
+chunk and messages are views into it (:func:`replay.readers.mcap_records.chunk_records`).
 """
 
 from __future__ import annotations
