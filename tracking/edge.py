@@ -35,23 +35,29 @@ def edge_position_cost(
 ) -> np.ndarray:
     """δp = −GIoU (M, N) of predicted boxes ``pred`` (unclipped) and detections ``det`` extended across the
     image edges that cut them (:func:`extend_cut_boxes`). Equal to −GIoU(pred, det) for detections that
-    touch no edge."""
+    touch no edge.
+
+    The same numbers as GIoU over :func:`extend_cut_boxes`' (M, N, 4) boxes, computed on contiguous (M, N)
+    planes of each coordinate (about twice as fast as the interleaved layout)."""
     pred = np.asarray(pred, np.float64).reshape(-1, 4)
-    ext = extend_cut_boxes(pred, det, image_shape, margin_px)
-    return -_paired_giou(np.broadcast_to(pred[:, None, :], ext.shape), ext)
-
-
-def _paired_giou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """GIoU of boxes paired element by element: ``a``, ``b`` (..., 4) xyxy -> (...)."""
-    area_a = np.maximum(a[..., 2] - a[..., 0], 0.0) * np.maximum(a[..., 3] - a[..., 1], 0.0)
-    area_b = np.maximum(b[..., 2] - b[..., 0], 0.0) * np.maximum(b[..., 3] - b[..., 1], 0.0)
-    iw = np.maximum(np.minimum(a[..., 2], b[..., 2]) - np.maximum(a[..., 0], b[..., 0]), 0.0)
-    ih = np.maximum(np.minimum(a[..., 3], b[..., 3]) - np.maximum(a[..., 1], b[..., 1]), 0.0)
-    inter = iw * ih
+    det = np.asarray(det, np.float64).reshape(-1, 4)
+    h, w = image_shape
+    pt, dt = pred.T.copy(), det.T.copy()
+    limits = (0.0, 0.0, w - margin_px, h - margin_px)
+    ext = []
+    for k in range(4):  # x0, y0: cut at the left / top edge; x1, y1: at the right / bottom edge
+        cut = dt[k] <= margin_px if k < 2 else dt[k] >= limits[k]
+        reach = np.minimum(dt[k], pt[k, :, None]) if k < 2 else np.maximum(dt[k], pt[k, :, None])
+        ext.append(np.where(cut, reach, dt[k]))
+    a0, a1, a2, a3 = pt[0, :, None], pt[1, :, None], pt[2, :, None], pt[3, :, None]
+    b0, b1, b2, b3 = ext
+    area_a = np.maximum(a2 - a0, 0.0) * np.maximum(a3 - a1, 0.0)
+    area_b = np.maximum(b2 - b0, 0.0) * np.maximum(b3 - b1, 0.0)
+    inter = np.maximum(np.minimum(a2, b2) - np.maximum(a0, b0), 0.0) * np.maximum(
+        np.minimum(a3, b3) - np.maximum(a1, b1), 0.0
+    )
     union = area_a + area_b - inter
-    cw = np.maximum(a[..., 2], b[..., 2]) - np.minimum(a[..., 0], b[..., 0])
-    ch = np.maximum(a[..., 3], b[..., 3]) - np.minimum(a[..., 1], b[..., 1])
-    enclose = cw * ch
+    enclose = (np.maximum(a2, b2) - np.minimum(a0, b0)) * (np.maximum(a3, b3) - np.minimum(a1, b1))
     iou = np.divide(inter, union, out=np.zeros_like(inter), where=union > 0)
     extra = np.divide(np.abs(enclose - union), enclose, out=np.zeros_like(inter), where=enclose > 0)
-    return iou - extra
+    return -(iou - extra)
