@@ -199,7 +199,8 @@ class FieldMap:
         ids = np.asarray(ids, np.int64)
         if ids.size == 0:
             return np.zeros((0, 2))
-        self._grow(int(ids.max()))
+        top = int(ids.max())
+        self._grow(top)
         r = ids - 1
         boxes = np.asarray(boxes, np.float64).reshape(-1, 4)
         complete = np.asarray(complete, bool)
@@ -232,7 +233,7 @@ class FieldMap:
         self.weight[ru] = wu + cu  # a complete sighting counts once more
         # the box offset of a complete sighting, or of the sighting a position was first taken from
         self.box_off[r[upd]] = boxes[upd] - np.concatenate([cen[upd], cen[upd]], axis=1)
-        self.n = max(self.n, int(ids.max()))
+        self.n = max(self.n, top)
         xy = self.xy[r]
         self.index.put_many(ids, xy)
         return xy
@@ -343,7 +344,8 @@ class FieldMap:
         seen_as_active = placed.copy()
         seen_as_active[carry_any] = carried
         keep = is_active.copy()
-        keep[np.searchsorted(ids, keys)] |= self._near_view(seen_as_active[np.searchsorted(ids, keys)], m)
+        at = np.searchsorted(ids, keys)
+        keep[at] |= self._near_view(seen_as_active[at], m)
         carry = self._carries(r, is_active)[carry_any]  # predicted_boxes' rule
         raw = placed
         raw[np.flatnonzero(carry_any)[carry]] = carried[carry]

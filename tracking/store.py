@@ -72,9 +72,11 @@ class TrackStore:
 
     def rows(self, ids: np.ndarray) -> np.ndarray:
         ids = np.asarray(ids, np.int64)
-        if ids.size and (ids.min() < 1 or ids.max() > self.n):
+        r = ids - 1
+        # one reduction for both bounds: a row below 0 is a huge unsigned number
+        if r.size and np.maximum.reduce(r.view(np.uint64), axis=None) >= self.n:
             raise KeyError(f"track ids {ids[(ids < 1) | (ids > self.n)].tolist()} not in store of {self.n}")
-        return ids - 1
+        return r
 
     def __getitem__(self, track_id: int) -> Track:
         r = int(self.rows(np.asarray([track_id]))[0])
