@@ -37,6 +37,22 @@ def test_uncut_detections_and_every_edge():
     assert edge_position_cost(np.zeros((0, 4)), det, SHAPE).shape == (0, 3)
 
 
+def test_edge_cost_is_the_giou_of_the_extended_boxes_bit_for_bit():
+    from tracking.costs import giou_matrix
+
+    rng = np.random.default_rng(5)
+    for margin in (1.0, 2.0):
+        pred = rng.uniform(-200, 1200, (9, 4))
+        pred[:, 2:] = pred[:, :2] + rng.uniform(-5, 300, (9, 2))  # some empty boxes too
+        det = rng.integers(0, 1000, (7, 4)).astype(np.float32)
+        det[:, 2:] = det[:, :2] + rng.integers(0, 200, (7, 2))
+        det[:2, :2] = 0.0  # cut at the left and top
+        det[2, 2:] = SHAPE[1], SHAPE[0]  # at the right and bottom
+        ext = extend_cut_boxes(pred, det, SHAPE, margin)
+        want = np.stack([-giou_matrix(pred[i : i + 1], ext[i])[0] for i in range(len(pred))])
+        assert np.array_equal(edge_position_cost(pred, det, SHAPE, margin), want)
+
+
 @pytest.mark.parametrize("moved_m", [-0.04, 0.06])
 def test_plants_re_entering_off_their_stored_place_keep_their_ids(moved_m):
     """The camera drives back, then forward again; one plant moved by ``moved_m`` (10-15 px) meanwhile. With
