@@ -53,7 +53,10 @@ def cosine_distance_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     na = np.sqrt(np.add.reduce(a * a, axis=1))  # np.linalg.norm(a, axis=1)'s formula, without its wrapper
     nb = np.sqrt(np.add.reduce(b * b, axis=1))
     denom = na[:, None] * nb[None, :]
-    sim = np.divide(a @ b.T, denom, out=np.zeros_like(denom), where=denom > 0)
+    if denom.size and np.minimum.reduce(denom, axis=None) > 0:  # no zero vector: a plain division, same numbers
+        sim = (a @ b.T) / denom
+    else:
+        sim = np.divide(a @ b.T, denom, out=np.zeros_like(denom), where=denom > 0)
     return 1.0 - np.minimum(np.maximum(sim, -1.0), 1.0)
 
 
