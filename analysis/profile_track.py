@@ -1,23 +1,24 @@
-"""Where tracking's time per frame goes: each feature kernel timed on its own, the association by cProfile.
+"""Where tracking's time per frame goes: each feature kernel timed on its own, the association step by step.
 
 python -m analysis.profile_track [--work .cache/bench_track] [--frames 80] [--runs 5] [--stages rosette,heading]
                                  [--top 12] [--json OUT.json]
 
 The ground-truth masks of ``bench_track``'s drives (simulated once, cached under ``--work``). Features: every
 kernel of :func:`tracking.shape.shape_features` in turn over all frames, this thread's CPU time, the median
-over runs of each run's mean, per frame and per plant. Association: cProfile of ``tracker.update`` alone
-(shapes computed before) for both presets, median over runs; per frame the calls,
-the cumulative and the own time of the tracking functions that take most (cProfile's overhead inflates small
-calls: read them as shares), and the unprofiled update time for scale.
+over runs of each run's mean, per frame and per plant. Association: ``tracker.update`` alone (shapes computed
+before) for both presets, with its steps (:data:`STEPS`) wrapped in thread-CPU timers: per frame the calls and
+the inclusive time of the steps that take most, medians over runs, and the update time without the timers
+(a wrapper costs ~1 us a call). Thread CPU, not wall time (cProfile's clock), so a loaded machine's
+preemptions count nowhere.
 """
 
 from __future__ import annotations
 
 import argparse
-import cProfile
 import json
-import pstats
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
 from typing import Any
 
@@ -68,48 +69,115 @@ def feature_kernels(frames: list[Instances], runs: int) -> dict[str, Any]:
     }
 
 
+# The association's steps that are timed: (module, attribute) where the trackers look them up. Class methods
+# are patched on the class; functions in the module that calls them (their callers hold their own names).
+STEPS = (
+    ("tracking.kalman", "BoxKalman.predict"),
+    ("tracking.kalman", "BoxKalman.update"),
+    ("tracking.kalman", "BoxKalman.reset"),
+    ("tracking.store", "TrackStore.rows"),
+    ("tracking.store", "TrackStore.observe"),
+    ("tracking.store", "TrackStore.new"),
+    ("tracking.store", "TrackStore.shape_matrix"),
+    ("tracking.tracker", "PaperTracker.candidates"),
+    ("tracking.tracker", "associate"),
+    ("tracking.tracker", "position_cost"),
+    ("tracking.tracker", "cosine_distance_matrix"),
+    ("tracking.tracker", "combined_cost"),
+    ("tracking.tracker", "gate"),
+    ("tracking.tracker", "assign"),
+    ("tracking.tracker", "shape_vectors"),
+    ("tracking.field_tracker", "FieldTracker._advance"),
+    ("tracking.field_tracker", "FieldTracker._correct_pose"),
+    ("tracking.field_tracker", "edge_position_cost"),
+    ("tracking.field_tracker", "assign"),
+    ("tracking.field_tracker", "_fragments"),
+    ("tracking.fieldmap", "FieldMap.match_candidates"),
+    ("tracking.fieldmap", "FieldMap._view_keys"),
+    ("tracking.fieldmap", "FieldMap._placed_boxes"),
+    ("tracking.fieldmap", "FieldMap._carried_boxes"),
+    ("tracking.fieldmap", "FieldMap.observe"),
+    ("tracking.fieldmap", "FieldMap.clip"),
+    ("tracking.fieldmap", "FieldMap.to_image"),
+    ("tracking.fieldmap", "FieldMap.to_field"),
+    ("tracking.gridindex", "GridIndex.query"),
+    ("tracking.gridindex", "GridIndex.put_many"),
+)
+
+
+@contextmanager
+def timed_steps(acc: dict[str, list[float]]) -> Iterator[None]:
+    """Wrap every step of :data:`STEPS` so that its calls add (count, thread CPU seconds) to ``acc``; restored
+    on exit. Times are inclusive (``associate`` holds the costs it calls)."""
+    import importlib
+
+    undo = []
+    for mod_name, attr in STEPS:
+        owner: Any = importlib.import_module(mod_name)
+        *path, name = attr.split(".")
+        for part in path:
+            owner = getattr(owner, part)
+        fn = owner.__dict__[name] if isinstance(owner, type) else getattr(owner, name)
+        key = f"{mod_name.split('.')[-1]}.{attr}"
+        slot = acc.setdefault(key, [0.0, 0.0])
+
+        def wrapper(*args: Any, _fn: Any = fn, _slot: list[float] = slot, **kw: Any) -> Any:
+            c0 = time.thread_time()
+            try:
+                return _fn(*args, **kw)
+            finally:
+                _slot[0] += 1
+                _slot[1] += time.thread_time() - c0
+
+        setattr(owner, name, wrapper)
+        undo.append((owner, name, fn))
+    try:
+        yield
+    finally:
+        for owner, name, fn in reversed(undo):
+            setattr(owner, name, fn)
+
+
 def association_profile(
     frames: list[Instances], moves: list[Any] | None, name: str, top: int, runs: int
 ) -> dict[str, Any]:
-    """cProfile of one tracker's updates over the frames (shapes computed before), each of ``runs`` runs with a
-    fresh tracker: per tracking function the median over runs of its per-frame times (on a loaded machine a
-    preemption lands in one run's entry; the median drops it)."""
+    """One tracker's updates over the frames (shapes computed before), ``runs`` runs with a fresh tracker each:
+    the unprofiled update time, and per step (:data:`STEPS`) its calls and thread CPU per frame (inclusive),
+    medians over runs."""
     cfg = preset(name)
     shapes = [features_for(f, cfg.features) for f in frames]
-    plain, per_run = [], []
+    plain: list[float] = []
+    timed: list[float] = []
+    per_run: list[dict[str, list[float]]] = []
     for _ in range(runs):
-        tracker = make_tracker(cfg)
-        c0 = time.thread_time()
-        for t, f in enumerate(frames):
-            tracker.update(f, shapes[t], t, moves[t] if moves is not None else None)
-        plain.append((time.thread_time() - c0) / len(frames) * 1e3)
-        tracker = make_tracker(cfg)
-        prof = cProfile.Profile()
-        for t, f in enumerate(frames):
-            prof.enable()
-            tracker.update(f, shapes[t], t, moves[t] if moves is not None else None)
-            prof.disable()
-        stats: dict[Any, Any] = pstats.Stats(prof).stats  # type: ignore[attr-defined]
-        run = {}
-        for (path, line, fn), (_, calls, own, cum, _) in stats.items():
-            path = path.replace("\\", "/")
-            if "/tracking/" in path:
-                run[f"{path.split('/tracking/')[-1]}:{line} {fn}"] = (calls, own, cum)
-        per_run.append(run)
+        for profiled in (False, True):
+            acc: dict[str, list[float]] = {}
+            tracker = make_tracker(cfg)
+            with timed_steps(acc) if profiled else nullcontext():
+                c0 = time.thread_time()
+                for t, f in enumerate(frames):
+                    tracker.update(f, shapes[t], t, moves[t] if moves is not None else None)
+                spent = (time.thread_time() - c0) / len(frames) * 1e3
+            (timed if profiled else plain).append(spent)
+            if profiled:
+                per_run.append(acc)
     n = len(frames)
-    rows: list[dict[str, Any]] = []
-    for key in per_run[0]:
-        vals = np.array([r.get(key, (0, 0.0, 0.0)) for r in per_run])
-        rows.append(
-            {
-                "function": key,
-                "calls": float(vals[0, 0]) / n,
-                "cum_us": float(np.median(vals[:, 2])) / n * 1e6,
-                "own_us": float(np.median(vals[:, 1])) / n * 1e6,
-            }
-        )
-    rows.sort(key=lambda r: -float(r["cum_us"]))
-    return {"tracker": name, "update_ms": float(np.median(plain)), "rows": rows[:top]}
+    rows: list[dict[str, Any]] = [
+        {
+            "function": key,
+            "calls": per_run[0][key][0] / n,
+            "us": float(np.median([r[key][1] for r in per_run])) / n * 1e6,
+        }
+        for key in per_run[0]
+        if per_run[0][key][0] > 0
+    ]
+    rows.sort(key=lambda r: -float(r["us"]))
+    return {
+        "tracker": name,
+        "update_ms": float(np.median(plain)),
+        "timed_ms": float(np.median(timed)),
+        "rows": rows[:top],
+    }
 
 
 def markdown(res: dict[str, Any], command: str) -> str:
@@ -128,14 +196,15 @@ def markdown(res: dict[str, Any], command: str) -> str:
         for a in st["association"]:
             lines += [
                 "",
-                f"Association, {st['stage']}, `{a['tracker']}`: `update` {a['update_ms']:.3f} ms/frame unprofiled; "
-                "cProfile per frame:",
+                f"Association, {st['stage']}, `{a['tracker']}`: `update` {a['update_ms']:.3f} ms/frame "
+                f"({a['timed_ms']:.3f} with the steps timed); per frame, inclusive:",
                 "",
-                "| function | calls | cumulative us | own us |",
+                "| step | calls | us | us/call |",
                 "|---|---:|---:|---:|",
             ]
             for r in a["rows"]:
-                lines.append(f"| `{r['function']}` | {r['calls']:.1f} | {r['cum_us']:.1f} | {r['own_us']:.1f} |")
+                per_call = r["us"] / max(r["calls"], 1e-9)
+                lines.append(f"| `{r['function']}` | {r['calls']:.1f} | {r['us']:.1f} | {per_call:.1f} |")
         lines.append("")
     return "\n".join(lines)
 

@@ -25,10 +25,26 @@ def test_feature_kernels_and_association_rows():
     f = profile_track.feature_kernels(frames, runs=1)
     assert f["plants"] == 4.0 and f["points"] > 0
     assert len(f["ms"]) == 6 and all(v >= 0 for v in f["ms"].values())
-    a = profile_track.association_profile(frames, None, "paper", top=5, runs=2)
-    assert a["tracker"] == "paper" and 0 < len(a["rows"]) <= 5
-    assert a["rows"][0]["function"].startswith("tracker.py:")  # PaperTracker.update holds everything
+    a = profile_track.association_profile(frames, None, "paper", top=40, runs=2)
+    assert a["tracker"] == "paper" and 0 < len(a["rows"]) <= 40
+    assert {"kalman.BoxKalman.predict", "tracker.associate"} <= {r["function"] for r in a["rows"]}
     text = profile_track.markdown(
         {"load_average": 1.0, "stages": [{"stage": "s", "features": f, "association": [a]}]}, "cmd"
     )
     assert "| kernel | ms/frame | us/plant |" in text and "`paper`" in text
+
+
+def test_timed_steps_restore_what_they_wrap():
+    from tracking.kalman import BoxKalman
+    from tracking.tracker import associate
+
+    before = (BoxKalman.predict, associate)
+    acc: dict[str, list[float]] = {}
+    with profile_track.timed_steps(acc):
+        import tracking.tracker
+
+        assert tracking.tracker.associate is not associate
+    import tracking.tracker
+
+    assert (BoxKalman.predict, tracking.tracker.associate) == before
+    assert set(acc) >= {"kalman.BoxKalman.predict", "tracker.associate"}
