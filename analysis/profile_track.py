@@ -30,7 +30,6 @@ from tracking.config import preset
 from tracking.instances import Instances
 from tracking.shape import contours_and_moments, ellipse_features, shape_features
 from tracking.shape_batch import ellipse_fit_packed, fourier_descriptors_packed, perimeter_packed
-from tracking.shape_mosaic import mosaic_fits
 from tracking.tracker import features_for, make_tracker
 
 
@@ -65,7 +64,6 @@ def feature_kernels(frames: list[Instances], runs: int) -> dict[str, Any]:
         "plants": float(np.mean([len(f) for f in frames])),
         "points": float(np.mean([p.points.shape[0] for p in packs])),
         "cv2_ellipses": float(np.mean([len(f) for f in fallback])),
-        "mosaic_share": float(np.mean([mosaic_fits(f.masks) for f in frames])),
     }
 
 
@@ -186,7 +184,7 @@ def markdown(res: dict[str, Any], command: str) -> str:
         f = st["features"]
         lines += [
             f"Features, {st['stage']}: {f['plants']:.1f} plants and {f['points']:.0f} contour points a frame, "
-            f"{f['cv2_ellipses']:.2f} ellipses a frame left to cv2, mosaics on {f['mosaic_share']:.0%} of the frames.",
+            f"{f['cv2_ellipses']:.2f} ellipses a frame left to cv2.",
             "",
             "| kernel | ms/frame | us/plant |",
             "|---|---:|---:|",

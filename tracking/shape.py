@@ -176,16 +176,23 @@ def pixel_moments(masks: tuple[np.ndarray, ...] | list[np.ndarray]) -> tuple[np.
     return area, centroid
 
 
-def ellipses(packed: Packed, contours: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def ellipses(packed: Packed) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(major, minor, θ) of ``ellipse_features`` for every contour: batched, with cv2 where the batch is unsure."""
     w, h, ang, ok = ellipse_fit_packed(packed)
     ok &= w > 0
     major = h.astype(np.float64)
     minor = w.astype(np.float64)
     theta = np.mod(ang.astype(np.float64) + 90.0, 180.0)
-    for i in np.flatnonzero(~ok):
-        major[i], minor[i], theta[i] = ellipse_features(contours[i])
+    for i in np.flatnonzero(~ok).tolist():
+        s = int(packed.starts[i])
+        major[i], minor[i], theta[i] = ellipse_features(packed.points[s : s + int(packed.lengths[i])])
     return major, minor, theta
+
+
+def contours_and_moments(masks: tuple[np.ndarray, ...]) -> tuple[Packed, np.ndarray, np.ndarray]:
+    """(packed ``outer_contour`` of every mask, area (N,), centroid (N, 2) in crop coordinates)."""
+    area, centroid = pixel_moments(masks)
+    return Packed.of([outer_contour(m) for m in masks]), area, centroid
 
 
 def shape_features(
@@ -200,12 +207,10 @@ def shape_features(
     ``angle`` is θ / ``angle_divisor_deg``; ``complete`` is False where the box comes within
     ``edge_margin_px`` of the top or bottom edge of the image.
     """
-    contours = [outer_contour(m) for m in instances.masks]
-    packed = Packed.of(contours)
-    major, minor, theta = ellipses(packed, contours)
+    packed, area, centroid = contours_and_moments(instances.masks)
+    major, minor, theta = ellipses(packed)
     perim = perimeter_packed(packed)
     fd = fourier_descriptors_packed(packed, n_fd, fd_floor)  # all plants in one pass
-    area, centroid = pixel_moments(instances.masks)
     if len(instances):
         centroid += instances.origins.astype(np.float64)
     h = instances.image_shape[0]
