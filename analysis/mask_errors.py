@@ -8,7 +8,8 @@ Each ``DRIVE`` is a simulated drive (its ``scene.json``). Its frames are rendere
 are segmented, and every crop plant clear of the image edge and of the wheels is scored by the union of
 the pieces lying mostly on it (what a replay joins into one plant), against its true mask.
 
-Printed per drive and image (``raw`` before JPEG, ``jpeg``):
+Printed per drive and image (``--images``: ``raw`` before JPEG, ``jpeg`` as the drive holds it, ``jpeg444``
+the same quality with full-resolution chroma):
 
 - the union IoU (mean, median, share of plant-frames at IoU >= 0.95) and the largest piece's mean IoU;
 - the wrong pixels as shares of the union (they sum to 1 - pooled IoU): missed truth (FN) in thin parts
@@ -53,9 +54,15 @@ CEILINGS = ("plant", "local", "luma")
 _THIN = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
 
 
-def jpeg_round_trip(bgr: np.ndarray, quality: int = JPEG_QUALITY) -> np.ndarray:
-    """``bgr`` as a drive stores it and a reader decodes it."""
-    ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, quality])
+IMAGES = ("raw", "jpeg", "jpeg444")
+
+
+def jpeg_round_trip(bgr: np.ndarray, quality: int = JPEG_QUALITY, full_chroma: bool = False) -> np.ndarray:
+    """``bgr`` as a drive stores it and a reader decodes it (``full_chroma``: 4:4:4 instead of 4:2:0)."""
+    params = [cv2.IMWRITE_JPEG_QUALITY, quality]
+    if full_chroma:
+        params += [cv2.IMWRITE_JPEG_SAMPLING_FACTOR, cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444]
+    ok, buf = cv2.imencode(".jpg", bgr, params)
     out = cv2.imdecode(buf, cv2.IMREAD_COLOR) if ok else None
     if out is None:
         raise InputError("JPEG round trip failed")
@@ -184,15 +191,18 @@ def ceilings(truth: np.ndarray, other: np.ndarray, bgr: np.ndarray) -> dict[str,
     return out
 
 
-def score_scene(scene: Scene, frames: Sequence[int], seg: ExgSegmenter) -> dict[str, dict[str, Any]]:
-    """Per image (``raw``, ``jpeg``): summed :func:`error_parts` counts, and per plant-frame lists of union
+def score_scene(
+    scene: Scene, frames: Sequence[int], seg: ExgSegmenter, images: Sequence[str] = IMAGES[:2]
+) -> dict[str, dict[str, Any]]:
+    """Per image (of :data:`IMAGES`): summed :func:`error_parts` counts, and per plant-frame lists of union
     IoU (``iou``), largest piece IoU (``iou_piece``) and each ceiling."""
     n_plants = len(scene.field.plants)
     res: dict[str, dict[str, Any]] = {}
     for k in frames:
         raw, labels = scene.render(k)
         plants = scored_plants(labels, n_plants)
-        for name, img in (("raw", raw), ("jpeg", jpeg_round_trip(raw))):
+        for name in images:
+            img = raw if name == "raw" else jpeg_round_trip(raw, full_chroma=name == "jpeg444")
             r = res.setdefault(name, {"counts": defaultdict(float), "iou": [], "iou_piece": []})
             inst = seg(img)
             on = pieces_on(inst, labels, n_plants)
@@ -246,13 +256,17 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("drives", nargs="+", type=Path, metavar="DRIVE")
     ap.add_argument("--frames", default=",".join(map(str, FRAMES)), help="frame numbers, comma-separated")
+    ap.add_argument("--images", default="raw,jpeg", help=f"comma-separated, of {', '.join(IMAGES)}")
     ap.add_argument("--exg", action="append", default=[], metavar="KEY=VALUE", help="ExgConfig override (repeatable)")
     args = ap.parse_args(argv)
     try:
         frames = [int(v) for v in args.frames.split(",") if v.strip()]
         seg = ExgSegmenter(ExgConfig(**exg_overrides(args.exg)))
+        images = [v.strip() for v in args.images.split(",") if v.strip()]
+        if not images or set(images) - set(IMAGES):
+            raise ValueError(f"--images must be of {', '.join(IMAGES)}, got {args.images!r}")
     except (ValueError, TypeError) as e:
-        print(f"mask_errors: bad --frames or --exg: {e}", file=sys.stderr)
+        print(f"mask_errors: bad --frames, --images or --exg: {e}", file=sys.stderr)
         return 2
     rows = []
     try:
@@ -261,7 +275,7 @@ def main(argv: list[str] | None = None) -> int:
             bad = [k for k in frames if not 0 <= k < len(scene.traj)]
             if bad:
                 raise InputError(f"{drive}: frames {bad} not in the drive (0..{len(scene.traj) - 1})")
-            for image, r in score_scene(scene, frames, seg).items():
+            for image, r in score_scene(scene, frames, seg, images).items():
                 rows.append((drive.name, image, r))
     except InputError as e:
         print(f"mask_errors: {e}", file=sys.stderr)

@@ -75,3 +75,6 @@ def test_command_bad_input_is_one_line_exit_2(tmp_path: Path, capsys: pytest.Cap
     assert me.main([str(tmp_path), "--frames", "7"]) == 2
     assert "frames [7] not in the drive" in capsys.readouterr().err
     assert me.main([str(tmp_path), "--frames", "x"]) == 2
+    assert "invalid literal" in capsys.readouterr().err
+    assert me.main([str(tmp_path), "--images", "png"]) == 2
+    assert "--images must be of raw, jpeg, jpeg444" in capsys.readouterr().err
