@@ -35,9 +35,12 @@ from typing import Any
 
 import cv2
 import numpy as np
+from pycocotools import mask as mask_utils
 from scipy import ndimage
 
+from analysis.assa_parts import crop_rows, final_rows, hota_assa, matches
 from analysis.bench_seg import exg_overrides
+from analysis.evaluate import Rows, read_rows
 from replay.simulate.camera import WHEEL_BAND
 from replay.simulate.config import JPEG_QUALITY, SimConfig
 from replay.simulate.core import Scene, build_scene
@@ -48,6 +51,7 @@ from tracking.segment.exg import ExgConfig, ExgSegmenter
 FRAMES = (5, 45, 85, 125, 165, 205)
 MIN_AREA_PX = 200  # plants smaller than this in a frame (entering, leaving) are not scored
 PAD_PX = 14  # a plant's box, grown by this, holds its errors and its ground
+GT_ID0 = 1000  # crop plant n is 1000 + n in gt.txt
 PARTS = ("fn_thin", "fn_edge1", "fn_edge2", "fn_deep", "fp_hole", "fp_edge1", "fp_edge2", "fp_far")
 SIDES = ("fn_edge1_dark", "fn_edge1_lit", "fp_edge1_dark", "fp_edge1_lit")
 CEILINGS = ("plant", "local", "luma")
@@ -167,13 +171,13 @@ def _box_mean(values: np.ndarray, where: np.ndarray, k: int) -> np.ndarray:
     return np.where(d > 0.5, n / np.maximum(d, 1e-6), float(values[where].mean())).astype(np.float32)
 
 
-def ceilings(truth: np.ndarray, other: np.ndarray, bgr: np.ndarray) -> dict[str, float]:
-    """IoU of the truth-placed half-cover rim tests (:data:`CEILINGS`) on one plant's box; ``other``: the
-    other plants' pixels (never ground)."""
+def ceiling_masks(truth: np.ndarray, other: np.ndarray, bgr: np.ndarray) -> dict[str, np.ndarray]:
+    """The truth-placed half-cover rim tests (:data:`CEILINGS`) on one plant's box (bool masks); ``other``:
+    the other plants' pixels (never ground). Empty where the box has no leaf or no ground."""
     d_in, d_out = _distances(truth)
     leaf, ground = truth & (d_in >= 2.5), ~truth & ~other & (d_out >= 3) & (d_out <= 8)
     band = (truth & (d_in <= 2.5)) | (~truth & (d_out <= 2.5))
-    out: dict[str, float] = {}
+    out: dict[str, np.ndarray] = {}
     if not leaf.any() or not ground.any():
         return out
     f = bgr.astype(np.float32)
@@ -186,9 +190,50 @@ def ceilings(truth: np.ndarray, other: np.ndarray, bgr: np.ndarray) -> dict[str,
             a, b = np.float32(v[leaf].mean()), np.float32(v[ground].mean())
         # at least half leaf; a leaf darker than its ground (luma) flips the sense
         half = (v - b) * np.sign(a - b) >= 0.5 * np.abs(a - b)
-        m = (truth & ~band) | (band & half)
-        out[name] = float((m & truth).sum()) / float((m | truth).sum())
+        out[name] = (truth & ~band) | (band & half)
     return out
+
+
+def ceilings(truth: np.ndarray, other: np.ndarray, bgr: np.ndarray) -> dict[str, float]:
+    """IoU with the truth of each of :func:`ceiling_masks`."""
+    return {k: float((m & truth).sum()) / float((m | truth).sum()) for k, m in ceiling_masks(truth, other, bgr).items()}
+
+
+def ceiling_assa(scene: Scene, out: Path, drive: Path) -> tuple[float, float]:
+    """Mean AssA (over the 19 α) of replay ``out`` of ``drive`` as scored, and with each matched crop
+    prediction's mask replaced by the ``local`` ceiling's after JPEG (cut where it would overlap others)."""
+    gt = crop_rows(read_rows(drive / "gt.txt")[0])
+    pred = final_rows(out)
+    n_frames = max([*gt, *pred], default=-1) + 1
+    better: dict[int, Rows] = {}
+    for f, pairs in matches(gt, pred).items():
+        pids, cls, rles = pred[f]
+        rles = list(rles)
+        if pairs:
+            raw, labels = scene.render(f)
+            img = jpeg_round_trip(raw)
+            taken = mask_utils.decode(rles).any(axis=2) if rles else np.zeros(labels.shape, bool)
+            for a, b, _ in pairs:
+                n = gt[f][0][b] - GT_ID0
+                ys, xs = np.nonzero(labels == n)
+                if not len(xs):
+                    continue
+                box = (
+                    slice(max(ys.min() - PAD_PX, 0), ys.max() + PAD_PX),
+                    slice(max(xs.min() - PAD_PX, 0), xs.max() + PAD_PX),
+                )
+                truth = labels[box] == n
+                m = ceiling_masks(truth, (labels[box] > 0) & ~truth, img[box]).get("local")
+                if m is None:
+                    continue
+                own = mask_utils.decode(rles[a]).astype(bool)
+                full = np.zeros(labels.shape, bool)
+                full[box] = m
+                full &= ~(taken & ~own)  # disjoint from the other predictions
+                taken = (taken & ~own) | full
+                rles[a] = mask_utils.encode(np.asfortranarray(full.view(np.uint8)))
+        better[f] = (pids, cls, rles)
+    return float(hota_assa(gt, pred, n_frames).mean()), float(hota_assa(gt, better, n_frames).mean())
 
 
 def score_scene(
@@ -256,6 +301,15 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("drives", nargs="+", type=Path, metavar="DRIVE")
     ap.add_argument("--frames", default=",".join(map(str, FRAMES)), help="frame numbers, comma-separated")
+    ap.add_argument(
+        "--assa",
+        type=Path,
+        nargs="*",
+        default=None,
+        metavar="OUT",
+        help="replay outputs, one per DRIVE: "
+        "also their AssA with the matched crop masks replaced by the local ceiling's after JPEG",
+    )
     ap.add_argument("--images", default="raw,jpeg", help=f"comma-separated, of {', '.join(IMAGES)}")
     ap.add_argument("--exg", action="append", default=[], metavar="KEY=VALUE", help="ExgConfig override (repeatable)")
     args = ap.parse_args(argv)
@@ -268,19 +322,27 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, TypeError) as e:
         print(f"mask_errors: bad --frames, --images or --exg: {e}", file=sys.stderr)
         return 2
-    rows = []
+    if args.assa is not None and len(args.assa) != len(args.drives):
+        print("mask_errors: --assa needs one replay output folder per DRIVE", file=sys.stderr)
+        return 2
+    rows, assa = [], []
     try:
-        for drive in args.drives:
+        for i, drive in enumerate(args.drives):
             scene = load_scene(drive)
             bad = [k for k in frames if not 0 <= k < len(scene.traj)]
             if bad:
                 raise InputError(f"{drive}: frames {bad} not in the drive (0..{len(scene.traj) - 1})")
             for image, r in score_scene(scene, frames, seg, images).items():
                 rows.append((drive.name, image, r))
+            if args.assa is not None:
+                assa.append((drive.name, *ceiling_assa(scene, args.assa[i], drive)))
     except InputError as e:
         print(f"mask_errors: {e}", file=sys.stderr)
         return 2
     print(markdown(rows))
+    if assa:
+        print("\n| drive | AssA as scored | AssA, matched crop masks the local ceiling's (JPEG) |\n|---|---:|---:|")
+        print("\n".join(f"| {d} | {a:.1f} | {b:.1f} |" for d, a, b in assa))
     return 0
 
 

@@ -7,11 +7,12 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import polars as pl
 import pytest
 
 from analysis import mask_errors as me
 from replay.simulate.config import SimConfig
-from replay.simulate.core import build_scene
+from replay.simulate.core import build_scene, simulate
 from tracking.segment.exg import ExgSegmenter
 
 
@@ -78,3 +79,23 @@ def test_command_bad_input_is_one_line_exit_2(tmp_path: Path, capsys: pytest.Cap
     assert "invalid literal" in capsys.readouterr().err
     assert me.main([str(tmp_path), "--images", "png"]) == 2
     assert "--images must be of raw, jpeg, jpeg444" in capsys.readouterr().err
+
+
+def test_ceiling_assa_of_a_replay_that_is_the_truth(tmp_path: Path) -> None:
+    cfg = SimConfig(stage="seedling", frames=3, seed=3, realism="field", format="folder")
+    drive = simulate(tmp_path / "drive", cfg).outdir
+    out = tmp_path / "out"
+    out.mkdir()
+    lines = [ln for ln in (drive / "gt.txt").read_text().splitlines() if ln.split()[2] == "1"]  # the crop
+    (out / "tracks.txt").write_text("\n".join(lines) + "\n")
+    ids = sorted({int(ln.split()[1]) for ln in lines})
+    pl.DataFrame({"track_id": ids, "plant_id": ids}).write_parquet(out / "observations.parquet")
+    pl.DataFrame({"plant_id": ids}).write_parquet(out / "plants.parquet")
+    scored, ceiling = me.ceiling_assa(build_scene(cfg), out, drive)
+    assert scored == pytest.approx(100.0)  # the truth's own masks
+    assert 50.0 < ceiling < 100.0  # the rim test's masks after JPEG are not the truth
+
+
+def test_assa_needs_one_output_per_drive(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert me.main([str(tmp_path), str(tmp_path), "--assa", str(tmp_path)]) == 2
+    assert "one replay output folder per DRIVE" in capsys.readouterr().err
