@@ -219,7 +219,7 @@ def test_rim_follows_half_cover_on_lit_and_shadowed_ground():
         m = inst.full_mask(0)
         return {"lit": m[40:90].all(axis=0), "dark": m[110:170].all(axis=0)}
 
-    for cfg in (ExgConfig(rim_cover=0.5), ExgConfig(rim_cover=0.5, rim_window_px=15)):  # the crop's means, a box's
+    for cfg in (ExgConfig(rim_cover=0.5, rim_window_px=0), ExgConfig(rim_cover=0.5)):  # the crop's means, a box's
         for side, full in columns(cfg).items():
             assert full[79] and full[160] and full[100], (side, cfg.rim_window_px)
             assert not full[78] and not full[161], (side, cfg.rim_window_px)

@@ -84,8 +84,8 @@ def test_segmenter_gives_the_same_masks_either_way(monkeypatch: pytest.MonkeyPat
     image = _scene(2, seed=3)[0]
     real = REAL / "lettucemots_0003_000000.jpg"
     frames = [image] + ([cv2.imread(str(real))] if real.exists() else [])
-    # half cover (default), in a box, the index
-    for seg in (ExgSegmenter(), ExgSegmenter(ExgConfig(rim_window_px=15)), ExgSegmenter(ExgConfig(rim_cover=None))):
+    # half cover in a box (default), over the crop, the index
+    for seg in (ExgSegmenter(), ExgSegmenter(ExgConfig(rim_window_px=0)), ExgSegmenter(ExgConfig(rim_cover=None))):
         with monkeypatch.context() as mp:
             fast = [seg(f) for f in frames]
             mp.setattr(exg, "block_factor", lambda *a: 0)  # the piece-by-piece path

@@ -24,8 +24,8 @@ Pipeline (``ExgSegmenter.__call__``):
 7. The instance masks are the pieces upsampled, with their rim (2 work pixels wide) re-tested at full
    resolution (``refine=True``: sharp edges at a fraction of a full-resolution pass), or just upsampled.
    The rim test (default ``rim_cover=0.5``) is linear mixing: a pixel at least half leaf, between the leaf's
-   and the ground's mean un-normalised index in the crop (or around it, ``rim_window_px``), so the outline
-   sits at half cover beside lit soil and in a shadow alike (``rim_cover=0``: index > ``t``, which keeps
+   and the ground's mean un-normalised index around it (an ``rim_window_px`` box, 11 px; 0: over the crop),
+   so the outline sits at half cover beside lit soil and in a shadow alike (``rim_cover=0``: index > ``t``, which keeps
    mixed pixels over dark ground; ``## Seedling masks`` in docs/BENCHMARKS.md). Where the frame is exactly
    2 (4, 8) times the work resolution, the rim is tested for all pieces at once, only its full-resolution
    pixels (:mod:`tracking.segment.rim`; the same masks as piece by piece).
@@ -84,7 +84,7 @@ class ExgConfig:
     keep_area_px: int = 100  # pieces this large, clear of the edge, stay whatever the median (≈ 2 cm²: weeds)
     refine: bool = True  # re-test each mask's rim at full resolution (sharper edges, ~1-3 ms)
     rim_cover: float | None = 0.5  # a rim pixel is plant if this share leaf by linear mixing (0 or None: index > t)
-    rim_window_px: int = 0  # ... between the leaf's and the ground's mean index in the crop (0), or in this box (px)
+    rim_window_px: int = 11  # ... between the leaf's and the ground's mean index in this box (px), or the crop (0)
 
     def __post_init__(self) -> None:
         if self.index not in _INDEX_WEIGHTS:
