@@ -24,7 +24,7 @@ Pipeline (``ExgSegmenter.__call__``):
 7. The instance masks are the pieces upsampled, with their rim (2 work pixels wide) re-tested at full
    resolution (``refine=True``: sharp edges at a fraction of a full-resolution pass), or just upsampled.
    The rim test (default ``rim_cover=0.5``) is linear mixing: a pixel at least half leaf, between the leaf's
-   and the ground's mean un-normalised index around it (an ``rim_window_px`` box, 11 px; 0: over the crop),
+   and the ground's mean un-normalised index around it (a ``rim_window_px`` box, 11 px; 0: over the crop),
    so the outline sits at half cover beside lit soil and in a shadow alike (``rim_cover=0``: index > ``t``, which keeps
    mixed pixels over dark ground; ``## Seedling masks`` in docs/BENCHMARKS.md). Where the frame is exactly
    2 (4, 8) times the work resolution, the rim is tested for all pieces at once, only its full-resolution
