@@ -1,7 +1,8 @@
 """Where a plant mask's IoU goes, before and after JPEG: the segmenter's wrong pixels, and what a rim test
 could reach at best.
 
-python -m analysis.mask_errors DRIVE [DRIVE ...] [--frames 5,45,85,125,165,205] [--exg KEY=VALUE ...]
+python -m analysis.mask_errors DRIVE [DRIVE ...] [--frames 5,45,85,125,165,205] [--images raw,jpeg,jpeg444]
+    [--exg KEY=VALUE ...] [--assa OUT [OUT ...]]
 
 Each ``DRIVE`` is a simulated drive (its ``scene.json``). Its frames are rendered again before JPEG
 (``Scene.render``) and JPEG'd as the drive was (quality ``JPEG_QUALITY``, OpenCV's 4:2:0 chroma), both
@@ -20,7 +21,9 @@ the same quality with full-resolution chroma):
 - ceilings (they read the truth): the rim test of half cover on the truth's outline +-2 px, the rest
   the truth, with the leaf and ground means taken from the truth (leaf 2.5 px inside, ground 3-8 px
   out, no other plant): over the whole plant (``plant``), in a 7 px box around each pixel (``local``),
-  and the same local test on luma instead of the index (``luma``).
+  and the same local test on luma instead of the index (``luma``);
+- with ``--assa``, one replay output folder per drive: its AssA as scored and with every matched crop mask
+  replaced by the ``local`` ceiling's after JPEG (every frame of the drive).
 """
 
 from __future__ import annotations
