@@ -138,3 +138,23 @@ def test_sector_far_binning_only_outer_pixels_gives_the_same_numbers(inner: floa
     part |= rho < 3
     far = sector_far(dy[part], dx[part], rho[part], 36, 4.0)
     assert np.array_equal(far, _far_all(dy[part], dx[part], rho[part], 36))
+
+
+def test_weed_straddling_the_plants_rim_is_split_off() -> None:
+    m = np.zeros((240, 240), np.uint8)
+    _disc(m, (100, 120), 50)  # the plant
+    _disc(m, (160, 120), 15)  # a weed centred at 1.2 plant radii: half of it inside the plant's outline
+    out = split_lobes(_one(m))
+    assert len(out) == 2
+    weed = out.masks[int(np.argmin([k.sum() for k in out.masks]))]
+    assert 0.3 * np.pi * 15**2 < weed.sum() < 1.2 * np.pi * 15**2
+    assert sum(int(k.sum()) for k in out.masks) == int(m.sum())
+
+
+def test_many_pieces_beyond_the_reach_are_the_plants_leaves() -> None:
+    m = np.zeros((240, 240), np.uint8)
+    _disc(m, (120, 120), 50)
+    for a in np.linspace(0, 2 * np.pi, 3, endpoint=False):  # three rim bumps all round: leaves, not weeds
+        _disc(m, (int(120 + 60 * np.cos(a)), int(120 + 60 * np.sin(a))), 15)
+    assert neighbour_pieces(m.astype(bool)) is None
+    assert neighbour_pieces(m.astype(bool), LobeConfig(max_pieces=3)) is not None

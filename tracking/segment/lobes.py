@@ -14,7 +14,9 @@ nearest seed, the body's core or a neighbour's (a Voronoi cut). A neighbour touc
 stretch (at most ``max_neck`` times the root of its area), where a plant's own leaf cut at the reach is cut
 across its whole width: only such neighbours become instances of their own, everything else stays with the
 body. Detections under ``min_body_px`` are left whole (a seedling's leaves and cotyledons have no round
-body to measure; splitting them cuts the plant). Heads are split too: touching row neighbours are cut apart
+body to measure; splitting them cuts the plant). More than ``max_pieces`` pieces beyond the reach are the plant's
+own leaves reaching out all round (a weed or two against a plant stand in one or two places): left whole.
+Heads are split too: touching row neighbours are cut apart
 before (the segmenter's split, :mod:`tracking.fragments`), so what a head's detection holds beyond its body
 is a weed, not a neighbour's leaves (``max_body_px`` leaves larger detections whole; default: no bound).
 Crop or weed is then the crop rows' call
@@ -42,8 +44,9 @@ class LobeConfig:
     max_body_px: int | None = None  # larger detections are left whole (None: no bound)
     min_area_px: int = 100  # a neighbour has this many pixels at least (≈ 2 cm² at 1.4 mm/px, as keep_area_px)
     max_share: float = 0.35  # ... and at most this share of the rest (a plant's halves stay together)
-    reach: float = 1.5  # vegetation farther than this times the body's radius from its core is beyond it
-    max_neck: float = 1.2  # a neighbour touches the body along at most this times the root of its area (px)
+    reach: float = 1.2  # vegetation farther than this times the body's radius from its core is beyond it
+    max_neck: float = 1.6  # a neighbour touches the body along at most this times the root of its area (px)
+    max_pieces: int = 2  # more pieces beyond the reach than this: the plant's own leaves reaching out all round
     sectors: int = 36  # the body's radius: the median over these angular sectors of its farthest pixel
     step: int = 2  # measured on every step-th pixel each way (the segmenter works at half resolution too)
 
@@ -53,8 +56,8 @@ class LobeConfig:
             raise ValueError("lobes: need 0 <= min_body_px <= max_body_px, min_area_px >= 1")
         if not 0 < self.max_share < 1 or self.reach <= 0:
             raise ValueError("lobes: need 0 < max_share < 1, reach > 0")
-        if self.sectors < 4 or self.step < 1:
-            raise ValueError("lobes: need sectors >= 4, step >= 1")
+        if self.sectors < 4 or self.step < 1 or self.max_pieces < 1:
+            raise ValueError("lobes: need sectors >= 4, step >= 1, max_pieces >= 1")
 
 
 def _far(dy: np.ndarray, dx: np.ndarray, rho: np.ndarray, sectors: int) -> np.ndarray:
@@ -107,6 +110,8 @@ def neighbour_pieces(mask: np.ndarray, cfg: LobeConfig = LobeConfig()) -> np.nda
     n, cc, stats, _ = cv2.connectedComponentsWithStats(far, connectivity=8, ltype=cv2.CV_32S)
     area = stats[:, cv2.CC_STAT_AREA].astype(np.float64)
     area[0] = 0.0
+    if int((area >= min_px).sum()) > cfg.max_pieces:
+        return None  # leaves reaching out all round, not a neighbour or two
     keep = (area >= min_px) & (area <= cfg.max_share * (ys.size - area))
     if not keep.any():
         return None
