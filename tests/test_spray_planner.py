@@ -7,6 +7,7 @@ import numpy as np
 from replay.geometry import SprayConfig
 from replay.stages.spray import SprayPlanner
 from tests.replay_fakes import H, pass_frames
+from tracking.rowplants import off_line_at_place
 from tracking.rows import RowConfig
 
 GSD_M = 0.003  # 3 mm/px: the fake image's two rows lie 0.3 m apart
@@ -138,3 +139,25 @@ def test_with_no_rows_to_find_a_small_plant_is_sprayed_after_the_first_refit():
         sprayed |= {e.plant_id for e in planner.update(tf)}
     assert planner.rows is not None and not planner.rows.fit.found
     assert small <= sprayed
+
+
+def test_a_crop_sized_plant_beside_a_row_plant_off_its_line_is_not_sprayed():
+    # row 0's plants stand 60 px (0.18 m) apart on x 40; a weed as big as they are stands 14 px (0.042 m, within
+    # the row tolerance) off the line, 15 px along from row 0's 8th plant and before it: at that plant's place
+    field = _two_rows(60.0, 200.0, 14)
+    weed = np.array([[54.0, 200.0 + 60.0 * 7 - 15.0]])  # the row plant crosses after it: no guard
+    camera_y = np.arange(100) * 12.0
+    assert _planned(np.vstack([field, weed]), camera_y) == _planned(field, camera_y)
+    # the same plant off its line between two row plants (half the spacing from each) is sprayed
+    between = np.array([[54.0, 200.0 + 60.0 * 7.5]])
+    assert len(field) + 1 in _planned(np.vstack([field, between]), camera_y)
+
+
+def test_off_line_at_place() -> None:
+    along, offset = np.array([0.0, 0.02, 0.3]), np.array([0.001, 0.04, 0.0])
+    row, area = np.array([0, 0, 0]), np.array([100.0, 100.0, 100.0])
+    assert off_line_at_place(along, offset, row, area, 1, 0.05, 0.4)  # beside plant 0, off the line
+    assert not off_line_at_place(along, offset, row, area, 0, 0.05, 0.4)  # the plant on the line
+    assert not off_line_at_place(along, offset, row, np.array([30.0, 100.0, 100.0]), 1, 0.05, 0.4)  # 0 too small
+    assert not off_line_at_place(along, offset, np.array([0, -1, 0]), area, 1, 0.05, 0.4)  # off every row
+    assert not off_line_at_place(along, offset, row, area, 1, 0.01, 0.4)  # farther along than one place

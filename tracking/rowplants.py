@@ -7,6 +7,8 @@ plant), unless :func:`lonely` (alone in an empty place of the row: a crop plant 
 plant). The offline pass (``replay/finalize.py``) labels these plants not crop; the spray planner
 (``replay/stages/spray.py``) does not spray one small at a taken place.
 :func:`merged_slack`: how far a weed merged into a crop plant's blob may have pulled its centroid.
+:func:`off_line_at_place`: sharing its place along the row with a plant as big nearer the row's line (a
+crop-sized weed beside a crop plant, which the spray planner does not spray).
 """
 
 from __future__ import annotations
@@ -106,3 +108,17 @@ def merged_slack(area_px: np.ndarray, crop: np.ndarray, gsd_m: float, scale: flo
     a = area[big]
     out[big] = scale * (a - typical) / a * np.sqrt(a / np.pi) * gsd_m
     return out
+
+
+def off_line_at_place(along: np.ndarray, offset: np.ndarray, row: np.ndarray, area: np.ndarray, i: int,
+                      gap_m: float, min_share: float) -> bool:  # fmt: skip
+    """Whether plant ``i`` on a row (``row`` >= 0) shares its place along it (closer than ``gap_m``) with
+    another plant of that row nearer the row's line (``offset``) and at least ``min_share`` of its ``area``:
+    of two plants at one place of a row the crop plant is the one on the line, so the other is a weed."""
+    along, offset, area = (np.asarray(v, np.float64).ravel() for v in (along, offset, area))
+    row = np.asarray(row).ravel()
+    if row[i] < 0 or not (np.isfinite(along[i]) and np.isfinite(offset[i]) and gap_m > 0):
+        return False
+    other = np.arange(row.size) != i
+    same = other & (row == row[i]) & (np.abs(along - along[i]) < gap_m)
+    return bool((same & (np.abs(offset) < abs(offset[i])) & (area >= min_share * area[i])).any())

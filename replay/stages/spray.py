@@ -29,6 +29,9 @@ so far, or — where that is off every row — by where its complete sightings h
 weight ``RECENT_WEIGHT``), if it is crop-sized (``rows.min_area_share`` of the median plant sprayed lately, so a
 leaf cut off its plant and tracked beside it is not): a track may begin on a weed or on a cap at the image edge
 (whose position is a guess) before the plant enters whole, and that start must not make the plant a weed.
+Nor is a plant crop that shares its place along its row (closer than ``rows.same_place_share`` of the spacing)
+with a complete crop plant in view at least ``rows.min_area_share`` of its size and nearer the row's line
+(:func:`~tracking.rowplants.off_line_at_place`): a crop-sized weed beside a crop plant; it is held for good.
 
 A plant ID is sprayed at most once, so a re-identified plant is never sprayed again. A plant whose ID
 changed, or a fragment of a plant tracked beside it, would be: with ``guard`` (the default) a crossing
@@ -47,7 +50,6 @@ plants themselves (median image shift of plants tracked from one frame to the ne
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -55,8 +57,9 @@ import numpy as np
 from replay.geometry import SprayConfig, px_to_cm2
 from replay.records import TrackedFrame
 from replay.stages.deadreckon import DeadReckoning
+from replay.stages.spray_events import SprayEvent, Suppressed
 from tracking.online_rows import OnlineRows
-from tracking.rowplants import small_at_taken_place, undersized
+from tracking.rowplants import off_line_at_place, small_at_taken_place, undersized
 from tracking.rows import OFF_ROW, RowConfig, label_rows
 
 __all__ = ["SprayConfig", "SprayEvent", "SprayPlanner", "SprayStage", "Suppressed", "nozzle_index"]
@@ -64,43 +67,6 @@ __all__ = ["SprayConfig", "SprayEvent", "SprayPlanner", "SprayStage", "Suppresse
 RECENT_WEIGHT = 0.25  # weight of the newest complete sighting in a plant's recent position (about its last 4-8)
 START_STRADDLE = 0.5  # in the first frame, a plant this share of its equivalent radius past the line straddles it
 RECENT_SPRAYS = 200  # the crop's size: the median area of the plants sprayed last
-
-
-@dataclass(frozen=True)
-class SprayEvent:
-    """One planned spray."""
-
-    frame: int
-    t_ns: int
-    plant_id: int
-    nozzle: int
-    dose_ml: float | None
-    area_cm2: float | None
-    area_px: float
-    x_px: float
-    y_px: float
-    along_m: float | None
-    across_m: float | None
-    ground_x: float  # the position used for double detection (field metres, or dead-reckoned pixels)
-    ground_y: float
-    suspected_double: bool
-    double_of: int | None  # the earlier-sprayed plant this spray is close to
-    line: str  # "field" or "image": how the nozzle line was tested
-
-
-@dataclass(frozen=True)
-class Suppressed:
-    """A crossing that did not fire: within a plant radius of a plant already sprayed."""
-
-    frame: int
-    plant_id: int  # the track that crossed
-    near: int  # the plant already sprayed
-    distance: float  # between their ground positions (metres, or dead-reckoned pixels)
-    radius: float  # the guard radius it was within (same unit)
-
-    def row(self) -> dict[str, Any]:
-        return {"frame": self.frame, "plant_id": self.plant_id, "near": self.near,
-                "distance": round(self.distance, 4), "radius": round(self.radius, 4)}  # fmt: skip
 
 
 def nozzle_index(x_from_centre_px: np.ndarray, width_px: float, count: int) -> np.ndarray:
@@ -241,6 +207,13 @@ class SprayPlanner:
                 if small is None and start:  # its row cannot tell: the crop plants in view do
                     small = self._small_in_view(areas[i], shape.area[view & (np.arange(len(ids)) != i)])
                 crop[i] = not small
+            if found and crossed:  # of two plants at one place of a row, the one off the line is a weed
+                last = self._last_complete_area
+                size = np.array([last.get(int(p), float(a)) for p, a in zip(ids, shape.area, strict=True)])
+                others = np.asarray(shape.complete, bool) & crop & ~np.isin(ids, list(self._held))
+                for i in [i for i in crossed if crop[i] and self._off_line(i, ground_m, others, size)]:
+                    crop[i] = False
+                    self._held.add(int(ids[i]))
         beside = self._beside_bigger(ids, ground, crop, crossed, shape.area, use_field) if crossed else set()
         out = []
         for i in sorted(crossed, key=lambda k: -areas[k]):  # the largest first: a fragment beside it is held
@@ -342,6 +315,24 @@ class SprayPlanner:
         small = small_at_taken_place(area, both[on, 0], np.zeros(area.size, np.int64), taken, cfg.min_area_share,
                                      cfg.same_place_share, cfg.place_m, taken)  # fmt: skip
         return bool(small[0])
+
+    def _off_line(self, i: int, xy_m: np.ndarray, others: np.ndarray, area: np.ndarray) -> bool:
+        """Plant ``i`` at one place of its row with a plant in view (``others``) as big (``rows.min_area_share``)
+        nearer the row's line (:func:`~tracking.rowplants.off_line_at_place`): one place is closer along the
+        row than ``rows.same_place_share`` of the median gap between its plants sprayed lately (3 at least)."""
+        assert self.rows is not None
+        cfg, fit = self.rows.cfg, self.rows.fit
+        idx = np.flatnonzero(others | (np.arange(others.size) == i))
+        lab = label_rows(fit, xy_m[idx, 0], xy_m[idx, 1], cfg)
+        me = int(np.searchsorted(idx, i))
+        sprayed = np.array([p for p, _ in self._recent_sprays]).reshape(-1, 2)
+        along = np.sort(sprayed[label_rows(fit, sprayed[:, 0], sprayed[:, 1], cfg).row == lab.row[me], 0])
+        gaps = np.diff(along)
+        gaps = gaps[gaps > cfg.place_m]
+        if lab.row[me] == OFF_ROW or gaps.size < 2:
+            return False
+        gap = cfg.same_place_share * float(np.median(gaps))
+        return off_line_at_place(xy_m[idx, 0], lab.row_offset_m, lab.row, area[idx], me, gap, cfg.min_area_share)
 
     def _small_in_view(self, area_px: float, view_px: np.ndarray) -> bool:
         """Under ``rows.min_area_share`` of the median complete crop plant in view (at least 3 of them): at
