@@ -25,7 +25,9 @@ Measures per drive:
   (no pixel within ``TOUCH_PX`` of a crop mask) in at least one frame; the rest, **touching**, lie under or against
   a crop plant's leaves whenever seen, where a vegetation threshold sees one plant. **weed precision**: the share
   of ``weeds.parquet`` rows that match a true weed, volunteer or next-bed plant most often (the rest match a crop
-  plant, a piece of one, or nothing). Weed scoring: :mod:`analysis.weed_score`.
+  plant, a piece of one, or nothing). ``weed_recall_visible`` (JSON only): the weed recall over the weeds whose
+  visible part is over 2 cm² in ≥ 5 frames (``weeds_visible`` of them). Weed scoring: :mod:`analysis.weed_score`;
+  why each missed weed was missed: :mod:`analysis.weed_misses`.
 - **HOTA / AssA**: TrackEval on the crop plants under their final (stitched) IDs; ``online`` is ``tracks.txt``
   (online IDs, weeds included).
 - **sprayed once**: of the true plants whose centroid crosses the nozzle line, the share sprayed exactly once
@@ -57,7 +59,16 @@ from scipy.optimize import linear_sum_assignment
 from analysis.audit_gt import audit_ground_truth
 from analysis.benchdoc import publish
 from analysis.evaluate import evaluate_rows, read_rows, rows_under_final_ids
-from analysis.weed_score import CROP_CLASS, MIN_GT_FRAMES, WEED_CLASS, touching_crop, weed_precision, weed_recall
+from analysis.weed_score import (
+    CROP_CLASS,
+    MIN_GT_FRAMES,
+    MIN_WEED_CM2,
+    WEED_CLASS,
+    touching_crop,
+    visible_weeds,
+    weed_precision,
+    weed_recall,
+)
 from replay.session import ReplayConfig, replay_drive
 from replay.simulate import SimConfig, simulate
 from replay.simulate.config import MOTIONS, STAGES
@@ -136,6 +147,7 @@ def measure(drive_dir: Path, out: Path) -> dict[str, Any]:
 
     gw_path = drive_dir / "gt_weeds.parquet"
     (recall, n_weeds), (next_recall, n_next), (apart_recall, n_apart) = (None, 0), (None, 0), (None, 0)
+    visible_recall, n_visible = None, 0
     precision = None
     if gw_path.is_file():
         precision = weed_precision(weeds, per_track)
@@ -143,6 +155,11 @@ def measure(drive_dir: Path, out: Path) -> dict[str, Any]:
         recall, n_weeds = weed_recall(gw, weed_frames, weeds, per_track)
         next_recall, n_next = weed_recall(gw, weed_frames, weeds, per_track, neighbours=True)
         apart_recall, n_apart = weed_recall(gw, weed_frames, weeds, per_track, leave_out=touching_crop(every))
+        scene = drive_dir / "scene.json"
+        gsd_mm = float(json.loads(scene.read_text()).get("gsd_mm") or 0.0) if scene.is_file() else 0.0
+        if gsd_mm > 0:
+            hidden = set(weed_frames) - visible_weeds(every, 100.0 * MIN_WEED_CM2 / gsd_mm**2)
+            visible_recall, n_visible = weed_recall(gw, weed_frames, weeds, per_track, leave_out=hidden)
 
     sprays = pl.read_parquet(out / "spray_log.parquet")
     gtv = audit_ground_truth(sprays, summary, drive_dir, out / "tracks.txt")
@@ -164,6 +181,8 @@ def measure(drive_dir: Path, out: Path) -> dict[str, Any]:
         "weeds_truth": n_weeds,
         "weed_recall_apart": apart_recall,
         "weeds_apart": n_apart,
+        "weed_recall_visible": visible_recall,  # JSON only: over the weeds over 2 cm² in view in >= 5 frames
+        "weeds_visible": n_visible,
         "next_bed_recall": next_recall,
         "next_bed_truth": n_next,
         "HOTA": m_final["HOTA"],

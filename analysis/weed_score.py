@@ -6,6 +6,9 @@
   for the neighbouring beds' plants (``kind`` neighbour).
 - **apart** (:func:`touching_crop`): the weeds clear of every crop plant (no pixel within ``TOUCH_PX`` of a crop
   mask) in at least one frame; the others lie under or against a crop plant's leaves whenever seen.
+- **visible** (:func:`visible_weeds`): the weeds whose visible part is over 2 cm² in ≥ 5 frames (``area_cm2`` is
+  the whole plant: one under a crop plant's leaves may never be that large in view); ``bench_fields``' JSON has
+  the recall over these (``weed_recall_visible``).
 - **weed precision** (:func:`weed_precision`): the share of ``weeds.parquet`` rows that match a true weed,
   volunteer or neighbouring bed's plant (class 2 of ``gt.txt``) most often: rows matching a crop plant (or a
   piece of one) or nothing (soil, plastic, a leaf split off a plant) are not weeds found.
@@ -60,6 +63,17 @@ def touching_crop(every: dict[int, Any], touch_px: int = TOUCH_PX) -> set[int]:
             if not (mask_utils.decode(rles[k]).astype(bool) & grown).any():
                 apart.add(ids[k])
     return seen - apart
+
+
+def visible_weeds(every: dict[int, Any], min_px: float, min_frames: int = MIN_GT_FRAMES) -> set[int]:
+    """The weeds (class 2) whose visible mask has at least ``min_px`` pixels in at least ``min_frames`` frames."""
+    frames: Counter = Counter()
+    for ids, classes, rles in every.values():
+        weeds = [k for k, c in enumerate(classes) if c == WEED_CLASS]
+        if weeds:
+            area = mask_utils.area([rles[k] for k in weeds])
+            frames.update(ids[k] for k, a in zip(weeds, area, strict=True) if a >= min_px)
+    return {w for w, n in frames.items() if n >= min_frames}
 
 
 def weed_recall(gt_weeds: pl.DataFrame, weed_frames: Counter, weeds: pl.DataFrame, per_track: dict[int, Counter],

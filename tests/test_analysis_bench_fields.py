@@ -9,7 +9,7 @@ import polars as pl
 
 from analysis.bench_fields import class_rows, markdown, match_tracks
 from analysis.evaluate import _rows_from_instances
-from analysis.weed_score import touching_crop, weed_precision, weed_recall
+from analysis.weed_score import touching_crop, visible_weeds, weed_precision, weed_recall
 from tracking.instances import Instances
 
 
@@ -106,3 +106,17 @@ def test_weed_precision_is_the_share_of_weed_rows_matching_a_true_weed():
     rows = pl.DataFrame({"weed_id": [20, 21, 22, 23], "track_ids": ["8", "7", "5", "99"]})
     assert weed_precision(rows, per_track) == 0.5  # 8 and 5 match weeds; 7 the crop plant, 99 nothing
     assert weed_precision(rows.head(0), per_track) is None
+
+
+def test_visible_weeds_are_over_the_size_in_view_in_five_frames():
+    frames = {}
+    for f in range(6):
+        ids = [2001, 2002, 2003]
+        boxes = [(0, 0, 12, 12), (20, 0, 24, 4) if f else (20, 0, 32, 12), (40, 0, 52, 12)]  # 2002 hidden but once
+        inst = _frame(boxes if f < 5 else boxes[:2])  # 2003 gone from frame 5: in view 5 frames
+        inst.classes[:] = 2
+        frames[f] = (np.array(ids if f < 5 else ids[:2]), inst)
+    every = _rows_from_instances(frames)
+    assert visible_weeds(every, 100.0) == {2001, 2003}
+    assert visible_weeds(every, 100.0, min_frames=6) == {2001}
+    assert visible_weeds(every, 10.0) == {2001, 2002, 2003}
