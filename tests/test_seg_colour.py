@@ -10,6 +10,7 @@ import pytest
 
 from tracking.instances import Instances
 from tracking.segment.colour import ColourConfig, split_colours
+from tracking.segment.lobes import LobeConfig
 
 PALE = (110.0, 170.0, 150.0)  # BGR: a pale yellow-green crop
 DEEP = (60.0, 140.0, 70.0)  # a deeper, bluer green weed
@@ -164,7 +165,10 @@ def test_the_tracker_config_switches_the_colour_split_in_the_pipeline() -> None:
 
     field = preset("field")
     assert tracked(field) == [2, 2, 2]
-    assert tracked(dataclasses.replace(field, colours=ColourConfig(enabled=False))) == [1, 1, 1]
+    # the weed lies at the plant's rim, so the lobe split cuts it off too: with that off, only the colour split does
+    no_lobes = dataclasses.replace(field, lobes=LobeConfig(enabled=False))
+    assert tracked(no_lobes) == [2, 2, 2]
+    assert tracked(dataclasses.replace(no_lobes, colours=ColourConfig(enabled=False))) == [1, 1, 1]
 
 
 def _fit_reference(xb: np.ndarray, xr: np.ndarray, of: np.ndarray, w: np.ndarray, n: int) -> tuple[np.ndarray, ...]:
