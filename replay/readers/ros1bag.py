@@ -1,23 +1,24 @@
 """ROS 1 bags (format 2.0), read record by record so that damage costs only what it touches.
 
 A bag is ``#ROSBAG V2.0\\n``, a bag header record (index position, counts), chunks (each holding
-connection and message records, compressed with none, bz2 or lz4) each followed by index records, then
-the index: connections and chunk infos. Every record is ``header_len, header, data_len, data``.
+connection and message records, compressed with none, bz2 or lz4) each followed by its index data
+records, then the index: connections and chunk infos. Every record is ``header_len, header, data_len, data``.
 
-With an intact index, each chunk of the chunk infos is read on its own: a damaged one is skipped and
-its per-connection counts (from the index) keep frame numbers right. Without one (a truncated bag: the
-index is written last) the data section is walked record by record: every whole chunk before the cut is
-read and the loss is reported. No length in the file is trusted: a record must lie inside the file, and
-a chunk's uncompressed size must pass :meth:`replay.limits.Limits.chunk_allowed` before anything is
-allocated; decompression is bounded by that size. Messages come out in time order (chunks are merged on
-their first times, so memory holds about one chunk). Deserialization is rosbags' (``rosbags_ros1``).
+The data section is always walked record by record, whatever the index says: the chunks carry their own
+connections, and each is followed by index data records. The bag's index only serves where it agrees with
+the data: :meth:`channels` without a pass, and a third voice when a chunk and its index data disagree or
+a chunk is lost (:mod:`replay.readers.ros1check`: frame numbers after a skipped chunk stay right). A
+record that does not parse is stepped over to the next plausible one (``find_record``). No length in the
+file is trusted: a record must lie inside the file, and a chunk's uncompressed size must pass
+:meth:`replay.limits.Limits.chunk_allowed` before anything is allocated; decompression is bounded by that
+size. Messages come out in time order (chunks are merged on their first times, so memory holds about one
+chunk). Deserialization is rosbags' (``rosbags_ros1``).
 """
 
 from __future__ import annotations
 
 import bz2
 import heapq
-import struct
 from collections.abc import Callable, Collection, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,85 +28,40 @@ from replay.limits import ClaimError, Limits
 from replay.readers import ChannelInfo, Damage, RawMessage
 from replay.readers.chunkbuf import ChunkBuffers
 from replay.readers.deserialize import COMPRESSED_IMAGE_TYPES, compressed_image_ros1, rosbags_ros1
+from replay.readers.ros1check import Entries, check_read, check_skipped
+from replay.readers.ros1index import Conn, Index, conn_of, consistent, read_index, record_at
+from replay.readers.ros1records import (
+    OP_BAG,
+    OP_CHUNK,
+    OP_CONN,
+    OP_INDEX,
+    OP_MSG,
+    RecordError,
+    field_int,
+    field_time,
+    find_record,
+    head_at,
+    index_entries,
+    op_of,
+    records,
+    runs_past,
+)
 from tracking.errors import DecodeError, DriveError, Warnings
 
+__all__ = ["MAGIC", "RecordError", "Ros1File", "records"]
+
 MAGIC = b"#ROSBAG V2.0\n"
-OP_MSG, OP_BAG, OP_INDEX, OP_CHUNK, OP_CHUNK_INFO, OP_CONN = 2, 3, 4, 5, 6, 7
-_U32 = struct.Struct("<I")
-
-
-class RecordError(ValueError):
-    """A record that cannot be parsed; ``past_end``: it runs past the end of its container."""
-
-    def __init__(self, message: str, past_end: bool = False) -> None:
-        super().__init__(message)
-        self.past_end = past_end
-
-
-def _fields(buf: bytes | memoryview) -> dict[str, bytes]:
-    """``name=value`` fields of a record header (or of a connection's data)."""
-    out: dict[str, bytes] = {}
-    pos, n = 0, len(buf)
-    while pos < n:
-        if pos + 4 > n:
-            raise RecordError("a header field length is cut short")
-        (size,) = _U32.unpack_from(buf, pos)
-        pos += 4
-        if size > n - pos:
-            raise RecordError(f"a header field claims {size} bytes, {n - pos} are left")
-        name, sep, value = bytes(buf[pos : pos + size]).partition(b"=")
-        if not sep:
-            raise RecordError("a header field without '='")
-        out[name.decode("latin-1")] = value
-        pos += size
-    return out
-
-
-def _int(h: dict[str, bytes], name: str, size: int) -> int:
-    v = h.get(name)
-    if v is None or len(v) != size:
-        raise RecordError(f"header field {name!r} missing or not {size} bytes")
-    return int.from_bytes(v, "little")
-
-
-def _time(h: dict[str, bytes], name: str) -> int:
-    v = h.get(name)
-    if v is None or len(v) != 8:
-        raise RecordError(f"header field {name!r} missing or not 8 bytes")
-    sec, nsec = struct.unpack("<II", v)
-    return sec * 1_000_000_000 + nsec
-
-
-def records(buf: bytes | memoryview, pos: int = 0) -> Iterator[tuple[int, dict[str, bytes], memoryview]]:
-    """(offset, header fields, data) of the records in ``buf`` from ``pos``; RecordError on damage."""
-    view, n = memoryview(buf), len(buf)
-    while pos < n:
-        if pos + 4 > n:
-            raise RecordError(f"record at {pos}: header length cut short", past_end=True)
-        (hlen,) = _U32.unpack_from(view, pos)
-        if pos + 8 + hlen > n:
-            raise RecordError(f"record at {pos}: header of {hlen} bytes runs past the end", past_end=True)
-        head = _fields(view[pos + 4 : pos + 4 + hlen])
-        (dlen,) = _U32.unpack_from(view, pos + 4 + hlen)
-        start = pos + 8 + hlen
-        if start + dlen > n:
-            raise RecordError(f"record at {pos}: data of {dlen} bytes runs past the end", past_end=True)
-        yield pos, head, view[start : start + dlen]
-        pos = start + dlen
 
 
 @dataclass
-class _Conn:
-    topic: str
-    msgtype: str
-    msgdef: str
+class _Unit:
+    """A chunk (``h`` set) or a damaged stretch ``[off, end)``, with the index data records after it."""
 
-
-@dataclass
-class _Index:
-    """The bag's index: chunk positions with their per-connection counts and times."""
-
-    chunks: list[tuple[int, int, int, dict[int, int]]] = field(default_factory=list)  # pos, t0, t1, counts
+    off: int
+    end: int
+    h: dict[str, bytes] | None = None
+    data: bytes = b""
+    entries: Entries = field(default_factory=dict)
 
 
 class Ros1File:
@@ -119,9 +75,10 @@ class Ros1File:
         self.warnings = warnings
         self.damage = damage if damage is not None else Damage()
         self.limits = limits or Limits.from_env()
-        self.conns: dict[int, _Conn] = {}
+        self.conns: dict[int, Conn] = {}
         self._deser: dict[str, Callable[[bytes | memoryview], Any]] = {}
         self._scanned: list[ChannelInfo] | None = None
+        self._spare: dict[int, Conn] = {}  # the index's connections where it is not complete
         try:
             self.size = self.path.stat().st_size
             with open(self.path, "rb") as fh:
@@ -134,76 +91,68 @@ class Ros1File:
 
     # -- open ---------------------------------------------------------------------------------------
 
-    def _read(self, fh: BinaryIO, pos: int, n: int) -> bytes:
-        """``n`` bytes at ``pos``, never more than the file holds (RecordError past the end)."""
-        if pos < 0 or n < 0 or pos + n > self.size:
-            raise RecordError(f"{n} bytes at offset {pos} run past the end of the file", past_end=True)
-        fh.seek(pos)
-        return fh.read(n)
-
-    def _record_at(self, fh: BinaryIO, pos: int) -> tuple[dict[str, bytes], bytes, int]:
-        """(header, data, end) of the top-level record at ``pos``."""
-        (hlen,) = _U32.unpack(self._read(fh, pos, 4))
-        head = _fields(self._read(fh, pos + 4, hlen))
-        (dlen,) = _U32.unpack(self._read(fh, pos + 4 + hlen, 4))
-        start = pos + 8 + hlen
-        return head, self._read(fh, start, dlen), start + dlen
-
-    def _open(self, fh: BinaryIO) -> _Index | None:
-        """Reads the bag header and, when intact, the index; None (damage reported) when it is not usable."""
+    def _open(self, fh: BinaryIO) -> Index | None:
+        """Reads the bag header and the index; None (damage reported) where there is no usable index."""
         try:
-            head, _pad, self._data_start = self._record_at(fh, len(MAGIC))
-            if _int(head, "op", 1) != OP_BAG:
+            head, _pad, self._data_start = record_at(fh, len(MAGIC), self.size)
+            if field_int(head, "op", 1) != OP_BAG:
                 raise RecordError("the first record is not a bag header")
-            index_pos = _int(head, "index_pos", 8)
-            nconn, nchunk = _int(head, "conn_count", 4), _int(head, "chunk_count", 4)
+            index_pos = field_int(head, "index_pos", 8)
+            nconn, nchunk = field_int(head, "conn_count", 4), field_int(head, "chunk_count", 4)
         except RecordError as e:
             raise DriveError(f"{self.path}: unreadable bag header: {e}") from e
+        self._data_end = self.size
         if index_pos == self.size and nconn + nchunk == 0:  # an empty bag
-            self._index_pos = self.size
-            return _Index()
-        if index_pos == 0 or index_pos >= self.size:
-            if index_pos == 0:
-                why = "has no index (unindexed bag)"
-            else:
-                why = f"is truncated: its index at offset {index_pos} lies past the end ({self.size} bytes)"
-            self.damage.truncated = self.damage.truncated or index_pos >= self.size
-            kind = "truncated" if index_pos else "no_index"
+            return Index()
+        if index_pos < self._data_start or index_pos >= self.size:
+            why, kind = "has no index (unindexed bag)", "no_index"
+            if index_pos >= self.size:
+                why, kind = (
+                    f"is truncated: its index at offset {index_pos} lies past the end ({self.size} bytes)",
+                    "truncated",
+                )
+                self.damage.truncated = True
+            elif index_pos:
+                why, kind = f"has a damaged bag header (index at offset {index_pos})", "index_damaged"
             self._report(kind, 0, f"{self.path}: {why}; reading it record by record")
-            self._index_pos = self.size
             return None
-        self._index_pos = index_pos
-        idx, pos = _Index(), index_pos
-        try:
-            for _ in range(nconn + nchunk):
-                h, data, pos = self._record_at(fh, pos)
-                op = _int(h, "op", 1)
-                if op == OP_CONN:
-                    self._connection(h, data)
-                elif op == OP_CHUNK_INFO:
-                    n = _int(h, "count", 4)
-                    if len(data) < 8 * n:
-                        raise RecordError("chunk info shorter than its count")
-                    counts = {c: k for c, k in struct.iter_unpack("<II", data[: 8 * n])}
-                    idx.chunks.append((_int(h, "chunk_pos", 8), _time(h, "start_time"), _time(h, "end_time"), counts))
-                else:
-                    raise RecordError(f"unexpected record op {op} in the index")
-        except RecordError as e:
-            why = f"index at offset {pos} is damaged ({e}); reading it record by record"
-            self._report("index_damaged", pos, f"{self.path}: {why}")
-            self.conns.clear()
+        idx = read_index(fh, index_pos, self.size)
+        if idx is None:
+            self._report("index_damaged", index_pos, f"{self.path}: no index at offset {index_pos} (the bag header's "
+                         "index position is damaged); reading it record by record")  # fmt: skip
             return None
-        idx.chunks.sort()
+        self._data_end = index_pos
+        idx.complete = consistent(idx, nconn, nchunk, (self._data_start, index_pos))
+        if idx.complete:
+            idx.complete = self._agrees_with_first_chunk(fh, idx)
+        if not idx.complete:
+            self._report("index_damaged", index_pos, f"{self.path}: the index at offset {index_pos} is damaged or "
+                         "disagrees with the data; reading it record by record")  # fmt: skip
+            self._spare = idx.conns
+            return Index(idx.chunks, {}, False)
+        self.conns = dict(idx.conns)
         return idx
 
+    def _agrees_with_first_chunk(self, fh: BinaryIO, idx: Index) -> bool:
+        """Whether the connections the first chunk carries are the index's (a sound chunk copy wins)."""
+        r = head_at(fh, self._data_start, self._data_end)
+        if r is None or op_of(r[0]) != OP_CHUNK:
+            return True
+        fh.seek(r[1])
+        try:
+            inner = [
+                conn_of(rh, rd)
+                for _p, rh, rd in records(self._chunk(r[0], fh.read(r[2] - r[1]), ChunkBuffers(self.limits)))
+                if op_of(rh) == OP_CONN
+            ]
+        except Exception:  # a damaged first chunk: it is reported when read; the index stands
+            return True
+        return all(not c.sound or idx.conns.get(cid, c) == c for cid, c in inner)
+
     def _connection(self, h: dict[str, bytes], data: bytes | memoryview) -> None:
-        cid = _int(h, "conn", 4)
-        if cid in self.conns:
-            return
-        d = _fields(data)
-        topic = (h.get("topic") or d.get("topic") or b"").decode("utf-8", "replace")
-        msgtype = d.get("type", b"").decode("utf-8", "replace")
-        self.conns[cid] = _Conn(topic, msgtype, d.get("message_definition", b"").decode("utf-8", "replace"))
+        cid = field_int(h, "conn", 4)
+        if cid not in self.conns:
+            self.conns[cid] = conn_of(h, data)[1]
 
     def _report(self, kind: str, offset: int, message: str) -> bool:
         return self.damage.report(self.warnings, kind, str(self.path), offset, message)
@@ -212,8 +161,10 @@ class Ros1File:
 
     def _chunk(self, h: dict[str, bytes], data: bytes, bufs: ChunkBuffers) -> memoryview:
         comp = h.get("compression", b"").decode("latin-1")
-        size = _int(h, "size", 4)
+        size = field_int(h, "size", 4)
         if comp == "none":
+            if size != len(data):
+                raise RecordError(f"uncompressed chunk of {len(data)} bytes says it holds {size}")
             return memoryview(data)
         if comp == "lz4":
             return bufs.decompress("lz4", memoryview(data), size)
@@ -230,100 +181,142 @@ class Ros1File:
             return memoryview(out)
         raise RecordError(f"unknown chunk compression {comp!r}")
 
-    def _chunk_messages(self, off: int, h: dict[str, bytes], data: bytes, bufs: ChunkBuffers) -> list | None:
-        """(t, conn, data) of a chunk's messages (connections kept); None when it is damaged (reported)."""
+    def _chunk_messages(self, u: _Unit, bufs: ChunkBuffers) -> list[tuple[int, int, memoryview, int]] | None:
+        """(t, conn, data, offset) of a chunk's messages (connections kept); None when it is damaged (reported)."""
+        assert u.h is not None
         try:
             out = []
-            for _p, rh, rdata in records(self._chunk(h, data, bufs)):
-                op = _int(rh, "op", 1)
+            for p, rh, rdata in records(self._chunk(u.h, u.data, bufs)):
+                op = op_of(rh)
                 if op == OP_CONN:
                     self._connection(rh, rdata)
                 elif op == OP_MSG:
-                    out.append((_time(rh, "time"), _int(rh, "conn", 4), rdata))
+                    out.append((field_time(rh, "time"), field_int(rh, "conn", 4), rdata, p))
             return out
         except ClaimError as e:
             kind, why = "implausible_size", str(e)
         except Exception as e:  # lz4/bz2 raise their own types on garbage (LZ4BlockError is no ValueError)
             kind, why = "chunk_damaged", f"cannot be read ({type(e).__name__}: {e})"
-        self.damage.chunks_skipped += self._report(kind, off, f"{self.path}: chunk at offset {off} {why}; skipped")
+        self.damage.chunks_skipped += self._report(kind, u.off, f"{self.path}: chunk at offset {u.off} {why}; skipped")
         return None
 
-    def _top(self, fh: BinaryIO, counter: list[int]) -> Iterator[tuple[int, dict[str, bytes] | None, bytes]]:
-        """(offset, header, data) of the chunks to read (header None: the chunk record is damaged)."""
-        if self.index is not None:
-            for pos, _t0, _t1, _counts in self.index.chunks:
+    def _walk(self, fh: BinaryIO, counter: list[int]) -> Iterator[_Unit]:
+        """The chunks and damaged stretches of the data section, each with the index data after it."""
+        pos, end, last, seen = self._data_start, self._data_end, self._data_start, set[int]()
+        unit: _Unit | None = None
+        while pos < end:
+            r = head_at(fh, pos, end)
+            if r is None:
+                nxt = find_record(fh, last + 1, end, frozenset(seen))
+                if unit is not None:
+                    yield unit
+                if nxt is None:
+                    self._lost_rest(fh, pos, counter)
+                    unit = _Unit(pos, end)
+                    break
+                self._report("record_damaged", pos, f"{self.path}: unreadable record at offset {pos}; "
+                             f"resumed at offset {nxt}")  # fmt: skip
+                unit, pos = _Unit(pos, nxt), nxt
+                continue
+            h, start, stop = r
+            seen.add(pos)
+            last = start
+            op = op_of(h)
+            if op == OP_INDEX and unit is not None:
+                fh.seek(start)
                 try:
-                    h, data, _end = self._record_at(fh, pos)
-                    ok = _int(h, "op", 1) == OP_CHUNK
+                    cid, entries = index_entries(h, fh.read(stop - start))
+                    unit.entries.setdefault(cid, []).extend(entries)
                 except RecordError:
-                    ok = False
-                if not ok:
-                    self.damage.chunks_skipped += self._report(
-                        "chunk_damaged", pos, f"{self.path}: chunk at offset {pos} has a damaged record header; skipped"
-                    )
-                    yield pos, None, b""
-                else:
-                    yield pos, h, data
-            return
-        pos = self._data_start
-        while pos < self._index_pos:
-            try:
-                h, data, end = self._record_at(fh, pos)
-                op = _int(h, "op", 1)
-            except RecordError as e:
-                self.damage.truncated = self.damage.truncated or e.past_end
-                self.damage.messages_recovered = max(self.damage.messages_recovered, counter[0])
-                what = "truncated" if e.past_end else "record_damaged"
-                self._report(
-                    what, pos, f"{self.path}: {what.replace('_', ' ')} at offset {pos} ({e}); recovered "
-                    f"{counter[0]} messages from {counter[1]} complete chunks before it, anything after it is lost"
-                )  # fmt: skip
-                return
-            if op == OP_CHUNK:
-                yield pos, h, data
+                    pass  # the chunk's other voices decide
+            elif op == OP_CHUNK:
+                if unit is not None:
+                    yield unit
+                fh.seek(start)
+                unit = _Unit(pos, stop, h, fh.read(stop - start))
             elif op == OP_CONN:
+                fh.seek(start)
                 try:
-                    self._connection(h, data)
+                    self._connection(h, fh.read(stop - start))
                 except RecordError as e:
                     self._report("record_damaged", pos, f"{self.path}: connection record at offset {pos}: {e}; skipped")
-            pos = end
+            pos = stop
+        if unit is not None:
+            yield unit
+
+    def _lost_rest(self, fh: BinaryIO, pos: int, counter: list[int]) -> None:
+        past_end = runs_past(fh, pos, self._data_end)
+        self.damage.truncated = self.damage.truncated or past_end
+        self.damage.messages_recovered = max(self.damage.messages_recovered, counter[0])
+        what = "truncated" if past_end else "record_damaged"
+        self._report(
+            what, pos, f"{self.path}: {what.replace('_', ' ')} at offset {pos}; recovered "
+            f"{counter[0]} messages from {counter[1]} complete chunks before it, anything after it is lost"
+        )  # fmt: skip
 
     def _pass(self, wanted: Collection[str], seen: Callable[[int, int], None] | None = None) -> Iterator[RawMessage]:
         heap: list[tuple[int, int, int, bytes | memoryview, int, int]] = []
         seq, src, bufs = 0, str(self.path), ChunkBuffers(self.limits)
         counter = [0, 0]  # messages, chunks read
+        sent = 0  # the time of the last message sent
 
         def pop_before(t_ns: int) -> Iterator[RawMessage]:
+            nonlocal sent
             while heap and heap[0][0] < t_ns:
                 t, _s, cid, data, off, lost = heapq.heappop(heap)
-                yield RawMessage(self.conns[cid].topic, t, data, src, off, lost)
+                sent = t
+                yield RawMessage(self._topic(cid), t, data, src, off, lost)
 
-        lost_of = {pos: counts for pos, _a, _b, counts in (self.index.chunks if self.index else [])}
+        infos = self.index.chunks if self.index is not None else None
+        before: set[tuple[int, int]] = set()  # (connection, time) of the messages of the chunk before
         with open(self.path, "rb") as fh:
-            for off, h, data in self._top(fh, counter):
+            for u in self._walk(fh, counter):
                 for i, e in enumerate(heap):  # views into the reused buffer: copy what is still held
                     if isinstance(e[3], memoryview):
                         heap[i] = (*e[:3], e[3].tobytes(), *e[4:])
-                msgs = None if h is None else self._chunk_messages(off, h, data, bufs)
+                msgs = None if u.h is None else self._chunk_messages(u, bufs)
+                if u.h is None:  # index data after a damaged stretch that is the chunk before's: not a loss
+                    u.entries = {c: e for c, e in u.entries.items() if any((c, t) not in before for t, _o in e)}
                 if msgs is None:
-                    for cid, n in lost_of.get(off, {}).items():
-                        if cid in self.conns and self.conns[cid].topic in wanted:
-                            t0 = next(c[1] for c in self.index.chunks if c[0] == off) if self.index else 0
-                            heapq.heappush(heap, (t0, seq, cid, b"", off, n))
-                            seq += 1
-                    continue
-                counter[0] += len(msgs)
-                counter[1] += 1
-                if msgs:
-                    yield from pop_before(min(m[0] for m in msgs))
-                for t, cid, payload in msgs:
+                    hit = None
+                    if infos is not None:  # a chunk's own; a stretch: those it covers
+                        hit = (
+                            [infos[u.off]]
+                            if u.h is not None and u.off in infos
+                            else [i for p, i in infos.items() if u.h is None and u.off <= p < u.end]
+                        )
+                    got = check_skipped(u.entries, hit)
+                else:
+                    info = None if infos is None else infos.get(u.off)
+                    got = check_read(msgs, u.entries, info, self.conns.keys() | self._spare.keys())
+                    before = {(c, t) for t, c, _d in got.messages}
+                    counter[0] += len(msgs)
+                    counter[1] += 1
+                if got.corrected:
+                    why = f"{got.corrected} message headers disagree with its index; the index's values are used"
+                    self._report("record_damaged", u.off, f"{self.path}: chunk at offset {u.off}: {why}")
+                if u.h is None and got.lost:
+                    self.damage.chunks_skipped += self._report(
+                        "chunk_damaged", u.off, f"{self.path}: a chunk in the damaged stretch at offset {u.off} is lost"
+                    )
+                lost = [(t if t is not None else sent, c, n) for c, n, t in got.lost if self._topic(c) in wanted]
+                times = [m[0] for m in got.messages] + [t for t, _c, _n in lost]
+                if times:
+                    yield from pop_before(min(times))
+                for t, cid, n in lost:
+                    heapq.heappush(heap, (t, seq, cid, b"", u.off, n))
+                    seq += 1
+                for t, cid, payload in got.messages:
                     if seen is not None:
                         seen(cid, t)
-                    conn = self.conns.get(cid)
-                    if conn is not None and conn.topic in wanted:
-                        heapq.heappush(heap, (t, seq, cid, payload, off, 0))
+                    if self._topic(cid) in wanted:
+                        heapq.heappush(heap, (t, seq, cid, payload, u.off, 0))
                         seq += 1
         yield from pop_before(1 << 64)
+
+    def _topic(self, cid: int) -> str:
+        c = self.conns.get(cid) or self._spare.get(cid)
+        return c.topic if c is not None else ""
 
     # -- Reader protocol ----------------------------------------------------------------------------
 
@@ -338,11 +331,15 @@ class Ros1File:
 
         for _ in self._pass((), seen):
             pass
+        topics = {c.topic for c in self.conns.values()}
+        for cid, c in self._spare.items():  # connections only the index knows (their chunks are lost)
+            if cid not in self.conns and c.topic not in topics:
+                self.conns[cid] = c
         self._scanned = [
             ChannelInfo(c.topic, c.msgtype, "ros1", counts.get(cid, 0), *times.get(cid, (None, None)))
             for cid, c in sorted(self.conns.items())
         ]
-        if self.index is not None:
+        if self.index is not None and self.index.complete:
             for cid, want in self._index_counts().items():
                 if want != counts.get(cid, 0) and cid in self.conns:
                     self._report(
@@ -354,20 +351,20 @@ class Ros1File:
 
     def _index_counts(self) -> dict[int, int]:
         out: dict[int, int] = {}
-        for _pos, _a, _b, counts in self.index.chunks if self.index else []:
-            for cid, n in counts.items():
+        for info in self.index.chunks.values() if self.index else []:
+            for cid, n in info.counts.items():
                 out[cid] = out.get(cid, 0) + n
         return out
 
     def channels(self) -> list[ChannelInfo]:
-        """From the index (chunk-level times) where it is intact, else from a pass."""
-        if self.index is None:
+        """From the index (chunk-level times) where it is complete, else from a pass."""
+        if self.index is None or not self.index.complete:
             return self._scanned if self._scanned is not None else self.scan()
         counts, times = self._index_counts(), dict[int, tuple[int, int]]()
-        for _pos, t0, t1, per in self.index.chunks:
-            for cid in per:
-                lo, hi = times.get(cid, (t0, t1))
-                times[cid] = (min(lo, t0), max(hi, t1))
+        for info in self.index.chunks.values():
+            for cid in info.counts:
+                lo, hi = times.get(cid, (info.t0, info.t1))
+                times[cid] = (min(lo, info.t0), max(hi, info.t1))
         return [
             ChannelInfo(c.topic, c.msgtype, "ros1", counts.get(cid, 0), *times.get(cid, (None, None)))
             for cid, c in sorted(self.conns.items())
@@ -376,20 +373,20 @@ class Ros1File:
     def messages(self, topics: Collection[str]) -> Iterator[RawMessage]:
         yield from self._pass(set(topics))
 
-    def _conn_of(self, topic: str) -> _Conn:
-        if not self.conns and self.index is None:
-            self.scan()
+    def _named(self, topic: str) -> Conn:
+        if self.index is None or not self.index.complete:
+            self.channels()
         for c in self.conns.values():
             if c.topic == topic:
                 return c
         raise DecodeError(f"{self.path}: no topic {topic}")
 
     def msgtype(self, topic: str) -> str:
-        return _normal(self._conn_of(topic).msgtype)
+        return _normal(self._named(topic).msgtype)
 
     def deserializer(self, topic: str) -> Callable[[bytes | memoryview], Any]:
         if topic not in self._deser:
-            c = self._conn_of(topic)
+            c = self._named(topic)
             name = _normal(c.msgtype)
             fn: Callable[[bytes | memoryview], Any]
             try:

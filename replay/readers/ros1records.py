@@ -1,0 +1,157 @@
+"""ROS 1 bag (format 2.0) record plumbing: headers, fields, and finding the next record after damage.
+
+Every record is ``header_len, header, data_len, data``; a header is ``field_len, name=value`` fields, one of
+them ``op`` (the record type). Index data records (op 4) follow each chunk, one per connection in it:
+``ver, conn, count`` in the header, ``count`` entries of (time, offset into the uncompressed chunk) as data.
+No length is trusted: a record must lie inside its container, and a record found by :func:`find_record`
+must have a header that parses, a known op and data inside the file.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Iterator
+from typing import BinaryIO
+
+OP_MSG, OP_BAG, OP_INDEX, OP_CHUNK, OP_CHUNK_INFO, OP_CONN = 2, 3, 4, 5, 6, 7
+TOP_OPS = frozenset((OP_INDEX, OP_CHUNK, OP_CHUNK_INFO, OP_CONN))  # what lies between the bag header and the end
+_U32 = struct.Struct("<I")
+_OP_FIELD = b"\x04\x00\x00\x00op="
+_MAX_HEAD = 1 << 16  # a record header longer than this is damage (real ones are < 200 bytes)
+_BACK = 160  # how far before its op field a header may start when resyncing
+
+
+class RecordError(ValueError):
+    """A record that cannot be parsed; ``past_end``: it runs past the end of its container."""
+
+    def __init__(self, message: str, past_end: bool = False) -> None:
+        super().__init__(message)
+        self.past_end = past_end
+
+
+def fields(buf: bytes | memoryview) -> dict[str, bytes]:
+    """``name=value`` fields of a record header (or of a connection's data)."""
+    out: dict[str, bytes] = {}
+    pos, n = 0, len(buf)
+    while pos < n:
+        if pos + 4 > n:
+            raise RecordError("a header field length is cut short")
+        (size,) = _U32.unpack_from(buf, pos)
+        pos += 4
+        if size > n - pos:
+            raise RecordError(f"a header field claims {size} bytes, {n - pos} are left")
+        name, sep, value = bytes(buf[pos : pos + size]).partition(b"=")
+        if not sep:
+            raise RecordError("a header field without '='")
+        out[name.decode("latin-1")] = value
+        pos += size
+    return out
+
+
+def field_int(h: dict[str, bytes], name: str, size: int) -> int:
+    v = h.get(name)
+    if v is None or len(v) != size:
+        raise RecordError(f"header field {name!r} missing or not {size} bytes")
+    return int.from_bytes(v, "little")
+
+
+def field_time(h: dict[str, bytes], name: str) -> int:
+    v = h.get(name)
+    if v is None or len(v) != 8:
+        raise RecordError(f"header field {name!r} missing or not 8 bytes")
+    sec, nsec = struct.unpack("<II", v)
+    return sec * 1_000_000_000 + nsec
+
+
+def op_of(h: dict[str, bytes]) -> int:
+    """The record's op; a header with ``compression`` and ``size`` is a chunk whatever its op byte says."""
+    if "compression" in h and "size" in h:
+        return OP_CHUNK
+    v = h.get("op")
+    return v[0] if v is not None and len(v) == 1 else -1
+
+
+def records(buf: bytes | memoryview, pos: int = 0) -> Iterator[tuple[int, dict[str, bytes], memoryview]]:
+    """(offset, header fields, data) of the records in ``buf`` from ``pos``; RecordError on damage."""
+    view, n = memoryview(buf), len(buf)
+    while pos < n:
+        if pos + 4 > n:
+            raise RecordError(f"record at {pos}: header length cut short", past_end=True)
+        (hlen,) = _U32.unpack_from(view, pos)
+        if pos + 8 + hlen > n:
+            raise RecordError(f"record at {pos}: header of {hlen} bytes runs past the end", past_end=True)
+        head = fields(view[pos + 4 : pos + 4 + hlen])
+        (dlen,) = _U32.unpack_from(view, pos + 4 + hlen)
+        start = pos + 8 + hlen
+        if start + dlen > n:
+            raise RecordError(f"record at {pos}: data of {dlen} bytes runs past the end", past_end=True)
+        yield pos, head, view[start : start + dlen]
+        pos = start + dlen
+
+
+def index_entries(h: dict[str, bytes], data: bytes | memoryview) -> tuple[int, list[tuple[int, int]]]:
+    """(connection, [(time, offset)]) of an index data record."""
+    conn, n = field_int(h, "conn", 4), field_int(h, "count", 4)
+    if len(data) != 12 * n:
+        raise RecordError(f"index data of {len(data)} bytes for {n} entries")
+    out = [(sec * 1_000_000_000 + nsec, off) for sec, nsec, off in struct.iter_unpack("<III", data)]
+    return conn, out
+
+
+def head_at(fh: BinaryIO, pos: int, size: int) -> tuple[dict[str, bytes], int, int] | None:
+    """(header, data start, data end) of a plausible top-level record at ``pos``, else None."""
+    if pos < 0 or pos + 8 > size:
+        return None
+    fh.seek(pos)
+    (hlen,) = _U32.unpack(fh.read(4))
+    if hlen > _MAX_HEAD or pos + 8 + hlen > size:
+        return None
+    raw = fh.read(hlen + 4)
+    if len(raw) < hlen + 4:
+        return None
+    try:
+        h = fields(raw[:hlen])
+    except RecordError:
+        return None
+    (dlen,) = _U32.unpack_from(raw, hlen)
+    start = pos + 8 + hlen
+    if op_of(h) not in TOP_OPS or start + dlen > size:
+        return None
+    return h, start, start + dlen
+
+
+def runs_past(fh: BinaryIO, pos: int, size: int) -> bool:
+    """Whether the record at ``pos`` is cut off by ``size`` (a truncated file) rather than garbled."""
+    fh.seek(pos)
+    raw = fh.read(8)
+    if len(raw) < 8:
+        return True
+    (hlen,) = _U32.unpack_from(raw)
+    if pos + 8 + hlen > size:
+        return True
+    fh.seek(pos + 4)
+    raw = fh.read(hlen + 4)
+    try:
+        fields(raw[:hlen])
+    except RecordError:
+        return False
+    return pos + 8 + hlen + _U32.unpack_from(raw, hlen)[0] > size
+
+
+def find_record(
+    fh: BinaryIO, start: int, size: int, skip: frozenset[int] = frozenset(), window: int = 1 << 22
+) -> int | None:
+    """The offset of the next plausible top-level record at or after ``start`` (not one in ``skip``)."""
+    pos = start
+    while pos < size:
+        fh.seek(pos)
+        buf = fh.read(window + 64)
+        at = buf.find(_OP_FIELD)
+        while 0 <= at < window:
+            for s in range(at - 4, max(-1, at - _BACK), -1):  # the header starts shortly before its op field
+                r = None if pos + s < start or pos + s in skip else head_at(fh, pos + s, size)
+                if r is not None and r[0].get("op") is not None and r[1] - 4 > pos + at:
+                    return pos + s
+            at = buf.find(_OP_FIELD, at + 1)
+        pos += window
+    return None
