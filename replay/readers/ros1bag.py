@@ -187,7 +187,7 @@ class Ros1File:
         try:
             out = []
             for p, rh, rdata in records(self._chunk(u.h, u.data, bufs)):
-                op = op_of(rh)
+                op = field_int(rh, "op", 1)
                 if op == OP_CONN:
                     self._connection(rh, rdata)
                 elif op == OP_MSG:

@@ -144,14 +144,18 @@ def find_record(
     """The offset of the next plausible top-level record at or after ``start`` (not one in ``skip``)."""
     pos = start
     while pos < size:
-        fh.seek(pos)
-        buf = fh.read(window + 64)
-        at = buf.find(_OP_FIELD)
-        while 0 <= at < window:
+        base = max(start, pos - _BACK)  # a header may start before the op field that is found
+        fh.seek(base)
+        buf = fh.read(pos - base + window + 64)
+        at = buf.find(_OP_FIELD, pos - base)
+        while 0 <= at < pos - base + window:
             for s in range(at - 4, max(-1, at - _BACK), -1):  # the header starts shortly before its op field
-                r = None if pos + s < start or pos + s in skip else head_at(fh, pos + s, size)
-                if r is not None and r[0].get("op") is not None and r[1] - 4 > pos + at:
-                    return pos + s
+                hlen = _U32.unpack_from(buf, s)[0]
+                if base + s in skip or not at + 8 <= s + 4 + hlen <= s + 4 + _MAX_HEAD:
+                    continue  # the header must hold the op field
+                r = head_at(fh, base + s, size)
+                if r is not None and r[0].get("op") is not None:
+                    return base + s
             at = buf.find(_OP_FIELD, at + 1)
         pos += window
     return None
