@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import bz2
 import heapq
+import struct
 from collections.abc import Callable, Collection, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,7 +29,7 @@ from replay.limits import ClaimError, Limits
 from replay.readers import ChannelInfo, Damage, RawMessage
 from replay.readers.chunkbuf import ChunkBuffers
 from replay.readers.deserialize import COMPRESSED_IMAGE_TYPES, compressed_image_ros1, rosbags_ros1
-from replay.readers.ros1check import Entries, check_read, check_skipped
+from replay.readers.ros1check import check
 from replay.readers.ros1index import Conn, Index, conn_of, consistent, read_index, record_at
 from replay.readers.ros1records import (
     OP_BAG,
@@ -41,7 +42,7 @@ from replay.readers.ros1records import (
     field_time,
     find_record,
     head_at,
-    index_entries,
+    index_conn,
     op_of,
     records,
     runs_past,
@@ -51,6 +52,7 @@ from tracking.errors import DecodeError, DriveError, Warnings
 __all__ = ["MAGIC", "RecordError", "Ros1File", "records"]
 
 MAGIC = b"#ROSBAG V2.0\n"
+_U32 = struct.Struct("<I")
 
 
 @dataclass
@@ -61,7 +63,7 @@ class _Unit:
     end: int
     h: dict[str, bytes] | None = None
     data: bytes = b""
-    entries: Entries = field(default_factory=dict)
+    index: dict[int, bytes] = field(default_factory=dict)  # connection -> its index data (sec, nsec, offset)
 
 
 class Ros1File:
@@ -139,10 +141,11 @@ class Ros1File:
         if r is None or op_of(r[0]) != OP_CHUNK:
             return True
         fh.seek(r[1])
+        data = r[3] if r[3] is not None else fh.read(r[2] - r[1])
         try:
             inner = [
                 conn_of(rh, rd)
-                for _p, rh, rd in records(self._chunk(r[0], fh.read(r[2] - r[1]), ChunkBuffers(self.limits)))
+                for _p, rh, rd in records(self._chunk(r[0], data, ChunkBuffers(self.limits)))
                 if op_of(rh) == OP_CONN
             ]
         except Exception:  # a damaged first chunk: it is reported when read; the index stands
@@ -181,18 +184,21 @@ class Ros1File:
             return memoryview(out)
         raise RecordError(f"unknown chunk compression {comp!r}")
 
-    def _chunk_messages(self, u: _Unit, bufs: ChunkBuffers) -> list[tuple[int, int, memoryview, int]] | None:
-        """(t, conn, data, offset) of a chunk's messages (connections kept); None when it is damaged (reported)."""
+    def _chunk_messages(self, u: _Unit, bufs: ChunkBuffers) -> tuple[list[Any], dict[int, bytes]] | None:
+        """(t, conn, data, offset) of a chunk's messages (connections kept), and per connection the index data
+        they make (sec, nsec, offset); None when the chunk is damaged (reported)."""
         assert u.h is not None
         try:
-            out = []
+            out, keys = [], dict[int, list[bytes]]()
             for p, rh, rdata in records(self._chunk(u.h, u.data, bufs)):
                 op = field_int(rh, "op", 1)
                 if op == OP_CONN:
                     self._connection(rh, rdata)
                 elif op == OP_MSG:
-                    out.append((field_time(rh, "time"), field_int(rh, "conn", 4), rdata, p))
-            return out
+                    c = field_int(rh, "conn", 4)
+                    out.append((field_time(rh, "time"), c, rdata, p))
+                    keys.setdefault(c, []).append(rh["time"] + _U32.pack(p))
+            return out, {c: b"".join(k) for c, k in keys.items()}
         except ClaimError as e:
             kind, why = "implausible_size", str(e)
         except Exception as e:  # lz4/bz2 raise their own types on garbage (LZ4BlockError is no ValueError)
@@ -218,26 +224,27 @@ class Ros1File:
                              f"resumed at offset {nxt}")  # fmt: skip
                 unit, pos = _Unit(pos, nxt), nxt
                 continue
-            h, start, stop = r
+            h, start, stop, small = r
             seen.add(pos)
             last = start
             op = op_of(h)
-            if op == OP_INDEX and unit is not None:
+            body = small if small is not None else b""
+            if small is None and op in (OP_CHUNK, OP_CONN, OP_INDEX):
                 fh.seek(start)
+                body = fh.read(stop - start)
+            if op == OP_INDEX and unit is not None:
                 try:
-                    cid, entries = index_entries(h, fh.read(stop - start))
-                    unit.entries.setdefault(cid, []).extend(entries)
+                    cid = index_conn(h, body)
+                    unit.index[cid] = unit.index.get(cid, b"") + body
                 except RecordError:
                     pass  # the chunk's other voices decide
             elif op == OP_CHUNK:
                 if unit is not None:
                     yield unit
-                fh.seek(start)
-                unit = _Unit(pos, stop, h, fh.read(stop - start))
+                unit = _Unit(pos, stop, h, body)
             elif op == OP_CONN:
-                fh.seek(start)
                 try:
-                    self._connection(h, fh.read(stop - start))
+                    self._connection(h, body)
                 except RecordError as e:
                     self._report("record_damaged", pos, f"{self.path}: connection record at offset {pos}: {e}; skipped")
             pos = stop
@@ -274,23 +281,12 @@ class Ros1File:
                 for i, e in enumerate(heap):  # views into the reused buffer: copy what is still held
                     if isinstance(e[3], memoryview):
                         heap[i] = (*e[:3], e[3].tobytes(), *e[4:])
-                msgs = None if u.h is None else self._chunk_messages(u, bufs)
-                if u.h is None:  # index data after a damaged stretch that is the chunk before's: not a loss
-                    u.entries = {c: e for c, e in u.entries.items() if any((c, t) not in before for t, _o in e)}
-                if msgs is None:
-                    hit = None
-                    if infos is not None:  # a chunk's own; a stretch: those it covers
-                        hit = (
-                            [infos[u.off]]
-                            if u.h is not None and u.off in infos
-                            else [i for p, i in infos.items() if u.h is None and u.off <= p < u.end]
-                        )
-                    got = check_skipped(u.entries, hit)
-                else:
-                    info = None if infos is None else infos.get(u.off)
-                    got = check_read(msgs, u.entries, info, self.conns.keys() | self._spare.keys())
+                read = None if u.h is None else self._chunk_messages(u, bufs)
+                known = self.conns.keys() | self._spare.keys()
+                got = check(read, u.index, (u.off, u.end, u.h is None), infos, known, before)
+                if read is not None:
                     before = {(c, t) for t, c, _d in got.messages}
-                    counter[0] += len(msgs)
+                    counter[0] += len(read[0])
                     counter[1] += 1
                 if got.corrected:
                     why = f"{got.corrected} message headers disagree with its index; the index's values are used"

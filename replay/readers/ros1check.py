@@ -17,6 +17,8 @@ from collections import Counter
 from collections.abc import Collection
 from dataclasses import dataclass
 
+from replay.readers.ros1records import index_entries
+
 Entries = dict[int, list[tuple[int, int]]]  # connection -> [(time, offset in the uncompressed chunk)]
 
 
@@ -36,6 +38,31 @@ class Checked:
     messages: list[tuple[int, int, memoryview | bytes]]
     lost: list[tuple[int, int, int | None]]  # time None: unknown (the pass puts it after what it has sent)
     corrected: int = 0
+
+
+def check(
+    read: tuple[list[tuple[int, int, memoryview, int]], dict[int, bytes]] | None,
+    index: dict[int, bytes],
+    where: tuple[int, int, bool],
+    infos: dict[int, ChunkInfo] | None,
+    known: Collection[int],
+    before: set[tuple[int, int]],
+) -> Checked:
+    """A chunk (``read``: its messages and the index data they make; None: it could not be read) or damaged
+    stretch (``where``: start, end, whether a stretch) against its index data (``index``) and the bag's chunk
+    infos (None: no index); ``before``: (connection, time) of the messages of the chunk before."""
+    off, end, stretch = where
+    if read is not None and read[1] == index:  # the chunk and its index data agree
+        return Checked([(t, c, d) for t, c, d, _o in read[0] if c in known], [])
+    entries = index_entries(index)
+    if read is not None:
+        return check_read(read[0], entries, None if infos is None else infos.get(off), known)
+    if stretch:  # index data after a damaged stretch that is the chunk before's is no loss
+        entries = {c: e for c, e in entries.items() if any((c, t) not in before for t, _o in e)}
+    hit = None
+    if infos is not None:  # a chunk's own; a stretch: those it covers
+        hit = [i for p, i in infos.items() if off <= p < end] if stretch else [infos[off]] if off in infos else []
+    return check_skipped(entries, hit)
 
 
 def _counts(entries: Entries) -> dict[int, int]:

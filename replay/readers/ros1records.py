@@ -18,6 +18,7 @@ TOP_OPS = frozenset((OP_INDEX, OP_CHUNK, OP_CHUNK_INFO, OP_CONN))  # what lies b
 _U32 = struct.Struct("<I")
 _OP_FIELD = b"\x04\x00\x00\x00op="
 _MAX_HEAD = 1 << 16  # a record header longer than this is damage (real ones are < 200 bytes)
+_AHEAD = 512  # bytes read at once at a record's start
 _BACK = 160  # how far before its op field a header may start when resyncing
 
 
@@ -89,35 +90,46 @@ def records(buf: bytes | memoryview, pos: int = 0) -> Iterator[tuple[int, dict[s
         pos = start + dlen
 
 
-def index_entries(h: dict[str, bytes], data: bytes | memoryview) -> tuple[int, list[tuple[int, int]]]:
-    """(connection, [(time, offset)]) of an index data record."""
+def index_conn(h: dict[str, bytes], data: bytes | memoryview) -> int:
+    """The connection of an index data record (whose data is ``count`` entries of sec, nsec, offset)."""
     conn, n = field_int(h, "conn", 4), field_int(h, "count", 4)
     if len(data) != 12 * n:
         raise RecordError(f"index data of {len(data)} bytes for {n} entries")
-    out = [(sec * 1_000_000_000 + nsec, off) for sec, nsec, off in struct.iter_unpack("<III", data)]
-    return conn, out
+    return conn
 
 
-def head_at(fh: BinaryIO, pos: int, size: int) -> tuple[dict[str, bytes], int, int] | None:
-    """(header, data start, data end) of a plausible top-level record at ``pos``, else None."""
+def index_entries(raw: dict[int, bytes]) -> dict[int, list[tuple[int, int]]]:
+    """connection -> [(time, offset)] of index data records' data."""
+    return {
+        c: [(sec * 1_000_000_000 + nsec, off) for sec, nsec, off in struct.iter_unpack("<III", data)]
+        for c, data in raw.items()
+    }
+
+
+def head_at(fh: BinaryIO, pos: int, size: int) -> tuple[dict[str, bytes], int, int, bytes | None] | None:
+    """(header, data start, data end, the data where it is short) of a plausible top-level record at ``pos``,
+    else None. One read of ``_AHEAD`` bytes covers most headers and the whole of an index data record."""
     if pos < 0 or pos + 8 > size:
         return None
     fh.seek(pos)
-    (hlen,) = _U32.unpack(fh.read(4))
+    raw = fh.read(_AHEAD)
+    (hlen,) = _U32.unpack_from(raw)
     if hlen > _MAX_HEAD or pos + 8 + hlen > size:
         return None
-    raw = fh.read(hlen + 4)
-    if len(raw) < hlen + 4:
-        return None
+    if len(raw) < 8 + hlen:
+        raw += fh.read(8 + hlen - len(raw))
+        if len(raw) < 8 + hlen:
+            return None
     try:
-        h = fields(raw[:hlen])
+        h = fields(raw[4 : 4 + hlen])
     except RecordError:
         return None
-    (dlen,) = _U32.unpack_from(raw, hlen)
+    (dlen,) = _U32.unpack_from(raw, 4 + hlen)
     start = pos + 8 + hlen
     if op_of(h) not in TOP_OPS or start + dlen > size:
         return None
-    return h, start, start + dlen
+    small = raw[8 + hlen : 8 + hlen + dlen] if len(raw) >= 8 + hlen + dlen else None
+    return h, start, start + dlen, small
 
 
 def runs_past(fh: BinaryIO, pos: int, size: int) -> bool:
