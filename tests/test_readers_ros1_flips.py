@@ -64,3 +64,26 @@ def test_every_flip_of_a_chunk_its_index_and_the_bag_index_loses_at_most_that_ch
                 assert not isinstance(got, VegetrackError), (pos, mask, got)
                 assert set(range(FRAMES)) - {k for k, _ in got} <= hit, (pos, mask)
                 assert all(k < FRAMES and b == datas[k] for k, b in got if k not in hit), (pos, mask)
+
+
+@pytest.mark.parametrize("compression", [None, "lz4"])
+def test_a_flip_in_the_bag_header_fails_the_drive_or_costs_no_frame(tmp_path, compression):
+    """Each byte of the bag header record's header (index position, counts) and its data length, flipped by
+    three masks. Found by fuzz_ros1.py: a connection count one too low dropped the last chunk on main; an
+    index position moved into the last chunk of an lz4 bag lost that chunk (an index that is not there at
+    all is now no index)."""
+    path = tmp_path / "base.bag"
+    from rosbags.rosbag1 import Writer as Bag1Writer
+
+    comp = Bag1Writer.CompressionFormat.LZ4 if compression else None
+    datas = write_bag(path, FRAMES, compression=comp)
+    data = path.read_bytes()
+    (hlen,) = struct.unpack_from("<I", data, 13)
+    flipped = tmp_path / "flipped.bag"
+    for pos in range(17, 13 + 8 + hlen):
+        for mask in (1, 2, 128):
+            bad = bytearray(data)
+            bad[pos] ^= mask
+            got = _frames(flipped, bytes(bad))
+            if not isinstance(got, VegetrackError):
+                assert got == list(enumerate(datas)), (pos, mask)

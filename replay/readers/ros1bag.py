@@ -124,6 +124,9 @@ class Ros1File:
                          "index position is damaged); reading it record by record")  # fmt: skip
             return None
         self._data_end = index_pos
+        first = min(idx.chunks, default=self._data_start)
+        if len(MAGIC) < first < self._data_start:  # the bag header's length is damaged: the chunks start earlier
+            self._data_start = first
         idx.complete = consistent(idx, nconn, nchunk, (self._data_start, index_pos))
         if idx.complete:
             idx.complete = self._agrees_with_first_chunk(fh, idx)

@@ -81,6 +81,8 @@ def read_index(fh: BinaryIO, pos: int, size: int) -> Index | None:
         try:
             h, data, end = record_at(fh, pos, size)
         except RecordError:
+            if first:
+                return None
             idx.complete = False
             break
         op = op_of(h)
