@@ -11,6 +11,7 @@ from test_readers_ros1 import write_bag
 
 from replay.drive import open_drive
 from replay.readers.ros1bag import records
+from replay.readers.ros1records import field_time
 from tracking.errors import VegetrackError, Warnings
 
 FRAMES = 6
@@ -87,3 +88,66 @@ def test_a_flip_in_the_bag_header_fails_the_drive_or_costs_no_frame(tmp_path, co
             got = _frames(flipped, bytes(bad))
             if not isinstance(got, VegetrackError):
                 assert got == list(enumerate(datas)), (pos, mask)
+
+
+def _two_topic_bag(path: Path, frames: int) -> tuple[list[bytes], list[int]]:
+    """A bag of frames and two notes a frame (another connection), about three frames a chunk."""
+    import numpy as np
+    from readers_helpers import IMAGE_TOPIC, frame_image, jpeg
+    from rosbags.rosbag1 import Writer as Bag1Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS1_NOETIC)
+    header, stamp = store.types["std_msgs/msg/Header"], store.types["builtin_interfaces/msg/Time"]
+    image, note = store.types["sensor_msgs/msg/CompressedImage"], store.types["std_msgs/msg/String"]
+    datas, times = [], []
+    bag = Bag1Writer(path)
+    bag.chunk_threshold = 3500
+    with bag:
+        notes = bag.add_connection("/note", "std_msgs/msg/String", typestore=store)
+        images = bag.add_connection(IMAGE_TOPIC, "sensor_msgs/msg/CompressedImage", typestore=store)
+        for k in range(frames):
+            t = 1_700_000_000_000_000_000 + k * 66_666_667
+            for j in range(2):
+                bag.write(
+                    notes, t - 20_000_000 + j * 10_000_000, store.serialize_ros1(note(data=f"{k}{j}"), note.__msgtype__)
+                )
+            data = jpeg(frame_image(k))
+            datas.append(data)
+            times.append(t)
+            head = header(seq=k, stamp=stamp(sec=t // 10**9, nanosec=t % 10**9), frame_id="cam")
+            msg = image(header=head, format="jpeg", data=np.frombuffer(data, np.uint8))
+            bag.write(images, t, store.serialize_ros1(msg, image.__msgtype__))
+    return datas, times
+
+
+def test_every_flip_of_the_message_headers_of_a_chunk_of_two_topics_loses_at_most_that_chunk(tmp_path):
+    """Each byte of the message record headers inside the second chunk (flipped by 128: another connection,
+    a time seconds away) and of the index data records after it (flipped by 1). A message header that
+    disagrees with the chunk's index data, where the chunk info confirms the index data, takes the index's
+    connection and time; a damaged index data record is outvoted by the messages and the chunk info."""
+    path = tmp_path / "two.bag"
+    datas, times = _two_topic_bag(path, 9)
+    data = path.read_bytes()
+    tops = [
+        (off, off + 8 + struct.unpack_from("<I", data, off)[0] + len(body), h, body)
+        for off, h, body in records(data, 13)
+    ]
+    chunks = [i for i, r in enumerate(tops) if r[2]["op"] == b"\x05"]
+    _off, end, _h, body = tops[chunks[1]]
+    base = end - len(body)  # where the chunk's (uncompressed) records start
+    inner = [(base + p, base + p + 4 + struct.unpack_from("<I", body, p)[0]) for p, _rh, _d in records(body)]
+    index = [(a, b) for a, b, h, _d in tops[chunks[1] + 1 : chunks[2]]]
+    assert len(inner) >= 6 and len(index) == 2
+    stamps = {field_time(rh, "time") for _p, rh, _d in records(body)}
+    held = {k for k, t in enumerate(times) if t in stamps}  # the frames of the chunk
+    flipped = tmp_path / "flipped.bag"
+    for regions, mask, hit in ((inner, 128, held), (index, 1, set())):
+        for lo, hi in regions:
+            for pos in range(lo, hi):
+                bad = bytearray(data)
+                bad[pos] ^= mask
+                got = _frames(flipped, bytes(bad))
+                assert not isinstance(got, VegetrackError), (pos, mask, got)
+                assert set(range(len(datas))) - {k for k, _ in got} <= hit, (pos, mask)
+                assert all(k < len(datas) and b == datas[k] for k, b in got if k not in hit), (pos, mask)

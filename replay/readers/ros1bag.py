@@ -125,8 +125,8 @@ class Ros1File:
             return None
         self._data_end = index_pos
         first = min(idx.chunks, default=self._data_start)
-        if len(MAGIC) < first < self._data_start:  # the bag header's length is damaged: the chunks start earlier
-            self._data_start = first
+        if first < self._data_start and (r := head_at(fh, first, index_pos)) and op_of(r[0]) == OP_CHUNK:
+            self._data_start = first  # the bag header's length is damaged: the first chunk lies before
         idx.complete = consistent(idx, nconn, nchunk, (self._data_start, index_pos))
         if idx.complete:
             idx.complete = self._agrees_with_first_chunk(fh, idx)
