@@ -17,7 +17,6 @@ chunk). Deserialization is rosbags' (``rosbags_ros1``).
 
 from __future__ import annotations
 
-import bz2
 import heapq
 import struct
 from collections.abc import Callable, Collection, Iterator
@@ -38,6 +37,7 @@ from replay.readers.ros1records import (
     OP_INDEX,
     OP_MSG,
     RecordError,
+    chunk_data,
     field_int,
     field_time,
     find_record,
@@ -64,6 +64,7 @@ class _Unit:
     h: dict[str, bytes] | None = None
     data: bytes = b""
     index: dict[int, bytes] = field(default_factory=dict)  # connection -> its index data (sec, nsec, offset)
+    parts: list[tuple[int, bytes]] = field(default_factory=list)  # each index data record: connection, data
 
 
 class Ros1File:
@@ -148,7 +149,7 @@ class Ros1File:
         try:
             inner = [
                 conn_of(rh, rd)
-                for _p, rh, rd in records(self._chunk(r[0], data, ChunkBuffers(self.limits)))
+                for _p, rh, rd in records(chunk_data(r[0], data, ChunkBuffers(self.limits), self.limits))
                 if op_of(rh) == OP_CONN
             ]
         except Exception:  # a damaged first chunk: it is reported when read; the index stands
@@ -165,43 +166,27 @@ class Ros1File:
 
     # -- chunks -------------------------------------------------------------------------------------
 
-    def _chunk(self, h: dict[str, bytes], data: bytes, bufs: ChunkBuffers) -> memoryview:
-        comp = h.get("compression", b"").decode("latin-1")
-        size = field_int(h, "size", 4)
-        if comp == "none":
-            if size != len(data):
-                raise RecordError(f"uncompressed chunk of {len(data)} bytes says it holds {size}")
-            return memoryview(data)
-        if comp == "lz4":
-            return bufs.decompress("lz4", memoryview(data), size)
-        if comp == "bz2":
-            allowed = self.limits.chunk_allowed(len(data))
-            if size > allowed:
-                raise ClaimError(
-                    f"claims {size} bytes uncompressed from {len(data)} compressed; the limit is {allowed}"
-                )
-            dec = bz2.BZ2Decompressor()
-            out = dec.decompress(data, max_length=size)
-            if len(out) != size or not dec.eof:
-                raise RecordError(f"bz2 chunk decompresses to other than its {size} bytes")
-            return memoryview(out)
-        raise RecordError(f"unknown chunk compression {comp!r}")
-
-    def _chunk_messages(self, u: _Unit, bufs: ChunkBuffers) -> tuple[list[Any], dict[int, bytes]] | None:
-        """(t, conn, data, offset) of a chunk's messages (connections kept), and per connection the index data
-        they make (sec, nsec, offset); None when the chunk is damaged (reported)."""
+    def _chunk_messages(self, u: _Unit, bufs: ChunkBuffers) -> tuple[list[Any], dict[int, bytes], set[int]] | None:
+        """(t, conn, data, offset) of a chunk's messages (connections kept), per connection the index data they
+        make (sec, nsec, offset), and where its records start; None when the chunk is damaged (reported)."""
         assert u.h is not None
         try:
-            out, keys = [], dict[int, list[bytes]]()
-            for p, rh, rdata in records(self._chunk(u.h, u.data, bufs)):
-                op = field_int(rh, "op", 1)
+            out, keys, starts = [], dict[int, list[bytes]](), set[int]()
+            for p, rh, rdata in records(chunk_data(u.h, u.data, bufs, self.limits)):
+                starts.add(p)
+                op = op_of(rh)
+                if op < 0:
+                    raise RecordError(f"a record without an op at {p} of the chunk")
                 if op == OP_CONN:
                     self._connection(rh, rdata)
                 elif op == OP_MSG:
-                    c = field_int(rh, "conn", 4)
-                    out.append((field_time(rh, "time"), c, rdata, p))
+                    try:
+                        c, t = field_int(rh, "conn", 4), field_time(rh, "time")
+                    except RecordError:
+                        continue  # a damaged message header: its index entry counts it as lost
+                    out.append((t, c, rdata, p))
                     keys.setdefault(c, []).append(rh["time"] + _U32.pack(p))
-            return out, {c: b"".join(k) for c, k in keys.items()}
+            return out, {c: b"".join(k) for c, k in keys.items()}, starts
         except ClaimError as e:
             kind, why = "implausible_size", str(e)
         except Exception as e:  # lz4/bz2 raise their own types on garbage (LZ4BlockError is no ValueError)
@@ -239,6 +224,7 @@ class Ros1File:
                 try:
                     cid = index_conn(h, body)
                     unit.index[cid] = unit.index.get(cid, b"") + body
+                    unit.parts.append((cid, body))
                 except RecordError:
                     pass  # the chunk's other voices decide
             elif op == OP_CHUNK:
@@ -279,6 +265,7 @@ class Ros1File:
 
         infos = self.index.chunks if self.index is not None else None
         before: set[tuple[int, int]] = set()  # (connection, time) of the messages of the chunk before
+        lows: dict[int, int] = {}  # connection -> the last time read of it
         with open(self.path, "rb") as fh:
             for u in self._walk(fh, counter):
                 for i, e in enumerate(heap):  # views into the reused buffer: copy what is still held
@@ -286,9 +273,10 @@ class Ros1File:
                         heap[i] = (*e[:3], e[3].tobytes(), *e[4:])
                 read = None if u.h is None else self._chunk_messages(u, bufs)
                 known = self.conns.keys() | self._spare.keys()
-                got = check(read, u.index, (u.off, u.end, u.h is None), infos, known, before)
+                got = check(read, (u.index, u.parts), (u.off, u.end, u.h is None), infos, known, (before, lows))
                 if read is not None:
                     before = {(c, t) for t, c, _d in got.messages}
+                    lows.update((c, max(t, lows.get(c, t))) for t, c, _d in got.messages)
                     counter[0] += len(read[0])
                     counter[1] += 1
                 if got.corrected:

@@ -5,17 +5,21 @@ data records right after the chunk (connection, time, offset in the chunk) and t
 index (messages per connection, first and last time). One flipped byte damages one of them; the two that
 still agree win:
 
-- the index data corrects a message header only where the chunk info confirms the index data (same counts,
-  times inside the chunk's span), or where the header names a connection the bag does not have;
-- the messages a chunk lost are the counts the others agree on minus what was read; where the chunk info
-  and index data disagree, the one the messages read confirm is right (nothing lost).
+- the index data corrects a message header where the chunk info confirms the index data (same counts, times
+  inside the chunk's span), where the header names a connection the bag does not have, or (connection) where
+  other messages confirm that index data record; without a chunk info, of two times the one that keeps the
+  connection's messages in order wins;
+- a record that is there but no usable message is lost at its index entry's connection and time; an index
+  entry at no record is damage of the index, not a loss.
 """
 
 from __future__ import annotations
 
+import struct
 from collections import Counter
 from collections.abc import Collection
 from dataclasses import dataclass
+from typing import Any
 
 from replay.readers.ros1records import index_entries
 
@@ -41,24 +45,27 @@ class Checked:
 
 
 def check(
-    read: tuple[list[tuple[int, int, memoryview, int]], dict[int, bytes]] | None,
-    index: dict[int, bytes],
+    read: tuple[list[tuple[int, int, memoryview, int]], dict[int, bytes], set[int]] | None,
+    index: tuple[dict[int, bytes], list[tuple[int, bytes]]],
     where: tuple[int, int, bool],
     infos: dict[int, ChunkInfo] | None,
     known: Collection[int],
-    before: set[tuple[int, int]],
+    before: tuple[set[tuple[int, int]], dict[int, int]],
 ) -> Checked:
     """A chunk (``read``: its messages and the index data they make; None: it could not be read) or damaged
     stretch (``where``: start, end, whether a stretch) against its index data (``index``) and the bag's chunk
-    infos (None: no index); ``before``: (connection, time) of the messages of the chunk before."""
+    infos (None: no index); ``before``: (connection, time) of the messages of the chunk before, and the last
+    time read of each connection."""
     off, end, stretch = where
-    if read is not None and read[1] == index:  # the chunk and its index data agree
+    if read is not None and read[1] == index[0]:  # the chunk and its index data agree
         return Checked([(t, c, d) for t, c, d, _o in read[0] if c in known], [])
-    entries = index_entries(index)
+    entries = index_entries(index[0])
     if read is not None:
-        return check_read(read[0], entries, None if infos is None else infos.get(off), known)
+        part = {o: i for i, (_c, raw) in enumerate(index[1]) for _s, _n, o in struct.iter_unpack("<III", raw)}
+        info = None if infos is None else infos.get(off)
+        return check_read(read[0], (read[2], part), entries, info, known, before[1])
     if stretch:  # index data after a damaged stretch that is the chunk before's is no loss
-        entries = {c: e for c, e in entries.items() if any((c, t) not in before for t, _o in e)}
+        entries = {c: e for c, e in entries.items() if any((c, t) not in before[0] for t, _o in e)}
     hit = None
     if infos is not None:  # a chunk's own; a stretch: those it covers
         hit = [i for p, i in infos.items() if off <= p < end] if stretch else [infos[off]] if off in infos else []
@@ -90,30 +97,64 @@ def check_skipped(entries: Entries, infos: list[ChunkInfo] | None) -> Checked:
 
 def check_read(
     msgs: list[tuple[int, int, memoryview, int]],
+    where: tuple[set[int], dict[int, int]],
     entries: Entries,
     info: ChunkInfo | None,
     known: Collection[int],
+    lows: dict[int, int],
 ) -> Checked:
-    """``msgs`` (time, connection, data, offset) of a chunk read, against the index data records after it
-    (``entries``) and its chunk info; ``known``: the bag's connections."""
+    """``msgs`` (time, connection, data, offset) of a chunk read (``where``: the offsets of all its records, and
+    which index data record lists each offset) against the index data records after it (``entries``) and its
+    chunk info; ``known``: the bag's connections; ``lows``: the last time read of each before the chunk."""
+    starts, part = where
     trusted = _trusted(info, entries)
     by_offset = {o: (c, t) for c, e in entries.items() for t, o in e}
-    out: list[tuple[int, int, memoryview | bytes]] = []
-    done, corrected = set(), 0
+    # an index data record (one connection) that other messages confirm outvotes a message's connection
+    confirmed = Counter(part.get(o) for _t, c, _d, o in msgs if (e := by_offset.get(o)) is not None and e[0] == c)
+    fixed: list[list[Any]] = []
+    corrected = 0
     for t, c, data, off in msgs:
         e = by_offset.get(off)
-        if e is not None and e != (c, t) and (trusted or c not in known):
+        if e is not None and e != (c, t) and (trusted or c not in known or (e[0] != c and confirmed[part.get(off)])):
             c, t = e
             corrected += 1
-        if c in known:
-            out.append((t, c, data))
-            if e is not None and e == (c, t):
-                done.add(off)
-    got = dict(Counter(c for _t, c, _d in out))
-    options = [x for x in ({c: n for c, n in info.counts.items() if n} if info else None, _counts(entries)) if x]
-    want = next((x for x in options if x == got), options[0] if options else got)
-    t_lost = info.t0 if info is not None else min((m[0] for m in msgs), default=None)
-    return Checked(out, _losses(want, got, entries, done, t_lost), corrected)
+        fixed.append([t, c, data, off])
+    if not trusted:
+        corrected += _vote_times(fixed, by_offset, lows)
+    out: list[tuple[int, int, memoryview | bytes]] = [(m[0], m[1], m[2]) for m in fixed if m[1] in known]
+    sent: set[int] = {m[3] for m in fixed if m[1] in known}
+    # a record that is there but no usable message: lost, at the connection and time its index entry gives
+    lost: list[tuple[int, int, int | None]] = [
+        (c, 1, t) for o, (c, t) in by_offset.items() if o in starts and o not in sent
+    ]
+    if trusted and info is not None:  # whatever else the chunk info and index data agree is missing
+        have = Counter(c for _t, c, _d in out) + Counter(c for c, _n, _t in lost)
+        done: set[int] = sent | {o for o in by_offset if o in starts}
+        lost += _losses(info.counts, dict(have), entries, done, info.t0)
+    return Checked(out, lost, corrected)
+
+
+def _vote_times(fixed: list[list[Any]], by_offset: dict[int, tuple[int, int]], lows: dict[int, int]) -> int:
+    """Where a message's time and its index entry's disagree (and no chunk info decides), the one that keeps
+    the connection's times in order between its neighbours wins (messages are recorded as they arrive); with
+    one neighbour only, the nearer one."""
+    n = 0
+    for i, (t, c, _d, off) in enumerate(fixed):
+        e = by_offset.get(off)
+        if e is None or e[0] != c or e[1] == t:
+            continue
+        lo = next((m[0] for m in reversed(fixed[:i]) if m[1] == c), lows.get(c))
+        hi = next((m[0] for m in fixed[i + 1 :] if m[1] == c), None)
+
+        def fits(x: int, lo: int | None = lo, hi: int | None = hi) -> bool:
+            return (lo is None or lo <= x) and (hi is None or x <= hi)
+
+        ref = lo if hi is None else hi if lo is None else None
+        nearer = ref is not None and abs(e[1] - ref) < abs(t - ref)
+        if fits(e[1]) and (not fits(t) or nearer):
+            fixed[i][0] = e[1]
+            n += 1
+    return n
 
 
 def _losses(

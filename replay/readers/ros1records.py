@@ -1,21 +1,34 @@
-"""ROS 1 bag (format 2.0) record plumbing: headers, fields, and finding the next record after damage.
+"""ROS 1 bag (format 2.0) record plumbing: headers, fields, chunk contents, and the next record after damage.
 
 Every record is ``header_len, header, data_len, data``; a header is ``field_len, name=value`` fields, one of
 them ``op`` (the record type). Index data records (op 4) follow each chunk, one per connection in it:
 ``ver, conn, count`` in the header, ``count`` entries of (time, offset into the uncompressed chunk) as data.
-No length is trusted: a record must lie inside its container, and a record found by :func:`find_record`
-must have a header that parses, a known op and data inside the file.
+A record's kind is its op byte where the fields that kind must have are there, else what its fields say
+(:func:`op_of`). No length is trusted: a record must lie inside its container, and a record found by
+:func:`find_record` must have a header that parses, a known op and data inside the file.
 """
 
 from __future__ import annotations
 
+import bz2
 import struct
 from collections.abc import Iterator
 from typing import BinaryIO
 
+from replay.limits import ClaimError, Limits
+from replay.readers.chunkbuf import ChunkBuffers
+
 OP_MSG, OP_BAG, OP_INDEX, OP_CHUNK, OP_CHUNK_INFO, OP_CONN = 2, 3, 4, 5, 6, 7
 TOP_OPS = frozenset((OP_INDEX, OP_CHUNK, OP_CHUNK_INFO, OP_CONN))  # what lies between the bag header and the end
 _U32 = struct.Struct("<I")
+_NEEDS = {  # the fields that tell the kinds of record apart
+    OP_CHUNK: ("compression", "size"),
+    OP_CHUNK_INFO: ("chunk_pos", "start_time", "end_time"),
+    OP_CONN: ("conn", "topic"),
+    OP_INDEX: ("ver", "conn", "count"),
+    OP_MSG: ("conn", "time"),
+    OP_BAG: ("index_pos", "conn_count", "chunk_count"),
+}
 _OP_FIELD = b"\x04\x00\x00\x00op="
 _MAX_HEAD = 1 << 16  # a record header longer than this is damage (real ones are < 200 bytes)
 _AHEAD = 512  # bytes read at once at a record's start
@@ -65,11 +78,14 @@ def field_time(h: dict[str, bytes], name: str) -> int:
 
 
 def op_of(h: dict[str, bytes]) -> int:
-    """The record's op; a header with ``compression`` and ``size`` is a chunk whatever its op byte says."""
-    if "compression" in h and "size" in h:
-        return OP_CHUNK
+    """The record's op, checked against the fields each kind must have; where they disagree (a damaged op
+    byte) the fields decide: a header with ``compression`` and ``size`` is a chunk whatever its op says."""
     v = h.get("op")
-    return v[0] if v is not None and len(v) == 1 else -1
+    op = v[0] if v is not None and len(v) == 1 else -1
+    need = _NEEDS.get(op)
+    if need is not None and all(k in h for k in need):
+        return op
+    return next((kind for kind, need in _NEEDS.items() if all(k in h for k in need)), op)
 
 
 def records(buf: bytes | memoryview, pos: int = 0) -> Iterator[tuple[int, dict[str, bytes], memoryview]]:
@@ -88,6 +104,29 @@ def records(buf: bytes | memoryview, pos: int = 0) -> Iterator[tuple[int, dict[s
             raise RecordError(f"record at {pos}: data of {dlen} bytes runs past the end", past_end=True)
         yield pos, head, view[start : start + dlen]
         pos = start + dlen
+
+
+def chunk_data(h: dict[str, bytes], data: bytes, bufs: ChunkBuffers, limits: Limits) -> memoryview:
+    """The records of a chunk (``data`` after its header ``h``), decompressed. The uncompressed size is a claim:
+    checked against ``limits`` before anything is allocated (:class:`ClaimError`); decompression is bounded by it."""
+    comp = h.get("compression", b"").decode("latin-1")
+    size = field_int(h, "size", 4)
+    if comp == "none":
+        if size != len(data):
+            raise RecordError(f"uncompressed chunk of {len(data)} bytes says it holds {size}")
+        return memoryview(data)
+    if comp == "lz4":
+        return bufs.decompress("lz4", memoryview(data), size)
+    if comp == "bz2":
+        allowed = limits.chunk_allowed(len(data))
+        if size > allowed:
+            raise ClaimError(f"claims {size} bytes uncompressed from {len(data)} compressed; the limit is {allowed}")
+        dec = bz2.BZ2Decompressor()
+        out = dec.decompress(data, max_length=size)
+        if len(out) != size or not dec.eof:
+            raise RecordError(f"bz2 chunk decompresses to other than its {size} bytes")
+        return memoryview(out)
+    raise RecordError(f"unknown chunk compression {comp!r}")
 
 
 def index_conn(h: dict[str, bytes], data: bytes | memoryview) -> int:
