@@ -121,14 +121,18 @@ def _two_topic_bag(path: Path, frames: int) -> tuple[list[bytes], list[int]]:
     return datas, times
 
 
-def test_every_flip_of_the_message_headers_of_a_chunk_of_two_topics_loses_at_most_that_chunk(tmp_path):
+@pytest.mark.parametrize("indexed", [True, False])
+def test_every_flip_of_the_message_headers_of_a_chunk_of_two_topics_loses_at_most_that_chunk(tmp_path, indexed):
     """Each byte of the message record headers inside the second chunk (flipped by 128: another connection,
     a time seconds away) and of the index data records after it (flipped by 1). A message header that
     disagrees with the chunk's index data, where the chunk info confirms the index data, takes the index's
-    connection and time; a damaged index data record is outvoted by the messages and the chunk info."""
+    connection and time; a damaged index data record is outvoted by the messages and the chunk info. Without
+    the bag's index (cut off: a recording that stopped before writing it) the other messages vote instead."""
     path = tmp_path / "two.bag"
     datas, times = _two_topic_bag(path, 9)
     data = path.read_bytes()
+    if not indexed:
+        data = data[: int.from_bytes(next(records(data, 13))[1]["index_pos"], "little")]
     tops = [
         (off, off + 8 + struct.unpack_from("<I", data, off)[0] + len(body), h, body)
         for off, h, body in records(data, 13)
