@@ -63,7 +63,7 @@ def check(
     if read is not None:
         part = {o: i for i, (_c, raw) in enumerate(index[1]) for _s, _n, o in struct.iter_unpack("<III", raw)}
         info = None if infos is None else infos.get(off)
-        return check_read(read[0], (read[2], part), entries, info, known, before[1])
+        return check_read(read[0], (read[2], part, [c for c, _r in index[1]]), entries, info, known, before[1])
     if stretch:  # index data after a damaged stretch that is the chunk before's is no loss
         entries = {c: e for c, e in entries.items() if any((c, t) not in before[0] for t, _o in e)}
     hit = None
@@ -97,25 +97,30 @@ def check_skipped(entries: Entries, infos: list[ChunkInfo] | None) -> Checked:
 
 def check_read(
     msgs: list[tuple[int, int, memoryview, int]],
-    where: tuple[set[int], dict[int, int]],
+    where: tuple[set[int], dict[int, int], list[int]],
     entries: Entries,
     info: ChunkInfo | None,
     known: Collection[int],
     lows: dict[int, int],
 ) -> Checked:
-    """``msgs`` (time, connection, data, offset) of a chunk read (``where``: the offsets of all its records, and
-    which index data record lists each offset) against the index data records after it (``entries``) and its
-    chunk info; ``known``: the bag's connections; ``lows``: the last time read of each before the chunk."""
-    starts, part = where
+    """``msgs`` (time, connection, data, offset) of a chunk read (``where``: the offsets of all its records,
+    which index data record lists each offset, and each record's connection) against the index data records
+    after it (``entries``) and its chunk info; ``known``: the bag's connections; ``lows``: the last time read of
+    each before the chunk."""
+    starts, part, conns = where
     trusted = _trusted(info, entries)
     by_offset = {o: (c, t) for c, e in entries.items() for t, o in e}
-    # an index data record (one connection) that other messages confirm outvotes a message's connection
+    # a message's connection is outvoted by its index data record (one connection) where other messages confirm
+    # that record, or where the message's connection has its own record (without this offset) and the record
+    # listing it is the only one of its connection (a record whose connection is damaged duplicates another's)
     confirmed = Counter(part.get(o) for _t, c, _d, o in msgs if (e := by_offset.get(o)) is not None and e[0] == c)
+    single = {c for c, n in Counter(conns).items() if n == 1}
     fixed: list[list[Any]] = []
     corrected = 0
     for t, c, data, off in msgs:
         e = by_offset.get(off)
-        if e is not None and e != (c, t) and (trusted or c not in known or (e[0] != c and confirmed[part.get(off)])):
+        outvoted = e is not None and e[0] != c and (confirmed[part.get(off)] > 0 or (c in conns and e[0] in single))
+        if e is not None and e != (c, t) and (trusted or c not in known or outvoted):
             c, t = e
             corrected += 1
         fixed.append([t, c, data, off])
@@ -136,8 +141,9 @@ def check_read(
 
 def _vote_times(fixed: list[list[Any]], by_offset: dict[int, tuple[int, int]], lows: dict[int, int]) -> int:
     """Where a message's time and its index entry's disagree (and no chunk info decides), the one that keeps
-    the connection's times in order between its neighbours wins (messages are recorded as they arrive); with
-    one neighbour only, the nearer one."""
+    the connection's times in order between its neighbours wins (messages are recorded as they arrive), then
+    the one after the message before, then the one nearer it (a compressed chunk repeats one damaged byte in
+    the later headers, so the message after may be as wrong)."""
     n = 0
     for i, (t, c, _d, off) in enumerate(fixed):
         e = by_offset.get(off)
@@ -146,12 +152,12 @@ def _vote_times(fixed: list[list[Any]], by_offset: dict[int, tuple[int, int]], l
         lo = next((m[0] for m in reversed(fixed[:i]) if m[1] == c), lows.get(c))
         hi = next((m[0] for m in fixed[i + 1 :] if m[1] == c), None)
 
-        def fits(x: int, lo: int | None = lo, hi: int | None = hi) -> bool:
-            return (lo is None or lo <= x) and (hi is None or x <= hi)
+        def score(x: int, lo: int | None = lo, hi: int | None = hi) -> tuple[bool, bool, int]:
+            after_lo = lo is None or lo <= x
+            ref = lo if lo is not None else hi
+            return after_lo and (hi is None or x <= hi), after_lo, -abs(x - ref) if ref is not None else 0
 
-        ref = lo if hi is None else hi if lo is None else None
-        nearer = ref is not None and abs(e[1] - ref) < abs(t - ref)
-        if fits(e[1]) and (not fits(t) or nearer):
+        if score(e[1]) > score(t):
             fixed[i][0] = e[1]
             n += 1
     return n
