@@ -20,6 +20,7 @@ per frame (wall) and, at the end, the time and peak resident memory of the sinks
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import os
 import resource
@@ -184,15 +185,13 @@ def run(frames: int, every: int, tracker_name: str, field: EndlessField) -> dict
 
 
 def run_pipeline(frames: int, every: int, tracker_name: str, field: EndlessField, out: Path) -> dict[str, Any]:
-    """As :func:`run`, through the replay pipeline and the sinks of a ``--no-rrd`` replay into ``out``."""
+    """As :func:`run`, through the replay pipeline and the sinks of a ``--no-rrd`` replay into ``out``; then
+    ``finalize_outputs`` as ``vegetrack replay`` runs it: after the tracker, the stages and the sinks are freed."""
+    from replay.allocator import release_memory
     from replay.finalize import finalize_outputs
-    from replay.geometry import Geometry
-    from replay.pipeline import track_frames
-    from replay.session import OutputSettings, ReplayConfig, replay_sinks
-    from replay.sinks import Fanout, OutputDir
+    from replay.session import OutputSettings, ReplayConfig
+    from replay.sinks import OutputDir
     from replay.sinks._files import write_json
-    from replay.stages import FieldMapped, FieldPositions, Stage
-    from replay.stages.spray import SprayStage
 
     cfg = ReplayConfig(
         gsd_mm=field.config.gsd_mm,
@@ -200,6 +199,54 @@ def run_pipeline(frames: int, every: int, tracker_name: str, field: EndlessField
         tracker=preset(tracker_name),
         output=OutputSettings(rrd=False, background=False),
     )
+    clock = time.perf_counter
+    start_rss = rss_mb()
+    t_wall = clock()
+    with OutputDir(out, force=True) as tmp:
+        res, fin = _drive_pipeline(frames, every, field, tmp, cfg)  # its tracker and sinks gone on return
+        gc.collect()
+        release_memory()
+        res["freed_rss_mb"] = rss_mb()
+        write_json(tmp / "summary.json", {"bench_long": {"frames": frames, "tracker": tracker_name}})
+        t_fin = clock()
+        with PeakRss() as fin_peak:  # stitching, crop rows and the final tables, as after a replay
+            doc = finalize_outputs(tmp, None, cfg.finalize, *fin, cfg.output.plants)
+        finalize_s = clock() - t_fin
+        end_rss = rss_mb()
+    outputs = {p.name: p.stat().st_size for p in sorted(out.iterdir()) if p.is_file()}
+    rows = res.pop("rows")
+    return {
+        "frames": frames,
+        "every": every,
+        "tracker": tracker_name,
+        "pipeline": True,
+        "field": vars(field.config),
+        "start_rss_mb": start_rss,
+        **res,
+        "finalize_s": finalize_s,
+        "finalize_peak_rss_mb": fin_peak.mb,
+        "end_rss_mb": end_rss,
+        "max_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+        "finalize": (doc or {}).get("finalize", {}),
+        "outputs_bytes": outputs,
+        "wall_s": clock() - t_wall,
+        "load_average": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
+        "rows": rows,
+    }
+
+
+def _drive_pipeline(
+    frames: int, every: int, field: EndlessField, tmp: Path, cfg: Any
+) -> tuple[dict[str, Any], tuple[float | None, float]]:
+    """The drive through the pipeline and the sinks into ``tmp`` (closed: the files committed): the window rows
+    and the close's measurements, and finalize's ground samplings (the drive's, the field map's)."""
+    from replay.geometry import Geometry
+    from replay.pipeline import track_frames
+    from replay.session import replay_sinks
+    from replay.sinks import Fanout
+    from replay.stages import FieldMapped, FieldPositions, Stage
+    from replay.stages.spray import SprayStage
+
     geometry = Geometry.resolve(cfg.gsd_mm, cfg.spray, None)
     tracker = make_tracker(geometry.tracker_config(cfg.tracker))
     stages: list[Stage] = [FieldPositions(tracker)] if isinstance(tracker, FieldMapped) else []
@@ -210,62 +257,36 @@ def run_pipeline(frames: int, every: int, tracker_name: str, field: EndlessField
     win = {k: np.zeros(every) for k in keys}
     in_view = 0
     rows: list[dict[str, float]] = []
-    start_rss = rss_mb()
-    t_wall = clock()
-    with OutputDir(out, force=True) as tmp:
-        sinks = [ExitPeak(s) for s in replay_sinks(tmp, cfg, geometry, "bench_long")]
-        peak = PeakRss()
-        with Fanout(sinks) as fan:
-            tracked = track_frames(drive.frames(frames), drive.instances, tracker, drive.motion, stages)
-            for t, tf in enumerate(tracked):
-                c0 = clock()
-                fan.write(tf)
-                w = t % every
-                win["write"][w] = clock() - c0
-                win["features"][w] = tf.timings_ms["features"] / 1e3
-                win["associate"][w] = tf.timings_ms["associate"] / 1e3
-                in_view += len(tf.plant_ids)
-                if w == every - 1 or t == frames - 1:
-                    k = w + 1
-                    feats, assocs = win["features"][:k], win["associate"][:k]
-                    write_ms = float(np.median(win["write"][:k]) * 1e3)
-                    rows.append(window_row(t + 1, tracker, feats, assocs, in_view / k, write_ms_median=write_ms))
-                    in_view = 0
-            drive_rss = rss_mb()
-            peak.start()  # the sinks' exits: the files committed
-            t_loop = clock()
-        sinks_s = clock() - t_loop
-        sinks_peak = peak.stop()
-        write_json(tmp / "summary.json", {"bench_long": {"frames": frames, "tracker": tracker_name}})
-        t_fin = clock()
-        with PeakRss() as fin_peak:  # stitching, crop rows and the final tables, as after a replay
-            doc = finalize_outputs(tmp, None, cfg.finalize, geometry.gsd_mm, tracker.config.fieldmap.gsd_mm,
-                                   cfg.output.plants)  # fmt: skip
-        finalize_s = clock() - t_fin
-        end_rss = rss_mb()
-    outputs = {p.name: p.stat().st_size for p in sorted(out.iterdir()) if p.is_file()}
-    return {
-        "frames": frames,
-        "every": every,
-        "tracker": tracker_name,
-        "pipeline": True,
-        "field": vars(field.config),
-        "start_rss_mb": start_rss,
+    sinks = [ExitPeak(s) for s in replay_sinks(tmp, cfg, geometry, "bench_long")]
+    peak = PeakRss()
+    with Fanout(sinks) as fan:
+        tracked = track_frames(drive.frames(frames), drive.instances, tracker, drive.motion, stages)
+        for t, tf in enumerate(tracked):
+            c0 = clock()
+            fan.write(tf)
+            w = t % every
+            win["write"][w] = clock() - c0
+            win["features"][w] = tf.timings_ms["features"] / 1e3
+            win["associate"][w] = tf.timings_ms["associate"] / 1e3
+            in_view += len(tf.plant_ids)
+            if w == every - 1 or t == frames - 1:
+                k = w + 1
+                feats, assocs = win["features"][:k], win["associate"][:k]
+                write_ms = float(np.median(win["write"][:k]) * 1e3)
+                rows.append(window_row(t + 1, tracker, feats, assocs, in_view / k, write_ms_median=write_ms))
+                in_view = 0
+        drive_rss = rss_mb()
+        peak.start()  # the sinks' exits: the files committed
+        t_loop = clock()
+    res = {
         "drive_end_rss_mb": drive_rss,
-        "sinks_close_s": sinks_s,
-        "sinks_close_peak_rss_mb": sinks_peak,
+        "sinks_close_s": clock() - t_loop,
+        "sinks_close_peak_rss_mb": peak.stop(),
         "sinks_close_by_output": {s.name: {k: round(v, 2) for k, v in s.close.items()} for s in sinks},
-        "finalize_s": finalize_s,
-        "finalize_peak_rss_mb": fin_peak.mb,
-        "end_rss_mb": end_rss,
-        "max_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
-        "finalize": (doc or {}).get("finalize", {}),
         "write_s_by_output": {k: round(v, 2) for k, v in fan.write_s.items()},
-        "outputs_bytes": outputs,
-        "wall_s": clock() - t_wall,
-        "load_average": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
         "rows": rows,
     }
+    return res, (geometry.gsd_mm, tracker.config.fieldmap.gsd_mm)
 
 
 def markdown(res: dict[str, Any], command: str) -> str:
@@ -328,6 +349,11 @@ def markdown(res: dict[str, Any], command: str) -> str:
             *(
                 f"| - `{k}` (from {v['rss_before_mb']:.1f} MB) | {v['s']:.1f} | {v['peak_mb']:.1f} |"
                 for k, v in res.get("sinks_close_by_output", {}).items()
+            ),
+            *(
+                [f"| the tracker, stages and sinks freed (resident after) | | {res['freed_rss_mb']:.1f} |"]
+                if "freed_rss_mb" in res
+                else []
             ),
             f"| `finalize_outputs` (stitching, plant table, crop rows, final tables) | {res['finalize_s']:.1f} | "
             f"{res['finalize_peak_rss_mb']:.1f} |",

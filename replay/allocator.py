@@ -1,8 +1,16 @@
-"""The process's allocators: glibc's tuned for streaming megabyte-sized frames, and memory given back between phases."""
+"""The process's allocators: glibc's tuned for streaming megabyte-sized frames, polars' told to give freed pages
+back at once, and memory given back between phases."""
 
 from __future__ import annotations
 
 import contextlib
+import os
+import sys
+
+# polars' jemalloc (read from the environment when polars is first imported): freed pages go back to the OS at once
+# instead of after 10 s of further allocations, so each step of the offline pass starts from what the last one kept
+# (a 30,000-frame drive's finalize_outputs in a fresh process: peak +171 MB with jemalloc's defaults, +142 with these)
+POLARS_MALLOC_CONF = "dirty_decay_ms:0,muzzy_decay_ms:0"
 
 
 def tune_malloc() -> bool:
@@ -12,11 +20,14 @@ def tune_malloc() -> bool:
     pages, 300-600 page faults a frame (see docs/BENCHMARKS.md, ``## Readers``). The process keeps up
     to 64 MB of freed memory instead. Arrow (the Parquet sinks, the offline pass) then allocates from glibc
     too: its default mimalloc pool keeps what it frees (rewriting a 1.9M-row ``observations.parquet``: +111 MB
-    peak resident memory against +68 MB). Returns False where there is no glibc ``mallopt``.
+    peak resident memory against +68 MB). Returns False where there is no glibc ``mallopt``. Before polars is
+    first imported, its allocator is set to :data:`POLARS_MALLOC_CONF` (unless ``_RJEM_MALLOC_CONF`` is set).
     """
     import ctypes
     import ctypes.util
 
+    if "polars" not in sys.modules:
+        os.environ.setdefault("_RJEM_MALLOC_CONF", POLARS_MALLOC_CONF)
     name = ctypes.util.find_library("c")
     if not name:
         return False

@@ -241,6 +241,7 @@ def finalize_outputs(
     fit_on = table["n_obs"].to_numpy() >= cfg.rows.min_sightings
     cues = row_cues(per_plant, table).take(fit_on)
     fit = fit_rows(along[fit_on], across[fit_on], weight[fit_on], cfg.rows, cues)
+    release_memory()
     if not fit.found:
         name = outdir.name.split(".tmp-")[0]  # the output's own name, not its temporary sibling's
         warnings.warn("no_rows", f"{name}: no crop rows found ({fit.reason}): every plant counts as crop")
@@ -266,6 +267,7 @@ def finalize_outputs(
     write_table(sprays, outdir / "spray_log.parquet", outdir / "spray_log.csv")
     write_table(plants, outdir / "plants.parquet", outdir / "plants.csv")
     write_table(weeds, outdir / "weeds.parquet")
+    release_memory()
     _rekey_thumbs(outdir / "thumbs.parquet", keys, crop_ids)
     info = {
         "tracks": len(keys),

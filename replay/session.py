@@ -19,6 +19,7 @@ Config is data: :class:`ReplayConfig` defaults, overridden by a TOML file, overr
 from __future__ import annotations
 
 import dataclasses
+import gc
 import sys
 import time
 from collections.abc import Mapping
@@ -54,6 +55,7 @@ from tracking.segment.onnx_yolo import OnnxConfig
 
 if TYPE_CHECKING:
     from replay.drive import Drive
+    from replay.pipeline import Pipeline
 
 MotionChoice = Literal["auto", "odometry", "image", "none"]
 MOTION_SOURCES: tuple[str, ...] = get_args(MotionChoice)
@@ -202,32 +204,46 @@ def replay_drive(
     }
     bar = Progress(expected_frames(drive, pipe.topic, pipe.selection), progress)
     with OutputDir(outdir, force) as tmp:
-        sinks = replay_sinks(tmp, cfg, geometry, drive.path.name)
-
-        def late() -> dict[str, Any]:
-            stats = drive.stats  # the read-ahead thread has stopped
-            write_s = {k: v for k, v in fan.write_s.items() if k != "summary"}
-            return {
-                "frames": {k: v for k, v in plain(stats).items() if k not in ("read_s", "decode_s")},
-                "stage_s": {"write": sum(write_s.values())},
-                "write_s_by_output": {k: round(v, 4) for k, v in write_s.items()},
-                "warnings": dict(warnings.counts),
-                "tracks_made": len(pipe.tracker.store),
-            }
-
-        summary = SummarySink(tmp / "summary.json", header, parts=[pipe, *sinks], late=late)
-        fan = Fanout([summary, *sinks])  # the summary first: it is finalised last
-        try:
-            with Background(fan) if cfg.output.background else fan as writer:
-                pipe.run(writer, bar.step)
-        finally:
-            bar.close()
+        doc = _write_sinks(tmp, drive, pipe, cfg, header, bar, warnings)
         field_gsd = pipe.tracker.config.fieldmap.gsd_mm
         fmap = getattr(pipe.tracker, "field", None)
         width = fmap.image_shape[1] if isinstance(fmap, FieldMap) else None  # where plants are in the image
         fin = cfg.finalize, geometry.gsd_mm, field_gsd, cfg.output.plants, warnings
-        doc = finalize_outputs(tmp, summary.doc, *fin, image_width=width)  # stitching and crop rows, before the rename
+        # the tracker (per-plant arrays, field map), the stages and the reader are done: freed before the offline
+        # pass, which reads the tables back from the files (a two-hour drive's tracker: tens of MB)
+        del pipe, drive, fmap
+        gc.collect()
+        doc = finalize_outputs(tmp, doc, *fin, image_width=width)  # stitching and crop rows, before the rename
     return ReplayResult(outdir, doc or {})
+
+
+def _write_sinks(
+    tmp: Path, drive: Drive, pipe: Pipeline, cfg: ReplayConfig, header: dict[str, Any], bar: Progress,
+    warnings: Warnings,
+) -> dict[str, Any] | None:  # fmt: skip
+    """Every frame of ``pipe`` through the sinks of a replay into ``tmp`` (closed: the files committed); the
+    summary document."""
+    sinks = replay_sinks(tmp, cfg, pipe.geometry, drive.path.name)
+
+    def late() -> dict[str, Any]:
+        stats = drive.stats  # the read-ahead thread has stopped
+        write_s = {k: v for k, v in fan.write_s.items() if k != "summary"}
+        return {
+            "frames": {k: v for k, v in plain(stats).items() if k not in ("read_s", "decode_s")},
+            "stage_s": {"write": sum(write_s.values())},
+            "write_s_by_output": {k: round(v, 4) for k, v in write_s.items()},
+            "warnings": dict(warnings.counts),
+            "tracks_made": len(pipe.tracker.store),
+        }
+
+    summary = SummarySink(tmp / "summary.json", header, parts=[pipe, *sinks], late=late)
+    fan = Fanout([summary, *sinks])  # the summary first: it is finalised last
+    try:
+        with Background(fan) if cfg.output.background else fan as writer:
+            pipe.run(writer, bar.step)
+    finally:
+        bar.close()
+    return summary.doc
 
 
 def replay_sinks(outdir: Path, cfg: ReplayConfig, geometry: Geometry, name: str) -> list[Sink]:
