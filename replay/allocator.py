@@ -7,9 +7,11 @@ import contextlib
 import os
 import sys
 
-# polars' jemalloc (read from the environment when polars is first imported): freed pages go back to the OS at once
-# instead of after 10 s of further allocations, so each step of the offline pass starts from what the last one kept
-# (a 30,000-frame drive's finalize_outputs in a fresh process: peak +171 MB with jemalloc's defaults, +142 with these)
+# polars' jemalloc (read from the environment when polars is first imported; polars puts its own 500 / 1000 ms in
+# front, the last of each option counts): freed pages go back to the OS at once, not after 0.5 s dirty and 1 s
+# "muzzy" (MADV_FREE: still resident until the kernel needs them), which the offline pass's steps outrun
+# (a 30,000-frame drive's finalize_outputs in a fresh process: peak +160 to +185 MB with polars' settings, +142
+# to +149 with these, one-off runs)
 POLARS_MALLOC_CONF = "dirty_decay_ms:0,muzzy_decay_ms:0"
 
 
