@@ -296,8 +296,8 @@ def _rewrite_observations(path: Path, keys: pl.DataFrame, crop_ids: set[int], gr
     out = RowGroupWriter(path, group_rows)
     try:
         src = pq.ParquetFile(path)
-        for i in range(src.num_row_groups):  # the sink's groups, one at a time (iter_batches reads ahead)
-            out.add(final(pl.DataFrame(pl.from_arrow(src.read_row_group(i)))))
+        for i in range(src.num_row_groups):  # the sink's groups, one at a time, in this thread (partitions.frame_parts)
+            out.add(final(pl.DataFrame(pl.from_arrow(src.read_row_group(i, use_threads=False)))))
         empty = final(pl.DataFrame(pl.from_arrow(src.schema_arrow.empty_table())))
         src.close()
         out.commit(empty)

@@ -74,8 +74,10 @@ def frame_parts(source: Path, columns: Sequence[str], max_rows: int = PARTITION_
         return
     carry: pl.DataFrame | None = None
     with pq.ParquetFile(source) as f:
-        for g in range(f.num_row_groups):  # a row group at a time: iter_batches reads ahead, and keeps it
-            group = pl.DataFrame(pl.from_arrow(f.read_row_group(g, columns=cols)))
+        # a row group at a time (iter_batches reads ahead, and keeps it), decoded in this thread: what Arrow's
+        # decode threads allocate stays resident after them (all of a 30,000-frame drive's groups: +24 MB)
+        for g in range(f.num_row_groups):
+            group = pl.DataFrame(pl.from_arrow(f.read_row_group(g, columns=cols, use_threads=False)))
             for lo in range(0, group.height, max_rows):
                 part = group.slice(lo, max_rows)
                 if carry is not None:

@@ -175,7 +175,7 @@ class ThumbnailSink:
         self._spill_done()
         scratch = self._spill.close(self._table([]).with_columns(pl.lit(None, pl.Int64).alias("_seq")))
         with pq.ParquetFile(scratch) as f:
-            keys = f.read(columns=["plant_id", "_seq"])
+            keys = f.read(columns=["plant_id", "_seq"], use_threads=False)
             pid, seq = (keys[c].to_numpy() for c in ("plant_id", "_seq"))
             order = np.lexsort((seq, pid))  # by plant, then spill order
             latest = order[np.append(pid[order][1:] != pid[order][:-1], True)]  # each plant's last spilled crop
@@ -185,9 +185,10 @@ class ThumbnailSink:
                 rows = latest[lo : lo + GROUP_ROWS]  # by plant ID
                 group = np.searchsorted(starts, rows, side="right") - 1
                 taken, at = [], []
-                for g in np.unique(group):  # one scratch group in memory at a time
+                for g in np.unique(group):  # one scratch group in memory at a time, read in this thread
                     mine = np.flatnonzero(group == g)
-                    taken.append(f.read_row_group(int(g), columns=cols).take(rows[mine] - starts[g]))
+                    group_rows = f.read_row_group(int(g), columns=cols, use_threads=False)
+                    taken.append(group_rows.take(rows[mine] - starts[g]))
                     at.append(mine)
                 yield pa.concat_tables(taken).take(np.argsort(np.concatenate(at), kind="stable"))
 
