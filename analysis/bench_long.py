@@ -372,7 +372,10 @@ def markdown(res: dict[str, Any], command: str) -> str:
             "and gives memory back between its phases (`replay/allocator.py`); the crop-row fit scores its "
             "candidate slopes a few at a time (`tracking/rows.py`). The thumbnail sink moves every 1,024 encoded "
             "crops to a scratch file and merges `thumbs.parquet` from it at the end (`replay/sinks/thumbs.py`). "
-            "The allocators are tuned as `vegetrack replay` tunes them (`tune_malloc`).",
+            "The tracker, the stages and the sinks are freed before `finalize_outputs`, as in `vegetrack replay`; "
+            "those Parquet reads decode in the calling thread (Arrow's decode threads keep what they allocated "
+            "resident). The allocators are tuned as `vegetrack replay` tunes them (`tune_malloc`: glibc's "
+            "thresholds, and polars' jemalloc giving freed pages back at once).",
         ]
     lines.append("")
     return "\n".join(lines)
