@@ -37,3 +37,4 @@ def test_pipeline_mode_writes_every_output(tmp_path):
     assert {"tracks.txt", "thumbs.parquet", "spray_log.parquet"} <= set(res["outputs_bytes"])
     text = markdown(res, "python -m analysis.bench_long --pipeline --frames 30 --every 10")
     assert "sinks ms (median)" in text and "| 30 |" in text
+    assert 0 < res["freed_rss_mb"] <= res["sinks_close_peak_rss_mb"] and "stages and sinks freed" in text
