@@ -92,9 +92,10 @@ def test_pass_rrd_reads_back(forward):
     assert ents["/camera/image"] == 40
     assert ents["/camera/image/plants"] == 40
     assert ents["/stats/unique_plants"] == 40
-    n_plants = len(pl.read_parquet(out / "plants.parquet"))
+    # one area timeline per online track (crop plants and weeds alike, before stitching)
+    n_tracks = pl.read_parquet(out / "observations.parquet")["track_id"].n_unique()
     areas = [e for e in ents if e.startswith("/plants/")]
-    assert len(areas) == n_plants and all(e.endswith("/area_cm2") for e in areas)  # the GSD is known
+    assert len(areas) == n_tracks and all(e.endswith("/area_cm2") for e in areas)  # the GSD is known
 
 
 def test_a_plant_seen_out_and_back_is_one_row_and_one_spray(out_and_back):
