@@ -291,3 +291,20 @@ def test_match_candidates_equal_the_candidates_and_their_predicted_boxes():
         assert np.array_equal(raw, fm.predicted_boxes(want, np.isin(want, active), clip=False))
     cand, is_active, _ = fm.match_candidates(np.zeros(0, np.int64))  # no active track: candidates() alone
     assert np.array_equal(cand, fm.candidates()) and not is_active.any()
+
+
+@pytest.mark.parametrize("min_area_ratio", [0.25, 0.0])
+def test_a_small_plant_inside_a_large_ones_box_does_not_take_its_track(min_area_ratio):
+    # the same shape at a fifth of the size where a large plant was: shape (scale-free) and GIoU (the small
+    # box inside the large one) both pass; only the areas tell a weed from the plant
+    from tracking.overlay import override
+
+    cfg = override(preset("field"), {"fieldmap": {"gsd_mm": GSD_MM, "min_area_ratio": min_area_ratio}})
+    tr = make_tracker(cfg)
+    big = Instances.from_full_masks([_mask(3, 300.0, 300.0, r0=60.0)])
+    small = Instances.from_full_masks([_mask(3, 300.0, 300.0, r0=12.0)])
+    still = motions_from_poses(np.zeros((2, 3)), GSD_MM)
+    first = tr.update(big, features_for(big, tr.config.features), 0, still[0])
+    second = tr.update(small, features_for(small, tr.config.features), 1, still[1])
+    took = second.plant_ids[0] == first.plant_ids[0]
+    assert took == (min_area_ratio == 0.0)

@@ -15,7 +15,8 @@ Per frame:
 4. The detections left: position only, against any candidate left: incomplete ones and complete ones
    against tracks with no shape yet with δp < ``incomplete_t_p``, complete ones against shaped tracks
    only with a close overlap (δp < ``position_only_t_p``: a shape feature that jumped, e.g. the ellipse
-   angle wrapping at 0/180°, does not break a track whose box is where the map says). With
+   angle wrapping at 0/180°, does not break a track whose box is where the map says). A complete
+   detection and a shaped track whose areas differ more than ``min_area_ratio`` allows never pair. With
    ``track_partial`` an incomplete detection that matches nothing starts a track at once (the map says
    no stored plant is there).
 5. A detection left unmatched starts a track, unless it is a fragment of a plant matched in this frame
@@ -45,6 +46,12 @@ from tracking.tracker import appearance_order, associate
 
 def _centres(boxes: np.ndarray) -> np.ndarray:
     return np.stack([(boxes[:, 0] + boxes[:, 2]) / 2, (boxes[:, 1] + boxes[:, 3]) / 2], axis=1)
+
+
+def _sizes_agree(track_area: np.ndarray, det_area: np.ndarray, min_ratio: float) -> np.ndarray:
+    """(M, N): the smaller of a track's and a detection's area is at least ``min_ratio`` of the larger."""
+    a, b = track_area[:, None], det_area[None, :]
+    return np.minimum(a, b) >= min_ratio * np.maximum(a, b)
 
 
 def _fragments(new: np.ndarray, pred: np.ndarray, det: np.ndarray, max_overlap: float) -> np.ndarray:
@@ -174,7 +181,8 @@ class FieldTracker:
         if complete.size and cand.size:
             tv = store.shape_matrix(cand, fcfg.use_contour, fcfg.use_blob)
             dv = shape_vectors(shape, fcfg.use_contour, fcfg.use_blob)[complete]
-            m = associate(tv, boxes, alpha, dv, det_boxes[complete], acfg, has_shape & ~taken)
+            sized = _sizes_agree(store.area[cand_rows], shape.area[complete], mcfg.min_area_ratio)
+            m = associate(tv, boxes, alpha, dv, det_boxes[complete], acfg, has_shape & ~taken, sized)
             r, c = m.rows, m.cols
             ids[complete[c]] = cand[r]
             kinds[complete[c]] = np.where(is_active[r], MATCH_TRACKED, MATCH_REID)
@@ -190,6 +198,7 @@ class FieldTracker:
             # a complete detection whose shape disagrees needs a close overlap with a track that has one
             shaped = shape.complete[rest][None, :] & has_shape[free][:, None]
             ok &= ~shaped | (pos < mcfg.position_only_t_p)
+            ok &= ~shaped | _sizes_agree(store.area[cand_rows[free]], shape.area[rest], mcfg.min_area_ratio)
             if not mcfg.track_partial:
                 ok &= is_active[free][:, None]
             r, c = assign(pos, ok, acfg.incomplete_t_p if acfg.matching == "gain" else None)

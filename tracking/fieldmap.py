@@ -48,6 +48,10 @@ class FieldConfig:
       incomplete one thinner than ``birth_min_px`` (a sliver at the image edge).
     - ``track_partial``: incomplete detections (cut by the image edge) are matched by position to any
       candidate, and start a track when they match none; the paper leaves them untracked until complete.
+    - ``min_area_ratio``: a complete detection continues a track with a shape only if the smaller of their
+      areas (the track's last complete one) is at least this share of the larger: a plant does not shrink
+      or grow fourfold between sightings, while the paper's shape and GIoU are blind to scale (a small weed
+      inside a large plant's predicted box passes both). 0 turns it off.
     """
 
     gsd_mm: float = 1.4
@@ -64,6 +68,7 @@ class FieldConfig:
     birth_max_overlap: float = 0.5
     birth_min_px: float = 4.0
     track_partial: bool = True
+    min_area_ratio: float = 0.25
 
     def __post_init__(self) -> None:
         for name in ("gsd_mm", "cell_m"):
@@ -72,7 +77,7 @@ class FieldConfig:
         for name in ("view_margin_px", "edge_tol_px", "birth_min_px"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
-        for name in ("min_motion_confidence", "birth_max_overlap"):
+        for name in ("min_motion_confidence", "birth_max_overlap", "min_area_ratio"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
         if self.pose_min_matches < 1:

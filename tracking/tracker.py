@@ -68,17 +68,20 @@ def associate(
     det_boxes: np.ndarray,
     cfg: AssociationConfig,
     track_ok: np.ndarray | None = None,
+    pair_ok: np.ndarray | None = None,
 ) -> Match:
     """The paper's cost (eq. 16), gate (eq. 17) and Hungarian assignment for M tracks × N detections.
 
     ``alpha`` (M,) weights the position cost per track; ``track_ok`` (M,) masks out tracks that have
-    no shape to compare.
+    no shape to compare, ``pair_ok`` (M, N) single pairs.
     """
     pos = position_cost(track_boxes, det_boxes)
     cost = combined_cost(cosine_distance_matrix(track_vecs, det_vecs), pos, alpha)
     allowed = gate(cost, pos, cfg.t_all, cfg.t_p)
     if track_ok is not None:
         allowed &= np.asarray(track_ok, bool)[:, None]
+    if pair_ok is not None:
+        allowed &= pair_ok
     rows, cols = assign(cost, allowed, cfg.t_all if cfg.matching == "gain" else None)
     return Match(rows, cols, cost, pos, allowed)
 
