@@ -113,7 +113,10 @@ def scored_plants(labels: np.ndarray, n_plants: int) -> list[tuple[int, tuple[sl
             continue
         if int(np.count_nonzero(labels[sl] == n)) < MIN_AREA_PX:
             continue
-        box = (slice(max(sy.start - PAD_PX, 0), sy.stop + PAD_PX), slice(max(sx.start - PAD_PX, 0), sx.stop + PAD_PX))
+        box = (
+            slice(max(sy.start - PAD_PX, 0), min(sy.stop + PAD_PX, h)),
+            slice(max(sx.start - PAD_PX, 0), min(sx.stop + PAD_PX, w)),
+        )
         out.append((n, box))
     return out
 
@@ -221,9 +224,9 @@ def ceiling_assa(scene: Scene, out: Path, drive: Path) -> tuple[float, float]:
                 ys, xs = np.nonzero(labels == n)
                 if not len(xs):
                     continue
-                box = (
-                    slice(max(ys.min() - PAD_PX, 0), ys.max() + PAD_PX),
-                    slice(max(xs.min() - PAD_PX, 0), xs.max() + PAD_PX),
+                box = (  # the same box as scored_plants: PAD_PX beyond the plant's slice, inside the frame
+                    slice(max(ys.min() - PAD_PX, 0), min(ys.max() + 1 + PAD_PX, labels.shape[0])),
+                    slice(max(xs.min() - PAD_PX, 0), min(xs.max() + 1 + PAD_PX, labels.shape[1])),
                 )
                 truth = labels[box] == n
                 m = ceiling_masks(truth, (labels[box] > 0) & ~truth, img[box]).get("local")

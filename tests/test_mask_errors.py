@@ -13,6 +13,7 @@ import pytest
 from analysis import mask_errors as me
 from replay.simulate.config import SimConfig
 from replay.simulate.core import build_scene, simulate
+from tracking.instances import Instances
 from tracking.segment.exg import ExgSegmenter
 
 
@@ -99,3 +100,11 @@ def test_ceiling_assa_of_a_replay_that_is_the_truth(tmp_path: Path) -> None:
 def test_assa_needs_one_output_per_drive(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert me.main([str(tmp_path), str(tmp_path), "--assa", str(tmp_path)]) == 2
     assert "one replay output folder per DRIVE" in capsys.readouterr().err
+
+
+def test_a_plant_near_the_right_edge_keeps_its_box_inside_the_frame() -> None:
+    labels = np.zeros((600, 500), np.int32)
+    labels[30:60, 480:494] = 1  # 6 px from the right edge: kept, its padded box cut at the frame
+    ((n, (sy, sx)),) = me.scored_plants(labels, 1)
+    assert n == 1 and sx.stop == 500 and sy.stop <= 600
+    assert me.union_mask(Instances.from_full_masks([labels == 1]), [0], (sy, sx)).shape == labels[sy, sx].shape
