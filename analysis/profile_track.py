@@ -26,6 +26,7 @@ import numpy as np
 
 from analysis.bench_track import drive, motions
 from replay.mots import read_mots
+from replay.simulate.config import STAGES
 from tracking.config import preset
 from tracking.instances import Instances
 from tracking.shape import contours_and_moments, ellipse_features, shape_features
@@ -219,8 +220,13 @@ def main(argv: list[str] | None = None) -> int:
     import os
     import sys
 
+    stages = a.stages.split(",")
+    if a.frames < 1 or a.runs < 1 or a.top < 1 or not set(stages) <= set(STAGES):
+        known = ", ".join(STAGES)
+        print(f"profile_track: --frames, --runs and --top must be >= 1, --stages of {known}", file=sys.stderr)
+        return 2
     res: dict[str, Any] = {"stages": []}
-    for stage in a.stages.split(","):
+    for stage in stages:
         d = drive(Path(a.work), stage, a.frames)
         mots = read_mots(d / "gt.txt")
         frames = [mots[t].instances for t in sorted(mots)]

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from collections import Counter
 from pathlib import Path
 from typing import Any
@@ -43,6 +44,7 @@ from analysis.weed_score import (
     touching_crop,
 )
 from replay.simulate.core import WEED_ID0
+from tracking.errors import VegetrackError
 
 COVER = 0.3  # a detection holding this share of a weed's visible pixels covers it
 
@@ -121,7 +123,11 @@ def main() -> int:
     args = ap.parse_args()
     rows: list[dict[str, Any]] = []
     for name in args.names:
-        n, got = misses(args.drives / name, args.out / name)
+        try:
+            n, got = misses(args.drives / name, args.out / name)
+        except (VegetrackError, OSError, KeyError, ValueError, pl.exceptions.PolarsError) as e:
+            print(f"weed_misses: {name}: cannot read its drive or replay: {e}", file=sys.stderr)
+            return 2
         print(f"{name}: {n - len(got)} of {n} weeds found, {len(got)} missed")
         rows += got
     if not rows:

@@ -7,8 +7,10 @@ from pathlib import Path
 
 import numpy as np
 import polars as pl
+import pytest
 from pycocotools import mask as mask_utils
 
+from analysis import weed_misses
 from analysis.weed_misses import misses
 
 H, W = 60, 80
@@ -54,3 +56,15 @@ def test_missed_weeds_by_category(tmp_path: Path) -> None:
     by_id = {r["weed_id"]: r for r in rows}
     assert by_id[2001]["touching"] and not by_id[2003]["touching"]
     assert by_id[2003]["visible_frames"] == 6  # 144 px in view, over 2 cm² at 1.4 mm/px
+
+
+def test_a_missing_replay_is_one_line_exit_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    (tmp_path / "drives" / "d").mkdir(parents=True)
+    (tmp_path / "out").mkdir()
+    argv = ["weed_misses", "d", "--drives", str(tmp_path / "drives"), "--out", str(tmp_path / "out")]
+    monkeypatch.setattr("sys.argv", argv)
+    assert weed_misses.main() == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("weed_misses: d:")

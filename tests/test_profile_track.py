@@ -48,3 +48,10 @@ def test_timed_steps_restore_what_they_wrap():
 
     assert (BoxKalman.predict, tracking.tracker.associate) == before
     assert set(acc) >= {"kalman.BoxKalman.predict", "tracker.associate"}
+
+
+def test_bad_arguments_are_one_line_exit_2(capsys):
+    for argv in (["--runs", "0"], ["--frames", "0"], ["--top", "0"], ["--stages", "tomato"]):
+        assert profile_track.main(argv) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and err.startswith("profile_track:")
