@@ -139,3 +139,22 @@ def test_every_flip_of_the_records_between_two_chunks_loses_at_most_its_chunk(ba
             hit = chunks[2][2] if pos >= chunks[2][0] else set()
             assert set(range(FRAMES)) - {k for k, _ in frames} <= hit, (pos, mask)
             assert all(b == datas[k] for k, b in frames), (pos, mask)
+
+
+def test_a_record_with_fields_this_reader_does_not_know_is_read_whole(base, tmp_path):
+    """The spec lets records grow: a message index with 8 bytes more than its known fields (its length
+    says so) in a file without a summary costs no frame and no damage warning."""
+    data, datas, chunks = base
+    whole = bytearray(data[: chunks[-1][1]])
+    at = chunks[1][1]  # chunk 1's message index
+    length = int.from_bytes(whole[at + 1 : at + 9], "little")
+    whole[at + 1 : at + 9] = (length + 8).to_bytes(8, "little")
+    whole[at + 9 + length : at + 9 + length] = b"\x00" * 8
+    path = tmp_path / "grown.mcap"
+    path.write_bytes(bytes(whole))
+    warnings = Warnings(echo=False)
+    d = open_drive(path, warnings)
+    frames = [(f.index, f.data) for f in d.frames()]
+    assert [k for k, _ in frames] == list(range(FRAMES))
+    assert all(b == datas[k] for k, b in frames)
+    assert "record_damaged" not in warnings.counts, warnings.messages

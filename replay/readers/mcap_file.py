@@ -18,14 +18,12 @@ chunk and messages are views into it (:func:`replay.readers.mcap_records.chunk_r
 from __future__ import annotations
 
 import heapq
-import struct
 import zlib
 from collections.abc import Callable, Collection, Iterator
 from pathlib import Path
 from typing import Any, BinaryIO
 
 from mcap.exceptions import EndOfFile, McapError
-from mcap.opcode import Opcode
 from mcap.reader import FOOTER_SIZE, SeekingReader
 from mcap.records import Channel, Chunk, DataEnd, Footer, Header, Message, MessageIndex, Schema
 from mcap.stream_reader import StreamReader
@@ -42,7 +40,9 @@ from replay.readers.mcap_records import (
     Pass,
     chunk_offset,
     chunk_records,
+    head_matches,
     record_size,
+    trailing_fields,
 )
 from replay.readers.mcap_resync import find_record
 from tracking.errors import DecodeError, DriveError, Warnings
@@ -192,18 +192,21 @@ class McapFile:
                 for rec in self._records(fh, pos):
                     off, pos = pos, fh.tell()
                     n = record_size(rec)
-                    if n is not None and not self._head_at(fh, pos - n, rec, n):
+                    if n is None:
+                        pass
+                    elif head_matches(fh, pos - n, rec, n):
+                        if pos - n > off:  # the library stepped over a record it does not know
+                            self._report(
+                                "record_damaged",
+                                off,
+                                f"{self.path}: unreadable record at offset {off}; resumed at offset {pos - n}",
+                            )
+                            off = pos - n
+                    elif not trailing_fields(fh, off, pos, rec, n, self.size):
                         # a damaged length: the record's own header and contents disagree, or the library read
                         # past the end its header claims; resync from the record's start
                         took, pos = pos - off, off
                         raise McapError(f"record at offset {off}: took {took} bytes, holds {n}")
-                    if n is not None and pos - n > off:  # the library stepped over a record it does not know
-                        self._report(
-                            "record_damaged",
-                            off,
-                            f"{self.path}: unreadable record at offset {off}; resumed at offset {pos - n}",
-                        )
-                        off = pos - n
                     if isinstance(rec, DataEnd | Footer):
                         return
                     yield off, rec
@@ -229,16 +232,6 @@ class McapFile:
                         f"{self.path}: unreadable record at offset {pos} ({type(e).__name__}: {e}); the rest is lost",
                     )
                 return
-
-    @staticmethod
-    def _head_at(fh: BinaryIO, at: int, rec: Any, n: int) -> bool:
-        """Whether ``rec`` (``n`` bytes) really starts at ``at``: its opcode and length are there."""
-        back = fh.tell()
-        fh.seek(at)
-        head = fh.read(9)
-        fh.seek(back)
-        op = {Chunk: Opcode.CHUNK, Message: Opcode.MESSAGE, MessageIndex: Opcode.MESSAGE_INDEX}.get(type(rec))
-        return len(head) == 9 and op is not None and struct.unpack("<BQ", head) == (op, n - 9)
 
     def _report(self, kind: str, offset: int, message: str) -> bool:
         return self.damage.report(self.warnings, kind, str(self.path), offset, message)

@@ -13,6 +13,8 @@ from mcap.exceptions import EndOfFile, McapError
 from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, ChunkIndex, Message, MessageIndex, Schema
 
+from replay.readers.mcap_resync import find_record
+
 MAGIC = b"\x89MCAP0\r\n"
 _HEAD = struct.Struct("<BQ")  # opcode, length of a record inside a chunk (the fast path, chunk_records)
 # what the library raises on a damaged record (struct.error: a field cut short; UnicodeDecodeError: a name)
@@ -113,3 +115,28 @@ class Pass:
 
     def as_known(self) -> Known:
         return Known(self.schemas, self.channels, self.counts, self.times, has_stats=True)
+
+
+_OPCODES = {Chunk: Opcode.CHUNK, Message: Opcode.MESSAGE, MessageIndex: Opcode.MESSAGE_INDEX}
+
+
+def head_matches(fh: BinaryIO, at: int, rec: Any, n: int) -> bool:
+    """Whether ``rec`` (``n`` bytes by its contents) starts at ``at``: its opcode and that length are there."""
+    back = fh.tell()
+    fh.seek(at)
+    head = fh.read(9)
+    fh.seek(back)
+    op = _OPCODES.get(type(rec))
+    return len(head) == 9 and op is not None and _HEAD.unpack(head) == (op, n - 9)
+
+
+def trailing_fields(fh: BinaryIO, off: int, end: int, rec: Any, n: int, size: int) -> bool:
+    """Whether ``rec`` at ``off`` is ``n`` bytes of known fields followed by fields this reader does not know
+    (the spec lets records grow), which the library stepped over to ``end``: its header claims exactly that,
+    and no plausible record starts inside the extra bytes (else its length is damage that swallowed them)."""
+    if not head_matches(fh, off, rec, end - off) or end - off <= n:
+        return False
+    back = fh.tell()
+    nxt = find_record(fh, off + n, size)
+    fh.seek(back)
+    return nxt is None or nxt >= end
