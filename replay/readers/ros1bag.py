@@ -201,7 +201,7 @@ class Ros1File:
         while pos < end:
             r = head_at(fh, pos, end)
             if r is None:
-                nxt = find_record(fh, last + 1, end, frozenset(seen))
+                nxt = find_record(fh, last + 1, end, seen)  # the set itself: no copy per resync
                 if unit is not None:
                     yield unit
                 if nxt is None:

@@ -13,6 +13,7 @@ from __future__ import annotations
 import bz2
 import struct
 from collections.abc import Iterator
+from collections.abc import Set as AbstractSet
 from typing import BinaryIO
 
 from replay.limits import ClaimError, Limits
@@ -190,7 +191,7 @@ def runs_past(fh: BinaryIO, pos: int, size: int) -> bool:
 
 
 def find_record(
-    fh: BinaryIO, start: int, size: int, skip: frozenset[int] = frozenset(), window: int = 1 << 22
+    fh: BinaryIO, start: int, size: int, skip: AbstractSet[int] = frozenset(), window: int = 1 << 22
 ) -> int | None:
     """The offset of the next plausible top-level record at or after ``start`` (not one in ``skip``)."""
     pos = start
