@@ -290,6 +290,9 @@ def main() -> int:
     if args.from_json:
         res = json.loads(args.from_json.read_text())
     else:
+        from replay.allocator import tune_malloc
+
+        tune_malloc()  # as the `vegetrack` console script does (replay.cli.entry), before anything allocates
         workers = tuple(int(w) for w in args.workers.split(",") if w)
         res = run(args.work, args.frames, args.repeats, args.seed, cast("MotionChoice | None", args.motion), workers)
     cmd = f"python -m analysis.bench_replay --frames {res['frames']} --repeats {res['repeats']}"
