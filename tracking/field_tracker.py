@@ -16,7 +16,7 @@ Per frame:
    against tracks with no shape yet with δp < ``incomplete_t_p``, complete ones against shaped tracks
    only with a close overlap (δp < ``position_only_t_p``: a shape feature that jumped, e.g. the ellipse
    angle wrapping at 0/180°, does not break a track whose box is where the map says). A complete
-   detection and a shaped track whose areas differ more than ``min_area_ratio`` allows never pair. With
+   detection under ``min_area_ratio`` of a shaped track's area never continues it. With
    ``track_partial`` an incomplete detection that matches nothing starts a track at once (the map says
    no stored plant is there).
 5. A detection left unmatched starts a track, unless it is a fragment of a plant matched in this frame
@@ -49,9 +49,9 @@ def _centres(boxes: np.ndarray) -> np.ndarray:
 
 
 def _sizes_agree(track_area: np.ndarray, det_area: np.ndarray, min_ratio: float) -> np.ndarray:
-    """(M, N): the smaller of a track's and a detection's area is at least ``min_ratio`` of the larger."""
-    a, b = track_area[:, None], det_area[None, :]
-    return np.minimum(a, b) >= min_ratio * np.maximum(a, b)
+    """(M, N): a detection is at least ``min_ratio`` of a track's area. One-sided: a detection larger than its
+    track is the plant seen more fully (a track can hold a piece of it), a much smaller one is another object."""
+    return det_area[None, :] >= min_ratio * track_area[:, None]
 
 
 def _fragments(new: np.ndarray, pred: np.ndarray, det: np.ndarray, max_overlap: float) -> np.ndarray:

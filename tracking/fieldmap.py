@@ -48,10 +48,10 @@ class FieldConfig:
       incomplete one thinner than ``birth_min_px`` (a sliver at the image edge).
     - ``track_partial``: incomplete detections (cut by the image edge) are matched by position to any
       candidate, and start a track when they match none; the paper leaves them untracked until complete.
-    - ``min_area_ratio``: a complete detection continues a track with a shape only if the smaller of their
-      areas (the track's last complete one) is at least this share of the larger: a plant does not shrink
-      or grow fourfold between sightings, while the paper's shape and GIoU are blind to scale (a small weed
-      inside a large plant's predicted box passes both). 0 turns it off.
+    - ``min_area_ratio``: a complete detection continues a track with a shape only if its area is at least
+      this share of the track's last complete one: a plant does not shrink fourfold between sightings, while
+      the paper's shape and GIoU are blind to scale (a small weed inside a large plant's predicted box passes
+      both). A larger detection may continue it (the plant seen more fully). 0 turns it off.
     """
 
     gsd_mm: float = 1.4
