@@ -6,6 +6,7 @@ plant), unless :func:`lonely` (alone in an empty place of the row: a crop plant 
 :func:`crowded`: sharing its place along the row with a bigger plant (a fragment, or a weed beside a
 plant). The offline pass (``replay/finalize.py``) labels these plants not crop; the spray planner
 (``replay/stages/spray.py``) does not spray one small at a taken place.
+:func:`spacing`: a row's spacing from its plants' places.
 :func:`merged_slack`: how far a weed merged into a crop plant's blob may have pulled its centroid.
 :func:`off_line_at_place`: sharing its place along the row with a plant as big nearer the row's line (a
 crop-sized weed beside a crop plant, which the spray planner does not spray).
@@ -15,6 +16,13 @@ from __future__ import annotations
 
 import numpy as np
 
+
+def spacing(sorted_along: np.ndarray, place_m: float) -> float | None:
+    """A row's spacing: the median gap between positions along it (sorted) that are ``place_m`` apart at
+    least; None with fewer than 2 such gaps."""
+    gaps = np.diff(sorted_along)
+    gaps = gaps[gaps > place_m]
+    return float(np.median(gaps)) if gaps.size >= 2 else None
 
 def undersized(area: np.ndarray, crop: np.ndarray, min_share: float) -> np.ndarray:
     """Which plants are smaller than ``min_share`` of the median area of the ``crop`` ones (an unknown area
@@ -43,9 +51,10 @@ def crowded(along: np.ndarray, row: np.ndarray, size: np.ndarray, share: float, 
         idx = np.flatnonzero((row == r) & np.isfinite(along))
         idx = idx[np.argsort(along[idx], kind="stable")]
         gaps = np.diff(along[idx])
-        if (gaps > place_m).sum() < 2:
+        gap = spacing(along[idx], place_m)
+        if gap is None:
             continue
-        near = gaps < share * float(np.median(gaps[gaps > place_m]))
+        near = gaps < share * gap
         k = 0
         while k < idx.size:  # runs of plants each near the next: one place, the biggest is its plant
             j = k
@@ -72,13 +81,12 @@ def lonely(along: np.ndarray, row: np.ndarray, crop: np.ndarray, share: float, p
     for r in np.unique(row[(row >= 0) & np.isfinite(along)]):
         mine = (row == r) & np.isfinite(along)
         ref = np.sort(along[mine & crop])
-        gaps = np.diff(ref)
-        if (gaps > place_m).sum() < 2:
+        gap = spacing(ref, place_m)
+        if gap is None:
             continue
-        spacing = float(np.median(gaps[gaps > place_m]))
         idx = np.flatnonzero(mine & ~crop)
         d = np.abs(along[idx, None] - ref[None, :]).min(axis=1)
-        out[idx] = d > (1.0 - share) * spacing
+        out[idx] = d > (1.0 - share) * gap
     return out
 
 

@@ -59,7 +59,7 @@ from replay.records import TrackedFrame
 from replay.stages.deadreckon import DeadReckoning
 from replay.stages.spray_events import SprayEvent, Suppressed
 from tracking.online_rows import OnlineRows
-from tracking.rowplants import off_line_at_place, small_at_taken_place, undersized
+from tracking.rowplants import off_line_at_place, small_at_taken_place, spacing, undersized
 from tracking.rows import OFF_ROW, RowConfig, label_rows
 
 __all__ = ["SprayConfig", "SprayEvent", "SprayPlanner", "SprayStage", "Suppressed", "nozzle_index"]
@@ -327,12 +327,11 @@ class SprayPlanner:
         me = int(np.searchsorted(idx, i))
         sprayed = np.array([p for p, _ in self._recent_sprays]).reshape(-1, 2)
         along = np.sort(sprayed[label_rows(fit, sprayed[:, 0], sprayed[:, 1], cfg).row == lab.row[me], 0])
-        gaps = np.diff(along)
-        gaps = gaps[gaps > cfg.place_m]
-        if lab.row[me] == OFF_ROW or gaps.size < 2:
+        gap = spacing(along, cfg.place_m)
+        if lab.row[me] == OFF_ROW or gap is None:
             return False
-        gap = cfg.same_place_share * float(np.median(gaps))
-        return off_line_at_place(xy_m[idx, 0], lab.row_offset_m, lab.row, area[idx], me, gap, cfg.min_area_share)
+        place = cfg.same_place_share * gap
+        return off_line_at_place(xy_m[idx, 0], lab.row_offset_m, lab.row, area[idx], me, place, cfg.min_area_share)
 
     def _small_in_view(self, area_px: float, view_px: np.ndarray) -> bool:
         """Under ``rows.min_area_share`` of the median complete crop plant in view (at least 3 of them): at
